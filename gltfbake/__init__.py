@@ -1,0 +1,28 @@
+"""gltfbake: bake glTF 2.0 skinned, morphed and node animation to per-frame geometry.
+
+    import gltfbake
+    asset = gltfbake.load("samples/arm2d.gltf")
+    result = asset.bake(animation="bend", fps=30)      # or times=[0, 0.5, 1]
+    result["node3_mesh0_prim0"].positions               # float32 [F, V, 3], world space
+    result.save("arm.npz")
+"""
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .errors import GltfError, GltfWarning, GltfbakeError, OutputError  # noqa: E402  (tiny, no numpy)
+
+__all__ = ["load", "Asset", "BakeResult", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "__version__"]
+
+
+def __getattr__(name):
+    # numpy and pygltflib load on first use, so `gltfbake --help` starts fast.
+    if name in ("load", "Asset"):
+        from . import asset
+
+        return getattr(asset, name)
+    if name == "BakeResult":
+        from .bake import BakeResult
+
+        return BakeResult
+    raise AttributeError(f"module 'gltfbake' has no attribute {name!r}")

@@ -1,0 +1,159 @@
+"""Decode glTF accessors into numpy arrays: every component type, normalized integers,
+byteStride, matrix column padding and sparse substitution, each checked against its buffer view
+before a byte is copied."""
+from __future__ import annotations
+
+import numpy as np
+
+COMPONENT_DTYPES = {
+    5120: np.dtype("<i1"),
+    5121: np.dtype("<u1"),
+    5122: np.dtype("<i2"),
+    5123: np.dtype("<u2"),
+    5125: np.dtype("<u4"),
+    5126: np.dtype("<f4"),
+}
+TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+# Decoded arrays larger than this are refused before allocation (a corrupt count, not a real mesh).
+MAX_ACCESSOR_BYTES = 1 << 32
+
+
+def _norm_scale(dtype: np.dtype) -> float:
+    return float(np.iinfo(dtype).max)
+
+
+class Accessors:
+    """Decoded accessors of one document, cached by index.
+
+    ``get(i)`` returns the raw component values (float32 / integer dtype) shaped ``[count, n]``;
+    ``floats(i)`` returns float64 with ``normalized`` integers mapped to [0, 1] / [-1, 1].
+    """
+
+    def __init__(self, doc):
+        self.doc = doc
+        self._cache: dict[int, np.ndarray] = {}
+
+    def meta(self, index, pointer: str):
+        accs = self.doc.gltf.accessors or []
+        if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(accs):
+            raise self.doc.error(f"accessor {index!r} does not exist ({len(accs)} accessors)", pointer)
+        acc = accs[index]
+        ptr = f"/accessors/{index}"
+        if acc.componentType not in COMPONENT_DTYPES:
+            raise self.doc.error(f"unknown componentType {acc.componentType!r}", ptr + "/componentType")
+        if acc.type not in TYPE_SIZES:
+            raise self.doc.error(f"unknown type {acc.type!r}", ptr + "/type")
+        if not isinstance(acc.count, int) or acc.count < 1:
+            raise self.doc.error(f"count must be a positive integer, not {acc.count!r}", ptr + "/count")
+        return acc
+
+    def get(self, index: int, pointer: str = "") -> np.ndarray:
+        if index in self._cache:
+            return self._cache[index]
+        acc = self.meta(index, pointer)
+        arr = self._decode(index, acc)
+        arr.setflags(write=False)
+        self._cache[index] = arr
+        return arr
+
+    def floats(self, index: int, pointer: str = "") -> np.ndarray:
+        acc = self.meta(index, pointer)
+        arr = self.get(index, pointer)
+        if arr.dtype.kind == "f":
+            return arr.astype(np.float64)
+        if acc.normalized:
+            scale = _norm_scale(arr.dtype)
+            out = arr.astype(np.float64) / scale
+            if arr.dtype.kind == "i":
+                np.maximum(out, -1.0, out=out)  # the spec's max(c / 127, -1) rule
+            return out
+        return arr.astype(np.float64)
+
+    # -- decoding ----------------------------------------------------------------------------
+
+    def _decode(self, index: int, acc) -> np.ndarray:
+        ptr = f"/accessors/{index}"
+        dtype = COMPONENT_DTYPES[acc.componentType]
+        ncomp = TYPE_SIZES[acc.type]
+        count = acc.count
+        if count * ncomp * max(dtype.itemsize, 8) > MAX_ACCESSOR_BYTES:
+            raise self.doc.error(f"count {count} is too large to be real ({count * ncomp} components)", ptr + "/count")
+        if acc.bufferView is not None:
+            base = self._read_view(acc.bufferView, acc.byteOffset or 0, count, dtype, acc.type, ptr)
+        else:
+            if acc.sparse is None:
+                # Allowed by the spec (all zeros) but almost always an exporter bug; still defined.
+                self.doc.warn("accessor has neither bufferView nor sparse: all zeros", ptr)
+            base = np.zeros((count, ncomp), dtype)
+        if acc.sparse is not None:
+            base = self._apply_sparse(acc, base, dtype, ptr)
+        return base
+
+    def _view(self, view_index, pointer):
+        views = self.doc.gltf.bufferViews or []
+        if not isinstance(view_index, int) or not 0 <= view_index < len(views):
+            raise self.doc.error(f"bufferView {view_index!r} does not exist ({len(views)} buffer views)", pointer)
+        view = views[view_index]
+        vptr = f"/bufferViews/{view_index}"
+        data = self.doc.buffer_checked(view.buffer, vptr + "/buffer")
+        off = view.byteOffset or 0
+        length = view.byteLength
+        if not isinstance(length, int) or length < 1:
+            raise self.doc.error(f"byteLength must be a positive integer, not {length!r}", vptr + "/byteLength")
+        if off < 0 or off + length > len(data):
+            raise self.doc.error(
+                f"bytes {off}..{off + length} are outside buffer {view.buffer} ({len(data)} bytes)", vptr + "/byteLength"
+            )
+        return view, memoryview(data)[off : off + length]
+
+    def _read_view(self, view_index, offset, count, dtype, type_, ptr) -> np.ndarray:
+        view, mem = self._view(view_index, ptr + "/bufferView")
+        ncomp = TYPE_SIZES[type_]
+        csize = dtype.itemsize
+        # Matrix columns start on 4-byte boundaries (MAT2/MAT3 with 1- or 2-byte components).
+        if type_ in ("MAT2", "MAT3", "MAT4"):
+            rows = {"MAT2": 2, "MAT3": 3, "MAT4": 4}[type_]
+            col_bytes = (rows * csize + 3) & ~3
+            elem = col_bytes * rows
+        else:
+            rows, col_bytes, elem = None, None, ncomp * csize
+        stride = view.byteStride or elem
+        if view.byteStride is not None and (view.byteStride < elem or view.byteStride > 252 or view.byteStride % 4):
+            raise self.doc.error(
+                f"byteStride {view.byteStride} is invalid for {type_} of {csize}-byte components ({elem} bytes)",
+                f"/bufferViews/{view_index}/byteStride",
+            )
+        if offset < 0 or offset % csize:
+            raise self.doc.error(f"byteOffset {offset} is not a multiple of the component size {csize}", ptr + "/byteOffset")
+        need = offset + stride * (count - 1) + elem
+        if need > len(mem):
+            raise self.doc.error(
+                f"{count} elements of {elem} bytes (stride {stride}) from offset {offset} need {need} bytes, "
+                f"bufferView {view_index} has {len(mem)}",
+                ptr + "/count",
+            )
+        raw = np.frombuffer(mem, np.uint8)
+        rows_u8 = np.lib.stride_tricks.as_strided(raw[offset:], shape=(count, elem), strides=(stride, 1))
+        if col_bytes is not None and col_bytes != rows * csize:
+            rows_u8 = rows_u8.reshape(count, rows, col_bytes)[:, :, : rows * csize].reshape(count, rows * rows * csize)
+        return np.ascontiguousarray(rows_u8).view(dtype).reshape(count, ncomp)
+
+    def _apply_sparse(self, acc, base, dtype, ptr):
+        sp = acc.sparse
+        sptr = ptr + "/sparse"
+        n = sp.count
+        if not isinstance(n, int) or n < 1 or n > acc.count:
+            raise self.doc.error(f"sparse count {n!r} must be between 1 and the accessor count {acc.count}", sptr + "/count")
+        idt = COMPONENT_DTYPES.get(sp.indices.componentType)
+        if sp.indices.componentType not in (5121, 5123, 5125):
+            raise self.doc.error(f"sparse indices componentType {sp.indices.componentType!r} must be 5121, 5123 or 5125",
+                                 sptr + "/indices/componentType")
+        idx = self._read_view(sp.indices.bufferView, sp.indices.byteOffset or 0, n, idt, "SCALAR", sptr + "/indices")[:, 0]
+        vals = self._read_view(sp.values.bufferView, sp.values.byteOffset or 0, n, dtype, acc.type, sptr + "/values")
+        if n > 1 and np.any(np.diff(idx.astype(np.int64)) <= 0):
+            raise self.doc.error("sparse indices must strictly increase", sptr + "/indices")
+        if idx.max() >= acc.count:
+            raise self.doc.error(f"sparse index {int(idx.max())} is not below the accessor count {acc.count}", sptr + "/indices")
+        out = np.array(base, copy=True)
+        out[idx.astype(np.intp)] = vals
+        return out

@@ -1,0 +1,185 @@
+"""Animation clips: channels and samplers read from the document, and evaluated at many times
+at once (one ``searchsorted`` per channel, every interpolation vectorised over the sample times)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .transforms import normalize, slerp
+
+PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+
+
+@dataclass
+class Sampler:
+    """Key times [n] (seconds, strictly increasing) and values [n, c]; CUBICSPLINE keeps its
+    in-tangents, values and out-tangents as ``values[n, 3, c]``."""
+
+    times: np.ndarray
+    values: np.ndarray
+    interpolation: str = "LINEAR"
+
+    def evaluate(self, t: np.ndarray, rotation: bool = False) -> np.ndarray:
+        """Values [F, c] at times ``t`` [F]; outside the key range the first/last key holds."""
+        keys = self.times
+        t = np.asarray(t, np.float64)
+        n = len(keys)
+        cubic = self.interpolation == "CUBICSPLINE"
+        vals = self.values[:, 1] if cubic else self.values
+        if n == 1:
+            out = np.broadcast_to(vals[0], (len(t),) + vals.shape[1:]).copy()
+            return normalize(out) if rotation else out
+        i = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, n - 2)
+        t0, t1 = keys[i], keys[i + 1]
+        dt = t1 - t0
+        u = np.clip((t - t0) / dt, 0.0, 1.0)
+        if self.interpolation == "STEP":
+            out = np.where((u < 1.0)[:, None], vals[i], vals[i + 1])
+        elif self.interpolation == "LINEAR":
+            if rotation:
+                return slerp(vals[i], vals[i + 1], u)
+            out = vals[i] + u[:, None] * (vals[i + 1] - vals[i])
+        else:
+            # glTF Appendix C: Hermite spline, tangents scaled by the key interval.
+            u2, u3 = u * u, u * u * u
+            h00 = 2 * u3 - 3 * u2 + 1
+            h10 = u3 - 2 * u2 + u
+            h01 = -2 * u3 + 3 * u2
+            h11 = u3 - u2
+            b_k = self.values[i, 2]
+            a_k1 = self.values[i + 1, 0]
+            out = (h00[:, None] * vals[i] + (h10 * dt)[:, None] * b_k
+                   + h01[:, None] * vals[i + 1] + (h11 * dt)[:, None] * a_k1)
+        return normalize(out) if rotation else out
+
+
+@dataclass
+class Channel:
+    node: int
+    path: str  # translation | rotation | scale | weights
+    sampler: Sampler
+    pointer: str = ""
+
+
+@dataclass
+class Clip:
+    index: int | None
+    name: str | None
+    channels: list[Channel] = field(default_factory=list)
+
+    @property
+    def start(self) -> float:
+        return min((float(c.sampler.times[0]) for c in self.channels), default=0.0)
+
+    @property
+    def duration(self) -> float:
+        """The last key time over all channels (the clip's end in absolute time)."""
+        return max((float(c.sampler.times[-1]) for c in self.channels), default=0.0)
+
+    def key_times(self) -> np.ndarray:
+        """The union of every channel's key times, sorted."""
+        if not self.channels:
+            return np.zeros(1)
+        return np.unique(np.concatenate([c.sampler.times for c in self.channels]))
+
+
+def read_clip(doc, accessors, index: int) -> Clip:
+    """Read animation ``index`` with every check the evaluation relies on."""
+    gltf = doc.gltf
+    anims = gltf.animations or []
+    anim = anims[index]
+    aptr = f"/animations/{index}"
+    nodes = gltf.nodes or []
+    samplers = anim.samplers or []
+    cache: dict[int, Sampler] = {}
+    clip = Clip(index=index, name=anim.name)
+    seen = {}
+    for ci, ch in enumerate(anim.channels or []):
+        cptr = f"{aptr}/channels/{ci}"
+        target = ch.target
+        if target is None:
+            raise doc.error("channel has no target", cptr)
+        path = target.path
+        if path not in ("translation", "rotation", "scale", "weights"):
+            if path == "pointer":
+                doc.warn("KHR_animation_pointer channels are not evaluated; channel ignored", cptr + "/target/path")
+                continue
+            raise doc.error(f"unknown target path {path!r}", cptr + "/target/path")
+        if target.node is None:
+            continue  # the spec lets extensions target other objects; nothing to bake here
+        if not isinstance(target.node, int) or not 0 <= target.node < len(nodes):
+            raise doc.error(f"node {target.node!r} does not exist ({len(nodes)} nodes)", cptr + "/target/node")
+        if (target.node, path) in seen:
+            raise doc.error(f"channel {seen[(target.node, path)]} already animates node {target.node} {path}",
+                            cptr + "/target")
+        seen[(target.node, path)] = ci
+        si = ch.sampler
+        if not isinstance(si, int) or not 0 <= si < len(samplers):
+            raise doc.error(f"sampler {si!r} does not exist ({len(samplers)} samplers)", cptr + "/sampler")
+        if si not in cache:
+            cache[si] = _read_sampler(doc, accessors, samplers[si], f"{aptr}/samplers/{si}")
+        sampler = cache[si]
+        if path == "weights":
+            sampler = _reshape_weights(doc, sampler, f"{aptr}/samplers/{si}")
+        else:
+            width = PATH_WIDTH[path]
+            n = len(sampler.times)
+            per_key = 3 if sampler.interpolation == "CUBICSPLINE" else 1
+            if sampler.values.shape != (n * per_key, width):
+                raise doc.error(f"{path} needs {n * per_key} {width}-component outputs for {n} keys, "
+                                f"sampler has {sampler.values.shape[0]} of {sampler.values.shape[1]}",
+                                f"{aptr}/samplers/{si}/output")
+            if per_key == 3:
+                sampler = Sampler(sampler.times, sampler.values.reshape(n, 3, width), sampler.interpolation)
+        clip.channels.append(Channel(target.node, path, sampler, cptr))
+    return clip
+
+
+def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:
+    interp = s.interpolation or "LINEAR"
+    if interp not in INTERPOLATIONS:
+        raise doc.error(f"unknown interpolation {interp!r}", sptr + "/interpolation")
+    if s.input is None or s.output is None:
+        raise doc.error("sampler needs both input and output", sptr)
+    imeta = accessors.meta(s.input, sptr + "/input")
+    if imeta.type != "SCALAR" or imeta.componentType != 5126:
+        raise doc.error(f"input accessor {s.input} must be SCALAR float, is {imeta.type} of {imeta.componentType}",
+                        sptr + "/input")
+    times = accessors.floats(s.input, sptr + "/input")[:, 0]
+    if not np.all(np.isfinite(times)):
+        raise doc.error(f"input accessor {s.input} has non-finite key times", sptr + "/input")
+    if len(times) > 1 and np.any(np.diff(times) <= 0):
+        k = int(np.argmax(np.diff(times) <= 0))
+        raise doc.error(f"key times of accessor {s.input} must strictly increase: key {k + 1} "
+                        f"({times[k + 1]:.9g}) follows {times[k]:.9g}", sptr + "/input")
+    ometa = accessors.meta(s.output, sptr + "/output")
+    if ometa.componentType != 5126 and not (ometa.normalized and ometa.componentType in (5120, 5121, 5122, 5123)):
+        raise doc.error(f"output accessor {s.output} must be float or normalized integer", sptr + "/output")
+    values = accessors.floats(s.output, sptr + "/output")
+    if not np.all(np.isfinite(values)):
+        raise doc.error(f"output accessor {s.output} has non-finite values", sptr + "/output")
+    n = len(times)
+    per_key = 3 if interp == "CUBICSPLINE" else 1
+    if interp == "CUBICSPLINE" and n < 2:
+        raise doc.error("CUBICSPLINE needs at least 2 keys", sptr + "/input")
+    if len(values) % (n * per_key):
+        raise doc.error(f"output has {len(values)} elements, not a multiple of {n} keys"
+                        + (" x 3 (CUBICSPLINE)" if per_key == 3 else ""), sptr + "/output")
+    return Sampler(times, values, interp)
+
+
+def _reshape_weights(doc, sampler: Sampler, sptr: str) -> Sampler:
+    """Morph weights come as n*K scalars (x3 for CUBICSPLINE); give them shape [n, K]."""
+    n = len(sampler.times)
+    per_key = 3 if sampler.interpolation == "CUBICSPLINE" else 1
+    flat = sampler.values.reshape(-1)
+    k = flat.size // (n * per_key)
+    if k * n * per_key != flat.size or k == 0:
+        raise doc.error(f"weights output has {flat.size} values, not a multiple of {n} keys", sptr + "/output")
+    if per_key == 3:
+        values = flat.reshape(n, 3, k)
+    else:
+        values = flat.reshape(n, k)
+    return Sampler(sampler.times, values, sampler.interpolation)

@@ -1,0 +1,259 @@
+"""The bake: sample a clip, evaluate the hierarchy, morph and skin every primitive instance.
+
+Data flow: times -> local matrices [F, N, 4, 4] -> world matrices -> per instance: morph weights
+[F, K] -> morphed positions -> joint matrices [F, J, 4, 4] -> skinned positions/normals
+[F, V, 3], in chunks of frames so memory stays bounded by the output itself.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import skinning
+from .times import fps_times
+
+DEFAULT = "default"
+CHUNK_BYTES = 48 << 20  # working memory per chunk of frames (blended matrices and temporaries)
+MAX_OUTPUT_BYTES = 16 << 30  # refused unless max_output_bytes is raised (corrupt input, not real work)
+
+
+@dataclass
+class BakedPrimitive:
+    key: str
+    node: int
+    mesh: int
+    primitive: int
+    positions: np.ndarray  # float32 [F, V, 3]
+    normals: np.ndarray | None  # float32 [F, V, 3]
+    indices: np.ndarray  # uint32 [T, 3]
+    info: dict = field(default_factory=dict)
+
+
+@dataclass
+class BakeResult:
+    times: np.ndarray
+    primitives: dict  # key -> BakedPrimitive, in node order
+    manifest: dict
+
+    def __getitem__(self, key) -> BakedPrimitive:
+        return self.primitives[key]
+
+    def save(self, path, **kwargs) -> None:
+        """Write the bake; the format follows the extension (see :mod:`gltfbake.writers`)."""
+        from .writers import write
+
+        write(self, path, **kwargs)
+
+
+def _key(node, mesh, prim) -> str:
+    return f"node{node}_mesh{mesh}_prim{prim}"
+
+
+def resolve_times(clip, times, fps):
+    if times is not None:
+        t = np.asarray(times, dtype=np.float64).reshape(-1)
+        if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0):
+            raise ValueError("times must be a non-empty list of finite, non-negative seconds")
+        return t, "explicit"
+    duration = clip.duration if clip is not None else 0.0
+    return fps_times(duration, fps), f"k/{fps:g} for k = 0, 1, ... and the clip's end ({duration:.9g} s)"
+
+
+def _morph_weights(asset, inst, geom, clip, times):
+    """Morph weights [F, K]: animated > node.weights > mesh.weights > 0 (glTF precedence)."""
+    k = geom.target_count
+    mesh = asset.gltf.meshes[inst.mesh]
+    w = np.zeros(k)
+    if mesh.weights is not None:
+        w = np.asarray(mesh.weights, np.float64)
+    node_weights = asset.doc.raw["nodes"][inst.node].get("weights")  # not in pygltflib's Node
+    if node_weights is not None:
+        if len(node_weights) != k:
+            raise asset.doc.error(f"node has {len(node_weights)} weights, its mesh has {k} morph targets",
+                                  f"/nodes/{inst.node}/weights")
+        w = np.asarray(node_weights, np.float64)
+    out = np.broadcast_to(w, (len(times), k))
+    if clip is not None:
+        for ch in clip.channels:
+            if ch.node == inst.node and ch.path == "weights":
+                vals = ch.sampler.evaluate(times)
+                if vals.shape[1] != k:
+                    raise asset.doc.error(f"animates {vals.shape[1]} weights, the mesh has {k} morph targets",
+                                          ch.pointer)
+                out = vals
+    return out
+
+
+def _skin_data(asset, skin_index, geom, inst, prim_ptr):
+    """Joint nodes, inverse bind matrices and the influences, checked against each other."""
+    doc = asset.doc
+    skins = asset.gltf.skins or []
+    if not isinstance(skin_index, int) or not 0 <= skin_index < len(skins):
+        raise doc.error(f"skin {skin_index!r} does not exist ({len(skins)} skins)", f"/nodes/{inst.node}/skin")
+    skin = skins[skin_index]
+    sptr = f"/skins/{skin_index}"
+    joints = skin.joints or []
+    if not joints:
+        raise doc.error("skin has no joints", sptr + "/joints")
+    n_nodes = len(asset.gltf.nodes)
+    for j, node in enumerate(joints):
+        if not isinstance(node, int) or not 0 <= node < n_nodes:
+            raise doc.error(f"node {node!r} does not exist ({n_nodes} nodes)", f"{sptr}/joints/{j}")
+    if len(set(joints)) != len(joints):
+        raise doc.error("skin lists a joint node twice", sptr + "/joints")
+    if skin.inverseBindMatrices is None:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    else:
+        iptr = sptr + "/inverseBindMatrices"
+        meta = asset.accessors.meta(skin.inverseBindMatrices, iptr)
+        if meta.type != "MAT4" or meta.componentType != 5126:
+            raise doc.error(f"accessor {skin.inverseBindMatrices} must be MAT4 float, is {meta.type}", iptr)
+        if meta.count < len(joints):
+            raise doc.error(f"accessor {skin.inverseBindMatrices} has {meta.count} matrices, skin has "
+                            f"{len(joints)} joints", iptr)
+        ibm = asset.accessors.floats(skin.inverseBindMatrices, iptr)[: len(joints)]
+        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major in the file
+        if not np.all(np.isfinite(ibm)):
+            raise doc.error("inverse bind matrices have non-finite values", iptr)
+    if geom.joints is None:
+        raise doc.error("node has a skin but the primitive has no JOINTS_0/WEIGHTS_0", prim_ptr + "/attributes")
+    jidx, w = skinning.compact_influences(geom.joints, geom.weights)
+    bad = (jidx >= len(joints)) & (w > 0)
+    if bad.any():
+        v = int(np.argmax(bad.any(axis=1)))
+        raise doc.error(f"vertex {v} uses joint {int(jidx[v][bad[v]][0])}, skin {skin_index} has {len(joints)} joints",
+                        prim_ptr + "/attributes/JOINTS_0")
+    jidx = np.where(jidx >= len(joints), 0, jidx)  # out-of-range slots with zero weight do nothing
+    w, off, zero = skinning.normalise_weights(jidx, w)
+    if off:
+        doc.warn(f"{off} of {len(w)} vertices have weights that do not sum to 1; renormalised", prim_ptr)
+    if zero:
+        doc.warn(f"{zero} vertices have no weight; bound to their first joint", prim_ptr)
+    return np.asarray(joints, np.intp), ibm, jidx, w
+
+
+def _relevant_nodes(asset, baked):
+    """Nodes whose animation can move something that is baked (to warn when a clip moves nothing)."""
+    parents = asset.hierarchy.parents
+    rel = set()
+
+    def up(n):
+        while n >= 0 and n not in rel:
+            rel.add(n)
+            n = int(parents[n])
+
+    for inst, skin in baked:
+        if skin is None:
+            up(inst.node)
+        else:
+            for j in skin:
+                up(int(j))
+    return rel
+
+
+def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True,
+         max_output_bytes: int = MAX_OUTPUT_BYTES, dtype=np.float32) -> "BakeResult":
+    """Bake every triangle primitive of every mesh instance in the default scene.
+
+    ``animation``: index, name, or ``None``/``"none"`` for the rest pose (default: the first
+    clip, or the rest pose if there is none).  ``times``: explicit seconds; otherwise the
+    ``fps`` grid over the clip closed at its end.  Positions and normals are world space.
+    """
+    doc = asset.doc
+    if animation is DEFAULT:
+        animation = 0 if asset.gltf.animations else None
+    clip = asset.clip(animation)
+    t, rule = resolve_times(clip, times, fps)
+    hier = asset.hierarchy
+    world = hier.world_matrices(hier.local_matrices(t, clip))
+
+    plan = []
+    for inst in asset.instances():
+        mesh = asset.gltf.meshes[inst.mesh]
+        for p in range(len(mesh.primitives or [])):
+            geom = asset.geometry(inst.mesh, p)
+            if geom is not None:
+                plan.append((inst, p, geom))
+    if not plan:
+        raise doc.error("nothing to bake: the default scene has no triangle mesh")
+    total = sum(len(t) * g.vertex_count * 3 * 4 * (2 if normals else 1) for _, _, g in plan)
+    if total > max_output_bytes:
+        raise doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({len(t)} frames); raise the output limit "
+                        f"(--max-output-gb) if this is intended")
+
+    prims = {}
+    skins_used = []
+    for inst, p, geom in plan:
+        node = asset.gltf.nodes[inst.node]
+        prim_ptr = f"/meshes/{inst.mesh}/primitives/{p}"
+        weights = _morph_weights(asset, inst, geom, clip, t) if geom.target_count else None
+        skinned = node.skin is not None
+        if skinned:
+            joint_nodes, ibm, jidx, w = _skin_data(asset, node.skin, geom, inst, prim_ptr)
+            skins_used.append((inst, joint_nodes))
+        else:
+            skins_used.append((inst, None))
+        f, v = len(t), geom.vertex_count
+        pos_out = np.empty((f, v, 3), dtype)
+        want_normals = normals
+        nrm_out = np.empty((f, v, 3), dtype) if want_normals else None
+        flat = geom.normals is None
+        first = skinning.first_faces(geom.triangles, v) if (flat and want_normals) else None
+        per_frame = v * 8 * (24 + 3 * (weights is not None))
+        chunk = max(1, min(f, CHUNK_BYTES // max(per_frame, 1)))
+        for s in range(0, f, chunk):
+            sl = slice(s, min(f, s + chunk))
+            pts, nrm = geom.positions, (geom.normals if want_normals else None)
+            if weights is not None and np.any(weights[sl]):
+                pts = pts + np.einsum("fk,kvc->fvc", weights[sl], geom.morph_positions)
+                if nrm is not None and geom.morph_normals is not None:
+                    nrm = nrm + np.einsum("fk,kvc->fvc", weights[sl], geom.morph_normals)
+            if skinned:
+                mats = skinning.joint_matrices(world[sl], joint_nodes, ibm)
+                pos, n_ = skinning.skin(pts, nrm, jidx, w, mats)
+            else:
+                pos, n_ = skinning.place(pts, nrm, world[sl, inst.node])
+            pos = np.broadcast_to(pos, (sl.stop - sl.start, v, 3))
+            pos_out[sl] = pos
+            if want_normals:
+                if flat:
+                    n_ = skinning.flat_normals(pos, geom.triangles, first)
+                nrm_out[sl] = n_
+        key = _key(inst.node, inst.mesh, p)
+        mesh = asset.gltf.meshes[inst.mesh]
+        info = {
+            "node": inst.node,
+            "mesh": inst.mesh,
+            "primitive": p,
+            "node_name": node.name,
+            "mesh_name": mesh.name,
+            "vertex_count": v,
+            "triangle_count": int(len(geom.triangles)),
+            "skinned": skinned,
+            "skin": node.skin,
+            "influences": int(jidx.shape[1]) if skinned else 0,
+            "morph_targets": geom.target_count,
+            "normals": ("none" if not want_normals else "flat (computed)" if flat else "from NORMAL"),
+        }
+        prims[key] = BakedPrimitive(key, inst.node, inst.mesh, p, pos_out, nrm_out, geom.triangles, info)
+
+    if clip is not None:
+        rel = _relevant_nodes(asset, skins_used)
+        moved = any((ch.node in rel and ch.path != "weights") for ch in clip.channels) or any(
+            ch.path == "weights" and any(i.node == ch.node for i, _ in skins_used) for ch in clip.channels
+        )
+        if not moved:
+            doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame is the rest pose",
+                     f"/animations/{clip.index}")
+    manifest = {
+        "generator": "gltfbake",
+        "input": doc.name,
+        "animation": None if clip is None else {"index": clip.index, "name": clip.name, "duration": clip.duration},
+        "frames": int(len(t)),
+        "times_rule": rule,
+        "space": "world",
+        "normals": bool(normals),
+        "primitives": {k: bp.info for k, bp in prims.items()},
+    }
+    return BakeResult(t, prims, manifest)

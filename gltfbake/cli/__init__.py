@@ -1,0 +1,69 @@
+"""The ``gltfbake`` command: a thin layer over the library, one short module per verb."""
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+
+import click
+
+from .. import __version__
+from ..errors import EXIT_INVALID_INPUT, GltfbakeError
+
+EXIT_INTERNAL = 70  # a bug in gltfbake, not in the input (EX_SOFTWARE)
+
+
+class Main(click.Group):
+    """Turns gltfbake's errors into one line on stderr and an exit status, never a traceback."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except GltfbakeError as exc:
+            click.echo(f"error: {exc}", err=True)
+            ctx.exit(exc.exit_code)
+        except MemoryError:
+            click.echo("error: out of memory; bake fewer frames (--times) or a smaller asset", err=True)
+            ctx.exit(EXIT_INVALID_INPUT)
+        except (click.exceptions.Exit, click.ClickException, click.Abort, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # a bug: say so plainly, keep the traceback for GLTFBAKE_DEBUG=1
+            if os.environ.get("GLTFBAKE_DEBUG"):
+                raise
+            click.echo(f"error: internal error ({type(exc).__name__}: {exc}); "
+                       "rerun with GLTFBAKE_DEBUG=1 for the traceback and please report it", err=True)
+            ctx.exit(EXIT_INTERNAL)
+
+
+def show_warnings(quiet: bool = False) -> None:
+    """Print library warnings as `warning: ...` lines on stderr (stdout stays for the user's data)."""
+    from ..errors import GltfWarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if quiet:
+            return
+        prefix = "warning" if issubclass(category, GltfWarning) else category.__name__
+        print(f"{prefix}: {message}", file=sys.stderr)
+
+    warnings.showwarning = show
+    warnings.simplefilter("always", category=UserWarning)
+
+
+@click.group(cls=Main, context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
+@click.version_option(__version__, prog_name="gltfbake")
+def main():
+    """Bake glTF 2.0 skeletal, morph and node animation to per-frame geometry.
+
+    \b
+    Examples:
+      gltfbake info samples/arm2d.gltf
+      gltfbake bake samples/arm2d.gltf -o arm.npz --fps 30
+      gltfbake bake Fox.glb -o walk.npz --animation Walk --times 0,0.5,1
+
+    Exit status: 0 success, 1 invalid or unsupported input, 2 usage error,
+    3 output could not be written, 70 internal error.
+    """
+
+
+from . import bake as _bake  # noqa: E402,F401  (registers the verbs)
+from . import info as _info  # noqa: E402,F401

@@ -1,0 +1,235 @@
+"""Read a glTF 2.0 asset from disk: the GLB or JSON container, the JSON document and its buffers.
+
+The JSON is parsed by pygltflib into its dataclass model; the container (GLB header and chunks)
+and the buffer URIs are handled here rather than by pygltflib so that every length is checked
+before anything is allocated and so that URIs can only name files inside the input's own folder.
+"""
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+import os
+import struct
+import urllib.parse
+import warnings
+from dataclasses import dataclass, field
+
+from .errors import GltfError, warn
+
+GLB_MAGIC = b"glTF"
+CHUNK_JSON = 0x4E4F534A
+CHUNK_BIN = 0x004E4942
+
+# Extensions that do not change geometry or animation: a bake can honour them by ignoring them.
+IGNORABLE_EXTENSIONS = frozenset(
+    {
+        "KHR_materials_emissive_strength",
+        "KHR_materials_ior",
+        "KHR_materials_iridescence",
+        "KHR_materials_sheen",
+        "KHR_materials_specular",
+        "KHR_materials_transmission",
+        "KHR_materials_unlit",
+        "KHR_materials_variants",
+        "KHR_materials_volume",
+        "KHR_materials_clearcoat",
+        "KHR_materials_anisotropy",
+        "KHR_materials_dispersion",
+        "KHR_materials_pbrSpecularGlossiness",
+        "KHR_texture_transform",
+        "KHR_texture_basisu",
+        "EXT_texture_webp",
+        "EXT_texture_avif",
+        "KHR_lights_punctual",
+        "KHR_xmp_json_ld",
+        "KHR_xmp",
+    }
+)
+# Extensions whose data gltfbake decodes itself.
+SUPPORTED_EXTENSIONS = frozenset({"KHR_mesh_quantization"}) | IGNORABLE_EXTENSIONS
+
+
+@dataclass
+class Document:
+    """A parsed asset: the pygltflib model plus the bytes of every buffer."""
+
+    gltf: object  # pygltflib.GLTF2
+    buffers: list = field(default_factory=list)  # bytes per buffer index (lazily loaded)
+    path: str = ""
+    name: str = ""  # the file name used in messages
+    raw: dict = field(default_factory=dict)  # the JSON as plain dicts, for pointers and checks
+    files_read: list = field(default_factory=list)  # every file the bake read (for depfiles)
+
+    def error(self, message: str, pointer: str | None = None) -> GltfError:
+        return GltfError(message, pointer, self.name)
+
+    def warn(self, message: str, pointer: str | None = None) -> None:
+        warn(message, pointer, self.name)
+
+    def buffer_checked(self, index: int, pointer: str | None = None) -> bytes:
+        """The bytes of buffer ``index``, loaded on first use; ``pointer`` names the reference."""
+        bufs = self.gltf.buffers or []
+        if not isinstance(index, int) or not 0 <= index < len(bufs):
+            raise self.error(f"buffer {index!r} does not exist ({len(bufs)} buffers)", pointer)
+        data = self.buffers[index]
+        if data is None:
+            data = self._load_buffer(index)
+            self.buffers[index] = data
+        return data
+
+    def _load_buffer(self, index: int) -> bytes:
+        buf = self.gltf.buffers[index]
+        ptr = f"/buffers/{index}"
+        length = buf.byteLength
+        if not isinstance(length, int) or length < 1:
+            raise self.error(f"byteLength must be a positive integer, not {length!r}", ptr + "/byteLength")
+        if buf.uri is None:
+            data = self._glb_bin
+            if index != 0 or data is None:
+                raise self.error("buffer has no uri and is not the GLB binary chunk", ptr)
+        else:
+            data = read_uri(self, buf.uri, ptr + "/uri", max_size=length)
+        if len(data) < length:
+            raise self.error(f"buffer holds {len(data)} bytes, byteLength says {length}", ptr + "/byteLength")
+        return data[:length] if len(data) > length + 3 else data
+
+    _glb_bin: bytes | None = None
+
+
+def read_uri(doc: Document, uri: str, pointer: str, max_size: int | None = None) -> bytes:
+    """The bytes a buffer or image URI names: a data: URI or a file beside the input."""
+    if not isinstance(uri, str):
+        raise doc.error(f"uri must be a string, not {uri!r}", pointer)
+    if uri.startswith("data:"):
+        head, sep, payload = uri.partition(",")
+        if not sep:
+            raise doc.error("data: URI has no ',' before its payload", pointer)
+        if head.endswith(";base64"):
+            try:
+                return base64.b64decode(payload, validate=True)
+            except (binascii.Error, ValueError) as exc:
+                raise doc.error(f"data: URI is not valid base64 ({exc})", pointer) from None
+        return urllib.parse.unquote_to_bytes(payload)
+    parsed = urllib.parse.urlsplit(uri)
+    if parsed.scheme or parsed.netloc:
+        raise doc.error(f"refusing URI with scheme {parsed.scheme or parsed.netloc!r}: only files beside the input are read", pointer)
+    rel = urllib.parse.unquote(parsed.path)
+    if not rel or os.path.isabs(rel) or rel.startswith(("/", "\\")):
+        raise doc.error(f"refusing absolute path {uri!r}: only files beside the input are read", pointer)
+    base = os.path.dirname(os.path.abspath(doc.path))
+    full = os.path.realpath(os.path.join(base, rel))
+    if os.path.commonpath([full, os.path.realpath(base)]) != os.path.realpath(base):
+        raise doc.error(f"refusing {uri!r}: it resolves outside the input's folder", pointer)
+    try:
+        size = os.path.getsize(full)
+        if max_size is not None and size > max_size + (1 << 20):
+            # Read only what the buffer declares: a huge file beside the asset is not loaded.
+            with open(full, "rb") as f:
+                data = f.read(max_size)
+        else:
+            with open(full, "rb") as f:
+                data = f.read()
+    except OSError as exc:
+        raise doc.error(f"cannot read {rel!r}: {exc.strerror or exc}", pointer) from None
+    doc.files_read.append(full)
+    return data
+
+
+def _parse_glb(data: bytes, name: str) -> tuple[str, bytes | None]:
+    def err(msg):
+        return GltfError(msg, None, name)
+
+    if len(data) < 20:
+        raise err(f"GLB is {len(data)} bytes, shorter than its 12-byte header and first chunk header")
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    if magic != GLB_MAGIC:
+        raise err("not a GLB file (bad magic)")
+    if version != 2:
+        raise err(f"GLB version {version} is not supported (only 2)")
+    if length != len(data):
+        if length > len(data):
+            raise err(f"GLB header says {length} bytes, file has {len(data)}")
+        # Trailing bytes after the declared length are ignored, as the spec allows readers to.
+        data = data[:length]
+    offset = 12
+    json_text = None
+    bin_chunk = None
+    index = 0
+    while offset < length:
+        if offset + 8 > length:
+            raise err(f"GLB chunk {index} header is truncated at byte {offset}")
+        clen, ctype = struct.unpack_from("<II", data, offset)
+        start = offset + 8
+        if start + clen > length:
+            raise err(f"GLB chunk {index} says {clen} bytes, only {length - start} remain")
+        chunk = data[start : start + clen]
+        if index == 0:
+            if ctype != CHUNK_JSON:
+                raise err("GLB first chunk is not JSON")
+            try:
+                json_text = chunk.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise err(f"GLB JSON chunk is not UTF-8 ({exc.reason} at byte {exc.start})") from None
+        elif ctype == CHUNK_BIN and bin_chunk is None:
+            if index != 1:
+                raise err("GLB binary chunk must be the second chunk")
+            bin_chunk = chunk
+        # other chunk types are skipped, as the spec requires
+        offset = start + ((clen + 3) & ~3)
+        index += 1
+    if json_text is None:
+        raise err("GLB has no JSON chunk")
+    return json_text, bin_chunk
+
+
+def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
+    """Read ``path`` (.gltf or .glb) into a :class:`Document`; buffers load on first use."""
+    import pygltflib
+
+    path = os.fspath(path)
+    name = name or os.path.basename(path)
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as exc:
+        raise GltfError(f"cannot read input: {exc.strerror or exc}", None, name) from None
+    bin_chunk = None
+    if data[:4] == GLB_MAGIC:
+        text, bin_chunk = _parse_glb(data, name)
+    else:
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise GltfError(f"not a GLB and not UTF-8 JSON ({exc.reason} at byte {exc.start})", None, name) from None
+    try:
+        raw = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise GltfError(f"invalid JSON: {exc}", None, name) from None
+    if not isinstance(raw, dict):
+        raise GltfError("the JSON document is not an object", None, name)
+    from .validate import check_schema
+
+    check_schema(raw, name)
+    try:
+        with warnings.catch_warnings():
+            # dataclasses_json warns about optional fields pygltflib declares as required.
+            warnings.simplefilter("ignore")
+            gltf = pygltflib.GLTF2.from_dict(raw)
+    except Exception as exc:  # pygltflib raises whatever its dataclass decoder hits
+        raise GltfError(f"pygltflib cannot parse the document: {type(exc).__name__}: {exc}", None, name) from None
+    doc = Document(gltf=gltf, path=path, name=name, raw=raw, files_read=[os.path.abspath(path)])
+    doc.buffers = [None] * len(gltf.buffers or [])
+    doc._glb_bin = bin_chunk
+    _check_extensions(doc)
+    return doc
+
+
+def _check_extensions(doc: Document) -> None:
+    required = doc.raw.get("extensionsRequired") or []
+    unsupported = [e for e in required if e not in SUPPORTED_EXTENSIONS]
+    if unsupported:
+        raise doc.error(
+            "requires extension(s) gltfbake cannot decode: " + ", ".join(map(str, unsupported)),
+            "/extensionsRequired",
+        )

@@ -1,0 +1,66 @@
+"""Errors and warnings that name the file and the glTF element they are about.
+
+Every problem with an input is raised as :class:`GltfError` carrying the file name and a JSON
+pointer (RFC 6901) into the glTF document, so that a pipeline log line such as
+
+    error: Fox.glb: /skins/0/inverseBindMatrices: accessor 12 has 20 matrices, skin has 24 joints
+
+points straight at the offending element.  The command line turns these into one line on stderr
+and an exit status (see :data:`EXIT_INVALID_INPUT` and friends); the library lets them propagate.
+"""
+from __future__ import annotations
+
+import sys
+import warnings
+
+EXIT_OK = 0
+EXIT_INVALID_INPUT = 1  # the input is malformed or uses something gltfbake cannot honour
+EXIT_USAGE = 2  # click's own status for bad options
+EXIT_OUTPUT = 3  # the output could not be written (permissions, disk full, ...)
+EXIT_COMPARE_MISMATCH = 4  # reserved for `gltfbake compare`
+
+
+class GltfbakeError(Exception):
+    """Base class of the errors gltfbake raises on purpose."""
+
+    exit_code = EXIT_INVALID_INPUT
+
+
+class GltfError(GltfbakeError):
+    """The input asset is invalid or unsupported.
+
+    ``pointer`` is a JSON pointer such as ``/skins/0/joints/3`` (or ``None`` for the file as a
+    whole); ``file`` is the input's name as the user gave it.
+    """
+
+    def __init__(self, message: str, pointer: str | None = None, file: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.pointer = pointer
+        self.file = file
+
+    def __str__(self) -> str:
+        parts = [p for p in (self.file, self.pointer) if p]
+        return ": ".join(parts + [self.message])
+
+
+class OutputError(GltfbakeError):
+    """The output could not be written."""
+
+    exit_code = EXIT_OUTPUT
+
+
+class UsageError(GltfbakeError):
+    """Options that are valid one by one but not together, or not for this asset."""
+
+    exit_code = EXIT_USAGE
+
+
+class GltfWarning(UserWarning):
+    """A problem the bake tolerates (the result is still well defined)."""
+
+
+def warn(message: str, pointer: str | None = None, file: str | None = None) -> None:
+    """Issue a :class:`GltfWarning` with the same ``file: pointer: message`` shape as errors."""
+    parts = [p for p in (file, pointer) if p]
+    warnings.warn(": ".join(parts + [message]), GltfWarning, stacklevel=2)

@@ -1,0 +1,106 @@
+"""A summary of an asset (scenes, meshes, skins, animations) as plain data, for ``gltfbake info``."""
+from __future__ import annotations
+
+
+def summarize(asset) -> dict:
+    g = asset.gltf
+    raw = asset.doc.raw
+    acc = asset.accessors
+    nodes = g.nodes or []
+
+    def node_name(i):
+        n = nodes[i] if isinstance(i, int) and 0 <= i < len(nodes) else None
+        return None if n is None else n.name
+
+    meshes = []
+    for mi, mesh in enumerate(g.meshes or []):
+        prims = []
+        for pi, prim in enumerate(raw["meshes"][mi].get("primitives") or []):
+            attrs = prim.get("attributes") or {}
+            pos = attrs.get("POSITION")
+            prims.append({
+                "index": pi,
+                "mode": prim.get("mode", 4),
+                "vertices": acc.meta(pos, f"/meshes/{mi}/primitives/{pi}/attributes/POSITION").count if pos is not None else 0,
+                "indices": (acc.meta(prim["indices"], f"/meshes/{mi}/primitives/{pi}/indices").count
+                            if prim.get("indices") is not None else None),
+                "attributes": sorted(attrs),
+                "morph_targets": len(prim.get("targets") or []),
+                "influence_sets": sum(1 for a in attrs if a.startswith("JOINTS_")),
+            })
+        meshes.append({"index": mi, "name": mesh.name, "primitives": prims,
+                       "instanced_by": [i for i, n in enumerate(nodes) if n.mesh == mi]})
+    skins = []
+    for si, skin in enumerate(g.skins or []):
+        skins.append({
+            "index": si,
+            "name": skin.name,
+            "joints": [{"node": j, "name": node_name(j)} for j in (skin.joints or [])],
+            "inverse_bind_matrices": skin.inverseBindMatrices is not None,
+            "skeleton": skin.skeleton,
+            "used_by": [i for i, n in enumerate(nodes) if n.skin == si],
+        })
+    animations = []
+    for ai, anim in enumerate(g.animations or []):
+        clip = asset.clip(ai)
+        animations.append({
+            "index": ai,
+            "name": anim.name,
+            "start": clip.start,
+            "duration": clip.duration,
+            "channels": [{
+                "node": ch.node,
+                "node_name": node_name(ch.node),
+                "path": ch.path,
+                "interpolation": ch.sampler.interpolation,
+                "keys": int(len(ch.sampler.times)),
+                "first": float(ch.sampler.times[0]),
+                "last": float(ch.sampler.times[-1]),
+            } for ch in clip.channels],
+        })
+    return {
+        "file": asset.name,
+        "generator": (raw.get("asset") or {}).get("generator"),
+        "scene": g.scene,
+        "scenes": [{"index": i, "name": s.name, "nodes": s.nodes or []} for i, s in enumerate(g.scenes or [])],
+        "nodes": len(nodes),
+        "meshes": meshes,
+        "skins": skins,
+        "animations": animations,
+        "extensions_used": raw.get("extensionsUsed") or [],
+        "extensions_required": raw.get("extensionsRequired") or [],
+    }
+
+
+def format_text(s: dict) -> str:
+    out = [f"{s['file']}" + (f"  (generator: {s['generator']})" if s.get("generator") else "")]
+    out.append(f"nodes: {s['nodes']}")
+    for sc in s["scenes"]:
+        mark = " (default)" if sc["index"] == (s["scene"] if s["scene"] is not None else 0) else ""
+        out.append(f"scene {sc['index']}{_nm(sc['name'])}{mark}: root nodes {sc['nodes']}")
+    for m in s["meshes"]:
+        out.append(f"mesh {m['index']}{_nm(m['name'])}: {len(m['primitives'])} primitive(s), at node(s) {m['instanced_by']}")
+        for p in m["primitives"]:
+            extra = f", {p['morph_targets']} morph targets" if p["morph_targets"] else ""
+            extra += f", {p['influence_sets']} influence set(s)" if p["influence_sets"] else ""
+            out.append(f"  primitive {p['index']}: {p['vertices']} vertices, mode {p['mode']}, "
+                       f"attributes {', '.join(p['attributes'])}{extra}")
+    for sk in s["skins"]:
+        ibm = "inverse bind matrices" if sk["inverse_bind_matrices"] else "no inverse bind matrices (identity)"
+        out.append(f"skin {sk['index']}{_nm(sk['name'])}: {len(sk['joints'])} joints, {ibm}, used by node(s) {sk['used_by']}")
+        for j, jt in enumerate(sk["joints"]):
+            out.append(f"  joint {j}: node {jt['node']}{_nm(jt['name'])}")
+    if not s["animations"]:
+        out.append("animations: none")
+    for a in s["animations"]:
+        out.append(f"animation {a['index']}{_nm(a['name'])}: duration {a['duration']:.6g} s, {len(a['channels'])} channel(s)")
+        for c in a["channels"]:
+            out.append(f"  node {c['node']}{_nm(c['node_name'])} {c['path']}: {c['interpolation']}, {c['keys']} keys, "
+                       f"{c['first']:.6g} .. {c['last']:.6g} s")
+    if s["extensions_used"]:
+        out.append(f"extensions used: {', '.join(s['extensions_used'])}")
+    return "\n".join(out)
+
+
+def _nm(name) -> str:
+    return f" {name!r}" if name else ""
