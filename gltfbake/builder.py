@@ -1,0 +1,155 @@
+"""Build small glTF 2.0 documents from numpy arrays (samples, tests, benchmarks, writers).
+
+    b = GltfBuilder()
+    pos = b.accessor(points, target=ARRAY_BUFFER)      # float32 VEC3, with min/max
+    b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": pos}}]})
+    b.save("out.glb")                                    # or .gltf (one .bin beside it / data: URI)
+
+Accessor type and component type follow the array's shape and dtype unless given.  Every
+buffer view is 4-byte aligned (and the element stride is a multiple of 4 for vertex
+attributes), so the output is clean for the Khronos glTF-Validator.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import os
+import struct
+
+import numpy as np
+
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+_DTYPE_COMPONENT = {np.dtype("int8"): 5120, np.dtype("uint8"): 5121, np.dtype("int16"): 5122,
+                    np.dtype("uint16"): 5123, np.dtype("uint32"): 5125, np.dtype("float32"): 5126}
+_TYPE_BY_WIDTH = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
+
+
+class GltfBuilder:
+    def __init__(self, generator: str = "gltfbake"):
+        self.gltf = {"asset": {"version": "2.0", "generator": generator}, "scene": 0,
+                     "scenes": [{"nodes": []}], "nodes": [], "meshes": [], "accessors": [],
+                     "bufferViews": [], "buffers": []}
+        self._bin = bytearray()
+
+    # -- binary data ----------------------------------------------------------------------------
+
+    def view(self, data: bytes, target: int | None = None, stride: int | None = None) -> int:
+        while len(self._bin) % 4:
+            self._bin.append(0)
+        bv = {"buffer": 0, "byteOffset": len(self._bin), "byteLength": len(data)}
+        if stride is not None:
+            bv["byteStride"] = stride
+        if target is not None:
+            bv["target"] = target
+        self._bin += data
+        self.gltf["bufferViews"].append(bv)
+        return len(self.gltf["bufferViews"]) - 1
+
+    def accessor(self, array, type: str | None = None, normalized: bool = False, target: int | None = None,
+                 minmax: bool | None = None, dtype=None) -> int:
+        """Append ``array`` ([count] or [count, width]; MAT4 as [count, 4, 4] row-major)."""
+        a = np.asarray(array)
+        if dtype is not None:
+            a = a.astype(dtype)
+        elif a.dtype.kind == "f":
+            a = a.astype(np.float32)
+        if a.ndim == 3:  # matrices: glTF stores them column-major
+            a = np.ascontiguousarray(np.swapaxes(a, 1, 2)).reshape(len(a), -1)
+        if a.ndim == 1:
+            a = a.reshape(-1, 1)
+        type = type or _TYPE_BY_WIDTH[a.shape[1]]
+        comp = _DTYPE_COMPONENT[a.dtype]
+        stride = None
+        data = np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"))
+        elem = a.shape[1] * a.dtype.itemsize
+        if target == ARRAY_BUFFER and elem % 4:
+            # Vertex attributes need 4-byte aligned elements: pad each row, declare the stride.
+            stride = (elem + 3) & ~3
+            padded = np.zeros((len(a), stride), np.uint8)
+            padded[:, :elem] = data.view(np.uint8).reshape(len(a), elem)
+            raw = padded.tobytes()
+        else:
+            raw = data.tobytes()
+        acc = {"bufferView": self.view(raw, target, stride), "componentType": comp, "count": int(len(a)), "type": type}
+        if normalized:
+            acc["normalized"] = True
+        if minmax if minmax is not None else (target == ARRAY_BUFFER or type == "SCALAR" and comp == 5126):
+            acc["min"] = [_num(v) for v in a.min(axis=0)]
+            acc["max"] = [_num(v) for v in a.max(axis=0)]
+        self.gltf["accessors"].append(acc)
+        return len(self.gltf["accessors"]) - 1
+
+    def sparse_accessor(self, count: int, indices, values, base: int | None = None, type: str | None = None) -> int:
+        """A sparse accessor of ``count`` elements: ``values`` at ``indices`` over zeros (or
+        over buffer view ``base``)."""
+        idx = np.asarray(indices, np.uint32)
+        vals = np.asarray(values, np.float32).reshape(len(idx), -1)
+        full = np.zeros((count, vals.shape[1]), np.float32)
+        full[idx] = vals
+        acc = {"componentType": 5126, "count": int(count), "type": type or _TYPE_BY_WIDTH[vals.shape[1]],
+               "sparse": {"count": int(len(idx)),
+                          "indices": {"bufferView": self.view(idx.astype("<u4").tobytes()), "componentType": 5125},
+                          "values": {"bufferView": self.view(vals.astype("<f4").tobytes())}},
+               "min": [_num(v) for v in full.min(0)], "max": [_num(v) for v in full.max(0)]}
+        if base is not None:
+            acc["bufferView"] = base
+        self.gltf["accessors"].append(acc)
+        return len(self.gltf["accessors"]) - 1
+
+    # -- document -------------------------------------------------------------------------------
+
+    def node(self, root: bool = False, **fields) -> int:
+        self.gltf["nodes"].append({k: v for k, v in fields.items() if v is not None})
+        i = len(self.gltf["nodes"]) - 1
+        if root:
+            self.gltf["scenes"][0]["nodes"].append(i)
+        return i
+
+    def add(self, kind: str, obj: dict) -> int:
+        self.gltf.setdefault(kind, []).append(obj)
+        return len(self.gltf[kind]) - 1
+
+    def document(self, uri: str | None = None) -> dict:
+        doc = json.loads(json.dumps(self.gltf))
+        for key in [k for k, v in doc.items() if isinstance(v, list) and not v]:
+            del doc[key]  # the spec wants no empty arrays
+        if self._bin:
+            buf = {"byteLength": len(self._bin)}
+            if uri is not None:
+                buf["uri"] = uri
+            doc["buffers"] = [buf]
+        return doc
+
+    def glb_bytes(self) -> bytes:
+        js = json.dumps(self.document(), separators=(",", ":"), sort_keys=True).encode()
+        js += b" " * (-len(js) % 4)
+        binary = bytes(self._bin) + b"\0" * (-len(self._bin) % 4)
+        chunks = struct.pack("<II", len(js), 0x4E4F534A) + js
+        if binary:
+            chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
+        return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
+
+    def save(self, path, embed: bool = False) -> list:
+        """Write ``.glb``, or ``.gltf`` with a ``.bin`` beside it (``embed``: a data: URI).
+        Returns the files written."""
+        path = os.fspath(path)
+        if path.endswith(".glb"):
+            with open(path, "wb") as f:
+                f.write(self.glb_bytes())
+            return [path]
+        written = [path]
+        if embed:
+            uri = "data:application/octet-stream;base64," + base64.b64encode(bytes(self._bin)).decode()
+        else:
+            uri = os.path.splitext(os.path.basename(path))[0] + ".bin"
+            with open(os.path.join(os.path.dirname(path), uri), "wb") as f:
+                f.write(bytes(self._bin))
+            written.append(os.path.join(os.path.dirname(path), uri))
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(self.document(uri), f, indent=1, sort_keys=True)
+            f.write("\n")
+        return written
+
+
+def _num(v):
+    return int(v) if isinstance(v, (np.integer, int)) else float(v)

@@ -1,0 +1,21 @@
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from gltfbake.builder import GltfBuilder  # noqa: E402
+
+
+@pytest.fixture
+def build(tmp_path):
+    """Save a GltfBuilder to a temp file and load it: ``asset = build(builder, "x.glb")``."""
+    import gltfbake
+
+    def _build(b: GltfBuilder, name: str = "asset.glb", **kw):
+        path = tmp_path / name
+        b.save(path, **kw)
+        return gltfbake.load(path)
+
+    return _build

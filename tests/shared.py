@@ -1,0 +1,59 @@
+"""The one way tests find ``../shared`` (third-party assets and three.js reference bakes).
+
+It sits beside the repository in the workplace; a user's clone usually does not have it, and
+then every test that needs it is skipped with the reason (never failed, never passed).
+Set GLTFBAKE_SHARED to point elsewhere.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def shared_dir() -> str | None:
+    path = os.environ.get("GLTFBAKE_SHARED") or os.path.join(os.path.dirname(REPO), "shared")
+    return path if os.path.isdir(os.path.join(path, "assets")) else None
+
+
+def require_shared() -> str:
+    path = shared_dir()
+    if path is None:
+        pytest.skip("../shared (third-party assets and three.js reference bakes) is not beside this "
+                    "clone; set GLTFBAKE_SHARED to its path to run these tests")
+    return path
+
+
+def read_ref(case: str) -> dict:
+    """A three.js reference bake, e.g. ``read_ref("Fox/anim0")``, via shared/reference/read_ref.py."""
+    ref = os.path.join(require_shared(), "reference")
+    if ref not in sys.path:
+        sys.path.insert(0, ref)
+    import read_ref as rr  # noqa: E402  (the reader that ships with the references)
+
+    return rr.read_ref(os.path.join(ref, case)), rr.read_manifest(os.path.join(ref, case))
+
+
+def asset_file(name: str) -> str:
+    folder = os.path.join(require_shared(), "assets", name)
+    for f in sorted(os.listdir(folder)):
+        if f.endswith((".gltf", ".glb")):
+            return os.path.join(folder, f)
+    raise FileNotFoundError(folder)
+
+
+def reference_cases() -> list:
+    """(asset, case) pairs present in shared/reference (empty without shared/)."""
+    root = shared_dir()
+    if root is None:
+        return []
+    ref = os.path.join(root, "reference")
+    out = []
+    for a in sorted(os.listdir(ref)):
+        if os.path.isdir(os.path.join(ref, a)):
+            out += [(a, c) for c in sorted(os.listdir(os.path.join(ref, a)))
+                    if os.path.isfile(os.path.join(ref, a, c, "manifest.json"))]
+    return out

@@ -1,0 +1,106 @@
+"""The command line as a pipeline sees it: files, exit codes, stdout and stderr."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ARM = os.path.join(REPO, "samples", "arm2d.gltf")
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env={**os.environ, "PYTHONWARNINGS": ""})
+
+
+def test_bake_writes_the_documented_npz_layout(tmp_path):
+    out = tmp_path / "arm.npz"
+    r = run("bake", ARM, "-o", out, "--fps", 10)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""
+    with np.load(out, allow_pickle=False) as d:
+        assert sorted(d.files) == ["manifest", "node3_mesh0_prim0/indices", "node3_mesh0_prim0/normals",
+                                   "node3_mesh0_prim0/positions", "times"]
+        assert d["times"].dtype == np.float64 and list(d["times"]) == [k / 10 for k in range(11)]
+        p = d["node3_mesh0_prim0/positions"]
+        assert p.dtype == np.float32 and p.shape == (11, 93, 3)
+        assert d["node3_mesh0_prim0/normals"].shape == (11, 93, 3)
+        assert d["node3_mesh0_prim0/indices"].dtype == np.uint32 and d["node3_mesh0_prim0/indices"].shape[1] == 3
+        man = json.loads(d["manifest"].item())
+    assert man["input"] == "arm2d.gltf" and man["animation"]["name"] == "bend" and man["space"] == "world"
+    assert man["primitives"]["node3_mesh0_prim0"]["vertex_count"] == 93
+
+
+def test_same_input_same_bytes(tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    assert run("bake", ARM, "-o", a, "--times", "0.25,0,1").returncode == 0
+    assert run("bake", ARM, "-o", b, "--times", "0.25,0,1").returncode == 0
+    assert a.read_bytes() == b.read_bytes()
+    with np.load(a) as d:
+        assert list(d["times"]) == [0.25, 0.0, 1.0]  # the order given is kept
+
+
+def test_animation_by_name_index_and_none(tmp_path):
+    for sel in ("wave", "1"):
+        r = run("bake", ARM, "-o", tmp_path / f"{sel}.npz", "-a", sel, "--times", "0.3")
+        assert r.returncode == 0, r.stderr
+    r = run("bake", ARM, "-o", tmp_path / "rest.npz", "-a", "none")
+    with np.load(tmp_path / "rest.npz") as d:
+        assert list(d["times"]) == [0.0]
+        np.testing.assert_allclose(d["node3_mesh0_prim0/positions"][0, 61], [3, 0, 0], atol=1e-6)
+
+
+def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
+    out = tmp_path / "x.npz"
+    r = run("bake", ARM, "-o", out, "-a", "jump")
+    assert r.returncode == 1
+    assert r.stderr.strip() == "error: arm2d.gltf: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
+    assert not out.exists() and os.listdir(tmp_path) == []
+
+
+def test_usage_errors_exit_2(tmp_path):
+    assert run("bake", ARM, "-o", tmp_path / "x.npz", "--times", "-1").returncode == 2
+    assert run("bake", ARM, "-o", tmp_path / "x.npz", "--fps", "0").returncode == 2
+    r = run("bake", ARM, "-o", tmp_path / "x.unknown")
+    assert r.returncode == 2 and "output format" in r.stderr
+
+
+def test_unwritable_output_exits_3_without_traceback(tmp_path):
+    r = run("bake", ARM, "-o", tmp_path / "missing-dir" / "x.npz")
+    assert r.returncode == 3 and r.stderr.startswith("error: cannot write") and "Traceback" not in r.stderr
+
+
+def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
+    import gltfbake
+    from gltfbake.writers import npz
+
+    res = gltfbake.load(ARM).bake(times=[0.0])
+    out = tmp_path / "x.npz"
+    out.write_bytes(b"old")
+
+    def boom(*a, **k):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(npz.np.lib.format, "write_array", boom)
+    with pytest.raises(RuntimeError):
+        res.save(out)
+    assert out.read_bytes() == b"old" and os.listdir(tmp_path) == ["x.npz"]
+
+
+def test_info_text_and_json():
+    r = run("info", ARM)
+    assert r.returncode == 0 and "skin 0 'arm': 3 joints" in r.stdout and "STEP" in r.stdout
+    r = run("info", ARM, "--json")
+    s = json.loads(r.stdout)
+    assert [a["name"] for a in s["animations"]] == ["bend", "wave"]
+    ch = s["animations"][0]["channels"][0]
+    assert ch == {"node": 1, "node_name": "elbow", "path": "rotation", "interpolation": "LINEAR", "keys": 3,
+                  "first": 0.0, "last": 1.0}
+
+
+def test_missing_input_is_a_clean_error(tmp_path):
+    r = run("bake", tmp_path / "nope.glb", "-o", tmp_path / "x.npz")
+    assert r.returncode == 1 and r.stderr.startswith("error: nope.glb: cannot read input")

@@ -1,0 +1,47 @@
+"""Primitive topology: strips and fans to triangles, skipped modes, flat normals."""
+import numpy as np
+import pytest
+
+import gltfbake
+from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.primitives import triangles_from
+
+
+def test_strip_alternates_winding_and_fan_pivots_on_the_first_vertex():
+    idx = np.arange(5)
+    np.testing.assert_array_equal(triangles_from(5, idx), [[0, 1, 2], [1, 3, 2], [2, 3, 4]])
+    np.testing.assert_array_equal(triangles_from(6, idx), [[1, 2, 0], [2, 3, 0], [3, 4, 0]])
+    np.testing.assert_array_equal(triangles_from(4, np.arange(6)), [[0, 1, 2], [3, 4, 5]])
+
+
+def _asset(tmp_path, mode, indices=None, normals=False):
+    b = GltfBuilder()
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
+    prim = {"attributes": {"POSITION": b.accessor(pos, target=ARRAY_BUFFER)}, "mode": mode}
+    if indices is not None:
+        prim["indices"] = b.accessor(np.asarray(indices, np.uint16), target=ELEMENT_ARRAY_BUFFER, minmax=False)
+    m = b.add("meshes", {"primitives": [prim]})
+    b.node(root=True, mesh=m)
+    b.save(tmp_path / "p.glb")
+    return gltfbake.load(tmp_path / "p.glb")
+
+
+def test_strip_primitive_bakes_as_triangles(tmp_path):
+    res = _asset(tmp_path, 5).bake(animation=None)
+    np.testing.assert_array_equal(res["node0_mesh0_prim0"].indices, [[0, 1, 2], [1, 3, 2]])
+    # both triangles face +z, so every flat normal is +z
+    np.testing.assert_allclose(res["node0_mesh0_prim0"].normals[0], [[0, 0, 1]] * 4, atol=1e-7)
+
+
+def test_points_and_lines_are_skipped_with_a_warning_and_nothing_is_an_error(tmp_path):
+    with pytest.warns(gltfbake.GltfWarning, match="LINES primitive skipped"):
+        with pytest.raises(gltfbake.GltfError, match="nothing to bake"):
+            _asset(tmp_path, 1).bake(animation=None)
+
+
+def test_flat_normals_give_shared_vertices_the_first_faces_normal(tmp_path):
+    # triangle 0 faces +z; triangle 1 (reusing vertices 1 and 2) faces -z
+    res = _asset(tmp_path, 4, indices=[0, 1, 2, 1, 2, 3]).bake(animation=None)
+    n = res["node0_mesh0_prim0"].normals[0]
+    np.testing.assert_allclose(n[:3], [[0, 0, 1]] * 3, atol=1e-7)
+    np.testing.assert_allclose(n[3], [0, 0, -1], atol=1e-7)
