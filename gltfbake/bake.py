@@ -10,11 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import skinning
+from . import kernel, skinning
 from .times import fps_times
 
 DEFAULT = "default"
-CHUNK_BYTES = 48 << 20  # working memory per chunk of frames (blended matrices and temporaries)
 MAX_OUTPUT_BYTES = 16 << 30  # refused unless max_output_bytes is raised (corrupt input, not real work)
 
 
@@ -153,13 +152,19 @@ def _relevant_nodes(asset, baked):
 
 
 def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True,
-         max_output_bytes: int = MAX_OUTPUT_BYTES, dtype=np.float32) -> "BakeResult":
+         max_output_bytes: int = MAX_OUTPUT_BYTES, precision: str = "single", threads: int | None = None,
+         ) -> "BakeResult":
     """Bake every triangle primitive of every mesh instance in the default scene.
 
     ``animation``: index, name, or ``None``/``"none"`` for the rest pose (default: the first
     clip, or the rest pose if there is none).  ``times``: explicit seconds; otherwise the
     ``fps`` grid over the clip closed at its end.  Positions and normals are world space.
+    ``precision``: "single" (float32 skinning products, the default: their rounding is that of
+    the float32 output) or "double".  ``threads``: worker threads (default: the CPUs available).
     """
+    if precision not in ("single", "double"):
+        raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
+    precision = np.float32 if precision == "single" else np.float64
     doc = asset.doc
     if animation is DEFAULT:
         animation = 0 if asset.gltf.animations else None
@@ -195,31 +200,22 @@ def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool 
         else:
             skins_used.append((inst, None))
         f, v = len(t), geom.vertex_count
-        pos_out = np.empty((f, v, 3), dtype)
-        want_normals = normals
-        nrm_out = np.empty((f, v, 3), dtype) if want_normals else None
+        pos_out = np.empty((f, v, 3), np.float32)
+        nrm_out = np.empty((f, v, 3), np.float32) if normals else None
         flat = geom.normals is None
-        first = skinning.first_faces(geom.triangles, v) if (flat and want_normals) else None
-        per_frame = v * 8 * (24 + 3 * (weights is not None))
-        chunk = max(1, min(f, CHUNK_BYTES // max(per_frame, 1)))
-        for s in range(0, f, chunk):
-            sl = slice(s, min(f, s + chunk))
-            pts, nrm = geom.positions, (geom.normals if want_normals else None)
-            if weights is not None and np.any(weights[sl]):
-                pts = pts + np.einsum("fk,kvc->fvc", weights[sl], geom.morph_positions)
-                if nrm is not None and geom.morph_normals is not None:
-                    nrm = nrm + np.einsum("fk,kvc->fvc", weights[sl], geom.morph_normals)
-            if skinned:
-                mats = skinning.joint_matrices(world[sl], joint_nodes, ibm)
-                pos, n_ = skinning.skin(pts, nrm, jidx, w, mats)
-            else:
-                pos, n_ = skinning.place(pts, nrm, world[sl, inst.node])
-            pos = np.broadcast_to(pos, (sl.stop - sl.start, v, 3))
-            pos_out[sl] = pos
-            if want_normals:
-                if flat:
-                    n_ = skinning.flat_normals(pos, geom.triangles, first)
-                nrm_out[sl] = n_
+        if skinned:
+            mats = skinning.joint_matrices(world, joint_nodes, ibm)
+        else:
+            # A rigid primitive is one joint (its node) with weight 1 at every vertex.
+            mats = world[:, [inst.node]]
+            jidx, w = np.zeros((v, 1), np.intp), np.ones((v, 1))
+        plan_ = kernel.SkinPlan(jidx, w, geom.positions, geom.normals if (normals and not flat) else None,
+                                geom.morph_positions if weights is not None else None,
+                                geom.morph_normals if weights is not None else None, dtype=precision)
+        nmats = skinning.normal_matrices(mats) if (normals and not flat) else None
+        kernel.skin_frames(plan_, mats, nmats, weights, pos_out, None if flat else nrm_out, threads=threads)
+        if normals and flat:
+            skinning.fill_flat_normals(pos_out, geom.triangles, nrm_out)
         key = _key(inst.node, inst.mesh, p)
         mesh = asset.gltf.meshes[inst.mesh]
         info = {
@@ -234,7 +230,7 @@ def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool 
             "skin": node.skin,
             "influences": int(jidx.shape[1]) if skinned else 0,
             "morph_targets": geom.target_count,
-            "normals": ("none" if not want_normals else "flat (computed)" if flat else "from NORMAL"),
+            "normals": ("none" if not normals else "flat (computed)" if flat else "from NORMAL"),
         }
         prims[key] = BakedPrimitive(key, inst.node, inst.mesh, p, pos_out, nrm_out, geom.triangles, info)
 

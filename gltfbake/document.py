@@ -7,12 +7,12 @@ before anything is allocated and so that URIs can only name files inside the inp
 from __future__ import annotations
 
 import base64
+import dataclasses
 import binascii
 import json
 import os
 import struct
 import urllib.parse
-import warnings
 from dataclasses import dataclass, field
 
 from .errors import GltfError, warn
@@ -183,10 +183,57 @@ def _parse_glb(data: bytes, name: str) -> tuple[str, bytes | None]:
     return json_text, bin_chunk
 
 
+def _dc(cls, d: dict, **nested):
+    """A pygltflib dataclass from a JSON object: known fields only, nested ones built by ``nested``."""
+    names = _FIELDS.get(cls)
+    if names is None:
+        names = _FIELDS[cls] = {f.name for f in dataclasses.fields(cls)}
+    kw = {k: v for k, v in d.items() if k in names and k not in nested}
+    for k, make in nested.items():
+        if d.get(k) is not None:
+            kw[k] = make(d[k])
+    return cls(**kw)
+
+
+_FIELDS: dict = {}
+
+
+def build_model(raw: dict):
+    """pygltflib's document model, built with its dataclass constructors.
+
+    ``pygltflib.GLTF2.from_dict`` decodes through dataclasses_json, which costs about 10 ms per
+    kilobyte of JSON (0.3 s for a 64-joint rig with one clip, seconds for production rigs); the
+    constructors cost nothing.  Only the parts a bake reads are built; everything else stays in
+    ``Document.raw`` (and primitive attributes and targets are read from there, because
+    pygltflib's ``Attributes`` has no room for JOINTS_2 or custom semantics).
+    """
+    import pygltflib as pg
+
+    def many(make):
+        return lambda items: [make(x) for x in items]
+
+    sparse = lambda d: _dc(pg.Sparse, d, indices=lambda x: _dc(pg.AccessorSparseIndices, x),  # noqa: E731
+                           values=lambda x: _dc(pg.AccessorSparseValues, x))
+    channel = lambda d: _dc(pg.AnimationChannel, d, target=lambda x: _dc(pg.AnimationChannelTarget, x))  # noqa: E731
+    prim = lambda d: _dc(pg.Primitive, d, attributes=lambda x: pg.Attributes(), targets=lambda x: list(x))  # noqa: E731
+    return pg.GLTF2(
+        scene=raw.get("scene"),
+        extensionsUsed=list(raw.get("extensionsUsed") or []),
+        extensionsRequired=list(raw.get("extensionsRequired") or []),
+        accessors=[_dc(pg.Accessor, a, sparse=sparse) for a in raw.get("accessors") or []],
+        bufferViews=[_dc(pg.BufferView, b) for b in raw.get("bufferViews") or []],
+        buffers=[_dc(pg.Buffer, b) for b in raw.get("buffers") or []],
+        meshes=[_dc(pg.Mesh, m, primitives=many(prim)) for m in raw.get("meshes") or []],
+        nodes=[_dc(pg.Node, n) for n in raw.get("nodes") or []],
+        skins=[_dc(pg.Skin, s) for s in raw.get("skins") or []],
+        scenes=[_dc(pg.Scene, s) for s in raw.get("scenes") or []],
+        animations=[_dc(pg.Animation, a, channels=many(channel), samplers=many(lambda x: _dc(pg.AnimationSampler, x)))
+                    for a in raw.get("animations") or []],
+    )
+
+
 def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
     """Read ``path`` (.gltf or .glb) into a :class:`Document`; buffers load on first use."""
-    import pygltflib
-
     path = os.fspath(path)
     name = name or os.path.basename(path)
     try:
@@ -212,12 +259,9 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
 
     check_schema(raw, name)
     try:
-        with warnings.catch_warnings():
-            # dataclasses_json warns about optional fields pygltflib declares as required.
-            warnings.simplefilter("ignore")
-            gltf = pygltflib.GLTF2.from_dict(raw)
-    except Exception as exc:  # pygltflib raises whatever its dataclass decoder hits
-        raise GltfError(f"pygltflib cannot parse the document: {type(exc).__name__}: {exc}", None, name) from None
+        gltf = build_model(raw)
+    except Exception as exc:  # a shape check_schema does not cover
+        raise GltfError(f"cannot read the document: {type(exc).__name__}: {exc}", None, name) from None
     doc = Document(gltf=gltf, path=path, name=name, raw=raw, files_read=[os.path.abspath(path)])
     doc.buffers = [None] * len(gltf.buffers or [])
     doc._glb_bin = bin_chunk

@@ -1,9 +1,10 @@
-"""Linear blend skinning and rigid placement, vectorised over vertices and a chunk of frames.
+"""Skinning inputs and flat normals.
 
 The joint matrix of joint j at frame f is ``world[f, joint_node[j]] @ inverse_bind[j]`` (the
 "offset matrix" of classic skinning).  A skinned vertex is ``sum_i w_i * joint[f, j_i] @ p``
-over every influence of every JOINTS_n/WEIGHTS_n set.  Normals use the inverse-transpose of
-each joint matrix, blended by the same weights and normalised (the N = M^-T rule).
+over every influence of every JOINTS_n/WEIGHTS_n set; normals use the inverse-transpose of
+each joint matrix, blended by the same weights and normalised (the N = M^-T rule).  The
+products themselves run in :mod:`gltfbake.kernel`.
 """
 from __future__ import annotations
 
@@ -41,60 +42,10 @@ def normalise_weights(joints: np.ndarray, weights: np.ndarray):
     return w, int(off.sum()), int(zero.sum())
 
 
-def _blend(mats: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Per-vertex blended matrices [Fc, V, k] from flattened joint matrices [Fc, J, k]."""
-    out = weights[None, :, 0, None] * mats[:, joints[:, 0]]
-    for i in range(1, joints.shape[1]):
-        out += weights[None, :, i, None] * mats[:, joints[:, i]]
-    return out
-
-
-def _apply_affine(b: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Apply blended 3x4 matrices b [Fc, V, 12] (row-major) to points p [V, 3] or [Fc, V, 3]."""
-    x, y, z = p[..., 0], p[..., 1], p[..., 2]
-    out = np.empty(np.broadcast_shapes(b.shape[:-1], p.shape[:-1]) + (3,), dtype=b.dtype)
-    for r in range(3):
-        out[..., r] = b[..., 4 * r] * x + b[..., 4 * r + 1] * y + b[..., 4 * r + 2] * z + b[..., 4 * r + 3]
-    return out
-
-
-def _apply_linear(b: np.ndarray, n: np.ndarray) -> np.ndarray:
-    x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    out = np.empty(np.broadcast_shapes(b.shape[:-1], n.shape[:-1]) + (3,), dtype=b.dtype)
-    for r in range(3):
-        out[..., r] = b[..., 3 * r] * x + b[..., 3 * r + 1] * y + b[..., 3 * r + 2] * z
-    return out
-
-
 def normalise_rows(v: np.ndarray) -> np.ndarray:
     n = np.sqrt(np.einsum("...i,...i->...", v, v))
     np.divide(v, n[..., None], out=v, where=n[..., None] > 0)
     return v
-
-
-def skin(points, normals, joints, weights, mats):
-    """Skinned positions (and normals) [Fc, V, 3] for one chunk of frames.
-
-    ``points``/``normals``: [V, 3] or [Fc, V, 3] (morphed per frame); ``mats``: [Fc, J, 4, 4].
-    """
-    fc, nj = mats.shape[:2]
-    flat = np.ascontiguousarray(mats[:, :, :3, :]).reshape(fc, nj, 12)
-    pos = _apply_affine(_blend(flat, joints, weights), points)
-    nrm = None
-    if normals is not None:
-        nm = np.ascontiguousarray(normal_matrices(mats)).reshape(fc, nj, 9)
-        nrm = normalise_rows(_apply_linear(_blend(nm, joints, weights), normals))
-    return pos, nrm
-
-
-def place(points, normals, mats):
-    """Rigidly placed positions (and normals) [Fc, V, 3] under world matrices [Fc, 4, 4]."""
-    pos = points @ np.swapaxes(mats[:, :3, :3], -1, -2) + mats[:, None, :3, 3]
-    nrm = None
-    if normals is not None:
-        nm = normal_matrices(mats)
-        nrm = normalise_rows(normals @ np.swapaxes(nm, -1, -2))
-    return pos, nrm
 
 
 def flat_normals(positions: np.ndarray, triangles: np.ndarray, first_face: np.ndarray) -> np.ndarray:
@@ -112,6 +63,13 @@ def flat_normals(positions: np.ndarray, triangles: np.ndarray, first_face: np.nd
     used = first_face >= 0
     out[:, used] = fn[:, first_face[used]]
     return out
+
+
+def fill_flat_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndarray, chunk: int = 64) -> None:
+    """Flat normals of ``positions`` [F, V, 3] into ``out``, a chunk of frames at a time."""
+    first = first_faces(triangles, positions.shape[1])
+    for s in range(0, len(positions), chunk):
+        out[s:s + chunk] = flat_normals(positions[s:s + chunk], triangles, first)
 
 
 def first_faces(triangles: np.ndarray, vertex_count: int) -> np.ndarray:

@@ -75,19 +75,35 @@ def test_unwritable_output_exits_3_without_traceback(tmp_path):
 
 def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
     import gltfbake
-    from gltfbake.writers import npz
+    from gltfbake.writers import zipstore
 
     res = gltfbake.load(ARM).bake(times=[0.0])
     out = tmp_path / "x.npz"
     out.write_bytes(b"old")
 
-    def boom(*a, **k):
-        raise RuntimeError("disk on fire")
+    def boom(self):
+        raise RuntimeError("disk on fire")  # after every member was written, before the directory
 
-    monkeypatch.setattr(npz.np.lib.format, "write_array", boom)
+    monkeypatch.setattr(zipstore.StoredZipWriter, "close", boom)
     with pytest.raises(RuntimeError):
         res.save(out)
     assert out.read_bytes() == b"old" and os.listdir(tmp_path) == ["x.npz"]
+
+
+def test_npz_is_a_valid_zip_for_other_readers(tmp_path):
+    import zipfile
+
+    out = tmp_path / "arm.npz"
+    assert run("bake", ARM, "-o", out, "--times", "0,0.5").returncode == 0
+    with zipfile.ZipFile(out) as z:
+        assert z.testzip() is None  # every CRC checks out
+        assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
+    c = tmp_path / "c.npz"
+    assert run("bake", ARM, "-o", c, "--times", "0,0.5", "--compress").returncode == 0
+    with np.load(out) as a, np.load(c) as b:
+        assert a.files == b.files
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k])
 
 
 def test_info_text_and_json():

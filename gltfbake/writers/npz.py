@@ -1,5 +1,5 @@
-"""NPZ output: one ``.npy`` member per array, written into a zip with fixed timestamps so that
-the same bake gives the same bytes (``numpy.savez`` stamps the current time into every member).
+"""NPZ output: one ``.npy`` member per array, in a fixed order with fixed timestamps so that the
+same bake gives the same bytes (``numpy.savez`` stamps the current time into every member).
 
 Layout (kept stable; tools and tests read it):
 ``times`` float64 [F]; per primitive ``{key}/positions`` float32 [F, V, 3], ``{key}/normals``
@@ -8,12 +8,14 @@ so ``np.load`` needs no pickle).
 """
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 
 import numpy as np
 
 from .atomic import atomic_file
+from .zipstore import StoredZipWriter
 
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
@@ -28,12 +30,27 @@ def _members(result, normals: bool = True):
     yield "manifest", np.array(json.dumps(result.manifest, sort_keys=True, indent=1))
 
 
+def _npy_header(arr: np.ndarray) -> bytes:
+    """The .npy header numpy itself would write (format 1.0: every header here is short)."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, np.lib.format.header_data_from_array_1_0(arr))
+    return buf.getvalue()
+
+
 def write_npz(result, path, compress: bool = False, normals: bool = True) -> None:
-    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
-    with atomic_file(path) as f, zipfile.ZipFile(f, "w", compression=method, allowZip64=True) as zf:
+    if compress:
+        with atomic_file(path) as f, zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+            for name, arr in _members(result, normals):
+                info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                with zf.open(info, "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
+        return
+    with atomic_file(path) as f:
+        z = StoredZipWriter(f)
         for name, arr in _members(result, normals):
-            info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
-            info.compress_type = method
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
+            arr = np.ascontiguousarray(arr)
+            body = arr.reshape(-1).view(np.uint8) if arr.dtype.kind != "U" and arr.size else arr.tobytes()
+            z.add(name + ".npy", [_npy_header(arr), body])
+        z.close()

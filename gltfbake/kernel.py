@@ -1,0 +1,150 @@
+"""The skinning kernel: linear blend skinning of many frames as dense matrix products.
+
+For a block of vertices, the joints they use (``U``, the union over the block) and one output
+component r, every frame at once is one GEMM:
+
+    out[f, v, r] = sum_{j in U, c} A_r[f, j, c] * X[j, c, v]
+    A_r[f, j, c] = joint matrix row r of joint j at frame f      (c = x, y, z, 1)
+    X[j, c, v]   = weight of joint j at vertex v  *  (x, y, z, 1)_v
+
+so BLAS does the arithmetic and numpy only interleaves the three components into the
+``[F, V, 3]`` output.  Normals use the blended inverse-transposes the same way, then are
+normalised while the block is still in cache.  Morph targets enter by linearity: a target's
+deltas get their own ``X`` (homogeneous 0) and their product is scaled by that frame's weight.
+
+Blocks are independent, so they run on a thread pool with BLAS held to one thread each (two
+levels of threads on two cores only fight).
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+BLOCK_VERTICES = 2048  # measured best on 2 cores (python -m gltfbake.bench): fewer, larger GEMMs
+BLOCK_FRAMES = 128  # with 2048 vertices: a task's three [128, 2048] products stay in L2
+
+
+def default_threads() -> int:
+    env = os.environ.get("GLTFBAKE_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, min(len(os.sched_getaffinity(0)), 8))
+    except AttributeError:  # not on Linux
+        return max(1, min(os.cpu_count() or 1, 8))
+
+
+@dataclass
+class Block:
+    start: int
+    stop: int
+    joints: np.ndarray  # [U] joint slots used by the block
+    inverse: np.ndarray  # [vb, I] each influence's position in ``joints``
+    weights: np.ndarray  # [vb, I]
+    x: np.ndarray  # rest positions expanded: [U*4, vb]
+    xn: np.ndarray | None  # rest normals expanded: [U*3, vb]
+
+    def expand(self, vec: np.ndarray, dtype) -> np.ndarray:
+        """X[j, c, v] = (sum of the weights vertex v gives joint j) * vec[v, c], as [U*C, vb]."""
+        vb = self.stop - self.start
+        out = np.zeros((len(self.joints), vec.shape[1], vb))
+        rows = np.arange(vb)
+        for i in range(self.inverse.shape[1]):
+            # one influence slot at a time, so a joint named twice by a vertex adds up
+            out[self.inverse[:, i], :, rows] += self.weights[:, i, None] * vec
+        return out.reshape(-1, vb).astype(dtype)
+
+
+class SkinPlan:
+    """The per-primitive, frame-independent half of the kernel (built once per bake).  Morph
+    deltas are expanded per block only when a chunk of frames gives them weight, so memory
+    stays that of the rest pose whatever the target count."""
+
+    def __init__(self, joints, weights, points, normals=None, morph_points=None, morph_normals=None,
+                 dtype=np.float32, block=BLOCK_VERTICES):
+        v = len(points)
+        self.vertex_count = v
+        self.dtype = np.dtype(dtype)
+        self.has_normals = normals is not None
+        self.morph_points = morph_points
+        self.morph_normals = morph_normals if normals is not None else None
+        self.targets = 0 if morph_points is None else len(morph_points)
+        self.blocks = []
+        ph = np.concatenate([points, np.ones((v, 1))], 1)
+        for s in range(0, v, block):
+            e = min(v, s + block)
+            used, inv = np.unique(joints[s:e], return_inverse=True)
+            b = Block(s, e, used, inv.reshape(e - s, -1), weights[s:e], None, None)
+            b.x = b.expand(ph[s:e], self.dtype)
+            if normals is not None:
+                b.xn = b.expand(normals[s:e], self.dtype)
+            self.blocks.append(b)
+
+
+def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> None:
+    """Fill ``out_pos``/``out_nrm`` [F, V, 3] for joint matrices ``mats`` [F, J, 4, 4] (and
+    their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None."""
+    f_total = len(mats)
+    dt = plan.dtype
+    rows = [np.ascontiguousarray(mats[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 4]
+    nrows = None
+    if out_nrm is not None and plan.has_normals:
+        nrows = [np.ascontiguousarray(normal_mats[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 3]
+    coef = None if coef is None else np.asarray(coef, dtype=dt)
+
+    def run(task):
+        b, f0, f1 = task
+        fs = slice(f0, f1)
+        u = b.joints
+        # Targets weighted somewhere in this chunk, expanded like the rest pose (homogeneous 0:
+        # a delta turns with the joints but is not translated).
+        active = [k for k in range(plan.targets) if np.any(coef[fs, k])]
+        vb = b.stop - b.start
+        dx = [b.expand(np.concatenate([plan.morph_points[k][b.start:b.stop], np.zeros((vb, 1))], 1), dt)
+              for k in active]
+        for r in range(3):
+            a = rows[r][fs][:, u].reshape(f1 - f0, -1)
+            acc = a @ b.x
+            for k, x in zip(active, dx):
+                acc += coef[fs, k, None] * (a @ x)
+            out_pos[fs, b.start:b.stop, r] = acc
+        if nrows is not None:
+            dn = [] if plan.morph_normals is None else [
+                (k, b.expand(plan.morph_normals[k][b.start:b.stop], dt)) for k in active]
+            comps = []
+            for r in range(3):
+                a = nrows[r][fs][:, u].reshape(f1 - f0, -1)
+                acc = a @ b.xn
+                for k, x in dn:
+                    acc += coef[fs, k, None] * (a @ x)
+                comps.append(acc)
+            n2 = comps[0] * comps[0]
+            n2 += comps[1] * comps[1]
+            n2 += comps[2] * comps[2]
+            np.sqrt(n2, out=n2)
+            np.divide(1.0, n2, out=n2, where=n2 > 0)
+            for r in range(3):
+                comps[r] *= n2
+                out_nrm[fs, b.start:b.stop, r] = comps[r]
+
+    tasks = [(b, f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES) for b in plan.blocks]
+    threads = default_threads() if threads is None else threads
+    if len(tasks) * plan.vertex_count < 1 << 16:
+        for t in tasks:  # tiny: threads and BLAS limits cost more than they save
+            run(t)
+        return
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS thread per product, whatever the thread count: the same summation order in every
+    # run keeps the output bytes identical from run to run.
+    with threadpool_limits(limits=1, user_api="blas"):
+        if threads <= 1:
+            for t in tasks:
+                run(t)
+        else:
+            with ThreadPoolExecutor(threads) as pool:
+                for _ in pool.map(run, tasks):
+                    pass

@@ -1,0 +1,47 @@
+"""The blocked-GEMM skinning kernel against the naive per-joint loop, and its determinism."""
+import numpy as np
+import pytest
+
+import gltfbake
+from gltfbake.bench import naive_skin
+from gltfbake.samples import scalable_rig
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rig") / "rig.glb"
+    scalable_rig(vertices=12_000, joints=24, influences=6, duration=2.0, keys=9).save(path)
+    return gltfbake.load(path)
+
+
+def _naive(asset, times):
+    from gltfbake import skinning
+    from gltfbake.bake import _skin_data
+
+    geom = asset.geometry(0, 0)
+    inst = asset.instances()[0]
+    jn, ibm, jidx, w = _skin_data(asset, 0, geom, inst, "")
+    clip = asset.clip(0)
+    world = asset.hierarchy.world_matrices(asset.hierarchy.local_matrices(times, clip))
+    return naive_skin(geom.positions, geom.normals, jidx, w, skinning.joint_matrices(world, jn, ibm), len(times))
+
+
+def test_kernel_matches_the_naive_loop_with_two_influence_sets(rig):
+    t = np.linspace(0, 2, 9)
+    (res,) = rig.bake(times=t).primitives.values()
+    pos, nrm = _naive(rig, t)
+    assert res.info["influences"] == 6
+    np.testing.assert_allclose(res.positions, pos, atol=2e-6)
+    np.testing.assert_allclose(res.normals, nrm, atol=2e-6)
+
+
+def test_threads_and_precision_do_not_change_the_result(rig):
+    t = np.linspace(0, 2, 140)  # more than one block of frames and of vertices
+    one = rig.bake(times=t, threads=1)
+    two = rig.bake(times=t, threads=2)
+    for k in one.primitives:
+        assert one[k].positions.tobytes() == two[k].positions.tobytes()
+        assert one[k].normals.tobytes() == two[k].normals.tobytes()
+    dbl = rig.bake(times=t, precision="double")
+    for k in one.primitives:
+        np.testing.assert_allclose(one[k].positions, dbl[k].positions, atol=1e-6)
