@@ -133,6 +133,12 @@ def read_clip(doc, accessors, index: int) -> Clip:
                                 f"{aptr}/samplers/{si}/output")
             if per_key == 3:
                 sampler = Sampler(sampler.times, sampler.values.reshape(n, 3, width), sampler.interpolation)
+            if path == "rotation":
+                keys = sampler.values[:, 1] if per_key == 3 else sampler.values
+                norms = np.linalg.norm(keys, axis=-1)
+                if np.any(norms < 1e-6):
+                    raise doc.error(f"rotation key {int(np.argmax(norms < 1e-6))} is a zero quaternion",
+                                    f"{aptr}/samplers/{si}/output")
         clip.channels.append(Channel(target.node, path, sampler, cptr))
     return clip
 
@@ -150,6 +156,9 @@ def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:
     times = accessors.floats(s.input, sptr + "/input")[:, 0]
     if not np.all(np.isfinite(times)):
         raise doc.error(f"input accessor {s.input} has non-finite key times", sptr + "/input")
+    if times[0] < 0:
+        raise doc.error(f"key times of accessor {s.input} must not be negative (first key {times[0]:.9g})",
+                        sptr + "/input")
     if len(times) > 1 and np.any(np.diff(times) <= 0):
         k = int(np.argmax(np.diff(times) <= 0))
         raise doc.error(f"key times of accessor {s.input} must strictly increase: key {k + 1} "

@@ -136,8 +136,9 @@ class Asset:
 
     # -- evaluation ---------------------------------------------------------------------------
 
-    def bake(self, animation=0, times=None, fps: float = 30.0, normals: bool = True, **options):
-        """Evaluate the asset; see :func:`gltfbake.bake.bake` for the options."""
+    def bake(self, animation="default", times=None, fps: float = 30.0, normals: bool = True, **options):
+        """Evaluate the asset; see :func:`gltfbake.bake.bake` for the options (``animation``
+        defaults to the first clip, or the rest pose when there is none)."""
         from .bake import bake
 
         return bake(self, animation=animation, times=times, fps=fps, normals=normals, **options)

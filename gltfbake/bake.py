@@ -66,12 +66,16 @@ def _morph_weights(asset, inst, geom, clip, times):
     w = np.zeros(k)
     if mesh.weights is not None:
         w = np.asarray(mesh.weights, np.float64)
+        if not np.all(np.isfinite(w)):
+            raise asset.doc.error("weights must be finite", f"/meshes/{inst.mesh}/weights")
     node_weights = asset.doc.raw["nodes"][inst.node].get("weights")  # not in pygltflib's Node
     if node_weights is not None:
         if len(node_weights) != k:
             raise asset.doc.error(f"node has {len(node_weights)} weights, its mesh has {k} morph targets",
                                   f"/nodes/{inst.node}/weights")
         w = np.asarray(node_weights, np.float64)
+        if not np.all(np.isfinite(w)):
+            raise asset.doc.error("weights must be finite", f"/nodes/{inst.node}/weights")
     out = np.broadcast_to(w, (len(times), k))
     if clip is not None:
         for ch in clip.channels:
@@ -117,12 +121,13 @@ def _skin_data(asset, skin_index, geom, inst, prim_ptr):
             raise doc.error("inverse bind matrices have non-finite values", iptr)
     if geom.joints is None:
         raise doc.error("node has a skin but the primitive has no JOINTS_0/WEIGHTS_0", prim_ptr + "/attributes")
-    jidx, w = skinning.compact_influences(geom.joints, geom.weights)
-    bad = (jidx >= len(joints)) & (w > 0)
+    bad = (geom.joints >= len(joints)) & (geom.weights > 0)
     if bad.any():
         v = int(np.argmax(bad.any(axis=1)))
-        raise doc.error(f"vertex {v} uses joint {int(jidx[v][bad[v]][0])}, skin {skin_index} has {len(joints)} joints",
-                        prim_ptr + "/attributes/JOINTS_0")
+        slot = int(np.argmax(bad[v]))
+        raise doc.error(f"vertex {v} uses joint {int(geom.joints[v, slot])}, skin {skin_index} has {len(joints)} joints",
+                        f"{prim_ptr}/attributes/JOINTS_{slot // 4}")
+    jidx, w = skinning.compact_influences(geom.joints, geom.weights)
     jidx = np.where(jidx >= len(joints), 0, jidx)  # out-of-range slots with zero weight do nothing
     w, off, zero = skinning.normalise_weights(jidx, w)
     if off:
@@ -130,6 +135,18 @@ def _skin_data(asset, skin_index, geom, inst, prim_ptr):
     if zero:
         doc.warn(f"{zero} vertices have no weight; bound to their first joint", prim_ptr)
     return np.asarray(joints, np.intp), ibm, jidx, w
+
+
+def _check_finite(doc, key, times, pos, nrm):
+    """Finite input can still overflow float32 (a scale of 1e30); say so rather than write inf."""
+    for name, arr in (("positions", pos), ("normals", nrm)):
+        if arr is None:
+            continue
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            f, v, _ = np.unravel_index(int(np.argmax(bad)), arr.shape)
+            raise doc.error(f"{key}: {name} are not finite at t = {times[f]:.9g} s, vertex {v} "
+                            "(transforms or morph weights overflow float32)")
 
 
 def _relevant_nodes(asset, baked):
@@ -169,7 +186,12 @@ def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool 
     if animation is DEFAULT:
         animation = 0 if asset.gltf.animations else None
     clip = asset.clip(animation)
-    t, rule = resolve_times(clip, times, fps)
+    try:
+        t, rule = resolve_times(clip, times, fps)
+    except ValueError as exc:
+        if times is not None:
+            raise
+        raise doc.error(str(exc), None if clip is None else f"/animations/{clip.index}") from None
     hier = asset.hierarchy
     world = hier.world_matrices(hier.local_matrices(t, clip))
 
@@ -217,6 +239,7 @@ def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool 
         if normals and flat:
             skinning.fill_flat_normals(pos_out, geom.triangles, nrm_out)
         key = _key(inst.node, inst.mesh, p)
+        _check_finite(doc, key, t, pos_out, nrm_out)
         mesh = asset.gltf.meshes[inst.mesh]
         info = {
             "node": inst.node,

@@ -6,6 +6,9 @@ import math
 import numpy as np
 
 
+MAX_FRAMES = 10_000_000  # beyond this a corrupt duration or a typo, not a bake
+
+
 def fps_times(duration: float, fps: float) -> np.ndarray:
     """t = k / fps for k = 0, 1, ... up to ``duration``, with the final sample exactly at the
     duration.  A grid point within 1e-6 (relative) of the end is replaced by the end itself
@@ -16,6 +19,8 @@ def fps_times(duration: float, fps: float) -> np.ndarray:
     duration = max(float(duration), 0.0)
     eps = 1e-6 * max(1.0, duration)
     n = int(math.floor((duration + eps) * fps))
+    if n > MAX_FRAMES:
+        raise ValueError(f"{duration:g} s at {fps:g} fps is {n + 1} frames; at most {MAX_FRAMES} are baked at once")
     t = np.arange(n + 1, dtype=np.float64) / fps
     if duration - t[-1] > eps:
         t = np.append(t, duration)

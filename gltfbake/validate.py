@@ -10,20 +10,21 @@ from .errors import GltfError
 
 INT, NUM, STR, BOOL, DICT, LIST = "integer", "number", "string", "boolean", "object", "array"
 
-# field -> expected kind, for the objects of each top-level array.  Nested objects are listed
+# field -> expected kind, for the objects of each top-level array.  Only what a bake reads:
+# metadata it does not use (min/max, names, extras) is tolerated whatever it holds.  Nested objects are listed
 # with a dotted path ("sparse.indices") and arrays of integers as ("array", INT).
 _SCHEMA = {
     "accessors": {"bufferView": INT, "byteOffset": INT, "componentType": INT, "normalized": BOOL,
-                  "count": INT, "type": STR, "sparse": DICT, "max": (LIST, NUM), "min": (LIST, NUM)},
+                  "count": INT, "type": STR, "sparse": DICT},
     "bufferViews": {"buffer": INT, "byteOffset": INT, "byteLength": INT, "byteStride": INT, "target": INT},
     "buffers": {"uri": STR, "byteLength": INT},
     "meshes": {"primitives": (LIST, DICT), "weights": (LIST, NUM)},
     "nodes": {"camera": INT, "children": (LIST, INT), "skin": INT, "matrix": (LIST, NUM), "mesh": INT,
               "rotation": (LIST, NUM), "scale": (LIST, NUM), "translation": (LIST, NUM),
-              "weights": (LIST, NUM), "name": STR},
-    "skins": {"inverseBindMatrices": INT, "skeleton": INT, "joints": (LIST, INT), "name": STR},
-    "animations": {"channels": (LIST, DICT), "samplers": (LIST, DICT), "name": STR},
-    "scenes": {"nodes": (LIST, INT), "name": STR},
+              "weights": (LIST, NUM)},
+    "skins": {"inverseBindMatrices": INT, "skeleton": INT, "joints": (LIST, INT)},
+    "animations": {"channels": (LIST, DICT), "samplers": (LIST, DICT)},
+    "scenes": {"nodes": (LIST, INT)},
 }
 _NESTED = {
     ("meshes", "primitives"): {"attributes": DICT, "indices": INT, "material": INT, "mode": INT,

@@ -8,7 +8,7 @@ import warnings
 import click
 
 from .. import __version__
-from ..errors import EXIT_INVALID_INPUT, GltfbakeError
+from ..errors import EXIT_INVALID_INPUT, GltfbakeError, GltfWarning
 
 EXIT_INTERNAL = 70  # a bug in gltfbake, not in the input (EX_SOFTWARE)
 
@@ -22,6 +22,9 @@ class Main(click.Group):
         except GltfbakeError as exc:
             click.echo(f"error: {exc}", err=True)
             ctx.exit(exc.exit_code)
+        except GltfWarning as exc:  # raised, not shown, under --strict
+            click.echo(f"error: {exc}", err=True)
+            ctx.exit(EXIT_INVALID_INPUT)
         except MemoryError:
             click.echo("error: out of memory; bake fewer frames (--times) or a smaller asset", err=True)
             ctx.exit(EXIT_INVALID_INPUT)
@@ -35,9 +38,9 @@ class Main(click.Group):
             ctx.exit(EXIT_INTERNAL)
 
 
-def show_warnings(quiet: bool = False) -> None:
-    """Print library warnings as `warning: ...` lines on stderr (stdout stays for the user's data)."""
-    from ..errors import GltfWarning
+def show_warnings(quiet: bool = False, strict: bool = False) -> None:
+    """Print library warnings as `warning: ...` lines on stderr (stdout stays for the user's data);
+    with ``strict``, a problem gltfbake would tolerate is an error instead."""
 
     def show(message, category, filename, lineno, file=None, line=None):
         if quiet:
@@ -47,6 +50,8 @@ def show_warnings(quiet: bool = False) -> None:
 
     warnings.showwarning = show
     warnings.simplefilter("always", category=UserWarning)
+    if strict:
+        warnings.simplefilter("error", category=GltfWarning)
 
 
 @click.group(cls=Main, context_settings={"help_option_names": ["-h", "--help"], "show_default": True})

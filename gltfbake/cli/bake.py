@@ -30,8 +30,10 @@ def _times(ctx, param, value):
 @click.option("--compress", is_flag=True, help="Deflate the NPZ members (smaller, slower).")
 @click.option("--max-output-gb", type=click.FloatRange(min=0, min_open=True), default=16.0,
               help="Refuse bakes whose arrays would be larger than this.")
+@click.option("--strict", is_flag=True,
+              help="Treat what gltfbake would tolerate with a warning (weights not summing to 1, ...) as an error.")
 @click.option("-q", "--quiet", is_flag=True, help="Do not print warnings.")
-def bake(input, output, animation, fps, times, no_normals, compress, max_output_gb, quiet):
+def bake(input, output, animation, fps, times, no_normals, compress, max_output_gb, strict, quiet):
     """Bake INPUT (.gltf or .glb) to OUTPUT: world-space positions and normals of every
     triangle primitive of every mesh instance in the default scene, per sample time.
 
@@ -41,7 +43,7 @@ def bake(input, output, animation, fps, times, no_normals, compress, max_output_
       gltfbake bake Fox.glb -o run.npz --animation Run --fps 60
       gltfbake bake Fox.glb -o pose.npz --animation none
     """
-    show_warnings(quiet)
+    show_warnings(quiet, strict)
     from ..asset import load
     from ..bake import DEFAULT
     from ..writers import infer_format, write

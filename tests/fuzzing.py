@@ -1,0 +1,202 @@
+"""Mutations of real assets for the robustness tests (tests/test_fuzz.py) and the long fuzz run:
+
+    python tests/fuzzing.py --cases 20000 [--seed 1]
+
+Each case takes a seed asset, mutates its JSON (replace a value anywhere in the tree with
+another type, a boundary number or a dangling index; delete or duplicate entries) or its binary
+data (flip, zero or truncate bytes), bakes it in-process at a few times, and classifies the
+outcome: ``ok`` (finite output), ``refused`` (a gltfbake error) or ``crash`` (anything else:
+a bug).  Warnings are fine.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import random
+import struct
+import sys
+import time
+import warnings
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import numpy as np  # noqa: E402
+
+import gltfbake  # noqa: E402
+from gltfbake.errors import GltfbakeError  # noqa: E402
+
+SPECIALS = [None, True, False, 0, -1, 1, 2, 3, 4, 5, 6, 7, 255, 65535, 2**31, 2**32 + 1, 10**12, -(10**12), 0.5, -0.0,
+            1e-300, 1e300, float("nan"), float("inf"), "", "x", "SCALAR", "VEC4", "MAT4", "LINEAR", "CUBICSPLINE",
+            "STEP", "rotation", "weights", "../x.bin", "/etc/passwd", "http://example.com/x.bin",
+            "data:application/octet-stream;base64,@@@", [], [0], [0, 1, 2], {}, {"x": 1}, 5126, 5125, 5123, 5121,
+            5120, 5122]
+
+
+def seed_assets() -> list[tuple[str, dict, bytes]]:
+    """(name, json, binary chunk) for the bundled samples and, where present, a few shared assets."""
+    from shared import shared_dir
+
+    files = [os.path.join(os.path.dirname(HERE), "samples", f) for f in ("arm2d.glb", "twist_bar.glb")]
+    root = shared_dir()
+    if root:
+        for name in ("SimpleSkin/SimpleSkin.gltf", "AnimatedMorphCube/AnimatedMorphCube.gltf",
+                     "SimpleSparseAccessor/SimpleSparseAccessor.gltf", "BoxAnimated/BoxAnimated.gltf",
+                     "quad_skin/quad_skin.glb"):
+            files.append(os.path.join(root, "assets", name))
+    out = []
+    for path in files:
+        doc = gltfbake.load(path).doc
+        raw = copy.deepcopy(doc.raw)
+        data = b"".join(doc.buffer_checked(i) for i in range(len(raw.get("buffers") or [])))
+        # Re-pack as one GLB so that every mutation stays inside one file.
+        raw["buffers"] = [{"byteLength": len(data)}] if data else []
+        if len(doc.raw.get("buffers") or []) > 1:
+            starts = np.cumsum([0] + [len(doc.buffer_checked(i)) for i in range(len(doc.raw["buffers"]))])
+            for bv in raw.get("bufferViews") or []:
+                bv["byteOffset"] = int(bv.get("byteOffset", 0) + starts[bv["buffer"]])
+                bv["buffer"] = 0
+        out.append((os.path.basename(path), raw, data))
+    return out
+
+
+def glb(doc: dict, binary: bytes) -> bytes:
+    js = json.dumps(doc, allow_nan=True).encode()
+    js += b" " * (-len(js) % 4)
+    binary = binary + b"\0" * (-len(binary) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js
+    if binary:
+        body += struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+def _paths(node, prefix=()):
+    yield prefix
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _paths(v, prefix + (i,))
+
+
+def mutate(rng: random.Random, doc: dict, binary: bytes) -> tuple[dict, bytes, str]:
+    doc = copy.deepcopy(doc)
+    kind = rng.random()
+    if kind < 0.7 or not binary:
+        paths = [p for p in _paths(doc) if p]
+        path = rng.choice(paths)
+        parent = doc
+        for k in path[:-1]:
+            parent = parent[k]
+        key = path[-1]
+        op = rng.random()
+        if op < 0.6:
+            old = parent[key]
+            if isinstance(old, (int, float)) and not isinstance(old, bool) and rng.random() < 0.5:
+                new = rng.choice([old + 1, old - 1, old * 2, -old, old + 1000, 0])
+            else:
+                new = rng.choice(SPECIALS)
+            parent[key] = new
+            what = f"set {'/'.join(map(str, path))} = {new!r:.40}"
+        elif op < 0.8:
+            if isinstance(parent, dict):
+                del parent[key]
+            else:
+                parent.pop(key)
+            what = f"delete {'/'.join(map(str, path))}"
+        else:
+            if isinstance(parent, list):
+                parent.append(copy.deepcopy(parent[key]))
+                what = f"duplicate {'/'.join(map(str, path))}"
+            else:
+                parent[key] = [parent[key]]
+                what = f"wrap {'/'.join(map(str, path))}"
+        return doc, binary, what
+    b = bytearray(binary)
+    op = rng.random()
+    if op < 0.4:
+        for _ in range(rng.randint(1, 16)):
+            b[rng.randrange(len(b))] = rng.randrange(256)
+        what = "flip bytes"
+    elif op < 0.7:
+        s = rng.randrange(len(b))
+        e = min(len(b), s + rng.randint(4, 4096))
+        b[s:e] = bytes([rng.choice([0, 255])]) * (e - s)
+        what = f"fill bytes {s}:{e}"
+    else:
+        b = b[: rng.randrange(len(b))]
+        what = f"truncate to {len(b)}"
+    return doc, bytes(b), what
+
+
+def mutate_container(rng: random.Random, data: bytes) -> tuple[bytes, str]:
+    b = bytearray(data)
+    pos = rng.choice([4, 8, 12, 16, 20 + rng.randrange(max(1, len(b) - 20))])
+    if pos + 4 <= len(b):
+        struct.pack_into("<I", b, pos, rng.choice([0, 1, 3, 2**31, 2**32 - 1, len(b), len(b) + 8]))
+    return bytes(b), f"container word at {pos}"
+
+
+def run_case(path: str, times=(0.0, 0.37, 1.0)) -> str:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            res = gltfbake.load(path).bake(times=list(times))
+        except GltfbakeError:
+            return "refused"
+    for p in res.primitives.values():
+        if not np.all(np.isfinite(p.positions)) or (p.normals is not None and not np.all(np.isfinite(p.normals))):
+            return "non-finite"
+    return "ok"
+
+
+def fuzz(cases: int, seed: int, folder: str, time_limit: float = 5.0, report=print) -> dict:
+    rng = random.Random(seed)
+    seeds = seed_assets()
+    counts = {"ok": 0, "refused": 0}
+    failures = []
+    for i in range(cases):
+        name, doc, binary = rng.choice(seeds)
+        if rng.random() < 0.1:
+            data, what = mutate_container(rng, glb(doc, binary))
+        else:
+            d, b, what = mutate(rng, doc, binary)
+            data = glb(d, b)
+        path = os.path.join(folder, f"case{i % 50}.glb")
+        with open(path, "wb") as f:
+            f.write(data)
+        t0 = time.perf_counter()
+        try:
+            outcome = run_case(path)
+        except Exception as exc:  # noqa: BLE001 - the point is to catch every escape
+            outcome = f"crash: {type(exc).__name__}: {exc}"[:300]
+        dt = time.perf_counter() - t0
+        if dt > time_limit:
+            outcome = f"slow: {dt:.1f} s"
+        if outcome in counts:
+            counts[outcome] += 1
+        else:
+            failures.append((i, name, what, outcome))
+            report(f"case {i} ({name}: {what}): {outcome}")
+    counts["failures"] = failures
+    return counts
+
+
+def main(argv=None) -> int:
+    import argparse
+    import tempfile
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", type=int, default=20000)
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        r = fuzz(a.cases, a.seed, tmp)
+    print(f"{a.cases} cases: {r['ok']} baked, {r['refused']} refused, {len(r['failures'])} failures")
+    return 1 if r["failures"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
