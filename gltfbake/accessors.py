@@ -81,10 +81,7 @@ class Accessors:
         if acc.bufferView is not None:
             base = self._read_view(acc.bufferView, acc.byteOffset or 0, count, dtype, acc.type, ptr)
         else:
-            if acc.sparse is None:
-                # Allowed by the spec (all zeros) but almost always an exporter bug; still defined.
-                self.doc.warn("accessor has neither bufferView nor sparse: all zeros", ptr)
-            base = np.zeros((count, ncomp), dtype)
+            base = np.zeros((count, ncomp), dtype)  # the spec's zeros (gltfbake writes these for still frames)
         if acc.sparse is not None:
             base = self._apply_sparse(acc, base, dtype, ptr)
         return base

@@ -168,111 +168,163 @@ def _relevant_nodes(asset, baked):
     return rel
 
 
-def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True,
-         max_output_bytes: int = MAX_OUTPUT_BYTES, precision: str = "single", threads: int | None = None,
-         ) -> "BakeResult":
+@dataclass
+class _Prim:
+    key: str
+    inst: object
+    geom: object
+    skinned: bool
+    joint_nodes: np.ndarray | None
+    ibm: np.ndarray | None
+    plan: object  # kernel.SkinPlan
+    flat: bool
+    info: dict
+
+
+class Bake:
+    """A bake prepared once (clip, times, per-primitive kernel plans) and evaluated for any
+    slice of its frames: all at once for :meth:`result`, or chunk by chunk for writers that
+    stream (:meth:`chunks`), so memory is bounded by the chunk, not the clip."""
+
+    def __init__(self, asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True,
+                 max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = "single",
+                 threads: int | None = None, space: str = "world"):
+        if precision not in ("single", "double"):
+            raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
+        if space not in ("world", "local"):
+            raise ValueError(f"space must be 'world' or 'local', not {space!r}")
+        self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
+        self.dtype = np.float32 if precision == "single" else np.float64
+        doc = asset.doc
+        if animation is DEFAULT:
+            animation = 0 if asset.gltf.animations else None
+        self.clip = clip = asset.clip(animation)
+        try:
+            self.times, self.rule = resolve_times(clip, times, fps)
+        except ValueError as exc:
+            if times is not None:
+                raise
+            raise doc.error(str(exc), None if clip is None else f"/animations/{clip.index}") from None
+        self.fps_grid = times is None
+        self.fps = fps
+
+        found = []
+        for inst in asset.instances():
+            mesh = asset.gltf.meshes[inst.mesh]
+            for p in range(len(mesh.primitives or [])):
+                geom = asset.geometry(inst.mesh, p)
+                if geom is not None:
+                    found.append((inst, p, geom))
+        if not found:
+            raise doc.error("nothing to bake: the default scene has no triangle mesh")
+        self.frame_bytes = sum(g.vertex_count * 3 * 4 * (2 if normals else 1) for _, _, g in found)
+        total = len(self.times) * self.frame_bytes
+        if max_output_bytes is not None and total > max_output_bytes:
+            raise doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({len(self.times)} frames); raise the "
+                            f"output limit (--max-output-gb) if this is intended")
+        self.prims = [self._prepare(inst, p, geom) for inst, p, geom in found]
+        self._warn_if_static()
+
+    def _prepare(self, inst, p, geom):
+        asset = self.asset
+        node = asset.gltf.nodes[inst.node]
+        prim_ptr = f"/meshes/{inst.mesh}/primitives/{p}"
+        skinned = node.skin is not None
+        v = geom.vertex_count
+        if skinned:
+            joint_nodes, ibm, jidx, w = _skin_data(asset, node.skin, geom, inst, prim_ptr)
+        else:
+            # A rigid primitive is one joint (its node) with weight 1 at every vertex.
+            joint_nodes, ibm, jidx, w = None, None, np.zeros((v, 1), np.intp), np.ones((v, 1))
+        flat = geom.normals is None
+        morph = geom.target_count > 0
+        plan = kernel.SkinPlan(jidx, w, geom.positions, geom.normals if (self.normals and not flat) else None,
+                               geom.morph_positions if morph else None, geom.morph_normals if morph else None,
+                               dtype=self.dtype)
+        mesh = asset.gltf.meshes[inst.mesh]
+        info = {
+            "node": inst.node, "mesh": inst.mesh, "primitive": p, "node_name": node.name, "mesh_name": mesh.name,
+            "vertex_count": v, "triangle_count": int(len(geom.triangles)), "skinned": skinned, "skin": node.skin,
+            "influences": int(jidx.shape[1]) if skinned else 0, "morph_targets": geom.target_count,
+            "normals": ("none" if not self.normals else "flat (computed)" if flat else "from NORMAL"),
+        }
+        return _Prim(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
+
+    def _warn_if_static(self):
+        clip = self.clip
+        if clip is None:
+            return
+        rel = _relevant_nodes(self.asset, [(pr.inst, pr.joint_nodes) for pr in self.prims])
+        nodes = {pr.inst.node for pr in self.prims}
+        if not any((ch.node in rel and ch.path != "weights") or (ch.path == "weights" and ch.node in nodes)
+                   for ch in clip.channels):
+            self.asset.doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame "
+                                "is the rest pose", f"/animations/{clip.index}")
+
+    def frames(self, start: int = 0, stop: int | None = None) -> dict:
+        """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``."""
+        t = self.times[start:stop]
+        hier = self.asset.hierarchy
+        world = hier.world_matrices(hier.local_matrices(t, self.clip))
+        out = {}
+        for pr in self.prims:
+            v = pr.geom.vertex_count
+            node_world = world[:, pr.inst.node]
+            if pr.skinned:
+                mats = skinning.joint_matrices(world, pr.joint_nodes, pr.ibm)
+                if self.space == "local":
+                    mats = np.linalg.inv(node_world)[:, None] @ mats
+            elif self.space == "local":
+                mats = np.broadcast_to(np.eye(4), (len(t), 1, 4, 4))
+            else:
+                mats = node_world[:, None]
+            pos = np.empty((len(t), v, 3), np.float32)
+            nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
+            smooth = self.normals and not pr.flat
+            coef = _morph_weights(self.asset, pr.inst, pr.geom, self.clip, t) if pr.geom.target_count else None
+            kernel.skin_frames(pr.plan, mats, skinning.normal_matrices(mats) if smooth else None, coef, pos,
+                               nrm if smooth else None, threads=self.threads)
+            if self.normals and pr.flat:
+                skinning.fill_flat_normals(pos, pr.geom.triangles, nrm)
+            _check_finite(self.asset.doc, pr.key, t, pos, nrm)
+            out[pr.key] = (pos, nrm)
+        return out
+
+    def chunks(self, frames_per_chunk: int):
+        """Yield (start, stop, frames(start, stop)) over the whole bake."""
+        for s in range(0, len(self.times), frames_per_chunk):
+            e = min(len(self.times), s + frames_per_chunk)
+            yield s, e, self.frames(s, e)
+
+    def manifest(self) -> dict:
+        clip = self.clip
+        return {
+            "generator": "gltfbake",
+            "input": self.asset.doc.name,
+            "animation": None if clip is None else {"index": clip.index, "name": clip.name, "duration": clip.duration},
+            "frames": int(len(self.times)),
+            "times_rule": self.rule,
+            "space": self.space,
+            "normals": bool(self.normals),
+            "primitives": {pr.key: pr.info for pr in self.prims},
+        }
+
+    def result(self) -> BakeResult:
+        arrays = self.frames()
+        prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
+                                        pr.geom.triangles, pr.info) for pr in self.prims}
+        return BakeResult(self.times, prims, self.manifest())
+
+
+def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True, **options) -> BakeResult:
     """Bake every triangle primitive of every mesh instance in the default scene.
 
     ``animation``: index, name, or ``None``/``"none"`` for the rest pose (default: the first
     clip, or the rest pose if there is none).  ``times``: explicit seconds; otherwise the
-    ``fps`` grid over the clip closed at its end.  Positions and normals are world space.
-    ``precision``: "single" (float32 skinning products, the default: their rounding is that of
-    the float32 output) or "double".  ``threads``: worker threads (default: the CPUs available).
+    ``fps`` grid over the clip closed at its end.  ``space``: "world" (default) or "local"
+    (each primitive in the frame of the node that holds its mesh).  ``precision``: "single"
+    (float32 skinning products, the default: their rounding is that of the float32 output) or
+    "double".  ``threads``: worker threads (default: the CPUs available).
+    ``max_output_bytes``: refuse larger bakes (None: no limit).
     """
-    if precision not in ("single", "double"):
-        raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
-    precision = np.float32 if precision == "single" else np.float64
-    doc = asset.doc
-    if animation is DEFAULT:
-        animation = 0 if asset.gltf.animations else None
-    clip = asset.clip(animation)
-    try:
-        t, rule = resolve_times(clip, times, fps)
-    except ValueError as exc:
-        if times is not None:
-            raise
-        raise doc.error(str(exc), None if clip is None else f"/animations/{clip.index}") from None
-    hier = asset.hierarchy
-    world = hier.world_matrices(hier.local_matrices(t, clip))
-
-    plan = []
-    for inst in asset.instances():
-        mesh = asset.gltf.meshes[inst.mesh]
-        for p in range(len(mesh.primitives or [])):
-            geom = asset.geometry(inst.mesh, p)
-            if geom is not None:
-                plan.append((inst, p, geom))
-    if not plan:
-        raise doc.error("nothing to bake: the default scene has no triangle mesh")
-    total = sum(len(t) * g.vertex_count * 3 * 4 * (2 if normals else 1) for _, _, g in plan)
-    if total > max_output_bytes:
-        raise doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({len(t)} frames); raise the output limit "
-                        f"(--max-output-gb) if this is intended")
-
-    prims = {}
-    skins_used = []
-    for inst, p, geom in plan:
-        node = asset.gltf.nodes[inst.node]
-        prim_ptr = f"/meshes/{inst.mesh}/primitives/{p}"
-        weights = _morph_weights(asset, inst, geom, clip, t) if geom.target_count else None
-        skinned = node.skin is not None
-        if skinned:
-            joint_nodes, ibm, jidx, w = _skin_data(asset, node.skin, geom, inst, prim_ptr)
-            skins_used.append((inst, joint_nodes))
-        else:
-            skins_used.append((inst, None))
-        f, v = len(t), geom.vertex_count
-        pos_out = np.empty((f, v, 3), np.float32)
-        nrm_out = np.empty((f, v, 3), np.float32) if normals else None
-        flat = geom.normals is None
-        if skinned:
-            mats = skinning.joint_matrices(world, joint_nodes, ibm)
-        else:
-            # A rigid primitive is one joint (its node) with weight 1 at every vertex.
-            mats = world[:, [inst.node]]
-            jidx, w = np.zeros((v, 1), np.intp), np.ones((v, 1))
-        plan_ = kernel.SkinPlan(jidx, w, geom.positions, geom.normals if (normals and not flat) else None,
-                                geom.morph_positions if weights is not None else None,
-                                geom.morph_normals if weights is not None else None, dtype=precision)
-        nmats = skinning.normal_matrices(mats) if (normals and not flat) else None
-        kernel.skin_frames(plan_, mats, nmats, weights, pos_out, None if flat else nrm_out, threads=threads)
-        if normals and flat:
-            skinning.fill_flat_normals(pos_out, geom.triangles, nrm_out)
-        key = _key(inst.node, inst.mesh, p)
-        _check_finite(doc, key, t, pos_out, nrm_out)
-        mesh = asset.gltf.meshes[inst.mesh]
-        info = {
-            "node": inst.node,
-            "mesh": inst.mesh,
-            "primitive": p,
-            "node_name": node.name,
-            "mesh_name": mesh.name,
-            "vertex_count": v,
-            "triangle_count": int(len(geom.triangles)),
-            "skinned": skinned,
-            "skin": node.skin,
-            "influences": int(jidx.shape[1]) if skinned else 0,
-            "morph_targets": geom.target_count,
-            "normals": ("none" if not normals else "flat (computed)" if flat else "from NORMAL"),
-        }
-        prims[key] = BakedPrimitive(key, inst.node, inst.mesh, p, pos_out, nrm_out, geom.triangles, info)
-
-    if clip is not None:
-        rel = _relevant_nodes(asset, skins_used)
-        moved = any((ch.node in rel and ch.path != "weights") for ch in clip.channels) or any(
-            ch.path == "weights" and any(i.node == ch.node for i, _ in skins_used) for ch in clip.channels
-        )
-        if not moved:
-            doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame is the rest pose",
-                     f"/animations/{clip.index}")
-    manifest = {
-        "generator": "gltfbake",
-        "input": doc.name,
-        "animation": None if clip is None else {"index": clip.index, "name": clip.name, "duration": clip.duration},
-        "frames": int(len(t)),
-        "times_rule": rule,
-        "space": "world",
-        "normals": bool(normals),
-        "primitives": {k: bp.info for k, bp in prims.items()},
-    }
-    return BakeResult(t, prims, manifest)
+    return Bake(asset, animation, times, fps, normals, **options).result()

@@ -60,7 +60,8 @@ def arm2d(segments: int = 30, blend: float = 0.2) -> GltfBuilder:
     x = pos[:, 0]
     r1, r2 = _ramp(x, 1.0, blend), _ramp(x, 2.0, blend)
     w = np.stack([1 - r1, r1 - r2, r2, np.zeros_like(x)], -1)
-    joints = np.tile(np.array([0, 1, 2, 0], np.uint8), (len(pos), 1))
+    # glTF wants joint 0 in every slot that has no weight
+    joints = np.where(w > 0, np.array([0, 1, 2, 0], np.uint8), 0).astype(np.uint8)
 
     shoulder = b.node(root=True, name="shoulder", children=[1])
     elbow = b.node(name="elbow", translation=[1.0, 0.0, 0.0], children=[2])
@@ -114,7 +115,7 @@ def twist_bar(segments: int = 20, side: float = 0.2) -> GltfBuilder:
     tri = np.concatenate(tris)
     r = _ramp(pos[:, 0], 1.0, 0.5)
     w = np.stack([1 - r, r, np.zeros_like(r), np.zeros_like(r)], -1)
-    joints = np.tile(np.array([0, 1, 0, 0], np.uint8), (len(pos), 1))
+    joints = np.where(w > 0, np.array([0, 1, 0, 0], np.uint8), 0).astype(np.uint8)
     root = b.node(root=True, name="root", children=[1])
     tip = b.node(name="tip", translation=[1.0, 0.0, 0.0])
     ibm = np.stack([np.eye(4)] * 2)

@@ -20,7 +20,10 @@ def test_bake_writes_the_documented_npz_layout(tmp_path):
     out = tmp_path / "arm.npz"
     r = run("bake", ARM, "-o", out, "--fps", 10)
     assert r.returncode == 0, r.stderr
-    assert r.stdout == "" and r.stderr == ""
+    assert r.stdout == ""
+    assert r.stderr == f"wrote {out}: {os.path.getsize(out) / 1000:.1f} KB, 11 frames, 1 primitive(s)\n"
+    r = run("bake", ARM, "-o", out, "--fps", 10, "-q")
+    assert r.returncode == 0 and r.stdout == "" and r.stderr == ""
     with np.load(out, allow_pickle=False) as d:
         assert sorted(d.files) == ["manifest", "node3_mesh0_prim0/indices", "node3_mesh0_prim0/normals",
                                    "node3_mesh0_prim0/positions", "times"]

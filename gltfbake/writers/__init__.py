@@ -1,26 +1,57 @@
-"""Output formats.  Each writer takes a :class:`gltfbake.bake.BakeResult` and a path, and writes
-atomically (see :mod:`.atomic`)."""
+"""Output formats.  Every writer takes a prepared :class:`gltfbake.bake.Bake` and a path and
+writes atomically: a failed bake leaves nothing behind (see :mod:`.atomic`).
+
+| format | output | memory |
+|---|---|---|
+| npz  | one ``.npz`` file                      | the whole bake (about 1.2x its size) |
+| glb / gltf | one file (+ ``.bin`` for gltf) | the whole bake |
+| obj  | a folder: one ``.obj`` per frame + ``.mtl`` | one chunk of frames (``CHUNK_BYTES``) |
+| pc2  | a folder: one ``.pc2`` per primitive      | one chunk of frames |
+"""
 from __future__ import annotations
 
 import os
 
 from ..errors import UsageError
 
-FORMATS = ("npz",)
+FORMATS = ("npz", "glb", "gltf", "obj", "pc2")
+CHUNK_BYTES = 64 << 20  # streaming writers evaluate this many bytes of frames at a time
 
 
-def infer_format(path) -> str:
-    ext = os.path.splitext(os.fspath(path))[1].lower()
-    if ext == ".npz":
-        return "npz"
-    raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}; use a .npz name or --format")
+def infer_format(path, format: str | None = None) -> str:
+    if format:
+        if format not in FORMATS:
+            raise UsageError(f"unknown output format {format!r} (known: {', '.join(FORMATS)})")
+        return format
+    ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
+    if ext in ("npz", "glb", "gltf"):
+        return ext
+    raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb or .gltf, "
+                     "or give --format (obj and pc2 write a folder)")
 
 
-def write(result, path, format: str | None = None, **options) -> None:
-    fmt = format or infer_format(path)
+def chunk_frames(bake) -> int:
+    return max(1, CHUNK_BYTES // max(1, bake.frame_bytes))
+
+
+def write(bake, path, format: str | None = None, **options) -> dict:
+    """Write ``bake`` (a :class:`~gltfbake.bake.Bake` or a :class:`~gltfbake.bake.BakeResult`
+    for npz); returns {"files": [...], "bytes": N}."""
+    fmt = infer_format(path, format)
     if fmt == "npz":
         from .npz import write_npz
 
+        result = bake.result() if hasattr(bake, "result") else bake
         write_npz(result, path, **options)
-    else:
-        raise UsageError(f"unknown output format {fmt!r} (known: {', '.join(FORMATS)})")
+        return {"files": [os.fspath(path)], "bytes": os.path.getsize(path)}
+    if fmt in ("glb", "gltf"):
+        from .gltf import write_gltf
+
+        return write_gltf(bake, path, binary=(fmt == "glb"), **options)
+    if fmt == "obj":
+        from .obj import write_obj
+
+        return write_obj(bake, path, **options)
+    from .pc2 import write_pc2
+
+    return write_pc2(bake, path, **options)

@@ -33,3 +33,28 @@ def atomic_file(path, mode: str = "wb"):
         if isinstance(exc, OSError):
             raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
+
+
+@contextlib.contextmanager
+def atomic_folder(folder):
+    """Yield a temporary folder inside ``folder`` (created if missing); on success its files are
+    moved into ``folder``, on failure it is removed with everything in it."""
+    import shutil
+
+    folder = os.fspath(folder)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=".gltfbake-", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"cannot write into {folder}: {exc.strerror or exc}") from None
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        for name in sorted(os.listdir(tmp)):
+            os.chmod(os.path.join(tmp, name), 0o666 & ~umask)
+            os.replace(os.path.join(tmp, name), os.path.join(folder, name))
+    except OSError as exc:
+        raise OutputError(f"cannot write into {folder}: {exc.strerror or exc}") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

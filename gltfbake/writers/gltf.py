@@ -1,0 +1,179 @@
+"""glTF / GLB output that replays the bake with morph targets, in any viewer, with no skinning.
+
+Per baked primitive: one mesh at a root node with identity transform; base POSITION/NORMAL =
+the first frame; one morph target per frame holding the deltas from the base; one animation
+whose ``weights`` channels switch the targets one-hot at the baked times, LINEAR between
+consecutive frames (STEP with ``interpolation="step"``).  TEXCOORD_n, COLOR_n, indices and
+materials (with their textures and images, embedded) are carried over.  A target whose deltas
+are all exactly zero is an accessor with no data (zeros, by the spec); one with few moving
+vertices is sparse where that is smaller.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from .. import __version__
+from ..builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from ..errors import UsageError
+from .atomic import atomic_file
+from .source import extra_attributes, image_bytes, material_index
+
+
+def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
+    """The smallest exact encoding of one target's deltas [V, 3] float32."""
+    v = len(d)
+    moving = np.flatnonzero(np.any(d != 0, axis=1))
+    if len(moving) == 0:
+        acc = {"componentType": 5126, "count": v, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]}
+        b.gltf["accessors"].append(acc)
+        return len(b.gltf["accessors"]) - 1, "empty"
+    if len(moving) * 16 < v * 12:  # index (4 bytes) + value (12) per moving vertex vs dense
+        return b.sparse_accessor(v, moving, d[moving]), "sparse"
+    return b.accessor(d, target=ARRAY_BUFFER), "dense"
+
+
+class _Materials:
+    """Copies source materials (and the textures, samplers and images they use) on first use."""
+
+    def __init__(self, asset, b: GltfBuilder):
+        self.asset, self.b = asset, b
+        self.raw = asset.doc.raw
+        self.map: dict = {}
+        self.tex: dict = {}
+        self.img: dict = {}
+        self.smp: dict = {}
+        self.extensions: set = set()
+
+    def material(self, index):
+        if index is None:
+            return None
+        if index not in self.map:
+            mat = json.loads(json.dumps(self.raw["materials"][index]))
+            self._remap_textures(mat)
+            self.map[index] = self.b.add("materials", mat)
+        return self.map[index]
+
+    def _remap_textures(self, node):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k == "extensions" and isinstance(v, dict):
+                    self.extensions.update(v)
+                if isinstance(v, dict) and k.endswith("Texture") and isinstance(v.get("index"), int):
+                    v["index"] = self.texture(v["index"])
+                self._remap_textures(v)
+        elif isinstance(node, list):
+            for v in node:
+                self._remap_textures(v)
+
+    def texture(self, index):
+        if index not in self.tex:
+            src = json.loads(json.dumps((self.raw.get("textures") or [])[index]))
+            if isinstance(src.get("source"), int):
+                src["source"] = self.image(src["source"])
+            if isinstance(src.get("sampler"), int):
+                if src["sampler"] not in self.smp:
+                    self.smp[src["sampler"]] = self.b.add("samplers", dict(self.raw["samplers"][src["sampler"]]))
+                src["sampler"] = self.smp[src["sampler"]]
+            for name, ext in (src.get("extensions") or {}).items():
+                self.extensions.add(name)
+                if isinstance(ext, dict) and isinstance(ext.get("source"), int):
+                    ext["source"] = self.image(ext["source"])
+            self.tex[index] = self.b.add("textures", src)
+        return self.tex[index]
+
+    def image(self, index):
+        if index not in self.img:
+            data, mime = image_bytes(self.asset, index)
+            entry = {"bufferView": self.b.view(data), "mimeType": mime}
+            name = (self.raw["images"][index] or {}).get("name")
+            if name:
+                entry["name"] = name
+            self.img[index] = self.b.add("images", entry)
+        return self.img[index]
+
+
+def build_document(bake, interpolation: str = "linear", normals: bool = True):
+    """The builder holding the morph-target replay of ``bake`` (all frames in memory)."""
+    times = np.asarray(bake.times)
+    if len(times) > 1 and np.any(np.diff(times) <= 0):
+        raise UsageError("glTF output needs increasing, distinct times (its animation keys); sort --times")
+    if interpolation not in ("linear", "step"):
+        raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
+    asset = bake.asset
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = _Materials(asset, b)
+    frames = bake.frames()
+    f = len(times)
+    names = [f"frame{k:04d}" for k in range(f)]
+    stats = {"empty": 0, "sparse": 0, "dense": 0}
+    mesh_nodes = []
+    for pr in bake.prims:
+        pos, nrm = frames[pr.key]
+        geom = pr.geom
+        base = pos[0]
+        attrs = {"POSITION": b.accessor(base, target=ARRAY_BUFFER)}
+        write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
+        if write_normals:
+            attrs["NORMAL"] = b.accessor(nrm[0], target=ARRAY_BUFFER, minmax=False)
+        for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
+            attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
+        idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
+        prim = {"attributes": attrs, "mode": 4,
+                "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
+                                      minmax=False)}
+        targets = []
+        for k in range(f):
+            acc, kind = _delta_accessor(b, pos[k] - base)
+            stats[kind] += 1
+            target = {"POSITION": acc}
+            if write_normals:
+                target["NORMAL"] = _delta_accessor(b, nrm[k] - nrm[0])[0]
+            targets.append(target)
+        if f > 1:
+            prim["targets"] = targets
+        m = material_index(asset, geom.mesh, geom.primitive)
+        if m is not None:
+            prim["material"] = mats.material(m)
+        mesh = {"name": pr.info.get("mesh_name") or pr.key, "primitives": [prim],
+                "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
+                                        "primitive": pr.info["primitive"]}}}
+        if f > 1:
+            mesh["weights"] = [0.0] * f
+            mesh["extras"]["targetNames"] = names
+        mesh_nodes.append(b.node(root=True, name=pr.info.get("node_name") or pr.key,
+                                 mesh=b.add("meshes", mesh)))
+    if f > 1:
+        sampler = {"input": b.accessor(times.astype(np.float32), minmax=True),
+                   "output": b.accessor(np.eye(f, dtype=np.float32).reshape(-1)),
+                   "interpolation": interpolation.upper()}
+        clip = bake.clip
+        b.add("animations", {"name": (clip.name if clip is not None and clip.name else "bake"), "samplers": [sampler],
+                             "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}} for n in mesh_nodes]})
+    used = sorted(mats.extensions & set(asset.doc.raw.get("extensionsUsed") or []))
+    if used:
+        b.gltf["extensionsUsed"] = used
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "times_rule": bake.rule, "space": bake.space,
+                                              "frames": f}}
+    return b, stats
+
+
+def write_gltf(bake, path, binary: bool = True, interpolation: str = "linear", normals: bool = True) -> dict:
+    b, stats = build_document(bake, interpolation, normals)
+    path = os.fspath(path)
+    if binary:
+        with atomic_file(path) as fh:
+            fh.write(b.glb_bytes())
+        files = [path]
+    else:
+        bin_name = os.path.splitext(os.path.basename(path))[0] + ".bin"
+        bin_path = os.path.join(os.path.dirname(os.path.abspath(path)), bin_name)
+        with atomic_file(bin_path) as fh:
+            fh.write(bytes(b._bin))
+        with atomic_file(path, "w") as fh:
+            json.dump(b.document(bin_name), fh, indent=1, sort_keys=True)
+            fh.write("\n")
+        files = [path, bin_path]
+    return {"files": files, "bytes": sum(os.path.getsize(p) for p in files), "targets": stats}

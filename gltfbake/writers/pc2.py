@@ -1,0 +1,68 @@
+"""Point caches: one ``DIR/<stem>_<key>.pc2`` per baked primitive, the format of Blender's Mesh
+Cache modifier, 3ds Max's Point Cache and Houdini:
+
+    char[12] "POINTCACHE2\\0", int32 version = 1, int32 points, float32 start frame,
+    float32 sample rate (frames between samples), int32 samples, then float32 x, y, z
+    per point per sample, little-endian.
+
+Frames are counted at the bake's ``fps``: start frame = first time x fps (+ ``frame_start``),
+sample rate = time step x fps.  The samples must be evenly spaced: an ``--fps`` bake whose
+clip does not end on the grid drops its extra end sample (with a warning); uneven ``--times``
+are refused.  Memory: one chunk of frames at a time."""
+from __future__ import annotations
+
+import os
+import struct
+
+import numpy as np
+
+from ..errors import UsageError, warn
+from . import chunk_frames
+from .atomic import atomic_folder
+
+HEADER = struct.Struct("<12siiffi")
+
+
+def uniform_frames(bake) -> int:
+    """How many leading samples are evenly spaced (all of them, or all but an off-grid end)."""
+    t = np.asarray(bake.times)
+    if len(t) < 3:
+        return len(t)
+    d = np.diff(t)
+    even = np.abs(d - d[0]) <= 1e-6 * max(1.0, abs(d[0]))
+    if even.all():
+        return len(t)
+    if bake.fps_grid and even[:-1].all():
+        warn(f"PC2 needs evenly spaced samples: the clip's end sample at {t[-1]:.9g} s is off the {bake.fps:g} fps "
+             "grid and is not written", None, bake.asset.doc.name)
+        return len(t) - 1
+    raise UsageError("PC2 needs evenly spaced times; these are not (use --fps, or evenly spaced --times)")
+
+
+def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, normals: bool = True) -> dict:
+    del normals  # point caches hold positions only
+    n = uniform_frames(bake)
+    t = bake.times
+    fps = bake.fps
+    step = float(t[1] - t[0]) * fps if n > 1 else 1.0
+    start = float(t[0]) * fps + frame_start
+    stem = stem or os.path.splitext(bake.asset.doc.name)[0]
+    with atomic_folder(folder) as tmp:
+        handles = {}
+        try:
+            for pr in bake.prims:
+                fh = open(os.path.join(tmp, f"{stem}_{pr.key}.pc2"), "wb")
+                handles[pr.key] = fh
+                fh.write(HEADER.pack(b"POINTCACHE2\0", 1, pr.geom.vertex_count, start, step, n))
+            for s, e, frames in bake.chunks(chunk_frames(bake)):
+                if s >= n:
+                    break
+                for key, fh in handles.items():
+                    pos = frames[key][0][: n - s]
+                    fh.write(np.ascontiguousarray(pos, "<f4").tobytes())
+        finally:
+            for fh in handles.values():
+                fh.close()
+        files = sorted(os.listdir(tmp))
+    paths = [os.path.join(os.fspath(folder), f) for f in files]
+    return {"files": paths, "bytes": sum(os.path.getsize(p) for p in paths)}

@@ -1,0 +1,243 @@
+"""Writers: glTF/GLB morph replay (validator, three.js, trimesh, our reader), OBJ sequences
+(trimesh), point caches (byte by byte); determinism and atomicity for all."""
+import json
+import os
+import struct
+
+import numpy as np
+import pytest
+
+import gltfbake
+from gltfbake.bake import Bake
+from gltfbake.writers import write
+from shared import REPO, asset_file, shared_dir
+from tools import three_bake, validate
+
+ARM = os.path.join(REPO, "samples", "arm2d.gltf")
+TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]
+
+
+def _diag(p):
+    flat = p.reshape(-1, 3)
+    return float(np.linalg.norm(flat.max(0) - flat.min(0)))
+
+
+def _sources():
+    out = [("arm", ARM, "bend")]
+    if shared_dir():
+        out += [("fox", asset_file("Fox"), "Walk"), ("character", asset_file("character"), "walk"),
+                ("morphcube", asset_file("AnimatedMorphCube"), 0), ("box", asset_file("BoxAnimated"), 0)]
+    return out
+
+
+@pytest.mark.parametrize("name,src,anim", _sources(), ids=[s[0] for s in _sources()])
+def test_glb_is_validator_clean_and_replays_in_threejs(tmp_path, name, src, anim):
+    asset = gltfbake.load(src)
+    job = Bake(asset, animation=anim, fps=30)
+    ref = job.result()
+    out = tmp_path / f"{name}.glb"
+    info = write(job, out)
+    (report,) = validate(out)
+    issues = report["issues"]
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]
+    # three.js plays the morph animation back at the baked times
+    t = ref.times[:: max(1, len(ref.times) // 8)]
+    played = three_bake(out, tmp_path / "three", t, animation=0)
+    doc = json.loads(_glb_json(out))
+    for node_index, node in enumerate(doc["nodes"]):
+        key = doc["meshes"][node["mesh"]]["extras"]["gltfbake"]["source"]
+        got = played[f"node{node_index}_mesh{node['mesh']}_prim0"]
+        want = ref[key].positions[:: max(1, len(ref.times) // 8)]
+        err = np.abs(got - want).max() / _diag(ref[key].positions)
+        assert err < 1e-4, (key, err)
+    assert info["bytes"] == os.path.getsize(out)
+
+
+def _glb_json(path) -> str:
+    data = open(path, "rb").read()
+    n = struct.unpack_from("<I", data, 12)[0]
+    return data[20:20 + n].decode()
+
+
+def test_glb_round_trips_through_our_reader_pygltflib_and_trimesh(tmp_path):
+    import pygltflib
+    import trimesh
+
+    job = Bake(gltfbake.load(ARM), animation="bend", times=TIMES)
+    ref = job.result()
+    out = tmp_path / "arm.glb"
+    write(job, out)
+    again = gltfbake.load(out).bake(times=TIMES)
+    (key,) = ref.primitives
+    (back,) = again.primitives.values()
+    np.testing.assert_allclose(back.positions, ref[key].positions, atol=1e-6)
+    np.testing.assert_array_equal(back.indices, ref[key].indices)
+    g = pygltflib.GLTF2().load(str(out))
+    assert len(g.meshes[0].primitives[0].targets) == len(TIMES)
+    assert g.meshes[0].extras["targetNames"][:2] == ["frame0000", "frame0001"]
+    scene = trimesh.load(str(out), force="scene", process=False)
+    (mesh,) = scene.geometry.values()
+    np.testing.assert_allclose(mesh.vertices, ref[key].positions[0], atol=1e-6)
+
+
+def test_midway_between_frames_is_linear_or_held(tmp_path):
+    job = Bake(gltfbake.load(ARM), animation="bend", times=[0.0, 0.5, 1.0])
+    ref = job.result()
+    (key,) = ref.primitives
+    p = ref[key].positions
+    for interp, expected in (("linear", 0.5 * (p[0] + p[1])), ("step", p[0])):
+        out = tmp_path / f"{interp}.glb"
+        write(job, out, interpolation=interp)
+        got = gltfbake.load(out).bake(times=[0.25])
+        np.testing.assert_allclose(next(iter(got.primitives.values())).positions[0], expected, atol=1e-6)
+
+
+def test_static_and_partly_moving_primitives_use_empty_and_sparse_targets(tmp_path):
+    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from gltfbake.samples import quat_axis_angle
+
+    b = GltfBuilder()
+    grid = np.stack(np.meshgrid(np.arange(10.0), np.arange(10.0), [0.0]), -1).reshape(-1, 3)
+    pos = b.accessor(grid, target=ARRAY_BUFFER)
+    w = np.zeros((100, 4), np.float32)
+    w[:, 0] = 1.0
+    j = np.zeros((100, 4), np.uint8)
+    j[1:6, 0] = 1  # five vertices (none at the pivot) follow the moving joint, the rest stay
+    prim = {"attributes": {"POSITION": pos, "JOINTS_0": b.accessor(j, target=ARRAY_BUFFER),
+                           "WEIGHTS_0": b.accessor(w, target=ARRAY_BUFFER)}}
+    m = b.add("meshes", {"primitives": [prim]})
+    still = b.node(root=True)
+    moving = b.node(root=True)
+    b.gltf["skins"] = [{"joints": [still, moving]}]
+    b.node(root=True, mesh=m, skin=0)
+    b.node(root=True, mesh=b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]}))  # rigid, static
+    b.add("animations", {"samplers": [{"input": b.accessor(np.array([0, 1], np.float32)),
+                                       "output": b.accessor(quat_axis_angle([0, 0, 1], [0, 90]))}],
+                         "channels": [{"sampler": 0, "target": {"node": moving, "path": "rotation"}}]})
+    b.save(tmp_path / "in.glb")
+    info = write(Bake(gltfbake.load(tmp_path / "in.glb"), times=[0, 0.5, 1]), tmp_path / "out.glb")
+    # frame 0 of both, and every frame of the static mesh, are empty; the moving frames sparse
+    assert info["targets"] == {"empty": 4, "sparse": 2, "dense": 0}
+    doc = json.loads(_glb_json(tmp_path / "out.glb"))
+    t = doc["meshes"][0]["primitives"][0]["targets"]
+    assert "bufferView" not in doc["accessors"][t[0]["POSITION"]] and "sparse" not in doc["accessors"][t[0]["POSITION"]]
+    assert doc["accessors"][t[1]["POSITION"]]["sparse"]["count"] == 5
+    (report,) = validate(tmp_path / "out.glb")
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+
+
+def test_obj_sequence_loads_in_trimesh(tmp_path):
+    import trimesh
+
+    job = Bake(gltfbake.load(ARM), animation="bend", times=TIMES)
+    ref = job.result()
+    (key,) = ref.primitives
+    info = write(job, tmp_path / "obj", format="obj", frame_start=1)
+    names = sorted(os.listdir(tmp_path / "obj"))
+    assert names == [f"arm2d_{k:04d}.obj" for k in range(1, len(TIMES) + 1)]
+    assert len(info["files"]) == len(TIMES)
+    for k, name in enumerate(names):
+        mesh = trimesh.load(str(tmp_path / "obj" / name), process=False, maintain_order=True)
+        np.testing.assert_allclose(mesh.vertices, ref[key].positions[k], rtol=1e-7, atol=1e-7)
+        np.testing.assert_array_equal(mesh.faces, ref[key].indices)
+
+
+@pytest.mark.skipif(not shared_dir(), reason="../shared is not beside this clone")
+def test_obj_carries_uvs_and_materials(tmp_path):
+    import trimesh
+
+    job = Bake(gltfbake.load(asset_file("character")), animation="walk", times=[0.0, 0.2])
+    write(job, tmp_path / "c", format="obj")
+    files = sorted(os.listdir(tmp_path / "c"))
+    assert "character.mtl" in files and any(f.endswith(".png") for f in files)
+    mtl = open(tmp_path / "c" / "character.mtl").read()
+    assert "map_Kd character_texture0.png" in mtl
+    text = open(tmp_path / "c" / "character_0000.obj").read()
+    assert text.count("\no ") + text.startswith("o ") == 6 and "\nvt " in text and "usemtl material0" in text
+    scene = trimesh.load(str(tmp_path / "c" / "character_0001.obj"), process=False, group_material=False,
+                         split_object=True)
+    assert len(scene.geometry) == 6
+
+
+def test_pc2_byte_by_byte(tmp_path):
+    job = Bake(gltfbake.load(ARM), animation="bend", fps=24)  # 1 s at 24 fps: 25 samples on the grid
+    ref = job.result()
+    (key,) = ref.primitives
+    write(job, tmp_path / "pc", format="pc2", frame_start=10)
+    (name,) = os.listdir(tmp_path / "pc")
+    data = open(tmp_path / "pc" / name, "rb").read()
+    sig, version, points, start, rate, samples = struct.unpack_from("<12siiffi", data)
+    assert (sig, version, points, start, rate, samples) == (b"POINTCACHE2\0", 1, 93, 10.0, 1.0, 25)
+    body = np.frombuffer(data, "<f4", offset=32).reshape(samples, points, 3)
+    np.testing.assert_array_equal(body, ref[key].positions)
+
+
+def test_pc2_drops_an_off_grid_end_and_refuses_uneven_times(tmp_path):
+    from gltfbake.errors import GltfWarning, UsageError
+
+    job = Bake(gltfbake.load(ARM), animation="wave", fps=4.4)  # 2 s: 0, 1/4.4, ... 8/4.4, then 2.0
+    with pytest.warns(GltfWarning, match="off the 4.4 fps grid"):
+        write(job, tmp_path / "a", format="pc2")
+    data = open(tmp_path / "a" / os.listdir(tmp_path / "a")[0], "rb").read()
+    assert struct.unpack_from("<i", data, 28)[0] == 9
+    with pytest.raises(UsageError, match="evenly spaced"):
+        write(Bake(gltfbake.load(ARM), times=[0, 0.1, 0.5]), tmp_path / "b", format="pc2")
+    assert not os.path.exists(tmp_path / "b") or os.listdir(tmp_path / "b") == []
+
+
+@pytest.mark.parametrize("fmt,name", [("glb", "o.glb"), ("gltf", "o.gltf"), ("obj", "o"), ("pc2", "o"), ("npz", "o.npz")])
+def test_same_input_same_bytes(tmp_path, fmt, name):
+    def run(folder):
+        job = Bake(gltfbake.load(ARM), animation="bend", fps=10)
+        write(job, tmp_path / folder / name, format=fmt)
+        root = tmp_path / folder
+        return {os.path.relpath(os.path.join(d, f), root): open(os.path.join(d, f), "rb").read()
+                for d, _, fs in os.walk(root) for f in fs}
+
+    os.makedirs(tmp_path / "a")
+    os.makedirs(tmp_path / "b")
+    a, b = run("a"), run("b")
+    assert a == b and a
+
+
+def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
+    from gltfbake.writers import obj
+
+    calls = []
+
+    def boom(prefix, arr):
+        calls.append(1)
+        if len(calls) > 3:
+            raise RuntimeError("disk on fire")
+        return ""
+
+    monkeypatch.setattr(obj, "_lines", boom)
+    with pytest.raises(RuntimeError):
+        write(Bake(gltfbake.load(ARM), times=TIMES), tmp_path / "out", format="obj")
+    assert os.listdir(tmp_path / "out") == []
+
+
+def test_local_space_is_the_mesh_nodes_frame(tmp_path):
+    from gltfbake.samples import arm2d
+
+    b = arm2d(segments=2)
+    b.gltf["nodes"][3]["translation"] = [10.0, 0.0, 0.0]  # the skinned mesh's node (ignored in world space)
+    b.save(tmp_path / "moved.glb")
+    asset = gltfbake.load(tmp_path / "moved.glb")
+    world = asset.bake(times=[0.6])
+    local = asset.bake(times=[0.6], space="local")
+    (k,) = world.primitives
+    np.testing.assert_allclose(local[k].positions, world[k].positions - [10, 0, 0], atol=1e-5)
+    np.testing.assert_allclose(local[k].normals, world[k].normals, atol=1e-6)
+    assert local.manifest["space"] == "local"
+
+
+def test_no_normals_everywhere(tmp_path):
+    job = Bake(gltfbake.load(ARM), times=[0, 1], normals=False)
+    write(job, tmp_path / "a.glb", normals=False)
+    doc = json.loads(_glb_json(tmp_path / "a.glb"))
+    prim = doc["meshes"][0]["primitives"][0]
+    assert "NORMAL" not in prim["attributes"] and all("NORMAL" not in t for t in prim["targets"])
+    write(job, tmp_path / "a.npz")
+    with np.load(tmp_path / "a.npz") as d:
+        assert not any(f.endswith("normals") for f in d.files)
