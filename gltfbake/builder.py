@@ -29,19 +29,39 @@ class GltfBuilder:
         self.gltf = {"asset": {"version": "2.0", "generator": generator}, "scene": 0,
                      "scenes": [{"nodes": []}], "nodes": [], "meshes": [], "accessors": [],
                      "bufferViews": [], "buffers": []}
-        self._bin = bytearray()
+        # The binary buffer as a list of parts: appending never copies what is already there,
+        # and writers stream the parts to the file (a baked GLB is as large as the bake).
+        self._parts: list = []
+        self._size = 0
 
     # -- binary data ----------------------------------------------------------------------------
 
-    def view(self, data: bytes, target: int | None = None, stride: int | None = None) -> int:
-        while len(self._bin) % 4:
-            self._bin.append(0)
-        bv = {"buffer": 0, "byteOffset": len(self._bin), "byteLength": len(data)}
+    @property
+    def _bin(self) -> bytearray:
+        """The whole binary buffer as one (mutable) bytearray."""
+        if len(self._parts) != 1 or not isinstance(self._parts[0], bytearray):
+            self._parts = [bytearray(b"".join(self._parts))]
+        return self._parts[0]
+
+    def write_binary(self, fh, pad: bool = False) -> None:
+        for part in self._parts:
+            fh.write(part)
+        if pad:
+            fh.write(b"\0" * (-self._size % 4))
+
+    def view(self, data, target: int | None = None, stride: int | None = None) -> int:
+        """Append ``data`` (bytes or a C-contiguous array, which must not change afterwards)."""
+        data = memoryview(data).cast("B")
+        if self._size % 4:
+            self._parts.append(b"\0" * (-self._size % 4))
+            self._size += -self._size % 4
+        bv = {"buffer": 0, "byteOffset": self._size, "byteLength": len(data)}
         if stride is not None:
             bv["byteStride"] = stride
         if target is not None:
             bv["target"] = target
-        self._bin += data
+        self._parts.append(data)
+        self._size += len(data)
         self.gltf["bufferViews"].append(bv)
         return len(self.gltf["bufferViews"]) - 1
 
@@ -60,22 +80,21 @@ class GltfBuilder:
         type = type or _TYPE_BY_WIDTH[a.shape[1]]
         comp = _DTYPE_COMPONENT[a.dtype]
         stride = None
-        data = np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"))
+        data = np.array(a, dtype=a.dtype.newbyteorder("<"), order="C", copy=True)  # the buffer's own copy
         elem = a.shape[1] * a.dtype.itemsize
         if target == ARRAY_BUFFER and elem % 4:
             # Vertex attributes need 4-byte aligned elements: pad each row, declare the stride.
             stride = (elem + 3) & ~3
             padded = np.zeros((len(a), stride), np.uint8)
             padded[:, :elem] = data.view(np.uint8).reshape(len(a), elem)
-            raw = padded.tobytes()
+            raw = padded
         else:
-            raw = data.tobytes()
+            raw = data
         acc = {"bufferView": self.view(raw, target, stride), "componentType": comp, "count": int(len(a)), "type": type}
         if normalized:
             acc["normalized"] = True
         if minmax if minmax is not None else (target == ARRAY_BUFFER or type == "SCALAR" and comp == 5126):
-            acc["min"] = [_num(v) for v in a.min(axis=0)]
-            acc["max"] = [_num(v) for v in a.max(axis=0)]
+            acc["min"], acc["max"] = column_bounds(a)
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
 
@@ -90,8 +109,10 @@ class GltfBuilder:
                "sparse": {"count": int(len(idx)),
                           "indices": {"bufferView": self.view(idx.astype("<u4").tobytes()), "componentType": 5125},
                           "values": {"bufferView": self.view(vals.astype("<f4").tobytes())}},
-               "min": [_num(v) for v in full.min(0)], "max": [_num(v) for v in full.max(0)]}
-        if base is not None:
+               }
+        if base is None:
+            acc["min"], acc["max"] = column_bounds(full)
+        else:
             acc["bufferView"] = base
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
@@ -113,21 +134,29 @@ class GltfBuilder:
         doc = json.loads(json.dumps(self.gltf))
         for key in [k for k, v in doc.items() if isinstance(v, list) and not v]:
             del doc[key]  # the spec wants no empty arrays
-        if self._bin:
-            buf = {"byteLength": len(self._bin)}
+        if self._size:
+            buf = {"byteLength": self._size}
             if uri is not None:
                 buf["uri"] = uri
             doc["buffers"] = [buf]
         return doc
 
-    def glb_bytes(self) -> bytes:
+    def write_glb(self, fh) -> None:
         js = json.dumps(self.document(), separators=(",", ":"), sort_keys=True).encode()
         js += b" " * (-len(js) % 4)
-        binary = bytes(self._bin) + b"\0" * (-len(self._bin) % 4)
-        chunks = struct.pack("<II", len(js), 0x4E4F534A) + js
-        if binary:
-            chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
-        return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
+        bin_len = self._size + (-self._size % 4)
+        total = 12 + 8 + len(js) + (8 + bin_len if self._size else 0)
+        fh.write(struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js)
+        if self._size:
+            fh.write(struct.pack("<II", bin_len, 0x004E4942))
+            self.write_binary(fh, pad=True)
+
+    def glb_bytes(self) -> bytes:
+        import io
+
+        buf = io.BytesIO()
+        self.write_glb(buf)
+        return buf.getvalue()
 
     def save(self, path, embed: bool = False) -> list:
         """Write ``.glb``, or ``.gltf`` with a ``.bin`` beside it (``embed``: a data: URI).
@@ -135,7 +164,7 @@ class GltfBuilder:
         path = os.fspath(path)
         if path.endswith(".glb"):
             with open(path, "wb") as f:
-                f.write(self.glb_bytes())
+                self.write_glb(f)
             return [path]
         written = [path]
         if embed:
@@ -143,12 +172,19 @@ class GltfBuilder:
         else:
             uri = os.path.splitext(os.path.basename(path))[0] + ".bin"
             with open(os.path.join(os.path.dirname(path), uri), "wb") as f:
-                f.write(bytes(self._bin))
+                self.write_binary(f)
             written.append(os.path.join(os.path.dirname(path), uri))
         with open(path, "w", encoding="utf-8") as f:
             json.dump(self.document(uri), f, indent=1, sort_keys=True)
             f.write("\n")
         return written
+
+
+def column_bounds(a: np.ndarray) -> tuple[list, list]:
+    """Per-column min and max of [count, n] (column by column: numpy's axis-0 reduction of a
+    narrow array is ten times slower)."""
+    cols = [a[:, i] for i in range(a.shape[1])]
+    return [_num(c.min()) for c in cols], [_num(c.max()) for c in cols]
 
 
 def _num(v):

@@ -18,6 +18,7 @@ import numpy as np
 from .. import __version__
 from ..builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from ..errors import UsageError
+from . import chunk_frames
 from .atomic import atomic_file
 from .source import extra_attributes, image_bytes, material_index
 
@@ -25,7 +26,7 @@ from .source import extra_attributes, image_bytes, material_index
 def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     """The smallest exact encoding of one target's deltas [V, 3] float32."""
     v = len(d)
-    moving = np.flatnonzero(np.any(d != 0, axis=1))
+    moving = np.flatnonzero((d[:, 0] != 0) | (d[:, 1] != 0) | (d[:, 2] != 0))
     if len(moving) == 0:
         acc = {"componentType": 5126, "count": v, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]}
         b.gltf["accessors"].append(acc)
@@ -105,35 +106,40 @@ def build_document(bake, interpolation: str = "linear", normals: bool = True):
     asset = bake.asset
     b = GltfBuilder(generator=f"gltfbake {__version__}")
     mats = _Materials(asset, b)
-    frames = bake.frames()
     f = len(times)
     names = [f"frame{k:04d}" for k in range(f)]
     stats = {"empty": 0, "sparse": 0, "dense": 0}
+    # Frames are evaluated a chunk at a time; only their deltas are kept (in the buffer).
+    base, targets = {}, {pr.key: [] for pr in bake.prims}
+    for s, e, frames in bake.chunks(chunk_frames(bake)):
+        for pr in bake.prims:
+            pos, nrm = frames[pr.key]
+            write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
+            if s == 0:
+                base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
+            p0, n0 = base[pr.key]
+            for k in range(e - s):
+                acc, kind = _delta_accessor(b, pos[k] - p0)
+                stats[kind] += 1
+                target = {"POSITION": acc}
+                if write_normals:
+                    target["NORMAL"] = _delta_accessor(b, nrm[k] - n0)[0]
+                targets[pr.key].append(target)
     mesh_nodes = []
     for pr in bake.prims:
-        pos, nrm = frames[pr.key]
         geom = pr.geom
-        base = pos[0]
-        attrs = {"POSITION": b.accessor(base, target=ARRAY_BUFFER)}
-        write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
-        if write_normals:
-            attrs["NORMAL"] = b.accessor(nrm[0], target=ARRAY_BUFFER, minmax=False)
+        p0, n0 = base[pr.key]
+        attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
+        if n0 is not None:
+            attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
         for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
             attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
         idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
         prim = {"attributes": attrs, "mode": 4,
                 "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
                                       minmax=False)}
-        targets = []
-        for k in range(f):
-            acc, kind = _delta_accessor(b, pos[k] - base)
-            stats[kind] += 1
-            target = {"POSITION": acc}
-            if write_normals:
-                target["NORMAL"] = _delta_accessor(b, nrm[k] - nrm[0])[0]
-            targets.append(target)
         if f > 1:
-            prim["targets"] = targets
+            prim["targets"] = targets[pr.key]
         m = material_index(asset, geom.mesh, geom.primitive)
         if m is not None:
             prim["material"] = mats.material(m)
@@ -146,6 +152,7 @@ def build_document(bake, interpolation: str = "linear", normals: bool = True):
         mesh_nodes.append(b.node(root=True, name=pr.info.get("node_name") or pr.key,
                                  mesh=b.add("meshes", mesh)))
     if f > 1:
+        # one-hot weights: at time k exactly target k shows
         sampler = {"input": b.accessor(times.astype(np.float32), minmax=True),
                    "output": b.accessor(np.eye(f, dtype=np.float32).reshape(-1)),
                    "interpolation": interpolation.upper()}
@@ -165,13 +172,13 @@ def write_gltf(bake, path, binary: bool = True, interpolation: str = "linear", n
     path = os.fspath(path)
     if binary:
         with atomic_file(path) as fh:
-            fh.write(b.glb_bytes())
+            b.write_glb(fh)
         files = [path]
     else:
         bin_name = os.path.splitext(os.path.basename(path))[0] + ".bin"
         bin_path = os.path.join(os.path.dirname(os.path.abspath(path)), bin_name)
         with atomic_file(bin_path) as fh:
-            fh.write(bytes(b._bin))
+            b.write_binary(fh)
         with atomic_file(path, "w") as fh:
             json.dump(b.document(bin_name), fh, indent=1, sort_keys=True)
             fh.write("\n")
