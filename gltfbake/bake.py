@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernel, skinning
-from .times import fps_times
+from .times import TimeSpec
 
 DEFAULT = "default"
 MAX_OUTPUT_BYTES = 16 << 30  # refused unless max_output_bytes is raised (corrupt input, not real work)
@@ -49,14 +49,10 @@ def _key(node, mesh, prim) -> str:
     return f"node{node}_mesh{mesh}_prim{prim}"
 
 
-def resolve_times(clip, times, fps):
-    if times is not None:
-        t = np.asarray(times, dtype=np.float64).reshape(-1)
-        if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0):
-            raise ValueError("times must be a non-empty list of finite, non-negative seconds")
-        return t, "explicit"
-    duration = clip.duration if clip is not None else 0.0
-    return fps_times(duration, fps), f"k/{fps:g} for k = 0, 1, ... and the clip's end ({duration:.9g} s)"
+def resolve_times(clip, times, fps) -> tuple:
+    """``times``: None (the fps grid over the clip), explicit seconds, or a TimeSpec."""
+    spec = times if isinstance(times, TimeSpec) else TimeSpec(fps=fps, times=times)
+    return spec.resolve(clip)
 
 
 def _morph_weights(asset, inst, geom, clip, times):
@@ -188,25 +184,25 @@ class Bake:
 
     def __init__(self, asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True,
                  max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = "single",
-                 threads: int | None = None, space: str = "world"):
+                 threads: int | None = None, space: str = "world", progress=None):
         if precision not in ("single", "double"):
             raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
         if space not in ("world", "local"):
             raise ValueError(f"space must be 'world' or 'local', not {space!r}")
         self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
+        self.progress = progress  # called with (frames done, frames in all) as chunks finish
         self.dtype = np.float32 if precision == "single" else np.float64
         doc = asset.doc
         if animation is DEFAULT:
             animation = 0 if asset.gltf.animations else None
         self.clip = clip = asset.clip(animation)
         try:
-            self.times, self.rule = resolve_times(clip, times, fps)
+            self.times, self.rule, self.fps_grid = resolve_times(clip, times, fps)
         except ValueError as exc:
-            if times is not None:
+            if times is not None and not isinstance(times, TimeSpec):
                 raise
             raise doc.error(str(exc), None if clip is None else f"/animations/{clip.index}") from None
-        self.fps_grid = times is None
-        self.fps = fps
+        self.fps = times.fps if isinstance(times, TimeSpec) else fps
 
         found = []
         for inst in asset.instances():
@@ -261,12 +257,14 @@ class Bake:
             self.asset.doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame "
                                 "is the rest pose", f"/animations/{clip.index}")
 
-    def frames(self, start: int = 0, stop: int | None = None) -> dict:
-        """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``."""
+    def frames(self, start: int = 0, stop: int | None = None, out: dict | None = None) -> dict:
+        """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``; with ``out``
+        ({key: (positions, normals)} over all frames) they are written into its slices."""
+        stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
         hier = self.asset.hierarchy
         world = hier.world_matrices(hier.local_matrices(t, self.clip))
-        out = {}
+        result = {}
         for pr in self.prims:
             v = pr.geom.vertex_count
             node_world = world[:, pr.inst.node]
@@ -278,8 +276,12 @@ class Bake:
                 mats = np.broadcast_to(np.eye(4), (len(t), 1, 4, 4))
             else:
                 mats = node_world[:, None]
-            pos = np.empty((len(t), v, 3), np.float32)
-            nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
+            if out is not None:
+                pos = out[pr.key][0][start:stop]
+                nrm = out[pr.key][1][start:stop] if self.normals else None
+            else:
+                pos = np.empty((len(t), v, 3), np.float32)
+                nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
             smooth = self.normals and not pr.flat
             coef = _morph_weights(self.asset, pr.inst, pr.geom, self.clip, t) if pr.geom.target_count else None
             kernel.skin_frames(pr.plan, mats, skinning.normal_matrices(mats) if smooth else None, coef, pos,
@@ -287,14 +289,16 @@ class Bake:
             if self.normals and pr.flat:
                 skinning.fill_flat_normals(pos, pr.geom.triangles, nrm)
             _check_finite(self.asset.doc, pr.key, t, pos, nrm)
-            out[pr.key] = (pos, nrm)
-        return out
+            result[pr.key] = (pos, nrm)
+        return result
 
     def chunks(self, frames_per_chunk: int):
         """Yield (start, stop, frames(start, stop)) over the whole bake."""
         for s in range(0, len(self.times), frames_per_chunk):
             e = min(len(self.times), s + frames_per_chunk)
             yield s, e, self.frames(s, e)
+            if self.progress:
+                self.progress(e, len(self.times))
 
     def manifest(self) -> dict:
         clip = self.clip
@@ -310,7 +314,15 @@ class Bake:
         }
 
     def result(self) -> BakeResult:
-        arrays = self.frames()
+        f = len(self.times)
+        arrays = {pr.key: (np.empty((f, pr.geom.vertex_count, 3), np.float32),
+                           np.empty((f, pr.geom.vertex_count, 3), np.float32) if self.normals else None)
+                  for pr in self.prims}
+        step = kernel.BLOCK_FRAMES  # the kernel's own frame block: chunks cost nothing extra
+        for s in range(0, f, step):
+            self.frames(s, min(f, s + step), out=arrays)
+            if self.progress:
+                self.progress(min(f, s + step), f)
         prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
                                         pr.geom.triangles, pr.info) for pr in self.prims}
         return BakeResult(self.times, prims, self.manifest())

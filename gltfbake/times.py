@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
+
+from .errors import UsageError
 
 
 MAX_FRAMES = 10_000_000  # beyond this a corrupt duration or a typo, not a bake
@@ -46,3 +49,68 @@ def parse_times(text: str) -> np.ndarray:
     if not out:
         raise ValueError("no times given")
     return np.asarray(out, dtype=np.float64)
+
+
+@dataclass
+class TimeSpec:
+    """Which times to bake, resolved against a clip (so one spec serves every clip of a batch).
+
+    ``times``: explicit seconds (used as given).  Otherwise samples within [start, end] (the
+    clip by default; both clamped to [0, duration]): every key time with ``keys``, ``frames``
+    evenly spaced samples, or start + k / fps up to end with end itself last.  ``cycle`` drops
+    the last sample when the clip's pose there equals its first pose (a loop's closing frame).
+    """
+
+    fps: float = 30.0
+    times: object = None
+    start: float | None = None
+    end: float | None = None
+    frames: int | None = None
+    keys: bool = False
+    cycle: bool = False
+
+    def resolve(self, clip) -> tuple[np.ndarray, str, bool]:
+        """(times, rule, evenly spaced grid?) for ``clip`` (None: the rest pose)."""
+        if self.times is not None:
+            t = np.asarray(self.times, dtype=np.float64).reshape(-1)
+            if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0):
+                raise ValueError("times must be a non-empty list of finite, non-negative seconds")
+            return t, "explicit", False
+        duration = clip.duration if clip is not None else 0.0
+        start = 0.0 if self.start is None else min(max(float(self.start), 0.0), duration)
+        end = duration if self.end is None else min(max(float(self.end), 0.0), duration)
+        if end < start:
+            raise UsageError(f"--start {self.start:g} is after --end {self.end:g} (clip: 0 to {duration:.9g} s)")
+        span = f"[{start:.9g}, {end:.9g}] s"
+        if self.keys:
+            kt = clip.key_times() if clip is not None else np.zeros(1)
+            t = kt[(kt >= start) & (kt <= end)]
+            if t.size == 0:
+                t = np.array([start])
+            rule, grid = f"the clip's key times in {span}", False
+        elif self.frames is not None:
+            if self.frames < 1:
+                raise UsageError("--frames must be at least 1")
+            t = np.linspace(start, end, self.frames) if self.frames > 1 else np.array([start])
+            rule, grid = f"{self.frames} evenly spaced samples over {span}", True
+        else:
+            t = start + fps_times(end - start, self.fps)
+            t[-1] = end if len(t) > 1 else t[-1]
+            rule = f"{start:.9g} + k/{self.fps:g} s up to {end:.9g} s, which is the last sample"
+            grid = True
+        if self.cycle and len(t) > 1 and clip is not None and _same_pose(clip, t[0], t[-1]):
+            t = t[:-1]
+            rule += ", without the last (it repeats the first pose: --cycle)"
+        return t, rule, grid
+
+
+def _same_pose(clip, t0: float, t1: float, tol: float = 1e-6) -> bool:
+    """Whether every channel of ``clip`` has the same value at t0 and t1 (q and -q alike)."""
+    for ch in clip.channels:
+        a, b = ch.sampler.evaluate(np.array([t0, t1]), rotation=ch.path == "rotation")
+        if ch.path == "rotation":
+            if abs(abs(float(np.dot(a, b))) - 1.0) > tol:
+                return False
+        elif np.abs(a - b).max() > tol * max(1.0, np.abs(a).max()):
+            return False
+    return True

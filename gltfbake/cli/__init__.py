@@ -66,9 +66,11 @@ def main():
       gltfbake bake Fox.glb -o walk.npz --animation Walk --times 0,0.5,1
 
     Exit status: 0 success, 1 invalid or unsupported input, 2 usage error,
-    3 output could not be written, 70 internal error.
+    3 output could not be written, 4 compare: not within tolerance, 70 internal error.
     """
 
 
 from . import bake as _bake  # noqa: E402,F401  (registers the verbs)
+from . import batch as _batch  # noqa: E402,F401
+from . import compare as _compare  # noqa: E402,F401
 from . import info as _info  # noqa: E402,F401

@@ -55,3 +55,24 @@ def write(bake, path, format: str | None = None, **options) -> dict:
     from .pc2 import write_pc2
 
     return write_pc2(bake, path, **options)
+
+
+def write_multi(bakes, path, format: str | None = None, **options) -> dict:
+    """Write several clips of one asset ([(label, Bake)]): NPZ members under ``{label}/``, one
+    glTF animation per clip, or an OBJ/PC2 subfolder per clip."""
+    fmt = infer_format(path, format)
+    if fmt == "npz":
+        from .npz import write_npz
+
+        write_npz([(label, b.result()) for label, b in bakes], path, **options)
+        return {"files": [os.fspath(path)], "bytes": os.path.getsize(path)}
+    if fmt in ("glb", "gltf"):
+        from .gltf import write_gltf
+
+        return write_gltf(bakes, path, binary=(fmt == "glb"), **options)
+    files, size = [], 0
+    for label, b in bakes:
+        info = write(b, os.path.join(os.fspath(path), label), format=fmt, **options)
+        files += info["files"]
+        size += info["bytes"]
+    return {"files": files, "bytes": size}

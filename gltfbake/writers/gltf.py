@@ -96,37 +96,45 @@ class _Materials:
         return self.img[index]
 
 
-def build_document(bake, interpolation: str = "linear", normals: bool = True):
-    """The builder holding the morph-target replay of ``bake`` (all frames in memory)."""
-    times = np.asarray(bake.times)
-    if len(times) > 1 and np.any(np.diff(times) <= 0):
-        raise UsageError("glTF output needs increasing, distinct times (its animation keys); sort --times")
+def build_document(bakes, interpolation: str = "linear", normals: bool = True):
+    """The builder holding the morph-target replay of ``bakes``: a Bake, or [(label, Bake)] of
+    one asset (``--all-animations``), whose frames all become targets of the same meshes and
+    whose clips each get an animation over their own targets."""
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
     if interpolation not in ("linear", "step"):
         raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
-    asset = bake.asset
+    for label, bake in bakes:
+        keys = np.asarray(bake.times, np.float32)
+        if len(keys) > 1 and np.any(np.diff(keys) <= 0):
+            raise UsageError("glTF output needs increasing, distinct times (its animation keys, float32); "
+                             "sort --times")
+    first = bakes[0][1]
+    asset = first.asset
     b = GltfBuilder(generator=f"gltfbake {__version__}")
     mats = _Materials(asset, b)
-    f = len(times)
-    names = [f"frame{k:04d}" for k in range(f)]
+    total = sum(len(bk.times) for _, bk in bakes)
+    names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
     stats = {"empty": 0, "sparse": 0, "dense": 0}
     # Frames are evaluated a chunk at a time; only their deltas are kept (in the buffer).
-    base, targets = {}, {pr.key: [] for pr in bake.prims}
-    for s, e, frames in bake.chunks(chunk_frames(bake)):
-        for pr in bake.prims:
-            pos, nrm = frames[pr.key]
-            write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
-            if s == 0:
-                base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
-            p0, n0 = base[pr.key]
-            for k in range(e - s):
-                acc, kind = _delta_accessor(b, pos[k] - p0)
-                stats[kind] += 1
-                target = {"POSITION": acc}
-                if write_normals:
-                    target["NORMAL"] = _delta_accessor(b, nrm[k] - n0)[0]
-                targets[pr.key].append(target)
+    base, targets = {}, {pr.key: [] for pr in first.prims}
+    for label, bake in bakes:
+        for s, e, frames in bake.chunks(chunk_frames(bake)):
+            for pr in bake.prims:
+                pos, nrm = frames[pr.key]
+                write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
+                if pr.key not in base:
+                    base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
+                p0, n0 = base[pr.key]
+                for k in range(e - s):
+                    acc, kind = _delta_accessor(b, pos[k] - p0)
+                    stats[kind] += 1
+                    target = {"POSITION": acc}
+                    if write_normals:
+                        target["NORMAL"] = _delta_accessor(b, nrm[k] - n0)[0]
+                    targets[pr.key].append(target)
     mesh_nodes = []
-    for pr in bake.prims:
+    for pr in first.prims:
         geom = pr.geom
         p0, n0 = base[pr.key]
         attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
@@ -138,7 +146,7 @@ def build_document(bake, interpolation: str = "linear", normals: bool = True):
         prim = {"attributes": attrs, "mode": 4,
                 "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
                                       minmax=False)}
-        if f > 1:
+        if total > 1:
             prim["targets"] = targets[pr.key]
         m = material_index(asset, geom.mesh, geom.primitive)
         if m is not None:
@@ -146,29 +154,37 @@ def build_document(bake, interpolation: str = "linear", normals: bool = True):
         mesh = {"name": pr.info.get("mesh_name") or pr.key, "primitives": [prim],
                 "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
                                         "primitive": pr.info["primitive"]}}}
-        if f > 1:
-            mesh["weights"] = [0.0] * f
+        if total > 1:
+            mesh["weights"] = [0.0] * total
             mesh["extras"]["targetNames"] = names
         mesh_nodes.append(b.node(root=True, name=pr.info.get("node_name") or pr.key,
                                  mesh=b.add("meshes", mesh)))
-    if f > 1:
-        # one-hot weights: at time k exactly target k shows
-        sampler = {"input": b.accessor(times.astype(np.float32), minmax=True),
-                   "output": b.accessor(np.eye(f, dtype=np.float32).reshape(-1)),
-                   "interpolation": interpolation.upper()}
-        clip = bake.clip
-        b.add("animations", {"name": (clip.name if clip is not None and clip.name else "bake"), "samplers": [sampler],
-                             "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}} for n in mesh_nodes]})
+    if total > 1:
+        offset = 0
+        for label, bake in bakes:
+            f = len(bake.times)
+            # one-hot weights: at this clip's k-th time exactly its k-th target shows
+            onehot = np.zeros((f, total), np.float32)
+            onehot[np.arange(f), offset + np.arange(f)] = 1.0
+            offset += f
+            sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
+                       "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
+            clip = bake.clip
+            name = label or (clip.name if clip is not None and clip.name else "bake")
+            b.add("animations", {"name": name, "samplers": [sampler],
+                                 "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
+                                              for n in mesh_nodes]})
     used = sorted(mats.extensions & set(asset.doc.raw.get("extensionsUsed") or []))
     if used:
         b.gltf["extensionsUsed"] = used
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "times_rule": bake.rule, "space": bake.space,
-                                              "frames": f}}
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
+                                              "clips": [{"name": label, "times_rule": bk.rule, "frames": len(bk.times)}
+                                                        for label, bk in bakes]}}
     return b, stats
 
 
-def write_gltf(bake, path, binary: bool = True, interpolation: str = "linear", normals: bool = True) -> dict:
-    b, stats = build_document(bake, interpolation, normals)
+def write_gltf(bakes, path, binary: bool = True, interpolation: str = "linear", normals: bool = True) -> dict:
+    b, stats = build_document(bakes, interpolation, normals)
     path = os.fspath(path)
     if binary:
         with atomic_file(path) as fh:

@@ -1,7 +1,8 @@
 """NPZ output: one ``.npy`` member per array, in a fixed order with fixed timestamps so that the
 same bake gives the same bytes (``numpy.savez`` stamps the current time into every member).
 
-Layout (kept stable; tools and tests read it):
+Layout (kept stable; tools and tests read it; with ``--all-animations`` every member but the
+manifest sits under ``{clip}/``):
 ``times`` float64 [F]; per primitive ``{key}/positions`` float32 [F, V, 3], ``{key}/normals``
 float32 [F, V, 3], ``{key}/indices`` uint32 [T, 3]; ``manifest`` a JSON string (0-d unicode array,
 so ``np.load`` needs no pickle).
@@ -20,14 +21,26 @@ from .zipstore import StoredZipWriter
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
-def _members(result, normals: bool = True):
-    yield "times", np.asarray(result.times, np.float64)
+def _members(result, normals: bool = True, prefix: str = ""):
+    yield prefix + "times", np.asarray(result.times, np.float64)
     for key, bp in result.primitives.items():
-        yield f"{key}/positions", bp.positions
+        yield f"{prefix}{key}/positions", bp.positions
         if normals and bp.normals is not None:
-            yield f"{key}/normals", bp.normals
-        yield f"{key}/indices", np.asarray(bp.indices, np.uint32)
-    yield "manifest", np.array(json.dumps(result.manifest, sort_keys=True, indent=1))
+            yield f"{prefix}{key}/normals", bp.normals
+        yield f"{prefix}{key}/indices", np.asarray(bp.indices, np.uint32)
+
+
+def _all_members(results, normals):
+    """``results``: a BakeResult, or [(clip label, BakeResult)] grouped under ``{label}/``."""
+    if not isinstance(results, list):
+        yield from _members(results, normals)
+        yield "manifest", np.array(json.dumps(results.manifest, sort_keys=True, indent=1))
+        return
+    for label, r in results:
+        yield from _members(r, normals, f"{label}/")
+    manifest = {"generator": "gltfbake", "clips": [label for label, _ in results],
+                "manifests": {label: r.manifest for label, r in results}}
+    yield "manifest", np.array(json.dumps(manifest, sort_keys=True, indent=1))
 
 
 def _npy_header(arr: np.ndarray) -> bytes:
@@ -40,7 +53,7 @@ def _npy_header(arr: np.ndarray) -> bytes:
 def write_npz(result, path, compress: bool = False, normals: bool = True) -> None:
     if compress:
         with atomic_file(path) as f, zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
-            for name, arr in _members(result, normals):
+            for name, arr in _all_members(result, normals):
                 info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
@@ -49,7 +62,7 @@ def write_npz(result, path, compress: bool = False, normals: bool = True) -> Non
         return
     with atomic_file(path) as f:
         z = StoredZipWriter(f)
-        for name, arr in _members(result, normals):
+        for name, arr in _all_members(result, normals):
             arr = np.ascontiguousarray(arr)
             body = arr.reshape(-1).view(np.uint8) if arr.dtype.kind != "U" and arr.size else arr.tobytes()
             z.add(name + ".npy", [_npy_header(arr), body])

@@ -1,0 +1,40 @@
+"""``gltfbake compare``: how far apart two bakes are, for people or CI."""
+from __future__ import annotations
+
+import click
+
+from ..errors import EXIT_COMPARE_MISMATCH
+from . import main, show_warnings
+
+
+@main.command()
+@click.argument("first", type=click.Path(dir_okay=False))
+@click.argument("second", type=click.Path(dir_okay=False))
+@click.option("--tolerance", type=click.FloatRange(min=0), default=1e-4,
+              help="Largest position error allowed, relative to each primitive's bounding-box diagonal.")
+@click.option("-a", "--animation", default="default",
+              help="Clip of a glTF/GLB SECOND to evaluate.  [default: its first]")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing; the exit status says it all.")
+def compare(first, second, tolerance, animation, as_json, quiet):
+    """Compare FIRST (an NPZ) with SECOND (an NPZ, or a glTF/GLB evaluated at FIRST's times):
+    per primitive, the largest and RMS position error relative to the bounding-box diagonal,
+    and where the worst one is.
+
+    Exit status: 0 within the tolerance, 4 not within it (or not comparable), 1 unreadable input.
+
+    \b
+    Examples:
+      gltfbake compare golden.npz new.npz --tolerance 1e-5
+      gltfbake compare fox.npz fox.glb --json
+    """
+    show_warnings(quiet)
+    from ..compare import diff, format_report, load_any, load_npz, to_json
+
+    ta, a = load_npz(first)
+    tb, b = load_any(second, times=ta, animation=animation)
+    rep = diff(ta, a, tb, b)
+    if not quiet:
+        click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))
+    if not rep.ok(tolerance):
+        raise SystemExit(EXIT_COMPARE_MISMATCH)

@@ -1,0 +1,76 @@
+"""Options shared by ``gltfbake bake`` and ``gltfbake batch``."""
+from __future__ import annotations
+
+import functools
+
+import click
+
+
+def _times(ctx, param, value):
+    if value is None:
+        return None
+    from ..times import parse_times
+
+    try:
+        return parse_times(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+BAKE_OPTIONS = [
+    click.option("-f", "--format", "fmt", type=click.Choice(["npz", "glb", "gltf", "obj", "pc2"]), default=None,
+                 help="Output format.  [default: from the output's extension]"),
+    click.option("-a", "--animation", default=None,
+                 help="Clip name or index; 'none' for the rest pose.  [default: the first clip]"),
+    click.option("--all-animations", is_flag=True,
+                 help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
+                      "subfolder per clip."),
+    click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=30.0,
+                 help="Sample at start + k/FPS up to the end, the last sample exactly at the end."),
+    click.option("--times", callback=_times, metavar="T0,T1,...",
+                 help="Explicit times in seconds, kept in the order given (overrides the options below)."),
+    click.option("--start", type=float, default=None, help="First time, seconds (clamped to the clip).  [default: 0]"),
+    click.option("--end", type=float, default=None,
+                 help="Last time, seconds (clamped to the clip).  [default: the clip's end]"),
+    click.option("--frames", type=click.IntRange(min=1), default=None,
+                 help="N evenly spaced samples from start to end (instead of --fps)."),
+    click.option("--keys", is_flag=True, help="Bake on keys: the union of the clip's own key times."),
+    click.option("--cycle", is_flag=True, help="Drop the last sample when it repeats the first pose (looping clips)."),
+    click.option("--space", type=click.Choice(["world", "local"]), default="world",
+                 help="world: scene space.  local: each primitive in the frame of the node holding its mesh."),
+    click.option("--no-normals", is_flag=True, help="Do not compute or write normals."),
+    click.option("--interpolation", type=click.Choice(["linear", "step"]), default="linear",
+                 help="glTF output: how the replay moves between baked frames."),
+    click.option("--frame-start", type=int, default=0, help="OBJ/PC2 output: number of the first frame."),
+    click.option("--compress", is_flag=True, help="NPZ output: deflate the members (smaller, slower)."),
+    click.option("--max-output-gb", type=click.FloatRange(min=0, min_open=True), default=16.0,
+                 help="Refuse bakes whose arrays would be larger than this."),
+    click.option("--strict", is_flag=True,
+                 help="Treat what gltfbake would tolerate with a warning (weights not summing to 1, ...) as an error."),
+]
+
+
+def bake_options(fn):
+    for opt in reversed(BAKE_OPTIONS):
+        fn = opt(fn)
+    return functools.wraps(fn)(fn)
+
+
+def bake_kwargs(o: dict) -> dict:
+    """Keyword arguments of :func:`gltfbake.pipeline.bake_file` from the parsed options."""
+    from ..times import TimeSpec
+
+    spec = TimeSpec(fps=o["fps"], times=o["times"], start=o["start"], end=o["end"], frames=o["frames"],
+                    keys=o["keys"], cycle=o["cycle"])
+    return dict(fmt=o["fmt"], animation=o["animation"], all_animations=o["all_animations"], spec=spec,
+                space=o["space"], normals=not o["no_normals"], interpolation=o["interpolation"],
+                frame_start=o["frame_start"], compress=o["compress"],
+                max_output_bytes=int(o["max_output_gb"] * 2**30))
+
+
+def size_text(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000.0
+    return ""

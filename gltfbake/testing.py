@@ -1,0 +1,84 @@
+"""pytest helpers for golden-file tests of baked animation (a pytest plugin, registered by
+gltfbake's entry point, so installing gltfbake is enough):
+
+    def test_walk(gltfbake_golden):
+        gltfbake_golden("assets/fox.glb", "tests/golden/fox_walk.npz", animation="Walk", fps=10)
+
+or without the fixture, ``assert_bake_matches(asset, golden, ...)``.  A missing or outdated
+golden file fails with the worst primitive, frame and vertex; ``pytest --gltfbake-update-golden``
+(re)writes the golden files instead, as pytest-regressions' ``--force-regen`` does.
+"""
+from __future__ import annotations
+
+import os
+
+UPDATE_ENV = "GLTFBAKE_UPDATE_GOLDEN"
+
+
+class GoldenMismatch(AssertionError):
+    pass
+
+
+def assert_bake_matches(asset, golden, animation="default", times=None, fps: float = 30.0, rtol: float = 1e-5,
+                        update: bool | None = None, **bake_options) -> None:
+    """Bake ``asset`` (a path or a loaded :class:`gltfbake.Asset`) and compare its positions with
+    the NPZ ``golden`` within ``rtol`` of each primitive's bounding-box diagonal.
+
+    With ``update`` (default: the ``--gltfbake-update-golden`` option, or GLTFBAKE_UPDATE_GOLDEN=1)
+    the golden file is written instead.
+    """
+    import gltfbake
+
+    from .compare import diff, format_report, load_npz
+
+    if update is None:
+        update = os.environ.get(UPDATE_ENV) == "1"
+    if not isinstance(asset, gltfbake.Asset):
+        asset = gltfbake.load(asset)
+    result = asset.bake(animation=animation, times=times, fps=fps, **bake_options)
+    golden = os.fspath(golden)
+    if update:
+        os.makedirs(os.path.dirname(os.path.abspath(golden)), exist_ok=True)
+        result.save(golden)
+        return
+    if not os.path.exists(golden):
+        raise GoldenMismatch(f"golden file {golden} does not exist; run pytest --gltfbake-update-golden to create it")
+    times_g, prims_g = load_npz(golden)
+    rep = diff(times_g, prims_g, result.times, {k: p.positions for k, p in result.primitives.items()})
+    if not rep.ok(rtol):
+        worst = rep.worst()
+        head = (f"bake of {asset.name} differs from {golden}" +
+                (f": worst {worst.key}, frame {worst.frame} (t = {worst.time:.6g} s), vertex {worst.vertex}, "
+                 f"{worst.max_rel:.3g} of the diagonal (rtol {rtol:g})" if worst and not rep.problems else ""))
+        raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") +
+                             "\n(run pytest --gltfbake-update-golden to accept the new bake)")
+
+
+# -- pytest plugin --------------------------------------------------------------------------------
+
+def pytest_addoption(parser):
+    parser.getgroup("gltfbake").addoption(
+        "--gltfbake-update-golden", action="store_true", default=False,
+        help="Rewrite gltfbake golden NPZ files with the current bakes instead of comparing.")
+
+
+def pytest_configure(config):
+    if config.getoption("--gltfbake-update-golden", default=False):
+        os.environ[UPDATE_ENV] = "1"
+
+
+try:
+    import pytest
+
+    @pytest.fixture
+    def gltfbake_golden(request):
+        """``gltfbake_golden(asset, golden_npz, animation=..., times=..., rtol=...)``."""
+        update = request.config.getoption("--gltfbake-update-golden", default=False)
+
+        def check(asset, golden, **kwargs):
+            kwargs.setdefault("update", update or None)
+            assert_bake_matches(asset, golden, **kwargs)
+
+        return check
+except ImportError:  # pragma: no cover - the helpers work without pytest
+    pass
