@@ -89,7 +89,14 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None."""
     f_total = len(mats)
     dt = plan.dtype
-    rows = [np.ascontiguousarray(mats[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 4]
+    # Products run relative to a per-frame centre (the mean joint translation), added back at
+    # the end: an asset far from the origin then loses no float32 digits in the sums.  Exact
+    # because every vertex's weights sum to 1 (they are normalised before).
+    centre = np.asarray(mats[:, :, :3, 3], np.float64).mean(axis=1)  # [F, 3]
+    shifted = np.array(mats[:, :, :3, :], np.float64)
+    shifted[..., 3] -= centre[:, None, :]
+    rows = [np.ascontiguousarray(shifted[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 4]
+    centre = centre.astype(dt)
     nrows = None
     if out_nrm is not None and plan.has_normals:
         nrows = [np.ascontiguousarray(normal_mats[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 3]
@@ -110,6 +117,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
             acc = a @ b.x
             for k, x in zip(active, dx):
                 acc += coef[fs, k, None] * (a @ x)
+            acc += centre[fs, r, None]
             out_pos[fs, b.start:b.stop, r] = acc
         if nrows is not None:
             dn = [] if plan.morph_normals is None else [

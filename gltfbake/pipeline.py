@@ -17,7 +17,7 @@ def clip_label(asset, index) -> str:
 
 def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, spec: TimeSpec | None = None,
               space="world", normals=True, interpolation="linear", frame_start=0, compress=False,
-              max_output_bytes=None, depfile=None, progress=None) -> dict:
+              max_output_bytes=None, depfile=None, progress=None, precision="single") -> dict:
     """Bake ``input`` to ``output``; returns the writer's report plus the bakes made."""
     from .asset import load
     from .writers import infer_format, write, write_multi
@@ -25,7 +25,8 @@ def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, 
     fmt = infer_format(output, fmt)  # a bad name fails before the bake, not after
     asset = load(input)
     spec = spec or TimeSpec()
-    common = dict(times=spec, normals=normals, space=space, max_output_bytes=max_output_bytes, progress=progress)
+    common = dict(times=spec, normals=normals, space=space, max_output_bytes=max_output_bytes, progress=progress,
+                  precision=precision)
     options = {"npz": {"compress": compress, "normals": normals},
                "glb": {"interpolation": interpolation, "normals": normals},
                "gltf": {"interpolation": interpolation, "normals": normals},

@@ -45,3 +45,18 @@ def test_threads_and_precision_do_not_change_the_result(rig):
     dbl = rig.bake(times=t, precision="double")
     for k in one.primitives:
         np.testing.assert_allclose(one[k].positions, dbl[k].positions, atol=1e-6)
+
+
+def test_single_precision_keeps_its_digits_far_from_the_origin(tmp_path):
+    """An arm 1000 units from the origin: float32 products (around a per-frame centre) stay within
+    one float32 step of the float64 result, i.e. at the precision the float32 output holds."""
+    from gltfbake.samples import arm2d
+
+    b = arm2d()
+    b.gltf["nodes"][0]["translation"] = [1000.0, 0.0, 0.0]
+    b.save(tmp_path / "far.glb")
+    asset = gltfbake.load(tmp_path / "far.glb")
+    t = np.linspace(0, 1, 11)
+    single = asset.bake(times=t)["node3_mesh0_prim0"].positions
+    double = asset.bake(times=t, precision="double")["node3_mesh0_prim0"].positions
+    assert np.abs(single.astype(np.float64) - double).max() <= np.spacing(np.float32(1000.0))

@@ -43,6 +43,8 @@ BAKE_OPTIONS = [
                  help="glTF output: how the replay moves between baked frames."),
     click.option("--frame-start", type=int, default=0, help="OBJ/PC2 output: number of the first frame."),
     click.option("--compress", is_flag=True, help="NPZ output: deflate the members (smaller, slower)."),
+    click.option("--precision", type=click.Choice(["single", "double"]), default="single",
+                 help="Skinning products in float32 (rounding like the float32 output's) or float64."),
     click.option("--max-output-gb", type=click.FloatRange(min=0, min_open=True), default=16.0,
                  help="Refuse bakes whose arrays would be larger than this."),
     click.option("--strict", is_flag=True,
@@ -64,7 +66,7 @@ def bake_kwargs(o: dict) -> dict:
                     keys=o["keys"], cycle=o["cycle"])
     return dict(fmt=o["fmt"], animation=o["animation"], all_animations=o["all_animations"], spec=spec,
                 space=o["space"], normals=not o["no_normals"], interpolation=o["interpolation"],
-                frame_start=o["frame_start"], compress=o["compress"],
+                frame_start=o["frame_start"], compress=o["compress"], precision=o["precision"],
                 max_output_bytes=int(o["max_output_gb"] * 2**30))
 
 
