@@ -157,7 +157,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
 
         def cli(*extra):
             out = os.path.join(tmp, "cli%d.npz" % len(extra))  # a new name: replacing a file costs its unlink
-            cmd = [sys.executable, "-c", code, rss_file, "bake", rig, "-o", out, "--fps", str(fps), *extra]
+            cmd = [sys.executable, "-c", code, rss_file, "bake", rig, "-o", out, "--fps", str(fps), "-q", *extra]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True)
             e2e = time.perf_counter() - t0

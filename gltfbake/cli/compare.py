@@ -12,7 +12,7 @@ from . import main, show_warnings
 @click.argument("second", type=click.Path(dir_okay=False))
 @click.option("--tolerance", type=click.FloatRange(min=0), default=1e-4,
               help="Largest position error allowed, relative to each primitive's bounding-box diagonal.")
-@click.option("-a", "--animation", default="default",
+@click.option("-a", "--animation", default="default", show_default=False,
               help="Clip of a glTF/GLB SECOND to evaluate.  [default: its first]")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing; the exit status says it all.")
