@@ -42,6 +42,22 @@ def _clip(b: GltfBuilder, name: str, channels) -> None:
     b.add("animations", {"name": name, "samplers": samplers, "channels": chans})
 
 
+def _skinned_mesh(b: GltfBuilder, name, pos, nrm, tri, joints, weights, joint_nodes, joint_x) -> int:
+    """A one-primitive mesh skinned to joints standing at x = ``joint_x`` in the bind pose
+    (their offset matrices translate by -x), at a new root node ``{name}_mesh``."""
+    ibm = np.tile(np.eye(4), (len(joint_nodes), 1, 1))
+    ibm[:, 0, 3] = 0.0 - np.asarray(joint_x, np.float64)  # offset matrix: mesh space -> joint space (no -0.0)
+    prim = {"attributes": {"POSITION": b.accessor(pos, target=ARRAY_BUFFER),
+                           "NORMAL": b.accessor(nrm, target=ARRAY_BUFFER),
+                           "JOINTS_0": b.accessor(joints, target=ARRAY_BUFFER),
+                           "WEIGHTS_0": b.accessor(weights, target=ARRAY_BUFFER)},
+            "indices": b.accessor(tri.reshape(-1).astype(np.uint16), target=ELEMENT_ARRAY_BUFFER, minmax=False)}
+    mesh = b.add("meshes", {"name": name, "primitives": [prim]})
+    skin = b.add("skins", {"name": name, "joints": list(joint_nodes), "skeleton": joint_nodes[0],
+                           "inverseBindMatrices": b.accessor(ibm, type="MAT4")})
+    return b.node(root=True, name=f"{name}_mesh", mesh=mesh, skin=skin)
+
+
 def arm2d(segments: int = 30, blend: float = 0.2) -> GltfBuilder:
     """The classic 2-D arm of skinning lectures: shoulder, elbow and wrist joints 1 unit apart
     along +x, a flat strip from x = 0 to 3 skinned with weights that blend linearly over
@@ -66,18 +82,7 @@ def arm2d(segments: int = 30, blend: float = 0.2) -> GltfBuilder:
     shoulder = b.node(root=True, name="shoulder", children=[1])
     elbow = b.node(name="elbow", translation=[1.0, 0.0, 0.0], children=[2])
     wrist = b.node(name="wrist", translation=[1.0, 0.0, 0.0])
-    ibm = np.stack([np.eye(4)] * 3)
-    for k, jx in enumerate([0.0, 1.0, 2.0]):
-        ibm[k, 0, 3] = -jx  # offset matrix: mesh space -> joint space
-    prim = {"attributes": {"POSITION": b.accessor(pos, target=ARRAY_BUFFER),
-                           "NORMAL": b.accessor(nrm, target=ARRAY_BUFFER),
-                           "JOINTS_0": b.accessor(joints, target=ARRAY_BUFFER),
-                           "WEIGHTS_0": b.accessor(w, target=ARRAY_BUFFER)},
-            "indices": b.accessor(tri.reshape(-1).astype(np.uint16), target=ELEMENT_ARRAY_BUFFER, minmax=False)}
-    mesh = b.add("meshes", {"name": "arm", "primitives": [prim]})
-    skin = b.add("skins", {"name": "arm", "joints": [shoulder, elbow, wrist], "skeleton": shoulder,
-                           "inverseBindMatrices": b.accessor(ibm, type="MAT4")})
-    b.node(root=True, name="arm_mesh", mesh=mesh, skin=skin)
+    _skinned_mesh(b, "arm", pos, nrm, tri, joints, w, [shoulder, elbow, wrist], [0.0, 1.0, 2.0])
     z = [0, 0, 1]
     _clip(b, "bend", [
         (elbow, "rotation", [0.0, 0.4, 1.0], quat_axis_angle(z, [0, 45, 90]), "LINEAR"),
@@ -118,17 +123,7 @@ def twist_bar(segments: int = 20, side: float = 0.2) -> GltfBuilder:
     joints = np.where(w > 0, np.array([0, 1, 0, 0], np.uint8), 0).astype(np.uint8)
     root = b.node(root=True, name="root", children=[1])
     tip = b.node(name="tip", translation=[1.0, 0.0, 0.0])
-    ibm = np.stack([np.eye(4)] * 2)
-    ibm[1, 0, 3] = -1.0
-    prim = {"attributes": {"POSITION": b.accessor(pos, target=ARRAY_BUFFER),
-                           "NORMAL": b.accessor(nrm, target=ARRAY_BUFFER),
-                           "JOINTS_0": b.accessor(joints, target=ARRAY_BUFFER),
-                           "WEIGHTS_0": b.accessor(w, target=ARRAY_BUFFER)},
-            "indices": b.accessor(tri.reshape(-1).astype(np.uint16), target=ELEMENT_ARRAY_BUFFER, minmax=False)}
-    mesh = b.add("meshes", {"name": "bar", "primitives": [prim]})
-    skin = b.add("skins", {"name": "bar", "joints": [root, tip], "skeleton": root,
-                           "inverseBindMatrices": b.accessor(ibm, type="MAT4")})
-    b.node(root=True, name="bar_mesh", mesh=mesh, skin=skin)
+    _skinned_mesh(b, "bar", pos, nrm, tri, joints, w, [root, tip], [0.0, 1.0])
     _clip(b, "twist", [(tip, "rotation", [0.0, 0.5, 1.0], quat_axis_angle([1, 0, 0], [0, 90, 180]), "LINEAR")])
     return b
 
