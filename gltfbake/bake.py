@@ -38,11 +38,11 @@ class BakeResult:
     def __getitem__(self, key) -> BakedPrimitive:
         return self.primitives[key]
 
-    def save(self, path, **kwargs) -> None:
-        """Write the bake; the format follows the extension (see :mod:`gltfbake.writers`)."""
-        from .writers import write
+    def save(self, path, compress: bool = False) -> None:
+        """Write the bake as NPZ (other formats: :func:`gltfbake.writers.write` with a ``Bake``)."""
+        from .writers.npz import write_npz
 
-        write(self, path, **kwargs)
+        write_npz(self, path, compress=compress)
 
 
 def _key(node, mesh, prim) -> str:

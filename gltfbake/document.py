@@ -60,6 +60,7 @@ class Document:
     name: str = ""  # the file name used in messages
     raw: dict = field(default_factory=dict)  # the JSON as plain dicts, for pointers and checks
     files_read: list = field(default_factory=list)  # every file the bake read (for depfiles)
+    glb_bin: bytes | None = None  # the GLB's binary chunk, buffer 0 when it has no uri
 
     def error(self, message: str, pointer: str | None = None) -> GltfError:
         return GltfError(message, pointer, self.name)
@@ -85,7 +86,7 @@ class Document:
         if not isinstance(length, int) or length < 1:
             raise self.error(f"byteLength must be a positive integer, not {length!r}", ptr + "/byteLength")
         if buf.uri is None:
-            data = self._glb_bin
+            data = self.glb_bin
             if index != 0 or data is None:
                 raise self.error("buffer has no uri and is not the GLB binary chunk", ptr)
         else:
@@ -93,8 +94,6 @@ class Document:
         if len(data) < length:
             raise self.error(f"buffer holds {len(data)} bytes, byteLength says {length}", ptr + "/byteLength")
         return data[:length] if len(data) > length + 3 else data
-
-    _glb_bin: bytes | None = None
 
 
 def read_uri(doc: Document, uri: str, pointer: str, max_size: int | None = None) -> bytes:
@@ -262,9 +261,8 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
         gltf = build_model(raw)
     except Exception as exc:  # a shape check_schema does not cover
         raise GltfError(f"cannot read the document: {type(exc).__name__}: {exc}", None, name) from None
-    doc = Document(gltf=gltf, path=path, name=name, raw=raw, files_read=[os.path.abspath(path)])
+    doc = Document(gltf=gltf, path=path, name=name, raw=raw, files_read=[os.path.abspath(path)], glb_bin=bin_chunk)
     doc.buffers = [None] * len(gltf.buffers or [])
-    doc._glb_bin = bin_chunk
     _check_extensions(doc)
     return doc
 
