@@ -58,10 +58,10 @@ def resolve_times(clip, times, fps) -> tuple:
 def _morph_weights(asset, inst, geom, clip, times):
     """Morph weights [F, K]: animated > node.weights > mesh.weights > 0 (glTF precedence)."""
     k = geom.target_count
-    mesh = asset.gltf.meshes[inst.mesh]
     w = np.zeros(k)
-    if mesh.weights is not None:
-        w = np.asarray(mesh.weights, np.float64)
+    mesh_weights = asset.doc.raw["meshes"][inst.mesh].get("weights")  # pygltflib's default is [], not None
+    if mesh_weights is not None:
+        w = np.asarray(mesh_weights, np.float64)
         if not np.all(np.isfinite(w)):
             raise asset.doc.error("weights must be finite", f"/meshes/{inst.mesh}/weights")
     node_weights = asset.doc.raw["nodes"][inst.node].get("weights")  # not in pygltflib's Node
@@ -288,6 +288,11 @@ class Bake:
                                nrm if smooth else None, threads=self.threads)
             if self.normals and pr.flat:
                 skinning.fill_flat_normals(pos, pr.geom.triangles, nrm)
+                if not pr.skinned and self.space == "world":
+                    # glTF: a negative determinant of the node's world transform makes the
+                    # triangles clockwise, so the face normals of the placed triangles flip back.
+                    mirrored = np.linalg.det(node_world[:, :3, :3]) < 0
+                    nrm[mirrored] *= -1
             _check_finite(self.asset.doc, pr.key, t, pos, nrm)
             result[pr.key] = (pos, nrm)
         return result

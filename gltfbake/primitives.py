@@ -149,8 +149,9 @@ def _read_targets(doc, accessors, prim, geom, ptr, mesh):
             dest[t] = accessors.floats(acc, f"{tptr}/{sem}")
     geom.morph_positions = dpos
     geom.morph_normals = dnrm
-    if mesh.weights is not None and len(mesh.weights) != k:
-        raise doc.error(f"mesh has {len(mesh.weights)} default weights, its primitive {geom.primitive} has {k} targets",
+    mesh_weights = doc.raw["meshes"][geom.mesh].get("weights")  # pygltflib's default is [], not None
+    if mesh_weights is not None and len(mesh_weights) != k:
+        raise doc.error(f"mesh has {len(mesh_weights)} default weights, its primitive {geom.primitive} has {k} targets",
                         f"/meshes/{geom.mesh}/weights")
 
 

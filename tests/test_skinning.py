@@ -198,3 +198,27 @@ def test_sample_arm_tip_matches_forward_kinematics(build):
     expected = (np.array([np.cos(a(30)), np.sin(a(30))]) + [np.cos(a(120)), np.sin(a(120))]
                 + [np.cos(a(75)), np.sin(a(75))])
     np.testing.assert_allclose(tip[:2], expected, atol=1e-6)
+
+
+def test_flat_normals_of_a_mirrored_node_keep_facing_out(build):
+    """glTF: a negative determinant makes a primitive's triangles clockwise; flat normals of the
+    placed triangles then point the way the authored ones did, mirrored."""
+    b = GltfBuilder()
+    pos = b.accessor(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), target=ARRAY_BUFFER)
+    m = b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]})
+    b.node(root=True, mesh=m, scale=[1.0, 1.0, -1.0])  # mirror in z: +z face normal -> -z
+    n = build(b).bake(animation=None)["node0_mesh0_prim0"].normals[0]
+    np.testing.assert_allclose(n, [[0, 0, -1]] * 3, atol=1e-7)
+
+
+def test_cubicspline_morph_weights(build):
+    b = GltfBuilder()
+    node = _morph_asset(b)
+    vals = np.zeros((2, 3, 2), np.float32)  # [key, (in, value, out), target]
+    vals[1, 1] = [1.0, 0.5]
+    samplers = [{"input": b.accessor(np.array([0.0, 2.0], np.float32), minmax=True),
+                 "output": b.accessor(vals.reshape(-1)), "interpolation": "CUBICSPLINE"}]
+    b.add("animations", {"samplers": samplers, "channels": [{"sampler": 0, "target": {"node": node, "path": "weights"}}]})
+    p = build(b).bake(times=[1.0, 2.0])["node0_mesh0_prim0"].positions
+    # zero tangents: h01(0.5) = 0.5 at mid-interval
+    np.testing.assert_allclose(p[:, 0], [[0.5, 0.25, 0], [1.0, 0.5, 0]], atol=1e-7)
