@@ -133,6 +133,18 @@ def _skin_data(asset, skin_index, geom, inst, prim_ptr):
     return np.asarray(joints, np.intp), ibm, jidx, w
 
 
+def _inverse(doc, m, node, times):
+    """Inverses of a node's world matrices [F, 4, 4], or an error naming the frame where it has none."""
+    det = np.linalg.det(m[:, :3, :3])
+    scale = np.abs(m[:, :3, :3]).max(axis=(1, 2)) ** 3
+    bad = ~(np.abs(det) > 1e-12 * np.maximum(scale, 1e-300))
+    if bad.any():
+        f = int(np.argmax(bad))
+        raise doc.error(f"node {node}'s world matrix is singular at t = {times[f]:.9g} s (a zero scale): "
+                        "there is no local space to express the bake in", f"/nodes/{node}")
+    return np.linalg.inv(m)
+
+
 def _check_finite(doc, key, times, pos, nrm):
     """Finite input can still overflow float32 (a scale of 1e30); say so rather than write inf."""
     for name, arr in (("positions", pos), ("normals", nrm)):
@@ -271,7 +283,7 @@ class Bake:
             if pr.skinned:
                 mats = skinning.joint_matrices(world, pr.joint_nodes, pr.ibm)
                 if self.space == "local":
-                    mats = np.linalg.inv(node_world)[:, None] @ mats
+                    mats = _inverse(self.asset.doc, node_world, pr.inst.node, t)[:, None] @ mats
             elif self.space == "local":
                 mats = np.broadcast_to(np.eye(4), (len(t), 1, 4, 4))
             else:

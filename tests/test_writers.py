@@ -241,3 +241,13 @@ def test_no_normals_everywhere(tmp_path):
     write(job, tmp_path / "a.npz")
     with np.load(tmp_path / "a.npz") as d:
         assert not any(f.endswith("normals") for f in d.files)
+
+
+def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
+    from gltfbake.samples import arm2d
+
+    b = arm2d(segments=2)
+    b.gltf["nodes"][3]["scale"] = [0.0, 1.0, 1.0]
+    b.save(tmp_path / "flat.glb")
+    with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
+        gltfbake.load(tmp_path / "flat.glb").bake(times=[0.0], space="local")
