@@ -126,6 +126,18 @@ class GltfBuilder:
             self.gltf["scenes"][0]["nodes"].append(i)
         return i
 
+    def clip(self, name: str | None, channels) -> int:
+        """An animation from (node, path, key times, values, interpolation) tuples, one sampler each."""
+        samplers, chans = [], []
+        for node, path, times, values, interp in channels:
+            samplers.append({"input": self.accessor(np.asarray(times, np.float32), minmax=True),
+                             "output": self.accessor(np.asarray(values, np.float32)), "interpolation": interp})
+            chans.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
+        anim = {"samplers": samplers, "channels": chans}
+        if name:
+            anim["name"] = name
+        return self.add("animations", anim)
+
     def add(self, kind: str, obj: dict) -> int:
         self.gltf.setdefault(kind, []).append(obj)
         return len(self.gltf[kind]) - 1

@@ -28,20 +28,6 @@ def _ramp(x, centre, half_width):
     return np.clip((x - (centre - half_width)) / (2 * half_width), 0.0, 1.0)
 
 
-def _sampler(b: GltfBuilder, times, values, interpolation="LINEAR") -> dict:
-    return {"input": b.accessor(np.asarray(times, np.float32), minmax=True),
-            "output": b.accessor(np.asarray(values, np.float32)), "interpolation": interpolation}
-
-
-def _clip(b: GltfBuilder, name: str, channels) -> None:
-    """channels: (node, path, times, values, interpolation)."""
-    samplers, chans = [], []
-    for node, path, times, values, interp in channels:
-        samplers.append(_sampler(b, times, values, interp))
-        chans.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
-    b.add("animations", {"name": name, "samplers": samplers, "channels": chans})
-
-
 def _skinned_mesh(b: GltfBuilder, name, pos, nrm, tri, joints, weights, joint_nodes, joint_x) -> int:
     """A one-primitive mesh skinned to joints standing at x = ``joint_x`` in the bind pose
     (their offset matrices translate by -x), at a new root node ``{name}_mesh``."""
@@ -84,7 +70,7 @@ def arm2d(segments: int = 30, blend: float = 0.2) -> GltfBuilder:
     wrist = b.node(name="wrist", translation=[1.0, 0.0, 0.0])
     _skinned_mesh(b, "arm", pos, nrm, tri, joints, w, [shoulder, elbow, wrist], [0.0, 1.0, 2.0])
     z = [0, 0, 1]
-    _clip(b, "bend", [
+    b.clip("bend", [
         (elbow, "rotation", [0.0, 0.4, 1.0], quat_axis_angle(z, [0, 45, 90]), "LINEAR"),
         (shoulder, "rotation", [0.0, 1.0], quat_axis_angle(z, [0, 30]), "LINEAR"),
         (wrist, "rotation", [0.0, 0.5], quat_axis_angle(z, [0, -45]), "STEP"),
@@ -94,7 +80,7 @@ def arm2d(segments: int = 30, blend: float = 0.2) -> GltfBuilder:
     tangents = np.zeros_like(vals)
     tangents[1] = quat_axis_angle(z, 90) - quat_axis_angle(z, 0)  # some motion through the key
     cubic = np.stack([tangents, vals, tangents], 1).reshape(-1, 4)  # in-tangent, value, out-tangent
-    _clip(b, "wave", [(elbow, "rotation", kt, cubic, "CUBICSPLINE")])
+    b.clip("wave", [(elbow, "rotation", kt, cubic, "CUBICSPLINE")])
     return b
 
 
@@ -124,7 +110,7 @@ def twist_bar(segments: int = 20, side: float = 0.2) -> GltfBuilder:
     root = b.node(root=True, name="root", children=[1])
     tip = b.node(name="tip", translation=[1.0, 0.0, 0.0])
     _skinned_mesh(b, "bar", pos, nrm, tri, joints, w, [root, tip], [0.0, 1.0])
-    _clip(b, "twist", [(tip, "rotation", [0.0, 0.5, 1.0], quat_axis_angle([1, 0, 0], [0, 90, 180]), "LINEAR")])
+    b.clip("twist", [(tip, "rotation", [0.0, 0.5, 1.0], quat_axis_angle([1, 0, 0], [0, 90, 180]), "LINEAR")])
     return b
 
 
@@ -184,5 +170,5 @@ def scalable_rig(vertices: int = 100_000, joints: int = 64, influences: int = 4,
         channels.append((i, "rotation", t, quat_axis_angle(axis, rng.uniform(-40, 40, keys)), "LINEAR"))
     t = np.linspace(0, duration, keys) ** 1.5 / duration ** 0.5  # uneven spacing
     channels.append((0, "translation", t, rng.uniform(-0.5, 0.5, (keys, 3)), "LINEAR"))
-    _clip(b, "bench", channels)
+    b.clip("bench", channels)
     return b

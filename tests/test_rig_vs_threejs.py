@@ -72,14 +72,6 @@ def build_rig(path, seed=3):
     b.gltf["nodes"][5].setdefault("children", []).append(prop_a)  # carried by joint 5
     prop_b = b.node(root=True, name="propB", mesh=box_mesh, translation=[2.0, 0.0, 0.0])
 
-    def clip(name, channels):
-        samplers, chans = [], []
-        for node, path, times, values, interp in channels:
-            samplers.append({"input": b.accessor(np.asarray(times, np.float32), minmax=True),
-                             "output": b.accessor(np.asarray(values, np.float32)), "interpolation": interp})
-            chans.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
-        b.add("animations", {"name": name, "samplers": samplers, "channels": chans})
-
     def keys(n, dur):
         return np.concatenate([[0.0], np.sort(rng.uniform(0, dur, n - 2)), [dur]])
 
@@ -88,7 +80,7 @@ def build_rig(path, seed=3):
         walk.append((j, "rotation", keys(7, 1.2), quat_axis_angle(rng.normal(size=3), rng.uniform(-35, 35, 7)), "LINEAR"))
     walk.append((0, "translation", keys(5, 1.2), rng.uniform(-0.5, 0.5, (5, 3)) + [[0, 0, z] for z in range(5)], "LINEAR"))
     walk.append((body, "weights", keys(4, 1.2), rng.uniform(0, 1, (4, 2)).reshape(-1), "LINEAR"))
-    clip("walk", walk)
+    b.clip("walk", walk)
 
     hop = []
     for j in range(1, nj, 2):
@@ -101,7 +93,7 @@ def build_rig(path, seed=3):
     tr = rng.uniform(-1, 1, (4, 3))
     hop.append((prop_b, "translation", t, np.stack([tr * 0.5, tr, -tr * 0.5], 1).reshape(-1, 3), "CUBICSPLINE"))
     hop.append((prop_b, "scale", [0.0, 0.45], [[1, 1, 1], [2, 2, 2]], "STEP"))
-    clip("hop", hop)
+    b.clip("hop", hop)
     b.save(path)
     return path
 

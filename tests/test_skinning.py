@@ -30,15 +30,6 @@ def skinned(b, pos, joints, weights, joint_nodes, ibm=None, normals=None, mesh_n
     return b.node(root=True, mesh=mesh, skin=s, **(mesh_node_fields or {}))
 
 
-def clip(b, channels, name="clip"):
-    samplers, chans = [], []
-    for node, path, times, values, interp in channels:
-        samplers.append({"input": b.accessor(np.asarray(times, np.float32), minmax=True),
-                         "output": b.accessor(np.asarray(values, np.float32)), "interpolation": interp})
-        chans.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
-    b.add("animations", {"name": name, "samplers": samplers, "channels": chans})
-
-
 def translate(x, y=0.0, z=0.0):
     m = np.eye(4)
     m[:3, 3] = [x, y, z]
@@ -55,7 +46,7 @@ def test_two_joint_bend_at_known_angles(build):
     skinned(b, pos, [[0, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0]], [[1, 0, 0, 0], [1, 0, 0, 0], [0.5, 0.5, 0, 0]],
             [root, elbow], ibm=[np.eye(4), translate(-1)], normals=[[0, 1, 0]] * 3,
             mesh_node_fields={"translation": [10.0, 0.0, 0.0]})
-    clip(b, [(elbow, "rotation", [0, 1], quat_axis_angle(Z, [0, 90]), "LINEAR")])
+    b.clip("clip", [(elbow, "rotation", [0, 1], quat_axis_angle(Z, [0, 90]), "LINEAR")])
     res = build(b).bake(times=[0.0, 0.5, 1.0])
     (prim,) = res.primitives.values()
     for f, theta in enumerate([0.0, 45.0, 90.0]):
@@ -135,7 +126,7 @@ def test_rigid_meshes_follow_their_node_and_instances_are_baked_separately(build
     parent = b.node(root=True, translation=[0.0, 0.0, 5.0], children=[1, 2])
     b.node(mesh=m, translation=[1.0, 0.0, 0.0])
     b.node(mesh=m, scale=[2.0, 2.0, 2.0])
-    clip(b, [(parent, "translation", [0, 2], [[0, 0, 5], [0, 0, 7]], "LINEAR")])
+    b.clip("clip", [(parent, "translation", [0, 2], [[0, 0, 5], [0, 0, 7]], "LINEAR")])
     res = build(b).bake(times=[1.0])
     assert sorted(res.primitives) == ["node1_mesh0_prim0", "node2_mesh0_prim0"]
     np.testing.assert_allclose(res["node1_mesh0_prim0"].positions[0], [[1, 0, 6], [2, 0, 6], [1, 1, 6]], atol=1e-6)
@@ -164,7 +155,7 @@ def test_morph_weight_precedence(build):
     node = _morph_asset(b, node_weights=[0.1, 0.2], mesh_weights=[0.5, 0.25])
     p = build(b, "b.glb").bake(animation=None)["node0_mesh0_prim0"].positions
     np.testing.assert_allclose(p[0, 0], [0.1, 0.2, 0], atol=1e-7)
-    clip(b, [(node, "weights", [0, 1], [0, 0, 1, 0.5], "LINEAR")])
+    b.clip("clip", [(node, "weights", [0, 1], [0, 0, 1, 0.5], "LINEAR")])
     p = build(b, "c.glb").bake(times=[0.5])["node0_mesh0_prim0"].positions
     np.testing.assert_allclose(p[0, 0], [0.5, 0.25, 0], atol=1e-7)
 
