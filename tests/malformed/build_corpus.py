@@ -266,29 +266,14 @@ def _(b):
 
 
 # -- containers, buffers, URIs ---------------------------------------------------------------------
-@case("uri_escapes_folder", "/buffers/0/uri", "outside the input's folder")
-def _(b):
-    b._uri = "../outside.bin"
-
-
-@case("uri_absolute", "/buffers/0/uri", "absolute path")
-def _(b):
-    b._uri = "/etc/passwd"
-
-
-@case("uri_network", "/buffers/0/uri", "scheme")
-def _(b):
-    b._uri = "https://example.com/arm.bin"
-
-
-@case("uri_bad_base64", "/buffers/0/uri", "base64")
-def _(b):
-    b._uri = "data:application/octet-stream;base64,AAAA$$$$"
-
-
-@case("uri_missing_file", "/buffers/0/uri", "cannot read")
-def _(b):
-    b._uri = "missing.bin"
+for _name, _uri, _word in [
+    ("uri_escapes_folder", "../outside.bin", "outside the input's folder"),
+    ("uri_absolute", "/etc/passwd", "absolute path"),
+    ("uri_network", "https://example.com/arm.bin", "scheme"),
+    ("uri_bad_base64", "data:application/octet-stream;base64,AAAA$$$$", "base64"),
+    ("uri_missing_file", "missing.bin", "cannot read"),
+]:
+    case(_name, "/buffers/0/uri", _word)(lambda b, uri=_uri: setattr(b, "_uri", uri))
 
 
 @case("buffer_longer_than_data", "/buffers/0/byteLength", "byteLength says")
