@@ -58,10 +58,16 @@ class Block:
         return out.reshape(-1, vb).astype(dtype)
 
 
+PLAN_BYTES = 128 << 20  # expanded rest data kept between frame chunks; beyond it, rebuilt per task
+
+
 class SkinPlan:
-    """The per-primitive, frame-independent half of the kernel (built once per bake).  Morph
-    deltas are expanded per block only when a chunk of frames gives them weight, so memory
-    stays that of the rest pose whatever the target count."""
+    """The per-primitive, frame-independent half of the kernel (built once per bake).
+
+    Each block's expanded rest positions/normals are kept when they fit in ``PLAN_BYTES`` in all
+    (vertex orders that scatter a block over many joints make them large) and rebuilt per task
+    otherwise.  Morph deltas are expanded per block only when a chunk of frames gives them
+    weight, so memory stays that of the rest pose whatever the target count."""
 
     def __init__(self, joints, weights, points, normals=None, morph_points=None, morph_normals=None,
                  dtype=np.float32, block=BLOCK_VERTICES):
@@ -72,16 +78,32 @@ class SkinPlan:
         self.morph_points = morph_points
         self.morph_normals = morph_normals if normals is not None else None
         self.targets = 0 if morph_points is None else len(morph_points)
+        self.points = np.concatenate([points, np.ones((v, 1))], 1)
+        self.normals = normals
         self.blocks = []
-        ph = np.concatenate([points, np.ones((v, 1))], 1)
         for s in range(0, v, block):
             e = min(v, s + block)
-            used, inv = np.unique(joints[s:e], return_inverse=True)
-            b = Block(s, e, used, inv.reshape(e - s, -1), weights[s:e], None, None)
-            b.x = b.expand(ph[s:e], self.dtype)
-            if normals is not None:
-                b.xn = b.expand(normals[s:e], self.dtype)
-            self.blocks.append(b)
+            jb, wb = joints[s:e], weights[s:e]
+            # only joints that carry weight count: padding slots (weight 0) would widen every product
+            used = np.unique(jb[wb > 0])
+            if used.size == 0:
+                used = np.unique(jb[:, :1])
+            inv = np.clip(np.searchsorted(used, jb), 0, len(used) - 1)  # a 0-weight slot's target is moot
+            self.blocks.append(Block(s, e, used, inv, wb, None, None))
+        per_vertex = 4 + (3 if normals is not None else 0)
+        size = sum(len(b.joints) * per_vertex * (b.stop - b.start) for b in self.blocks) * self.dtype.itemsize
+        self.cached = size <= PLAN_BYTES
+        if self.cached:
+            for b in self.blocks:
+                b.x, b.xn = self.expanded(b)
+
+    def expanded(self, b: Block):
+        """(X, Xn) of block ``b``: cached, or built now."""
+        if b.x is not None:
+            return b.x, b.xn
+        x = b.expand(self.points[b.start:b.stop], self.dtype)
+        xn = b.expand(self.normals[b.start:b.stop], self.dtype) if self.normals is not None else None
+        return x, xn
 
 
 def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> None:
@@ -106,6 +128,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
         b, f0, f1 = task
         fs = slice(f0, f1)
         u = b.joints
+        bx, bxn = plan.expanded(b)
         # Targets weighted somewhere in this chunk, expanded like the rest pose (homogeneous 0:
         # a delta turns with the joints but is not translated).
         active = [k for k in range(plan.targets) if np.any(coef[fs, k])]
@@ -114,7 +137,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
               for k in active]
         for r in range(3):
             a = rows[r][fs][:, u].reshape(f1 - f0, -1)
-            acc = a @ b.x
+            acc = a @ bx
             for k, x in zip(active, dx):
                 acc += coef[fs, k, None] * (a @ x)
             acc += centre[fs, r, None]
@@ -125,7 +148,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
             comps = []
             for r in range(3):
                 a = nrows[r][fs][:, u].reshape(f1 - f0, -1)
-                acc = a @ b.xn
+                acc = a @ bxn
                 for k, x in dn:
                     acc += coef[fs, k, None] * (a @ x)
                 comps.append(acc)
