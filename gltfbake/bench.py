@@ -75,7 +75,7 @@ def write_bandwidth(nbytes: int) -> tuple[float, float]:
 
 
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
-        threads=None) -> dict:
+        threads=None, repeat=3) -> dict:
     import gltfbake
     from gltfbake import kernel, skinning
     from gltfbake.bake import _skin_data
@@ -122,7 +122,16 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
             kernel.skin_frames(plan, mats, skinning.normal_matrices(mats), None, pos, nrm, threads=threads)
             return pos, nrm, mats
 
-        pos, nrm, mats = stage("skin positions+normals", skin, vf)
+        # the kernel is timed `repeat` times on fresh output arrays: median and best (a shared
+        # machine's speed drifts from run to run)
+        runs = []
+        for _ in range(max(1, repeat)):
+            pos = nrm = None
+            pos, nrm, mats = stage("skin positions+normals", skin, vf)
+            runs.append(res["stages"]["skin positions+normals"]["seconds"])
+        med = float(np.median(runs))
+        res["stages"]["skin positions+normals"].update(seconds=med, mvf_per_s=vf / med / 1e6, runs=runs,
+                                                        best_seconds=min(runs), best_mvf_per_s=vf / min(runs) / 1e6)
         out_bytes = pos.nbytes + nrm.nbytes
         npz = os.path.join(tmp, "out.npz")
 
@@ -136,7 +145,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         stage("write NPZ", lambda: write_npz(_R, npz), vf)
         res["output_mb"] = out_bytes / 1e6
         fresh, warm = write_bandwidth(out_bytes)
-        skin_s = res["stages"]["skin positions+normals"]["seconds"]
+        skin_s = res["stages"]["skin positions+normals"]["seconds"]  # the median
         res["write_bandwidth"] = {"fresh_gb_per_s": fresh / 1e9, "warm_gb_per_s": warm / 1e9,
                                   "limit_mvf_per_s_fresh": fresh / 24 / 1e6, "limit_mvf_per_s_warm": warm / 24 / 1e6}
         res["skin_fraction_of_limit"] = {"fresh": (vf / skin_s) / (fresh / 24), "warm": (vf / skin_s) / (warm / 24)}
@@ -202,6 +211,9 @@ def format_table(r: dict) -> str:
     for name, s in r["stages"].items():
         mvf = f"{s['mvf_per_s']:.1f}" if s["mvf_per_s"] else "-"
         lines.append(f"{name:<26}{s['seconds']:>9.3f}{mvf:>19}{s['peak_rss_mb']:>13.0f}")
+        if "runs" in s and len(s["runs"]) > 1:
+            lines.append(f"  (median of {len(s['runs'])} runs; best {s['best_seconds']:.3f} s = {s['best_mvf_per_s']:.1f} "
+                         "M vertex-frames/s)")
     bw = r["write_bandwidth"]
     fr = r["skin_fraction_of_limit"]
     lines.append(f"write bandwidth: {bw['fresh_gb_per_s']:.2f} GB/s fresh pages ({bw['limit_mvf_per_s_fresh']:.0f} M vf/s at "
@@ -230,10 +242,11 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--repeat", type=int, default=3, help="times the skinning kernel is run (median and best)")
     ap.add_argument("--three", metavar="DIR", help="three-bake folder with node_modules installed")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    r = run(a.vertices, a.joints, a.influences, a.duration, a.fps, a.three, threads=a.threads)
+    r = run(a.vertices, a.joints, a.influences, a.duration, a.fps, a.three, threads=a.threads, repeat=a.repeat)
     print(json.dumps(r, indent=1) if a.json else format_table(r))
     return 0
 
