@@ -117,16 +117,17 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     centre = np.asarray(mats[:, :, :3, 3], np.float64).mean(axis=1)  # [F, 3]
     shifted = np.array(mats[:, :, :3, :], np.float64)
     shifted[..., 3] -= centre[:, None, :]
-    rows = [np.ascontiguousarray(shifted[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 4]
-    centre = centre.astype(dt)
+    rows = np.ascontiguousarray(shifted.transpose(2, 0, 1, 3), dtype=dt)  # [3, F, J, 4]: row r of each matrix
+    centre = np.ascontiguousarray(centre.T, dtype=dt)  # [3, F]
     nrows = None
     if out_nrm is not None and plan.has_normals:
-        nrows = [np.ascontiguousarray(normal_mats[:, :, r, :], dtype=dt) for r in range(3)]  # [F, J, 3]
+        nrows = np.ascontiguousarray(np.asarray(normal_mats).transpose(2, 0, 1, 3), dtype=dt)  # [3, F, J, 3]
     coef = None if coef is None else np.asarray(coef, dtype=dt)
 
     def run(task):
         b, f0, f1 = task
         fs = slice(f0, f1)
+        fc = f1 - f0
         u = b.joints
         bx, bxn = plan.expanded(b)
         # Targets weighted somewhere in this chunk, expanded like the rest pose (homogeneous 0:
@@ -135,31 +136,31 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
         vb = b.stop - b.start
         dx = [b.expand(np.concatenate([plan.morph_points[k][b.start:b.stop], np.zeros((vb, 1))], 1), dt)
               for k in active]
+        # All three rows of every frame in one product: [3 * fc, U * 4] @ [U * 4, vb].
+        a = rows[:, fs][:, :, u].reshape(3 * fc, -1)
+        acc = a @ bx
+        for k, x in zip(active, dx):
+            acc += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
+        acc = acc.reshape(3, fc, vb)
+        acc += centre[:, fs, None]
         for r in range(3):
-            a = rows[r][fs][:, u].reshape(f1 - f0, -1)
-            acc = a @ bx
-            for k, x in zip(active, dx):
-                acc += coef[fs, k, None] * (a @ x)
-            acc += centre[fs, r, None]
-            out_pos[fs, b.start:b.stop, r] = acc
+            out_pos[fs, b.start:b.stop, r] = acc[r]
         if nrows is not None:
-            dn = [] if plan.morph_normals is None else [
-                (k, b.expand(plan.morph_normals[k][b.start:b.stop], dt)) for k in active]
-            comps = []
-            for r in range(3):
-                a = nrows[r][fs][:, u].reshape(f1 - f0, -1)
-                acc = a @ bxn
-                for k, x in dn:
-                    acc += coef[fs, k, None] * (a @ x)
-                comps.append(acc)
-            n2 = comps[0] * comps[0]
-            n2 += comps[1] * comps[1]
-            n2 += comps[2] * comps[2]
+            a = nrows[:, fs][:, :, u].reshape(3 * fc, -1)
+            n = a @ bxn
+            if plan.morph_normals is not None:
+                for k in active:
+                    x = b.expand(plan.morph_normals[k][b.start:b.stop], dt)
+                    n += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
+            n = n.reshape(3, fc, vb)
+            n2 = n[0] * n[0]
+            n2 += n[1] * n[1]
+            n2 += n[2] * n[2]
             np.sqrt(n2, out=n2)
             np.divide(1.0, n2, out=n2, where=n2 > 0)
+            n *= n2
             for r in range(3):
-                comps[r] *= n2
-                out_nrm[fs, b.start:b.stop, r] = comps[r]
+                out_nrm[fs, b.start:b.stop, r] = n[r]
 
     tasks = [(b, f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES) for b in plan.blocks]
     threads = default_threads() if threads is None else threads
