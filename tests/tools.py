@@ -17,20 +17,21 @@ NODE_DIR = os.path.join(REPO, "tests", "node")
 CACHE = os.path.join(REPO, ".cache")
 
 
-def _npm_ci(folder: str) -> None:
-    if os.path.isdir(os.path.join(folder, "node_modules")):
+def _npm_ci(folder: str, package: str) -> None:
+    marker = os.path.join(folder, "node_modules", package, "package.json")
+    if os.path.isfile(marker):  # not just the folder: a failed install can leave it half made
         return
     if not (shutil.which("node") and shutil.which("npm")):
         pytest.skip("Node.js and npm are not installed (needed for the glTF-Validator and three.js checks)")
     r = subprocess.run(["npm", "ci", "--silent", "--no-audit", "--no-fund"], cwd=folder, capture_output=True,
                        text=True, timeout=600)
-    if r.returncode != 0:
+    if r.returncode != 0 or not os.path.isfile(marker):
         pytest.skip(f"npm ci failed in {folder} (no registry?): {r.stderr.strip()[:200]}")
 
 
 def validate(*paths) -> list:
     """The validator's reports [{file, issues}] for glTF/GLB files."""
-    _npm_ci(NODE_DIR)
+    _npm_ci(NODE_DIR, "gltf-validator")
     r = subprocess.run(["node", os.path.join(NODE_DIR, "validate.mjs"), *map(str, paths)], capture_output=True,
                        text=True, timeout=600, check=True)
     return json.loads(r.stdout)
@@ -45,7 +46,7 @@ def three_bake_dir() -> str:
         for root, dirs, files in os.walk(dst):  # shared/ is read-only; the copy must not be
             for n in dirs + files:
                 os.chmod(os.path.join(root, n), 0o755 if n in dirs else 0o644)
-    _npm_ci(dst)
+    _npm_ci(dst, "three")
     return dst
 
 
