@@ -1,11 +1,11 @@
 """The skinning kernel: linear blend skinning of many frames as dense matrix products.
 
-For a block of vertices, the joints they use (``U``, the union over the block) and one output
-component r, every frame at once is one GEMM:
+For a block of vertices and the joints they use (``U``, the union over the block), all three
+output components of a chunk of frames are one GEMM, [3 * frames, U * 4] @ [U * 4, vertices]:
 
-    out[f, v, r] = sum_{j in U, c} A_r[f, j, c] * X[j, c, v]
-    A_r[f, j, c] = joint matrix row r of joint j at frame f      (c = x, y, z, 1)
-    X[j, c, v]   = weight of joint j at vertex v  *  (x, y, z, 1)_v
+    out[f, v, r] = sum_{j in U, c} A[r, f, j, c] * X[j, c, v]
+    A[r, f, j, c] = row r of joint j's matrix at frame f      (c = x, y, z, 1)
+    X[j, c, v]    = weight of joint j at vertex v  *  (x, y, z, 1)_v
 
 so BLAS does the arithmetic and numpy only interleaves the three components into the
 ``[F, V, 3]`` output.  Normals use the blended inverse-transposes the same way, then are
@@ -44,8 +44,8 @@ class Block:
     joints: np.ndarray  # [U] joint slots used by the block
     inverse: np.ndarray  # [vb, I] each influence's position in ``joints``
     weights: np.ndarray  # [vb, I]
-    x: np.ndarray  # rest positions expanded: [U*4, vb]
-    xn: np.ndarray | None  # rest normals expanded: [U*3, vb]
+    x: np.ndarray | None  # rest positions expanded, [U*4, vb], when the plan caches them
+    xn: np.ndarray | None  # rest normals expanded, [U*3, vb]
 
     def expand(self, vec: np.ndarray, dtype) -> np.ndarray:
         """X[j, c, v] = (sum of the weights vertex v gives joint j) * vec[v, c], as [U*C, vb]."""
