@@ -30,6 +30,7 @@ class Asset:
         self.accessors = Accessors(doc)
         self._geometry: dict = {}
         self._clips: dict = {}
+        self._skins: dict = {}
 
     # -- the document -------------------------------------------------------------------------
 
@@ -133,6 +134,17 @@ class Asset:
         if key not in self._geometry:
             self._geometry[key] = read_geometry(self.doc, self.accessors, mesh, primitive)
         return self._geometry[key]
+
+    def skin_inputs(self, skin: int, inst: Instance, primitive: int):
+        """(joint nodes, inverse binds, joint slots, weights) of a skinned primitive, checked and
+        normalised once per asset (so several bakes of it warn once)."""
+        from .bake import _skin_data
+
+        key = (skin, inst.mesh, primitive)
+        if key not in self._skins:
+            self._skins[key] = _skin_data(self, skin, self.geometry(inst.mesh, primitive), inst,
+                                          f"/meshes/{inst.mesh}/primitives/{primitive}")
+        return self._skins[key]
 
     # -- evaluation ---------------------------------------------------------------------------
 

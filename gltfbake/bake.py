@@ -236,11 +236,10 @@ class Bake:
     def _prepare(self, inst, p, geom):
         asset = self.asset
         node = asset.gltf.nodes[inst.node]
-        prim_ptr = f"/meshes/{inst.mesh}/primitives/{p}"
         skinned = node.skin is not None
         v = geom.vertex_count
         if skinned:
-            joint_nodes, ibm, jidx, w = _skin_data(asset, node.skin, geom, inst, prim_ptr)
+            joint_nodes, ibm, jidx, w = asset.skin_inputs(node.skin, inst, p)
         else:
             # A rigid primitive is one joint (its node) with weight 1 at every vertex.
             joint_nodes, ibm, jidx, w = None, None, np.zeros((v, 1), np.intp), np.ones((v, 1))
