@@ -40,7 +40,8 @@ class Sampler:
         elif self.interpolation == "LINEAR":
             if rotation:
                 return slerp(vals[i], vals[i + 1], u)
-            out = vals[i] + u[:, None] * (vals[i + 1] - vals[i])
+            # (1 - u) a + u b, not a + u (b - a): exact at both ends of the interval
+            out = (1.0 - u)[:, None] * vals[i] + u[:, None] * vals[i + 1]
         else:
             # glTF Appendix C: Hermite spline, tangents scaled by the key interval.
             u2, u3 = u * u, u * u * u
