@@ -59,9 +59,10 @@ def write_depfile(depfile, target, inputs) -> None:
     cwd = os.getcwd()
     seen = []
     for p in inputs:
-        rel = os.path.relpath(p, cwd) if not os.path.relpath(p, cwd).startswith("..") else p
-        if rel not in seen:
-            seen.append(rel)
+        rel = os.path.relpath(p, cwd)
+        name = p if rel.startswith("..") else rel  # relative below the working folder, else absolute
+        if name not in seen:
+            seen.append(name)
     text = f"{_escape(os.fspath(target))}: " + " ".join(_escape(p) for p in seen) + "\n"
     with atomic_file(depfile, "w") as fh:
         fh.write(text)

@@ -54,18 +54,10 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
             used_materials.append(m)
         tri = g.triangles.astype(np.int64) + 1 + offset
         has_n = normals and bake.normals
-        if uv is not None and has_n:
-            # one index serves v, vt and vn: the vertex count stays the glTF one
-            fmt = "f %d/%d/%d %d/%d/%d %d/%d/%d\n"
-            faces = (fmt * len(tri)) % tuple(np.repeat(tri, 3, axis=1).ravel().tolist())
-        elif uv is not None:
-            fmt = "f %d/%d %d/%d %d/%d\n"
-            faces = (fmt * len(tri)) % tuple(np.repeat(tri, 2, axis=1).ravel().tolist())
-        elif has_n:
-            fmt = "f %d//%d %d//%d %d//%d\n"
-            faces = (fmt * len(tri)) % tuple(np.repeat(tri, 2, axis=1).ravel().tolist())
-        else:
-            faces = (("f %d %d %d\n") * len(tri)) % tuple(tri.ravel().tolist())
+        # one index serves v, vt and vn (so the vertex count stays the glTF one): v/vt/vn, v/vt, v//vn or v
+        tok = "%d" + ("/%d" if uv is not None else ("/" if has_n else "")) + ("/%d" if has_n else "")
+        fmt = "f " + " ".join([tok] * 3) + "\n"
+        faces = (fmt * len(tri)) % tuple(np.repeat(tri, 1 + (uv is not None) + has_n, axis=1).ravel().tolist())
         vt = "" if uv is None else _lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
         usemtl = f"usemtl material{m}\n" if m is not None else ""
         prims.append((pr.key, vt, usemtl + faces, has_n))
