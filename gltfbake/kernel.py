@@ -46,16 +46,21 @@ class Block:
     weights: np.ndarray  # [vb, I]
     x: np.ndarray | None  # rest positions expanded, [U*4, vb], when the plan caches them
     xn: np.ndarray | None  # rest normals expanded, [U*3, vb]
+    _dense: np.ndarray | None = None
+
+    def dense_weights(self) -> np.ndarray:
+        """[U, vb]: the weight each vertex gives each of the block's joints (a joint named in two
+        slots of a vertex adds up)."""
+        if self._dense is None:
+            vb, u = self.stop - self.start, len(self.joints)
+            flat = (np.arange(vb)[:, None] * u + self.inverse).ravel()
+            self._dense = np.bincount(flat, weights=self.weights.ravel(), minlength=vb * u).reshape(vb, u).T.copy()
+        return self._dense
 
     def expand(self, vec: np.ndarray, dtype) -> np.ndarray:
-        """X[j, c, v] = (sum of the weights vertex v gives joint j) * vec[v, c], as [U*C, vb]."""
-        vb = self.stop - self.start
-        out = np.zeros((len(self.joints), vec.shape[1], vb))
-        rows = np.arange(vb)
-        for i in range(self.inverse.shape[1]):
-            # one influence slot at a time, so a joint named twice by a vertex adds up
-            out[self.inverse[:, i], :, rows] += self.weights[:, i, None] * vec
-        return out.reshape(-1, vb).astype(dtype)
+        """X[j, c, v] = (weight vertex v gives joint j) * vec[v, c], as [U*C, vb]."""
+        w = self.dense_weights().astype(dtype, copy=False)
+        return (w[:, None, :] * vec.T.astype(dtype)[None]).reshape(-1, self.stop - self.start)
 
 
 PLAN_BYTES = 128 << 20  # expanded rest data kept between frame chunks; beyond it, rebuilt per task
