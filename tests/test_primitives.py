@@ -45,3 +45,9 @@ def test_flat_normals_give_shared_vertices_the_first_faces_normal(tmp_path):
     n = res["node0_mesh0_prim0"].normals[0]
     np.testing.assert_allclose(n[:3], [[0, 0, 1]] * 3, atol=1e-7)
     np.testing.assert_allclose(n[3], [0, 0, -1], atol=1e-7)
+
+
+def test_a_partial_triangle_is_dropped_with_a_warning(tmp_path):
+    with pytest.warns(gltfbake.GltfWarning, match="4 indices are not a whole number of triangles"):
+        res = _asset(tmp_path, 4, indices=[0, 1, 2, 3]).bake(animation=None)
+    np.testing.assert_array_equal(res["node0_mesh0_prim0"].indices, [[0, 1, 2]])
