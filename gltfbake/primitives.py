@@ -119,9 +119,10 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
                             f"/accessors/{prim.indices}")
     else:
         idx = np.arange(count, dtype=np.uint32)
-    if mode == TRIANGLES and len(idx) % 3:
+    if mode == TRIANGLES and len(idx) % 3 and prim.indices is not None:
+        # (unindexed, every vertex is still baked; only an explicit index list loses data)
         doc.warn(f"{len(idx)} indices are not a whole number of triangles; the last {len(idx) % 3} are ignored",
-                 ptr + ("/indices" if prim.indices is not None else "/attributes/POSITION"))
+                 ptr + "/indices")
     triangles = np.ascontiguousarray(triangles_from(mode, idx), dtype=np.uint32)
 
     geom = Geometry(mesh_index, prim_index, positions, normals, triangles,
