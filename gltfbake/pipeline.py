@@ -31,7 +31,8 @@ def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, 
                "glb": {"interpolation": interpolation, "normals": normals},
                "gltf": {"interpolation": interpolation, "normals": normals},
                "obj": {"frame_start": frame_start, "normals": normals},
-               "pc2": {"frame_start": frame_start}}[fmt]
+               "pc2": {"frame_start": frame_start},
+               "mdd": {}}[fmt]
     if all_animations and asset.gltf.animations:
         bakes = [(clip_label(asset, i), Bake(asset, animation=i, **common)) for i in range(len(asset.gltf.animations))]
         labels = [label for label, _ in bakes]

@@ -185,7 +185,7 @@ def test_pc2_drops_an_off_grid_end_and_refuses_uneven_times(tmp_path):
     assert not os.path.exists(tmp_path / "b") or os.listdir(tmp_path / "b") == []
 
 
-@pytest.mark.parametrize("fmt,name", [("glb", "o.glb"), ("gltf", "o.gltf"), ("obj", "o"), ("pc2", "o"), ("npz", "o.npz")])
+@pytest.mark.parametrize("fmt,name", [("glb", "o.glb"), ("gltf", "o.gltf"), ("obj", "o"), ("pc2", "o"), ("mdd", "o"), ("npz", "o.npz")])
 def test_same_input_same_bytes(tmp_path, fmt, name):
     def run(folder):
         job = Bake(gltfbake.load(ARM), animation="bend", fps=10)
@@ -251,3 +251,29 @@ def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
     b.save(tmp_path / "flat.glb")
     with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
         gltfbake.load(tmp_path / "flat.glb").bake(times=[0.0], space="local")
+
+
+def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
+    times = [0.0, 0.1, 0.5, 1.0]  # MDD stores its times, so uneven is fine
+    job = Bake(gltfbake.load(ARM), animation="bend", times=times)
+    ref = job.result()
+    (key,) = ref.primitives
+    r = CliRunnerInvoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
+    assert r.exit_code == 0, r.stderr
+    (name,) = os.listdir(tmp_path / "m")
+    assert name == f"arm2d_{key}.mdd"
+    data = open(tmp_path / "m" / name, "rb").read()
+    frames, points = struct.unpack_from(">ii", data)
+    assert (frames, points) == (4, 93)
+    np.testing.assert_array_equal(np.frombuffer(data, ">f4", 4, 8), np.float32(times))
+    body = np.frombuffer(data, ">f4", offset=8 + 16).reshape(frames, points, 3)
+    np.testing.assert_array_equal(body, ref[key].positions)
+    assert len(data) == 8 + 16 + 4 * 93 * 3 * 4
+
+
+def CliRunnerInvoke(*args):
+    from click.testing import CliRunner
+
+    from gltfbake.cli import main
+
+    return CliRunner().invoke(main, list(map(str, args)))

@@ -22,7 +22,7 @@ def _job(args):
         warnings.simplefilter("error" if strict else "always", GltfWarning)
         try:
             parent = os.path.dirname(output)
-            if parent and kwargs.get("fmt") not in ("obj", "pc2"):
+            if parent and kwargs.get("fmt") not in ("obj", "pc2", "mdd"):
                 os.makedirs(parent, exist_ok=True)
             info = bake_file(input, output, **kwargs)
             return input, output, None, info["bytes"], [str(w.message) for w in caught]

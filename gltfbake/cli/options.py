@@ -18,13 +18,13 @@ def _times(ctx, param, value):
 
 
 BAKE_OPTIONS = [
-    click.option("-f", "--format", "fmt", type=click.Choice(["npz", "glb", "gltf", "obj", "pc2"]), default=None,
+    click.option("-f", "--format", "fmt", type=click.Choice(["npz", "glb", "gltf", "obj", "pc2", "mdd"]), default=None,
                  help="Output format.  [default: from the output's extension]"),
     click.option("-a", "--animation", default=None,
                  help="Clip name or index; 'none' for the rest pose.  [default: the first clip]"),
     click.option("--all-animations", is_flag=True,
                  help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
-                      "subfolder per clip."),
+                      "subfolder per clip (also MDD)."),
     click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=30.0,
                  help="Sample at start + k/FPS up to the end, the last sample exactly at the end."),
     click.option("--times", callback=_times, metavar="T0,T1,...",

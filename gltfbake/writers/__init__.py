@@ -7,6 +7,7 @@ writes atomically: a failed bake leaves nothing behind (see :mod:`.atomic`).
 | glb / gltf | one file (+ ``.bin`` for gltf) | the whole bake |
 | obj  | a folder: one ``.obj`` per frame + ``.mtl`` | one chunk of frames (``CHUNK_BYTES``) |
 | pc2  | a folder: one ``.pc2`` per primitive      | one chunk of frames |
+| mdd  | a folder: one ``.mdd`` per primitive      | one chunk of frames |
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import os
 
 from ..errors import UsageError
 
-FORMATS = ("npz", "glb", "gltf", "obj", "pc2")
+FORMATS = ("npz", "glb", "gltf", "obj", "pc2", "mdd")
 CHUNK_BYTES = 64 << 20  # streaming writers evaluate this many bytes of frames at a time
 
 
@@ -27,7 +28,7 @@ def infer_format(path, format: str | None = None) -> str:
     if ext in ("npz", "glb", "gltf"):
         return ext
     raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb or .gltf, "
-                     "or give --format (obj and pc2 write a folder)")
+                     "or give --format (obj, pc2 and mdd write a folder)")
 
 
 def chunk_frames(bake) -> int:
@@ -52,6 +53,10 @@ def write(bake, path, format: str | None = None, **options) -> dict:
         from .obj import write_obj
 
         return write_obj(bake, path, **options)
+    if fmt == "mdd":
+        from .mdd import write_mdd
+
+        return write_mdd(bake, path, **options)
     from .pc2 import write_pc2
 
     return write_pc2(bake, path, **options)
