@@ -119,9 +119,13 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     # Products run relative to a per-frame centre (the mean joint translation), added back at
     # the end: an asset far from the origin then loses no float32 digits in the sums.  Exact
     # because every vertex's weights sum to 1 (they are normalised before).
-    centre = np.asarray(mats[:, :, :3, 3], np.float64).mean(axis=1)  # [F, 3]
+    trans = np.asarray(mats[:, :, :3, 3], np.float64)
+    centre = trans.mean(axis=1)  # [F, 3]
     shifted = np.array(mats[:, :, :3, :], np.float64)
-    shifted[..., 3] -= centre[:, None, :]
+    spread = np.abs(trans - centre[:, None]).max(initial=0.0)
+    recentre = dt == np.float32 and np.abs(centre).max(initial=0.0) > 4 * spread
+    if recentre:  # only where it buys digits: near the origin the extra pass is pure cost
+        shifted[..., 3] -= centre[:, None, :]
     rows = np.ascontiguousarray(shifted.transpose(2, 0, 1, 3), dtype=dt)  # [3, F, J, 4]: row r of each matrix
     centre = np.ascontiguousarray(centre.T, dtype=dt)  # [3, F]
     nrows = None
@@ -147,7 +151,8 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
         for k, x in zip(active, dx):
             acc += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
         acc = acc.reshape(3, fc, vb)
-        acc += centre[:, fs, None]
+        if recentre:
+            acc += centre[:, fs, None]
         for r in range(3):
             out_pos[fs, b.start:b.stop, r] = acc[r]
         if nrows is not None:
@@ -158,9 +163,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
                     x = b.expand(plan.morph_normals[k][b.start:b.stop], dt)
                     n += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
             n = n.reshape(3, fc, vb)
-            n2 = n[0] * n[0]
-            n2 += n[1] * n[1]
-            n2 += n[2] * n[2]
+            n2 = np.einsum("rfv,rfv->fv", n, n)
             np.sqrt(n2, out=n2)
             np.divide(1.0, n2, out=n2, where=n2 > 0)
             n *= n2
