@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernel, skinning
+from .transforms import normal_matrices
 from .times import TimeSpec
 
 DEFAULT = "default"
@@ -295,7 +296,7 @@ class Bake:
                 nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
             smooth = self.normals and not pr.flat
             coef = _morph_weights(self.asset, pr.inst, pr.geom, self.clip, t) if pr.geom.target_count else None
-            kernel.skin_frames(pr.plan, mats, skinning.normal_matrices(mats) if smooth else None, coef, pos,
+            kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
                                nrm if smooth else None, threads=self.threads)
             if self.normals and pr.flat:
                 skinning.fill_flat_normals(pos, pr.geom.triangles, nrm)

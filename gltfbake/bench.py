@@ -70,7 +70,6 @@ def write_bandwidth(nbytes: int) -> tuple[float, float]:
     buf = np.empty(nbytes // 4, np.float32)
     _, fresh = _timed(lambda: buf.fill(1.0))
     _, warm = _timed(lambda: buf.fill(2.0))
-    del buf
     return nbytes / fresh, nbytes / warm
 
 
@@ -79,6 +78,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
     import gltfbake
     from gltfbake import kernel, skinning
     from gltfbake.bake import _skin_data
+    from gltfbake.transforms import normal_matrices
     from gltfbake.samples import scalable_rig
     from gltfbake.times import fps_times
 
@@ -119,7 +119,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
             plan = kernel.SkinPlan(jidx, w, geom.positions, geom.normals)
             pos = np.empty((f, v, 3), np.float32)
             nrm = np.empty((f, v, 3), np.float32)
-            kernel.skin_frames(plan, mats, skinning.normal_matrices(mats), None, pos, nrm, threads=threads)
+            kernel.skin_frames(plan, mats, normal_matrices(mats), None, pos, nrm, threads=threads)
             return pos, nrm, mats
 
         # the kernel is timed `repeat` times on fresh output arrays: median and best (a shared

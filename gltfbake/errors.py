@@ -10,7 +10,6 @@ and an exit status (see :data:`EXIT_INVALID_INPUT` and friends); the library let
 """
 from __future__ import annotations
 
-import sys
 import warnings
 
 EXIT_OK = 0

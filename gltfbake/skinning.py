@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .transforms import normal_matrices
 
 WEIGHT_TOLERANCE = 2e-3  # |sum - 1| above this is reported; quantised weights sit below it
 

@@ -70,7 +70,4 @@ def main():
     """
 
 
-from . import bake as _bake  # noqa: E402,F401  (registers the verbs)
-from . import batch as _batch  # noqa: E402,F401
-from . import compare as _compare  # noqa: E402,F401
-from . import info as _info  # noqa: E402,F401
+from . import bake, batch, compare, info  # noqa: E402,F401  (importing registers the verbs)

@@ -8,32 +8,15 @@ Unlike PC2, MDD stores every frame's time, so any times can be written.  Memory:
 frames at a time."""
 from __future__ import annotations
 
-import os
 import struct
 
 import numpy as np
 
-from . import chunk_frames
-from .atomic import atomic_folder
+from .pointcache import write_point_caches
 
 
 def write_mdd(bake, folder, stem: str | None = None, **_ignored) -> dict:
-    stem = stem or os.path.splitext(bake.asset.doc.name)[0]
-    times = np.asarray(bake.times, ">f4")
-    with atomic_folder(folder) as tmp:
-        handles = {}
-        try:
-            for pr in bake.prims:
-                fh = open(os.path.join(tmp, f"{stem}_{pr.key}.mdd"), "wb")
-                handles[pr.key] = fh
-                fh.write(struct.pack(">ii", len(times), pr.geom.vertex_count))
-                fh.write(times.tobytes())
-            for _, _, frames in bake.chunks(chunk_frames(bake)):
-                for key, fh in handles.items():
-                    fh.write(np.ascontiguousarray(frames[key][0], ">f4").tobytes())
-        finally:
-            for fh in handles.values():
-                fh.close()
-        files = sorted(os.listdir(tmp))
-    paths = [os.path.join(os.fspath(folder), f) for f in files]
-    return {"files": paths, "bytes": sum(os.path.getsize(p) for p in paths)}
+    times = np.asarray(bake.times, ">f4").tobytes()
+    return write_point_caches(bake, folder, "mdd",
+                              lambda pr: struct.pack(">ii", len(bake.times), pr.geom.vertex_count) + times,
+                              ">f4", stem=stem)

@@ -11,14 +11,12 @@ clip does not end on the grid drops its extra end sample (with a warning); uneve
 are refused.  Memory: one chunk of frames at a time."""
 from __future__ import annotations
 
-import os
 import struct
 
 import numpy as np
 
 from ..errors import UsageError, warn
-from . import chunk_frames
-from .atomic import atomic_folder
+from .pointcache import write_point_caches
 
 HEADER = struct.Struct("<12siiffi")
 
@@ -43,26 +41,8 @@ def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, norma
     del normals  # point caches hold positions only
     n = uniform_frames(bake)
     t = bake.times
-    fps = bake.fps
-    step = float(t[1] - t[0]) * fps if n > 1 else 1.0
-    start = float(t[0]) * fps + frame_start
-    stem = stem or os.path.splitext(bake.asset.doc.name)[0]
-    with atomic_folder(folder) as tmp:
-        handles = {}
-        try:
-            for pr in bake.prims:
-                fh = open(os.path.join(tmp, f"{stem}_{pr.key}.pc2"), "wb")
-                handles[pr.key] = fh
-                fh.write(HEADER.pack(b"POINTCACHE2\0", 1, pr.geom.vertex_count, start, step, n))
-            for s, e, frames in bake.chunks(chunk_frames(bake)):
-                if s >= n:
-                    break
-                for key, fh in handles.items():
-                    pos = frames[key][0][: n - s]
-                    fh.write(np.ascontiguousarray(pos, "<f4").tobytes())
-        finally:
-            for fh in handles.values():
-                fh.close()
-        files = sorted(os.listdir(tmp))
-    paths = [os.path.join(os.fspath(folder), f) for f in files]
-    return {"files": paths, "bytes": sum(os.path.getsize(p) for p in paths)}
+    step = float(t[1] - t[0]) * bake.fps if n > 1 else 1.0
+    start = float(t[0]) * bake.fps + frame_start
+    return write_point_caches(
+        bake, folder, "pc2", lambda pr: HEADER.pack(b"POINTCACHE2\0", 1, pr.geom.vertex_count, start, step, n),
+        "<f4", frames=n, stem=stem)

@@ -6,7 +6,6 @@ in ``expected.json``: the exit status ``gltfbake bake`` must give, the JSON poin
 message must name (null where the file as a whole is at fault), and a word the message must
 contain.  ``tests/test_malformed.py`` runs them all.
 """
-import copy
 import json
 import os
 import struct
@@ -17,7 +16,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 
 import numpy as np  # noqa: E402
 
-from gltfbake.builder import ARRAY_BUFFER, GltfBuilder  # noqa: E402
+from gltfbake.builder import ARRAY_BUFFER  # noqa: E402
 from gltfbake.samples import arm2d  # noqa: E402
 
 CASES = {}
