@@ -56,33 +56,31 @@ def resolve_times(clip, times, fps) -> tuple:
     return spec.resolve(clip)
 
 
-def _morph_weights(asset, inst, geom, clip, times):
-    """Morph weights [F, K]: animated > node.weights > mesh.weights > 0 (glTF precedence)."""
-    k = geom.target_count
+def _rest_weights(asset, inst, k) -> np.ndarray:
+    """Morph weights without animation [K]: node.weights > mesh.weights > 0 (glTF precedence)."""
     w = np.zeros(k)
-    mesh_weights = asset.doc.raw["meshes"][inst.mesh].get("weights")  # pygltflib's default is [], not None
-    if mesh_weights is not None:
-        w = np.asarray(mesh_weights, np.float64)
+    # read from the raw JSON: pygltflib's Node has no weights, and its Mesh defaults them to []
+    for ptr, given in ((f"/meshes/{inst.mesh}/weights", asset.doc.raw["meshes"][inst.mesh].get("weights")),
+                       (f"/nodes/{inst.node}/weights", asset.doc.raw["nodes"][inst.node].get("weights"))):
+        if given is None:
+            continue
+        if ptr.startswith("/nodes") and len(given) != k:
+            raise asset.doc.error(f"node has {len(given)} weights, its mesh has {k} morph targets", ptr)
+        w = np.asarray(given, np.float64)
         if not np.all(np.isfinite(w)):
-            raise asset.doc.error("weights must be finite", f"/meshes/{inst.mesh}/weights")
-    node_weights = asset.doc.raw["nodes"][inst.node].get("weights")  # not in pygltflib's Node
-    if node_weights is not None:
-        if len(node_weights) != k:
-            raise asset.doc.error(f"node has {len(node_weights)} weights, its mesh has {k} morph targets",
-                                  f"/nodes/{inst.node}/weights")
-        w = np.asarray(node_weights, np.float64)
-        if not np.all(np.isfinite(w)):
-            raise asset.doc.error("weights must be finite", f"/nodes/{inst.node}/weights")
-    out = np.broadcast_to(w, (len(times), k))
-    if clip is not None:
-        for ch in clip.channels:
-            if ch.node == inst.node and ch.path == "weights":
-                vals = ch.sampler.evaluate(times)
-                if vals.shape[1] != k:
-                    raise asset.doc.error(f"animates {vals.shape[1]} weights, the mesh has {k} morph targets",
-                                          ch.pointer)
-                out = vals
-    return out
+            raise asset.doc.error("weights must be finite", ptr)
+    return w
+
+
+def _weights_channel(asset, inst, clip, k):
+    """The clip's weights channel for ``inst``'s node (checked against K), or None."""
+    for ch in clip.channels if clip is not None else ():
+        if ch.node == inst.node and ch.path == "weights":
+            width = ch.sampler.values.shape[-1]
+            if width != k:
+                raise asset.doc.error(f"animates {width} weights, the mesh has {k} morph targets", ch.pointer)
+            return ch
+    return None
 
 
 def _skin_data(asset, skin_index, geom, inst, prim_ptr):
@@ -126,7 +124,7 @@ def _skin_data(asset, skin_index, geom, inst, prim_ptr):
                         f"{prim_ptr}/attributes/JOINTS_{slot // 4}")
     jidx, w = skinning.compact_influences(geom.joints, geom.weights)
     jidx = np.where(jidx >= len(joints), 0, jidx)  # out-of-range slots with zero weight do nothing
-    w, off, zero = skinning.normalise_weights(jidx, w)
+    w, off, zero = skinning.normalise_weights(w)
     if off:
         doc.warn(f"{off} of {len(w)} vertices have weights that do not sum to 1; renormalised", prim_ptr)
     if zero:
@@ -188,6 +186,9 @@ class _Prim:
     plan: object  # kernel.SkinPlan
     flat: bool
     info: dict
+    first_face: np.ndarray | None = None  # flat normals: each vertex's first triangle
+    rest_weights: np.ndarray | None = None  # morph weights [K] without animation
+    weights_channel: object = None  # the clip's weights channel for this node, if any
 
 
 class Bake:
@@ -256,7 +257,13 @@ class Bake:
             "influences": int(jidx.shape[1]) if skinned else 0, "morph_targets": geom.target_count,
             "normals": ("none" if not self.normals else "flat (computed)" if flat else "from NORMAL"),
         }
-        return _Prim(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
+        pr = _Prim(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
+        if flat and self.normals:
+            pr.first_face = skinning.first_faces(geom.triangles, v)
+        if morph:
+            pr.rest_weights = _rest_weights(asset, inst, geom.target_count)
+            pr.weights_channel = _weights_channel(asset, inst, self.clip, geom.target_count)
+        return pr
 
     def _warn_if_static(self):
         clip = self.clip
@@ -295,11 +302,14 @@ class Bake:
                 pos = np.empty((len(t), v, 3), np.float32)
                 nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
             smooth = self.normals and not pr.flat
-            coef = _morph_weights(self.asset, pr.inst, pr.geom, self.clip, t) if pr.geom.target_count else None
+            coef = None
+            if pr.rest_weights is not None:  # animated weights replace the rest ones
+                coef = (pr.weights_channel.sampler.evaluate(t) if pr.weights_channel is not None
+                        else np.broadcast_to(pr.rest_weights, (len(t), len(pr.rest_weights))))
             kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
                                nrm if smooth else None, threads=self.threads)
             if self.normals and pr.flat:
-                skinning.fill_flat_normals(pos, pr.geom.triangles, nrm)
+                skinning.fill_flat_normals(pos, pr.geom.triangles, pr.first_face, nrm)
                 if not pr.skinned and self.space == "world":
                     # glTF: a negative determinant of the node's world transform makes the
                     # triangles clockwise, so the face normals of the placed triangles flip back.
@@ -309,13 +319,19 @@ class Bake:
             result[pr.key] = (pos, nrm)
         return result
 
+    def spans(self, frames_per_chunk: int):
+        """(start, stop) over the whole bake; progress is reported as each span is handed on."""
+        f = len(self.times)
+        for s in range(0, f, frames_per_chunk):
+            e = min(f, s + frames_per_chunk)
+            yield s, e
+            if self.progress:
+                self.progress(e, f)
+
     def chunks(self, frames_per_chunk: int):
         """Yield (start, stop, frames(start, stop)) over the whole bake."""
-        for s in range(0, len(self.times), frames_per_chunk):
-            e = min(len(self.times), s + frames_per_chunk)
+        for s, e in self.spans(frames_per_chunk):
             yield s, e, self.frames(s, e)
-            if self.progress:
-                self.progress(e, len(self.times))
 
     def manifest(self) -> dict:
         clip = self.clip
@@ -335,11 +351,8 @@ class Bake:
         arrays = {pr.key: (np.empty((f, pr.geom.vertex_count, 3), np.float32),
                            np.empty((f, pr.geom.vertex_count, 3), np.float32) if self.normals else None)
                   for pr in self.prims}
-        step = kernel.BLOCK_FRAMES  # the kernel's own frame block: chunks cost nothing extra
-        for s in range(0, f, step):
-            self.frames(s, min(f, s + step), out=arrays)
-            if self.progress:
-                self.progress(min(f, s + step), f)
+        for s, e in self.spans(kernel.BLOCK_FRAMES):  # the kernel's own frame block: spans cost nothing
+            self.frames(s, e, out=arrays)
         prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
                                         pr.geom.triangles, pr.info) for pr in self.prims}
         return BakeResult(self.times, prims, self.manifest())

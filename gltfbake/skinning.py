@@ -20,17 +20,16 @@ def joint_matrices(world: np.ndarray, joint_nodes: np.ndarray, inverse_bind: np.
 
 
 def compact_influences(joints: np.ndarray, weights: np.ndarray):
-    """Drop influence slots whose weight is zero for every vertex (common: sets padded with zeros),
-    and return the weight sums so the caller can report and renormalise."""
+    """Drop influence slots whose weight is zero for every vertex (common: sets padded with zeros)."""
     used = np.any(weights != 0, axis=0)
     if not used.any():
         used[0] = True
     return np.ascontiguousarray(joints[:, used]), np.ascontiguousarray(weights[:, used])
 
 
-def normalise_weights(joints: np.ndarray, weights: np.ndarray):
+def normalise_weights(weights: np.ndarray):
     """Weights scaled to sum to one; a vertex with no weight at all is bound fully to the joint
-    of its first slot (as three.js does).  Returns (weights, count of rows that were off)."""
+    of its first slot (as three.js does).  Returns (weights, rows that were off, rows with none)."""
     sums = weights.sum(axis=1)
     off = np.abs(sums - 1.0) > WEIGHT_TOLERANCE
     zero = sums <= 0
@@ -64,11 +63,12 @@ def flat_normals(positions: np.ndarray, triangles: np.ndarray, first_face: np.nd
     return out
 
 
-def fill_flat_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndarray, chunk: int = 64) -> None:
-    """Flat normals of ``positions`` [F, V, 3] into ``out``, a chunk of frames at a time."""
-    first = first_faces(triangles, positions.shape[1])
+def fill_flat_normals(positions: np.ndarray, triangles: np.ndarray, first_face: np.ndarray, out: np.ndarray,
+                      chunk: int = 64) -> None:
+    """Flat normals of ``positions`` [F, V, 3] into ``out``, a chunk of frames at a time;
+    ``first_face`` from :func:`first_faces` (computed once per primitive)."""
     for s in range(0, len(positions), chunk):
-        out[s:s + chunk] = flat_normals(positions[s:s + chunk], triangles, first)
+        out[s:s + chunk] = flat_normals(positions[s:s + chunk], triangles, first_face)
 
 
 def first_faces(triangles: np.ndarray, vertex_count: int) -> np.ndarray:

@@ -95,7 +95,7 @@ class TimeSpec:
             rule, grid = f"{self.frames} evenly spaced samples over {span}", True
         else:
             t = start + fps_times(end - start, self.fps)
-            t[-1] = end if len(t) > 1 else t[-1]
+            t[-1] = end  # exactly: start + (end - start) can miss it by a rounding step
             rule = f"{start:.9g} + k/{self.fps:g} s up to {end:.9g} s, which is the last sample"
             grid = True
         if self.cycle and len(t) > 1 and clip is not None and _same_pose(clip, t[0], t[-1]):
