@@ -35,49 +35,47 @@ def chunk_frames(bake) -> int:
     return max(1, CHUNK_BYTES // max(1, bake.frame_bytes))
 
 
-def write(bake, path, format: str | None = None, **options) -> dict:
-    """Write ``bake`` (a :class:`~gltfbake.bake.Bake` or a :class:`~gltfbake.bake.BakeResult`
-    for npz); returns {"files": [...], "bytes": N}."""
-    fmt = infer_format(path, format)
+# Formats that write a folder: module and function, imported on first use.
+_FOLDER_WRITERS = {"obj": ("obj", "write_obj"), "pc2": ("pc2", "write_pc2"), "mdd": ("mdd", "write_mdd")}
+
+
+def _write(bakes, path, fmt: str, options: dict) -> dict:
+    """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
+    import importlib
+
+    multi = isinstance(bakes, list)
     if fmt == "npz":
         from .npz import write_npz
 
-        result = bake.result() if hasattr(bake, "result") else bake
+        if multi:
+            result = [(label, b.result()) for label, b in bakes]
+        else:
+            result = bakes.result() if hasattr(bakes, "result") else bakes
         write_npz(result, path, **options)
         return {"files": [os.fspath(path)], "bytes": os.path.getsize(path)}
     if fmt in ("glb", "gltf"):
         from .gltf import write_gltf
 
-        return write_gltf(bake, path, binary=(fmt == "glb"), **options)
-    if fmt == "obj":
-        from .obj import write_obj
+        return write_gltf(bakes, path, binary=(fmt == "glb"), **options)
+    module, name = _FOLDER_WRITERS[fmt]
+    writer = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    if not multi:
+        return writer(bakes, path, **options)
+    files, size = [], 0
+    for label, b in bakes:  # a subfolder per clip
+        info = writer(b, os.path.join(os.fspath(path), label), **options)
+        files += info["files"]
+        size += info["bytes"]
+    return {"files": files, "bytes": size}
 
-        return write_obj(bake, path, **options)
-    if fmt == "mdd":
-        from .mdd import write_mdd
 
-        return write_mdd(bake, path, **options)
-    from .pc2 import write_pc2
-
-    return write_pc2(bake, path, **options)
+def write(bake, path, format: str | None = None, **options) -> dict:
+    """Write ``bake`` (a :class:`~gltfbake.bake.Bake`, or a :class:`~gltfbake.bake.BakeResult`
+    for npz); returns {"files": [...], "bytes": N}."""
+    return _write(bake, path, infer_format(path, format), options)
 
 
 def write_multi(bakes, path, format: str | None = None, **options) -> dict:
     """Write several clips of one asset ([(label, Bake)]): NPZ members under ``{label}/``, one
-    glTF animation per clip, or an OBJ/PC2 subfolder per clip."""
-    fmt = infer_format(path, format)
-    if fmt == "npz":
-        from .npz import write_npz
-
-        write_npz([(label, b.result()) for label, b in bakes], path, **options)
-        return {"files": [os.fspath(path)], "bytes": os.path.getsize(path)}
-    if fmt in ("glb", "gltf"):
-        from .gltf import write_gltf
-
-        return write_gltf(bakes, path, binary=(fmt == "glb"), **options)
-    files, size = [], 0
-    for label, b in bakes:
-        info = write(b, os.path.join(os.fspath(path), label), format=fmt, **options)
-        files += info["files"]
-        size += info["bytes"]
-    return {"files": files, "bytes": size}
+    glTF animation per clip, or a subfolder per clip for OBJ, PC2 and MDD."""
+    return _write(list(bakes), path, infer_format(path, format), options)
