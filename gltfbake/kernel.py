@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BLOCK_VERTICES = 2048  # measured best on 2 cores (python -m gltfbake.bench): fewer, larger GEMMs
-BLOCK_FRAMES = 128  # with 2048 vertices: a task's three [128, 2048] products stay in L2
+BLOCK_VERTICES = 1024  # vertices per task: with BLOCK_FRAMES, a task's products and the output they fill stay in L2
+BLOCK_FRAMES = 128  # (measured with python -m gltfbake.bench on 2 cores: 512 to 2048 x 64 to 128 within noise)
 
 
 def default_threads() -> int:
@@ -60,7 +60,10 @@ class Block:
     def expand(self, vec: np.ndarray, dtype) -> np.ndarray:
         """X[j, c, v] = (weight vertex v gives joint j) * vec[v, c], as [U*C, vb]."""
         w = self.dense_weights().astype(dtype, copy=False)
-        return (w[:, None, :] * vec.T.astype(dtype)[None]).reshape(-1, self.stop - self.start)
+        v = np.ascontiguousarray(vec.T, dtype=dtype)  # [C, vb]; a transposed view would make the product F-ordered
+        out = np.empty((len(w), len(v), self.stop - self.start), dtype)
+        np.multiply(w[:, None, :], v[None], out=out)
+        return out.reshape(-1, self.stop - self.start)
 
 
 PLAN_BYTES = 128 << 20  # expanded rest data kept between frame chunks; beyond it, rebuilt per task
@@ -86,29 +89,47 @@ class SkinPlan:
         self.points = np.concatenate([points, np.ones((v, 1))], 1)
         self.normals = normals
         self.blocks = []
-        for s in range(0, v, block):
+        # Each block's joint set at once for all blocks: a [blocks, joints] presence table.
+        # Only joints that carry weight count: padding slots (weight 0) would widen every product.
+        joints = np.asarray(joints, np.intp)
+        weights = np.asarray(weights)
+        nb = -(-v // block)
+        bid = np.repeat(np.arange(nb), block)[:v, None]
+        width = int(joints.max(initial=0)) + 1
+        present = np.zeros((nb, width), bool)
+        cell = bid * width + joints  # flat [block, joint] index of every slot
+        present.ravel()[cell[weights > 0]] = True
+        empty = ~present.any(axis=1)  # a block whose every weight is 0 keeps its first slots' joints
+        if empty.any():
+            present.ravel()[cell[empty[bid[:, 0]], 0]] = True
+        count = present.sum(axis=1)
+        # a joint's place in its block's sorted set; a 0-weight slot's target is moot, so clipped
+        rank = np.cumsum(present, axis=1) - 1
+        inv = np.minimum(np.maximum(rank.ravel()[cell], 0), (count - 1)[bid])
+        blk, used = np.nonzero(present)
+        for i, (u, s) in enumerate(zip(np.split(used, np.cumsum(count)[:-1]), range(0, v, block))):
             e = min(v, s + block)
-            jb, wb = joints[s:e], weights[s:e]
-            # only joints that carry weight count: padding slots (weight 0) would widen every product
-            used = np.unique(jb[wb > 0])
-            if used.size == 0:
-                used = np.unique(jb[:, :1])
-            inv = np.clip(np.searchsorted(used, jb), 0, len(used) - 1)  # a 0-weight slot's target is moot
-            self.blocks.append(Block(s, e, used, inv, wb, None, None))
+            self.blocks.append(Block(s, e, u, inv[s:e], weights[s:e], None, None))
         per_vertex = 4 + (3 if normals is not None else 0)
         size = sum(len(b.joints) * per_vertex * (b.stop - b.start) for b in self.blocks) * self.dtype.itemsize
         self.cached = size <= PLAN_BYTES
-        if self.cached:
-            for b in self.blocks:
-                b.x, b.xn = self.expanded(b)
 
     def expanded(self, b: Block):
-        """(X, Xn) of block ``b``: cached, or built now."""
+        """(X, Xn) of block ``b``: built on first use (inside the kernel's threads, so both cores
+        share the work) and kept when the plan caches."""
         if b.x is not None:
             return b.x, b.xn
         x = b.expand(self.points[b.start:b.stop], self.dtype)
         xn = b.expand(self.normals[b.start:b.stop], self.dtype) if self.normals is not None else None
+        if self.cached:  # two threads may race to build the same block: same values, harmless
+            b.x, b.xn = x, xn
         return x, xn
+
+
+def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:
+    """[fc, J, R, C] matrices -> [J, C * R * fc]: joint j's row holds m[f, j, r, c] at (c, r, f)."""
+    fc, j = m.shape[:2]
+    return np.ascontiguousarray(m.transpose(1, 3, 2, 0), dtype=dtype).reshape(j, -1)
 
 
 def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> None:
@@ -126,15 +147,22 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     recentre = dt == np.float32 and np.abs(centre).max(initial=0.0) > 4 * spread
     if recentre:  # only where it buys digits: near the origin the extra pass is pure cost
         shifted[..., 3] -= centre[:, None, :]
-    rows = np.ascontiguousarray(shifted.transpose(2, 0, 1, 3), dtype=dt)  # [3, F, J, 4]: row r of each matrix
+    spans = [(f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES)]
+    # Per frame span, each joint's rows as one contiguous row of a [J, C * 3 * fc] table (order
+    # c, r, f): a block's joints are then gathered as whole rows (a memcpy each, where fancy
+    # indexing the frame-major layout cost a quarter of the kernel), and the product reads that
+    # gather transposed, which BLAS takes as is.
+    rows = [_joint_rows(shifted[f0:f1], dt) for f0, f1 in spans]  # from [fc, J, 3, 4]
     centre = np.ascontiguousarray(centre.T, dtype=dt)  # [3, F]
     nrows = None
     if out_nrm is not None and plan.has_normals:
-        nrows = np.ascontiguousarray(np.asarray(normal_mats).transpose(2, 0, 1, 3), dtype=dt)  # [3, F, J, 3]
+        nrows = [_joint_rows(np.asarray(normal_mats[f0:f1]), dt) for f0, f1 in spans]
     coef = None if coef is None else np.asarray(coef, dtype=dt)
+    tiny = np.finfo(dt).tiny
 
     def run(task):
-        b, f0, f1 = task
+        b, si = task
+        f0, f1 = spans[si]
         fs = slice(f0, f1)
         fc = f1 - f0
         u = b.joints
@@ -146,7 +174,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
         dx = [b.expand(np.concatenate([plan.morph_points[k][b.start:b.stop], np.zeros((vb, 1))], 1), dt)
               for k in active]
         # All three rows of every frame in one product: [3 * fc, U * 4] @ [U * 4, vb].
-        a = rows[:, fs][:, :, u].reshape(3 * fc, -1)
+        a = rows[si].take(u, axis=0).reshape(len(u) * 4, 3 * fc).T
         acc = a @ bx
         for k, x in zip(active, dx):
             acc += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
@@ -156,21 +184,20 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
         for r in range(3):
             out_pos[fs, b.start:b.stop, r] = acc[r]
         if nrows is not None:
-            a = nrows[:, fs][:, :, u].reshape(3 * fc, -1)
+            a = nrows[si].take(u, axis=0).reshape(len(u) * 3, 3 * fc).T
             n = a @ bxn
             if plan.morph_normals is not None:
                 for k in active:
                     x = b.expand(plan.morph_normals[k][b.start:b.stop], dt)
                     n += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
             n = n.reshape(3, fc, vb)
-            n2 = np.einsum("rfv,rfv->fv", n, n)
-            np.sqrt(n2, out=n2)
-            np.divide(1.0, n2, out=n2, where=n2 > 0)
-            n *= n2
-            for r in range(3):
-                out_nrm[fs, b.start:b.stop, r] = n[r]
+            length = np.einsum("rfv,rfv->fv", n, n)
+            # a zero normal stays zero (0 / tiny) instead of becoming NaN
+            np.sqrt(np.maximum(length, tiny, out=length), out=length)
+            for r in range(3):  # normalised on the way out: no separate scaling pass
+                np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
 
-    tasks = [(b, f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES) for b in plan.blocks]
+    tasks = [(b, si) for si in range(len(spans)) for b in plan.blocks]
     threads = default_threads() if threads is None else threads
     if len(tasks) * plan.vertex_count < 1 << 16:
         for t in tasks:  # tiny: threads and BLAS limits cost more than they save

@@ -104,12 +104,15 @@ def matrix3_to_quat(m: np.ndarray) -> np.ndarray:
 
 
 def normal_matrices(m: np.ndarray) -> np.ndarray:
-    """The inverse-transpose of the upper-left 3x3 of each matrix [..., 4, 4] -> [..., 3, 3]."""
-    a = m[..., :3, :3]
-    det = np.linalg.det(a)
+    """The inverse-transpose of the upper-left 3x3 of each matrix [..., 4, 4] -> [..., 3, 3].
+
+    In closed form: row i of A^-T is the cross product of A's other two rows over det(A)
+    (np.linalg.inv runs LAPACK once per 3x3, 30 ms for a 64-joint, 301-frame bake)."""
+    a = np.asarray(m[..., :3, :3], np.float64)
+    cof = np.stack([np.cross(a[..., 1, :], a[..., 2, :]),
+                    np.cross(a[..., 2, :], a[..., 0, :]),
+                    np.cross(a[..., 0, :], a[..., 1, :])], axis=-2)
+    det = np.einsum("...j,...j->...", a[..., 0, :], cof[..., 0, :])
     ok = np.abs(det) > 1e-300
-    safe = np.where(ok[..., None, None], a, np.eye(3))
-    inv = np.linalg.inv(safe)
     # A collapsed joint (scale 0) has no inverse; its normals get no contribution rather than NaN.
-    inv = np.where(ok[..., None, None], inv, 0.0)
-    return np.swapaxes(inv, -1, -2)
+    return np.where(ok[..., None, None], cof / np.where(ok, det, 1.0)[..., None, None], 0.0)

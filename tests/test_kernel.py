@@ -60,3 +60,35 @@ def test_single_precision_keeps_its_digits_far_from_the_origin(tmp_path):
     single = asset.bake(times=t)["node3_mesh0_prim0"].positions
     double = asset.bake(times=t, precision="double")["node3_mesh0_prim0"].positions
     assert np.abs(single.astype(np.float64) - double).max() <= np.spacing(np.float32(1000.0))
+
+
+def test_normal_matrices_are_the_inverse_transpose_and_zero_when_singular():
+    from gltfbake.transforms import normal_matrices
+
+    rng = np.random.default_rng(3)
+    m = np.tile(np.eye(4), (5, 7, 1, 1))
+    m[..., :3, :3] = rng.normal(size=(5, 7, 3, 3)) + 3 * np.eye(3)  # well conditioned
+    m[0, 1, :3, :3] = np.diag([-1.0, 2.0, 0.5])  # mirrored, non-uniform scale
+    m[2, 3, :3, :3] = np.diag([1.0, 0.0, 1.0])  # collapsed axis: no inverse
+    invertible = m[..., :3, :3].copy()
+    invertible[2, 3] = np.eye(3)
+    want = np.swapaxes(np.linalg.inv(invertible), -1, -2)  # LAPACK, as an independent reference
+    want[2, 3] = 0.0
+    got = normal_matrices(m)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(got[0, 1], np.diag([-1.0, 0.5, 2.0]))
+
+
+def test_a_zero_normal_stays_zero_instead_of_nan():
+    from gltfbake import kernel
+
+    pts = np.zeros((4, 3))
+    nrm = np.array([[0, 0, 1], [0, 0, 0], [1, 0, 0], [0, 0, 0]], float)
+    joints = np.zeros((4, 1), int)
+    plan = kernel.SkinPlan(joints, np.ones((4, 1)), pts, nrm)
+    mats = np.tile(np.eye(4), (2, 1, 1, 1))
+    mats[1, 0, :3, :3] *= 3.0  # scaled: the others must come out unit length again
+    pos, out = np.empty((2, 4, 3), np.float32), np.empty((2, 4, 3), np.float32)
+    kernel.skin_frames(plan, mats, np.tile(np.eye(3), (2, 1, 1, 1)) / [[[[1.0]]], [[[3.0]]]], None, pos, out)
+    np.testing.assert_array_equal(out[:, [1, 3]], 0.0)
+    np.testing.assert_allclose(out[:, [0, 2]], np.broadcast_to(nrm[[0, 2]], (2, 2, 3)), rtol=1e-7)
