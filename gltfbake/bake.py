@@ -191,6 +191,9 @@ class _Prim:
     weights_channel: object = None  # the clip's weights channel for this node, if any
 
 
+WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this
+
+
 class Bake:
     """A bake prepared once (clip, times, per-primitive kernel plans) and evaluated for any
     slice of its frames: all at once for :meth:`result`, or chunk by chunk for writers that
@@ -276,13 +279,14 @@ class Bake:
             self.asset.doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame "
                                 "is the rest pose", f"/animations/{clip.index}")
 
-    def frames(self, start: int = 0, stop: int | None = None, out: dict | None = None) -> dict:
-        """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``; with ``out``
-        ({key: (positions, normals)} over all frames) they are written into its slices."""
+    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None) -> dict:
+        """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``.  With ``into``
+        ({key: (positions, normals)} of at least ``stop - start`` frames, e.g. from
+        :meth:`buffers`) they are written into its first frames: buffers reused chunk after chunk
+        cost no page faults, where new arrays are zeroed by the kernel first."""
         stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
-        hier = self.asset.hierarchy
-        world = hier.world_matrices(hier.local_matrices(t, self.clip))
+        world = self._world(start, stop)
         result = {}
         for pr in self.prims:
             v = pr.geom.vertex_count
@@ -295,9 +299,9 @@ class Bake:
                 mats = np.broadcast_to(np.eye(4), (len(t), 1, 4, 4))
             else:
                 mats = node_world[:, None]
-            if out is not None:
-                pos = out[pr.key][0][start:stop]
-                nrm = out[pr.key][1][start:stop] if self.normals else None
+            if into is not None:
+                pos = into[pr.key][0][:len(t)]
+                nrm = into[pr.key][1][:len(t)] if self.normals else None
             else:
                 pos = np.empty((len(t), v, 3), np.float32)
                 nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
@@ -306,8 +310,8 @@ class Bake:
             if pr.rest_weights is not None:  # animated weights replace the rest ones
                 coef = (pr.weights_channel.sampler.evaluate(t) if pr.weights_channel is not None
                         else np.broadcast_to(pr.rest_weights, (len(t), len(pr.rest_weights))))
-            kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
-                               nrm if smooth else None, threads=self.threads)
+            finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
+                                        nrm if smooth else None, threads=self.threads)
             if self.normals and pr.flat:
                 skinning.fill_flat_normals(pos, pr.geom.triangles, pr.first_face, nrm)
                 if not pr.skinned and self.space == "world":
@@ -315,9 +319,31 @@ class Bake:
                     # triangles clockwise, so the face normals of the placed triangles flip back.
                     mirrored = np.linalg.det(node_world[:, :3, :3]) < 0
                     nrm[mirrored] *= -1
-            _check_finite(self.asset.doc, pr.key, t, pos, nrm)
+            if not finite:  # the kernel's cheap test tripped: find the first bad value, if any
+                _check_finite(self.asset.doc, pr.key, t, pos, nrm)
+            elif self.normals and pr.flat:  # face normals of finite (huge) positions can still overflow
+                _check_finite(self.asset.doc, pr.key, t, None, nrm)
             result[pr.key] = (pos, nrm)
         return result
+
+    def _world(self, start: int, stop: int) -> np.ndarray:
+        """World matrices [f, N, 4, 4] of frames ``start:stop``.  Sampling every channel costs
+        per call more than per frame, so when the whole bake's matrices are small they are
+        evaluated once and sliced for every chunk."""
+        hier = self.asset.hierarchy
+        everything = len(self.times) * len(hier.parents) * 128 <= WORLD_CACHE_BYTES
+        if not everything:
+            t = self.times[start:stop]
+            return hier.world_matrices(hier.local_matrices(t, self.clip))
+        if getattr(self, "_world_all", None) is None:
+            self._world_all = hier.world_matrices(hier.local_matrices(self.times, self.clip))
+        return self._world_all[start:stop]
+
+    def buffers(self, frames: int) -> dict:
+        """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames."""
+        return {pr.key: (np.empty((frames, pr.geom.vertex_count, 3), np.float32),
+                         np.empty((frames, pr.geom.vertex_count, 3), np.float32) if self.normals else None)
+                for pr in self.prims}
 
     def spans(self, frames_per_chunk: int):
         """(start, stop) over the whole bake; progress is reported as each span is handed on."""
@@ -329,9 +355,13 @@ class Bake:
                 self.progress(e, f)
 
     def chunks(self, frames_per_chunk: int):
-        """Yield (start, stop, frames(start, stop)) over the whole bake."""
+        """Yield (start, stop, frames(start, stop)) over the whole bake.  Every chunk is written
+        into the same arrays (warm pages): copy what must outlive the next step."""
+        into = None
         for s, e in self.spans(frames_per_chunk):
-            yield s, e, self.frames(s, e)
+            if into is None:
+                into = self.buffers(min(frames_per_chunk, len(self.times)))
+            yield s, e, self.frames(s, e, into=into)
 
     def manifest(self) -> dict:
         clip = self.clip
@@ -347,12 +377,9 @@ class Bake:
         }
 
     def result(self) -> BakeResult:
-        f = len(self.times)
-        arrays = {pr.key: (np.empty((f, pr.geom.vertex_count, 3), np.float32),
-                           np.empty((f, pr.geom.vertex_count, 3), np.float32) if self.normals else None)
-                  for pr in self.prims}
+        arrays = self.buffers(len(self.times))
         for s, e in self.spans(kernel.BLOCK_FRAMES):  # the kernel's own frame block: spans cost nothing
-            self.frames(s, e, out=arrays)
+            self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()})
         prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
                                         pr.geom.triangles, pr.info) for pr in self.prims}
         return BakeResult(self.times, prims, self.manifest())

@@ -134,7 +134,8 @@ def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:
 
 def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> None:
     """Fill ``out_pos``/``out_nrm`` [F, V, 3] for joint matrices ``mats`` [F, J, 4, 4] (and
-    their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None."""
+    their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None.  Returns
+    False if the output may hold a non-finite value (True: it holds none)."""
     f_total = len(mats)
     dt = plan.dtype
     # Products run relative to a per-frame centre (the mean joint translation), added back at
@@ -183,6 +184,9 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
             acc += centre[:, fs, None]
         for r in range(3):
             out_pos[fs, b.start:b.stop, r] = acc[r]
+        # A sum is finite only if every term is (a finite overflow is a false alarm that the
+        # caller's exact check clears): the test costs a pass over data still in cache.
+        finite = bool(np.isfinite(acc.sum()))
         if nrows is not None:
             a = nrows[si].take(u, axis=0).reshape(len(u) * 3, 3 * fc).T
             n = a @ bxn
@@ -196,22 +200,19 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
             np.sqrt(np.maximum(length, tiny, out=length), out=length)
             for r in range(3):  # normalised on the way out: no separate scaling pass
                 np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
+            finite = finite and bool(np.isfinite(n.sum()))  # n / length is finite where n is
+        return finite
 
     tasks = [(b, si) for si in range(len(spans)) for b in plan.blocks]
     threads = default_threads() if threads is None else threads
     if len(tasks) * plan.vertex_count < 1 << 16:
-        for t in tasks:  # tiny: threads and BLAS limits cost more than they save
-            run(t)
-        return
+        return all([run(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
     from threadpoolctl import threadpool_limits
 
     # One BLAS thread per product, whatever the thread count: the same summation order in every
     # run keeps the output bytes identical from run to run.
     with threadpool_limits(limits=1, user_api="blas"):
         if threads <= 1:
-            for t in tasks:
-                run(t)
-        else:
-            with ThreadPoolExecutor(threads) as pool:
-                for _ in pool.map(run, tasks):
-                    pass
+            return all([run(t) for t in tasks])
+        with ThreadPoolExecutor(threads) as pool:
+            return all(list(pool.map(run, tasks)))
