@@ -277,3 +277,55 @@ def CliRunnerInvoke(*args):
     from gltfbake.cli import main
 
     return CliRunner().invoke(main, list(map(str, args)))
+
+
+@pytest.mark.parametrize("normals", [True, False])
+def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypatch, normals):
+    """A Bake is written chunk by chunk (two buffer sets, one written while the other is
+    filled); the file must be the one the whole-array writer makes, and a valid ZIP."""
+    import zipfile
+
+    from gltfbake.samples import scalable_rig
+    from gltfbake.writers import npz
+
+    scalable_rig(vertices=3000, joints=12, influences=4, duration=1.0, keys=6).save(tmp_path / "rig.glb")
+    asset = gltfbake.load(tmp_path / "rig.glb")
+    times = np.linspace(0, 1, 23)
+    npz.write_npz(Bake(asset, times=times, normals=normals).result(), tmp_path / "mem.npz", normals=normals)
+    monkeypatch.setattr("gltfbake.writers.CHUNK_BYTES", 3025 * 24 * 4)  # 4-frame chunks: 6 of them, last short
+    npz.write_npz(Bake(asset, times=times, normals=normals), tmp_path / "str.npz", normals=normals)
+    assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
+    assert zipfile.ZipFile(tmp_path / "str.npz").testzip() is None  # every CRC checks out
+    with np.load(tmp_path / "str.npz") as z:
+        assert ("node12_mesh0_prim0/normals" in z.files) == normals
+        assert z["node12_mesh0_prim0/positions"].shape == (23, asset.geometry(0, 0).vertex_count, 3)
+
+
+def test_streamed_npz_of_several_clips_matches_the_in_memory_one(tmp_path):
+    from gltfbake.writers import npz
+
+    clips = lambda: [(label, Bake(gltfbake.load(ARM), animation=label, times=TIMES)) for label in ("bend", "wave")]
+    npz.write_npz([(label, b.result()) for label, b in clips()], tmp_path / "mem.npz")
+    npz.write_npz(clips(), tmp_path / "str.npz")
+    assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
+    with np.load(tmp_path / "str.npz") as z:
+        assert {"bend/times", "wave/times", "bend/node3_mesh0_prim0/positions"} <= set(z.files)
+        assert json.loads(z["manifest"].item())["clips"] == ["bend", "wave"]
+
+
+def test_a_failure_midway_through_a_streamed_npz_leaves_nothing(tmp_path, monkeypatch):
+    job = Bake(gltfbake.load(ARM), animation="bend", times=np.linspace(0, 1, 40))
+    real = job.frames
+    calls = []
+
+    def frames(s, e, into=None):
+        calls.append(s)
+        if len(calls) == 2:
+            raise RuntimeError("disk on fire")
+        return real(s, e, into=into)
+
+    monkeypatch.setattr(job, "frames", frames)
+    monkeypatch.setattr("gltfbake.writers.CHUNK_BYTES", 1)  # one frame per chunk
+    with pytest.raises(RuntimeError):
+        write(job, tmp_path / "out.npz")
+    assert os.listdir(tmp_path) == []

@@ -3,7 +3,7 @@ writes atomically: a failed bake leaves nothing behind (see :mod:`.atomic`).
 
 | format | output | memory |
 |---|---|---|
-| npz  | one ``.npz`` file                      | the whole bake (about 1.2x its size) |
+| npz  | one ``.npz`` file                      | two chunks of frames (``--compress``: the whole bake) |
 | glb / gltf | one file (+ ``.bin`` for gltf) | the whole bake |
 | obj  | a folder: one ``.obj`` per frame + ``.mtl`` | one chunk of frames (``CHUNK_BYTES``) |
 | pc2  | a folder: one ``.pc2`` per primitive      | one chunk of frames |
@@ -47,11 +47,7 @@ def _write(bakes, path, fmt: str, options: dict) -> dict:
     if fmt == "npz":
         from .npz import write_npz
 
-        if multi:
-            result = [(label, b.result()) for label, b in bakes]
-        else:
-            result = bakes.result() if hasattr(bakes, "result") else bakes
-        write_npz(result, path, **options)
+        write_npz(bakes, path, **options)  # a Bake streams: its frames are written as they are evaluated
         return {"files": [os.fspath(path)], "bytes": os.path.getsize(path)}
     if fmt in ("glb", "gltf"):
         from .gltf import write_gltf

@@ -21,37 +21,66 @@ from .zipstore import StoredZipWriter
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
-def _members(result, normals: bool = True, prefix: str = ""):
-    yield prefix + "times", np.asarray(result.times, np.float64)
-    for key, bp in result.primitives.items():
+class _Frames:
+    """A member filled from a :class:`~gltfbake.bake.Bake` chunk by chunk: the positions
+    (``which`` 0) or normals (1) of primitive ``key``."""
+
+    def __init__(self, bake, key: str, which: int, shape):
+        self.bake, self.key, self.which, self.shape = bake, key, which, shape
+
+
+def _members(item, normals: bool = True, prefix: str = ""):
+    """(name, array or _Frames) in file order, for a BakeResult (arrays in memory) or a Bake."""
+    yield prefix + "times", np.asarray(item.times, np.float64)
+    if hasattr(item, "prims"):  # a Bake: its frames are evaluated as they are written
+        for pr in item.prims:
+            shape = (len(item.times), pr.geom.vertex_count, 3)
+            yield f"{prefix}{pr.key}/positions", _Frames(item, pr.key, 0, shape)
+            if normals and item.normals:
+                yield f"{prefix}{pr.key}/normals", _Frames(item, pr.key, 1, shape)
+            yield f"{prefix}{pr.key}/indices", np.asarray(pr.geom.triangles, np.uint32)
+        return
+    for key, bp in item.primitives.items():
         yield f"{prefix}{key}/positions", bp.positions
         if normals and bp.normals is not None:
             yield f"{prefix}{key}/normals", bp.normals
         yield f"{prefix}{key}/indices", np.asarray(bp.indices, np.uint32)
 
 
+def _manifest(item) -> dict:
+    return item.manifest() if callable(item.manifest) else item.manifest
+
+
 def _all_members(results, normals):
-    """``results``: a BakeResult, or [(clip label, BakeResult)] grouped under ``{label}/``."""
+    """``results``: a BakeResult or Bake, or [(clip label, either)] grouped under ``{label}/``."""
     if not isinstance(results, list):
         yield from _members(results, normals)
-        yield "manifest", np.array(json.dumps(results.manifest, sort_keys=True, indent=1))
+        yield "manifest", np.array(json.dumps(_manifest(results), sort_keys=True, indent=1))
         return
     for label, r in results:
         yield from _members(r, normals, f"{label}/")
     manifest = {"generator": "gltfbake", "clips": [label for label, _ in results],
-                "manifests": {label: r.manifest for label, r in results}}
+                "manifests": {label: _manifest(r) for label, r in results}}
     yield "manifest", np.array(json.dumps(manifest, sort_keys=True, indent=1))
 
 
-def _npy_header(arr: np.ndarray) -> bytes:
-    """The .npy header numpy itself would write (format 1.0: every header here is short)."""
+def _npy_header(shape, dtype) -> bytes:
+    """The .npy header numpy itself would write for a C-ordered array (format 1.0: every header
+    here is short)."""
     buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, np.lib.format.header_data_from_array_1_0(arr))
+    np.lib.format.write_array_header_1_0(buf, {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+                                               "fortran_order": False, "shape": tuple(shape)})
     return buf.getvalue()
 
 
 def write_npz(result, path, compress: bool = False, normals: bool = True) -> None:
+    """``result``: a BakeResult, or a Bake whose frames are evaluated chunk by chunk while they
+    are written (memory: two chunks, not the bake), or a list of (label, either) for clips."""
     if compress:
+        if isinstance(result, list):
+            result = [(label, r.result() if hasattr(r, "prims") else r) for label, r in result]
+        elif hasattr(result, "prims"):
+            result = result.result()
         with atomic_file(path) as f, zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
             for name, arr in _all_members(result, normals):
                 info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
@@ -62,8 +91,52 @@ def write_npz(result, path, compress: bool = False, normals: bool = True) -> Non
         return
     with atomic_file(path) as f:
         z = StoredZipWriter(f)
-        for name, arr in _all_members(result, normals):
-            arr = np.ascontiguousarray(arr)
-            body = arr.reshape(-1).view(np.uint8) if arr.dtype.kind != "U" and arr.size else arr.tobytes()
-            z.add(name + ".npy", [_npy_header(arr), body])
-        z.close()
+        try:
+            streamed = {}  # bake -> {key: [positions member, normals member]}
+            for name, src in _all_members(result, normals):
+                if isinstance(src, _Frames):
+                    head = _npy_header(src.shape, np.float32)
+                    m = z.reserve(name + ".npy", len(head) + int(np.prod(src.shape)) * 4)
+                    m.append(head)
+                    streamed.setdefault(src.bake, {}).setdefault(src.key, [None, None])[src.which] = m
+                    continue
+                arr = np.ascontiguousarray(src)
+                body = arr.reshape(-1).view(np.uint8) if arr.dtype.kind != "U" and arr.size else arr.tobytes()
+                z.add(name + ".npy", [_npy_header(arr.shape, arr.dtype), body])
+            for bake, members in streamed.items():
+                _stream(bake, members)
+            z.close()
+        finally:
+            z.shutdown()
+
+
+def _stream(bake, members: dict) -> None:
+    """Evaluate ``bake`` chunk by chunk into two sets of buffers: one is filled by the kernel
+    while the other is written (and its CRC computed) on a thread."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from . import chunk_frames
+
+    f = len(bake.times)
+    n = min(chunk_frames(bake), max(1, -(-f // 2)))  # at least two chunks, so that writing overlaps
+    sets = [bake.buffers(n), bake.buffers(n)] if f > n else [bake.buffers(n)]
+
+    def put(frames, count):
+        for key, (mp, mn) in members.items():
+            mp.append(frames[key][0][:count])
+            if mn is not None:
+                mn.append(frames[key][1][:count])
+        for mp, mn in members.values():  # the buffers are free again once their CRCs are done
+            mp.sync()
+            if mn is not None:
+                mn.sync()
+
+    with ThreadPoolExecutor(1) as writer:
+        pending = None
+        for i, (s, e) in enumerate(bake.spans(n)):
+            frames = bake.frames(s, e, into=sets[i % len(sets)])
+            if pending is not None:
+                pending.result()  # the other set's write: done before that set is refilled
+            pending = writer.submit(put, frames, e - s)
+        if pending is not None:
+            pending.result()

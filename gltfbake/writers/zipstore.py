@@ -3,12 +3,17 @@
 ``zipfile`` copies every array into bytes chunks and computes each CRC-32 in line with the
 write; for bakes of hundreds of megabytes that doubles the cost of writing.  Here the array's
 memory goes to the file as it is, and the CRC of each chunk is computed on a second thread
-while the chunk is written (both release the GIL).  Entries carry fixed timestamps (1980-01-01)
-so that the same arrays always give the same bytes.  Readers: any ZIP64 reader (numpy.load,
-Python's zipfile, Info-ZIP).
+while the chunk is written (both release the GIL).
+
+Every member's size is known before its data (a bake's arrays have known shapes), so members
+are laid out up front (:meth:`StoredZipWriter.reserve`) and filled later, each in order but
+several at once: a streamed bake writes its positions and normals chunk by chunk into their
+own members.  Entries carry fixed timestamps (1980-01-01) so that the same arrays always give
+the same bytes.  Readers: any ZIP64 reader (numpy.load, Python's zipfile, Info-ZIP).
 """
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from concurrent.futures import ThreadPoolExecutor
@@ -19,56 +24,89 @@ _DOS_TIME = 0
 _V = 45  # version needed: ZIP64
 
 
+def _pwrite(fd: int, data, offset: int) -> None:
+    mv = memoryview(data).cast("B")
+    while len(mv):
+        n = os.pwrite(fd, mv, offset)
+        mv, offset = mv[n:], offset + n
+
+
+class Member:
+    """One reserved member: :meth:`append` its bytes in order; the CRC follows on a thread."""
+
+    def __init__(self, zw: "StoredZipWriter", bname: bytes, offset: int, data: int, size: int):
+        self.zw, self.bname, self.offset, self.data, self.size = zw, bname, offset, data, size
+        self.written = 0
+        self._crc = None  # future of the CRC so far
+
+    def append(self, buf) -> None:
+        mv = memoryview(buf).cast("B")
+        if self.written + len(mv) > self.size:
+            raise ValueError(f"{self.bname.decode()}: more bytes than reserved")
+        for s in range(0, len(mv), CHUNK):
+            chunk = mv[s : s + CHUNK]
+            self._crc = self.zw._crc_pool.submit(lambda c, p: zlib.crc32(c, p.result() if p else 0), chunk, self._crc)
+            _pwrite(self.zw.fd, chunk, self.data + self.written)
+            self.written += len(chunk)
+
+    def sync(self) -> int:
+        """The CRC of what was appended; once returned, the appended buffers may be reused."""
+        return self._crc.result() if self._crc is not None else 0
+
+
 class StoredZipWriter:
     def __init__(self, fileobj):
+        fileobj.flush()
         self.f = fileobj
-        self.entries = []  # (name bytes, crc, size, offset)
+        self.fd = fileobj.fileno()
+        self.end = fileobj.tell()  # where the next member goes
+        self.entries: list[Member] = []
         self._crc_pool = ThreadPoolExecutor(1)
+
+    def reserve(self, name: str, size: int) -> Member:
+        """Lay out a member of ``size`` bytes after the last one; fill it with ``append``."""
+        bname = name.encode("utf-8")
+        offset = self.end
+        extra = struct.pack("<HHQQ", 1, 16, size, size)
+        head = struct.pack("<IHHHHHIIIHH", 0x04034B50, _V, 0x0800, 0, _DOS_TIME, _DOS_DATE, 0,
+                           0xFFFFFFFF, 0xFFFFFFFF, len(bname), len(extra)) + bname + extra
+        _pwrite(self.fd, head, offset)  # its CRC is patched in by close()
+        m = Member(self, bname, offset, offset + len(head), size)
+        self.end = m.data + size
+        self.entries.append(m)
+        return m
 
     def add(self, name: str, parts) -> None:
         """Write one member made of ``parts`` (bytes-like objects, e.g. memoryviews of arrays)."""
-        f = self.f
-        bname = name.encode("utf-8")
-        offset = f.tell()
-        extra = struct.pack("<HHQQ", 1, 16, 0, 0)
-        f.write(struct.pack("<IHHHHHIIIHH", 0x04034B50, _V, 0x0800, 0, _DOS_TIME, _DOS_DATE, 0,
-                            0xFFFFFFFF, 0xFFFFFFFF, len(bname), len(extra)))
-        f.write(bname)
-        f.write(extra)
-        crc = 0
-        size = 0
-        pending = None
-        for part in parts:
-            mv = memoryview(part).cast("B")
-            for s in range(0, len(mv), CHUNK):
-                chunk = mv[s : s + CHUNK]
-                prev = pending
-                pending = self._crc_pool.submit(lambda c, p: zlib.crc32(c, p.result() if p else 0), chunk, prev)
-                f.write(chunk)
-                size += len(chunk)
-        if pending is not None:
-            crc = pending.result()
-        end = f.tell()
-        f.seek(offset + 14)
-        f.write(struct.pack("<I", crc))
-        f.seek(offset + 30 + len(bname) + 4)
-        f.write(struct.pack("<QQ", size, size))
-        f.seek(end)
-        self.entries.append((bname, crc, size, offset))
+        parts = [memoryview(p).cast("B") for p in parts]
+        m = self.reserve(name, sum(len(p) for p in parts))
+        for p in parts:
+            m.append(p)
 
     def close(self) -> None:
+        try:
+            cd = []
+            for m in self.entries:
+                if m.written != m.size:
+                    raise ValueError(f"{m.bname.decode()}: {m.written} of {m.size} bytes written")
+                crc = m.sync()
+                _pwrite(self.fd, struct.pack("<I", crc), m.offset + 14)
+                extra = struct.pack("<HHQQQ", 1, 24, m.size, m.size, m.offset)
+                cd.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, (3 << 8) | _V, _V, 0x0800, 0, _DOS_TIME,
+                                      _DOS_DATE, crc, 0xFFFFFFFF, 0xFFFFFFFF, len(m.bname), len(extra), 0, 0, 0,
+                                      0o100644 << 16, 0xFFFFFFFF) + m.bname + extra)
+            cd = b"".join(cd)
+            cd_start, cd_end = self.end, self.end + len(cd)
+            n = len(self.entries)
+            tail = (struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, (3 << 8) | _V, _V, 0, 0, n, n, len(cd), cd_start)
+                    + struct.pack("<IIQI", 0x07064B50, 0, cd_end, 1)
+                    + struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, min(n, 0xFFFF), min(n, 0xFFFF), 0xFFFFFFFF,
+                                  0xFFFFFFFF, 0))
+            _pwrite(self.fd, cd + tail, cd_start)
+            self.f.seek(cd_end + len(tail))
+        finally:
+            self.shutdown()
+
+    def shutdown(self) -> None:
+        """Stop the CRC thread (also on failure, when the archive is abandoned)."""
         self._crc_pool.shutdown()
-        f = self.f
-        cd_start = f.tell()
-        for bname, crc, size, offset in self.entries:
-            extra = struct.pack("<HHQQQ", 1, 24, size, size, offset)
-            f.write(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, (3 << 8) | _V, _V, 0x0800, 0, _DOS_TIME, _DOS_DATE,
-                                crc, 0xFFFFFFFF, 0xFFFFFFFF, len(bname), len(extra), 0, 0, 0, 0o100644 << 16,
-                                0xFFFFFFFF))
-            f.write(bname)
-            f.write(extra)
-        cd_end = f.tell()
-        n = len(self.entries)
-        f.write(struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, (3 << 8) | _V, _V, 0, 0, n, n, cd_end - cd_start, cd_start))
-        f.write(struct.pack("<IIQI", 0x07064B50, 0, cd_end, 1))
-        f.write(struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, min(n, 0xFFFF), min(n, 0xFFFF), 0xFFFFFFFF, 0xFFFFFFFF, 0))
