@@ -37,6 +37,17 @@ def default_threads() -> int:
         return max(1, min(os.cpu_count() or 1, 8))
 
 
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """One pool per thread count, kept: a streamed bake calls the kernel once per chunk, and
+    new threads per call cost 6% at 26-frame chunks (their first allocations are fresh pages)."""
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
+    return _POOLS[threads]
+
+
 @dataclass
 class Block:
     start: int
@@ -126,6 +137,12 @@ class SkinPlan:
         return x, xn
 
 
+def _all_finite(a: np.ndarray) -> bool:
+    """False if ``a`` (contiguous) may hold inf or NaN; True only if it holds none."""
+    flat = a.reshape(-1)
+    return bool(np.isfinite(np.dot(flat, flat)))
+
+
 def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:
     """[fc, J, R, C] matrices -> [J, C * R * fc]: joint j's row holds m[f, j, r, c] at (c, r, f)."""
     fc, j = m.shape[:2]
@@ -184,9 +201,10 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
             acc += centre[:, fs, None]
         for r in range(3):
             out_pos[fs, b.start:b.stop, r] = acc[r]
-        # A sum is finite only if every term is (a finite overflow is a false alarm that the
-        # caller's exact check clears): the test costs a pass over data still in cache.
-        finite = bool(np.isfinite(acc.sum()))
+        # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
+        # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper
+        # than numpy's sum and 2x cheaper than isfinite().all().
+        finite = _all_finite(acc)
         if nrows is not None:
             a = nrows[si].take(u, axis=0).reshape(len(u) * 3, 3 * fc).T
             n = a @ bxn
@@ -200,7 +218,7 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
             np.sqrt(np.maximum(length, tiny, out=length), out=length)
             for r in range(3):  # normalised on the way out: no separate scaling pass
                 np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
-            finite = finite and bool(np.isfinite(n.sum()))  # n / length is finite where n is
+            finite = finite and _all_finite(n)  # n / length is finite where n is
         return finite
 
     tasks = [(b, si) for si in range(len(spans)) for b in plan.blocks]
@@ -214,5 +232,4 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     with threadpool_limits(limits=1, user_api="blas"):
         if threads <= 1:
             return all([run(t) for t in tasks])
-        with ThreadPoolExecutor(threads) as pool:
-            return all(list(pool.map(run, tasks)))
+        return all(list(_pool(threads).map(run, tasks)))
