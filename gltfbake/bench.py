@@ -122,16 +122,35 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
             kernel.skin_frames(plan, mats, normal_matrices(mats), None, pos, nrm, threads=threads)
             return pos, nrm, mats
 
-        # the kernel is timed `repeat` times on fresh output arrays: median and best (a shared
-        # machine's speed drifts from run to run)
-        runs = []
-        for _ in range(max(1, repeat)):
-            pos = nrm = None
-            pos, nrm, mats = stage("skin positions+normals", skin, vf)
-            runs.append(res["stages"]["skin positions+normals"]["seconds"])
-        med = float(np.median(runs))
-        res["stages"]["skin positions+normals"].update(seconds=med, mvf_per_s=vf / med / 1e6, runs=runs,
-                                                        best_seconds=min(runs), best_mvf_per_s=vf / min(runs) / 1e6)
+        def repeated(name, fn):
+            """``fn`` timed ``repeat`` times: median and best (a shared machine's speed drifts
+            from run to run).  Returns the last run's value."""
+            runs, out = [], None
+            for _ in range(max(1, repeat)):
+                out = None  # the previous run's arrays are freed first
+                out = stage(name, fn, vf)
+                runs.append(res["stages"][name]["seconds"])
+            med = float(np.median(runs))
+            res["stages"][name].update(seconds=med, mvf_per_s=vf / med / 1e6, runs=runs, best_seconds=min(runs),
+                                       best_mvf_per_s=vf / min(runs) / 1e6)
+            return out
+
+        # in memory: into new [F, V, 3] arrays, as gltfbake.bake() returns them
+        pos, nrm, mats = repeated("skin positions+normals", skin)
+
+        def streamed():
+            # as the file writers run it: the whole Bake (hierarchy included), chunk by chunk
+            # into one reused set of buffers
+            from gltfbake.bake import Bake
+            from gltfbake.writers import chunk_frames
+
+            job = Bake(asset, times=t)
+            for _ in job.chunks(chunk_frames(job)):
+                pass
+            return chunk_frames(job)
+
+        chunk = repeated("  same, streamed chunks", streamed)
+        res["stages"]["  same, streamed chunks"]["frames_per_chunk"] = chunk
         out_bytes = pos.nbytes + nrm.nbytes
         npz = os.path.join(tmp, "out.npz")
 
@@ -212,8 +231,9 @@ def format_table(r: dict) -> str:
         mvf = f"{s['mvf_per_s']:.1f}" if s["mvf_per_s"] else "-"
         lines.append(f"{name:<26}{s['seconds']:>9.3f}{mvf:>19}{s['peak_rss_mb']:>13.0f}")
         if "runs" in s and len(s["runs"]) > 1:
+            chunk = f"; {s['frames_per_chunk']} frames per chunk" if "frames_per_chunk" in s else ""
             lines.append(f"  (median of {len(s['runs'])} runs; best {s['best_seconds']:.3f} s = {s['best_mvf_per_s']:.1f} "
-                         "M vertex-frames/s)")
+                         f"M vertex-frames/s{chunk})")
     bw = r["write_bandwidth"]
     fr = r["skin_fraction_of_limit"]
     lines.append(f"write bandwidth: {bw['fresh_gb_per_s']:.2f} GB/s fresh pages ({bw['limit_mvf_per_s_fresh']:.0f} M vf/s at "
