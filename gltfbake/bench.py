@@ -149,8 +149,8 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
                 pass
             return chunk_frames(job)
 
-        chunk = repeated("  same, streamed chunks", streamed)
-        res["stages"]["  same, streamed chunks"]["frames_per_chunk"] = chunk
+        chunk = repeated("skin streamed chunks", streamed)
+        res["stages"]["skin streamed chunks"]["frames_per_chunk"] = chunk
         out_bytes = pos.nbytes + nrm.nbytes
         npz = os.path.join(tmp, "out.npz")
 

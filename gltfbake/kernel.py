@@ -13,7 +13,10 @@ normalised while the block is still in cache.  Morph targets enter by linearity:
 deltas get their own ``X`` (homogeneous 0) and their product is scaled by that frame's weight.
 
 Blocks are independent, so they run on a thread pool with BLAS held to one thread each (two
-levels of threads on two cores only fight).
+levels of threads on two cores only fight).  Where the time goes (2 cores, 100k vertices, 64
+joints, U about 17): half in the two products, half in numpy's strided copies that interleave
+the components and in normalising; a permuted vertex order would shrink U but its un-permute
+(a gather) costs more than the products it saves.
 """
 from __future__ import annotations
 
