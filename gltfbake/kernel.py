@@ -143,7 +143,8 @@ class SkinPlan:
 def _all_finite(a: np.ndarray) -> bool:
     """False if ``a`` (contiguous) may hold inf or NaN; True only if it holds none."""
     flat = a.reshape(-1)
-    return bool(np.isfinite(np.dot(flat, flat)))
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow here is expected, not news
+        return bool(np.isfinite(np.dot(flat, flat)))
 
 
 def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:

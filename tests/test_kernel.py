@@ -92,3 +92,22 @@ def test_a_zero_normal_stays_zero_instead_of_nan():
     kernel.skin_frames(plan, mats, np.tile(np.eye(3), (2, 1, 1, 1)) / [[[[1.0]]], [[[3.0]]]], None, pos, out)
     np.testing.assert_array_equal(out[:, [1, 3]], 0.0)
     np.testing.assert_allclose(out[:, [0, 2]], np.broadcast_to(nrm[[0, 2]], (2, 2, 3)), rtol=1e-7)
+
+
+def test_the_finite_check_flags_nan_and_huge_but_finite_output_still_bakes(tmp_path):
+    from gltfbake import kernel
+    from gltfbake.samples import arm2d
+
+    pts = np.random.default_rng(0).random((50, 3))
+    plan = kernel.SkinPlan(np.zeros((50, 1), int), np.ones((50, 1)), pts)
+    mats = np.tile(np.eye(4), (3, 1, 1, 1))
+    out = np.empty((3, 50, 3), np.float32)
+    assert kernel.skin_frames(plan, mats, None, None, out, None)
+    mats[1, 0, 0, 3] = np.nan
+    assert not kernel.skin_frames(plan, mats, None, None, out, None)
+    # 1e20 squared overflows the kernel's cheap test: a false alarm the exact check must clear
+    b = arm2d()
+    b.gltf["nodes"][0]["translation"] = [1e20, 0.0, 0.0]
+    b.save(tmp_path / "far.glb")
+    (res,) = gltfbake.load(tmp_path / "far.glb").bake(times=[0.0, 0.5]).primitives.values()
+    assert np.all(np.isfinite(res.positions)) and np.allclose(res.positions[..., 0], 1e20, rtol=1e-6)
