@@ -153,10 +153,17 @@ def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:
     return np.ascontiguousarray(m.transpose(1, 3, 2, 0), dtype=dtype).reshape(j, -1)
 
 
-def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> None:
+def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> bool:
     """Fill ``out_pos``/``out_nrm`` [F, V, 3] for joint matrices ``mats`` [F, J, 4, 4] (and
     their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None.  Returns
     False if the output may hold a non-finite value (True: it holds none)."""
+    # The caller reports inf/NaN output in one line (which primitive, which frame); numpy's
+    # overflow warnings on the way would only be noise on stderr.
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _skin_frames(plan, mats, normal_mats, coef, out_pos, out_nrm, threads)
+
+
+def _skin_frames(plan, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
     f_total = len(mats)
     dt = plan.dtype
     # Products run relative to a per-frame centre (the mean joint translation), added back at
@@ -183,6 +190,10 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     tiny = np.finfo(dt).tiny
 
     def run(task):
+        with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
+            return _task(task)
+
+    def _task(task):
         b, si = task
         f0, f1 = spans[si]
         fs = slice(f0, f1)

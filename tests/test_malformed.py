@@ -33,6 +33,8 @@ def test_our_corpus(name, tmp_path):
     assert r.exit_code == exp["exit"], r.output
     errors = [line for line in r.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1, r.stderr
+    noise = [line for line in r.stderr.splitlines() if line and not line.startswith(("error: ", "warning: "))]
+    assert noise == [], r.stderr  # e.g. numpy's RuntimeWarnings about the overflow being reported
     assert r.stdout == ""
     msg = errors[0]
     assert msg.startswith(f"error: {name}: ")
