@@ -279,11 +279,13 @@ class Bake:
             self.asset.doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame "
                                 "is the rest pose", f"/animations/{clip.index}")
 
-    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None) -> dict:
+    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None,
+               chunk: int | None = None) -> dict:
         """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``.  With ``into``
         ({key: (positions, normals)} of at least ``stop - start`` frames, e.g. from
         :meth:`buffers`) they are written into its first frames: buffers reused chunk after chunk
-        cost no page faults, where new arrays are zeroed by the kernel first."""
+        cost no page faults, where new arrays are zeroed by the kernel first.  ``chunk``: the
+        frames per call of a caller that walks the bake in chunks (sizes the kernel's tasks)."""
         stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
         world = self._world(start, stop)
@@ -311,7 +313,7 @@ class Bake:
                 coef = (pr.weights_channel.sampler.evaluate(t) if pr.weights_channel is not None
                         else np.broadcast_to(pr.rest_weights, (len(t), len(pr.rest_weights))))
             finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
-                                        nrm if smooth else None, threads=self.threads)
+                                        nrm if smooth else None, threads=self.threads, chunk=chunk)
             if self.normals and pr.flat:
                 skinning.fill_flat_normals(pos, pr.geom.triangles, pr.first_face, nrm)
                 if not pr.skinned and self.space == "world":
@@ -361,7 +363,7 @@ class Bake:
         for s, e in self.spans(frames_per_chunk):
             if into is None:
                 into = self.buffers(min(frames_per_chunk, len(self.times)))
-            yield s, e, self.frames(s, e, into=into)
+            yield s, e, self.frames(s, e, into=into, chunk=frames_per_chunk)
 
     def manifest(self) -> dict:
         clip = self.clip
@@ -379,7 +381,8 @@ class Bake:
     def result(self) -> BakeResult:
         arrays = self.buffers(len(self.times))
         for s, e in self.spans(kernel.BLOCK_FRAMES):  # the kernel's own frame block: spans cost nothing
-            self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()})
+            self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()},
+                        chunk=kernel.BLOCK_FRAMES)
         prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
                                         pr.geom.triangles, pr.info) for pr in self.prims}
         return BakeResult(self.times, prims, self.manifest())

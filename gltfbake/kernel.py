@@ -61,6 +61,7 @@ class Block:
     x: np.ndarray | None  # rest positions expanded, [U*4, vb], when the plan caches them
     xn: np.ndarray | None  # rest normals expanded, [U*3, vb]
     _dense: np.ndarray | None = None
+    keep: bool = True  # whether expanded() keeps x and xn
 
     def dense_weights(self) -> np.ndarray:
         """[U, vb]: the weight each vertex gives each of the block's joints (a joint named in two
@@ -83,16 +84,26 @@ class Block:
 PLAN_BYTES = 128 << 20  # expanded rest data kept between frame chunks; beyond it, rebuilt per task
 
 
+def block_for(frames: int) -> int:
+    """Vertices per task for chunks of ``frames`` frames: fewer frames, more vertices, so that a
+    task's products stay large (every product and copy hands the GIL over: at 10-frame chunks,
+    1,024-vertex tasks ran at half the speed of 8,192-vertex ones)."""
+    k = max(1, min(8, BLOCK_FRAMES // max(1, frames)))
+    return BLOCK_VERTICES << (k.bit_length() - 1)
+
+
 class SkinPlan:
     """The per-primitive, frame-independent half of the kernel (built once per bake).
 
-    Each block's expanded rest positions/normals are kept when they fit in ``PLAN_BYTES`` in all
-    (vertex orders that scatter a block over many joints make them large) and rebuilt per task
-    otherwise.  Morph deltas are expanded per block only when a chunk of frames gives them
-    weight, so memory stays that of the rest pose whatever the target count."""
+    Vertices are cut into blocks (``block`` vertices, or :func:`block_for` the chunk of frames
+    asked for; each block size's cut is made once and kept).  Each block's expanded rest
+    positions/normals are kept when that cut's expansions fit in ``PLAN_BYTES`` (vertex orders
+    that scatter a block over many joints make them large) and rebuilt per task otherwise.
+    Morph deltas are expanded per block only when a chunk of frames gives them weight, so memory
+    stays that of the rest pose whatever the target count."""
 
     def __init__(self, joints, weights, points, normals=None, morph_points=None, morph_normals=None,
-                 dtype=np.float32, block=BLOCK_VERTICES):
+                 dtype=np.float32, block=None):
         v = len(points)
         self.vertex_count = v
         self.dtype = np.dtype(dtype)
@@ -102,11 +113,24 @@ class SkinPlan:
         self.targets = 0 if morph_points is None else len(morph_points)
         self.points = np.concatenate([points, np.ones((v, 1))], 1)
         self.normals = normals
-        self.blocks = []
+        self.joints = np.asarray(joints, np.intp)
+        self.weights = np.asarray(weights)
+        self.block = block  # None: chosen per call from the chunk of frames
+        self._cuts: dict[int, list[Block]] = {}
+
+    @property
+    def blocks(self) -> list:
+        return self.blocks_for(self.block or BLOCK_VERTICES)
+
+    def blocks_for(self, block: int) -> list:
+        if block not in self._cuts:
+            self._cuts[block] = self._cut(block)
+        return self._cuts[block]
+
+    def _cut(self, block: int) -> list:
         # Each block's joint set at once for all blocks: a [blocks, joints] presence table.
         # Only joints that carry weight count: padding slots (weight 0) would widen every product.
-        joints = np.asarray(joints, np.intp)
-        weights = np.asarray(weights)
+        joints, weights, v = self.joints, self.weights, self.vertex_count
         nb = -(-v // block)
         bid = np.repeat(np.arange(nb), block)[:v, None]
         width = int(joints.max(initial=0)) + 1
@@ -120,13 +144,14 @@ class SkinPlan:
         # a joint's place in its block's sorted set; a 0-weight slot's target is moot, so clipped
         rank = np.cumsum(present, axis=1) - 1
         inv = np.minimum(np.maximum(rank.ravel()[cell], 0), (count - 1)[bid])
-        blk, used = np.nonzero(present)
-        for i, (u, s) in enumerate(zip(np.split(used, np.cumsum(count)[:-1]), range(0, v, block))):
-            e = min(v, s + block)
-            self.blocks.append(Block(s, e, u, inv[s:e], weights[s:e], None, None))
-        per_vertex = 4 + (3 if normals is not None else 0)
-        size = sum(len(b.joints) * per_vertex * (b.stop - b.start) for b in self.blocks) * self.dtype.itemsize
-        self.cached = size <= PLAN_BYTES
+        _, used = np.nonzero(present)
+        blocks = [Block(s, min(v, s + block), u, inv[s:s + block], weights[s:s + block], None, None)
+                  for u, s in zip(np.split(used, np.cumsum(count)[:-1]), range(0, v, block))]
+        per_vertex = 4 + (3 if self.normals is not None else 0)
+        size = sum(len(b.joints) * per_vertex * (b.stop - b.start) for b in blocks) * self.dtype.itemsize
+        for b in blocks:
+            b.keep = size <= PLAN_BYTES
+        return blocks
 
     def expanded(self, b: Block):
         """(X, Xn) of block ``b``: built on first use (inside the kernel's threads, so both cores
@@ -135,7 +160,7 @@ class SkinPlan:
             return b.x, b.xn
         x = b.expand(self.points[b.start:b.stop], self.dtype)
         xn = b.expand(self.normals[b.start:b.stop], self.dtype) if self.normals is not None else None
-        if self.cached:  # two threads may race to build the same block: same values, harmless
+        if b.keep:  # two threads may race to build the same block: same values, harmless
             b.x, b.xn = x, xn
         return x, xn
 
@@ -153,17 +178,20 @@ def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:
     return np.ascontiguousarray(m.transpose(1, 3, 2, 0), dtype=dtype).reshape(j, -1)
 
 
-def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None) -> bool:
+def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None,
+                chunk: int | None = None) -> bool:
     """Fill ``out_pos``/``out_nrm`` [F, V, 3] for joint matrices ``mats`` [F, J, 4, 4] (and
     their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None.  Returns
-    False if the output may hold a non-finite value (True: it holds none)."""
+    False if the output may hold a non-finite value (True: it holds none).  ``chunk``: the
+    frames per call the caller uses (its last call may be shorter), for the block size."""
     # The caller reports inf/NaN output in one line (which primitive, which frame); numpy's
     # overflow warnings on the way would only be noise on stderr.
     with np.errstate(over="ignore", invalid="ignore"):
-        return _skin_frames(plan, mats, normal_mats, coef, out_pos, out_nrm, threads)
+        blocks = plan.blocks_for(plan.block or block_for(chunk or len(mats)))
+        return _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads)
 
 
-def _skin_frames(plan, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
+def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
     f_total = len(mats)
     dt = plan.dtype
     # Products run relative to a per-frame centre (the mean joint translation), added back at
@@ -236,7 +264,7 @@ def _skin_frames(plan, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bo
             finite = finite and _all_finite(n)  # n / length is finite where n is
         return finite
 
-    tasks = [(b, si) for si in range(len(spans)) for b in plan.blocks]
+    tasks = [(b, si) for si in range(len(spans)) for b in blocks]
     threads = default_threads() if threads is None else threads
     if len(tasks) * plan.vertex_count < 1 << 16:
         return all([run(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save

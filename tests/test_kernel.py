@@ -47,6 +47,27 @@ def test_threads_and_precision_do_not_change_the_result(rig):
         np.testing.assert_allclose(one[k].positions, dbl[k].positions, atol=1e-6)
 
 
+def test_block_size_does_not_change_the_bytes(rig):
+    """Chunks of few frames get wider vertex blocks (kernel.block_for); a wider block adds joints
+    with weight 0, i.e. exact zero terms, so the output must not move by a bit."""
+    from gltfbake import kernel
+    from gltfbake.bake import _skin_data
+    from gltfbake.transforms import normal_matrices
+
+    geom = rig.geometry(0, 0)
+    _, _, jidx, w = _skin_data(rig, 0, geom, rig.instances()[0], "")
+    mats = np.random.default_rng(5).normal(size=(20, 24, 4, 4))
+    mats[:, :, 3] = [0, 0, 0, 1]
+    outs = []
+    for block in (1024, 8192, 333):
+        plan = kernel.SkinPlan(jidx, w, geom.positions, geom.normals, block=block)
+        pos, nrm = np.empty((20, geom.vertex_count, 3), np.float32), np.empty((20, geom.vertex_count, 3), np.float32)
+        kernel.skin_frames(plan, mats, normal_matrices(mats), None, pos, nrm)
+        outs.append(pos.tobytes() + nrm.tobytes())
+    assert outs[0] == outs[1] == outs[2]
+    assert kernel.block_for(128) == 1024 and kernel.block_for(28) == 4096 and kernel.block_for(1) == 8192
+
+
 def test_single_precision_keeps_its_digits_far_from_the_origin(tmp_path):
     """An arm 1000 units from the origin: float32 products (around a per-frame centre) stay within
     one float32 step of the float64 result, i.e. at the precision the float32 output holds."""

@@ -318,11 +318,11 @@ def test_a_failure_midway_through_a_streamed_npz_leaves_nothing(tmp_path, monkey
     real = job.frames
     calls = []
 
-    def frames(s, e, into=None):
+    def frames(s, e, **kw):
         calls.append(s)
         if len(calls) == 2:
             raise RuntimeError("disk on fire")
-        return real(s, e, into=into)
+        return real(s, e, **kw)
 
     monkeypatch.setattr(job, "frames", frames)
     monkeypatch.setattr("gltfbake.writers.CHUNK_BYTES", 1)  # one frame per chunk

@@ -134,7 +134,7 @@ def _stream(bake, members: dict) -> None:
     with ThreadPoolExecutor(1) as writer:
         pending = None
         for i, (s, e) in enumerate(bake.spans(n)):
-            frames = bake.frames(s, e, into=sets[i % len(sets)])
+            frames = bake.frames(s, e, into=sets[i % len(sets)], chunk=n)
             if pending is not None:
                 pending.result()  # the other set's write: done before that set is refilled
             pending = writer.submit(put, frames, e - s)
