@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BLOCK_VERTICES = 1024  # vertices per task: with BLOCK_FRAMES, a task's products and the output they fill stay in L2
-BLOCK_FRAMES = 128  # (measured with python -m gltfbake.bench on 2 cores: 512 to 2048 x 64 to 128 within noise)
+BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product is 1.5 MB, inside a 2 MB L2
+BLOCK_FRAMES = 128  # (python -m gltfbake.bench on 2 cores: 512 to 2048 x 64 to 128 measure within noise)
 
 
 def default_threads() -> int:
@@ -45,7 +45,7 @@ _POOLS: dict[int, ThreadPoolExecutor] = {}
 
 def _pool(threads: int) -> ThreadPoolExecutor:
     """One pool per thread count, kept: a streamed bake calls the kernel once per chunk, and
-    new threads per call cost 6% at 26-frame chunks (their first allocations are fresh pages)."""
+    starting new threads for every call measured 6% slower at 26-frame chunks."""
     if threads not in _POOLS:
         _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
     return _POOLS[threads]
