@@ -88,7 +88,8 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         scalable_rig(vertices, joints, influences, duration).save(rig)
         res = {"rig": {"vertices": None, "joints": joints, "influences": influences, "duration": duration,
                        "fps": fps, "file_mb": os.path.getsize(rig) / 1e6},
-               "threads": threads or kernel.default_threads(), "stages": {}}
+               "threads": threads or kernel.default_threads(),
+               "epilogue": "C" if kernel.native_epilogue(np.float32) else "numpy", "stages": {}}
 
         def stage(name, fn, vf):
             out, dt = _timed(fn)
@@ -225,7 +226,7 @@ def format_table(r: dict) -> str:
     rig = r["rig"]
     lines = [f"rig: {rig['vertices']} vertices, {rig['joints']} joints, {rig['influences']} influences, "
              f"{rig['frames']} frames ({rig['duration']:g} s at {rig['fps']:g} fps); output {r['output_mb']:.0f} MB; "
-             f"threads {r['threads']}",
+             f"threads {r['threads']}; epilogue {r['epilogue']}",
              f"{'stage':<26}{'seconds':>9}{'M vertex-frames/s':>19}{'peak RSS MB':>13}"]
     for name, s in r["stages"].items():
         mvf = f"{s['mvf_per_s']:.1f}" if s["mvf_per_s"] else "-"

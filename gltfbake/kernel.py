@@ -26,8 +26,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+try:  # the optional C epilogue (setup.py): one pass where numpy needs three to seven
+    from . import _interleave
+except ImportError:  # not built (no C compiler at install time): numpy, with the same bytes
+    _interleave = None
+
 BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product is 1.5 MB, inside a 2 MB L2
 BLOCK_FRAMES = 128  # (python -m gltfbake.bench on 2 cores: 512 to 2048 x 64 to 128 measure within noise)
+
+
+def native_epilogue(dtype) -> bool:
+    """Whether the C epilogue runs: built, float32, and not turned off (GLTFBAKE_KERNEL=numpy)."""
+    return (_interleave is not None and np.dtype(dtype) == np.float32
+            and os.environ.get("GLTFBAKE_KERNEL", "").lower() != "numpy")
 
 
 def default_threads() -> int:
@@ -216,6 +227,7 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
         nrows = [_joint_rows(np.asarray(normal_mats[f0:f1]), dt) for f0, f1 in spans]
     coef = None if coef is None else np.asarray(coef, dtype=dt)
     tiny = np.finfo(dt).tiny
+    native = native_epilogue(dt)
 
     def run(task):
         with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
@@ -242,8 +254,11 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
         acc = acc.reshape(3, fc, vb)
         if recentre:
             acc += centre[:, fs, None]
-        for r in range(3):
-            out_pos[fs, b.start:b.stop, r] = acc[r]
+        if native:
+            _interleave.put(acc, out_pos[fs, b.start:b.stop])
+        else:
+            for r in range(3):
+                out_pos[fs, b.start:b.stop, r] = acc[r]
         # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
         # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper
         # than numpy's sum and 2x cheaper than isfinite().all().
@@ -256,11 +271,17 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
                     x = b.expand(plan.morph_normals[k][b.start:b.stop], dt)
                     n += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
             n = n.reshape(3, fc, vb)
-            length = np.einsum("rfv,rfv->fv", n, n)
-            # a zero normal stays zero (0 / tiny) instead of becoming NaN
-            np.sqrt(np.maximum(length, tiny, out=length), out=length)
-            for r in range(3):  # normalised on the way out: no separate scaling pass
-                np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
+            if native:
+                _interleave.put_unit(n, out_nrm[fs, b.start:b.stop], tiny)
+            else:
+                # (x*x + y*y) + z*z in separate ufuncs, rounded as the C epilogue rounds
+                length = n[0] * n[0]
+                length += n[1] * n[1]
+                length += n[2] * n[2]
+                # a zero normal stays zero (0 / tiny) instead of becoming NaN
+                np.sqrt(np.maximum(length, tiny, out=length), out=length)
+                for r in range(3):  # normalised on the way out: no separate scaling pass
+                    np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
             finite = finite and _all_finite(n)  # n / length is finite where n is
         return finite
 

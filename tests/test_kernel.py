@@ -132,3 +132,59 @@ def test_the_finite_check_flags_nan_and_huge_but_finite_output_still_bakes(tmp_p
     b.save(tmp_path / "far.glb")
     (res,) = gltfbake.load(tmp_path / "far.glb").bake(times=[0.0, 0.5]).primitives.values()
     assert np.all(np.isfinite(res.positions)) and np.allclose(res.positions[..., 0], 1e20, rtol=1e-6)
+
+
+def _skin_both_ways(monkeypatch, plan, mats, coef, chunk=None):
+    """(C epilogue, numpy epilogue) outputs of one kernel call."""
+    from gltfbake import kernel
+    from gltfbake.transforms import normal_matrices
+
+    outs = []
+    for mode in ("native", "numpy"):
+        monkeypatch.setenv("GLTFBAKE_KERNEL", mode)
+        shape = (len(mats), plan.vertex_count, 3)
+        pos, nrm = np.empty(shape, np.float32), np.empty(shape, np.float32)
+        kernel.skin_frames(plan, mats, normal_matrices(mats), coef, pos, nrm, chunk=chunk)
+        outs.append((pos, nrm))
+    return outs
+
+
+def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
+    """The optional C epilogue (interleave, normalise) against the numpy path it replaces: same
+    bytes, with morph targets, far from the origin (recentred products), zero normals, and
+    chunks that widen the blocks."""
+    from gltfbake import kernel
+
+    if not kernel.native_epilogue(np.float32):
+        pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
+    rng = np.random.default_rng(11)
+    v, j, k, f = 5000, 9, 2, 40
+    joints = rng.integers(0, j, (v, 4))
+    w = rng.random((v, 4))
+    w /= w.sum(1, keepdims=True)
+    pts, nrm = rng.normal(size=(v, 3)), rng.normal(size=(v, 3))
+    nrm[::97] = 0.0
+    dp, dn = rng.normal(size=(k, v, 3)) * 0.1, rng.normal(size=(k, v, 3)) * 0.1
+    dn[:, ::97] = 0.0  # these normals stay zero under every morph
+    plan = kernel.SkinPlan(joints, w, pts, nrm, dp, dn)
+    mats = np.tile(np.eye(4), (f, j, 1, 1))
+    mats[..., :3, :3] += rng.normal(size=(f, j, 3, 3)) * 0.3
+    mats[..., :3, 3] = 1000.0 + rng.normal(size=(f, j, 3))
+    coef = rng.random((f, k))
+    for chunk in (None, 5):
+        (p1, n1), (p2, n2) = _skin_both_ways(monkeypatch, plan, mats, coef, chunk)
+        assert p1.tobytes() == p2.tobytes() and n1.tobytes() == n2.tobytes()
+        assert np.all(n1[:, ::97] == 0.0) and np.allclose(np.linalg.norm(n1[:, 1::97], axis=-1), 1, atol=1e-6)
+
+
+def test_the_c_epilogue_refuses_arrays_it_was_not_made_for():
+    from gltfbake import kernel
+
+    if kernel._interleave is None:
+        pytest.skip("the optional C epilogue is not built here")
+    with pytest.raises(ValueError):
+        kernel._interleave.put(np.zeros((3, 2, 4), np.float64), np.zeros((2, 4, 3), np.float32))
+    with pytest.raises(ValueError):
+        kernel._interleave.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 5, 3), np.float32))
+    with pytest.raises((ValueError, BufferError, TypeError)):
+        kernel._interleave.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 4, 3), np.float32)[:, :, ::-1].copy().T)
