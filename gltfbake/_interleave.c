@@ -40,54 +40,69 @@ static int get_pair(PyObject *args, Py_buffer *src, Py_buffer *dst, float *tiny,
     return 0;
 }
 
+/* One frame's row: dst[v, r] = src_r[v] for v < n; the common case (a row of an [F, V, 3]
+ * C-ordered array: 3 floats, 4 bytes apart) gets a plain loop. */
+static void store_row(char *row, Py_ssize_t s1, Py_ssize_t s2, const float *x, const float *y, const float *z,
+                      Py_ssize_t n) {
+    if (s1 == 12 && s2 == 4) {
+        float *o = (float *)row;
+        for (Py_ssize_t v = 0; v < n; v++) {
+            o[3 * v] = x[v];
+            o[3 * v + 1] = y[v];
+            o[3 * v + 2] = z[v];
+        }
+        return;
+    }
+    for (Py_ssize_t v = 0; v < n; v++) {
+        char *p = row + v * s1;
+        *(float *)p = x[v];
+        *(float *)(p + s2) = y[v];
+        *(float *)(p + 2 * s2) = z[v];
+    }
+}
+
 static PyObject *put(PyObject *self, PyObject *args) {
     Py_buffer src, dst;
     float tiny;
     if (get_pair(args, &src, &dst, &tiny, 0) < 0) return NULL;
     const Py_ssize_t fc = dst.shape[0], vb = dst.shape[1];
-    const Py_ssize_t s0 = dst.strides[0], s1 = dst.strides[1], s2 = dst.strides[2];
     const float *x = (const float *)src.buf, *y = x + fc * vb, *z = y + fc * vb;
-    char *base = (char *)dst.buf;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t f = 0; f < fc; f++) {
-        char *row = base + f * s0;
-        const Py_ssize_t o = f * vb;
-        for (Py_ssize_t v = 0; v < vb; v++) {
-            char *p = row + v * s1;
-            *(float *)p = x[o + v];
-            *(float *)(p + s2) = y[o + v];
-            *(float *)(p + 2 * s2) = z[o + v];
-        }
-    }
+    for (Py_ssize_t f = 0; f < fc; f++)
+        store_row((char *)dst.buf + f * dst.strides[0], dst.strides[1], dst.strides[2], x + f * vb, y + f * vb,
+                  z + f * vb, vb);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&src);
     PyBuffer_Release(&dst);
     Py_RETURN_NONE;
 }
 
+#define RUN 256 /* vertices normalised at a time into contiguous scratch rows: that loop vectorises */
+
 static PyObject *put_unit(PyObject *self, PyObject *args) {
     Py_buffer src, dst;
     float tiny;
     if (get_pair(args, &src, &dst, &tiny, 1) < 0) return NULL;
     const Py_ssize_t fc = dst.shape[0], vb = dst.shape[1];
-    const Py_ssize_t s0 = dst.strides[0], s1 = dst.strides[1], s2 = dst.strides[2];
     const float *x = (const float *)src.buf, *y = x + fc * vb, *z = y + fc * vb;
-    char *base = (char *)dst.buf;
     Py_BEGIN_ALLOW_THREADS
+    float ux[RUN], uy[RUN], uz[RUN];
     for (Py_ssize_t f = 0; f < fc; f++) {
-        char *row = base + f * s0;
-        const Py_ssize_t o = f * vb;
-        for (Py_ssize_t v = 0; v < vb; v++) {
-            const float a = x[o + v], b = y[o + v], c = z[o + v];
-            float l = a * a;
-            l = l + b * b;
-            l = l + c * c;
-            l = (l < tiny) ? tiny : l; /* as np.maximum: NaN stays NaN; a zero normal stays zero */
-            l = sqrtf(l);
-            char *p = row + v * s1;
-            *(float *)p = a / l;
-            *(float *)(p + s2) = b / l;
-            *(float *)(p + 2 * s2) = c / l;
+        char *row = (char *)dst.buf + f * dst.strides[0];
+        for (Py_ssize_t v0 = 0; v0 < vb; v0 += RUN) {
+            const Py_ssize_t n = vb - v0 < RUN ? vb - v0 : RUN;
+            const float *a = x + f * vb + v0, *b = y + f * vb + v0, *c = z + f * vb + v0;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                float l = a[i] * a[i];
+                l = l + b[i] * b[i];
+                l = l + c[i] * c[i];
+                l = (l < tiny) ? tiny : l; /* as np.maximum: NaN stays NaN; a zero normal stays zero */
+                l = sqrtf(l);
+                ux[i] = a[i] / l;
+                uy[i] = b[i] / l;
+                uz[i] = c[i] / l;
+            }
+            store_row(row + v0 * dst.strides[1], dst.strides[1], dst.strides[2], ux, uy, uz, n);
         }
     }
     Py_END_ALLOW_THREADS
