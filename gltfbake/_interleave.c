@@ -10,6 +10,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 static int is_float32(const Py_buffer *b) {
@@ -40,6 +41,18 @@ static int get_pair(PyObject *args, Py_buffer *src, Py_buffer *dst, float *tiny,
     return 0;
 }
 
+/* Whether none of p[0..n) is inf or NaN (exponent bits all set); an OR of integer tests, which
+ * the compiler vectorises where a float reduction would stay in order. */
+static int all_finite(const float *p, Py_ssize_t n) {
+    uint32_t bad = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        uint32_t u;
+        memcpy(&u, p + i, sizeof u);
+        bad |= (u & 0x7f800000u) == 0x7f800000u;
+    }
+    return !bad;
+}
+
 /* One frame's row: dst[v, r] = src_r[v] for v < n; the common case (a row of an [F, V, 3]
  * C-ordered array: 3 floats, 4 bytes apart) gets a plain loop. */
 static void store_row(char *row, Py_ssize_t s1, Py_ssize_t s2, const float *x, const float *y, const float *z,
@@ -67,14 +80,16 @@ static PyObject *put(PyObject *self, PyObject *args) {
     if (get_pair(args, &src, &dst, &tiny, 0) < 0) return NULL;
     const Py_ssize_t fc = dst.shape[0], vb = dst.shape[1];
     const float *x = (const float *)src.buf, *y = x + fc * vb, *z = y + fc * vb;
+    int finite;
     Py_BEGIN_ALLOW_THREADS
+    finite = all_finite(x, 3 * fc * vb);
     for (Py_ssize_t f = 0; f < fc; f++)
         store_row((char *)dst.buf + f * dst.strides[0], dst.strides[1], dst.strides[2], x + f * vb, y + f * vb,
                   z + f * vb, vb);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&src);
     PyBuffer_Release(&dst);
-    Py_RETURN_NONE;
+    return PyBool_FromLong(finite);
 }
 
 #define RUN 256 /* vertices normalised at a time into contiguous scratch rows: that loop vectorises */
@@ -85,7 +100,9 @@ static PyObject *put_unit(PyObject *self, PyObject *args) {
     if (get_pair(args, &src, &dst, &tiny, 1) < 0) return NULL;
     const Py_ssize_t fc = dst.shape[0], vb = dst.shape[1];
     const float *x = (const float *)src.buf, *y = x + fc * vb, *z = y + fc * vb;
+    int finite; /* of the inputs: a unit vector is finite where its input is */
     Py_BEGIN_ALLOW_THREADS
+    finite = all_finite(x, 3 * fc * vb);
     float ux[RUN], uy[RUN], uz[RUN];
     for (Py_ssize_t f = 0; f < fc; f++) {
         char *row = (char *)dst.buf + f * dst.strides[0];
@@ -108,13 +125,15 @@ static PyObject *put_unit(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&src);
     PyBuffer_Release(&dst);
-    Py_RETURN_NONE;
+    return PyBool_FromLong(finite);
 }
 
 static PyMethodDef methods[] = {
-    {"put", put, METH_VARARGS, "put(src [3, F, V] float32, dst [F, V, 3] float32): dst[f, v, r] = src[r, f, v]"},
+    {"put", put, METH_VARARGS,
+     "put(src [3, F, V] float32, dst [F, V, 3] float32): dst[f, v, r] = src[r, f, v]; True if src is all finite"},
     {"put_unit", put_unit, METH_VARARGS,
-     "put_unit(src, dst, tiny): the same with each (x, y, z) divided by sqrt(max(x*x + y*y + z*z, tiny))"},
+     "put_unit(src, dst, tiny): the same with each (x, y, z) divided by sqrt(max(x*x + y*y + z*z, tiny))"
+     "; True if src is all finite"},
     {NULL, NULL, 0, NULL},
 };
 

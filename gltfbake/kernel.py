@@ -254,15 +254,15 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
         acc = acc.reshape(3, fc, vb)
         if recentre:
             acc += centre[:, fs, None]
-        if native:
-            _interleave.put(acc, out_pos[fs, b.start:b.stop])
+        if native:  # it also says whether every value was finite, on the way
+            finite = _interleave.put(acc, out_pos[fs, b.start:b.stop])
         else:
             for r in range(3):
                 out_pos[fs, b.start:b.stop, r] = acc[r]
-        # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
-        # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper
-        # than numpy's sum and 2x cheaper than isfinite().all().
-        finite = _all_finite(acc)
+            # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
+            # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper
+            # than numpy's sum and 2x cheaper than isfinite().all().
+            finite = _all_finite(acc)
         if nrows is not None:
             a = nrows[si].take(u, axis=0).reshape(len(u) * 3, 3 * fc).T
             n = a @ bxn
@@ -272,7 +272,7 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
                     n += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
             n = n.reshape(3, fc, vb)
             if native:
-                _interleave.put_unit(n, out_nrm[fs, b.start:b.stop], tiny)
+                finite = _interleave.put_unit(n, out_nrm[fs, b.start:b.stop], tiny) and finite
             else:
                 # (x*x + y*y) + z*z in separate ufuncs, rounded as the C epilogue rounds
                 length = n[0] * n[0]
@@ -282,7 +282,7 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
                 np.sqrt(np.maximum(length, tiny, out=length), out=length)
                 for r in range(3):  # normalised on the way out: no separate scaling pass
                     np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
-            finite = finite and _all_finite(n)  # n / length is finite where n is
+                finite = finite and _all_finite(n)  # n / length is finite where n is
         return finite
 
     tasks = [(b, si) for si in range(len(spans)) for b in blocks]
