@@ -177,6 +177,30 @@ def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
         assert np.all(n1[:, ::97] == 0.0) and np.allclose(np.linalg.norm(n1[:, 1::97], axis=-1), 1, atol=1e-6)
 
 
+@pytest.mark.parametrize("start,n,v", [(0, 16, 16), (3, 13, 37), (1, 2, 5), (5, 1021, 1031)])
+def test_the_c_epilogue_at_every_alignment(start, n, v):
+    """Rows of an [F, V, 3] array start at every 4-byte offset mod 16 (odd V, odd starts): the
+    streaming-store body, its scalar head and tail must all land where numpy puts them."""
+    from gltfbake import kernel
+
+    if kernel._interleave is None:
+        pytest.skip("the optional C epilogue is not built here")
+    rng = np.random.default_rng(start + n + v)
+    src = rng.normal(size=(3, 7, n)).astype(np.float32)
+    src[:, 2, 0] = 0.0
+    out, want = np.full((7, v, 3), -1.0, np.float32), np.full((7, v, 3), -1.0, np.float32)
+    assert kernel._interleave.put(src, out[:, start:start + n])
+    want[:, start:start + n] = src.transpose(1, 2, 0)
+    assert out.tobytes() == want.tobytes()
+    tiny = np.finfo(np.float32).tiny
+    assert kernel._interleave.put_unit(src, out[:, start:start + n], tiny)
+    length = src[0] * src[0]
+    length += src[1] * src[1]
+    length += src[2] * src[2]
+    want[:, start:start + n] = (src / np.sqrt(np.maximum(length, tiny))).transpose(1, 2, 0)
+    assert out.tobytes() == want.tobytes()
+
+
 def test_the_c_epilogue_refuses_arrays_it_was_not_made_for():
     from gltfbake import kernel
 
