@@ -7,16 +7,17 @@ output components of a chunk of frames are one GEMM, [3 * frames, U * 4] @ [U * 
     A[r, f, j, c] = row r of joint j's matrix at frame f      (c = x, y, z, 1)
     X[j, c, v]    = weight of joint j at vertex v  *  (x, y, z, 1)_v
 
-so BLAS does the arithmetic and numpy only interleaves the three components into the
-``[F, V, 3]`` output.  Normals use the blended inverse-transposes the same way, then are
-normalised while the block is still in cache.  Morph targets enter by linearity: a target's
+so BLAS does the arithmetic and an epilogue interleaves the three components into the
+``[F, V, 3]`` output (the optional C file ``_interleave.c`` in one pass, else numpy in strided
+copies, with the same bytes).  Normals use the blended inverse-transposes the same way, then
+are normalised while the block is still in cache.  Morph targets enter by linearity: a target's
 deltas get their own ``X`` (homogeneous 0) and their product is scaled by that frame's weight.
 
 Blocks are independent, so they run on a thread pool with BLAS held to one thread each (two
 levels of threads on two cores only fight).  Where the time goes (2 cores, 100k vertices, 64
-joints, U about 17): half in the two products, half in numpy's strided copies that interleave
-the components and in normalising; a permuted vertex order would shrink U but its un-permute
-(a gather) costs more than the products it saves.
+joints, U about 17): two thirds in the two products, the rest in the epilogue (with numpy's
+strided copies, half); sorting vertices by joint set shrinks U, but the smaller products and the
+scattered stores back cost more than that saves (measured with the C epilogue too).
 """
 from __future__ import annotations
 
