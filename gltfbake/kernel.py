@@ -63,6 +63,19 @@ def _pool(threads: int) -> ThreadPoolExecutor:
     return _POOLS[threads]
 
 
+_BLAS = []
+
+
+def _blas():
+    """A kept threadpoolctl controller: making one scans the loaded libraries (0.4 ms a call,
+    once per primitive and chunk), limiting through it costs 0.02 ms."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0]
+
+
 @dataclass
 class Block:
     start: int
@@ -290,11 +303,9 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
     threads = default_threads() if threads is None else threads
     if len(tasks) * plan.vertex_count < 1 << 16:
         return all([run(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
-    from threadpoolctl import threadpool_limits
-
     # One BLAS thread per product, whatever the thread count: the same summation order in every
     # run keeps the output bytes identical from run to run.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas().limit(limits=1, user_api="blas"):
         if threads <= 1:
             return all([run(t) for t in tasks])
         return all(list(_pool(threads).map(run, tasks)))
