@@ -99,18 +99,41 @@ static void store_row(char *row, Py_ssize_t s1, Py_ssize_t s2, const float *x, c
     }
 }
 
-static PyObject *put(PyObject *self, PyObject *args) {
+#define RUN 256 /* vertices at a time; normals are first normalised into contiguous scratch
+                     * rows, a loop that vectorises */
+
+/* put (unit 0) and put_unit (unit 1): one pass over the block, row by row. */
+static PyObject *interleave(PyObject *args, int unit) {
     Py_buffer src, dst;
-    float tiny;
-    if (get_pair(args, &src, &dst, &tiny, 0) < 0) return NULL;
+    float tiny = 0.0f;
+    if (get_pair(args, &src, &dst, &tiny, unit) < 0) return NULL;
     const Py_ssize_t fc = dst.shape[0], vb = dst.shape[1];
     const float *x = (const float *)src.buf, *y = x + fc * vb, *z = y + fc * vb;
-    int finite;
+    int finite; /* of the input: a unit vector is finite where its input is */
     Py_BEGIN_ALLOW_THREADS
     finite = all_finite(x, 3 * fc * vb);
-    for (Py_ssize_t f = 0; f < fc; f++)
-        store_row((char *)dst.buf + f * dst.strides[0], dst.strides[1], dst.strides[2], x + f * vb, y + f * vb,
-                  z + f * vb, vb);
+    float ux[RUN], uy[RUN], uz[RUN];
+    for (Py_ssize_t f = 0; f < fc; f++) {
+        char *row = (char *)dst.buf + f * dst.strides[0];
+        for (Py_ssize_t v0 = 0; v0 < vb; v0 += RUN) {
+            const Py_ssize_t n = vb - v0 < RUN ? vb - v0 : RUN;
+            const float *a = x + f * vb + v0, *b = y + f * vb + v0, *c = z + f * vb + v0;
+            if (unit) {
+                for (Py_ssize_t i = 0; i < n; i++) {
+                    float l = a[i] * a[i];
+                    l = l + b[i] * b[i];
+                    l = l + c[i] * c[i];
+                    l = (l < tiny) ? tiny : l; /* as np.maximum: NaN stays NaN; a zero normal stays zero */
+                    l = sqrtf(l);
+                    ux[i] = a[i] / l;
+                    uy[i] = b[i] / l;
+                    uz[i] = c[i] / l;
+                }
+                a = ux, b = uy, c = uz;
+            }
+            store_row(row + v0 * dst.strides[1], dst.strides[1], dst.strides[2], a, b, c, n);
+        }
+    }
 #ifdef __SSE2__
     _mm_sfence(); /* streaming stores are weakly ordered: done before another thread looks */
 #endif
@@ -120,44 +143,9 @@ static PyObject *put(PyObject *self, PyObject *args) {
     return PyBool_FromLong(finite);
 }
 
-#define RUN 256 /* vertices normalised at a time into contiguous scratch rows: that loop vectorises */
+static PyObject *put(PyObject *self, PyObject *args) { return interleave(args, 0); }
 
-static PyObject *put_unit(PyObject *self, PyObject *args) {
-    Py_buffer src, dst;
-    float tiny;
-    if (get_pair(args, &src, &dst, &tiny, 1) < 0) return NULL;
-    const Py_ssize_t fc = dst.shape[0], vb = dst.shape[1];
-    const float *x = (const float *)src.buf, *y = x + fc * vb, *z = y + fc * vb;
-    int finite; /* of the inputs: a unit vector is finite where its input is */
-    Py_BEGIN_ALLOW_THREADS
-    finite = all_finite(x, 3 * fc * vb);
-    float ux[RUN], uy[RUN], uz[RUN];
-    for (Py_ssize_t f = 0; f < fc; f++) {
-        char *row = (char *)dst.buf + f * dst.strides[0];
-        for (Py_ssize_t v0 = 0; v0 < vb; v0 += RUN) {
-            const Py_ssize_t n = vb - v0 < RUN ? vb - v0 : RUN;
-            const float *a = x + f * vb + v0, *b = y + f * vb + v0, *c = z + f * vb + v0;
-            for (Py_ssize_t i = 0; i < n; i++) {
-                float l = a[i] * a[i];
-                l = l + b[i] * b[i];
-                l = l + c[i] * c[i];
-                l = (l < tiny) ? tiny : l; /* as np.maximum: NaN stays NaN; a zero normal stays zero */
-                l = sqrtf(l);
-                ux[i] = a[i] / l;
-                uy[i] = b[i] / l;
-                uz[i] = c[i] / l;
-            }
-            store_row(row + v0 * dst.strides[1], dst.strides[1], dst.strides[2], ux, uy, uz, n);
-        }
-    }
-#ifdef __SSE2__
-    _mm_sfence();
-#endif
-    Py_END_ALLOW_THREADS
-    PyBuffer_Release(&src);
-    PyBuffer_Release(&dst);
-    return PyBool_FromLong(finite);
-}
+static PyObject *put_unit(PyObject *self, PyObject *args) { return interleave(args, 1); }
 
 static PyMethodDef methods[] = {
     {"put", put, METH_VARARGS,
