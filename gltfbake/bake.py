@@ -208,6 +208,7 @@ class Bake:
             raise ValueError(f"space must be 'world' or 'local', not {space!r}")
         self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
         self.progress = progress  # called with (frames done, frames in all) as chunks finish
+        self._world_all = None  # every frame's world matrices, once evaluated (see _world)
         self.dtype = np.float32 if precision == "single" else np.float64
         doc = asset.doc
         if animation is DEFAULT:
@@ -337,7 +338,7 @@ class Bake:
         if not everything:
             t = self.times[start:stop]
             return hier.world_matrices(hier.local_matrices(t, self.clip))
-        if getattr(self, "_world_all", None) is None:
+        if self._world_all is None:
             self._world_all = hier.world_matrices(hier.local_matrices(self.times, self.clip))
         return self._world_all[start:stop]
 

@@ -21,6 +21,7 @@ scattered stores back cost more than that saves (measured with the C epilogue to
 """
 from __future__ import annotations
 
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -52,28 +53,20 @@ def default_threads() -> int:
         return max(1, min(os.cpu_count() or 1, 8))
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-
-
+@functools.cache
 def _pool(threads: int) -> ThreadPoolExecutor:
     """One pool per thread count, kept: a streamed bake calls the kernel once per chunk, and
     starting new threads for every call measured 6% slower at 26-frame chunks."""
-    if threads not in _POOLS:
-        _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
-    return _POOLS[threads]
+    return ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
 
 
-_BLAS = []
-
-
+@functools.cache
 def _blas():
     """A kept threadpoolctl controller: making one scans the loaded libraries (0.4 ms a call,
     once per primitive and chunk), limiting through it costs 0.02 ms."""
-    if not _BLAS:
-        from threadpoolctl import ThreadpoolController
+    from threadpoolctl import ThreadpoolController
 
-        _BLAS.append(ThreadpoolController())
-    return _BLAS[0]
+    return ThreadpoolController()
 
 
 @dataclass
@@ -142,10 +135,6 @@ class SkinPlan:
         self.weights = np.asarray(weights)
         self.block = block  # None: chosen per call from the chunk of frames
         self._cuts: dict[int, list[Block]] = {}
-
-    @property
-    def blocks(self) -> list:
-        return self.blocks_for(self.block or BLOCK_VERTICES)
 
     def blocks_for(self, block: int) -> list:
         if block not in self._cuts:

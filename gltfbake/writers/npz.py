@@ -76,11 +76,11 @@ def _npy_header(shape, dtype) -> bytes:
 def write_npz(result, path, compress: bool = False, normals: bool = True) -> None:
     """``result``: a BakeResult, or a Bake whose frames are evaluated chunk by chunk while they
     are written (memory: two chunks, not the bake), or a list of (label, either) for clips."""
-    if compress:
-        if isinstance(result, list):
-            result = [(label, r.result() if hasattr(r, "prims") else r) for label, r in result]
-        elif hasattr(result, "prims"):
-            result = result.result()
+    if compress:  # zipfile deflates whole arrays: a Bake is evaluated first
+        def in_memory(r):
+            return r.result() if hasattr(r, "prims") else r
+
+        result = [(label, in_memory(r)) for label, r in result] if isinstance(result, list) else in_memory(result)
         with atomic_file(path) as f, zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
             for name, arr in _all_members(result, normals):
                 info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
