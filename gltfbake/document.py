@@ -12,10 +12,12 @@ import binascii
 import json
 import os
 import struct
+import sys
 import urllib.parse
 from dataclasses import dataclass, field
 
 from .errors import GltfError, warn
+from .files import read_regular
 
 GLB_MAGIC = b"glTF"
 CHUNK_JSON = 0x4E4F534A
@@ -68,6 +70,23 @@ class Document:
     def warn(self, message: str, pointer: str | None = None) -> None:
         warn(message, pointer, self.name)
 
+    def referenced_files(self) -> list:
+        """Real paths of every file the asset names (itself, buffer and image URIs), resolved
+        without reading them: what an output must never overwrite.  URIs that cannot name a file
+        here are left out (reading them fails on its own)."""
+        out = [os.path.realpath(self.path)]
+        for kind in ("buffers", "images"):
+            for i, item in enumerate(self.raw.get(kind) or []):
+                uri = item.get("uri") if isinstance(item, dict) else None
+                if isinstance(uri, str):
+                    try:
+                        full = resolve_uri(self, uri, f"/{kind}/{i}/uri")
+                    except GltfError:
+                        continue
+                    if full is not None:
+                        out.append(full)
+        return out
+
     def buffer_checked(self, index: int, pointer: str | None = None) -> bytes:
         """The bytes of buffer ``index``, loaded on first use; ``pointer`` names the reference."""
         bufs = self.gltf.buffers or []
@@ -96,40 +115,59 @@ class Document:
         return data[:length] if len(data) > length + 3 else data
 
 
-def read_uri(doc: Document, uri: str, pointer: str, max_size: int | None = None) -> bytes:
-    """The bytes a buffer or image URI names: a data: URI or a file beside the input."""
+MAX_JSON_BYTES = 256 << 20  # a glTF's JSON larger than this is refused before it is read
+
+
+def resolve_uri(doc: Document, uri, pointer: str) -> str | None:
+    """The real path of the file a buffer or image URI names (None for a data: URI), refusing
+    anything but a relative path that stays inside the input's own folder."""
     if not isinstance(uri, str):
         raise doc.error(f"uri must be a string, not {uri!r}", pointer)
     if uri.startswith("data:"):
-        head, sep, payload = uri.partition(",")
-        if not sep:
-            raise doc.error("data: URI has no ',' before its payload", pointer)
-        if head.endswith(";base64"):
-            try:
-                return base64.b64decode(payload, validate=True)
-            except (binascii.Error, ValueError) as exc:
-                raise doc.error(f"data: URI is not valid base64 ({exc})", pointer) from None
-        return urllib.parse.unquote_to_bytes(payload)
+        return None
     parsed = urllib.parse.urlsplit(uri)
     if parsed.scheme or parsed.netloc:
         raise doc.error(f"refusing URI with scheme {parsed.scheme or parsed.netloc!r}: only files beside the input are read", pointer)
-    rel = urllib.parse.unquote(parsed.path)
+    rel = urllib.parse.unquote(parsed.path, errors="strict") if "%" in parsed.path else parsed.path
     if not rel or os.path.isabs(rel) or rel.startswith(("/", "\\")):
         raise doc.error(f"refusing absolute path {uri!r}: only files beside the input are read", pointer)
-    base = os.path.dirname(os.path.abspath(doc.path))
-    full = os.path.realpath(os.path.join(base, rel))
-    if os.path.commonpath([full, os.path.realpath(base)]) != os.path.realpath(base):
-        raise doc.error(f"refusing {uri!r}: it resolves outside the input's folder", pointer)
+    if "\0" in rel:
+        raise doc.error(f"refusing {uri!r}: it holds a NUL character", pointer)
     try:
-        size = os.path.getsize(full)
-        if max_size is not None and size > max_size + (1 << 20):
-            # Read only what the buffer declares: a huge file beside the asset is not loaded.
-            with open(full, "rb") as f:
-                data = f.read(max_size)
-        else:
-            with open(full, "rb") as f:
-                data = f.read()
+        rel.encode(sys.getfilesystemencoding(), "strict")
+        base = os.path.realpath(os.path.dirname(os.path.abspath(doc.path)))
+        full = os.path.realpath(os.path.join(base, rel))
+    except (UnicodeError, ValueError) as exc:
+        raise doc.error(f"refusing {uri!r:.80}: not a valid file name ({exc})", pointer) from None
+    if os.path.commonpath([full, base]) != base:
+        raise doc.error(f"refusing {uri!r}: it resolves outside the input's folder", pointer)
+    return full
+
+
+def _data_uri(doc: Document, uri: str, pointer: str, max_size: int | None) -> bytes:
+    head, sep, payload = uri.partition(",")
+    if not sep:
+        raise doc.error("data: URI has no ',' before its payload", pointer)
+    if head.endswith(";base64"):
+        if max_size is not None:
+            payload = payload[: -(-max_size // 3) * 4]  # whole base64 quads: no more than the buffer declares
+        try:
+            return base64.b64decode(payload, validate=True)
+        except (binascii.Error, ValueError) as exc:
+            raise doc.error(f"data: URI is not valid base64 ({exc})", pointer) from None
+    return urllib.parse.unquote_to_bytes(payload)
+
+
+def read_uri(doc: Document, uri: str, pointer: str, max_size: int | None = None) -> bytes:
+    """The bytes a buffer or image URI names: a data: URI or a regular file beside the input
+    (at most ``max_size`` bytes of it are read)."""
+    full = resolve_uri(doc, uri, pointer)
+    if full is None:
+        return _data_uri(doc, uri, pointer, max_size)
+    try:
+        data = read_regular(full, prefix=max_size)
     except OSError as exc:
+        rel = os.path.relpath(full, os.path.dirname(os.path.realpath(doc.path)))
         raise doc.error(f"cannot read {rel!r}: {exc.strerror or exc}", pointer) from None
     doc.files_read.append(full)
     return data
@@ -166,6 +204,8 @@ def _parse_glb(data: bytes, name: str) -> tuple[str, bytes | None]:
         if index == 0:
             if ctype != CHUNK_JSON:
                 raise err("GLB first chunk is not JSON")
+            if clen > MAX_JSON_BYTES:
+                raise err(f"GLB JSON chunk is {clen} bytes, more than the {MAX_JSON_BYTES >> 20} MiB gltfbake reads")
             try:
                 json_text = chunk.decode("utf-8")
             except UnicodeDecodeError as exc:
@@ -236,14 +276,16 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
     path = os.fspath(path)
     name = name or os.path.basename(path)
     try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as exc:
-        raise GltfError(f"cannot read input: {exc.strerror or exc}", None, name) from None
+        data = read_regular(path)
+    except (OSError, ValueError) as exc:
+        raise GltfError(f"cannot read input: {getattr(exc, 'strerror', None) or exc}", None, name) from None
     bin_chunk = None
     if data[:4] == GLB_MAGIC:
         text, bin_chunk = _parse_glb(data, name)
     else:
+        if len(data) > MAX_JSON_BYTES:
+            raise GltfError(f"the JSON is {len(data)} bytes, more than the {MAX_JSON_BYTES >> 20} MiB gltfbake reads "
+                            "(embed large buffers in a GLB or beside the .gltf, not as data: URIs)", None, name)
         try:
             text = data.decode("utf-8-sig")
         except UnicodeDecodeError as exc:

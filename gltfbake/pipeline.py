@@ -5,22 +5,39 @@ from __future__ import annotations
 import os
 
 from .bake import DEFAULT, Bake
+from .names import unique_names
 from .times import TimeSpec
+from .writers import FOLDER_FORMATS
 
 
-def clip_label(asset, index) -> str:
-    """A clip's name for folder and member names: its name, else ``animation{index}``."""
-    name = asset.gltf.animations[index].name
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in (name or ""))
-    return safe or f"animation{index}"
+def clip_labels(asset) -> list:
+    """Folder and member names of the clips: each clip's name made safe (no separators, ``..``,
+    control characters; bounded; unique), else ``animation{index}``."""
+    anims = asset.gltf.animations or []
+    return unique_names([a.name for a in anims], [f"animation{i}" for i in range(len(anims))])
+
+
+def planned_outputs(output, fmt: str, depfile=None) -> list:
+    """(path, is a folder) of everything a bake to ``output`` writes, known before it runs."""
+    out = [(os.fspath(output), fmt in FOLDER_FORMATS)]
+    if fmt == "gltf":
+        out.append((os.path.splitext(os.fspath(output))[0] + ".bin", False))
+    if depfile:
+        out.append((os.fspath(depfile), False))
+    return out
 
 
 def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, spec: TimeSpec | None = None,
               space="world", normals=True, interpolation="linear", frame_start=0, compress=False,
-              max_output_bytes=None, depfile=None, progress=None, precision="single") -> dict:
-    """Bake ``input`` to ``output``; returns the writer's report plus the bakes made."""
+              max_output_bytes=None, depfile=None, progress=None, precision="single", make_parents=False) -> dict:
+    """Bake ``input`` to ``output`` (and ``depfile``): everything is written, or nothing.
+
+    Before anything is read past the document, every planned output is checked against the files
+    the asset names (itself, its buffers and images): writing over any of them is refused.
+    Returns the writer's report plus the bakes made."""
     from .asset import load
     from .writers import infer_format, write, write_multi
+    from .writers.atomic import transaction
 
     fmt = infer_format(output, fmt)  # a bad name fails before the bake, not after
     asset = load(input)
@@ -33,24 +50,28 @@ def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, 
                "obj": {"frame_start": frame_start, "normals": normals},
                "pc2": {"frame_start": frame_start},
                "mdd": {}}[fmt]
-    if all_animations and asset.gltf.animations:
-        bakes = [(clip_label(asset, i), Bake(asset, animation=i, **common)) for i in range(len(asset.gltf.animations))]
-        labels = [label for label, _ in bakes]
-        if len(set(labels)) != len(labels):  # two clips with one name: number them all
-            bakes = [(f"{i}_{label}", b) for i, (label, b) in enumerate(bakes)]
-        info = write_multi(bakes, output, format=fmt, **options)
-    else:
-        job = Bake(asset, animation=DEFAULT if animation is None else animation, **common)
-        bakes = [(None, job)]
-        info = write(job, output, format=fmt, **options)
-    if depfile:
-        write_depfile(depfile, output, asset.doc.files_read)
+    with transaction(protect=asset.doc.referenced_files()) as outputs:
+        for path, folder in planned_outputs(output, fmt, depfile):
+            outputs.claim(path, folder=folder)
+        if make_parents:
+            outputs.make_parents(output)
+        if all_animations and asset.gltf.animations:
+            bakes = [(label, Bake(asset, animation=i, **common)) for i, label in enumerate(clip_labels(asset))]
+            info = write_multi(bakes, output, format=fmt, **options)
+        else:
+            job = Bake(asset, animation=DEFAULT if animation is None else animation, **common)
+            bakes = [(None, job)]
+            info = write(job, output, format=fmt, **options)
+        if depfile:
+            write_depfile(depfile, output, asset.doc.files_read)
     info["bakes"] = bakes
     return info
 
 
 def _escape(path: str) -> str:
-    return path.replace("\\", "\\\\").replace(" ", "\\ ").replace("#", "\\#").replace("$", "$$")
+    """A path as Make reads it in a rule (spaces, '#', ':' and '$' escaped)."""
+    return (path.replace("\\", "\\\\").replace(" ", "\\ ").replace("#", "\\#").replace(":", "\\:")
+            .replace("$", "$$"))
 
 
 def write_depfile(depfile, target, inputs) -> None:

@@ -57,3 +57,11 @@ def reference_cases() -> list:
             out += [(a, c) for c in sorted(os.listdir(os.path.join(ref, a)))
                     if os.path.isfile(os.path.join(ref, a, c, "manifest.json"))]
     return out
+
+
+def outputs(folder) -> list:
+    """The files of a gltfbake folder output (OBJ, PC2, MDD), without its ``.gltfbake`` marker,
+    which every such folder must carry."""
+    names = os.listdir(folder)
+    assert ".gltfbake" in names, f"{folder} has no .gltfbake marker"
+    return [n for n in names if n != ".gltfbake"]

@@ -73,7 +73,7 @@ def test_all_animations_npz_glb_and_folders(tmp_path):
                                        atol=1e-5)
     r = cli("bake", ARM, "-o", tmp_path / "objs", "--format", "obj", "--all-animations", "--fps", 5)
     assert r.exit_code == 0, r.stderr
-    assert sorted(os.listdir(tmp_path / "objs")) == ["bend", "wave"]
+    assert sorted(os.listdir(tmp_path / "objs")) == [".gltfbake", "bend", "wave"]  # the folder-output marker
     assert len(os.listdir(tmp_path / "objs" / "wave")) == 11
 
 

@@ -10,7 +10,7 @@ import pytest
 import gltfbake
 from gltfbake.bake import Bake
 from gltfbake.writers import write
-from shared import REPO, asset_file, shared_dir
+from shared import REPO, asset_file, outputs, shared_dir
 from tools import three_bake, validate
 
 ARM = os.path.join(REPO, "samples", "arm2d.gltf")
@@ -133,7 +133,7 @@ def test_obj_sequence_loads_in_trimesh(tmp_path):
     ref = job.result()
     (key,) = ref.primitives
     info = write(job, tmp_path / "obj", format="obj", frame_start=1)
-    names = sorted(os.listdir(tmp_path / "obj"))
+    names = sorted(outputs(tmp_path / "obj"))
     assert names == [f"arm2d_{k:04d}.obj" for k in range(1, len(TIMES) + 1)]
     assert len(info["files"]) == len(TIMES)
     for k, name in enumerate(names):
@@ -148,7 +148,7 @@ def test_obj_carries_uvs_and_materials(tmp_path):
 
     job = Bake(gltfbake.load(asset_file("character")), animation="walk", times=[0.0, 0.2])
     write(job, tmp_path / "c", format="obj")
-    files = sorted(os.listdir(tmp_path / "c"))
+    files = sorted(outputs(tmp_path / "c"))
     assert "character.mtl" in files and any(f.endswith(".png") for f in files)
     mtl = open(tmp_path / "c" / "character.mtl").read()
     assert "map_Kd character_texture0.png" in mtl
@@ -164,7 +164,7 @@ def test_pc2_byte_by_byte(tmp_path):
     ref = job.result()
     (key,) = ref.primitives
     write(job, tmp_path / "pc", format="pc2", frame_start=10)
-    (name,) = os.listdir(tmp_path / "pc")
+    (name,) = outputs(tmp_path / "pc")
     data = open(tmp_path / "pc" / name, "rb").read()
     sig, version, points, start, rate, samples = struct.unpack_from("<12siiffi", data)
     assert (sig, version, points, start, rate, samples) == (b"POINTCACHE2\0", 1, 93, 10.0, 1.0, 25)
@@ -178,7 +178,7 @@ def test_pc2_drops_an_off_grid_end_and_refuses_uneven_times(tmp_path):
     job = Bake(gltfbake.load(ARM), animation="wave", fps=4.4)  # 2 s: 0, 1/4.4, ... 8/4.4, then 2.0
     with pytest.warns(GltfWarning, match="off the 4.4 fps grid"):
         write(job, tmp_path / "a", format="pc2")
-    data = open(tmp_path / "a" / os.listdir(tmp_path / "a")[0], "rb").read()
+    data = open(tmp_path / "a" / outputs(tmp_path / "a")[0], "rb").read()
     assert struct.unpack_from("<i", data, 28)[0] == 9
     with pytest.raises(UsageError, match="evenly spaced"):
         write(Bake(gltfbake.load(ARM), times=[0, 0.1, 0.5]), tmp_path / "b", format="pc2")
@@ -214,7 +214,7 @@ def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(obj, "_lines", boom)
     with pytest.raises(RuntimeError):
         write(Bake(gltfbake.load(ARM), times=TIMES), tmp_path / "out", format="obj")
-    assert os.listdir(tmp_path / "out") == []
+    assert not os.path.exists(tmp_path / "out")  # not even an empty folder
 
 
 def test_local_space_is_the_mesh_nodes_frame(tmp_path):
@@ -260,7 +260,7 @@ def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
     (key,) = ref.primitives
     r = CliRunnerInvoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
     assert r.exit_code == 0, r.stderr
-    (name,) = os.listdir(tmp_path / "m")
+    (name,) = outputs(tmp_path / "m")
     assert name == f"arm2d_{key}.mdd"
     data = open(tmp_path / "m" / name, "rb").read()
     frames, points = struct.unpack_from(">ii", data)

@@ -17,8 +17,11 @@ class Main(click.Group):
     """Turns gltfbake's errors into one line on stderr and an exit status, never a traceback."""
 
     def invoke(self, ctx):
+        from .signals import raised
+
         try:
-            return super().invoke(ctx)
+            with raised():
+                return super().invoke(ctx)
         except GltfbakeError as exc:
             click.echo(f"error: {exc}", err=True)
             ctx.exit(exc.exit_code)
@@ -28,7 +31,12 @@ class Main(click.Group):
         except MemoryError:
             click.echo("error: out of memory; bake fewer frames (--times) or a smaller asset", err=True)
             ctx.exit(EXIT_INVALID_INPUT)
-        except (click.exceptions.Exit, click.ClickException, click.Abort, KeyboardInterrupt):
+        except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the outputs are already cleaned up
+            from .signals import exit_status
+
+            click.echo(f"error: interrupted ({exc or 'SIGINT'}); unfinished outputs were removed", err=True)
+            ctx.exit(exit_status(exc))
+        except (click.exceptions.Exit, click.ClickException, click.Abort):
             raise
         except Exception as exc:  # a bug: say so plainly, keep the traceback for GLTFBAKE_DEBUG=1
             if os.environ.get("GLTFBAKE_DEBUG"):

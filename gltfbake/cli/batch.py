@@ -11,20 +11,27 @@ from .options import bake_kwargs, bake_options, size_text
 
 
 def _job(args):
-    """One file, in a worker process: returns (input, output, error or None, bytes)."""
+    """One file, in a worker process: returns (input, output, error or None, bytes, warnings)."""
     import warnings
 
     from ..errors import GltfbakeError, GltfWarning
     from ..pipeline import bake_file
 
-    input, output, kwargs, strict = args
+    input, output, kwargs, strict, *in_worker = args
+    if in_worker:  # a pool worker: SIGTERM cleans up this job's outputs, then ends the process quietly
+        from .signals import Terminated, default_signals, install
+
+        install()
+        try:
+            return _job((input, output, kwargs, strict))
+        except KeyboardInterrupt as exc:
+            os._exit(128 + (exc.signum if isinstance(exc, Terminated) else 2))
+        finally:
+            default_signals()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("error" if strict else "always", GltfWarning)
         try:
-            parent = os.path.dirname(output)
-            if parent and kwargs.get("fmt") not in ("obj", "pc2", "mdd"):
-                os.makedirs(parent, exist_ok=True)
-            info = bake_file(input, output, **kwargs)
+            info = bake_file(input, output, make_parents=True, **kwargs)
             return input, output, None, info["bytes"], [str(w.message) for w in caught]
         except (GltfbakeError, GltfWarning) as exc:
             return input, output, str(exc), 0, [str(w.message) for w in caught]
@@ -32,6 +39,38 @@ def _job(args):
             return input, output, f"{os.path.basename(input)}: out of memory", 0, []
         except Exception as exc:  # noqa: BLE001 - one broken file must not stop the others
             return input, output, f"{os.path.basename(input)}: internal error ({type(exc).__name__}: {exc})", 0, []
+
+
+def _worker_start():
+    """A batch worker gets SIGTERM when its parent dies (so it never writes after the command is
+    gone); Ctrl-C in the terminal goes to the parent, which stops the workers."""
+    import signal
+
+    from .signals import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()
+
+
+def _check_paths(inputs, outputs, fmt) -> None:
+    """Refuse, before any bake, two jobs writing one file, or a job writing a file another reads
+    (compared by real path: links and ``./x`` versus ``x`` alike)."""
+    from ..files import inside
+    from ..pipeline import planned_outputs
+
+    seen = {}
+    reads = [(os.path.realpath(i), i) for i in inputs]
+    for i, o in zip(inputs, outputs):
+        for path, folder in planned_outputs(o, fmt):
+            real = os.path.realpath(path)
+            if real in seen and seen[real] != i:
+                raise click.BadParameter(f"{seen[real]} and {i} would both write {path}; add {{dir}} or {{name}} "
+                                         "to the pattern", param_hint="'-o'")
+            seen[real] = i
+            for r, name in reads:
+                if r == real or (folder and inside(r, real)):
+                    raise click.BadParameter(f"the output {path} of {i} would overwrite the input {name}",
+                                             param_hint="'-o'")
 
 
 def output_for(pattern: str, input: str) -> str:
@@ -61,24 +100,35 @@ def batch(inputs, pattern, jobs, quiet, **options):
     show_warnings(quiet, options["strict"])
     kwargs = bake_kwargs(options)
     outputs = [output_for(pattern, i) for i in inputs]
-    if len(set(outputs)) != len(outputs):
-        raise click.BadParameter("the pattern gives two inputs the same output; add {dir} or {name}",
-                                 param_hint="'-o'")
     from ..writers import infer_format
 
-    infer_format(outputs[0], kwargs["fmt"])
+    fmt = infer_format(outputs[0], kwargs["fmt"])
+    _check_paths(inputs, outputs, fmt)
     tasks = [(i, o, kwargs, options["strict"]) for i, o in zip(inputs, outputs)]
-    failed = 0
+    pool = None
     if jobs == 1:
         results = map(_job, tasks)
     else:
+        tasks = [t + (True,) for t in tasks]
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
 
         # "spawn": workers start clean (no inherited BLAS thread pools); results come back in order.
-        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-        results = pool.map(_job, tasks)
+        # multiprocessing.Pool, for its terminate(): an interrupted batch stops its workers at once.
+        pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_worker_start)
+        results = pool.imap(_job, tasks)
+    try:
+        _report(results, quiet)
+    finally:
+        if pool is not None:
+            pool.terminate()  # SIGTERM: a worker still baking removes its temporaries and stops
+            pool.join()
+    sys.exit(0)
+
+
+def _report(results, quiet):
+    failed = total = 0
     for input, output, error, size, warned in results:
+        total += 1
         for w in warned if not quiet else []:
             click.echo(f"warning: {w}", err=True)
         if error:
@@ -86,8 +136,7 @@ def batch(inputs, pattern, jobs, quiet, **options):
             click.echo(f"error: {error}", err=True)
         elif not quiet:
             click.echo(f"wrote {output}: {size_text(size)}", err=True)
-    if jobs > 1:
-        pool.shutdown()
     if not quiet or failed:
-        click.echo(f"{len(inputs) - failed} of {len(inputs)} baked" + (f", {failed} failed" if failed else ""), err=True)
-    sys.exit(1 if failed else 0)
+        click.echo(f"{total - failed} of {total} baked" + (f", {failed} failed" if failed else ""), err=True)
+    if failed:
+        sys.exit(1)

@@ -14,8 +14,10 @@ from __future__ import annotations
 import os
 
 from ..errors import UsageError
+from .atomic import MARKER, atomic_folder
 
 FORMATS = ("npz", "glb", "gltf", "obj", "pc2", "mdd")
+FOLDER_FORMATS = ("obj", "pc2", "mdd")  # these write a folder, replaced whole by each bake
 CHUNK_BYTES = 64 << 20  # streaming writers evaluate this many bytes of frames at a time
 
 
@@ -39,6 +41,15 @@ def chunk_frames(bake) -> int:
 _FOLDER_WRITERS = {"obj": ("obj", "write_obj"), "pc2": ("pc2", "write_pc2"), "mdd": ("mdd", "write_mdd")}
 
 
+def _files_below(tmp: str, final: str) -> list:
+    out = []
+    for root, _, names in os.walk(tmp):
+        for n in names:
+            if n != MARKER:
+                out.append(os.path.join(final, os.path.relpath(os.path.join(root, n), tmp)))
+    return sorted(out)
+
+
 def _write(bakes, path, fmt: str, options: dict) -> dict:
     """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
     import importlib
@@ -48,21 +59,32 @@ def _write(bakes, path, fmt: str, options: dict) -> dict:
         from .npz import write_npz
 
         write_npz(bakes, path, **options)  # a Bake streams: its frames are written as they are evaluated
-        return {"files": [os.fspath(path)], "bytes": os.path.getsize(path)}
+        frames = sum(len(b.times) for _, b in bakes) if multi else len(bakes.times)
+        return {"files": [os.fspath(path)], "bytes": _size(path), "frames": frames}
     if fmt in ("glb", "gltf"):
         from .gltf import write_gltf
 
         return write_gltf(bakes, path, binary=(fmt == "glb"), **options)
     module, name = _FOLDER_WRITERS[fmt]
     writer = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    if not multi:
-        return writer(bakes, path, **options)
-    files, size = [], 0
-    for label, b in bakes:  # a subfolder per clip
-        info = writer(b, os.path.join(os.fspath(path), label), **options)
-        files += info["files"]
-        size += info["bytes"]
-    return {"files": files, "bytes": size}
+    final = os.fspath(path)
+    frames = 0
+    with atomic_folder(final) as tmp:  # the folder is replaced whole: it holds this bake only
+        for label, b in (bakes if multi else [(None, bakes)]):
+            where = tmp if label is None else os.path.join(tmp, label)  # a subfolder per clip
+            if label is not None:
+                os.mkdir(where)
+            frames += writer(b, where, **options)
+        files = _files_below(tmp, final)
+        size = sum(os.path.getsize(os.path.join(tmp, os.path.relpath(f, final))) for f in files)
+    return {"files": files, "bytes": size, "frames": frames}
+
+
+def _size(path) -> int:
+    """The size of a written output; inside a transaction it is still at its temporary name."""
+    from .atomic import pending_path
+
+    return os.path.getsize(pending_path(path))
 
 
 def write(bake, path, format: str | None = None, **options) -> dict:

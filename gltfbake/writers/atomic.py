@@ -1,60 +1,264 @@
-"""Write-then-rename, so that a failed or interrupted bake never leaves a partial file behind
-that Make would take for an up-to-date target."""
+"""Outputs that appear whole, together, or not at all.
+
+Every file or folder a bake writes goes to a hidden temporary name beside its final path first;
+only when the whole bake has succeeded are they renamed into place, one after another (a
+``.gltf`` with its ``.bin``, an output with its depfile).  A failure, an exception or a
+termination signal (see :mod:`gltfbake.cli.signals`) removes the temporaries, so nothing that
+Make would take for up to date is left behind and an existing output stays untouched.
+
+- A folder output (OBJ, PC2, MDD) is replaced as a whole: the new folder is renamed over the old
+  one, so it holds exactly one bake.  To make that safe, an existing folder is replaced only if it
+  is empty or holds the ``.gltfbake`` marker that every folder output carries.
+- Nothing is written over a file the bake reads: :class:`Outputs` is given the input's files
+  (the asset, its buffers and images) and refuses an output that is one of them (compared with
+  ``os.path.samefile``: symlinks, hard links and ``./x`` versus ``x`` alike), or a folder output
+  that contains one.
+- Temporary names are short (``.gltfbake-<hash of the name>-<pid>-<random>.tmp``), so any legal
+  output name works, and carry the writer's process id: a run killed outright (SIGKILL) leaves
+  at most such a hidden file, which the next run to the same output removes.
+
+Outside a :func:`transaction`, :func:`atomic_file` and :func:`atomic_folder` each commit on
+their own (library use); inside one, they commit when the transaction does.
+"""
 from __future__ import annotations
 
 import contextlib
+import contextvars
+import hashlib
+import json
 import os
+import shutil
 import tempfile
 
-from ..errors import OutputError
+from ..errors import OutputError, UsageError
+from ..files import inside, same_file
+
+MARKER = ".gltfbake"  # in every folder output: it may be replaced by the next bake
+_PREFIX = ".gltfbake-"
+
+
+def _tag(path: str) -> str:
+    return hashlib.sha1(os.path.basename(os.path.abspath(path)).encode("utf-8", "surrogatepass")).hexdigest()[:12]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def remove_stale(path: str) -> None:
+    """Remove temporaries that a killed run to ``path`` left beside it (their process is gone)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    head = f"{_PREFIX}{_tag(path)}-"
+    try:
+        names = [n for n in os.listdir(folder) if n.startswith(head)]
+    except OSError:
+        return
+    for n in names:
+        pid = n[len(head):].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            full = os.path.join(folder, n)
+            if os.path.isdir(full) and not os.path.islink(full):
+                shutil.rmtree(full, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    os.unlink(full)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _oserror(path, exc: OSError) -> OutputError:
+    return OutputError(f"cannot write {os.fspath(path)}: {exc.strerror or exc}")
+
+
+class Outputs:
+    """The files and folders of one bake, written under temporary names and committed together.
+
+    ``protect``: paths that must never be written over (the files the bake reads)."""
+
+    def __init__(self, protect=()):
+        self.protect = [os.fspath(p) for p in protect]
+        self.pending: list = []  # (temporary, final path, is a folder)
+        self.created: list = []  # parent folders made for the outputs (removed again on failure)
+
+    def claim(self, path, folder: bool = False) -> str:
+        """Check that ``path`` may be written (refusing with a one-line error otherwise) and
+        clear stale temporaries of earlier, killed runs."""
+        path = os.fspath(path)
+        if path == "-":
+            raise UsageError("-o -: gltfbake writes files, not standard output; name an output file")
+        for p in self.protect:
+            if same_file(path, p) or (folder and inside(p, path)):
+                what = "is" if same_file(path, p) else "contains"
+                raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads")
+        if os.path.isdir(path) and not os.path.islink(path):
+            if not folder:
+                raise OutputError(f"cannot write {path}: it is a folder")
+            try:
+                names = os.listdir(path)
+            except OSError as exc:
+                raise _oserror(path, exc) from None
+            if names and MARKER not in names:
+                raise OutputError(f"cannot write {path}: the folder exists and is not a gltfbake output (no {MARKER} "
+                                  "marker); remove it or choose another folder")
+        elif folder and os.path.lexists(path):
+            raise OutputError(f"cannot write {path}: it exists and is not a folder")
+        remove_stale(path)
+        return path
+
+    def make_parents(self, path) -> None:
+        """Create the missing folders above ``path``; a failed bake removes them again."""
+        parent = os.path.dirname(os.path.abspath(os.fspath(path)))
+        missing = []
+        while parent and not os.path.exists(parent):
+            missing.append(parent)
+            parent = os.path.dirname(parent)
+        for p in reversed(missing):
+            try:
+                os.mkdir(p)
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise _oserror(p, exc) from None
+            self.created.append(p)
+
+    def _temp_name(self, path: str, suffix: str) -> str:
+        folder = os.path.dirname(os.path.abspath(path))
+        return tempfile.mktemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix, dir=folder)
+
+    @contextlib.contextmanager
+    def file(self, path, mode: str = "wb"):
+        """A file object for a temporary beside ``path``, renamed over it at :meth:`commit`."""
+        path = self.claim(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=".tmp", dir=folder)
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+        entry = (tmp, path, False)
+        self.pending.append(entry)
+        try:
+            encoding = None if "b" in mode else "utf-8"
+            with os.fdopen(fd, mode, encoding=encoding, **({} if "b" in mode else {"newline": "\n"})) as f:
+                yield f
+                f.flush()
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; the result gets what open() would give
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+
+    @contextlib.contextmanager
+    def folder(self, path):
+        """A temporary folder beside ``path`` (with the marker in it), renamed over ``path`` as a
+        whole at :meth:`commit`; yields the temporary folder's path."""
+        path = self.claim(path, folder=True)
+        self.make_parents(path)
+        try:
+            tmp = tempfile.mkdtemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=".tmp",
+                                   dir=os.path.dirname(os.path.abspath(path)))
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+        self.pending.append((tmp, path, True))
+        try:
+            os.chmod(tmp, 0o777 & ~_umask())
+            with open(os.path.join(tmp, MARKER), "w", encoding="utf-8", newline="\n") as fh:
+                fh.write(json.dumps({"generator": "gltfbake", "note": "a gltfbake output folder: the next bake "
+                                     "to it replaces it whole"}) + "\n")
+            yield tmp
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+
+    def commit(self) -> None:
+        """Rename every temporary into place (a folder output replaces the old folder whole)."""
+        try:
+            while self.pending:
+                tmp, final, is_folder = self.pending[0]
+                if is_folder and os.path.isdir(final) and not os.path.islink(final):
+                    old = self._temp_name(final, ".old")
+                    os.rename(final, old)
+                    os.rename(tmp, final)
+                    shutil.rmtree(old, ignore_errors=True)
+                else:
+                    os.replace(tmp, final)
+                self.pending.pop(0)
+        except OSError as exc:
+            raise _oserror(self.pending[0][1], exc) from None
+        self.created = []
+
+    def abort(self) -> None:
+        """Remove every temporary and the folders made for them; existing outputs stay as they were."""
+        for tmp, _, is_folder in self.pending:
+            if is_folder:
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+        self.pending = []
+        for p in reversed(self.created):
+            with contextlib.suppress(OSError):
+                os.rmdir(p)
+        self.created = []
+
+
+_current: contextvars.ContextVar = contextvars.ContextVar("gltfbake_outputs", default=None)
+
+
+@contextlib.contextmanager
+def transaction(protect=()):
+    """Everything :func:`atomic_file` and :func:`atomic_folder` write inside this block is
+    committed together at its end, or removed if it raises (also on KeyboardInterrupt and the
+    termination signals the command line turns into exceptions)."""
+    outputs = Outputs(protect)
+    token = _current.set(outputs)
+    try:
+        yield outputs
+        outputs.commit()
+    except BaseException:
+        outputs.abort()
+        raise
+    finally:
+        _current.reset(token)
+
+
+def pending_path(path) -> str:
+    """Where ``path``'s new content is now: its temporary while the transaction is open."""
+    current = _current.get()
+    path = os.fspath(path)
+    if current is not None:
+        for tmp, final, _ in current.pending:
+            if final == path:
+                return tmp
+    return path
+
+
+@contextlib.contextmanager
+def _within():
+    current = _current.get()
+    if current is not None:
+        yield current
+    else:
+        with transaction() as outputs:
+            yield outputs
 
 
 @contextlib.contextmanager
 def atomic_file(path, mode: str = "wb"):
-    """Yield a file object for a temporary name beside ``path``; rename over ``path`` on success."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, mode) as f:
-            yield f
-            f.flush()
-        # mkstemp creates 0600; give the result the permissions a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
-        raise
+    """Yield a file object for a temporary name beside ``path``; it replaces ``path`` when the
+    enclosing :func:`transaction` (or, outside one, this block) succeeds."""
+    with _within() as outputs, outputs.file(path, mode) as f:
+        yield f
 
 
 @contextlib.contextmanager
 def atomic_folder(folder):
-    """Yield a temporary folder inside ``folder`` (created if missing); on success its files are
-    moved into ``folder``, on failure it is removed with everything in it."""
-    import shutil
-
-    folder = os.fspath(folder)
-    try:
-        os.makedirs(folder, exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=".gltfbake-", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"cannot write into {folder}: {exc.strerror or exc}") from None
-    try:
+    """Yield a temporary folder that replaces ``folder`` as a whole on success."""
+    with _within() as outputs, outputs.folder(folder) as tmp:
         yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        for name in sorted(os.listdir(tmp)):
-            os.chmod(os.path.join(tmp, name), 0o666 & ~umask)
-            os.replace(os.path.join(tmp, name), os.path.join(folder, name))
-    except OSError as exc:
-        raise OutputError(f"cannot write into {folder}: {exc.strerror or exc}") from None
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)

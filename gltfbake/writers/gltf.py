@@ -19,7 +19,7 @@ from .. import __version__
 from ..builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from ..errors import UsageError
 from . import chunk_frames
-from .atomic import atomic_file
+from .atomic import atomic_file, pending_path
 from .source import extra_attributes, image_bytes, material_index
 
 
@@ -185,6 +185,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
 
 def write_gltf(bakes, path, binary: bool = True, interpolation: str = "linear", normals: bool = True) -> dict:
     b, stats = build_document(bakes, interpolation, normals)
+    total_frames = sum(len(bk.times) for _, bk in (bakes if isinstance(bakes, list) else [(None, bakes)]))
     path = os.fspath(path)
     if binary:
         with atomic_file(path) as fh:
@@ -199,4 +200,5 @@ def write_gltf(bakes, path, binary: bool = True, interpolation: str = "linear", 
             json.dump(b.document(bin_name), fh, indent=1, sort_keys=True)
             fh.write("\n")
         files = [path, bin_path]
-    return {"files": files, "bytes": sum(os.path.getsize(p) for p in files), "targets": stats}
+    return {"files": files, "bytes": sum(os.path.getsize(pending_path(p)) for p in files), "targets": stats,
+            "frames": total_frames}

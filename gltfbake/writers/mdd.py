@@ -15,7 +15,7 @@ import numpy as np
 from .pointcache import write_point_caches
 
 
-def write_mdd(bake, folder, stem: str | None = None, **_ignored) -> dict:
+def write_mdd(bake, folder, stem: str | None = None, **_ignored) -> int:
     times = np.asarray(bake.times, ">f4").tobytes()
     return write_point_caches(bake, folder, "mdd",
                               lambda pr: struct.pack(">ii", len(bake.times), pr.geom.vertex_count) + times,

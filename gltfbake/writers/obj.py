@@ -10,7 +10,6 @@ import os
 import numpy as np
 
 from . import chunk_frames
-from .atomic import atomic_folder
 from .source import MIME_EXT, extra_attributes, image_bytes, material_index
 
 
@@ -40,7 +39,7 @@ def _mtl(asset, folder, stem, used) -> str:
     return "".join(out)
 
 
-def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: str | None = None) -> dict:
+def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: str | None = None) -> int:
     asset = bake.asset
     stem = stem or os.path.splitext(asset.doc.name)[0]
     prims = []
@@ -62,26 +61,21 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
         usemtl = f"usemtl material{m}\n" if m is not None else ""
         prims.append((pr.key, vt, usemtl + faces, has_n))
         offset += g.vertex_count
-    files = []
-    with atomic_folder(folder) as tmp:
-        mtllib = ""
-        if used_materials:
-            with open(os.path.join(tmp, f"{stem}.mtl"), "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(_mtl(asset, tmp, stem, used_materials))
-            mtllib = f"mtllib {stem}.mtl\n"
-        for s, e, frames in bake.chunks(chunk_frames(bake)):
-            for k in range(s, e):
-                name = f"{stem}_{frame_start + k:04d}.obj"
-                parts = [f"# gltfbake {asset.doc.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
-                for key, vt, faces, has_n in prims:
-                    pos, nrm = frames[key]
-                    parts += [f"o {key}\n", _lines("v", pos[k - s].astype(np.float64)), vt]
-                    if has_n:
-                        parts.append(_lines("vn", nrm[k - s].astype(np.float64)))
-                    parts.append(faces)
-                with open(os.path.join(tmp, name), "w", encoding="utf-8", newline="\n") as fh:
-                    fh.write("".join(parts))
-        files = sorted(os.listdir(tmp))
-    paths = [os.path.join(os.fspath(folder), f) for f in files]
-    return {"files": paths, "bytes": sum(os.path.getsize(p) for p in paths)}
-
+    mtllib = ""
+    if used_materials:
+        with open(os.path.join(folder, f"{stem}.mtl"), "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(_mtl(asset, folder, stem, used_materials))
+        mtllib = f"mtllib {stem}.mtl\n"
+    for s, e, frames in bake.chunks(chunk_frames(bake)):
+        for k in range(s, e):
+            name = f"{stem}_{frame_start + k:04d}.obj"
+            parts = [f"# gltfbake {asset.doc.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
+            for key, vt, faces, has_n in prims:
+                pos, nrm = frames[key]
+                parts += [f"o {key}\n", _lines("v", pos[k - s].astype(np.float64)), vt]
+                if has_n:
+                    parts.append(_lines("vn", nrm[k - s].astype(np.float64)))
+                parts.append(faces)
+            with open(os.path.join(folder, name), "w", encoding="utf-8", newline="\n") as fh:
+                fh.write("".join(parts))
+    return len(bake.times)

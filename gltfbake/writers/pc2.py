@@ -37,7 +37,7 @@ def uniform_frames(bake) -> int:
     raise UsageError("PC2 needs evenly spaced times; these are not (use --fps, or evenly spaced --times)")
 
 
-def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, normals: bool = True) -> dict:
+def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, normals: bool = True) -> int:
     del normals  # point caches hold positions only
     n = uniform_frames(bake)
     t = bake.times
