@@ -13,6 +13,7 @@ from functools import cached_property
 import numpy as np
 
 from .accessors import Accessors
+from .defaults import FIRST_CLIP, FPS
 from .document import load_document
 
 
@@ -148,7 +149,7 @@ class Asset:
 
     # -- evaluation ---------------------------------------------------------------------------
 
-    def bake(self, animation="default", times=None, fps: float = 30.0, normals: bool = True, **options):
+    def bake(self, animation=FIRST_CLIP, times=None, fps: float = FPS, normals: bool = True, **options):
         """Evaluate the asset; see :func:`gltfbake.bake.bake` for the options (``animation``
         defaults to the first clip, or the rest pose when there is none)."""
         from .bake import bake

@@ -11,11 +11,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernel, skinning
+from .defaults import FIRST_CLIP, FPS, MAX_OUTPUT_BYTES
+from .primitives import declared
 from .transforms import normal_matrices
 from .times import TimeSpec
 
-DEFAULT = "default"
-MAX_OUTPUT_BYTES = 16 << 30  # refused unless max_output_bytes is raised (corrupt input, not real work)
+DEFAULT = FIRST_CLIP  # (kept as a name: the API has exported it)
 
 
 @dataclass
@@ -192,6 +193,7 @@ class _Prim:
 
 
 WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this
+CHUNK_WORK = 64 << 20  # node and joint matrices of one chunk of frames, at most
 
 
 class Bake:
@@ -199,7 +201,7 @@ class Bake:
     slice of its frames: all at once for :meth:`result`, or chunk by chunk for writers that
     stream (:meth:`chunks`), so memory is bounded by the chunk, not the clip."""
 
-    def __init__(self, asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True,
+    def __init__(self, asset, animation=FIRST_CLIP, times=None, fps: float = FPS, normals: bool = True,
                  max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = "single",
                  threads: int | None = None, space: str = "world", progress=None):
         if precision not in ("single", "double"):
@@ -211,7 +213,7 @@ class Bake:
         self._world_all = None  # every frame's world matrices, once evaluated (see _world)
         self.dtype = np.float32 if precision == "single" else np.float64
         doc = asset.doc
-        if animation is DEFAULT:
+        if animation is FIRST_CLIP:
             animation = 0 if asset.gltf.animations else None
         self.clip = clip = asset.clip(animation)
         try:
@@ -222,6 +224,7 @@ class Bake:
             raise doc.error(str(exc), None if clip is None else f"/animations/{clip.index}") from None
         self.fps = times.fps if isinstance(times, TimeSpec) else fps
 
+        self._check_size(max_output_bytes)
         found = []
         for inst in asset.instances():
             mesh = asset.gltf.meshes[inst.mesh]
@@ -232,12 +235,35 @@ class Bake:
         if not found:
             raise doc.error("nothing to bake: the default scene has no triangle mesh")
         self.frame_bytes = sum(g.vertex_count * 3 * 4 * (2 if normals else 1) for _, _, g in found)
-        total = len(self.times) * self.frame_bytes
-        if max_output_bytes is not None and total > max_output_bytes:
-            raise doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({len(self.times)} frames); raise the "
-                            f"output limit (--max-output-gb) if this is intended")
         self.prims = [self._prepare(inst, p, geom) for inst, p, geom in found]
+        self._needed = sorted({pr.inst.node for pr in self.prims}
+                              | {int(j) for pr in self.prims if pr.skinned for j in pr.joint_nodes})
+        # What one frame costs beyond its output: local, world and temporary node matrices,
+        # joint and normal matrices (float64 4x4: 128 bytes each).  Chunks are sized by it.
+        joints = sum(len(pr.joint_nodes) for pr in self.prims if pr.skinned) + len(self.prims)
+        self.frame_cost = self.frame_bytes + 128 * (3 * asset.hierarchy.evaluated(self.clip, self._needed) + 3 * joints)
         self._warn_if_static()
+
+    def _check_size(self, limit) -> None:
+        """Refuse, from the sizes the accessors declare and before any vertex data is decoded,
+        a bake whose frames plus decoded geometry would exceed ``limit`` bytes."""
+        if limit is None:
+            return
+        asset = self.asset
+        frames = len(self.times)
+        total = 0
+        decoded = {}
+        for inst in asset.instances():
+            for p in range(len(asset.gltf.meshes[inst.mesh].primitives or [])):
+                if (inst.mesh, p) not in decoded:
+                    decoded[inst.mesh, p] = declared(asset.doc, asset.accessors, inst.mesh, p)
+                d = decoded[inst.mesh, p]
+                if d is not None:
+                    total += frames * d.vertices * 12 * (2 if self.normals else 1) + d.triangles * 12
+        total += sum(d.static_bytes() for d in decoded.values() if d is not None)
+        if total > limit:
+            raise asset.doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({frames} frames, with the decoded "
+                                  f"geometry); the limit is {limit / 2**30:.3g} GiB (--max-output-gb)")
 
     def _prepare(self, inst, p, geom):
         asset = self.asset
@@ -336,10 +362,9 @@ class Bake:
         hier = self.asset.hierarchy
         everything = len(self.times) * len(hier.parents) * 128 <= WORLD_CACHE_BYTES
         if not everything:
-            t = self.times[start:stop]
-            return hier.world_matrices(hier.local_matrices(t, self.clip))
+            return hier.world(self.times[start:stop], self.clip, self._needed)
         if self._world_all is None:
-            self._world_all = hier.world_matrices(hier.local_matrices(self.times, self.clip))
+            self._world_all = hier.world(self.times, self.clip, self._needed)
         return self._world_all[start:stop]
 
     def buffers(self, frames: int) -> dict:
@@ -381,15 +406,17 @@ class Bake:
 
     def result(self) -> BakeResult:
         arrays = self.buffers(len(self.times))
-        for s, e in self.spans(kernel.BLOCK_FRAMES):  # the kernel's own frame block: spans cost nothing
+        # the kernel's own frame block (spans cost nothing), fewer where node matrices are many
+        step = max(1, min(kernel.BLOCK_FRAMES, CHUNK_WORK // max(1, self.frame_cost - self.frame_bytes)))
+        for s, e in self.spans(step):
             self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()},
-                        chunk=kernel.BLOCK_FRAMES)
+                        chunk=step)
         prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
                                         pr.geom.triangles, pr.info) for pr in self.prims}
         return BakeResult(self.times, prims, self.manifest())
 
 
-def bake(asset, animation=DEFAULT, times=None, fps: float = 30.0, normals: bool = True, **options) -> BakeResult:
+def bake(asset, animation=FIRST_CLIP, times=None, fps: float = FPS, normals: bool = True, **options) -> BakeResult:
     """Bake every triangle primitive of every mesh instance in the default scene.
 
     ``animation``: index, name, or ``None``/``"none"`` for the rest pose (default: the first

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 
-from .bake import DEFAULT, Bake
+from .bake import Bake
+from .defaults import FIRST_CLIP
 from .names import unique_names
 from .times import TimeSpec
 from .writers import FOLDER_FORMATS
@@ -59,7 +60,7 @@ def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, 
             bakes = [(label, Bake(asset, animation=i, **common)) for i, label in enumerate(clip_labels(asset))]
             info = write_multi(bakes, output, format=fmt, **options)
         else:
-            job = Bake(asset, animation=DEFAULT if animation is None else animation, **common)
+            job = Bake(asset, animation=FIRST_CLIP if animation is None else animation, **common)
             bakes = [(None, job)]
             info = write(job, output, format=fmt, **options)
         if depfile:

@@ -64,12 +64,41 @@ def _check_attr(doc, acc_meta, sem, allowed, ptr):
                         f"{' (normalized)' if acc_meta.normalized else ''}", ptr)
 
 
-_FLOAT = [(5126, False)]
 _QUANT = [(5126, False), (5120, None), (5121, None), (5122, None), (5123, None)]  # KHR_mesh_quantization
 _QUANT_NORM = [(5126, False), (5120, True), (5122, True)]
 _WEIGHT_TYPES = [(5126, False), (5121, True), (5123, True)]
 _JOINT_TYPES = [(5121, False), (5123, False)]
 _INDEX_TYPES = [(5121, False), (5123, False), (5125, False)]
+
+
+@dataclass(frozen=True)
+class Declared:
+    """What a primitive's accessors declare, known before any of its data is decoded."""
+
+    vertices: int
+    triangles: int
+    targets: int
+    influences: int
+
+    def static_bytes(self) -> int:
+        """Bytes the decoded primitive holds (float64 positions, normals and morph deltas,
+        influences, triangles) besides the frames."""
+        return self.vertices * (48 + 48 * self.targets + 16 * self.influences) + self.triangles * 24
+
+
+def declared(doc, accessors, mesh_index: int, prim_index: int) -> Declared | None:
+    """The sizes a triangle primitive declares (None for what :func:`read_geometry` skips)."""
+    raw = doc.raw["meshes"][mesh_index]["primitives"][prim_index]
+    mode = raw.get("mode", TRIANGLES)
+    attrs = raw.get("attributes") or {}
+    if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN) or "POSITION" not in attrs:
+        return None
+    ptr = f"/meshes/{mesh_index}/primitives/{prim_index}"
+    v = accessors.meta(attrs["POSITION"], ptr + "/attributes/POSITION").count
+    n = accessors.meta(raw["indices"], ptr + "/indices").count if raw.get("indices") is not None else v
+    tris = n // 3 if mode == TRIANGLES else max(n - 2, 0)
+    sets = sum(1 for sem in attrs if _SET.match(sem) and sem.startswith("JOINTS"))
+    return Declared(v, tris, len(raw.get("targets") or []), 4 * sets)
 
 
 def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry | None:

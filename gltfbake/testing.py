@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import os
 
+from .defaults import FIRST_CLIP, FPS, GOLDEN_RTOL
+
 UPDATE_ENV = "GLTFBAKE_UPDATE_GOLDEN"
 
 
@@ -19,7 +21,7 @@ class GoldenMismatch(AssertionError):
     pass
 
 
-def assert_bake_matches(asset, golden, animation="default", times=None, fps: float = 30.0, rtol: float = 1e-5,
+def assert_bake_matches(asset, golden, animation=FIRST_CLIP, times=None, fps: float = FPS, rtol: float = GOLDEN_RTOL,
                         update: bool | None = None, **bake_options) -> None:
     """Bake ``asset`` (a path or a loaded :class:`gltfbake.Asset`) and compare its positions with
     the NPZ ``golden`` within ``rtol`` of each primitive's bounding-box diagonal.
@@ -30,9 +32,10 @@ def assert_bake_matches(asset, golden, animation="default", times=None, fps: flo
     import gltfbake
 
     from .compare import diff, format_report, load_npz
+    from .errors import GltfError
 
     if update is None:
-        update = os.environ.get(UPDATE_ENV) == "1"
+        update = _update_option or os.environ.get(UPDATE_ENV) == "1"
     if not isinstance(asset, gltfbake.Asset):
         asset = gltfbake.load(asset)
     result = asset.bake(animation=animation, times=times, fps=fps, **bake_options)
@@ -43,7 +46,11 @@ def assert_bake_matches(asset, golden, animation="default", times=None, fps: flo
         return
     if not os.path.exists(golden):
         raise GoldenMismatch(f"golden file {golden} does not exist; run pytest --gltfbake-update-golden to create it")
-    times_g, prims_g = load_npz(golden)
+    try:
+        times_g, prims_g = load_npz(golden)
+    except GltfError as exc:
+        raise GoldenMismatch(f"golden file {golden} cannot be read ({exc.message}); run pytest "
+                             "--gltfbake-update-golden to rewrite it") from None
     rep = diff(times_g, prims_g, result.times, {k: p.positions for k, p in result.primitives.items()})
     if not rep.ok(rtol):
         worst = rep.worst()
@@ -62,9 +69,12 @@ def pytest_addoption(parser):
         help="Rewrite gltfbake golden NPZ files with the current bakes instead of comparing.")
 
 
+_update_option = False  # set from --gltfbake-update-golden, in this plugin only (not os.environ)
+
+
 def pytest_configure(config):
-    if config.getoption("--gltfbake-update-golden", default=False):
-        os.environ[UPDATE_ENV] = "1"
+    global _update_option
+    _update_option = bool(config.getoption("--gltfbake-update-golden", default=False))
 
 
 try:

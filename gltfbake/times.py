@@ -6,10 +6,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .defaults import FPS
 from .errors import UsageError
 
 
 MAX_FRAMES = 10_000_000  # beyond this a corrupt duration or a typo, not a bake
+GRID_RTOL = 1e-6  # times this close (relative to the clip, at least 1 s) are the same grid point
+
+
+def grid_tolerance(duration: float) -> float:
+    """How far apart (seconds) two times may be and still be one point of an fps grid over a
+    clip of ``duration``: the one rule that places the end sample and tests evenness (PC2)."""
+    return GRID_RTOL * max(1.0, abs(float(duration)))
 
 
 def fps_times(duration: float, fps: float) -> np.ndarray:
@@ -18,12 +26,14 @@ def fps_times(duration: float, fps: float) -> np.ndarray:
     rather than followed by a near-duplicate sample, so a 3.4167 s clip at 30 fps has 104
     samples and a 0.6667 s one has 21, matching three.js's reference sampling."""
     if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be a positive number, not {fps}")
+        raise UsageError(f"--fps must be a positive, finite number, not {fps}")
     duration = max(float(duration), 0.0)
-    eps = 1e-6 * max(1.0, duration)
-    n = int(math.floor((duration + eps) * fps))
-    if n > MAX_FRAMES:
-        raise ValueError(f"{duration:g} s at {fps:g} fps is {n + 1} frames; at most {MAX_FRAMES} are baked at once")
+    eps = grid_tolerance(duration)
+    n = (duration + eps) * fps
+    if not n <= MAX_FRAMES:
+        raise UsageError(f"{duration:g} s at {fps:g} fps is {n:.3g} frames; at most {MAX_FRAMES} are baked at once "
+                         "(use a lower --fps, --frames or --times)")
+    n = int(math.floor(n))
     t = np.arange(n + 1, dtype=np.float64) / fps
     if duration - t[-1] > eps:
         t = np.append(t, duration)
@@ -61,7 +71,7 @@ class TimeSpec:
     the last sample when the clip's pose there equals its first pose (a loop's closing frame).
     """
 
-    fps: float = 30.0
+    fps: float = FPS
     times: object = None
     start: float | None = None
     end: float | None = None
@@ -74,9 +84,14 @@ class TimeSpec:
         if self.times is not None:
             t = np.asarray(self.times, dtype=np.float64).reshape(-1)
             if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0):
-                raise ValueError("times must be a non-empty list of finite, non-negative seconds")
+                raise UsageError("times must be a non-empty list of finite, non-negative seconds")
+            if t.size > MAX_FRAMES:
+                raise UsageError(f"{t.size} times; at most {MAX_FRAMES} are baked at once")
             return t, "explicit", False
         duration = clip.duration if clip is not None else 0.0
+        for name, value in (("--start", self.start), ("--end", self.end)):
+            if value is not None and not math.isfinite(value):
+                raise UsageError(f"{name} must be a finite number of seconds, not {value}")
         start = 0.0 if self.start is None else min(max(float(self.start), 0.0), duration)
         end = duration if self.end is None else min(max(float(self.end), 0.0), duration)
         if end < start:
@@ -89,8 +104,8 @@ class TimeSpec:
                 t = np.array([start])
             rule, grid = f"the clip's key times in {span}", False
         elif self.frames is not None:
-            if self.frames < 1:
-                raise UsageError("--frames must be at least 1")
+            if not 1 <= self.frames <= MAX_FRAMES:
+                raise UsageError(f"--frames must be between 1 and {MAX_FRAMES}, not {self.frames}")
             t = np.linspace(start, end, self.frames) if self.frames > 1 else np.array([start])
             rule, grid = f"{self.frames} evenly spaced samples over {span}", True
         else:

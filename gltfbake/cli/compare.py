@@ -5,14 +5,16 @@ import click
 
 from ..errors import EXIT_COMPARE_MISMATCH
 from . import main, show_warnings
+from ..defaults import COMPARE_TOLERANCE, FIRST_CLIP
+from .options import Finite
 
 
 @main.command()
 @click.argument("first", type=click.Path(dir_okay=False))
 @click.argument("second", type=click.Path(dir_okay=False))
-@click.option("--tolerance", type=click.FloatRange(min=0), default=1e-4,
+@click.option("--tolerance", type=Finite(0), default=COMPARE_TOLERANCE,
               help="Largest position error allowed, relative to each primitive's bounding-box diagonal.")
-@click.option("-a", "--animation", default="default", show_default=False,
+@click.option("-a", "--animation", default=None, show_default=False,
               help="Clip of a glTF/GLB SECOND to evaluate.  [default: its first]")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing; the exit status says it all.")
@@ -32,7 +34,7 @@ def compare(first, second, tolerance, animation, as_json, quiet):
     from ..compare import diff, format_report, load_any, load_npz, to_json
 
     ta, a = load_npz(first)
-    tb, b = load_any(second, times=ta, animation=animation)
+    tb, b = load_any(second, times=ta, animation=FIRST_CLIP if animation is None else animation)
     rep = diff(ta, a, tb, b)
     if not quiet:
         click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))

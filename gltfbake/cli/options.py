@@ -5,6 +5,8 @@ import functools
 
 import click
 
+from ..defaults import FPS, MAX_OUTPUT_GB
+
 
 def _times(ctx, param, value):
     if value is None:
@@ -17,6 +19,30 @@ def _times(ctx, param, value):
         raise click.BadParameter(str(exc)) from None
 
 
+class Finite(click.ParamType):
+    """A finite float (``inf`` and ``nan`` are usage errors), optionally above a minimum."""
+
+    name = "float"
+
+    def __init__(self, minimum: float | None = None, open_min: bool = False):
+        self.minimum, self.open_min = minimum, open_min
+
+    def convert(self, value, param, ctx):
+        import math
+
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not math.isfinite(x):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        if self.minimum is not None and (x < self.minimum or (self.open_min and x == self.minimum)):
+            self.fail(f"{value!r} must be {'above' if self.open_min else 'at least'} {self.minimum:g}", param, ctx)
+        return x
+
+
+INT32 = click.IntRange(-(2**31), 2**31 - 1)
+
 BAKE_OPTIONS = [
     click.option("-f", "--format", "fmt", type=click.Choice(["npz", "glb", "gltf", "obj", "pc2", "mdd"]), default=None,
                  help="Output format.  [default: from the output's extension]"),
@@ -25,14 +51,14 @@ BAKE_OPTIONS = [
     click.option("--all-animations", is_flag=True,
                  help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
                       "subfolder per clip (also MDD)."),
-    click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=30.0,
+    click.option("--fps", type=Finite(0, open_min=True), default=FPS,
                  help="Sample at start + k/FPS up to the end, the last sample exactly at the end."),
     click.option("--times", callback=_times, metavar="T0,T1,...",
                  help="Explicit times in seconds, kept in the order given (overrides the options below)."),
-    click.option("--start", type=float, default=None, help="First time, seconds (clamped to the clip).  [default: 0]"),
-    click.option("--end", type=float, default=None,
+    click.option("--start", type=Finite(), default=None, help="First time, seconds (clamped to the clip).  [default: 0]"),
+    click.option("--end", type=Finite(), default=None,
                  help="Last time, seconds (clamped to the clip).  [default: the clip's end]"),
-    click.option("--frames", type=click.IntRange(min=1), default=None,
+    click.option("--frames", type=click.IntRange(min=1, max=10_000_000), default=None,
                  help="N evenly spaced samples from start to end (instead of --fps)."),
     click.option("--keys", is_flag=True, help="Bake on keys: the union of the clip's own key times."),
     click.option("--cycle", is_flag=True, help="Drop the last sample when it repeats the first pose (looping clips)."),
@@ -41,11 +67,11 @@ BAKE_OPTIONS = [
     click.option("--no-normals", is_flag=True, help="Do not compute or write normals."),
     click.option("--interpolation", type=click.Choice(["linear", "step"]), default="linear",
                  help="glTF output: how the replay moves between baked frames."),
-    click.option("--frame-start", type=int, default=0, help="OBJ/PC2 output: number of the first frame."),
+    click.option("--frame-start", type=INT32, default=0, help="OBJ/PC2 output: number of the first frame."),
     click.option("--compress", is_flag=True, help="NPZ output: deflate the members (smaller, slower)."),
     click.option("--precision", type=click.Choice(["single", "double"]), default="single",
                  help="Skinning products in float32 (rounding like the float32 output's) or float64."),
-    click.option("--max-output-gb", type=click.FloatRange(min=0, min_open=True), default=16.0,
+    click.option("--max-output-gb", type=Finite(0, open_min=True), default=MAX_OUTPUT_GB,
                  help="Refuse bakes whose arrays would be larger than this."),
     click.option("--strict", is_flag=True,
                  help="Treat what gltfbake would tolerate with a warning (weights not summing to 1, ...) as an error."),

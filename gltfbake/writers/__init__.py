@@ -34,7 +34,9 @@ def infer_format(path, format: str | None = None) -> str:
 
 
 def chunk_frames(bake) -> int:
-    return max(1, CHUNK_BYTES // max(1, bake.frame_bytes))
+    """Frames per chunk of a streaming writer: what a chunk holds (outputs and the node and joint
+    matrices behind them, ``Bake.frame_cost``) stays within ``CHUNK_BYTES``."""
+    return max(1, CHUNK_BYTES // max(1, bake.frame_cost))
 
 
 # Formats that write a folder: module and function, imported on first use.

@@ -17,10 +17,10 @@ import numpy as np
 
 from .. import __version__
 from ..builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from ..errors import UsageError
 from . import chunk_frames
 from .atomic import atomic_file, pending_path
-from .source import extra_attributes, image_bytes, material_index
+from ..errors import GltfError, UsageError
+from .source import extra_attributes, image_bytes, material_index, texture_image
 
 
 def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
@@ -36,8 +36,14 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     return b.accessor(d, target=ARRAY_BUFFER), "dense"
 
 
+_SAMPLER_VALUES = {"magFilter": (9728, 9729), "minFilter": (9728, 9729, 9984, 9985, 9986, 9987),
+                   "wrapS": (33071, 33648, 10497), "wrapT": (33071, 33648, 10497)}
+
+
 class _Materials:
-    """Copies source materials (and the textures, samplers and images they use) on first use."""
+    """Copies source materials (and the textures, samplers and images they use) on first use.
+    A texture reference that cannot be carried over (a bad index, a missing image file) is
+    dropped from the material with a warning: the geometry is what a bake is for."""
 
     def __init__(self, asset, b: GltfBuilder):
         self.asset, self.b = asset, b
@@ -53,44 +59,81 @@ class _Materials:
             return None
         if index not in self.map:
             mat = json.loads(json.dumps(self.raw["materials"][index]))
-            self._remap_textures(mat)
+            if not isinstance(mat, dict):
+                self.asset.doc.warn("material is not an object; written as the default material",
+                                    f"/materials/{index}")
+                mat = {}
+            self._remap_textures(mat, f"/materials/{index}")
             self.map[index] = self.b.add("materials", mat)
         return self.map[index]
 
-    def _remap_textures(self, node):
+    def _remap_textures(self, node, ptr):
         if isinstance(node, dict):
-            for k, v in node.items():
+            for k, v in list(node.items()):
                 if k == "extensions" and isinstance(v, dict):
                     self.extensions.update(v)
-                if isinstance(v, dict) and k.endswith("Texture") and isinstance(v.get("index"), int):
-                    v["index"] = self.texture(v["index"])
-                self._remap_textures(v)
+                if isinstance(v, dict) and k.endswith("Texture") and "index" in v:
+                    new = self.texture(v["index"], f"{ptr}/{k}/index")
+                    if new is None:
+                        del node[k]
+                        continue
+                    v["index"] = new
+                self._remap_textures(v, f"{ptr}/{k}")
         elif isinstance(node, list):
-            for v in node:
-                self._remap_textures(v)
+            for i, v in enumerate(node):
+                self._remap_textures(v, f"{ptr}/{i}")
 
-    def texture(self, index):
-        if index not in self.tex:
-            src = json.loads(json.dumps((self.raw.get("textures") or [])[index]))
-            if isinstance(src.get("source"), int):
-                src["source"] = self.image(src["source"])
-            if isinstance(src.get("sampler"), int):
-                if src["sampler"] not in self.smp:
-                    self.smp[src["sampler"]] = self.b.add("samplers", dict(self.raw["samplers"][src["sampler"]]))
-                src["sampler"] = self.smp[src["sampler"]]
-            for name, ext in (src.get("extensions") or {}).items():
-                self.extensions.add(name)
-                if isinstance(ext, dict) and isinstance(ext.get("source"), int):
-                    ext["source"] = self.image(ext["source"])
-            self.tex[index] = self.b.add("textures", src)
-        return self.tex[index]
+    def texture(self, index, ptr):
+        """The output index of source texture ``index``, or None (warned) if it cannot be copied."""
+        key = index if isinstance(index, int) else repr(index)
+        if key not in self.tex:
+            self.tex[key] = self._copy_texture(index, ptr)
+        return self.tex[key]
 
-    def image(self, index):
+    def _copy_texture(self, index, ptr):
+        found = texture_image(self.asset, index, ptr)
+        if found is None:
+            return None
+        data, mime, source = found
+        src = json.loads(json.dumps(self.raw["textures"][index]))
+        src["source"] = self.image(source, data, mime)
+        samplers = self.raw.get("samplers") or []
+        s = src.pop("sampler", None)
+        if isinstance(s, int) and 0 <= s < len(samplers) and isinstance(samplers[s], dict):
+            if s not in self.smp:
+                self.smp[s] = self.b.add("samplers", self._sampler(s, samplers[s]))
+            src["sampler"] = self.smp[s]
+        elif s is not None:
+            self.asset.doc.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
+                                f"/textures/{index}/sampler")
+        for name, ext in list((src.get("extensions") or {}).items()):
+            self.extensions.add(name)
+            if isinstance(ext, dict) and "source" in ext:
+                try:
+                    data, mime = image_bytes(self.asset, ext["source"])
+                except GltfError as exc:
+                    self.asset.doc.warn(f"{exc.message}; extension {name} dropped from the texture",
+                                        f"/textures/{index}/extensions/{name}/source")
+                    del src["extensions"][name]
+                    continue
+                ext["source"] = self.image(ext["source"], data, mime)
+        return self.b.add("textures", src)
+
+    def _sampler(self, index, sampler: dict) -> dict:
+        """A copy of a source sampler without the enum values glTF does not define (warned)."""
+        out = dict(sampler)
+        for key, allowed in _SAMPLER_VALUES.items():
+            if key in out and out[key] not in allowed:
+                self.asset.doc.warn(f"{key} {out[key]!r} is not a glTF value; left out (the viewer's default)",
+                                    f"/samplers/{index}/{key}")
+                del out[key]
+        return out
+
+    def image(self, index, data, mime):
         if index not in self.img:
-            data, mime = image_bytes(self.asset, index)
             entry = {"bufferView": self.b.view(data), "mimeType": mime}
             name = (self.raw["images"][index] or {}).get("name")
-            if name:
+            if isinstance(name, str) and name:
                 entry["name"] = name
             self.img[index] = self.b.add("images", entry)
         return self.img[index]
@@ -105,7 +148,10 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     if interpolation not in ("linear", "step"):
         raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
     for label, bake in bakes:
-        keys = np.asarray(bake.times, np.float32)
+        with np.errstate(over="ignore"):
+            keys = np.asarray(bake.times, np.float32)
+        if not np.all(np.isfinite(keys)):
+            raise UsageError("glTF animation keys are float32; a time past 3.4e38 s does not fit")
         if len(keys) > 1 and np.any(np.diff(keys) <= 0):
             raise UsageError("glTF output needs increasing, distinct times (its animation keys, float32); "
                              "sort --times")

@@ -12,11 +12,16 @@ import struct
 
 import numpy as np
 
+from ..errors import UsageError
 from .pointcache import write_point_caches
 
 
 def write_mdd(bake, folder, stem: str | None = None, **_ignored) -> int:
-    times = np.asarray(bake.times, ">f4").tobytes()
+    with np.errstate(over="ignore"):
+        times = np.asarray(bake.times, ">f4")
+    if not np.all(np.isfinite(times)):
+        raise UsageError("MDD stores each frame's time as float32; a time past 3.4e38 s does not fit")
+    times = times.tobytes()
     return write_point_caches(bake, folder, "mdd",
                               lambda pr: struct.pack(">ii", len(bake.times), pr.geom.vertex_count) + times,
                               ">f4", stem=stem)

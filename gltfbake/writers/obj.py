@@ -10,7 +10,7 @@ import os
 import numpy as np
 
 from . import chunk_frames
-from .source import MIME_EXT, extra_attributes, image_bytes, material_index
+from .source import MIME_EXT, base_color, extra_attributes, material_index, texture_image
 
 
 def _lines(prefix: str, arr: np.ndarray) -> str:
@@ -21,17 +21,14 @@ def _lines(prefix: str, arr: np.ndarray) -> str:
 
 
 def _mtl(asset, folder, stem, used) -> str:
-    raw = asset.doc.raw
     out = [f"# gltfbake: materials of {asset.doc.name}\n"]
     for m in used:
-        mat = raw["materials"][m]
-        pbr = mat.get("pbrMetallicRoughness") or {}
-        r, g, b_, a = (pbr.get("baseColorFactor") or [1, 1, 1, 1])
+        (r, g, b_, a), tex = base_color(asset, m)
         out.append(f"\nnewmtl material{m}\nKd {r:.6g} {g:.6g} {b_:.6g}\nd {a:.6g}\n")
-        tex = (pbr.get("baseColorTexture") or {}).get("index")
-        textures = raw.get("textures") or []
-        if isinstance(tex, int) and 0 <= tex < len(textures) and isinstance(textures[tex].get("source"), int):
-            data, mime = image_bytes(asset, textures[tex]["source"])
+        found = None if tex is None else texture_image(asset, tex,
+                                                        f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
+        if found is not None:
+            data, mime, _ = found
             name = f"{stem}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
             with open(os.path.join(folder, name), "wb") as fh:
                 fh.write(data)

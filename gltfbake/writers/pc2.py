@@ -16,18 +16,23 @@ import struct
 import numpy as np
 
 from ..errors import UsageError, warn
+from ..times import grid_tolerance
 from .pointcache import write_point_caches
 
 HEADER = struct.Struct("<12siiffi")
 
 
 def uniform_frames(bake) -> int:
-    """How many leading samples are evenly spaced (all of them, or all but an off-grid end)."""
+    """How many leading samples are evenly spaced (all of them, or all but an off-grid end).
+
+    "Evenly" is the grid's own rule (:func:`gltfbake.times.grid_tolerance`): the ``--fps`` grid
+    puts its end sample at the clip's end when that is within the tolerance of a grid point, so
+    such an end is on the grid here too and is written."""
     t = np.asarray(bake.times)
     if len(t) < 3:
         return len(t)
     d = np.diff(t)
-    even = np.abs(d - d[0]) <= 1e-6 * max(1.0, abs(d[0]))
+    even = np.abs(d - d[0]) <= grid_tolerance(t[-1] - t[0])
     if even.all():
         return len(t)
     if bake.fps_grid and even[:-1].all():
@@ -37,12 +42,24 @@ def uniform_frames(bake) -> int:
     raise UsageError("PC2 needs evenly spaced times; these are not (use --fps, or evenly spaced --times)")
 
 
-def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, normals: bool = True) -> int:
-    del normals  # point caches hold positions only
-    n = uniform_frames(bake)
+def header_numbers(bake, n: int, frame_start: int) -> tuple[float, float]:
+    """(start frame, sample rate) for the header, refused unless float32 holds them (finite,
+    and a positive rate)."""
     t = bake.times
     step = float(t[1] - t[0]) * bake.fps if n > 1 else 1.0
     start = float(t[0]) * bake.fps + frame_start
+    f32 = np.float32
+    with np.errstate(over="ignore"):
+        if not (np.isfinite(f32(start)) and np.isfinite(f32(step)) and f32(step) > 0):
+            raise UsageError(f"PC2 stores the start frame and the sample rate as float32; {start:.6g} and {step:.6g} "
+                             "(from --fps, the times and --frame-start) do not fit")
+    return start, step
+
+
+def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, normals: bool = True) -> int:
+    del normals  # point caches hold positions only
+    n = uniform_frames(bake)
+    start, step = header_numbers(bake, n, frame_start)
     return write_point_caches(
         bake, folder, "pc2", lambda pr: HEADER.pack(b"POINTCACHE2\0", 1, pr.geom.vertex_count, start, step, n),
         "<f4", frames=n, stem=stem)

@@ -1,9 +1,12 @@
 """What writers carry over from the source asset: extra vertex attributes, materials, images."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..document import read_uri
+from ..errors import GltfError
 
 
 def prim_attributes(asset, mesh: int, primitive: int) -> dict:
@@ -27,21 +30,57 @@ def material_index(asset, mesh: int, primitive: int):
     return m if isinstance(m, int) and 0 <= m < len(mats) else None
 
 
-def image_bytes(asset, index: int) -> tuple[bytes, str]:
+def image_bytes(asset, index) -> tuple[bytes, str]:
     """The bytes and MIME type of image ``index`` (from a data: URI, a file beside the input, or
-    a buffer view)."""
+    a buffer view), every reference checked: :class:`~gltfbake.errors.GltfError` otherwise."""
     doc = asset.doc
-    img = (doc.raw.get("images") or [])[index]
+    images = doc.raw.get("images") or []
+    if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(images):
+        raise doc.error(f"image {index!r} does not exist ({len(images)} images)")
+    img = images[index]
     ptr = f"/images/{index}"
+    if not isinstance(img, dict):
+        raise doc.error("image must be an object", ptr)
     if img.get("bufferView") is not None:
-        bv = doc.raw["bufferViews"][img["bufferView"]]
-        data = doc.buffer_checked(bv["buffer"], ptr + "/bufferView")
-        off = bv.get("byteOffset", 0)
-        data = bytes(data[off:off + bv["byteLength"]])
-    else:
+        data = _view_bytes(doc, img["bufferView"], ptr + "/bufferView")
+    elif img.get("uri") is not None:
         data = read_uri(doc, img.get("uri"), ptr + "/uri")
-    mime = img.get("mimeType") or sniff_mime(data)
-    return data, mime
+    else:
+        raise doc.error("image has neither uri nor bufferView", ptr)
+    mime = img.get("mimeType")
+    return data, mime if isinstance(mime, str) and mime else sniff_mime(data)
+
+
+def _view_bytes(doc, view, pointer: str) -> bytes:
+    views = doc.raw.get("bufferViews") or []
+    if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < len(views):
+        raise doc.error(f"bufferView {view!r} does not exist ({len(views)} buffer views)", pointer)
+    bv = views[view]
+    data = doc.buffer_checked(bv.get("buffer"), f"/bufferViews/{view}/buffer")
+    off, length = bv.get("byteOffset", 0), bv.get("byteLength")
+    if not (isinstance(off, int) and isinstance(length, int) and off >= 0 and length > 0 and off + length <= len(data)):
+        raise doc.error(f"bytes {off!r}..+{length!r} are not inside buffer {bv.get('buffer')}", f"/bufferViews/{view}")
+    return bytes(data[off:off + length])
+
+
+def texture_image(asset, texture, pointer: str):
+    """(bytes, MIME type, image index) of a texture's image, or None with a warning naming what
+    is wrong (a texture that cannot be carried over does not stop a geometry bake; --strict
+    makes it an error)."""
+    doc = asset.doc
+    textures = doc.raw.get("textures") or []
+    try:
+        if not isinstance(texture, int) or isinstance(texture, bool) or not 0 <= texture < len(textures):
+            raise doc.error(f"texture {texture!r} does not exist ({len(textures)} textures)", pointer)
+        tex = textures[texture]
+        source = tex.get("source") if isinstance(tex, dict) else None
+        if source is None:
+            raise doc.error("texture has no source image", f"/textures/{texture}")
+        data, mime = image_bytes(asset, source)
+        return data, mime, source
+    except GltfError as exc:
+        doc.warn(f"{exc.message}; written without this texture", exc.pointer or pointer)
+        return None
 
 
 def sniff_mime(data: bytes) -> str:
@@ -55,3 +94,20 @@ def sniff_mime(data: bytes) -> str:
 
 
 MIME_EXT = {"image/png": ".png", "image/jpeg": ".jpg", "image/webp": ".webp", "image/ktx2": ".ktx2"}
+
+
+def base_color(asset, material: int) -> tuple[tuple, object]:
+    """(RGBA factor, base-colour texture index or None) of a material, with what is malformed
+    replaced by glTF's defaults (warned)."""
+    doc = asset.doc
+    mat = (doc.raw.get("materials") or [])[material]
+    pbr = mat.get("pbrMetallicRoughness") if isinstance(mat, dict) else None
+    pbr = pbr if isinstance(pbr, dict) else {}
+    factor = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
+    if not (isinstance(factor, list) and len(factor) == 4
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in factor)):
+        doc.warn("baseColorFactor must be 4 finite numbers; white is written",
+                 f"/materials/{material}/pbrMetallicRoughness/baseColorFactor")
+        factor = [1.0, 1.0, 1.0, 1.0]
+    tex = pbr.get("baseColorTexture")
+    return tuple(float(c) for c in factor), (tex.get("index") if isinstance(tex, dict) else None)

@@ -1,0 +1,30 @@
+"""The one home of gltfbake's defaults, read by the library, the command line and the pytest
+plugin alike (so ``--help``, ``asset.bake()`` and the fixture cannot disagree)."""
+from __future__ import annotations
+
+
+class _FirstClip:
+    """The default clip: the asset's first animation, or the rest pose when it has none.
+
+    A sentinel object, not a string, so that a clip really named "default" can be asked for."""
+
+    _instance = None
+
+    def __new__(cls):
+        if cls._instance is None:
+            cls._instance = super().__new__(cls)
+        return cls._instance
+
+    def __repr__(self) -> str:
+        return "FIRST_CLIP"
+
+    def __reduce__(self):  # batch workers receive it pickled: it must stay the one object
+        return (_FirstClip, ())
+
+
+FIRST_CLIP = _FirstClip()
+FPS = 30.0
+MAX_OUTPUT_GB = 16.0
+MAX_OUTPUT_BYTES = int(MAX_OUTPUT_GB * 2**30)  # refused unless raised: a corrupt input, not real work
+COMPARE_TOLERANCE = 1e-4  # gltfbake compare: largest error allowed, relative to the diagonal
+GOLDEN_RTOL = 1e-5  # the pytest plugin's default
