@@ -241,7 +241,7 @@ class Bake:
         # What one frame costs beyond its output: local, world and temporary node matrices,
         # joint and normal matrices (float64 4x4: 128 bytes each).  Chunks are sized by it.
         joints = sum(len(pr.joint_nodes) for pr in self.prims if pr.skinned) + len(self.prims)
-        self.frame_cost = self.frame_bytes + 128 * (3 * asset.hierarchy.evaluated(self.clip, self._needed) + 3 * joints)
+        self.frame_cost = self.frame_bytes + asset.hierarchy.frame_bytes(self.clip, self._needed) + 128 * 3 * joints
         self._warn_if_static()
 
     def _check_size(self, limit) -> None:

@@ -24,11 +24,13 @@ class Hierarchy:
     def deep(self) -> bool:
         return len(self.levels) > DEEP
 
-    def evaluated(self, clip, needed) -> int:
-        """How many nodes :meth:`world` evaluates per frame (what a frame of it costs)."""
+    def frame_bytes(self, clip, needed) -> int:
+        """What one frame of :meth:`world` allocates: its [N, 4, 4] result and, for the nodes it
+        evaluates, their local matrices and temporaries (float64: 128 bytes a matrix)."""
         if not self.deep:
-            return len(self.parents)
-        return len(set(needed) | {ch.node for ch in (clip.channels if clip is not None else ())})
+            return 3 * 128 * len(self.parents)
+        evaluated = len(set(needed) | {ch.node for ch in (clip.channels if clip is not None else ())})
+        return 128 * (len(self.parents) + 3 * evaluated)
 
     def world(self, times: np.ndarray, clip, needed) -> np.ndarray:
         """World matrices [F, N, 4, 4] at ``times``, exact for the ``needed`` nodes.

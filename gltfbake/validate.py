@@ -83,6 +83,9 @@ def check_schema(raw: dict, name: str) -> None:
     for top in ("extensionsRequired", "extensionsUsed"):
         if top in raw and not (isinstance(raw[top], list) and all(isinstance(e, str) for e in raw[top])):
             raise GltfError("must be an array of strings", f"/{top}", name)
+    for top in ("materials", "textures", "images", "samplers"):  # their items: checked by the writers that copy them
+        if top in raw and not isinstance(raw[top], list):
+            raise GltfError(f"must be an array, not {type(raw[top]).__name__}", f"/{top}", name)
     for top, spec in _SCHEMA.items():
         items = raw.get(top)
         if items is None:

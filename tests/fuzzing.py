@@ -45,7 +45,7 @@ def seed_assets() -> list[tuple[str, dict, bytes]]:
                      "SimpleSparseAccessor/SimpleSparseAccessor.gltf", "BoxAnimated/BoxAnimated.gltf",
                      "quad_skin/quad_skin.glb"):
             files.append(os.path.join(root, "assets", name))
-    out = []
+    out = [_textured_seed()]
     for path in files:
         doc = gltfbake.load(path).doc
         raw = copy.deepcopy(doc.raw)
@@ -59,6 +59,35 @@ def seed_assets() -> list[tuple[str, dict, bytes]]:
                 bv["buffer"] = 0
         out.append((os.path.basename(path), raw, data))
     return out
+
+
+PNG = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde"
+       b"\x00\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82")
+
+
+def _textured_seed():
+    """The arm with what the writers copy: a named material with a base-colour texture, sampler
+    and embedded image, UVs, vertex colours and names on everything (the writers' inputs)."""
+    from gltfbake.samples import arm2d
+
+    b = arm2d()
+    prim = b.gltf["meshes"][0]["primitives"][0]
+    v = b.gltf["accessors"][prim["attributes"]["POSITION"]]["count"]
+    prim["attributes"]["TEXCOORD_0"] = b.accessor(np.random.default_rng(0).random((v, 2)).astype(np.float32))
+    prim["attributes"]["COLOR_0"] = b.accessor(np.ones((v, 4), np.float32))
+    b.gltf["images"] = [{"bufferView": b.view(PNG), "mimeType": "image/png", "name": "skin"}]
+    b.gltf["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 33071}]
+    b.gltf["textures"] = [{"source": 0, "sampler": 0}]
+    b.gltf["materials"] = [{"name": "skin", "pbrMetallicRoughness": {"baseColorFactor": [1, 0.5, 0.5, 1],
+                                                                     "baseColorTexture": {"index": 0}},
+                            "normalTexture": {"index": 0}, "doubleSided": True}]
+    prim["material"] = 0
+    for i, n in enumerate(b.gltf["nodes"]):
+        n["name"] = f"bone{i}"
+    raw = json.loads(json.dumps(b.document()))
+    data = bytes(b._bin)
+    raw["buffers"] = [{"byteLength": len(data)}]
+    return "textured_arm.glb", raw, data
 
 
 def glb(doc: dict, binary: bytes) -> bytes:
@@ -139,11 +168,20 @@ def mutate_container(rng: random.Random, data: bytes) -> tuple[bytes, str]:
     return bytes(b), f"container word at {pos}"
 
 
-def run_case(path: str, times=(0.0, 0.37, 1.0)) -> str:
+def run_case(path: str, times=(0.0, 0.37, 1.0), write_to: str | None = None) -> str:
+    """Bake in memory; with ``write_to``, also through the GLB and OBJ writers (which copy
+    materials, textures, samplers, images and names from the file)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            res = gltfbake.load(path).bake(times=list(times))
+            asset = gltfbake.load(path)
+            res = asset.bake(times=list(times))
+            if write_to:
+                from gltfbake.bake import Bake
+                from gltfbake.writers import write
+
+                for fmt in ("glb", "obj"):
+                    write(Bake(asset, times=list(times)), os.path.join(write_to, f"out.{fmt}"), format=fmt)
         except GltfbakeError:
             return "refused"
     for p in res.primitives.values():
@@ -169,7 +207,7 @@ def fuzz(cases: int, seed: int, folder: str, time_limit: float = 5.0, report=pri
             f.write(data)
         t0 = time.perf_counter()
         try:
-            outcome = run_case(path)
+            outcome = run_case(path, write_to=folder if rng.random() < 0.25 else None)
         except Exception as exc:  # noqa: BLE001 - the point is to catch every escape
             outcome = f"crash: {type(exc).__name__}: {exc}"[:300]
         dt = time.perf_counter() - t0
@@ -180,6 +218,48 @@ def fuzz(cases: int, seed: int, folder: str, time_limit: float = 5.0, report=pri
         else:
             failures.append((i, name, what, outcome))
             report(f"case {i} ({name}: {what}): {outcome}")
+    counts["failures"] = failures
+    return counts
+
+
+# Option values a user (or a script with a bug) can type.
+CLI_VALUES = ["inf", "-inf", "nan", "0", "-1", "1e300", "1e-300", "1e40", str(2**63), "abc", "", "0,1e39", "1,0",
+              "0,,1", "-0", "3", "0.5", "none", "..", "a/b", "-"]
+CLI_OPTIONS = ["--fps", "--times", "--start", "--end", "--frames", "--frame-start", "--max-output-gb", "-a",
+               "--space", "--precision", "--interpolation", "--format"]
+CLI_GOOD = {"--fps": ["10", "24", "0.5", "1000"], "--times": ["0,0.5,1", "0.25", "1,0.5", "0,0.1,0.5"],
+            "--start": ["0", "0.5", "-1", "9"], "--end": ["1", "0.2", "99"], "--frames": ["1", "5", "2"],
+            "--frame-start": ["0", "1", "-5", "1001"], "--max-output-gb": ["1", "1e-9", "0.001"],
+            "-a": ["bend", "wave", "1", "none", "default"], "--space": ["world", "local"],
+            "--precision": ["single", "double"], "--interpolation": ["linear", "step"],
+            "--format": ["npz", "glb", "gltf", "obj", "pc2", "mdd"]}
+CLI_FLAGS = ["--keys", "--cycle", "--no-normals", "--all-animations", "--compress", "--strict"]
+
+
+def fuzz_cli(cases: int, seed: int, folder: str, report=print) -> dict:
+    """Random option values on ``gltfbake bake`` (in process): the exit status is 0, 1, 2 or 3,
+    never 70, and stderr never holds a traceback."""
+    from click.testing import CliRunner
+
+    from gltfbake.cli import main as cli
+
+    rng = random.Random(seed)
+    arm = os.path.join(os.path.dirname(HERE), "samples", "arm2d.gltf")
+    counts, failures = {0: 0, 1: 0, 2: 0, 3: 0}, []
+    for i in range(cases):
+        args = ["bake", arm, "-o", os.path.join(folder, rng.choice(["o.npz", "o.glb", "o.gltf", "dir", "o.x"]))]
+        for _ in range(rng.randint(1, 2)):
+            opt = rng.choice(CLI_OPTIONS)
+            good = CLI_GOOD.get(opt, ["1"])
+            args += [opt, rng.choice(good) if rng.random() < 0.6 else rng.choice(CLI_VALUES)]
+        args += rng.sample(CLI_FLAGS, rng.randint(0, 2))
+        r = CliRunner().invoke(cli, args)
+        err = r.stderr if hasattr(r, "stderr") else r.output
+        if r.exit_code not in counts or "Traceback" in err:
+            failures.append((i, args, r.exit_code, err[-300:]))
+            report(f"cli case {i} {args}: exit {r.exit_code}: {err[-300:]}")
+        else:
+            counts[r.exit_code] += 1
     counts["failures"] = failures
     return counts
 

@@ -36,6 +36,10 @@ class Main(click.Group):
 
             click.echo(f"error: interrupted ({exc or 'SIGINT'}); unfinished outputs were removed", err=True)
             ctx.exit(exit_status(exc))
+        except click.UsageError as exc:  # one line, like every other error, and click's exit status 2
+            hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+            click.echo(f"error: {exc.format_message()}{hint}", err=True)
+            ctx.exit(exc.exit_code)
         except (click.exceptions.Exit, click.ClickException, click.Abort):
             raise
         except Exception as exc:  # a bug: say so plainly, keep the traceback for GLTFBAKE_DEBUG=1

@@ -11,6 +11,7 @@ vertices is sparse where that is smaller.
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import numpy as np
@@ -34,6 +35,45 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     if len(moving) * 16 < v * 12:  # index (4 bytes) + value (12) per moving vertex vs dense
         return b.sparse_accessor(v, moving, d[moving]), "sparse"
     return b.accessor(d, target=ARRAY_BUFFER), "dense"
+
+
+def _finite(*lengths):
+    def ok(v):
+        items = v if isinstance(v, list) else [v]
+        return (len(items) in lengths and
+                all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in items)
+                and (isinstance(v, list) or 1 not in lengths or True))
+    return ok
+
+
+# material fields a viewer reads, and what glTF allows in them (others are copied as they are)
+_MATERIAL_FIELDS = {
+    "pbrMetallicRoughness/baseColorFactor": lambda v: isinstance(v, list) and _finite(4)(v) and all(0 <= c <= 1 for c in v),
+    "pbrMetallicRoughness/metallicFactor": lambda v: not isinstance(v, list) and _finite(1)(v) and 0 <= v <= 1,
+    "pbrMetallicRoughness/roughnessFactor": lambda v: not isinstance(v, list) and _finite(1)(v) and 0 <= v <= 1,
+    "emissiveFactor": lambda v: isinstance(v, list) and _finite(3)(v) and all(0 <= c <= 1 for c in v),
+    "alphaMode": lambda v: v in ("OPAQUE", "MASK", "BLEND"),
+    "alphaCutoff": lambda v: not isinstance(v, list) and _finite(1)(v) and v >= 0,
+    "doubleSided": lambda v: isinstance(v, bool),
+    "name": lambda v: isinstance(v, str),
+}
+
+
+def _drop_invalid(asset, mat: dict, ptr: str) -> None:
+    """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
+    for path, ok in _MATERIAL_FIELDS.items():
+        *parents, key = path.split("/")
+        node = mat
+        for p in parents:
+            node = node.get(p) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key in node and not ok(node[key]):
+            asset.doc.warn(f"{key} {node[key]!r:.40} is not a valid glTF value; left out (its default applies)",
+                           f"{ptr}/{path}")
+            del node[key]
+    for path in ("pbrMetallicRoughness", "extensions", "extras"):
+        if path in mat and not isinstance(mat[path], dict):
+            asset.doc.warn(f"{path} must be an object; left out", f"{ptr}/{path}")
+            del mat[path]
 
 
 _SAMPLER_VALUES = {"magFilter": (9728, 9729), "minFilter": (9728, 9729, 9984, 9985, 9986, 9987),
@@ -63,6 +103,7 @@ class _Materials:
                 self.asset.doc.warn("material is not an object; written as the default material",
                                     f"/materials/{index}")
                 mat = {}
+            _drop_invalid(self.asset, mat, f"/materials/{index}")
             self._remap_textures(mat, f"/materials/{index}")
             self.map[index] = self.b.add("materials", mat)
         return self.map[index]

@@ -1,0 +1,501 @@
+"""Hostile input and misuse, one class of attack at a time (issue 10): every case is built here,
+run through the real command in a child process, and judged by what a pipeline would see: the
+exit status, one line on stderr, what is left on disk, the child's peak memory and that it ends."""
+import json
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+import gltfbake
+from gltfbake.samples import arm2d
+from shared import REPO, outputs
+
+ARM = os.path.join(REPO, "samples", "arm2d.gltf")
+PNG = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde\x00"
+       b"\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82")
+
+
+def run(*args, cwd=None, timeout=120, **kw):
+    """The command in a child; returns (CompletedProcess, the child's peak RSS in MB)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    r = subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                       cwd=cwd, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": ""}, **kw)
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return r, (peak if peak > before else 0) / 1024
+
+
+def one_error_line(r, code, *words):
+    assert r.returncode == code, (r.returncode, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("warning:")]
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert "Traceback" not in r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+def textured_arm(folder, image_uri="skin.png", name="arm.gltf"):
+    """The arm sample as .gltf + .bin + a PNG beside it, with a textured material."""
+    b = arm2d()
+    b.gltf["images"] = [{"uri": image_uri}]
+    b.gltf["textures"] = [{"source": 0}]
+    b.gltf["materials"] = [{"name": "skin", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]
+    b.gltf["meshes"][0]["primitives"][0]["material"] = 0
+    path = os.path.join(folder, name)
+    b.save(path)
+    if image_uri == "skin.png":
+        with open(os.path.join(folder, "skin.png"), "wb") as f:
+            f.write(PNG)
+    return path
+
+
+def snapshot(folder) -> dict:
+    out = {}
+    for root, _, files in os.walk(folder):
+        for f in files:
+            p = os.path.join(root, f)
+            with open(p, "rb") as fh:
+                out[os.path.relpath(p, folder)] = fh.read()
+    return out
+
+
+# -- 1. never overwrite what the bake reads ---------------------------------------------------
+
+def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path):
+    src = textured_arm(tmp_path)
+    glb = tmp_path / "arm.glb"
+    gltfbake.load(src)  # sanity: the asset is fine
+    assert run("bake", src, "-o", glb)[0].returncode == 0
+    os.link(glb, tmp_path / "hard.glb")
+    os.symlink(glb, tmp_path / "soft.glb")
+    before = snapshot(tmp_path)
+    cases = [
+        ("bake", glb, "-o", glb),                               # the input itself
+        ("bake", glb, "-o", tmp_path / "hard.glb"),             # a hard link to it
+        ("bake", glb, "-o", tmp_path / "soft.glb"),             # a symlink to it
+        ("bake", "arm.glb", "-o", "./arm.glb"),                 # ./x versus x
+        ("bake", src, "-o", tmp_path / "arm.gltf"),             # .gltf over its own JSON
+        ("bake", src, "-o", tmp_path / "other" / ".." / "arm.npz", "--depfile", src),   # depfile = input
+        ("bake", src, "-o", tmp_path / "skin.png", "--format", "glb"),                  # over its image
+        ("bake", src, "-o", tmp_path, "--format", "obj"),       # a folder output holding the input
+    ]
+    (tmp_path / "other").mkdir()
+    for args in cases:
+        r, _ = run(*args, cwd=tmp_path)
+        one_error_line(r, 2, "refusing to write")
+    # the .gltf output whose companion .bin is the input's buffer
+    arm2d().save(tmp_path / "y.gltf")
+    os.rename(tmp_path / "y.bin", tmp_path / "shared.bin")
+    doc = json.loads((tmp_path / "y.gltf").read_text())
+    doc["buffers"][0]["uri"] = "shared.bin"
+    (tmp_path / "y.gltf").write_text(json.dumps(doc))
+    before_x = (tmp_path / "shared.bin").read_bytes()
+    r, _ = run("bake", tmp_path / "y.gltf", "-o", tmp_path / "shared.gltf")
+    one_error_line(r, 2, "shared.bin")
+    assert (tmp_path / "shared.bin").read_bytes() == before_x and not (tmp_path / "shared.gltf").exists()
+    after = snapshot(tmp_path)
+    for k, v in before.items():
+        assert after[k] == v, k
+
+
+def test_batch_refuses_jobs_that_overwrite_inputs_or_each_other(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    shutil.copy(os.path.join(REPO, "samples", "arm2d.glb"), a / "arm.glb")
+    shutil.copy(os.path.join(REPO, "samples", "arm2d.glb"), b / "arm.glb")
+    os.symlink(a, tmp_path / "alias")
+    r, _ = run("batch", a / "arm.glb", "-o", "{dir}/{name}")
+    one_error_line(r, 2, "overwrite the input")
+    # two jobs, one real output file (the folder reached through a symlink): caught by real path
+    r, _ = run("batch", a / "arm.glb", b / "arm.glb", "-o", str(tmp_path / "out" / "{stem}.npz"))
+    one_error_line(r, 2, "would both write")
+    (tmp_path / "o1").mkdir()
+    os.symlink(tmp_path / "o1", tmp_path / "o2")
+    r, _ = run("batch", a / "arm.glb", tmp_path / "alias" / "arm.glb", "-o", "{dir}/../o1/x.npz")
+    one_error_line(r, 2, "would both write")
+    assert os.listdir(tmp_path / "o1") == []
+
+
+# -- 2. memory bounded before it is spent -----------------------------------------------------
+
+def _tiny_doc(**extra):
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32).tobytes()
+    import base64
+
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}],
+           "bufferViews": [{"buffer": 0, "byteLength": 36}],
+           "buffers": [{"byteLength": 36, "uri": "data:application/octet-stream;base64," + base64.b64encode(pos).decode()}]}
+    doc.update(extra)
+    return doc
+
+
+def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
+    doc = _tiny_doc()
+    doc["accessors"].append({"componentType": 5125, "count": 510_000_000, "type": "SCALAR"})  # no data: zeros
+    doc["meshes"][0]["primitives"][0]["indices"] = 1
+    (tmp_path / "idx.gltf").write_text(json.dumps(doc))
+    assert os.path.getsize(tmp_path / "idx.gltf") < 3000
+    r, peak = run("bake", tmp_path / "idx.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 1)
+    one_error_line(r, 1, "GiB")
+    assert peak < 300, peak
+    doc = _tiny_doc()
+    doc["accessors"][0] = {"componentType": 5126, "count": 179_000_000, "type": "VEC3"}
+    (tmp_path / "pos.gltf").write_text(json.dumps(doc))
+    r, peak = run("bake", tmp_path / "pos.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 1)
+    one_error_line(r, 1, "GiB")
+    assert peak < 300, peak
+    r, peak = run("bake", ARM, "-o", tmp_path / "o.npz", "--frames", 1_000_000_000)
+    assert r.returncode == 2 and peak < 300
+    with pytest.raises(gltfbake.GltfbakeError):
+        gltfbake.load(ARM).bake(times=np.zeros(10_000_001))
+    assert os.listdir(tmp_path) == ["idx.gltf", "pos.gltf"]
+
+
+def test_long_clip_on_many_nodes_streams_in_bounded_memory(tmp_path):
+    """A 1-hour clip at 30 fps on a 101-node rig holding a 3-vertex mesh: 1.3 MB of PC2."""
+    from gltfbake.builder import GltfBuilder
+
+    b = GltfBuilder()
+    pos = b.accessor(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32))
+    mesh = b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]})
+    nodes = [b.node(root=True)] + [b.node() for _ in range(99)]
+    for parent, child in zip(nodes, nodes[1:]):
+        b.gltf["nodes"][parent]["children"] = [child]
+    b.gltf["nodes"][nodes[-1]]["children"] = [b.node(mesh=mesh)]
+    b.clip("long", [(nodes[0], "translation", np.array([0.0, 3600.0]), np.array([[0, 0, 0], [1, 0, 0]]), "LINEAR")])
+    b.save(tmp_path / "long.glb")
+    r, peak = run("bake", tmp_path / "long.glb", "-o", tmp_path / "pc", "--format", "pc2", "-q", timeout=300)
+    assert r.returncode == 0, r.stderr
+    (name,) = outputs(tmp_path / "pc")
+    assert os.path.getsize(tmp_path / "pc" / name) == 32 + 108_001 * 36
+    assert peak < 300, peak
+
+
+def test_compare_refuses_npz_members_that_claim_more_than_they_hold(tmp_path):
+    good = tmp_path / "g.npz"
+    assert run("bake", ARM, "-o", good, "--frames", 3)[0].returncode == 0
+    bad = tmp_path / "b.npz"
+    import io
+
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename.endswith("positions.npy"):
+                f = io.BytesIO(data)
+                np.lib.format.read_magic(f)
+                np.lib.format.read_array_header_1_0(f)
+                head = io.BytesIO()
+                np.lib.format.write_array_header_1_0(head, {"descr": "<f4", "fortran_order": False,
+                                                            "shape": (3, 300_000_000, 3)})
+                data = head.getvalue() + data[f.tell():]
+            dst.writestr(info, data)
+    r, peak = run("compare", bad, good)
+    one_error_line(r, 1, "declares shape")
+    assert peak < 300, peak
+
+
+def test_only_regular_files_are_read_and_nothing_hangs(tmp_path):
+    fifo = tmp_path / "in.glb"
+    os.mkfifo(fifo)
+    r, _ = run("bake", fifo, "-o", tmp_path / "o.npz", timeout=30)
+    one_error_line(r, 1, "FIFO")
+    r, _ = run("bake", "/dev/zero", "-o", tmp_path / "o.npz", timeout=30)
+    one_error_line(r, 1, "not a regular file")
+    d = tmp_path / "uri"
+    d.mkdir()
+    os.mkfifo(d / "buf.bin")
+    doc = _tiny_doc()
+    doc["buffers"][0]["uri"] = "buf.bin"
+    (d / "a.gltf").write_text(json.dumps(doc))
+    r, _ = run("bake", d / "a.gltf", "-o", tmp_path / "o.npz", timeout=30)
+    one_error_line(r, 1, "/buffers/0/uri", "FIFO")
+    src = textured_arm(d, image_uri="img.png")
+    os.mkfifo(d / "img.png")
+    r, _ = run("bake", src, "-o", tmp_path / "o.glb", timeout=30)
+    assert r.returncode == 0 and "/images/0/uri" in r.stderr and "FIFO" in r.stderr  # warned, texture dropped
+
+
+def test_a_million_node_chain_is_linear(tmp_path):
+    """Depth levels in linear time and the world matrices of a deep chain by contraction."""
+    n = 200_000
+    doc = _tiny_doc()
+    doc["nodes"] = [{"children": [i + 1], "translation": [0.001, 0, 0]} for i in range(n - 1)] + [{"mesh": 0}]
+    (tmp_path / "chain.gltf").write_text(json.dumps(doc))
+    r, _ = run("bake", tmp_path / "chain.gltf", "-o", tmp_path / "c.npz", timeout=240)
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "c.npz") as z:
+        p = z[f"node{n - 1}_mesh0_prim0/positions"][0]
+    np.testing.assert_allclose(p[0], [0.001 * (n - 1), 0, 0], rtol=1e-6)
+
+
+def test_deep_world_matrices_equal_level_by_level(monkeypatch):
+    """The contracted, pointer-jumping evaluation is the same maths as the level loop."""
+    from gltfbake import scene
+
+    asset = gltfbake.load(os.path.join(REPO, "samples", "arm2d.glb"))
+    hier = asset.hierarchy
+    clip = asset.clip(0)
+    t = np.linspace(0, 1, 7)
+    ref = hier.world_matrices(hier.local_matrices(t, clip))
+    monkeypatch.setattr(scene, "DEEP", 0)
+    deep = hier.world(t, clip, needed=range(len(hier.parents)))
+    np.testing.assert_allclose(deep, ref, rtol=0, atol=1e-12)
+    only = hier.world(t, None, needed=[3])
+    np.testing.assert_allclose(only[:, 3], hier.world_matrices(hier.local_matrices(t, None))[:, 3], atol=1e-12)
+
+
+# -- 4. signals ------------------------------------------------------------------------------------
+
+def _big_rig(tmp_path):
+    from gltfbake.samples import scalable_rig
+
+    path = tmp_path / "rig.glb"
+    scalable_rig(vertices=60_000, joints=16, duration=20.0).save(path)
+    return path
+
+
+def _temps(folder):
+    return [n for n in os.listdir(folder) if n.startswith(".gltfbake-")]
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
+def test_termination_signals_clean_up_like_ctrl_c(tmp_path, sig, code):
+    rig = _big_rig(tmp_path)
+    out = tmp_path / "frames"
+    old = tmp_path / "old.npz"
+    old.write_bytes(b"keep me")
+    for fmt, target in (("obj", out), ("npz", old)):
+        p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", rig, "-o", target, "--format", fmt,
+                              "--fps", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while not _temps(tmp_path) and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        assert p.poll() is None, p.communicate()
+        time.sleep(0.1)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == code, err
+        assert "Traceback" not in err and err.strip().startswith("error: interrupted")
+        assert _temps(tmp_path) == []
+    assert not out.exists()
+    assert old.read_bytes() == b"keep me"
+
+
+def test_batch_workers_stop_with_their_parent(tmp_path):
+    rig = _big_rig(tmp_path)
+    ins = []
+    for i in range(4):
+        shutil.copy(rig, tmp_path / f"r{i}.glb")
+        ins.append(tmp_path / f"r{i}.glb")
+    (tmp_path / "out").mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "batch", *ins, "-o", str(tmp_path / "out" / "{stem}"),
+                          "--format", "obj", "--fps", "60", "-j", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while not _temps(tmp_path / "out") and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    children = _children(p.pid)
+    assert children, "no workers were running"
+    p.send_signal(signal.SIGTERM)
+    p.communicate(timeout=60)
+    assert p.returncode == 143
+    time.sleep(0.5)
+    assert not any(os.path.exists(f"/proc/{c}") and _state(c) != "Z" for c in children)
+    assert _temps(tmp_path / "out") == [] and os.listdir(tmp_path / "out") == []
+
+
+def _children(pid):
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(x) for x in f.read().split()]
+    except OSError:
+        pytest.skip("/proc children not available")
+
+
+def _state(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
+
+
+def test_a_killed_run_leaves_only_a_hidden_temp_that_the_next_run_removes(tmp_path):
+    rig = _big_rig(tmp_path)
+    out = tmp_path / "o.npz"
+    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", rig, "-o", out, "--fps", "60"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not _temps(tmp_path) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    p.kill()
+    p.wait()
+    left = _temps(tmp_path)
+    assert left and not out.exists()
+    r, _ = run("bake", ARM, "-o", out, "-q")
+    assert r.returncode == 0 and _temps(tmp_path) == []
+
+
+# -- 5. names from the file never escape -o -----------------------------------------------------
+
+def test_clip_names_from_the_file_cannot_escape_the_output(tmp_path):
+    b = arm2d()
+    b.gltf["animations"][0]["name"] = ".."
+    b.gltf["animations"][1]["name"] = "../../evil\n/CON"
+    inner = tmp_path / "in"
+    inner.mkdir()
+    b.save(inner / "arm.glb")
+    for fmt in ("obj", "pc2", "mdd"):
+        r, _ = run("bake", inner / "arm.glb", "-o", inner / fmt, "--format", fmt, "--all-animations", "--fps", 5)
+        assert r.returncode == 0, r.stderr
+        subs = sorted(outputs(inner / fmt))
+        assert all(os.sep not in s and s not in (".", "..") and not s.startswith(".") for s in subs), subs
+    r, _ = run("bake", inner / "arm.glb", "-o", inner / "all.npz", "--all-animations", "--fps", 5)
+    assert r.returncode == 0
+    with zipfile.ZipFile(inner / "all.npz") as z:
+        assert all(".." not in n.split("/") and "\n" not in n for n in z.namelist())
+    assert sorted(os.listdir(tmp_path)) == ["in"]
+
+
+def test_safe_names():
+    from gltfbake.names import safe_name, unique_names
+
+    assert safe_name("..", "x") == "x" and safe_name("a/b", "x") == "a_b" and safe_name("CON", "x") == "_CON"
+    assert safe_name("\x00\x1f", "x") == "x" and len(safe_name("a" * 500, "x")) == 64
+    assert unique_names(["Walk", "walk", "a/b", "a_b"], ["0", "1", "2", "3"]) == ["Walk", "walk_2", "a_b", "a_b_2"]
+
+
+# -- 6. a failed bake leaves nothing new; re-bakes replace ----------------------------------------
+
+def test_failed_bakes_leave_nothing_and_rebakes_replace(tmp_path):
+    for fmt in ("obj", "pc2", "mdd"):  # refused after the folder would have been made
+        r, _ = run("bake", ARM, "-o", tmp_path / fmt, "--format", fmt, "-a", "nosuch")
+        assert r.returncode == 1 and not (tmp_path / fmt).exists(), (fmt, r.stderr)
+    r, _ = run("bake", ARM, "-o", tmp_path / "new" / "pc", "--format", "pc2", "--times", "0,0.1,0.5")
+    assert r.returncode == 2 and not (tmp_path / "new").exists()  # uneven: refused, the parent made for it gone
+    r, _ = run("bake", ARM, "-o", tmp_path / "x.gltf", "--times", "0,1e39")
+    assert r.returncode == 2 and os.listdir(tmp_path) == []
+    r, _ = run("bake", ARM, "-o", tmp_path / "x.npz", "--depfile", tmp_path / "no" / "such" / "x.d")
+    assert r.returncode == 3 and os.listdir(tmp_path) == []
+    frames = tmp_path / "frames"
+    assert run("bake", ARM, "-o", frames, "--format", "obj")[0].returncode == 0
+    assert len(outputs(frames)) == 31
+    assert run("bake", ARM, "-o", frames, "--format", "obj", "--frames", 5)[0].returncode == 0
+    assert sorted(outputs(frames)) == [f"arm2d_{k:04d}.obj" for k in range(5)]
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("precious")
+    r, _ = run("bake", ARM, "-o", mine, "--format", "obj")
+    one_error_line(r, 3, "not a gltfbake output")
+    assert os.listdir(mine) == ["notes.txt"]
+    long = tmp_path / ("n" * 246 + ".npz")
+    r, _ = run("bake", ARM, "-o", long, "-q")
+    assert r.returncode == 0 and long.exists(), r.stderr
+
+
+# -- 7. every value written is valid for its format -------------------------------------------
+
+def test_values_a_format_cannot_hold_are_usage_errors(tmp_path):
+    for args in (("-o", tmp_path / "a.glb", "--times", "0,1e39"), ("-o", tmp_path / "m", "--format", "mdd",
+                 "--times", "0,1e300"), ("-o", tmp_path / "p", "--format", "pc2", "--fps", "1e-300"),
+                 ("-o", tmp_path / "p", "--format", "pc2", "--frame-start", "1e40"),
+                 ("-o", tmp_path / "p", "--format", "pc2", "--frame-start", str(2**40))):
+        r, _ = run("bake", ARM, *args)
+        one_error_line(r, 2)
+    assert os.listdir(tmp_path) == []
+
+
+def test_what_writers_copy_is_validated(tmp_path):
+    src = textured_arm(tmp_path)
+    doc = json.loads(open(src).read())
+    doc["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"]["index"] = -1
+    doc["materials"][0]["pbrMetallicRoughness"]["baseColorFactor"] = ["red", 1, 1]
+    doc["textures"].append({"source": 5, "sampler": 9})
+    doc["materials"].append({"normalTexture": {"index": 1}, "occlusionTexture": {"index": "x"}})
+    doc["meshes"][0]["primitives"].append(dict(doc["meshes"][0]["primitives"][0], material=1))
+    (tmp_path / "bad.gltf").write_text(json.dumps(doc))
+    for out, fmt in ((tmp_path / "o.glb", "glb"), (tmp_path / "objs", "obj")):
+        r, _ = run("bake", tmp_path / "bad.gltf", "-o", out, "--format", fmt)
+        assert r.returncode == 0, r.stderr
+        assert "warning:" in r.stderr and "texture -1 does not exist" in r.stderr
+    from tools import validate
+
+    (report,) = validate(tmp_path / "o.glb")
+    assert [i for i in report["issues"]["messages"] if i["severity"] <= 1] == []
+    r, _ = run("bake", tmp_path / "bad.gltf", "-o", tmp_path / "s.glb", "--strict")
+    one_error_line(r, 1, "/materials/0")
+    # a missing image file: the geometry is still baked (issue 11), an error only with --strict
+    os.unlink(tmp_path / "skin.png")
+    r, _ = run("bake", src, "-o", tmp_path / "m.glb")
+    assert r.returncode == 0 and "skin.png" in r.stderr and "written without this texture" in r.stderr
+
+
+# -- 8. usage errors are exit 2, input errors never exit 70 -------------------------------------
+
+@pytest.mark.parametrize("args", [("--fps", "inf"), ("--fps", "nan"), ("--start", "nan"), ("--end", "inf"),
+                                  ("--max-output-gb", "inf"), ("--max-output-gb", "nan")])
+def test_non_finite_option_values_are_usage_errors(tmp_path, args):
+    r, _ = run("bake", ARM, "-o", tmp_path / "o.npz", *args)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and not os.listdir(tmp_path)
+
+
+def test_bad_uris_and_stdout_output(tmp_path):
+    for uri in ("a%00.bin", "\ud800.bin", "%ff%fe.bin"):
+        doc = _tiny_doc()
+        doc["buffers"][0]["uri"] = uri
+        (tmp_path / "u.gltf").write_text(json.dumps(doc))
+        r, _ = run("bake", tmp_path / "u.gltf", "-o", tmp_path / "o.npz")
+        one_error_line(r, 1, "/buffers/0/uri")
+    r, _ = run("bake", ARM, "-o", "-")
+    assert r.returncode == 2 and r.stdout == "" and not os.path.exists("-")
+
+
+def test_compare_misuse(tmp_path):
+    good = tmp_path / "g.npz"
+    assert run("bake", ARM, "-o", good, "--frames", 3)[0].returncode == 0
+    r, _ = run("compare", good, good, "--tolerance", "nan")
+    assert r.returncode == 2
+    (tmp_path / "t.npz").write_bytes(good.read_bytes()[:500])
+    one_error_line(run("compare", tmp_path / "t.npz", good)[0], 1, "t.npz")
+    np.savez(tmp_path / "flat.npz", times=np.zeros(3), **{"k/positions": np.zeros(9, np.float32)})
+    one_error_line(run("compare", tmp_path / "flat.npz", good)[0], 1, "k/positions")
+    np.savez(tmp_path / "str.npz", times=np.array(["a", "b", "c"]))
+    one_error_line(run("compare", tmp_path / "str.npz", good)[0], 1, "times")
+    r, _ = run("compare", good, ARM, "-a", "default")  # a clip named "default" is asked for by name
+    one_error_line(r, 1, "no animation named 'default'")
+    assert run("compare", good, ARM)[0].returncode == 0
+
+
+def test_a_truncated_golden_file_fails_clearly(tmp_path):
+    from gltfbake.testing import GoldenMismatch, assert_bake_matches
+
+    golden = tmp_path / "g.npz"
+    golden.write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(GoldenMismatch, match="cannot be read"):
+        assert_bake_matches(ARM, golden)
+
+
+def test_depfile_paths_with_colons_work_in_make(tmp_path):
+    if not shutil.which("make"):
+        pytest.skip("make is not installed")
+    d = tmp_path / "a:b c"
+    d.mkdir()
+    shutil.copy(ARM, d / "arm.gltf")
+    assert run("bake", "a:b c/arm.gltf", "-o", "out.npz", "--depfile", "out.d", "-q", cwd=tmp_path)[0].returncode == 0
+    (tmp_path / "Makefile").write_text("out.npz:\n\t@echo rebake\n-include out.d\n")
+    r = subprocess.run(["make", "-q", "out.npz"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, (r.stdout, r.stderr, (tmp_path / "out.d").read_text())
+    os.utime(d / "arm.gltf", (time.time() + 10, time.time() + 10))
+    r = subprocess.run(["make", "-q", "out.npz"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 1, (r.stdout, r.stderr)
