@@ -26,9 +26,10 @@ class BakedPrimitive:
     mesh: int
     primitive: int
     positions: np.ndarray  # float32 [F, V, 3]
-    normals: np.ndarray | None  # float32 [F, V, 3]
+    normals: np.ndarray | None  # float32 [F, V, 3] unit vertex normals (None for flat primitives)
     indices: np.ndarray  # uint32 [T, 3]
     info: dict = field(default_factory=dict)
+    face_normals: np.ndarray | None = None  # float32 [F, T, 3]: a primitive without NORMAL is flat
 
 
 @dataclass
@@ -187,7 +188,6 @@ class _Prim:
     plan: object  # kernel.SkinPlan
     flat: bool
     info: dict
-    first_face: np.ndarray | None = None  # flat normals: each vertex's first triangle
     rest_weights: np.ndarray | None = None  # morph weights [K] without animation
     weights_channel: object = None  # the clip's weights channel for this node, if any
 
@@ -285,11 +285,9 @@ class Bake:
             "node": inst.node, "mesh": inst.mesh, "primitive": p, "node_name": node.name, "mesh_name": mesh.name,
             "vertex_count": v, "triangle_count": int(len(geom.triangles)), "skinned": skinned, "skin": node.skin,
             "influences": int(jidx.shape[1]) if skinned else 0, "morph_targets": geom.target_count,
-            "normals": ("none" if not self.normals else "flat (computed)" if flat else "from NORMAL"),
+            "normals": ("none" if not self.normals else "flat: per face (face_normals)" if flat else "from NORMAL"),
         }
         pr = _Prim(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
-        if flat and self.normals:
-            pr.first_face = skinning.first_faces(geom.triangles, v)
         if morph:
             pr.rest_weights = _rest_weights(asset, inst, geom.target_count)
             pr.weights_channel = _weights_channel(asset, inst, self.clip, geom.target_count)
@@ -342,7 +340,7 @@ class Bake:
             finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
                                         nrm if smooth else None, threads=self.threads, chunk=chunk)
             if self.normals and pr.flat:
-                skinning.fill_flat_normals(pos, pr.geom.triangles, pr.first_face, nrm)
+                skinning.fill_face_normals(pos, pr.geom.triangles, nrm)
                 if not pr.skinned and self.space == "world":
                     # glTF: a negative determinant of the node's world transform makes the
                     # triangles clockwise, so the face normals of the placed triangles flip back.
@@ -368,9 +366,11 @@ class Bake:
         return self._world_all[start:stop]
 
     def buffers(self, frames: int) -> dict:
-        """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames."""
+        """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames; the
+        normals of a flat primitive (no NORMAL) are per face, [frames, T, 3]."""
         return {pr.key: (np.empty((frames, pr.geom.vertex_count, 3), np.float32),
-                         np.empty((frames, pr.geom.vertex_count, 3), np.float32) if self.normals else None)
+                         np.empty((frames, len(pr.geom.triangles) if pr.flat else pr.geom.vertex_count, 3), np.float32)
+                         if self.normals else None)
                 for pr in self.prims}
 
     def spans(self, frames_per_chunk: int):
@@ -411,8 +411,12 @@ class Bake:
         for s, e in self.spans(step):
             self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()},
                         chunk=step)
-        prims = {pr.key: BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], *arrays[pr.key],
-                                        pr.geom.triangles, pr.info) for pr in self.prims}
+        prims = {}
+        for pr in self.prims:
+            pos, nrm = arrays[pr.key]
+            prims[pr.key] = BakedPrimitive(pr.key, pr.inst.node, pr.inst.mesh, pr.info["primitive"], pos,
+                                           None if pr.flat else nrm, pr.geom.triangles, pr.info,
+                                           face_normals=nrm if pr.flat else None)
         return BakeResult(self.times, prims, self.manifest())
 
 

@@ -155,14 +155,11 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         out_bytes = pos.nbytes + nrm.nbytes
         npz = os.path.join(tmp, "out.npz")
 
-        class _R:  # the arrays just skinned, in the shape the writer takes
-            times = t
-            primitives = {"p": type("P", (), {"positions": pos, "normals": nrm, "indices": geom.triangles})()}
-            manifest = {}
-
+        from gltfbake.bake import BakedPrimitive, BakeResult
         from gltfbake.writers.npz import write_npz
 
-        stage("write NPZ", lambda: write_npz(_R, npz), vf)
+        arrays = BakeResult(t, {"p": BakedPrimitive("p", 0, 0, 0, pos, nrm, geom.triangles)}, {})  # just skinned
+        stage("write NPZ", lambda: write_npz(arrays, npz), vf)
         res["output_mb"] = out_bytes / 1e6
         fresh, warm = write_bandwidth(out_bytes)
         skin_s = res["stages"]["skin positions+normals"]["seconds"]  # the median

@@ -100,7 +100,7 @@ def twist_bar(segments: int = 20, side: float = 0.2) -> GltfBuilder:
         p = np.concatenate([xs[:, None] * [1, 0, 0] + a, xs[:, None] * [1, 0, 0] + c])
         pos.append(p)
         nrm.append(np.tile(normal, (len(p), 1)))
-        tris.append(_grid_triangles(segments, 1, off))
+        tris.append(_grid_triangles(segments, 1, off)[:, ::-1])  # counter-clockwise seen from outside
     pos = np.concatenate(pos).astype(np.float64)
     nrm = np.concatenate(nrm).astype(np.float64)
     tri = np.concatenate(tris)

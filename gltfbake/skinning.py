@@ -46,36 +46,18 @@ def normalise_rows(v: np.ndarray) -> np.ndarray:
     return v
 
 
-def flat_normals(positions: np.ndarray, triangles: np.ndarray, first_face: np.ndarray) -> np.ndarray:
-    """Face normals of the deformed triangles, given to each vertex from ``first_face``.
+def face_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit normals [F, T, 3] of the deformed triangles (counter-clockwise: glTF's front face).
 
-    glTF asks for flat normals where a primitive has none.  A vertex used by one triangle gets
-    exactly that triangle's normal; a vertex shared by several triangles gets the normal of the
-    first triangle (in index order) that uses it; a vertex no triangle uses gets (0, 0, 0).
-    """
+    glTF asks for flat normals where a primitive has none.  A vertex shared by triangles that
+    face different ways cannot hold them all, so they are kept per face, not per vertex."""
     p0 = positions[:, triangles[:, 0]]
     e1 = positions[:, triangles[:, 1]] - p0
     e2 = positions[:, triangles[:, 2]] - p0
-    fn = normalise_rows(np.cross(e1, e2))
-    out = np.zeros_like(positions)
-    used = first_face >= 0
-    out[:, used] = fn[:, first_face[used]]
-    return out
+    return normalise_rows(np.cross(e1, e2))
 
 
-def fill_flat_normals(positions: np.ndarray, triangles: np.ndarray, first_face: np.ndarray, out: np.ndarray,
-                      chunk: int = 64) -> None:
-    """Flat normals of ``positions`` [F, V, 3] into ``out``, a chunk of frames at a time;
-    ``first_face`` from :func:`first_faces` (computed once per primitive)."""
+def fill_face_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndarray, chunk: int = 64) -> None:
+    """Face normals of ``positions`` [F, V, 3] into ``out`` [F, T, 3], a chunk of frames at a time."""
     for s in range(0, len(positions), chunk):
-        out[s:s + chunk] = flat_normals(positions[s:s + chunk], triangles, first_face)
-
-
-def first_faces(triangles: np.ndarray, vertex_count: int) -> np.ndarray:
-    """For each vertex, the index of the first triangle that uses it, or -1."""
-    none = np.iinfo(np.intp).max
-    first = np.full(vertex_count, none, dtype=np.intp)
-    if len(triangles):
-        np.minimum.at(first, triangles.reshape(-1).astype(np.intp), np.repeat(np.arange(len(triangles)), 3))
-    first[first == none] = -1
-    return first
+        out[s:s + chunk] = face_normals(positions[s:s + chunk], triangles)

@@ -29,8 +29,9 @@ def _asset(tmp_path, mode, indices=None, normals=False):
 def test_strip_primitive_bakes_as_triangles(tmp_path):
     res = _asset(tmp_path, 5).bake(animation=None)
     np.testing.assert_array_equal(res["node0_mesh0_prim0"].indices, [[0, 1, 2], [1, 3, 2]])
-    # both triangles face +z, so every flat normal is +z
-    np.testing.assert_allclose(res["node0_mesh0_prim0"].normals[0], [[0, 0, 1]] * 4, atol=1e-7)
+    # both triangles face +z (the strip's winding formula keeps them front-facing): flat, per face
+    assert res["node0_mesh0_prim0"].normals is None
+    np.testing.assert_allclose(res["node0_mesh0_prim0"].face_normals[0], [[0, 0, 1]] * 2, atol=1e-7)
 
 
 def test_points_and_lines_are_skipped_with_a_warning_and_nothing_is_an_error(tmp_path):
@@ -39,12 +40,11 @@ def test_points_and_lines_are_skipped_with_a_warning_and_nothing_is_an_error(tmp
             _asset(tmp_path, 1).bake(animation=None)
 
 
-def test_flat_normals_give_shared_vertices_the_first_faces_normal(tmp_path):
-    # triangle 0 faces +z; triangle 1 (reusing vertices 1 and 2) faces -z
+def test_flat_normals_of_shared_vertices_are_per_face(tmp_path):
+    # triangle 0 faces +z; triangle 1 (reusing vertices 1 and 2) faces -z: a shared vertex
+    # cannot hold both, so flat normals are one per face
     res = _asset(tmp_path, 4, indices=[0, 1, 2, 1, 2, 3]).bake(animation=None)
-    n = res["node0_mesh0_prim0"].normals[0]
-    np.testing.assert_allclose(n[:3], [[0, 0, 1]] * 3, atol=1e-7)
-    np.testing.assert_allclose(n[3], [0, 0, -1], atol=1e-7)
+    np.testing.assert_allclose(res["node0_mesh0_prim0"].face_normals[0], [[0, 0, 1], [0, 0, -1]], atol=1e-7)
 
 
 def test_a_partial_triangle_is_dropped_with_a_warning(tmp_path):

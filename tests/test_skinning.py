@@ -132,7 +132,7 @@ def test_rigid_meshes_follow_their_node_and_instances_are_baked_separately(build
     np.testing.assert_allclose(res["node1_mesh0_prim0"].positions[0], [[1, 0, 6], [2, 0, 6], [1, 1, 6]], atol=1e-6)
     np.testing.assert_allclose(res["node2_mesh0_prim0"].positions[0], [[0, 0, 6], [2, 0, 6], [0, 2, 6]], atol=1e-6)
     # no NORMAL: flat normals of the (counter-clockwise) triangle
-    np.testing.assert_allclose(res["node1_mesh0_prim0"].normals[0], [[0, 0, 1]] * 3, atol=1e-6)
+    np.testing.assert_allclose(res["node1_mesh0_prim0"].face_normals[0], [[0, 0, 1]], atol=1e-6)
 
 
 def _morph_asset(b, node_weights=None, mesh_weights=None):
@@ -198,8 +198,8 @@ def test_flat_normals_of_a_mirrored_node_keep_facing_out(build):
     pos = b.accessor(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), target=ARRAY_BUFFER)
     m = b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]})
     b.node(root=True, mesh=m, scale=[1.0, 1.0, -1.0])  # mirror in z: +z face normal -> -z
-    n = build(b).bake(animation=None)["node0_mesh0_prim0"].normals[0]
-    np.testing.assert_allclose(n, [[0, 0, -1]] * 3, atol=1e-7)
+    n = build(b).bake(animation=None)["node0_mesh0_prim0"].face_normals[0]
+    np.testing.assert_allclose(n, [[0, 0, -1]], atol=1e-7)
 
 
 def test_cubicspline_morph_weights(build):

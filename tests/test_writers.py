@@ -153,7 +153,7 @@ def test_obj_carries_uvs_and_materials(tmp_path):
     mtl = open(tmp_path / "c" / "character.mtl").read()
     assert "map_Kd character_texture0.png" in mtl
     text = open(tmp_path / "c" / "character_0000.obj").read()
-    assert text.count("\no ") + text.startswith("o ") == 6 and "\nvt " in text and "usemtl material0" in text
+    assert text.count("\no ") + text.startswith("o ") == 6 and "\nvt " in text and "usemtl colormap" in text  # the glTF material's name
     scene = trimesh.load(str(tmp_path / "c" / "character_0001.obj"), process=False, group_material=False,
                          split_object=True)
     assert len(scene.geometry) == 6

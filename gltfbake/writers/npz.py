@@ -4,7 +4,8 @@ same bake gives the same bytes (``numpy.savez`` stamps the current time into eve
 Layout (kept stable; tools and tests read it; with ``--all-animations`` every member but the
 manifest sits under ``{clip}/``):
 ``times`` float64 [F]; per primitive ``{key}/positions`` float32 [F, V, 3], ``{key}/normals``
-float32 [F, V, 3], ``{key}/indices`` uint32 [T, 3]; ``manifest`` a JSON string (0-d unicode array,
+float32 [F, V, 3] (or, for a primitive without NORMAL, whose normals are flat, ``{key}/face_normals``
+float32 [F, T, 3]), ``{key}/indices`` uint32 [T, 3]; ``manifest`` a JSON string (0-d unicode array,
 so ``np.load`` needs no pickle).
 """
 from __future__ import annotations
@@ -37,13 +38,19 @@ def _members(item, normals: bool = True, prefix: str = ""):
             shape = (len(item.times), pr.geom.vertex_count, 3)
             yield f"{prefix}{pr.key}/positions", _Frames(item, pr.key, 0, shape)
             if normals and item.normals:
-                yield f"{prefix}{pr.key}/normals", _Frames(item, pr.key, 1, shape)
+                if pr.flat:
+                    yield (f"{prefix}{pr.key}/face_normals",
+                           _Frames(item, pr.key, 1, (len(item.times), len(pr.geom.triangles), 3)))
+                else:
+                    yield f"{prefix}{pr.key}/normals", _Frames(item, pr.key, 1, shape)
             yield f"{prefix}{pr.key}/indices", np.asarray(pr.geom.triangles, np.uint32)
         return
     for key, bp in item.primitives.items():
         yield f"{prefix}{key}/positions", bp.positions
         if normals and bp.normals is not None:
             yield f"{prefix}{key}/normals", bp.normals
+        if normals and bp.face_normals is not None:
+            yield f"{prefix}{key}/face_normals", bp.face_normals
         yield f"{prefix}{key}/indices", np.asarray(bp.indices, np.uint32)
 
 

@@ -1,6 +1,8 @@
 """OBJ sequences: ``DIR/<stem>_<frame:04d>.obj`` per frame, every primitive an ``o`` object with
-``v``, ``vt`` (TEXCOORD_0, V flipped to OBJ's bottom-left origin), ``vn`` and ``f`` lines, plus
-one ``DIR/<stem>.mtl`` with each material's base colour and texture.  Positions are printed
+``v`` (with COLOR_0 as ``v x y z r g b``), ``vt`` (TEXCOORD_0, V flipped to OBJ's bottom-left
+origin), ``vn`` (per vertex, or per face for a flat primitive: one without NORMAL) and ``f``
+lines, plus one ``DIR/<stem>.mtl`` with each material's base colour and texture, named as in
+the glTF file (made safe and unique).  Positions are printed
 with ``%.9g`` (enough digits to read back the same float32).  Frames are numbered from 0, or
 from ``frame_start``.  Memory: one chunk of frames at a time."""
 from __future__ import annotations
@@ -9,67 +11,99 @@ import os
 
 import numpy as np
 
+from ..names import unique_names
 from . import chunk_frames
 from .source import MIME_EXT, base_color, extra_attributes, material_index, texture_image
 
 
-def _lines(prefix: str, arr: np.ndarray) -> str:
+def _lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = "") -> str:
+    """One ``prefix x y z ...`` line per row; ``tail`` formats extra columns (vertex colours)."""
     if arr.size == 0:
         return ""
-    row = prefix + " " + " ".join(["%.9g"] * arr.shape[1]) + "\n"
+    ncol = arr.shape[1] - (tail.count("%") if tail else 0)
+    row = prefix + " " + " ".join([fmt] * ncol) + tail + "\n"
     return (row * len(arr)) % tuple(arr.ravel().tolist())
 
 
-def _mtl(asset, folder, stem, used) -> str:
+def material_names(asset, used) -> dict:
+    """{material index: its glTF name made safe for MTL (no spaces) and unique, else material{i}}."""
+    mats = asset.doc.raw.get("materials") or []
+    names = [mats[m].get("name") if isinstance(mats[m], dict) else None for m in used]
+    return dict(zip(used, unique_names(names, [f"material{m}" for m in used])))
+
+
+def _mtl(asset, folder, stem, names: dict) -> str:
     out = [f"# gltfbake: materials of {asset.doc.name}\n"]
-    for m in used:
+    for m, name in names.items():
         (r, g, b_, a), tex = base_color(asset, m)
-        out.append(f"\nnewmtl material{m}\nKd {r:.6g} {g:.6g} {b_:.6g}\nd {a:.6g}\n")
+        out.append(f"\nnewmtl {name}\nKd {r:.6g} {g:.6g} {b_:.6g}\nd {a:.6g}\n")
         found = None if tex is None else texture_image(asset, tex,
                                                         f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
         if found is not None:
             data, mime, _ = found
-            name = f"{stem}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
-            with open(os.path.join(folder, name), "wb") as fh:
+            image = f"{stem}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
+            with open(os.path.join(folder, image), "wb") as fh:
                 fh.write(data)
-            out.append(f"map_Kd {name}\n")
+            out.append(f"map_Kd {image}\n")
     return "".join(out)
 
 
+def _faces(tri: np.ndarray, v0: int, vt0: int | None, vn0: int | None, per_face: bool) -> str:
+    """``f`` lines; each corner indexes only lines that exist: v, v/vt, v//vn or v/vt/vn, where
+    vn is the corner's vertex normal, or the face's own normal for a flat primitive."""
+    cols = [tri + 1 + v0]
+    if vt0 is not None:
+        cols.append(tri + 1 + vt0)
+    if vn0 is not None:
+        cols.append(np.repeat(np.arange(len(tri))[:, None], 3, axis=1) + 1 + vn0 if per_face else tri + 1 + vn0)
+    tok = "/".join(["%d", "%d" if vt0 is not None else ""][: 1 + (vt0 is not None or vn0 is not None)]
+                   + (["%d"] if vn0 is not None else []))
+    fmt = "f " + " ".join([tok] * 3) + "\n"
+    corners = np.stack(cols, axis=-1).astype(np.int64)  # [T, 3 corners, fields]
+    return (fmt * len(tri)) % tuple(corners.ravel().tolist())
+
+
 def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: str | None = None) -> int:
+    """Write every frame into ``folder``; returns the number of frames written."""
     asset = bake.asset
     stem = stem or os.path.splitext(asset.doc.name)[0]
+    used = []
+    for pr in bake.prims:
+        m = material_index(asset, pr.geom.mesh, pr.geom.primitive)
+        if m is not None and m not in used:
+            used.append(m)
+    names = material_names(asset, used)
     prims = []
-    offset = 0
-    used_materials = []
+    v0 = vt0 = vn0 = 0
+    has_n = normals and bake.normals
     for pr in bake.prims:
         g = pr.geom
-        uv = extra_attributes(asset, g.mesh, g.primitive, ("TEXCOORD_0",)).get("TEXCOORD_0")
+        extra = extra_attributes(asset, g.mesh, g.primitive, ("TEXCOORD_0", "COLOR_0"))
+        uv, colour = extra.get("TEXCOORD_0"), extra.get("COLOR_0")
         m = material_index(asset, g.mesh, g.primitive)
-        if m is not None and m not in used_materials:
-            used_materials.append(m)
-        tri = g.triangles.astype(np.int64) + 1 + offset
-        has_n = normals and bake.normals
-        # one index serves v, vt and vn (so the vertex count stays the glTF one): v/vt/vn, v/vt, v//vn or v
-        tok = "%d" + ("/%d" if uv is not None else ("/" if has_n else "")) + ("/%d" if has_n else "")
-        fmt = "f " + " ".join([tok] * 3) + "\n"
-        faces = (fmt * len(tri)) % tuple(np.repeat(tri, 1 + (uv is not None) + has_n, axis=1).ravel().tolist())
+        tri = g.triangles.astype(np.int64)
+        faces = _faces(tri, v0, vt0 if uv is not None else None, vn0 if has_n else None, pr.flat)
         vt = "" if uv is None else _lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
-        usemtl = f"usemtl material{m}\n" if m is not None else ""
-        prims.append((pr.key, vt, usemtl + faces, has_n))
-        offset += g.vertex_count
+        usemtl = f"usemtl {names[m]}\n" if m is not None else ""
+        rgb = None if colour is None else np.clip(colour[:, :3], 0.0, 1.0).astype(np.float64)
+        prims.append((pr.key, vt, usemtl + faces, rgb))
+        v0 += g.vertex_count
+        vt0 += 0 if uv is None else g.vertex_count
+        vn0 += (len(tri) if pr.flat else g.vertex_count) if has_n else 0
     mtllib = ""
-    if used_materials:
+    if used:
         with open(os.path.join(folder, f"{stem}.mtl"), "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(_mtl(asset, folder, stem, used_materials))
+            fh.write(_mtl(asset, folder, stem, names))
         mtllib = f"mtllib {stem}.mtl\n"
     for s, e, frames in bake.chunks(chunk_frames(bake)):
         for k in range(s, e):
             name = f"{stem}_{frame_start + k:04d}.obj"
             parts = [f"# gltfbake {asset.doc.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
-            for key, vt, faces, has_n in prims:
+            for key, vt, faces, rgb in prims:
                 pos, nrm = frames[key]
-                parts += [f"o {key}\n", _lines("v", pos[k - s].astype(np.float64)), vt]
+                p = pos[k - s].astype(np.float64)
+                v = _lines("v", p) if rgb is None else _lines("v", np.hstack([p, rgb]), tail=" %.6g %.6g %.6g")
+                parts += [f"o {key}\n", v, vt]
                 if has_n:
                     parts.append(_lines("vn", nrm[k - s].astype(np.float64)))
                 parts.append(faces)
