@@ -177,7 +177,7 @@ def test_long_clip_on_many_nodes_streams_in_bounded_memory(tmp_path):
     b.save(tmp_path / "long.glb")
     r, peak = run("bake", tmp_path / "long.glb", "-o", tmp_path / "pc", "--format", "pc2", "-q", timeout=300)
     assert r.returncode == 0, r.stderr
-    (name,) = outputs(tmp_path / "pc")
+    (name,) = [n for n in outputs(tmp_path / "pc") if n.endswith(".pc2")]
     assert os.path.getsize(tmp_path / "pc" / name) == 32 + 108_001 * 36
     assert peak < 300, peak
 

@@ -164,7 +164,7 @@ def test_pc2_byte_by_byte(tmp_path):
     ref = job.result()
     (key,) = ref.primitives
     write(job, tmp_path / "pc", format="pc2", frame_start=10)
-    (name,) = outputs(tmp_path / "pc")
+    (name,) = [n for n in outputs(tmp_path / "pc") if n.endswith(".pc2")]
     data = open(tmp_path / "pc" / name, "rb").read()
     sig, version, points, start, rate, samples = struct.unpack_from("<12siiffi", data)
     assert (sig, version, points, start, rate, samples) == (b"POINTCACHE2\0", 1, 93, 10.0, 1.0, 25)
@@ -178,7 +178,7 @@ def test_pc2_drops_an_off_grid_end_and_refuses_uneven_times(tmp_path):
     job = Bake(gltfbake.load(ARM), animation="wave", fps=4.4)  # 2 s: 0, 1/4.4, ... 8/4.4, then 2.0
     with pytest.warns(GltfWarning, match="off the 4.4 fps grid"):
         write(job, tmp_path / "a", format="pc2")
-    data = open(tmp_path / "a" / outputs(tmp_path / "a")[0], "rb").read()
+    data = open(tmp_path / "a" / [n for n in outputs(tmp_path / "a") if n.endswith(".pc2")][0], "rb").read()
     assert struct.unpack_from("<i", data, 28)[0] == 9
     with pytest.raises(UsageError, match="evenly spaced"):
         write(Bake(gltfbake.load(ARM), times=[0, 0.1, 0.5]), tmp_path / "b", format="pc2")
@@ -260,7 +260,7 @@ def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
     (key,) = ref.primitives
     r = CliRunnerInvoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
     assert r.exit_code == 0, r.stderr
-    (name,) = outputs(tmp_path / "m")
+    (name,) = [n for n in outputs(tmp_path / "m") if n.endswith(".mdd")]
     assert name == f"arm2d_{key}.mdd"
     data = open(tmp_path / "m" / name, "rb").read()
     frames, points = struct.unpack_from(">ii", data)

@@ -55,6 +55,6 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
     if not quiet:
         files = info["files"]
         where = files[0] if len(files) == 1 else f"{len(files)} files in {output}"
-        frames = sum(len(j.times) for _, j in info["bakes"])
+        frames = info["frames"]  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info["bakes"][0][1].prims)
         click.echo(f"wrote {where}: {size_text(info['bytes'])}, {frames} frames, {prims} primitive(s)", err=True)

@@ -180,6 +180,13 @@ class _Materials:
         return self.img[index]
 
 
+def _clip_name(label, bake) -> str:
+    """The replay animation's name: the clip's label (several clips), else the clip's own name."""
+    clip = bake.clip
+    return label or (clip.name if clip is not None and clip.name else "bake" if clip is None else
+                     f"animation{clip.index}")
+
+
 def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     """The builder holding the morph-target replay of ``bakes``: a Bake, or [(label, Bake)] of
     one asset (``--all-animations``), whose frames all become targets of the same meshes and
@@ -257,7 +264,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
             sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
                        "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
             clip = bake.clip
-            name = label or (clip.name if clip is not None and clip.name else "bake")
+            name = _clip_name(label, bake)
             b.add("animations", {"name": name, "samplers": [sampler],
                                  "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
                                               for n in mesh_nodes]})
@@ -265,7 +272,8 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     if used:
         b.gltf["extensionsUsed"] = used
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
-                                              "clips": [{"name": label, "times_rule": bk.rule, "frames": len(bk.times)}
+                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                                         "frames": len(bk.times)}
                                                         for label, bk in bakes]}}
     return b, stats
 

@@ -23,5 +23,5 @@ def write_mdd(bake, folder, stem: str | None = None, **_ignored) -> int:
         raise UsageError("MDD stores each frame's time as float32; a time past 3.4e38 s does not fit")
     times = times.tobytes()
     return write_point_caches(bake, folder, "mdd",
-                              lambda pr: struct.pack(">ii", len(bake.times), pr.geom.vertex_count) + times,
+                              lambda pr, points: struct.pack(">ii", len(bake.times), points) + times,
                               ">f4", stem=stem)

@@ -61,5 +61,5 @@ def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, norma
     n = uniform_frames(bake)
     start, step = header_numbers(bake, n, frame_start)
     return write_point_caches(
-        bake, folder, "pc2", lambda pr: HEADER.pack(b"POINTCACHE2\0", 1, pr.geom.vertex_count, start, step, n),
+        bake, folder, "pc2", lambda pr, points: HEADER.pack(b"POINTCACHE2\0", 1, points, start, step, n),
         "<f4", frames=n, stem=stem)

@@ -9,24 +9,61 @@ import numpy as np
 from . import chunk_frames
 
 
+def cache_vertices(pr) -> np.ndarray | None:
+    """The vertices a cache holds: those the triangles use, in glTF order (None: all of them).
+    Every importer drops a vertex no face uses, and a Mesh Cache needs the counts to match."""
+    used = np.unique(pr.geom.triangles)
+    return None if len(used) == pr.geom.vertex_count else used
+
+
+def rest_mesh(bake, pr, first_frame: np.ndarray, used) -> str:
+    """An OBJ of ``pr`` at the cache's first frame with exactly the cache's vertices, in its
+    order: import it (File > Import > Wavefront), add a Mesh Cache modifier with the cache."""
+    from .obj import _faces, _lines
+    from .source import extra_attributes
+
+    g = pr.geom
+    tri = g.triangles.astype(np.int64)
+    pos = first_frame.astype(np.float64)
+    uv = extra_attributes(bake.asset, g.mesh, g.primitive, ("TEXCOORD_0",)).get("TEXCOORD_0")
+    if used is not None:
+        tri = np.searchsorted(used, tri)
+        pos = pos[used]
+        uv = None if uv is None else uv[used]
+    vt = "" if uv is None else _lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
+    return (f"# gltfbake rest mesh of {pr.key} ({bake.asset.doc.name}), frame 0 of its point cache\n"
+            f"o {pr.key}\n" + _lines("v", pos) + vt + _faces(tri, 0, 0 if uv is not None else None, None, False))
+
+
 def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int | None = None,
                        stem: str | None = None) -> int:
-    """Write into ``folder``: ``header(prim) -> bytes``, then positions as ``dtype`` (e.g. "<f4"),
-    the first ``frames`` only.  Returns the number of frames written."""
+    """Write into ``folder``: per primitive ``<stem>_<key>.<ext>`` (``header(prim, points)``
+    then positions as ``dtype``, e.g. "<f4", the first ``frames`` only) and its rest mesh
+    ``<stem>_<key>.obj``.  Returns the number of frames written."""
     n = len(bake.times) if frames is None else frames
     stem = stem or os.path.splitext(bake.asset.doc.name)[0]
-    handles = {}
+    handles, used, first = {}, {}, {}
     try:
         for pr in bake.prims:
+            used[pr.key] = cache_vertices(pr)
+            points = pr.geom.vertex_count if used[pr.key] is None else len(used[pr.key])
             fh = open(os.path.join(folder, f"{stem}_{pr.key}.{ext}"), "wb")
             handles[pr.key] = fh
-            fh.write(header(pr))
+            fh.write(header(pr, points))
         for s, _, chunk in bake.chunks(chunk_frames(bake)):
             if s >= n:
                 break
             for key, fh in handles.items():
-                fh.write(np.ascontiguousarray(chunk[key][0][: n - s], dtype).tobytes())
+                pos = chunk[key][0][: n - s]
+                if s == 0:
+                    first[key] = pos[0].copy()
+                if used[key] is not None:
+                    pos = pos[:, used[key]]
+                fh.write(np.ascontiguousarray(pos, dtype).tobytes())
     finally:
         for fh in handles.values():
             fh.close()
+    for pr in bake.prims:
+        with open(os.path.join(folder, f"{stem}_{pr.key}.obj"), "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(rest_mesh(bake, pr, first[pr.key], used[pr.key]))
     return n

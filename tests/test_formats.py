@@ -1,0 +1,184 @@
+"""What the formats hold where users open them (issue 11), checked against hand-computed
+expectations and other readers: per-face flat normals, faces that index only existing lines,
+vertex colours, material names, point caches with a matching rest mesh, and frame counts."""
+import json
+import os
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import gltfbake
+from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from shared import REPO, asset_file, outputs, shared_dir
+
+ARM = os.path.join(REPO, "samples", "arm2d.gltf")
+TETRA = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.uint16)  # outward, counter-clockwise
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+def parse_obj(path):
+    """A minimal OBJ reader of our own lines: v (with optional colours), vt, vn, and f corners."""
+    v, vt, vn, faces, objects = [], [], [], [], []
+    for line in open(path):
+        head, _, rest = line.partition(" ")
+        if head == "v":
+            v.append([float(x) for x in rest.split()])
+        elif head == "vt":
+            vt.append([float(x) for x in rest.split()])
+        elif head == "vn":
+            vn.append([float(x) for x in rest.split()])
+        elif head == "o":
+            objects.append(rest.strip())
+        elif head == "f":
+            faces.append([[int(x) if x else 0 for x in c.split("/")] + [0] * (3 - len(c.split("/")))
+                          for c in rest.split()])
+    return v, vt, vn, np.array(faces), objects
+
+
+def tetra_asset(path, spin=True, extra_vertex=False, colours=False, uv=False, name="tetra"):
+    b = GltfBuilder()
+    pos = TETRA if not extra_vertex else np.vstack([TETRA, [[5, 5, 5]]]).astype(np.float32)
+    attrs = {"POSITION": b.accessor(pos, target=ARRAY_BUFFER)}
+    if colours:
+        attrs["COLOR_0"] = b.accessor(np.linspace(0, 1, len(pos) * 4).reshape(-1, 4).astype(np.float32),
+                                      target=ARRAY_BUFFER, minmax=False)
+    if uv:
+        attrs["TEXCOORD_0"] = b.accessor(pos[:, :2].copy(), target=ARRAY_BUFFER, minmax=False)
+    prim = {"attributes": attrs, "indices": b.accessor(TETRA_FACES.reshape(-1), target=ELEMENT_ARRAY_BUFFER,
+                                                        minmax=False)}
+    m = b.add("meshes", {"name": name, "primitives": [prim]})
+    node = b.node(root=True, mesh=m, name=name)
+    if spin:
+        from gltfbake.samples import quat_axis_angle
+
+        b.clip("spin", [(node, "rotation", [0.0, 1.0], quat_axis_angle([1, 1, 0], [0, 90]), "LINEAR")])
+    b.save(path)
+    return path
+
+
+def test_flat_normals_are_per_face_in_npz_and_obj(tmp_path):
+    src = tetra_asset(tmp_path / "t.glb")
+    assert run("bake", src, "-o", tmp_path / "t.npz", "--frames", 4).returncode == 0
+    with np.load(tmp_path / "t.npz") as d:
+        key = "node0_mesh0_prim0"
+        assert f"{key}/normals" not in d.files
+        pos, fn = d[f"{key}/positions"], d[f"{key}/face_normals"]
+        man = json.loads(d["manifest"].item())
+    assert fn.shape == (4, 4, 3) and man["primitives"][key]["normals"].startswith("flat")
+    tri = pos[:, TETRA_FACES.astype(int)]
+    cross = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
+    np.testing.assert_allclose(fn, cross / np.linalg.norm(cross, axis=-1, keepdims=True), atol=1e-6)
+    centre = pos.mean(axis=1, keepdims=True)
+    assert np.all(np.einsum("fti,fti->ft", fn, tri.mean(axis=2) - centre) > 0)  # outward
+    r = run("bake", src, "-o", tmp_path / "o", "--format", "obj", "--frames", 4)
+    assert r.returncode == 0, r.stderr
+    v, _, vn, faces, _ = parse_obj(tmp_path / "o" / "t_0002.obj")
+    assert len(v) == 4 and len(vn) == 4  # one vn per face
+    for k, corners in enumerate(faces):
+        a, b_, c = (np.array(v[i - 1]) for i, _, _ in corners)
+        expect = np.cross(b_ - a, c - a)
+        for _, _, n in corners:
+            got = np.array(vn[n - 1])
+            angle = np.degrees(np.arccos(np.clip(got @ expect / np.linalg.norm(expect), -1, 1)))
+            assert angle < 0.01, (k, angle)
+
+
+def test_obj_faces_index_only_lines_that_exist(tmp_path):
+    """Textured and untextured primitives in one OBJ: each face points at its own vt lines."""
+    b = GltfBuilder()
+    for i, with_uv in enumerate((False, True, False, True)):
+        pos = TETRA + [2.0 * i, 0, 0]
+        attrs = {"POSITION": b.accessor(pos.astype(np.float32), target=ARRAY_BUFFER)}
+        if with_uv:
+            attrs["TEXCOORD_0"] = b.accessor(pos[:, :2].astype(np.float32), target=ARRAY_BUFFER, minmax=False)
+        prim = {"attributes": attrs, "indices": b.accessor(TETRA_FACES.reshape(-1), target=ELEMENT_ARRAY_BUFFER,
+                                                            minmax=False)}
+        b.node(root=True, mesh=b.add("meshes", {"primitives": [prim]}))
+    b.save(tmp_path / "mix.glb")
+    assert run("bake", tmp_path / "mix.glb", "-o", tmp_path / "o", "--format", "obj").returncode == 0
+    v, vt, vn, faces, objects = parse_obj(tmp_path / "o" / "mix_0000.obj")
+    assert len(objects) == 4 and len(vt) == 8 and len(v) == 16
+    assert faces[:, :, 0].max() <= len(v) and faces[:, :, 1].max() <= len(vt) and faces[:, :, 2].max() <= len(vn)
+    # the untextured objects' faces carry no vt at all (v//vn), the textured ones their own
+    assert np.all(faces[0:4, :, 1] == 0) and np.all(faces[4:8, :, 1] > 0)
+    import trimesh
+
+    scene = trimesh.load(tmp_path / "o" / "mix_0000.obj", process=False, split_object=True, group_material=False,
+                         force="scene")
+    assert sum(len(g.faces) for g in scene.geometry.values()) == 16  # another reader takes every face
+
+
+def test_obj_vertex_colours_and_material_names(tmp_path):
+    import trimesh
+
+    src = tetra_asset(tmp_path / "c.glb", colours=True)
+    assert run("bake", src, "-o", tmp_path / "o", "--format", "obj", "-a", "none").returncode == 0
+    mesh = trimesh.load(tmp_path / "o" / "c_0000.obj", process=False, maintain_order=True)
+    rgba = np.linspace(0, 1, 16).reshape(4, 4)
+    np.testing.assert_allclose(mesh.visual.vertex_colors[:, :3] / 255.0, rgba[:, :3], atol=1 / 255 + 1e-6)
+    b = GltfBuilder()
+    for i, name in enumerate(["Skin Tone", "skin tone", "../x", None]):
+        b.gltf.setdefault("materials", []).append({"name": name} if name else {})
+        prim = {"attributes": {"POSITION": b.accessor(TETRA + [i, 0, 0], target=ARRAY_BUFFER)}, "material": i}
+        b.node(root=True, mesh=b.add("meshes", {"primitives": [prim]}))
+    b.save(tmp_path / "m.glb")
+    assert run("bake", tmp_path / "m.glb", "-o", tmp_path / "m", "--format", "obj").returncode == 0
+    mtl = open(tmp_path / "m" / "m.mtl").read()
+    assert [ln.split()[1] for ln in mtl.splitlines() if ln.startswith("newmtl")] == \
+        ["Skin_Tone", "skin_tone_2", "_x", "material3"]
+
+
+def test_point_caches_come_with_a_rest_mesh_of_the_same_vertices(tmp_path):
+    src = tetra_asset(tmp_path / "t.glb", extra_vertex=True, uv=True)  # vertex 4: no triangle uses it
+    for fmt in ("pc2", "mdd"):
+        r = run("bake", src, "-o", tmp_path / fmt, "--format", fmt, "--fps", 10)
+        assert r.returncode == 0, r.stderr
+        files = sorted(outputs(tmp_path / fmt), key=lambda f: f.endswith(fmt))
+        assert files == ["t_node0_mesh0_prim0.obj", f"t_node0_mesh0_prim0.{fmt}"]
+        data = open(tmp_path / fmt / files[1], "rb").read()
+        points = struct.unpack_from("<i", data, 16)[0] if fmt == "pc2" else struct.unpack_from(">i", data, 4)[0]
+        v, vt, _, faces, _ = parse_obj(tmp_path / fmt / files[0])
+        assert points == 4 == len(v) == len(vt) and faces[:, :, 0].max() == 4
+        body = (np.frombuffer(data, "<f4", offset=32) if fmt == "pc2"
+                else np.frombuffer(data, ">f4", offset=8 + 4 * 11)).reshape(11, 4, 3)
+        np.testing.assert_allclose(body[0], np.array(v), atol=1e-6)  # the rest mesh is the cache's frame 0
+        np.testing.assert_allclose(body[0], TETRA, atol=1e-6)
+
+
+def test_pc2_keeps_an_end_sample_on_the_grid(tmp_path):
+    """AnimatedMorphCube ends at 4.19999743 s: at 30 fps the grid's end sample is the clip's end
+    (within the grid's own tolerance), so the PC2 holds as many samples as the NPZ."""
+    if not shared_dir():
+        pytest.skip("../shared is not beside this clone")
+    src = asset_file("AnimatedMorphCube")
+    assert run("bake", src, "-o", tmp_path / "m.npz").returncode == 0
+    r = run("bake", src, "-o", tmp_path / "pc", "--format", "pc2")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    with np.load(tmp_path / "m.npz") as d:
+        n = len(d["times"])
+    assert n == 127
+    (name,) = [f for f in outputs(tmp_path / "pc") if f.endswith(".pc2")]
+    data = open(tmp_path / "pc" / name, "rb").read()
+    assert struct.unpack_from("<i", data, 28)[0] == n
+    assert f", {n} frames," in r.stderr
+
+
+def test_the_summary_counts_frames_written(tmp_path):
+    r = run("bake", ARM, "-o", tmp_path / "pc", "--format", "pc2", "-a", "wave", "--fps", 4.4)
+    assert r.returncode == 0 and "off the 4.4 fps grid" in r.stderr
+    assert ", 9 frames," in r.stderr  # 10 baked, the off-grid end not written
+
+
+def test_single_clip_replay_names_its_clip(tmp_path):
+    from pygltflib import GLTF2
+
+    assert run("bake", ARM, "-o", tmp_path / "r.glb", "-a", "wave", "--fps", 5).returncode == 0
+    g = GLTF2.load(str(tmp_path / "r.glb"))
+    assert g.asset.extras["gltfbake"]["clips"][0]["name"] == "wave" and g.animations[0].name == "wave"
