@@ -437,8 +437,12 @@ def test_what_writers_copy_is_validated(tmp_path):
     one_error_line(r, 1, "/materials/0")
     # a missing image file: the geometry is still baked (issue 11), an error only with --strict
     os.unlink(tmp_path / "skin.png")
-    r, _ = run("bake", src, "-o", tmp_path / "m.glb")
-    assert r.returncode == 0 and "skin.png" in r.stderr and "written without this texture" in r.stderr
+    for out, fmt in ((tmp_path / "m.glb", "glb"), (tmp_path / "mobj", "obj")):
+        r, _ = run("bake", src, "-o", out, "--format", fmt)
+        assert r.returncode == 0 and "skin.png" in r.stderr and "written without this texture" in r.stderr
+    assert "map_Kd" not in (tmp_path / "mobj" / "arm.mtl").read_text()
+    r, _ = run("bake", src, "-o", tmp_path / "strict.glb", "--strict")
+    one_error_line(r, 1, "skin.png")
 
 
 # -- 8. usage errors are exit 2, input errors never exit 70 -------------------------------------
