@@ -79,11 +79,32 @@ class Clip:
         """The last key time over all channels (the clip's end in absolute time)."""
         return max((float(c.sampler.times[-1]) for c in self.channels), default=0.0)
 
+    def sampled(self, times: np.ndarray) -> "Samples":
+        """Every node channel (translation, rotation, scale) evaluated at ``times``."""
+        return Samples({(ch.node, ch.path): ch.sampler.evaluate(times, rotation=ch.path == "rotation")
+                        for ch in self.channels if ch.path != "weights"})
+
     def key_times(self) -> np.ndarray:
         """The union of every channel's key times, sorted."""
         if not self.channels:
             return np.zeros(1)
         return np.unique(np.concatenate([c.sampler.times for c in self.channels]))
+
+
+@dataclass
+class Samples:
+    """A clip's node channels sampled at a run of times: {(node, path): values [F, width]}.
+    Sampled once for a whole bake and sliced per chunk, a clip with very many channels costs
+    one evaluation per channel, not one per channel and chunk."""
+
+    values: dict
+
+    @property
+    def nodes(self) -> set:
+        return {node for node, _ in self.values}
+
+    def frames(self, start: int, stop: int) -> "Samples":
+        return Samples({k: v[start:stop] for k, v in self.values.items()})
 
 
 def read_clip(doc, accessors, index: int) -> Clip:

@@ -211,6 +211,7 @@ class Bake:
         self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
         self.progress = progress  # called with (frames done, frames in all) as chunks finish
         self._world_all = None  # every frame's world matrices, once evaluated (see _world)
+        self._samples_all = None  # every frame's channel samples, once evaluated (see _channel_samples)
         self.dtype = np.float32 if precision == "single" else np.float64
         doc = asset.doc
         if animation is FIRST_CLIP:
@@ -234,7 +235,8 @@ class Bake:
                     found.append((inst, p, geom))
         if not found:
             raise doc.error("nothing to bake: the default scene has no triangle mesh")
-        self.frame_bytes = sum(g.vertex_count * 3 * 4 * (2 if normals else 1) for _, _, g in found)
+        self.frame_bytes = sum(12 * (g.vertex_count + ((len(g.triangles) if g.normals is None else g.vertex_count)
+                                                       if normals else 0)) for _, _, g in found)
         self.prims = [self._prepare(inst, p, geom) for inst, p, geom in found]
         self._needed = sorted({pr.inst.node for pr in self.prims}
                               | {int(j) for pr in self.prims if pr.skinned for j in pr.joint_nodes})
@@ -259,7 +261,8 @@ class Bake:
                     decoded[inst.mesh, p] = declared(asset.doc, asset.accessors, inst.mesh, p)
                 d = decoded[inst.mesh, p]
                 if d is not None:
-                    total += frames * d.vertices * 12 * (2 if self.normals else 1) + d.triangles * 12
+                    total += frames * 12 * (d.vertices + (max(d.vertices, d.triangles) if self.normals else 0))
+                    total += d.triangles * 12
         total += sum(d.static_bytes() for d in decoded.values() if d is not None)
         if total > limit:
             raise asset.doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({frames} frames, with the decoded "
@@ -360,10 +363,23 @@ class Bake:
         hier = self.asset.hierarchy
         everything = len(self.times) * len(hier.parents) * 128 <= WORLD_CACHE_BYTES
         if not everything:
-            return hier.world(self.times[start:stop], self.clip, self._needed)
+            return hier.world(self.times[start:stop], self._channel_samples(start, stop), self._needed)
         if self._world_all is None:
             self._world_all = hier.world(self.times, self.clip, self._needed)
         return self._world_all[start:stop]
+
+    def _channel_samples(self, start: int, stop: int):
+        """The clip's node channels at frames ``start:stop``: sliced from one evaluation over the
+        whole bake where that is small (it is per channel, so very many channels would otherwise
+        cost per chunk), else evaluated for these frames."""
+        if self.clip is None:
+            return None
+        if self._samples_all is None:
+            width = sum(3 + (c.path == "rotation") for c in self.clip.channels if c.path != "weights")
+            if len(self.times) * width * 8 > WORLD_CACHE_BYTES:
+                return self.clip.sampled(self.times[start:stop])
+            self._samples_all = self.clip.sampled(self.times)
+        return self._samples_all.frames(start, stop)
 
     def buffers(self, frames: int) -> dict:
         """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames; the

@@ -141,7 +141,7 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
         iptr = ptr + "/indices"
         im = accessors.meta(prim.indices, iptr)
         _check_attr(doc, im, "indices", (("SCALAR",), _INDEX_TYPES), iptr)
-        idx = accessors.get(prim.indices, iptr)[:, 0].astype(np.uint32)
+        idx = accessors.get(prim.indices, iptr)[:, 0].astype(np.uint32, copy=False)
         if idx.size and int(idx.max()) >= count:
             bad = int(np.argmax(idx >= count))
             raise doc.error(f"index {bad} is {int(idx[bad])}, not below the vertex count {count}",

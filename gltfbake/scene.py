@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .animation import Samples
 from .transforms import compose_trs, decompose
 
 
@@ -29,7 +30,8 @@ class Hierarchy:
         evaluates, their local matrices and temporaries (float64: 128 bytes a matrix)."""
         if not self.deep:
             return 3 * 128 * len(self.parents)
-        evaluated = len(set(needed) | {ch.node for ch in (clip.channels if clip is not None else ())})
+        evaluated = len(set(needed) | {ch.node for ch in (clip.channels if clip is not None else ())
+                                       if ch.path != "weights"})
         return 128 * (len(self.parents) + 3 * evaluated)
 
     def world(self, times: np.ndarray, clip, needed) -> np.ndarray:
@@ -46,8 +48,9 @@ class Hierarchy:
         n = len(self.parents)
         kept = np.zeros(n, bool)
         kept[np.asarray(list(needed), np.intp)] = True
-        if clip is not None:
-            kept[[ch.node for ch in clip.channels if ch.path != "weights"]] = True
+        samples = _samples(clip, times)
+        if samples is not None:
+            kept[sorted(samples.nodes)] = True
         key = kept.tobytes()
         if self._runs is None or self._runs[0] != key:  # frame-free: once per bake, not per chunk
             self._runs = (key, _static_runs(self.rest_local, self.parents, kept))
@@ -58,7 +61,7 @@ class Hierarchy:
         par = self.parents[nodes]
         has_run = (par >= 0) & ~kept[np.maximum(par, 0)]
         kparent = np.where(has_run, anchor[np.maximum(par, 0)], par)
-        local = self.local_matrices(times, clip, nodes)
+        local = self.local_matrices(times, samples, nodes)
         local[:, has_run] = above[par[has_run]] @ local[:, has_run]
         sub = _world_by_jumping(local, np.where(kparent >= 0, column[np.maximum(kparent, 0)], -1))
         world = np.empty((len(times), n, 4, 4))
@@ -67,18 +70,19 @@ class Hierarchy:
 
     def local_matrices(self, times: np.ndarray, clip=None, nodes=None) -> np.ndarray:
         """Local matrices [F, N, 4, 4] (or [F, len(nodes), 4, 4] of ``nodes`` only): rest
-        transforms with the clip's channels applied."""
+        transforms with the clip's channels applied.  ``clip``: a Clip, or its Samples at
+        ``times``."""
         f = len(times)
         rest = self.rest_local if nodes is None else self.rest_local[nodes]
         local = np.broadcast_to(rest, (f,) + rest.shape).copy()
-        if clip is None:
+        samples = _samples(clip, times)
+        if samples is None:
             return local
         column = None if nodes is None else {int(k): c for c, k in enumerate(nodes)}
         trs = {}
-        for ch in clip.channels:
-            if ch.path == "weights" or (column is not None and ch.node not in column):
-                continue
-            trs.setdefault(ch.node, {})[ch.path] = ch.sampler.evaluate(times, rotation=ch.path == "rotation")
+        for (node, path), values in samples.values.items():
+            if column is None or node in column:
+                trs.setdefault(node, {})[path] = values
         if not trs:
             return local
         nodes = np.array(sorted(trs), dtype=np.intp)
@@ -112,6 +116,13 @@ class Hierarchy:
 
 
 DEEP = 64  # levels; every real rig is far shallower
+
+
+def _samples(clip, times):
+    """``clip`` sampled at ``times`` (it may come sampled already), or None for the rest pose."""
+    if clip is None or isinstance(clip, Samples):
+        return clip
+    return clip.sampled(times)
 
 
 def _world_by_jumping(local: np.ndarray, parents: np.ndarray) -> np.ndarray:

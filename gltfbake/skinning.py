@@ -57,7 +57,15 @@ def face_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return normalise_rows(np.cross(e1, e2))
 
 
-def fill_face_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndarray, chunk: int = 64) -> None:
-    """Face normals of ``positions`` [F, V, 3] into ``out`` [F, T, 3], a chunk of frames at a time."""
-    for s in range(0, len(positions), chunk):
-        out[s:s + chunk] = face_normals(positions[s:s + chunk], triangles)
+FACE_BLOCK_BYTES = 16 << 20  # temporaries of one block of face normals (frames x triangles)
+
+
+def fill_face_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndarray) -> None:
+    """Face normals of ``positions`` [F, V, 3] into ``out`` [F, T, 3], a block of frames and
+    triangles at a time, so that the temporaries stay small whatever the triangle count."""
+    f, t = len(positions), len(triangles)
+    per_frame = max(1, FACE_BLOCK_BYTES // (t * 60 + 1)) if t else f
+    tris = max(1, min(t, FACE_BLOCK_BYTES // 60)) if t else 1
+    for s in range(0, f, per_frame):
+        for k in range(0, t, tris):
+            out[s:s + per_frame, k:k + tris] = face_normals(positions[s:s + per_frame], triangles[k:k + tris])
