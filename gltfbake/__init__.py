@@ -16,7 +16,7 @@ __all__ = ["load", "Asset", "BakeResult", "GltfError", "GltfWarning", "GltfbakeE
 
 
 def __getattr__(name):
-    # numpy and pygltflib load on first use, so `gltfbake --help` starts fast.
+    # numpy loads on first use, so `gltfbake --help` starts fast.
     if name in ("load", "Asset"):
         from . import asset
 

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_INT, UNSIGNED_SHORT
+
 COMPONENT_DTYPES = {
-    5120: np.dtype("<i1"),
-    5121: np.dtype("<u1"),
-    5122: np.dtype("<i2"),
-    5123: np.dtype("<u2"),
-    5125: np.dtype("<u4"),
-    5126: np.dtype("<f4"),
+    BYTE: np.dtype("<i1"),
+    UNSIGNED_BYTE: np.dtype("<u1"),
+    SHORT: np.dtype("<i2"),
+    UNSIGNED_SHORT: np.dtype("<u2"),
+    UNSIGNED_INT: np.dtype("<u4"),
+    FLOAT: np.dtype("<f4"),
 }
 TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 # Decoded arrays larger than this are refused before allocation (a corrupt count, not a real mesh).
@@ -142,7 +144,7 @@ class Accessors:
         if not isinstance(n, int) or n < 1 or n > acc.count:
             raise self.doc.error(f"sparse count {n!r} must be between 1 and the accessor count {acc.count}", sptr + "/count")
         idt = COMPONENT_DTYPES.get(sp.indices.componentType)
-        if sp.indices.componentType not in (5121, 5123, 5125):
+        if sp.indices.componentType not in (UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT):
             raise self.doc.error(f"sparse indices componentType {sp.indices.componentType!r} must be 5121, 5123 or 5125",
                                  sptr + "/indices/componentType")
         idx = self._read_view(sp.indices.bufferView, sp.indices.byteOffset or 0, n, idt, "SCALAR", sptr + "/indices")[:, 0]

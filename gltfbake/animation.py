@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_SHORT
 from .transforms import normalize, slerp
 
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
@@ -172,7 +173,7 @@ def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:
     if s.input is None or s.output is None:
         raise doc.error("sampler needs both input and output", sptr)
     imeta = accessors.meta(s.input, sptr + "/input")
-    if imeta.type != "SCALAR" or imeta.componentType != 5126:
+    if imeta.type != "SCALAR" or imeta.componentType != FLOAT:
         raise doc.error(f"input accessor {s.input} must be SCALAR float, is {imeta.type} of {imeta.componentType}",
                         sptr + "/input")
     times = accessors.floats(s.input, sptr + "/input")[:, 0]
@@ -186,7 +187,8 @@ def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:
         raise doc.error(f"key times of accessor {s.input} must strictly increase: key {k + 1} "
                         f"({times[k + 1]:.9g}) follows {times[k]:.9g}", sptr + "/input")
     ometa = accessors.meta(s.output, sptr + "/output")
-    if ometa.componentType != 5126 and not (ometa.normalized and ometa.componentType in (5120, 5121, 5122, 5123)):
+    if ometa.componentType != FLOAT and not (ometa.normalized and ometa.componentType in (BYTE, UNSIGNED_BYTE, SHORT,
+                                                                                         UNSIGNED_SHORT)):
         raise doc.error(f"output accessor {s.output} must be float or normalized integer", sptr + "/output")
     values = accessors.floats(s.output, sptr + "/output")
     if not np.all(np.isfinite(values)):

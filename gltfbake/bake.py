@@ -13,6 +13,7 @@ import numpy as np
 from . import kernel, skinning
 from .defaults import FIRST_CLIP, FPS, MAX_OUTPUT_BYTES
 from .primitives import declared
+from .spec import FLOAT
 from .transforms import normal_matrices
 from .times import TimeSpec
 
@@ -61,9 +62,8 @@ def resolve_times(clip, times, fps) -> tuple:
 def _rest_weights(asset, inst, k) -> np.ndarray:
     """Morph weights without animation [K]: node.weights > mesh.weights > 0 (glTF precedence)."""
     w = np.zeros(k)
-    # read from the raw JSON: pygltflib's Node has no weights, and its Mesh defaults them to []
-    for ptr, given in ((f"/meshes/{inst.mesh}/weights", asset.doc.raw["meshes"][inst.mesh].get("weights")),
-                       (f"/nodes/{inst.node}/weights", asset.doc.raw["nodes"][inst.node].get("weights"))):
+    for ptr, given in ((f"/meshes/{inst.mesh}/weights", asset.gltf.meshes[inst.mesh].weights),
+                       (f"/nodes/{inst.node}/weights", asset.gltf.nodes[inst.node].weights)):
         if given is None:
             continue
         if ptr.startswith("/nodes") and len(given) != k:
@@ -107,7 +107,7 @@ def _skin_data(asset, skin_index, geom, inst, prim_ptr):
     else:
         iptr = sptr + "/inverseBindMatrices"
         meta = asset.accessors.meta(skin.inverseBindMatrices, iptr)
-        if meta.type != "MAT4" or meta.componentType != 5126:
+        if meta.type != "MAT4" or meta.componentType != FLOAT:
             raise doc.error(f"accessor {skin.inverseBindMatrices} must be MAT4 float, is {meta.type}", iptr)
         if meta.count < len(joints):
             raise doc.error(f"accessor {skin.inverseBindMatrices} has {meta.count} matrices, skin has "

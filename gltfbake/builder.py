@@ -18,9 +18,11 @@ import struct
 
 import numpy as np
 
-ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
-_DTYPE_COMPONENT = {np.dtype("int8"): 5120, np.dtype("uint8"): 5121, np.dtype("int16"): 5122,
-                    np.dtype("uint16"): 5123, np.dtype("uint32"): 5125, np.dtype("float32"): 5126}
+from .spec import (ARRAY_BUFFER, BYTE, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, FLOAT, GLB_MAGIC,  # noqa: F401  (re-exported)
+                   SHORT, UNSIGNED_BYTE, UNSIGNED_INT, UNSIGNED_SHORT)
+
+_DTYPE_COMPONENT = {np.dtype("int8"): BYTE, np.dtype("uint8"): UNSIGNED_BYTE, np.dtype("int16"): SHORT,
+                    np.dtype("uint16"): UNSIGNED_SHORT, np.dtype("uint32"): UNSIGNED_INT, np.dtype("float32"): FLOAT}
 _TYPE_BY_WIDTH = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
 
@@ -93,7 +95,7 @@ class GltfBuilder:
         acc = {"bufferView": self.view(raw, target, stride), "componentType": comp, "count": int(len(a)), "type": type}
         if normalized:
             acc["normalized"] = True
-        if minmax if minmax is not None else (target == ARRAY_BUFFER or type == "SCALAR" and comp == 5126):
+        if minmax if minmax is not None else (target == ARRAY_BUFFER or type == "SCALAR" and comp == FLOAT):
             acc["min"], acc["max"] = column_bounds(a)
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
@@ -105,9 +107,9 @@ class GltfBuilder:
         vals = np.asarray(values, np.float32).reshape(len(idx), -1)
         full = np.zeros((count, vals.shape[1]), np.float32)
         full[idx] = vals
-        acc = {"componentType": 5126, "count": int(count), "type": type or _TYPE_BY_WIDTH[vals.shape[1]],
+        acc = {"componentType": FLOAT, "count": int(count), "type": type or _TYPE_BY_WIDTH[vals.shape[1]],
                "sparse": {"count": int(len(idx)),
-                          "indices": {"bufferView": self.view(idx.astype("<u4").tobytes()), "componentType": 5125},
+                          "indices": {"bufferView": self.view(idx.astype("<u4").tobytes()), "componentType": UNSIGNED_INT},
                           "values": {"bufferView": self.view(vals.astype("<f4").tobytes())}},
                }
         if base is None:
@@ -158,9 +160,9 @@ class GltfBuilder:
         js += b" " * (-len(js) % 4)
         bin_len = self._size + (-self._size % 4)
         total = 12 + 8 + len(js) + (8 + bin_len if self._size else 0)
-        fh.write(struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js)
+        fh.write(struct.pack("<4sII", GLB_MAGIC, 2, total) + struct.pack("<II", len(js), CHUNK_JSON) + js)
         if self._size:
-            fh.write(struct.pack("<II", bin_len, 0x004E4942))
+            fh.write(struct.pack("<II", bin_len, CHUNK_BIN))
             self.write_binary(fh, pad=True)
 
     def glb_bytes(self) -> bytes:

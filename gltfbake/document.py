@@ -1,13 +1,13 @@
 """Read a glTF 2.0 asset from disk: the GLB or JSON container, the JSON document and its buffers.
 
-The JSON is parsed by pygltflib into its dataclass model; the container (GLB header and chunks)
-and the buffer URIs are handled here rather than by pygltflib so that every length is checked
-before anything is allocated and so that URIs can only name files inside the input's own folder.
+The JSON is type-checked (:mod:`gltfbake.validate`) and turned into gltfbake's typed model
+(:mod:`gltfbake.model`); the container (GLB header and chunks) and the buffer URIs are handled
+here so that every length is checked before anything is allocated and so that URIs can only
+name regular files inside the input's own folder.
 """
 from __future__ import annotations
 
 import base64
-import dataclasses
 import binascii
 import json
 import os
@@ -19,9 +19,8 @@ from dataclasses import dataclass, field
 from .errors import GltfError, warn
 from .files import read_regular
 
-GLB_MAGIC = b"glTF"
-CHUNK_JSON = 0x4E4F534A
-CHUNK_BIN = 0x004E4942
+from .model import Gltf, from_json
+from .spec import CHUNK_BIN, CHUNK_JSON, GLB_MAGIC
 
 # Extensions that do not change geometry or animation: a bake can honour them by ignoring them.
 IGNORABLE_EXTENSIONS = frozenset(
@@ -54,13 +53,12 @@ SUPPORTED_EXTENSIONS = frozenset({"KHR_mesh_quantization"}) | IGNORABLE_EXTENSIO
 
 @dataclass
 class Document:
-    """A parsed asset: the pygltflib model plus the bytes of every buffer."""
+    """A parsed asset: the typed model plus the bytes of every buffer."""
 
-    gltf: object  # pygltflib.GLTF2
+    gltf: Gltf
     buffers: list = field(default_factory=list)  # bytes per buffer index (lazily loaded)
     path: str = ""
     name: str = ""  # the file name used in messages
-    raw: dict = field(default_factory=dict)  # the JSON as plain dicts, for pointers and checks
     files_read: list = field(default_factory=list)  # every file the bake read (for depfiles)
     glb_bin: bytes | None = None  # the GLB's binary chunk, buffer 0 when it has no uri
 
@@ -75,9 +73,9 @@ class Document:
         without reading them: what an output must never overwrite.  URIs that cannot name a file
         here are left out (reading them fails on its own)."""
         out = [os.path.realpath(self.path)]
-        for kind in ("buffers", "images"):
-            for i, item in enumerate(self.raw.get(kind) or []):
-                uri = item.get("uri") if isinstance(item, dict) else None
+        for kind, items in (("buffers", self.gltf.buffers), ("images", self.gltf.images)):
+            for i, item in enumerate(items):
+                uri = item.uri if kind == "buffers" else item.get("uri")
                 if isinstance(uri, str):
                     try:
                         full = resolve_uri(self, uri, f"/{kind}/{i}/uri")
@@ -225,55 +223,6 @@ def _parse_glb(data: bytes, name: str) -> tuple[str, bytes | None]:
     return json_text, bin_chunk
 
 
-def _dc(cls, d: dict, **nested):
-    """A pygltflib dataclass from a JSON object: known fields only, nested ones built by ``nested``."""
-    names = _FIELDS.get(cls)
-    if names is None:
-        names = _FIELDS[cls] = {f.name for f in dataclasses.fields(cls)}
-    kw = {k: v for k, v in d.items() if k in names and k not in nested}
-    for k, make in nested.items():
-        if d.get(k) is not None:
-            kw[k] = make(d[k])
-    return cls(**kw)
-
-
-_FIELDS: dict = {}
-
-
-def build_model(raw: dict):
-    """pygltflib's document model, built with its dataclass constructors.
-
-    ``pygltflib.GLTF2.from_dict`` decodes through dataclasses_json, which costs about 10 ms per
-    kilobyte of JSON (0.3 s for a 64-joint rig with one clip, seconds for production rigs); the
-    constructors cost nothing.  Only the parts a bake reads are built; everything else stays in
-    ``Document.raw`` (and primitive attributes and targets are read from there, because
-    pygltflib's ``Attributes`` has no room for JOINTS_2 or custom semantics).
-    """
-    import pygltflib as pg
-
-    def many(make):
-        return lambda items: [make(x) for x in items]
-
-    sparse = lambda d: _dc(pg.Sparse, d, indices=lambda x: _dc(pg.AccessorSparseIndices, x),  # noqa: E731
-                           values=lambda x: _dc(pg.AccessorSparseValues, x))
-    channel = lambda d: _dc(pg.AnimationChannel, d, target=lambda x: _dc(pg.AnimationChannelTarget, x))  # noqa: E731
-    prim = lambda d: _dc(pg.Primitive, d, attributes=lambda x: pg.Attributes(), targets=lambda x: list(x))  # noqa: E731
-    return pg.GLTF2(
-        scene=raw.get("scene"),
-        extensionsUsed=list(raw.get("extensionsUsed") or []),
-        extensionsRequired=list(raw.get("extensionsRequired") or []),
-        accessors=[_dc(pg.Accessor, a, sparse=sparse) for a in raw.get("accessors") or []],
-        bufferViews=[_dc(pg.BufferView, b) for b in raw.get("bufferViews") or []],
-        buffers=[_dc(pg.Buffer, b) for b in raw.get("buffers") or []],
-        meshes=[_dc(pg.Mesh, m, primitives=many(prim)) for m in raw.get("meshes") or []],
-        nodes=[_dc(pg.Node, n) for n in raw.get("nodes") or []],
-        skins=[_dc(pg.Skin, s) for s in raw.get("skins") or []],
-        scenes=[_dc(pg.Scene, s) for s in raw.get("scenes") or []],
-        animations=[_dc(pg.Animation, a, channels=many(channel), samplers=many(lambda x: _dc(pg.AnimationSampler, x)))
-                    for a in raw.get("animations") or []],
-    )
-
-
 def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
     """Read ``path`` (.gltf or .glb) into a :class:`Document`; buffers load on first use."""
     path = os.fspath(path)
@@ -302,18 +251,15 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
     from .validate import check_schema
 
     check_schema(raw, name)
-    try:
-        gltf = build_model(raw)
-    except Exception as exc:  # a shape check_schema does not cover
-        raise GltfError(f"cannot read the document: {type(exc).__name__}: {exc}", None, name) from None
-    doc = Document(gltf=gltf, path=path, name=name, raw=raw, files_read=[os.path.abspath(path)], glb_bin=bin_chunk)
+    gltf = from_json(raw)
+    doc = Document(gltf=gltf, path=path, name=name, files_read=[os.path.abspath(path)], glb_bin=bin_chunk)
     doc.buffers = [None] * len(gltf.buffers or [])
     _check_extensions(doc)
     return doc
 
 
 def _check_extensions(doc: Document) -> None:
-    required = doc.raw.get("extensionsRequired") or []
+    required = doc.gltf.extensionsRequired
     unsupported = [e for e in required if e not in SUPPORTED_EXTENSIONS]
     if unsupported:
         raise doc.error(

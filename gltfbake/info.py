@@ -4,7 +4,6 @@ from __future__ import annotations
 
 def summarize(asset) -> dict:
     g = asset.gltf
-    raw = asset.doc.raw
     acc = asset.accessors
     nodes = g.nodes or []
 
@@ -15,17 +14,17 @@ def summarize(asset) -> dict:
     meshes = []
     for mi, mesh in enumerate(g.meshes or []):
         prims = []
-        for pi, prim in enumerate(raw["meshes"][mi].get("primitives") or []):
-            attrs = prim.get("attributes") or {}
+        for pi, prim in enumerate(mesh.primitives):
+            attrs = prim.attributes
             pos = attrs.get("POSITION")
             prims.append({
                 "index": pi,
-                "mode": prim.get("mode", 4),
+                "mode": prim.mode,
                 "vertices": acc.meta(pos, f"/meshes/{mi}/primitives/{pi}/attributes/POSITION").count if pos is not None else 0,
-                "indices": (acc.meta(prim["indices"], f"/meshes/{mi}/primitives/{pi}/indices").count
-                            if prim.get("indices") is not None else None),
+                "indices": (acc.meta(prim.indices, f"/meshes/{mi}/primitives/{pi}/indices").count
+                            if prim.indices is not None else None),
                 "attributes": sorted(attrs),
-                "morph_targets": len(prim.get("targets") or []),
+                "morph_targets": len(prim.targets),
                 "influence_sets": sum(1 for a in attrs if a.startswith("JOINTS_")),
             })
         meshes.append({"index": mi, "name": mesh.name, "primitives": prims,
@@ -60,15 +59,15 @@ def summarize(asset) -> dict:
         })
     return {
         "file": asset.name,
-        "generator": (raw.get("asset") or {}).get("generator"),
+        "generator": g.generator,
         "scene": g.scene,
         "scenes": [{"index": i, "name": s.name, "nodes": s.nodes or []} for i, s in enumerate(g.scenes or [])],
         "nodes": len(nodes),
         "meshes": meshes,
         "skins": skins,
         "animations": animations,
-        "extensions_used": raw.get("extensionsUsed") or [],
-        "extensions_required": raw.get("extensionsRequired") or [],
+        "extensions_used": g.extensionsUsed,
+        "extensions_required": g.extensionsRequired,
     }
 
 

@@ -3,13 +3,14 @@ checked once per (mesh, primitive) and shared by every node that instances the m
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
-MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP", 4: "TRIANGLES",
-              5: "TRIANGLE_STRIP", 6: "TRIANGLE_FAN"}
+from .spec import (BYTE, FLOAT, MODE_NAMES, SHORT, TRIANGLE_FAN, TRIANGLE_STRIP, TRIANGLES, UNSIGNED_BYTE,
+                   UNSIGNED_INT, UNSIGNED_SHORT)
+
+
 _SET = re.compile(r"^(JOINTS|WEIGHTS)_(\d+)$")
 
 
@@ -26,8 +27,6 @@ class Geometry:
     morph_normals: np.ndarray | None = None  # [K, V, 3] deltas (zeros where a target has none)
     joints: np.ndarray | None = None  # [V, I] joint slots (indices into skin.joints), all sets
     weights: np.ndarray | None = None  # [V, I] float64
-    attributes: list = field(default_factory=list)
-    material: int | None = None
 
     @property
     def vertex_count(self) -> int:
@@ -64,11 +63,12 @@ def _check_attr(doc, acc_meta, sem, allowed, ptr):
                         f"{' (normalized)' if acc_meta.normalized else ''}", ptr)
 
 
-_QUANT = [(5126, False), (5120, None), (5121, None), (5122, None), (5123, None)]  # KHR_mesh_quantization
-_QUANT_NORM = [(5126, False), (5120, True), (5122, True)]
-_WEIGHT_TYPES = [(5126, False), (5121, True), (5123, True)]
-_JOINT_TYPES = [(5121, False), (5123, False)]
-_INDEX_TYPES = [(5121, False), (5123, False), (5125, False)]
+# (componentType, normalized: True, False or None for either), as the spec and KHR_mesh_quantization allow
+_QUANT = [(FLOAT, False), (BYTE, None), (UNSIGNED_BYTE, None), (SHORT, None), (UNSIGNED_SHORT, None)]
+_QUANT_NORM = [(FLOAT, False), (BYTE, True), (SHORT, True)]
+_WEIGHT_TYPES = [(FLOAT, False), (UNSIGNED_BYTE, True), (UNSIGNED_SHORT, True)]
+_JOINT_TYPES = [(UNSIGNED_BYTE, False), (UNSIGNED_SHORT, False)]
+_INDEX_TYPES = [(UNSIGNED_BYTE, False), (UNSIGNED_SHORT, False), (UNSIGNED_INT, False)]
 
 
 @dataclass(frozen=True)
@@ -88,17 +88,16 @@ class Declared:
 
 def declared(doc, accessors, mesh_index: int, prim_index: int) -> Declared | None:
     """The sizes a triangle primitive declares (None for what :func:`read_geometry` skips)."""
-    raw = doc.raw["meshes"][mesh_index]["primitives"][prim_index]
-    mode = raw.get("mode", TRIANGLES)
-    attrs = raw.get("attributes") or {}
-    if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN) or "POSITION" not in attrs:
+    prim = doc.gltf.meshes[mesh_index].primitives[prim_index]
+    attrs = prim.attributes
+    if prim.mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN) or "POSITION" not in attrs:
         return None
     ptr = f"/meshes/{mesh_index}/primitives/{prim_index}"
     v = accessors.meta(attrs["POSITION"], ptr + "/attributes/POSITION").count
-    n = accessors.meta(raw["indices"], ptr + "/indices").count if raw.get("indices") is not None else v
-    tris = n // 3 if mode == TRIANGLES else max(n - 2, 0)
+    n = accessors.meta(prim.indices, ptr + "/indices").count if prim.indices is not None else v
+    tris = n // 3 if prim.mode == TRIANGLES else max(n - 2, 0)
     sets = sum(1 for sem in attrs if _SET.match(sem) and sem.startswith("JOINTS"))
-    return Declared(v, tris, len(raw.get("targets") or []), 4 * sets)
+    return Declared(v, tris, len(prim.targets), 4 * sets)
 
 
 def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry | None:
@@ -106,15 +105,13 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
     mesh = doc.gltf.meshes[mesh_index]
     prim = mesh.primitives[prim_index]
     ptr = f"/meshes/{mesh_index}/primitives/{prim_index}"
-    mode = TRIANGLES if prim.mode is None else prim.mode
+    mode = prim.mode
     if mode not in MODE_NAMES:
         raise doc.error(f"unknown primitive mode {mode!r}", ptr + "/mode")
     if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN):
         doc.warn(f"{MODE_NAMES[mode]} primitive skipped (only triangles are baked)", ptr + "/mode")
         return None
-    # The raw JSON, not pygltflib's Attributes, holds every semantic (JOINTS_2, _CUSTOM, ...).
-    raw_prim = doc.raw["meshes"][mesh_index]["primitives"][prim_index]
-    attrs = dict(raw_prim.get("attributes") or {})
+    attrs = prim.attributes
     if "POSITION" not in attrs:
         doc.warn("primitive has no POSITION and is skipped", ptr + "/attributes")
         return None
@@ -154,15 +151,14 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
                  ptr + "/indices")
     triangles = np.ascontiguousarray(triangles_from(mode, idx), dtype=np.uint32)
 
-    geom = Geometry(mesh_index, prim_index, positions, normals, triangles,
-                    attributes=sorted(attrs), material=prim.material)
+    geom = Geometry(mesh_index, prim_index, positions, normals, triangles)
     _read_targets(doc, accessors, prim, geom, ptr, mesh)
     _read_influences(doc, accessors, attrs, geom, aptr)
     return geom
 
 
 def _read_targets(doc, accessors, prim, geom, ptr, mesh):
-    targets = doc.raw["meshes"][geom.mesh]["primitives"][geom.primitive].get("targets") or []
+    targets = prim.targets
     if not targets:
         return
     v = geom.vertex_count
@@ -182,7 +178,7 @@ def _read_targets(doc, accessors, prim, geom, ptr, mesh):
             dest[t] = accessors.floats(acc, f"{tptr}/{sem}")
     geom.morph_positions = dpos
     geom.morph_normals = dnrm
-    mesh_weights = doc.raw["meshes"][geom.mesh].get("weights")  # pygltflib's default is [], not None
+    mesh_weights = mesh.weights
     if mesh_weights is not None and len(mesh_weights) != k:
         raise doc.error(f"mesh has {len(mesh_weights)} default weights, its primitive {geom.primitive} has {k} targets",
                         f"/meshes/{geom.mesh}/weights")

@@ -1,7 +1,7 @@
-"""Structural checks on the raw JSON, before pygltflib sees it.
+"""Structural checks on the JSON, before it becomes the typed model (:mod:`gltfbake.model`).
 
-pygltflib's decoder fails with a bare Python exception on a wrongly typed field and says nothing
-of where it was; this walks the parts of the document a bake uses and names the element instead.
+A wrongly typed field must be one line naming the element, not a Python exception deep in the
+bake; this walks the parts of the document a bake uses and names the element instead.
 Only types and shapes are checked here; references and data are checked where they are used.
 """
 from __future__ import annotations

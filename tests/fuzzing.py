@@ -48,12 +48,13 @@ def seed_assets() -> list[tuple[str, dict, bytes]]:
     out = [_textured_seed()]
     for path in files:
         doc = gltfbake.load(path).doc
-        raw = copy.deepcopy(doc.raw)
-        data = b"".join(doc.buffer_checked(i) for i in range(len(raw.get("buffers") or [])))
+        raw = _json_of(path)
+        n_buffers = len(raw.get("buffers") or [])
+        data = b"".join(doc.buffer_checked(i) for i in range(n_buffers))
         # Re-pack as one GLB so that every mutation stays inside one file.
         raw["buffers"] = [{"byteLength": len(data)}] if data else []
-        if len(doc.raw.get("buffers") or []) > 1:
-            starts = np.cumsum([0] + [len(doc.buffer_checked(i)) for i in range(len(doc.raw["buffers"]))])
+        if n_buffers > 1:
+            starts = np.cumsum([0] + [len(doc.buffer_checked(i)) for i in range(n_buffers)])
             for bv in raw.get("bufferViews") or []:
                 bv["byteOffset"] = int(bv.get("byteOffset", 0) + starts[bv["buffer"]])
                 bv["buffer"] = 0
@@ -88,6 +89,16 @@ def _textured_seed():
     data = bytes(b._bin)
     raw["buffers"] = [{"byteLength": len(data)}]
     return "textured_arm.glb", raw, data
+
+
+def _json_of(path: str) -> dict:
+    """The JSON of a .gltf, or of a GLB's first chunk, read here (not through gltfbake)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    if data[:4] == b"glTF":
+        (length,) = struct.unpack_from("<I", data, 12)
+        data = data[20:20 + length]
+    return json.loads(data)
 
 
 def glb(doc: dict, binary: bytes) -> bytes:

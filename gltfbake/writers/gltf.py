@@ -10,6 +10,7 @@ vertices is sparse where that is smaller.
 """
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -17,7 +18,8 @@ import os
 import numpy as np
 
 from .. import __version__
-from ..builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from ..builder import GltfBuilder
+from ..spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
 from . import chunk_frames
 from .atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
@@ -29,7 +31,7 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     v = len(d)
     moving = np.flatnonzero((d[:, 0] != 0) | (d[:, 1] != 0) | (d[:, 2] != 0))
     if len(moving) == 0:
-        acc = {"componentType": 5126, "count": v, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]}
+        acc = {"componentType": FLOAT, "count": v, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]}
         b.gltf["accessors"].append(acc)
         return len(b.gltf["accessors"]) - 1, "empty"
     if len(moving) * 16 < v * 12:  # index (4 bytes) + value (12) per moving vertex vs dense
@@ -87,7 +89,7 @@ class _Materials:
 
     def __init__(self, asset, b: GltfBuilder):
         self.asset, self.b = asset, b
-        self.raw = asset.doc.raw
+        self.gltf = asset.gltf
         self.map: dict = {}
         self.tex: dict = {}
         self.img: dict = {}
@@ -98,8 +100,8 @@ class _Materials:
         if index is None:
             return None
         if index not in self.map:
-            mat = json.loads(json.dumps(self.raw["materials"][index]))
-            if not isinstance(mat, dict):
+            mat = copy.deepcopy(self.gltf.materials[index].json)
+            if mat is None:
                 self.asset.doc.warn("material is not an object; written as the default material",
                                     f"/materials/{index}")
                 mat = {}
@@ -136,13 +138,13 @@ class _Materials:
         if found is None:
             return None
         data, mime, source = found
-        src = json.loads(json.dumps(self.raw["textures"][index]))
+        src = copy.deepcopy(self.gltf.textures[index].json)
         src["source"] = self.image(source, data, mime)
-        samplers = self.raw.get("samplers") or []
+        samplers = self.gltf.samplers
         s = src.pop("sampler", None)
-        if isinstance(s, int) and 0 <= s < len(samplers) and isinstance(samplers[s], dict):
+        if isinstance(s, int) and 0 <= s < len(samplers) and samplers[s].json is not None:
             if s not in self.smp:
-                self.smp[s] = self.b.add("samplers", self._sampler(s, samplers[s]))
+                self.smp[s] = self.b.add("samplers", self._sampler(s, samplers[s].json))
             src["sampler"] = self.smp[s]
         elif s is not None:
             self.asset.doc.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
@@ -173,8 +175,8 @@ class _Materials:
     def image(self, index, data, mime):
         if index not in self.img:
             entry = {"bufferView": self.b.view(data), "mimeType": mime}
-            name = (self.raw["images"][index] or {}).get("name")
-            if isinstance(name, str) and name:
+            name = self.gltf.images[index].name
+            if name:
                 entry["name"] = name
             self.img[index] = self.b.add("images", entry)
         return self.img[index]
@@ -268,7 +270,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
             b.add("animations", {"name": name, "samplers": [sampler],
                                  "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
                                               for n in mesh_nodes]})
-    used = sorted(mats.extensions & set(asset.doc.raw.get("extensionsUsed") or []))
+    used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
     if used:
         b.gltf["extensionsUsed"] = used
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,

@@ -27,8 +27,7 @@ def _lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = "") -> s
 
 def material_names(asset, used) -> dict:
     """{material index: its glTF name made safe for MTL (no spaces) and unique, else material{i}}."""
-    mats = asset.doc.raw.get("materials") or []
-    names = [mats[m].get("name") if isinstance(mats[m], dict) else None for m in used]
+    names = [asset.gltf.materials[m].name for m in used]
     return dict(zip(used, unique_names(names, [f"material{m}" for m in used])))
 
 
@@ -67,11 +66,8 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
     """Write every frame into ``folder``; returns the number of frames written."""
     asset = bake.asset
     stem = stem or os.path.splitext(asset.doc.name)[0]
-    used = []
-    for pr in bake.prims:
-        m = material_index(asset, pr.geom.mesh, pr.geom.primitive)
-        if m is not None and m not in used:
-            used.append(m)
+    material = {pr.key: material_index(asset, pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
+    used = list(dict.fromkeys(m for m in material.values() if m is not None))
     names = material_names(asset, used)
     prims = []
     v0 = vt0 = vn0 = 0
@@ -80,7 +76,7 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
         g = pr.geom
         extra = extra_attributes(asset, g.mesh, g.primitive, ("TEXCOORD_0", "COLOR_0"))
         uv, colour = extra.get("TEXCOORD_0"), extra.get("COLOR_0")
-        m = material_index(asset, g.mesh, g.primitive)
+        m = material[pr.key]
         tri = g.triangles.astype(np.int64)
         faces = _faces(tri, v0, vt0 if uv is not None else None, vn0 if has_n else None, pr.flat)
         vt = "" if uv is None else _lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))

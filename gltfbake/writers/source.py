@@ -9,14 +9,10 @@ from ..document import read_uri
 from ..errors import GltfError
 
 
-def prim_attributes(asset, mesh: int, primitive: int) -> dict:
-    return dict(asset.doc.raw["meshes"][mesh]["primitives"][primitive].get("attributes") or {})
-
-
 def extra_attributes(asset, mesh: int, primitive: int, prefixes=("TEXCOORD_", "COLOR_")) -> dict:
     """{semantic: float32 array} for the source's TEXCOORD_n / COLOR_n (normalized ints decoded)."""
     out = {}
-    attrs = prim_attributes(asset, mesh, primitive)
+    attrs = asset.gltf.meshes[mesh].primitives[primitive].attributes
     for sem in sorted(attrs):
         if sem.startswith(prefixes):
             ptr = f"/meshes/{mesh}/primitives/{primitive}/attributes/{sem}"
@@ -25,24 +21,27 @@ def extra_attributes(asset, mesh: int, primitive: int, prefixes=("TEXCOORD_", "C
 
 
 def material_index(asset, mesh: int, primitive: int):
-    m = asset.doc.raw["meshes"][mesh]["primitives"][primitive].get("material")
-    mats = asset.doc.raw.get("materials") or []
-    return m if isinstance(m, int) and 0 <= m < len(mats) else None
+    m = asset.gltf.meshes[mesh].primitives[primitive].material
+    if m is not None and not 0 <= m < len(asset.gltf.materials):
+        asset.doc.warn(f"material {m} does not exist; written without a material",
+                       f"/meshes/{mesh}/primitives/{primitive}/material")
+        return None
+    return m
 
 
 def image_bytes(asset, index) -> tuple[bytes, str]:
     """The bytes and MIME type of image ``index`` (from a data: URI, a file beside the input, or
     a buffer view), every reference checked: :class:`~gltfbake.errors.GltfError` otherwise."""
     doc = asset.doc
-    images = doc.raw.get("images") or []
+    images = doc.gltf.images
     if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < len(images):
         raise doc.error(f"image {index!r} does not exist ({len(images)} images)")
     img = images[index]
     ptr = f"/images/{index}"
-    if not isinstance(img, dict):
+    if img.json is None:
         raise doc.error("image must be an object", ptr)
     if img.get("bufferView") is not None:
-        data = _view_bytes(doc, img["bufferView"], ptr + "/bufferView")
+        data = _view_bytes(doc, img.get("bufferView"), ptr + "/bufferView")
     elif img.get("uri") is not None:
         data = read_uri(doc, img.get("uri"), ptr + "/uri")
     else:
@@ -52,14 +51,14 @@ def image_bytes(asset, index) -> tuple[bytes, str]:
 
 
 def _view_bytes(doc, view, pointer: str) -> bytes:
-    views = doc.raw.get("bufferViews") or []
+    views = doc.gltf.bufferViews
     if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < len(views):
         raise doc.error(f"bufferView {view!r} does not exist ({len(views)} buffer views)", pointer)
     bv = views[view]
-    data = doc.buffer_checked(bv.get("buffer"), f"/bufferViews/{view}/buffer")
-    off, length = bv.get("byteOffset", 0), bv.get("byteLength")
-    if not (isinstance(off, int) and isinstance(length, int) and off >= 0 and length > 0 and off + length <= len(data)):
-        raise doc.error(f"bytes {off!r}..+{length!r} are not inside buffer {bv.get('buffer')}", f"/bufferViews/{view}")
+    data = doc.buffer_checked(bv.buffer, f"/bufferViews/{view}/buffer")
+    off, length = bv.byteOffset, bv.byteLength
+    if not (isinstance(length, int) and off >= 0 and length > 0 and off + length <= len(data)):
+        raise doc.error(f"bytes {off!r}..+{length!r} are not inside buffer {bv.buffer}", f"/bufferViews/{view}")
     return bytes(data[off:off + length])
 
 
@@ -68,12 +67,11 @@ def texture_image(asset, texture, pointer: str):
     is wrong (a texture that cannot be carried over does not stop a geometry bake; --strict
     makes it an error)."""
     doc = asset.doc
-    textures = doc.raw.get("textures") or []
+    textures = doc.gltf.textures
     try:
         if not isinstance(texture, int) or isinstance(texture, bool) or not 0 <= texture < len(textures):
             raise doc.error(f"texture {texture!r} does not exist ({len(textures)} textures)", pointer)
-        tex = textures[texture]
-        source = tex.get("source") if isinstance(tex, dict) else None
+        source = textures[texture].get("source")
         if source is None:
             raise doc.error("texture has no source image", f"/textures/{texture}")
         data, mime = image_bytes(asset, source)
@@ -100,8 +98,7 @@ def base_color(asset, material: int) -> tuple[tuple, object]:
     """(RGBA factor, base-colour texture index or None) of a material, with what is malformed
     replaced by glTF's defaults (warned)."""
     doc = asset.doc
-    mat = (doc.raw.get("materials") or [])[material]
-    pbr = mat.get("pbrMetallicRoughness") if isinstance(mat, dict) else None
+    pbr = doc.gltf.materials[material].get("pbrMetallicRoughness")
     pbr = pbr if isinstance(pbr, dict) else {}
     factor = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
     if not (isinstance(factor, list) and len(factor) == 4
