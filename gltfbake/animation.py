@@ -76,8 +76,9 @@ class Clip:
         return min((float(c.sampler.times[0]) for c in self.channels), default=0.0)
 
     @property
-    def duration(self) -> float:
-        """The last key time over all channels (the clip's end in absolute time)."""
+    def end(self) -> float:
+        """The last key time over all channels: the clip's end, in absolute clip time (glTF has
+        no clip start, so this is also what exporters and viewers call its duration)."""
         return max((float(c.sampler.times[-1]) for c in self.channels), default=0.0)
 
     def sampled(self, times: np.ndarray) -> "Samples":

@@ -139,12 +139,12 @@ class Asset:
     def skin_inputs(self, skin: int, inst: Instance, primitive: int):
         """(joint nodes, inverse binds, joint slots, weights) of a skinned primitive, checked and
         normalised once per asset (so several bakes of it warn once)."""
-        from .bake import _skin_data
+        from .skinning import skin_inputs
 
         key = (skin, inst.mesh, primitive)
         if key not in self._skins:
-            self._skins[key] = _skin_data(self, skin, self.geometry(inst.mesh, primitive), inst,
-                                          f"/meshes/{inst.mesh}/primitives/{primitive}")
+            self._skins[key] = skin_inputs(self.doc, self.accessors, skin, self.geometry(inst.mesh, primitive),
+                                           inst.node, f"/meshes/{inst.mesh}/primitives/{primitive}")
         return self._skins[key]
 
     # -- evaluation ---------------------------------------------------------------------------

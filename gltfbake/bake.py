@@ -13,7 +13,6 @@ import numpy as np
 from . import kernel, skinning
 from .defaults import FIRST_CLIP, FPS, MAX_OUTPUT_BYTES
 from .primitives import declared
-from .spec import FLOAT
 from .transforms import normal_matrices
 from .times import TimeSpec
 
@@ -85,55 +84,6 @@ def _weights_channel(asset, inst, clip, k):
     return None
 
 
-def _skin_data(asset, skin_index, geom, inst, prim_ptr):
-    """Joint nodes, inverse bind matrices and the influences, checked against each other."""
-    doc = asset.doc
-    skins = asset.gltf.skins or []
-    if not isinstance(skin_index, int) or not 0 <= skin_index < len(skins):
-        raise doc.error(f"skin {skin_index!r} does not exist ({len(skins)} skins)", f"/nodes/{inst.node}/skin")
-    skin = skins[skin_index]
-    sptr = f"/skins/{skin_index}"
-    joints = skin.joints or []
-    if not joints:
-        raise doc.error("skin has no joints", sptr + "/joints")
-    n_nodes = len(asset.gltf.nodes)
-    for j, node in enumerate(joints):
-        if not isinstance(node, int) or not 0 <= node < n_nodes:
-            raise doc.error(f"node {node!r} does not exist ({n_nodes} nodes)", f"{sptr}/joints/{j}")
-    if len(set(joints)) != len(joints):
-        raise doc.error("skin lists a joint node twice", sptr + "/joints")
-    if skin.inverseBindMatrices is None:
-        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
-    else:
-        iptr = sptr + "/inverseBindMatrices"
-        meta = asset.accessors.meta(skin.inverseBindMatrices, iptr)
-        if meta.type != "MAT4" or meta.componentType != FLOAT:
-            raise doc.error(f"accessor {skin.inverseBindMatrices} must be MAT4 float, is {meta.type}", iptr)
-        if meta.count < len(joints):
-            raise doc.error(f"accessor {skin.inverseBindMatrices} has {meta.count} matrices, skin has "
-                            f"{len(joints)} joints", iptr)
-        ibm = asset.accessors.floats(skin.inverseBindMatrices, iptr)[: len(joints)]
-        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major in the file
-        if not np.all(np.isfinite(ibm)):
-            raise doc.error("inverse bind matrices have non-finite values", iptr)
-    if geom.joints is None:
-        raise doc.error("node has a skin but the primitive has no JOINTS_0/WEIGHTS_0", prim_ptr + "/attributes")
-    bad = (geom.joints >= len(joints)) & (geom.weights > 0)
-    if bad.any():
-        v = int(np.argmax(bad.any(axis=1)))
-        slot = int(np.argmax(bad[v]))
-        raise doc.error(f"vertex {v} uses joint {int(geom.joints[v, slot])}, skin {skin_index} has {len(joints)} joints",
-                        f"{prim_ptr}/attributes/JOINTS_{slot // 4}")
-    jidx, w = skinning.compact_influences(geom.joints, geom.weights)
-    jidx = np.where(jidx >= len(joints), 0, jidx)  # out-of-range slots with zero weight do nothing
-    w, off, zero = skinning.normalise_weights(w)
-    if off:
-        doc.warn(f"{off} of {len(w)} vertices have weights that do not sum to 1; renormalised", prim_ptr)
-    if zero:
-        doc.warn(f"{zero} vertices have no weight; bound to their first joint", prim_ptr)
-    return np.asarray(joints, np.intp), ibm, jidx, w
-
-
 def _inverse(doc, m, node, times):
     """Inverses of a node's world matrices [F, 4, 4], or an error naming the frame where it has none."""
     det = np.linalg.det(m[:, :3, :3])
@@ -194,6 +144,7 @@ class _Prim:
 
 WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this
 CHUNK_WORK = 64 << 20  # node and joint matrices of one chunk of frames, at most
+CHUNK_BYTES = 64 << 20  # what one chunk of a streaming writer holds, outputs included
 
 
 class Bake:
@@ -381,6 +332,12 @@ class Bake:
             self._samples_all = self.clip.sampled(self.times)
         return self._samples_all.frames(start, stop)
 
+    def chunk_frames(self) -> int:
+        """Frames per chunk for a streaming writer: all that a chunk allocates (its outputs and
+        the node and joint matrices behind them, :attr:`frame_cost`) stays within
+        :data:`CHUNK_BYTES`."""
+        return max(1, CHUNK_BYTES // max(1, self.frame_cost))
+
     def buffers(self, frames: int) -> dict:
         """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames; the
         normals of a flat primitive (no NORMAL) are per face, [frames, T, 3]."""
@@ -412,7 +369,7 @@ class Bake:
         return {
             "generator": "gltfbake",
             "input": self.asset.doc.name,
-            "animation": None if clip is None else {"index": clip.index, "name": clip.name, "duration": clip.duration},
+            "animation": None if clip is None else {"index": clip.index, "name": clip.name, "duration": clip.end},
             "frames": int(len(self.times)),
             "times_rule": self.rule,
             "space": self.space,

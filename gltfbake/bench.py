@@ -73,134 +73,154 @@ def write_bandwidth(nbytes: int) -> tuple[float, float]:
     return nbytes / fresh, nbytes / warm
 
 
-def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
-        threads=None, repeat=3) -> dict:
-    import gltfbake
-    from gltfbake import kernel, skinning
-    from gltfbake.bake import _skin_data
-    from gltfbake.transforms import normal_matrices
-    from gltfbake.samples import scalable_rig
-    from gltfbake.times import fps_times
+class _Benchmark:
+    """One benchmark run: each stage a method, every result in ``res``."""
 
-    tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
-    try:
-        rig = os.path.join(tmp, "rig.glb")
-        scalable_rig(vertices, joints, influences, duration).save(rig)
-        res = {"rig": {"vertices": None, "joints": joints, "influences": influences, "duration": duration,
-                       "fps": fps, "file_mb": os.path.getsize(rig) / 1e6},
-               "threads": threads or kernel.default_threads(),
-               "epilogue": "C" if kernel.native_epilogue(np.float32) else "numpy", "stages": {}}
+    def __init__(self, tmp, vertices, joints, influences, duration, fps, threads, repeat):
+        from gltfbake import kernel
+        from gltfbake.samples import scalable_rig
 
-        def stage(name, fn, vf):
-            out, dt = _timed(fn)
-            # peak RSS of this process so far (cumulative: the end-to-end line is the one that counts)
-            res["stages"][name] = {"seconds": dt, "mvf_per_s": (vf / dt / 1e6) if vf else None, "peak_rss_mb": _rss_mb()}
-            return out
+        self.tmp, self.fps, self.threads, self.repeat = tmp, fps, threads, repeat
+        self.rig = os.path.join(tmp, "rig.glb")
+        scalable_rig(vertices, joints, influences, duration).save(self.rig)
+        self.res = {"rig": {"vertices": None, "joints": joints, "influences": influences, "duration": duration,
+                            "fps": fps, "file_mb": os.path.getsize(self.rig) / 1e6},
+                    "threads": threads or kernel.default_threads(),
+                    "epilogue": "C" if kernel.native_epilogue(np.float32) else "numpy", "stages": {}}
 
-        def load():
-            a = gltfbake.load(rig)
-            g = a.geometry(0, 0)
-            return a, g
+    def stage(self, name, fn, vf):
+        out, dt = _timed(fn)
+        # peak RSS of this process so far (cumulative: the end-to-end line is the one that counts)
+        self.res["stages"][name] = {"seconds": dt, "mvf_per_s": (vf / dt / 1e6) if vf else None,
+                                    "peak_rss_mb": _rss_mb()}
+        return out
 
-        asset, geom = stage("load", load, 0)
-        v = geom.vertex_count
-        res["rig"]["vertices"] = v
-        clip = asset.clip(0)
-        t = fps_times(clip.duration, fps)
-        f = len(t)
-        vf = f * v
-        res["rig"]["frames"] = f
-        hier = asset.hierarchy
-        world = stage("hierarchy", lambda: hier.world_matrices(hier.local_matrices(t, clip)), 0)
-        inst = asset.instances()[0]
-        jn, ibm, jidx, w = _skin_data(asset, 0, geom, inst, "")
+    def repeated(self, name, fn):
+        """``fn`` timed ``repeat`` times: median and best (a shared machine's speed drifts from
+        run to run).  Returns the last run's value."""
+        runs, out = [], None
+        for _ in range(max(1, self.repeat)):
+            out = None  # the previous run's arrays are freed first
+            out = self.stage(name, fn, self.vf)
+            runs.append(self.res["stages"][name]["seconds"])
+        med = float(np.median(runs))
+        self.res["stages"][name].update(seconds=med, mvf_per_s=self.vf / med / 1e6, runs=runs,
+                                        best_seconds=min(runs), best_mvf_per_s=self.vf / min(runs) / 1e6)
+        return out
+
+    def load(self):
+        import gltfbake
+        from gltfbake.skinning import skin_inputs
+        from gltfbake.times import fps_times
+
+        def read():
+            a = gltfbake.load(self.rig)
+            return a, a.geometry(0, 0)
+
+        self.asset, self.geom = self.stage("load", read, 0)
+        self.res["rig"]["vertices"] = v = self.geom.vertex_count
+        self.clip = self.asset.clip(0)
+        self.t = fps_times(self.clip.end, self.fps)
+        self.res["rig"]["frames"] = f = len(self.t)
+        self.v, self.f, self.vf = v, f, f * v
+        hier = self.asset.hierarchy
+        self.world = self.stage("hierarchy", lambda: hier.world_matrices(hier.local_matrices(self.t, self.clip)), 0)
+        inst = self.asset.instances()[0]
+        self.skin = skin_inputs(self.asset.doc, self.asset.accessors, 0, self.geom, inst.node, "")
+
+    def skin_in_memory(self):
+        """Into new [F, V, 3] arrays, as ``gltfbake.bake()`` returns them."""
+        from gltfbake import kernel, skinning
+        from gltfbake.transforms import normal_matrices
+
+        jn, ibm, jidx, w = self.skin
 
         def skin():
-            mats = skinning.joint_matrices(world, jn, ibm)
-            plan = kernel.SkinPlan(jidx, w, geom.positions, geom.normals)
-            pos = np.empty((f, v, 3), np.float32)
-            nrm = np.empty((f, v, 3), np.float32)
-            kernel.skin_frames(plan, mats, normal_matrices(mats), None, pos, nrm, threads=threads)
+            mats = skinning.joint_matrices(self.world, jn, ibm)
+            plan = kernel.SkinPlan(jidx, w, self.geom.positions, self.geom.normals)
+            pos = np.empty((self.f, self.v, 3), np.float32)
+            nrm = np.empty((self.f, self.v, 3), np.float32)
+            kernel.skin_frames(plan, mats, normal_matrices(mats), None, pos, nrm, threads=self.threads)
             return pos, nrm, mats
 
-        def repeated(name, fn):
-            """``fn`` timed ``repeat`` times: median and best (a shared machine's speed drifts
-            from run to run).  Returns the last run's value."""
-            runs, out = [], None
-            for _ in range(max(1, repeat)):
-                out = None  # the previous run's arrays are freed first
-                out = stage(name, fn, vf)
-                runs.append(res["stages"][name]["seconds"])
-            med = float(np.median(runs))
-            res["stages"][name].update(seconds=med, mvf_per_s=vf / med / 1e6, runs=runs, best_seconds=min(runs),
-                                       best_mvf_per_s=vf / min(runs) / 1e6)
-            return out
+        return self.repeated("skin positions+normals", skin)
 
-        # in memory: into new [F, V, 3] arrays, as gltfbake.bake() returns them
-        pos, nrm, mats = repeated("skin positions+normals", skin)
+    def skin_streamed(self):
+        """As the file writers run it: the whole Bake (hierarchy included), chunk by chunk into
+        one reused set of buffers."""
+        from gltfbake.bake import Bake
 
         def streamed():
-            # as the file writers run it: the whole Bake (hierarchy included), chunk by chunk
-            # into one reused set of buffers
-            from gltfbake.bake import Bake
-            from gltfbake.writers import chunk_frames
-
-            job = Bake(asset, times=t)
-            for _ in job.chunks(chunk_frames(job)):
+            job = Bake(self.asset, times=self.t)
+            for _ in job.chunks(job.chunk_frames()):
                 pass
-            return chunk_frames(job)
+            return job.chunk_frames()
 
-        chunk = repeated("skin streamed chunks", streamed)
-        res["stages"]["skin streamed chunks"]["frames_per_chunk"] = chunk
-        out_bytes = pos.nbytes + nrm.nbytes
-        npz = os.path.join(tmp, "out.npz")
+        chunk = self.repeated("skin streamed chunks", streamed)
+        self.res["stages"]["skin streamed chunks"]["frames_per_chunk"] = chunk
 
+    def write_npz(self, pos, nrm):
         from gltfbake.bake import BakedPrimitive, BakeResult
         from gltfbake.writers.npz import write_npz
 
-        arrays = BakeResult(t, {"p": BakedPrimitive("p", 0, 0, 0, pos, nrm, geom.triangles)}, {})  # just skinned
-        stage("write NPZ", lambda: write_npz(arrays, npz), vf)
-        res["output_mb"] = out_bytes / 1e6
+        arrays = BakeResult(self.t, {"p": BakedPrimitive("p", 0, 0, 0, pos, nrm, self.geom.triangles)}, {})
+        self.stage("write NPZ", lambda: write_npz(arrays, os.path.join(self.tmp, "out.npz")), self.vf)
+        out_bytes = pos.nbytes + nrm.nbytes
+        self.res["output_mb"] = out_bytes / 1e6
         fresh, warm = write_bandwidth(out_bytes)
-        skin_s = res["stages"]["skin positions+normals"]["seconds"]  # the median
-        res["write_bandwidth"] = {"fresh_gb_per_s": fresh / 1e9, "warm_gb_per_s": warm / 1e9,
-                                  "limit_mvf_per_s_fresh": fresh / 24 / 1e6, "limit_mvf_per_s_warm": warm / 24 / 1e6}
-        res["skin_fraction_of_limit"] = {"fresh": (vf / skin_s) / (fresh / 24), "warm": (vf / skin_s) / (warm / 24)}
-        del pos, nrm
+        skin_s = self.res["stages"]["skin positions+normals"]["seconds"]  # the median
+        vf = self.vf
+        self.res["write_bandwidth"] = {"fresh_gb_per_s": fresh / 1e9, "warm_gb_per_s": warm / 1e9,
+                                       "limit_mvf_per_s_fresh": fresh / 24 / 1e6, "limit_mvf_per_s_warm": warm / 24 / 1e6}
+        self.res["skin_fraction_of_limit"] = {"fresh": (vf / skin_s) / (fresh / 24), "warm": (vf / skin_s) / (warm / 24)}
 
-        nf = min(naive_frames, f)
-        (_, _), dt = _timed(lambda: naive_skin(geom.positions, geom.normals, jidx, w, mats, nf))
-        naive_s = dt * f / nf
-        res["naive"] = {"frames_timed": nf, "seconds_extrapolated": naive_s, "mvf_per_s": vf / naive_s / 1e6,
-                        "speedup": naive_s / skin_s}
+    def naive(self, mats, frames):
+        _, jidx, w = self.skin[0], self.skin[2], self.skin[3]
+        nf = min(frames, self.f)
+        (_, _), dt = _timed(lambda: naive_skin(self.geom.positions, self.geom.normals, jidx, w, mats, nf))
+        naive_s = dt * self.f / nf
+        skin_s = self.res["stages"]["skin positions+normals"]["seconds"]
+        self.res["naive"] = {"frames_timed": nf, "seconds_extrapolated": naive_s, "mvf_per_s": self.vf / naive_s / 1e6,
+                             "speedup": naive_s / skin_s}
 
-        # The child reports its own peak RSS: RUSAGE_CHILDREN would include this process's
-        # pages inherited at fork.
-        rss_file = os.path.join(tmp, "rss")
+    def end_to_end(self, *extra) -> dict:
+        """``gltfbake bake`` in a child process, which reports its own peak RSS (RUSAGE_CHILDREN
+        would include this process's pages inherited at fork)."""
+        rss_file = os.path.join(self.tmp, "rss")
         code = ("import sys\nfrom gltfbake.bench import peak_rss_kb\nfrom gltfbake.cli import main\n"
                 "try:\n    main(sys.argv[2:], prog_name='gltfbake')\nexcept SystemExit as e:\n    code = e.code\n"
                 "open(sys.argv[1], 'w').write(str(peak_rss_kb()))\nsys.exit(code)\n")
+        out = os.path.join(self.tmp, "cli%d.npz" % len(extra))  # a new name: replacing a file costs its unlink
+        cmd = [sys.executable, "-c", code, rss_file, "bake", self.rig, "-o", out, "--fps", str(self.fps), "-q", *extra]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True)
+        e2e = time.perf_counter() - t0
+        size = os.path.getsize(out)
+        os.unlink(out)
+        with open(rss_file, encoding="utf-8") as fh:
+            child_rss = int(fh.read()) / 1024.0
+        return {"command": " ".join(["gltfbake bake rig.glb -o out.npz --fps %g" % self.fps, *extra]), "seconds": e2e,
+                "mvf_per_s": self.vf / e2e / 1e6, "peak_rss_mb": child_rss,
+                "peak_rss_over_output": child_rss / (size / 2**20)}
 
-        def cli(*extra):
-            out = os.path.join(tmp, "cli%d.npz" % len(extra))  # a new name: replacing a file costs its unlink
-            cmd = [sys.executable, "-c", code, rss_file, "bake", rig, "-o", out, "--fps", str(fps), "-q", *extra]
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True)
-            e2e = time.perf_counter() - t0
-            size = os.path.getsize(out)
-            os.unlink(out)
-            with open(rss_file, encoding="utf-8") as fh:
-                child_rss = int(fh.read()) / 1024.0
-            return {"command": " ".join(["gltfbake bake rig.glb -o out.npz --fps %g" % fps, *extra]), "seconds": e2e,
-                    "mvf_per_s": vf / e2e / 1e6, "peak_rss_mb": child_rss,
-                    "peak_rss_over_output": child_rss / (size / 2**20)}
 
-        res["end_to_end"] = cli()
-        res["end_to_end_positions_only"] = cli("--no-normals")
-        e2e = res["end_to_end_positions_only"]["seconds"]
+def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
+        threads=None, repeat=3) -> dict:
+    """Every stage on a generated rig; returns the figures as a dict (see :func:`format_table`)."""
+    tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
+    try:
+        b = _Benchmark(tmp, vertices, joints, influences, duration, fps, threads, repeat)
+        b.load()
+        pos, nrm, mats = b.skin_in_memory()
+        b.skin_streamed()
+        b.write_npz(pos, nrm)
+        del pos, nrm
+        b.naive(mats, naive_frames)
+        b.res["end_to_end"] = b.end_to_end()
+        b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
         if three:
-            res["three"] = _three(three, rig, fps, tmp, e2e, vf)
-        return res
+            b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
+        return b.res
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

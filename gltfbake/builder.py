@@ -39,7 +39,7 @@ class GltfBuilder:
     # -- binary data ----------------------------------------------------------------------------
 
     @property
-    def _bin(self) -> bytearray:
+    def binary(self) -> bytearray:
         """The whole binary buffer as one (mutable) bytearray."""
         if len(self._parts) != 1 or not isinstance(self._parts[0], bytearray):
             self._parts = [bytearray(b"".join(self._parts))]
@@ -182,7 +182,7 @@ class GltfBuilder:
             return [path]
         written = [path]
         if embed:
-            uri = "data:application/octet-stream;base64," + base64.b64encode(bytes(self._bin)).decode()
+            uri = "data:application/octet-stream;base64," + base64.b64encode(bytes(self.binary)).decode()
         else:
             uri = os.path.splitext(os.path.basename(path))[0] + ".bin"
             with open(os.path.join(os.path.dirname(path), uri), "wb") as f:

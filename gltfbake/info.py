@@ -46,7 +46,7 @@ def summarize(asset) -> dict:
             "index": ai,
             "name": anim.name,
             "start": clip.start,
-            "duration": clip.duration,
+            "duration": clip.end,
             "channels": [{
                 "node": ch.node,
                 "node_name": node_name(ch.node),

@@ -32,6 +32,7 @@ try:  # the optional C epilogue (setup.py): one pass where numpy needs three to 
     from . import _interleave
 except ImportError:  # not built (no C compiler at install time): numpy, with the same bytes
     _interleave = None
+NATIVE = _interleave  # the C epilogue module, or None (tests call it directly)
 
 BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product is 1.5 MB, inside a 2 MB L2
 BLOCK_FRAMES = 128  # (python -m gltfbake.bench on 2 cores: 512 to 2048 x 64 to 128 measure within noise)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .spec import FLOAT
+
 
 WEIGHT_TOLERANCE = 2e-3  # |sum - 1| above this is reported; quantised weights sit below it
 
@@ -69,3 +71,54 @@ def fill_face_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndar
     for s in range(0, f, per_frame):
         for k in range(0, t, tris):
             out[s:s + per_frame, k:k + tris] = face_normals(positions[s:s + per_frame], triangles[k:k + tris])
+
+
+def skin_inputs(doc, accessors, skin_index, geom, node: int, prim_ptr: str):
+    """(joint nodes [J], inverse bind matrices [J, 4, 4], joint slots [V, I], weights [V, I]) of
+    primitive ``geom`` skinned by skin ``skin_index`` at ``node``: the skin, its inverse bind
+    matrices and the primitive's influences checked against each other, influence slots that
+    carry no weight dropped and the weights normalised (warned where they do not sum to 1)."""
+    skins = doc.gltf.skins
+    if not isinstance(skin_index, int) or not 0 <= skin_index < len(skins):
+        raise doc.error(f"skin {skin_index!r} does not exist ({len(skins)} skins)", f"/nodes/{node}/skin")
+    skin = skins[skin_index]
+    sptr = f"/skins/{skin_index}"
+    joints = skin.joints or []
+    if not joints:
+        raise doc.error("skin has no joints", sptr + "/joints")
+    n_nodes = len(doc.gltf.nodes)
+    for j, node in enumerate(joints):
+        if not isinstance(node, int) or not 0 <= node < n_nodes:
+            raise doc.error(f"node {node!r} does not exist ({n_nodes} nodes)", f"{sptr}/joints/{j}")
+    if len(set(joints)) != len(joints):
+        raise doc.error("skin lists a joint node twice", sptr + "/joints")
+    if skin.inverseBindMatrices is None:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    else:
+        iptr = sptr + "/inverseBindMatrices"
+        meta = accessors.meta(skin.inverseBindMatrices, iptr)
+        if meta.type != "MAT4" or meta.componentType != FLOAT:
+            raise doc.error(f"accessor {skin.inverseBindMatrices} must be MAT4 float, is {meta.type}", iptr)
+        if meta.count < len(joints):
+            raise doc.error(f"accessor {skin.inverseBindMatrices} has {meta.count} matrices, skin has "
+                            f"{len(joints)} joints", iptr)
+        ibm = accessors.floats(skin.inverseBindMatrices, iptr)[: len(joints)]
+        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major in the file
+        if not np.all(np.isfinite(ibm)):
+            raise doc.error("inverse bind matrices have non-finite values", iptr)
+    if geom.joints is None:
+        raise doc.error("node has a skin but the primitive has no JOINTS_0/WEIGHTS_0", prim_ptr + "/attributes")
+    bad = (geom.joints >= len(joints)) & (geom.weights > 0)
+    if bad.any():
+        v = int(np.argmax(bad.any(axis=1)))
+        slot = int(np.argmax(bad[v]))
+        raise doc.error(f"vertex {v} uses joint {int(geom.joints[v, slot])}, skin {skin_index} has {len(joints)} joints",
+                        f"{prim_ptr}/attributes/JOINTS_{slot // 4}")
+    jidx, w = compact_influences(geom.joints, geom.weights)
+    jidx = np.where(jidx >= len(joints), 0, jidx)  # out-of-range slots with zero weight do nothing
+    w, off, zero = normalise_weights(w)
+    if off:
+        doc.warn(f"{off} of {len(w)} vertices have weights that do not sum to 1; renormalised", prim_ptr)
+    if zero:
+        doc.warn(f"{zero} vertices have no weight; bound to their first joint", prim_ptr)
+    return np.asarray(joints, np.intp), ibm, jidx, w

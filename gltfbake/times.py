@@ -88,7 +88,7 @@ class TimeSpec:
             if t.size > MAX_FRAMES:
                 raise UsageError(f"{t.size} times; at most {MAX_FRAMES} are baked at once")
             return t, "explicit", False
-        duration = clip.duration if clip is not None else 0.0
+        duration = clip.end if clip is not None else 0.0
         for name, value in (("--start", self.start), ("--end", self.end)):
             if value is not None and not math.isfinite(value):
                 raise UsageError(f"{name} must be a finite number of seconds, not {value}")

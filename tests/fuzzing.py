@@ -86,7 +86,7 @@ def _textured_seed():
     for i, n in enumerate(b.gltf["nodes"]):
         n["name"] = f"bone{i}"
     raw = json.loads(json.dumps(b.document()))
-    data = bytes(b._bin)
+    data = bytes(b.binary)
     raw["buffers"] = [{"byteLength": len(data)}]
     return "textured_arm.glb", raw, data
 

@@ -16,11 +16,11 @@ def rig(tmp_path_factory):
 
 def _naive(asset, times):
     from gltfbake import skinning
-    from gltfbake.bake import _skin_data
+    from gltfbake.skinning import skin_inputs
 
     geom = asset.geometry(0, 0)
     inst = asset.instances()[0]
-    jn, ibm, jidx, w = _skin_data(asset, 0, geom, inst, "")
+    jn, ibm, jidx, w = skin_inputs(asset.doc, asset.accessors, 0, geom, inst.node, "")
     clip = asset.clip(0)
     world = asset.hierarchy.world_matrices(asset.hierarchy.local_matrices(times, clip))
     return naive_skin(geom.positions, geom.normals, jidx, w, skinning.joint_matrices(world, jn, ibm), len(times))
@@ -51,11 +51,11 @@ def test_block_size_does_not_change_the_bytes(rig):
     """Chunks of few frames get wider vertex blocks (kernel.block_for); a wider block adds joints
     with weight 0, i.e. exact zero terms, so the output must not move by a bit."""
     from gltfbake import kernel
-    from gltfbake.bake import _skin_data
+    from gltfbake.skinning import skin_inputs
     from gltfbake.transforms import normal_matrices
 
     geom = rig.geometry(0, 0)
-    _, _, jidx, w = _skin_data(rig, 0, geom, rig.instances()[0], "")
+    _, _, jidx, w = skin_inputs(rig.doc, rig.accessors, 0, geom, rig.instances()[0].node, "")
     mats = np.random.default_rng(5).normal(size=(20, 24, 4, 4))
     mats[:, :, 3] = [0, 0, 0, 1]
     outs = []
@@ -183,17 +183,17 @@ def test_the_c_epilogue_at_every_alignment(start, n, v):
     streaming-store body, its scalar head and tail must all land where numpy puts them."""
     from gltfbake import kernel
 
-    if kernel._interleave is None:
+    if kernel.NATIVE is None:
         pytest.skip("the optional C epilogue is not built here")
     rng = np.random.default_rng(start + n + v)
     src = rng.normal(size=(3, 7, n)).astype(np.float32)
     src[:, 2, 0] = 0.0
     out, want = np.full((7, v, 3), -1.0, np.float32), np.full((7, v, 3), -1.0, np.float32)
-    assert kernel._interleave.put(src, out[:, start:start + n])
+    assert kernel.NATIVE.put(src, out[:, start:start + n])
     want[:, start:start + n] = src.transpose(1, 2, 0)
     assert out.tobytes() == want.tobytes()
     tiny = np.finfo(np.float32).tiny
-    assert kernel._interleave.put_unit(src, out[:, start:start + n], tiny)
+    assert kernel.NATIVE.put_unit(src, out[:, start:start + n], tiny)
     length = src[0] * src[0]
     length += src[1] * src[1]
     length += src[2] * src[2]
@@ -204,11 +204,11 @@ def test_the_c_epilogue_at_every_alignment(start, n, v):
 def test_the_c_epilogue_refuses_arrays_it_was_not_made_for():
     from gltfbake import kernel
 
-    if kernel._interleave is None:
+    if kernel.NATIVE is None:
         pytest.skip("the optional C epilogue is not built here")
     with pytest.raises(ValueError):
-        kernel._interleave.put(np.zeros((3, 2, 4), np.float64), np.zeros((2, 4, 3), np.float32))
+        kernel.NATIVE.put(np.zeros((3, 2, 4), np.float64), np.zeros((2, 4, 3), np.float32))
     with pytest.raises(ValueError):
-        kernel._interleave.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 5, 3), np.float32))
+        kernel.NATIVE.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 5, 3), np.float32))
     with pytest.raises((ValueError, BufferError, TypeError)):
-        kernel._interleave.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 4, 3), np.float32)[:, :, ::-1].copy().T)
+        kernel.NATIVE.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 4, 3), np.float32)[:, :, ::-1].copy().T)

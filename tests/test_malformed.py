@@ -50,9 +50,9 @@ def test_weights_not_summing_to_one_warn_and_strict_refuses(tmp_path):
     b = arm2d(segments=2)
     acc = b.gltf["accessors"][b.gltf["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_0"]]
     view = b.gltf["bufferViews"][acc["bufferView"]]
-    w = np.frombuffer(bytes(b._bin[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]), "<f4").copy()
+    w = np.frombuffer(bytes(b.binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]), "<f4").copy()
     w *= 0.5
-    b._bin[view["byteOffset"]:view["byteOffset"] + view["byteLength"]] = w.tobytes()
+    b.binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]] = w.tobytes()
     src = tmp_path / "half.glb"
     b.save(src)
     r = bake(src, tmp_path / "a.npz")

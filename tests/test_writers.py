@@ -205,13 +205,13 @@ def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
 
     calls = []
 
-    def boom(prefix, arr):
+    def boom(prefix, arr, *args, **kwargs):
         calls.append(1)
         if len(calls) > 3:
             raise RuntimeError("disk on fire")
         return ""
 
-    monkeypatch.setattr(obj, "_lines", boom)
+    monkeypatch.setattr(obj, "vertex_lines", boom)
     with pytest.raises(RuntimeError):
         write(Bake(gltfbake.load(ARM), times=TIMES), tmp_path / "out", format="obj")
     assert not os.path.exists(tmp_path / "out")  # not even an empty folder
@@ -292,7 +292,7 @@ def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypat
     asset = gltfbake.load(tmp_path / "rig.glb")
     times = np.linspace(0, 1, 23)
     npz.write_npz(Bake(asset, times=times, normals=normals).result(), tmp_path / "mem.npz", normals=normals)
-    monkeypatch.setattr("gltfbake.writers.CHUNK_BYTES", 3025 * 24 * 4)  # 4-frame chunks: 6 of them, last short
+    monkeypatch.setattr("gltfbake.bake.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of a few frames, the last short
     npz.write_npz(Bake(asset, times=times, normals=normals), tmp_path / "str.npz", normals=normals)
     assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
     assert zipfile.ZipFile(tmp_path / "str.npz").testzip() is None  # every CRC checks out
@@ -325,7 +325,7 @@ def test_a_failure_midway_through_a_streamed_npz_leaves_nothing(tmp_path, monkey
         return real(s, e, **kw)
 
     monkeypatch.setattr(job, "frames", frames)
-    monkeypatch.setattr("gltfbake.writers.CHUNK_BYTES", 1)  # one frame per chunk
+    monkeypatch.setattr("gltfbake.bake.CHUNK_BYTES", 1)  # one frame per chunk
     with pytest.raises(RuntimeError):
         write(job, tmp_path / "out.npz")
     assert os.listdir(tmp_path) == []

@@ -5,7 +5,7 @@ writes atomically: a failed bake leaves nothing behind (see :mod:`.atomic`).
 |---|---|---|
 | npz  | one ``.npz`` file                      | two chunks of frames (``--compress``: the whole bake) |
 | glb / gltf | one file (+ ``.bin`` for gltf) | the whole bake |
-| obj  | a folder: one ``.obj`` per frame + ``.mtl`` | one chunk of frames (``CHUNK_BYTES``) |
+| obj  | a folder: one ``.obj`` per frame + ``.mtl`` | one chunk of frames (``Bake.chunk_frames``) |
 | pc2  | a folder: one ``.pc2`` per primitive      | one chunk of frames |
 | mdd  | a folder: one ``.mdd`` per primitive      | one chunk of frames |
 """
@@ -18,7 +18,6 @@ from .atomic import MARKER, atomic_folder
 
 FORMATS = ("npz", "glb", "gltf", "obj", "pc2", "mdd")
 FOLDER_FORMATS = ("obj", "pc2", "mdd")  # these write a folder, replaced whole by each bake
-CHUNK_BYTES = 64 << 20  # streaming writers evaluate this many bytes of frames at a time
 
 
 def infer_format(path, format: str | None = None) -> str:
@@ -31,12 +30,6 @@ def infer_format(path, format: str | None = None) -> str:
         return ext
     raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb or .gltf, "
                      "or give --format (obj, pc2 and mdd write a folder)")
-
-
-def chunk_frames(bake) -> int:
-    """Frames per chunk of a streaming writer: what a chunk holds (outputs and the node and joint
-    matrices behind them, ``Bake.frame_cost``) stays within ``CHUNK_BYTES``."""
-    return max(1, CHUNK_BYTES // max(1, bake.frame_cost))
 
 
 # Formats that write a folder: module and function, imported on first use.

@@ -20,7 +20,6 @@ import numpy as np
 from .. import __version__
 from ..builder import GltfBuilder
 from ..spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
-from . import chunk_frames
 from .atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
 from .source import extra_attributes, image_bytes, material_index, texture_image
@@ -215,7 +214,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     # Frames are evaluated a chunk at a time; only their deltas are kept (in the buffer).
     base, targets = {}, {pr.key: [] for pr in first.prims}
     for label, bake in bakes:
-        for s, e, frames in bake.chunks(chunk_frames(bake)):
+        for s, e, frames in bake.chunks(bake.chunk_frames()):
             for pr in bake.prims:
                 pos, nrm = frames[pr.key]
                 write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat

@@ -122,10 +122,8 @@ def _stream(bake, members: dict) -> None:
     while the other is written (and its CRC computed) on a thread."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from . import chunk_frames
-
     f = len(bake.times)
-    n = min(chunk_frames(bake), max(1, -(-f // 2)))  # at least two chunks, so that writing overlaps
+    n = min(bake.chunk_frames(), max(1, -(-f // 2)))  # at least two chunks, so that writing overlaps
     sets = [bake.buffers(n), bake.buffers(n)] if f > n else [bake.buffers(n)]
 
     def put(frames, count):

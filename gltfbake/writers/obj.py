@@ -12,11 +12,10 @@ import os
 import numpy as np
 
 from ..names import unique_names
-from . import chunk_frames
 from .source import MIME_EXT, base_color, extra_attributes, material_index, texture_image
 
 
-def _lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = "") -> str:
+def vertex_lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = "") -> str:
     """One ``prefix x y z ...`` line per row; ``tail`` formats extra columns (vertex colours)."""
     if arr.size == 0:
         return ""
@@ -47,7 +46,7 @@ def _mtl(asset, folder, stem, names: dict) -> str:
     return "".join(out)
 
 
-def _faces(tri: np.ndarray, v0: int, vt0: int | None, vn0: int | None, per_face: bool) -> str:
+def face_lines(tri: np.ndarray, v0: int, vt0: int | None, vn0: int | None, per_face: bool) -> str:
     """``f`` lines; each corner indexes only lines that exist: v, v/vt, v//vn or v/vt/vn, where
     vn is the corner's vertex normal, or the face's own normal for a flat primitive."""
     cols = [tri + 1 + v0]
@@ -78,8 +77,8 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
         uv, colour = extra.get("TEXCOORD_0"), extra.get("COLOR_0")
         m = material[pr.key]
         tri = g.triangles.astype(np.int64)
-        faces = _faces(tri, v0, vt0 if uv is not None else None, vn0 if has_n else None, pr.flat)
-        vt = "" if uv is None else _lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
+        faces = face_lines(tri, v0, vt0 if uv is not None else None, vn0 if has_n else None, pr.flat)
+        vt = "" if uv is None else vertex_lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
         usemtl = f"usemtl {names[m]}\n" if m is not None else ""
         rgb = None if colour is None else np.clip(colour[:, :3], 0.0, 1.0).astype(np.float64)
         prims.append((pr.key, vt, usemtl + faces, rgb))
@@ -91,17 +90,17 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
         with open(os.path.join(folder, f"{stem}.mtl"), "w", encoding="utf-8", newline="\n") as fh:
             fh.write(_mtl(asset, folder, stem, names))
         mtllib = f"mtllib {stem}.mtl\n"
-    for s, e, frames in bake.chunks(chunk_frames(bake)):
+    for s, e, frames in bake.chunks(bake.chunk_frames()):
         for k in range(s, e):
             name = f"{stem}_{frame_start + k:04d}.obj"
             parts = [f"# gltfbake {asset.doc.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
             for key, vt, faces, rgb in prims:
                 pos, nrm = frames[key]
                 p = pos[k - s].astype(np.float64)
-                v = _lines("v", p) if rgb is None else _lines("v", np.hstack([p, rgb]), tail=" %.6g %.6g %.6g")
+                v = vertex_lines("v", p) if rgb is None else vertex_lines("v", np.hstack([p, rgb]), tail=" %.6g %.6g %.6g")
                 parts += [f"o {key}\n", v, vt]
                 if has_n:
-                    parts.append(_lines("vn", nrm[k - s].astype(np.float64)))
+                    parts.append(vertex_lines("vn", nrm[k - s].astype(np.float64)))
                 parts.append(faces)
             with open(os.path.join(folder, name), "w", encoding="utf-8", newline="\n") as fh:
                 fh.write("".join(parts))

@@ -6,7 +6,6 @@ import os
 
 import numpy as np
 
-from . import chunk_frames
 
 
 def cache_vertices(pr) -> np.ndarray | None:
@@ -19,7 +18,7 @@ def cache_vertices(pr) -> np.ndarray | None:
 def rest_mesh(bake, pr, first_frame: np.ndarray, used) -> str:
     """An OBJ of ``pr`` at the cache's first frame with exactly the cache's vertices, in its
     order: import it (File > Import > Wavefront), add a Mesh Cache modifier with the cache."""
-    from .obj import _faces, _lines
+    from .obj import face_lines, vertex_lines
     from .source import extra_attributes
 
     g = pr.geom
@@ -30,9 +29,9 @@ def rest_mesh(bake, pr, first_frame: np.ndarray, used) -> str:
         tri = np.searchsorted(used, tri)
         pos = pos[used]
         uv = None if uv is None else uv[used]
-    vt = "" if uv is None else _lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
+    vt = "" if uv is None else vertex_lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
     return (f"# gltfbake rest mesh of {pr.key} ({bake.asset.doc.name}), frame 0 of its point cache\n"
-            f"o {pr.key}\n" + _lines("v", pos) + vt + _faces(tri, 0, 0 if uv is not None else None, None, False))
+            f"o {pr.key}\n" + vertex_lines("v", pos) + vt + face_lines(tri, 0, 0 if uv is not None else None, None, False))
 
 
 def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int | None = None,
@@ -50,7 +49,7 @@ def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int |
             fh = open(os.path.join(folder, f"{stem}_{pr.key}.{ext}"), "wb")
             handles[pr.key] = fh
             fh.write(header(pr, points))
-        for s, _, chunk in bake.chunks(chunk_frames(bake)):
+        for s, _, chunk in bake.chunks(bake.chunk_frames()):
             if s >= n:
                 break
             for key, fh in handles.items():
