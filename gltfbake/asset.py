@@ -13,7 +13,9 @@ from functools import cached_property
 import numpy as np
 
 from .accessors import Accessors
-from .defaults import FIRST_CLIP, FPS
+from .defaults import BakeOptions
+
+_D = BakeOptions()  # the defaults
 from .document import load_document
 
 
@@ -149,7 +151,7 @@ class Asset:
 
     # -- evaluation ---------------------------------------------------------------------------
 
-    def bake(self, animation=FIRST_CLIP, times=None, fps: float = FPS, normals: bool = True, **options):
+    def bake(self, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals, **options):
         """Evaluate the asset; see :func:`gltfbake.bake.bake` for the options (``animation``
         defaults to the first clip, or the rest pose when there is none)."""
         from .bake import bake

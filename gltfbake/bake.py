@@ -11,12 +11,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernel, skinning
-from .defaults import FIRST_CLIP, FPS, MAX_OUTPUT_BYTES
+from .defaults import FIRST_CLIP, MAX_OUTPUT_BYTES, BakeOptions
 from .primitives import declared
 from .transforms import normal_matrices
 from .times import TimeSpec
 
 DEFAULT = FIRST_CLIP  # (kept as a name: the API has exported it)
+_D = BakeOptions()  # the defaults
 
 
 @dataclass
@@ -128,7 +129,15 @@ def _relevant_nodes(asset, baked):
 
 
 @dataclass
-class _Prim:
+class PreparedPrimitive:
+    """One primitive instance of a :class:`Bake`: what writers read besides its frames.
+
+    ``key`` is ``node{N}_mesh{M}_prim{P}``; ``inst`` the (node, mesh) instance; ``primitive`` the
+    primitive's index in its mesh; ``geom`` its :class:`~gltfbake.primitives.Geometry`
+    (``vertex_count``, ``triangles`` [T, 3], rest positions and normals); ``flat``: it has no
+    NORMAL, so its normals are per face ([F, T, 3] in :meth:`Bake.frames`); ``skinned``;
+    ``info``: its manifest entry.  The rest is the kernel's (plan, joints, morph weights)."""
+
     key: str
     inst: object
     geom: object
@@ -141,6 +150,10 @@ class _Prim:
     rest_weights: np.ndarray | None = None  # morph weights [K] without animation
     weights_channel: object = None  # the clip's weights channel for this node, if any
 
+    @property
+    def primitive(self) -> int:
+        return self.geom.primitive
+
 
 WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this
 CHUNK_WORK = 64 << 20  # node and joint matrices of one chunk of frames, at most
@@ -152,9 +165,9 @@ class Bake:
     slice of its frames: all at once for :meth:`result`, or chunk by chunk for writers that
     stream (:meth:`chunks`), so memory is bounded by the chunk, not the clip."""
 
-    def __init__(self, asset, animation=FIRST_CLIP, times=None, fps: float = FPS, normals: bool = True,
-                 max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = "single",
-                 threads: int | None = None, space: str = "world", progress=None):
+    def __init__(self, asset, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals,
+                 max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = _D.precision,
+                 threads: int | None = None, space: str = _D.space, progress=None):
         if precision not in ("single", "double"):
             raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
         if space not in ("world", "local"):
@@ -241,7 +254,7 @@ class Bake:
             "influences": int(jidx.shape[1]) if skinned else 0, "morph_targets": geom.target_count,
             "normals": ("none" if not self.normals else "flat: per face (face_normals)" if flat else "from NORMAL"),
         }
-        pr = _Prim(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
+        pr = PreparedPrimitive(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
         if morph:
             pr.rest_weights = _rest_weights(asset, inst, geom.target_count)
             pr.weights_channel = _weights_channel(asset, inst, self.clip, geom.target_count)
@@ -393,7 +406,8 @@ class Bake:
         return BakeResult(self.times, prims, self.manifest())
 
 
-def bake(asset, animation=FIRST_CLIP, times=None, fps: float = FPS, normals: bool = True, **options) -> BakeResult:
+def bake(asset, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals,
+         **options) -> BakeResult:
     """Bake every triangle primitive of every mesh instance in the default scene.
 
     ``animation``: index, name, or ``None``/``"none"`` for the rest pose (default: the first

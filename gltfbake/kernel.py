@@ -206,96 +206,110 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
         return _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads)
 
 
-def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
-    f_total = len(mats)
-    dt = plan.dtype
-    # Products run relative to a per-frame centre (the mean joint translation), added back at
-    # the end: an asset far from the origin then loses no float32 digits in the sums.  Exact
-    # because every vertex's weights sum to 1 (they are normalised before).
-    trans = np.asarray(mats[:, :, :3, 3], np.float64)
-    centre = trans.mean(axis=1)  # [F, 3]
-    shifted = np.array(mats[:, :, :3, :], np.float64)
-    spread = np.abs(trans - centre[:, None]).max(initial=0.0)
-    recentre = dt == np.float32 and np.abs(centre).max(initial=0.0) > 4 * spread
-    if recentre:  # only where it buys digits: near the origin the extra pass is pure cost
-        shifted[..., 3] -= centre[:, None, :]
-    spans = [(f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES)]
-    # Per frame span, each joint's rows as one contiguous row of a [J, C * 3 * fc] table (order
-    # c, r, f): a block's joints are then gathered as whole rows (a memcpy each, where fancy
-    # indexing the frame-major layout cost a quarter of the kernel), and the product reads that
-    # gather transposed, which BLAS takes as is.
-    rows = [_joint_rows(shifted[f0:f1], dt) for f0, f1 in spans]  # from [fc, J, 3, 4]
-    centre = np.ascontiguousarray(centre.T, dtype=dt)  # [3, F]
-    nrows = None
-    if out_nrm is not None and plan.has_normals:
-        nrows = [_joint_rows(np.asarray(normal_mats[f0:f1]), dt) for f0, f1 in spans]
-    coef = None if coef is None else np.asarray(coef, dtype=dt)
-    tiny = np.finfo(dt).tiny
-    native = native_epilogue(dt)
+class _Chunk:
+    """One call of :func:`skin_frames`, prepared: the joints' rows per span of frames and the
+    recentring; :meth:`task` skins one block of vertices over one span."""
 
-    def run(task):
+    def __init__(self, plan, mats, normal_mats, coef, out_pos, out_nrm):
+        f_total = len(mats)
+        dt = self.dtype = plan.dtype
+        self.plan, self.out_pos, self.out_nrm = plan, out_pos, out_nrm
+        # Products run relative to a per-frame centre (the mean joint translation), added back at
+        # the end: an asset far from the origin then loses no float32 digits in the sums.  Exact
+        # because every vertex's weights sum to 1 (they are normalised before).
+        trans = np.asarray(mats[:, :, :3, 3], np.float64)
+        centre = trans.mean(axis=1)  # [F, 3]
+        shifted = np.array(mats[:, :, :3, :], np.float64)
+        spread = np.abs(trans - centre[:, None]).max(initial=0.0)
+        self.recentre = dt == np.float32 and np.abs(centre).max(initial=0.0) > 4 * spread
+        if self.recentre:  # only where it buys digits: near the origin the extra pass is pure cost
+            shifted[..., 3] -= centre[:, None, :]
+        self.spans = [(f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES)]
+        # Per frame span, each joint's rows as one contiguous row of a [J, C * 3 * fc] table (order
+        # c, r, f): a block's joints are then gathered as whole rows (a memcpy each, where fancy
+        # indexing the frame-major layout cost a quarter of the kernel), and the product reads that
+        # gather transposed, which BLAS takes as is.
+        self.rows = [_joint_rows(shifted[f0:f1], dt) for f0, f1 in self.spans]  # from [fc, J, 3, 4]
+        self.centre = np.ascontiguousarray(centre.T, dtype=dt)  # [3, F]
+        self.normal_rows = None
+        if out_nrm is not None and plan.has_normals:
+            self.normal_rows = [_joint_rows(np.asarray(normal_mats[f0:f1]), dt) for f0, f1 in self.spans]
+        self.coef = None if coef is None else np.asarray(coef, dtype=dt)
+        self.tiny = np.finfo(dt).tiny
+        self.native = native_epilogue(dt)
+
+    def task(self, task) -> bool:
+        """Skin block ``b`` over span ``si``; False if its output may hold a non-finite value."""
         with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
-            return _task(task)
+            b, si = task
+            f0, f1 = self.spans[si]
+            frames = slice(f0, f1)
+            # Targets weighted somewhere in this span, expanded like the rest pose (homogeneous 0:
+            # a delta turns with the joints but is not translated).
+            active = [k for k in range(self.plan.targets) if np.any(self.coef[frames, k])]
+            finite = self._positions(b, si, frames, active)
+            if self.normal_rows is not None:
+                finite = self._normals(b, si, frames, active) and finite
+            return finite
 
-    def _task(task):
-        b, si = task
-        f0, f1 = spans[si]
-        fs = slice(f0, f1)
-        fc = f1 - f0
-        u = b.joints
-        bx, bxn = plan.expanded(b)
-        # Targets weighted somewhere in this chunk, expanded like the rest pose (homogeneous 0:
-        # a delta turns with the joints but is not translated).
-        active = [k for k in range(plan.targets) if np.any(coef[fs, k])]
+    def _product(self, table, b, frames, rest, deltas):
+        """All three rows of every frame of the span in one product, [3 * fc, U * C] @ [U * C, vb],
+        plus each active target's product scaled by its weight."""
+        count = frames.stop - frames.start
+        rows = table.take(b.joints, axis=0).reshape(-1, 3 * count).T
+        out = rows @ rest
+        for k, x in deltas:
+            out += np.tile(self.coef[frames, k], 3)[:, None] * (rows @ x)
+        return out.reshape(3, count, b.stop - b.start)
+
+    def _positions(self, b, si, frames, active) -> bool:
+        plan, dt = self.plan, self.dtype
+        rest, _ = plan.expanded(b)
         vb = b.stop - b.start
-        dx = [b.expand(np.concatenate([plan.morph_points[k][b.start:b.stop], np.zeros((vb, 1))], 1), dt)
-              for k in active]
-        # All three rows of every frame in one product: [3 * fc, U * 4] @ [U * 4, vb].
-        a = rows[si].take(u, axis=0).reshape(len(u) * 4, 3 * fc).T
-        acc = a @ bx
-        for k, x in zip(active, dx):
-            acc += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
-        acc = acc.reshape(3, fc, vb)
-        if recentre:
-            acc += centre[:, fs, None]
-        if native:  # it also says whether every value was finite, on the way
-            finite = _interleave.put(acc, out_pos[fs, b.start:b.stop])
-        else:
-            for r in range(3):
-                out_pos[fs, b.start:b.stop, r] = acc[r]
-            # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
-            # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper
-            # than numpy's sum and 2x cheaper than isfinite().all().
-            finite = _all_finite(acc)
-        if nrows is not None:
-            a = nrows[si].take(u, axis=0).reshape(len(u) * 3, 3 * fc).T
-            n = a @ bxn
-            if plan.morph_normals is not None:
-                for k in active:
-                    x = b.expand(plan.morph_normals[k][b.start:b.stop], dt)
-                    n += np.tile(coef[fs, k], 3)[:, None] * (a @ x)
-            n = n.reshape(3, fc, vb)
-            if native:
-                finite = _interleave.put_unit(n, out_nrm[fs, b.start:b.stop], tiny) and finite
-            else:
-                # (x*x + y*y) + z*z in separate ufuncs, rounded as the C epilogue rounds
-                length = n[0] * n[0]
-                length += n[1] * n[1]
-                length += n[2] * n[2]
-                # a zero normal stays zero (0 / tiny) instead of becoming NaN
-                np.sqrt(np.maximum(length, tiny, out=length), out=length)
-                for r in range(3):  # normalised on the way out: no separate scaling pass
-                    np.divide(n[r], length, out=out_nrm[fs, b.start:b.stop, r])
-                finite = finite and _all_finite(n)  # n / length is finite where n is
-        return finite
+        deltas = [(k, b.expand(np.concatenate([plan.morph_points[k][b.start:b.stop], np.zeros((vb, 1))], 1), dt))
+                  for k in active]
+        out = self._product(self.rows[si], b, frames, rest, deltas)
+        if self.recentre:
+            out += self.centre[:, frames, None]
+        dest = self.out_pos[frames, b.start:b.stop]
+        if self.native:  # it also says whether every value was finite, on the way
+            return _interleave.put(out, dest)
+        for r in range(3):
+            dest[:, :, r] = out[r]
+        # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
+        # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper than
+        # numpy's sum and 2x cheaper than isfinite().all().
+        return _all_finite(out)
 
-    tasks = [(b, si) for si in range(len(spans)) for b in blocks]
+    def _normals(self, b, si, frames, active) -> bool:
+        plan, dt = self.plan, self.dtype
+        _, rest = plan.expanded(b)
+        deltas = ([(k, b.expand(plan.morph_normals[k][b.start:b.stop], dt)) for k in active]
+                  if plan.morph_normals is not None else [])
+        n = self._product(self.normal_rows[si], b, frames, rest, deltas)
+        dest = self.out_nrm[frames, b.start:b.stop]
+        if self.native:
+            return _interleave.put_unit(n, dest, self.tiny)
+        # (x*x + y*y) + z*z in separate ufuncs, rounded as the C epilogue rounds
+        length = n[0] * n[0]
+        length += n[1] * n[1]
+        length += n[2] * n[2]
+        # a zero normal stays zero (0 / tiny) instead of becoming NaN
+        np.sqrt(np.maximum(length, self.tiny, out=length), out=length)
+        for r in range(3):  # normalised on the way out: no separate scaling pass
+            np.divide(n[r], length, out=dest[:, :, r])
+        return _all_finite(n)  # n / length is finite where n is
+
+
+def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
+    chunk = _Chunk(plan, mats, normal_mats, coef, out_pos, out_nrm)
+    tasks = [(b, si) for si in range(len(chunk.spans)) for b in blocks]
     threads = default_threads() if threads is None else threads
     if len(tasks) * plan.vertex_count < 1 << 16:
-        return all([run(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
+        return all([chunk.task(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
     # One BLAS thread per product, whatever the thread count: the same summation order in every
     # run keeps the output bytes identical from run to run.
     with _blas().limit(limits=1, user_api="blas"):
         if threads <= 1:
-            return all([run(t) for t in tasks])
-        return all(list(_pool(threads).map(run, tasks)))
+            return all([chunk.task(t) for t in tasks])
+        return all(list(_pool(threads).map(chunk.task, tasks)))

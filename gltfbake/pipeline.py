@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import os
 
+from dataclasses import asdict
+
 from .bake import Bake
-from .defaults import FIRST_CLIP
+from .defaults import FIRST_CLIP, BakeOptions, WriteOptions
 from .names import unique_names
-from .times import TimeSpec
 from .writers import FOLDER_FORMATS
 
 
@@ -28,41 +29,36 @@ def planned_outputs(output, fmt: str, depfile=None) -> list:
     return out
 
 
-def bake_file(input, output, *, fmt=None, animation=None, all_animations=False, spec: TimeSpec | None = None,
-              space="world", normals=True, interpolation="linear", frame_start=0, compress=False,
-              max_output_bytes=None, depfile=None, progress=None, precision="single", make_parents=False) -> dict:
+def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOptions = WriteOptions(), *,
+              depfile=None, progress=None, make_parents=False) -> dict:
     """Bake ``input`` to ``output`` (and ``depfile``): everything is written, or nothing.
 
     Before anything is read past the document, every planned output is checked against the files
     the asset names (itself, its buffers and images): writing over any of them is refused.
     Returns the writer's report plus the bakes made."""
     from .asset import load
-    from .writers import infer_format, write, write_multi
+    from .writers import infer_format, options_for
+    from .writers import write as write_one
+    from .writers import write_multi
     from .writers.atomic import transaction
 
-    fmt = infer_format(output, fmt)  # a bad name fails before the bake, not after
+    fmt = infer_format(output, write.format)  # a bad name fails before the bake, not after
     asset = load(input)
-    spec = spec or TimeSpec()
-    common = dict(times=spec, normals=normals, space=space, max_output_bytes=max_output_bytes, progress=progress,
-                  precision=precision)
-    options = {"npz": {"compress": compress, "normals": normals},
-               "glb": {"interpolation": interpolation, "normals": normals},
-               "gltf": {"interpolation": interpolation, "normals": normals},
-               "obj": {"frame_start": frame_start, "normals": normals},
-               "pc2": {"frame_start": frame_start},
-               "mdd": {}}[fmt]
+    common = dict(bake.bake_kwargs(), progress=progress)
+    options = options_for(fmt, dict(asdict(write), normals=bake.normals))
     with transaction(protect=asset.doc.referenced_files()) as outputs:
         for path, folder in planned_outputs(output, fmt, depfile):
             outputs.claim(path, folder=folder)
         if make_parents:
             outputs.make_parents(output)
-        if all_animations and asset.gltf.animations:
+        if write.all_animations and asset.gltf.animations:
             bakes = [(label, Bake(asset, animation=i, **common)) for i, label in enumerate(clip_labels(asset))]
             info = write_multi(bakes, output, format=fmt, **options)
         else:
-            job = Bake(asset, animation=FIRST_CLIP if animation is None else animation, **common)
+            animation = FIRST_CLIP if bake.animation is None else bake.animation
+            job = Bake(asset, animation=animation, **common)
             bakes = [(None, job)]
-            info = write(job, output, format=fmt, **options)
+            info = write_one(job, output, format=fmt, **options)
         if depfile:
             write_depfile(depfile, output, asset.doc.files_read)
     info["bakes"] = bakes

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import os
 
-from .defaults import FIRST_CLIP, FPS, GOLDEN_RTOL
+from .defaults import GOLDEN_RTOL, BakeOptions
+
+_D = BakeOptions()  # the defaults
 
 UPDATE_ENV = "GLTFBAKE_UPDATE_GOLDEN"
 
@@ -21,7 +23,7 @@ class GoldenMismatch(AssertionError):
     pass
 
 
-def assert_bake_matches(asset, golden, animation=FIRST_CLIP, times=None, fps: float = FPS, rtol: float = GOLDEN_RTOL,
+def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: float = _D.fps, rtol: float = GOLDEN_RTOL,
                         update: bool | None = None, **bake_options) -> None:
     """Bake ``asset`` (a path or a loaded :class:`gltfbake.Asset`) and compare its positions with
     the NPZ ``golden`` within ``rtol`` of each primitive's bounding-box diagonal.

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .defaults import FPS
+from .defaults import BakeOptions
 from .errors import UsageError
 
 
@@ -71,7 +71,7 @@ class TimeSpec:
     the last sample when the clip's pose there equals its first pose (a loop's closing frame).
     """
 
-    fps: float = FPS
+    fps: float = BakeOptions.fps
     times: object = None
     start: float | None = None
     end: float | None = None

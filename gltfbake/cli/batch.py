@@ -102,7 +102,7 @@ def batch(inputs, pattern, jobs, quiet, **options):
     outputs = [output_for(pattern, i) for i in inputs]
     from ..writers import infer_format
 
-    fmt = infer_format(outputs[0], kwargs["fmt"])
+    fmt = infer_format(outputs[0], kwargs["write"].format)
     _check_paths(inputs, outputs, fmt)
     tasks = [(i, o, kwargs, options["strict"]) for i, o in zip(inputs, outputs)]
     pool = None

@@ -5,7 +5,11 @@ import functools
 
 import click
 
-from ..defaults import FPS, MAX_OUTPUT_GB
+from ..writers import FORMATS
+
+from ..defaults import BakeOptions, WriteOptions
+
+BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come from the library's own
 
 
 def _times(ctx, param, value):
@@ -44,14 +48,14 @@ class Finite(click.ParamType):
 INT32 = click.IntRange(-(2**31), 2**31 - 1)
 
 BAKE_OPTIONS = [
-    click.option("-f", "--format", "fmt", type=click.Choice(["npz", "glb", "gltf", "obj", "pc2", "mdd"]), default=None,
+    click.option("-f", "--format", "fmt", type=click.Choice(list(FORMATS)), default=None,
                  help="Output format.  [default: from the output's extension]"),
     click.option("-a", "--animation", default=None,
                  help="Clip name or index; 'none' for the rest pose.  [default: the first clip]"),
     click.option("--all-animations", is_flag=True,
                  help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
                       "subfolder per clip (also MDD)."),
-    click.option("--fps", type=Finite(0, open_min=True), default=FPS,
+    click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps,
                  help="Sample at start + k/FPS up to the end, the last sample exactly at the end."),
     click.option("--times", callback=_times, metavar="T0,T1,...",
                  help="Explicit times in seconds, kept in the order given (overrides the options below)."),
@@ -62,16 +66,16 @@ BAKE_OPTIONS = [
                  help="N evenly spaced samples from start to end (instead of --fps)."),
     click.option("--keys", is_flag=True, help="Bake on keys: the union of the clip's own key times."),
     click.option("--cycle", is_flag=True, help="Drop the last sample when it repeats the first pose (looping clips)."),
-    click.option("--space", type=click.Choice(["world", "local"]), default="world",
+    click.option("--space", type=click.Choice(["world", "local"]), default=BAKE.space,
                  help="world: scene space.  local: each primitive in the frame of the node holding its mesh."),
     click.option("--no-normals", is_flag=True, help="Do not compute or write normals."),
-    click.option("--interpolation", type=click.Choice(["linear", "step"]), default="linear",
+    click.option("--interpolation", type=click.Choice(["linear", "step"]), default=WRITE.interpolation,
                  help="glTF output: how the replay moves between baked frames."),
-    click.option("--frame-start", type=INT32, default=0, help="OBJ/PC2 output: number of the first frame."),
+    click.option("--frame-start", type=INT32, default=WRITE.frame_start, help="OBJ/PC2 output: number of the first frame."),
     click.option("--compress", is_flag=True, help="NPZ output: deflate the members (smaller, slower)."),
-    click.option("--precision", type=click.Choice(["single", "double"]), default="single",
+    click.option("--precision", type=click.Choice(["single", "double"]), default=BAKE.precision,
                  help="Skinning products in float32 (rounding like the float32 output's) or float64."),
-    click.option("--max-output-gb", type=Finite(0, open_min=True), default=MAX_OUTPUT_GB,
+    click.option("--max-output-gb", type=Finite(0, open_min=True), default=BAKE.max_output_gb,
                  help="Refuse bakes whose arrays would be larger than this."),
     click.option("--strict", is_flag=True,
                  help="Treat what gltfbake would tolerate with a warning (weights not summing to 1, ...) as an error."),
@@ -85,15 +89,17 @@ def bake_options(fn):
 
 
 def bake_kwargs(o: dict) -> dict:
-    """Keyword arguments of :func:`gltfbake.pipeline.bake_file` from the parsed options."""
-    from ..times import TimeSpec
-
-    spec = TimeSpec(fps=o["fps"], times=o["times"], start=o["start"], end=o["end"], frames=o["frames"],
-                    keys=o["keys"], cycle=o["cycle"])
-    return dict(fmt=o["fmt"], animation=o["animation"], all_animations=o["all_animations"], spec=spec,
-                space=o["space"], normals=not o["no_normals"], interpolation=o["interpolation"],
-                frame_start=o["frame_start"], compress=o["compress"], precision=o["precision"],
-                max_output_bytes=int(o["max_output_gb"] * 2**30))
+    """The :class:`BakeOptions` and :class:`WriteOptions` of :func:`gltfbake.pipeline.bake_file`
+    from the parsed options."""
+    animation = o["animation"]
+    return dict(bake=BakeOptions(animation=BAKE.animation if animation is None else animation, fps=o["fps"],
+                                 times=None if o["times"] is None else tuple(o["times"]), start=o["start"],
+                                 end=o["end"], frames=o["frames"], keys=o["keys"], cycle=o["cycle"],
+                                 space=o["space"], normals=not o["no_normals"], precision=o["precision"],
+                                 max_output_gb=o["max_output_gb"]),
+                write=WriteOptions(format=o["fmt"], all_animations=o["all_animations"],
+                                   interpolation=o["interpolation"], frame_start=o["frame_start"],
+                                   compress=o["compress"]))
 
 
 def size_text(n: float) -> str:

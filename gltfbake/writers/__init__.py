@@ -1,6 +1,13 @@
 """Output formats.  Every writer takes a prepared :class:`gltfbake.bake.Bake` and a path and
 writes atomically: a failed bake leaves nothing behind (see :mod:`.atomic`).
 
+What a writer may use of a Bake (its public interface): ``times`` [F], ``clip`` (None for the
+rest pose), ``rule``, ``fps`` and ``fps_grid``, ``space``, ``normals``, ``manifest()``; ``prims``,
+a list of :class:`gltfbake.bake.PreparedPrimitive` (key, instance, geometry, flat, info);
+``chunk_frames()`` and ``chunks(n)``, which yield ``(start, stop, {key: (positions, normals)})``
+a chunk of frames at a time; ``asset`` for what is copied from the source, through
+:mod:`.source` (extra attributes, materials, textures, images).
+
 | format | output | memory |
 |---|---|---|
 | npz  | one ``.npz`` file                      | two chunks of frames (``--compress``: the whole bake) |
@@ -13,11 +20,37 @@ from __future__ import annotations
 
 import os
 
+from dataclasses import dataclass
+
 from ..errors import UsageError
 from .atomic import MARKER, atomic_folder
 
-FORMATS = ("npz", "glb", "gltf", "obj", "pc2", "mdd")
-FOLDER_FORMATS = ("obj", "pc2", "mdd")  # these write a folder, replaced whole by each bake
+@dataclass(frozen=True)
+class Writer:
+    """A format: whether it writes a folder, the options it takes, and where its function is
+    (imported on first use, so choosing a format costs nothing until it writes)."""
+
+    folder: bool
+    options: tuple
+    module: str
+    function: str
+
+
+WRITERS = {
+    "npz": Writer(False, ("compress", "normals"), "npz", "write_npz"),
+    "glb": Writer(False, ("interpolation", "normals"), "gltf", "write_glb"),
+    "gltf": Writer(False, ("interpolation", "normals"), "gltf", "write_gltf"),
+    "obj": Writer(True, ("frame_start", "normals"), "obj", "write_obj"),
+    "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2"),
+    "mdd": Writer(True, (), "mdd", "write_mdd"),
+}
+FORMATS = tuple(WRITERS)
+FOLDER_FORMATS = tuple(f for f, w in WRITERS.items() if w.folder)  # replaced whole by each bake
+
+
+def options_for(fmt: str, available: dict) -> dict:
+    """The options format ``fmt`` declares, taken from ``available`` (others are not its business)."""
+    return {k: available[k] for k in WRITERS[fmt].options if k in available}
 
 
 def infer_format(path, format: str | None = None) -> str:
@@ -49,19 +82,15 @@ def _write(bakes, path, fmt: str, options: dict) -> dict:
     """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
     import importlib
 
+    spec = WRITERS[fmt]
+    unknown = sorted(set(options) - set(spec.options))
+    if unknown:
+        raise UsageError(f"the {fmt} writer takes no option {', '.join(unknown)} (it takes: "
+                         f"{', '.join(spec.options) or 'none'})")
+    writer = getattr(importlib.import_module(f"{__name__}.{spec.module}"), spec.function)
     multi = isinstance(bakes, list)
-    if fmt == "npz":
-        from .npz import write_npz
-
-        write_npz(bakes, path, **options)  # a Bake streams: its frames are written as they are evaluated
-        frames = sum(len(b.times) for _, b in bakes) if multi else len(bakes.times)
-        return {"files": [os.fspath(path)], "bytes": _size(path), "frames": frames}
-    if fmt in ("glb", "gltf"):
-        from .gltf import write_gltf
-
-        return write_gltf(bakes, path, binary=(fmt == "glb"), **options)
-    module, name = _FOLDER_WRITERS[fmt]
-    writer = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    if not spec.folder:  # one file (a Bake streams: its frames are written as they are evaluated)
+        return writer(bakes, path, **options)
     final = os.fspath(path)
     frames = 0
     with atomic_folder(final) as tmp:  # the folder is replaced whole: it holds this bake only
@@ -73,13 +102,6 @@ def _write(bakes, path, fmt: str, options: dict) -> dict:
         files = _files_below(tmp, final)
         size = sum(os.path.getsize(os.path.join(tmp, os.path.relpath(f, final))) for f in files)
     return {"files": files, "bytes": size, "frames": frames}
-
-
-def _size(path) -> int:
-    """The size of a written output; inside a transaction it is still at its temporary name."""
-    from .atomic import pending_path
-
-    return os.path.getsize(pending_path(path))
 
 
 def write(bake, path, format: str | None = None, **options) -> dict:

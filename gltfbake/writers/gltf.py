@@ -188,15 +188,8 @@ def _clip_name(label, bake) -> str:
                      f"animation{clip.index}")
 
 
-def build_document(bakes, interpolation: str = "linear", normals: bool = True):
-    """The builder holding the morph-target replay of ``bakes``: a Bake, or [(label, Bake)] of
-    one asset (``--all-animations``), whose frames all become targets of the same meshes and
-    whose clips each get an animation over their own targets."""
-    if not isinstance(bakes, list):
-        bakes = [(None, bakes)]
-    if interpolation not in ("linear", "step"):
-        raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
-    for label, bake in bakes:
+def _check_times(bakes) -> None:
+    for _, bake in bakes:
         with np.errstate(over="ignore"):
             keys = np.asarray(bake.times, np.float32)
         if not np.all(np.isfinite(keys)):
@@ -204,16 +197,15 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
         if len(keys) > 1 and np.any(np.diff(keys) <= 0):
             raise UsageError("glTF output needs increasing, distinct times (its animation keys, float32); "
                              "sort --times")
-    first = bakes[0][1]
-    asset = first.asset
-    b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = _Materials(asset, b)
-    total = sum(len(bk.times) for _, bk in bakes)
-    names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
+
+
+def _targets(b: GltfBuilder, bakes, normals: bool):
+    """Every frame of every clip as a morph target per primitive: ({key: (base positions, base
+    normals or None)}, {key: [target]}, counts of empty/sparse/dense accessors).  Frames are
+    evaluated a chunk at a time; only their deltas are kept (in the buffer)."""
     stats = {"empty": 0, "sparse": 0, "dense": 0}
-    # Frames are evaluated a chunk at a time; only their deltas are kept (in the buffer).
-    base, targets = {}, {pr.key: [] for pr in first.prims}
-    for label, bake in bakes:
+    base, targets = {}, {pr.key: [] for pr in bakes[0][1].prims}
+    for _, bake in bakes:
         for s, e, frames in bake.chunks(bake.chunk_frames()):
             for pr in bake.prims:
                 pos, nrm = frames[pr.key]
@@ -228,47 +220,72 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
                     if write_normals:
                         target["NORMAL"] = _delta_accessor(b, nrm[k] - n0)[0]
                     targets[pr.key].append(target)
-    mesh_nodes = []
-    for pr in first.prims:
-        geom = pr.geom
-        p0, n0 = base[pr.key]
-        attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
-        if n0 is not None:
-            attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
-        for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
-            attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
-        idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
-        prim = {"attributes": attrs, "mode": 4,
-                "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
-                                      minmax=False)}
-        if total > 1:
-            prim["targets"] = targets[pr.key]
-        m = material_index(asset, geom.mesh, geom.primitive)
-        if m is not None:
-            prim["material"] = mats.material(m)
-        mesh = {"name": pr.info.get("mesh_name") or pr.key, "primitives": [prim],
-                "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
-                                        "primitive": pr.info["primitive"]}}}
-        if total > 1:
-            mesh["weights"] = [0.0] * total
-            mesh["extras"]["targetNames"] = names
-        mesh_nodes.append(b.node(root=True, name=pr.info.get("node_name") or pr.key,
-                                 mesh=b.add("meshes", mesh)))
+    return base, targets, stats
+
+
+def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names) -> int:
+    """The replay mesh of one primitive (base frame, targets, attributes carried over); returns
+    the index of the root node that holds it."""
+    asset = mats.asset
+    geom = pr.geom
+    p0, n0 = base
+    attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
+    if n0 is not None:
+        attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
+    for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
+        attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
+    idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
+    prim = {"attributes": attrs, "mode": 4,
+            "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
+                                  minmax=False)}
+    if len(names) > 1:
+        prim["targets"] = targets
+    m = material_index(asset, geom.mesh, geom.primitive)
+    if m is not None:
+        prim["material"] = mats.material(m)
+    mesh = {"name": pr.info.get("mesh_name") or pr.key, "primitives": [prim],
+            "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
+                                    "primitive": pr.info["primitive"]}}}
+    if len(names) > 1:
+        mesh["weights"] = [0.0] * len(names)
+        mesh["extras"]["targetNames"] = names
+    return b.node(root=True, name=pr.info.get("node_name") or pr.key, mesh=b.add("meshes", mesh))
+
+
+def _animations(b: GltfBuilder, bakes, mesh_nodes, total: int, interpolation: str) -> None:
+    """One animation per clip, whose weights switch that clip's targets one-hot at its times."""
+    offset = 0
+    for label, bake in bakes:
+        f = len(bake.times)
+        onehot = np.zeros((f, total), np.float32)  # at this clip's k-th time exactly its k-th target shows
+        onehot[np.arange(f), offset + np.arange(f)] = 1.0
+        offset += f
+        sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
+                   "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
+        b.add("animations", {"name": _clip_name(label, bake), "samplers": [sampler],
+                             "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
+                                          for n in mesh_nodes]})
+
+
+def build_document(bakes, interpolation: str = "linear", normals: bool = True):
+    """The builder holding the morph-target replay of ``bakes``: a Bake, or [(label, Bake)] of
+    one asset (``--all-animations``), whose frames all become targets of the same meshes and
+    whose clips each get an animation over their own targets."""
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
+    if interpolation not in ("linear", "step"):
+        raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
+    _check_times(bakes)
+    first = bakes[0][1]
+    asset = first.asset
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = _Materials(asset, b)
+    total = sum(len(bk.times) for _, bk in bakes)
+    names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
+    base, targets, stats = _targets(b, bakes, normals)
+    mesh_nodes = [_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
     if total > 1:
-        offset = 0
-        for label, bake in bakes:
-            f = len(bake.times)
-            # one-hot weights: at this clip's k-th time exactly its k-th target shows
-            onehot = np.zeros((f, total), np.float32)
-            onehot[np.arange(f), offset + np.arange(f)] = 1.0
-            offset += f
-            sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
-                       "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
-            clip = bake.clip
-            name = _clip_name(label, bake)
-            b.add("animations", {"name": name, "samplers": [sampler],
-                                 "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
-                                              for n in mesh_nodes]})
+        _animations(b, bakes, mesh_nodes, total, interpolation)
     used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
     if used:
         b.gltf["extensionsUsed"] = used
@@ -279,7 +296,13 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     return b, stats
 
 
-def write_gltf(bakes, path, binary: bool = True, interpolation: str = "linear", normals: bool = True) -> dict:
+def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True) -> dict:
+    """The replay as one binary .glb."""
+    return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals)
+
+
+def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True) -> dict:
+    """The replay as a .gltf with its .bin beside it (``binary``: as one .glb)."""
     b, stats = build_document(bakes, interpolation, normals)
     total_frames = sum(len(bk.times) for _, bk in (bakes if isinstance(bakes, list) else [(None, bakes)]))
     path = os.fspath(path)

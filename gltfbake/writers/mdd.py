@@ -16,7 +16,7 @@ from ..errors import UsageError
 from .pointcache import write_point_caches
 
 
-def write_mdd(bake, folder, stem: str | None = None, **_ignored) -> int:
+def write_mdd(bake, folder, stem: str | None = None) -> int:
     with np.errstate(over="ignore"):
         times = np.asarray(bake.times, ">f4")
     if not np.all(np.isfinite(times)):

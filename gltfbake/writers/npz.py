@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zipfile
 
 import numpy as np
 
-from .atomic import atomic_file
+from .atomic import atomic_file, pending_path
 from .zipstore import StoredZipWriter
 
 _EPOCH = (1980, 1, 1, 0, 0, 0)
@@ -80,9 +81,16 @@ def _npy_header(shape, dtype) -> bytes:
     return buf.getvalue()
 
 
-def write_npz(result, path, compress: bool = False, normals: bool = True) -> None:
+def write_npz(result, path, compress: bool = False, normals: bool = True) -> dict:
     """``result``: a BakeResult, or a Bake whose frames are evaluated chunk by chunk while they
-    are written (memory: two chunks, not the bake), or a list of (label, either) for clips."""
+    are written (memory: two chunks, not the bake), or a list of (label, either) for clips.
+    Returns {"files", "bytes", "frames"}."""
+    _write_npz(result, path, compress, normals)
+    frames = sum(len(r.times) for _, r in result) if isinstance(result, list) else len(result.times)
+    return {"files": [os.fspath(path)], "bytes": os.path.getsize(pending_path(path)), "frames": frames}
+
+
+def _write_npz(result, path, compress: bool, normals: bool) -> None:
     if compress:  # zipfile deflates whole arrays: a Bake is evaluated first
         def in_memory(r):
             return r.result() if hasattr(r, "prims") else r

@@ -56,8 +56,7 @@ def header_numbers(bake, n: int, frame_start: int) -> tuple[float, float]:
     return start, step
 
 
-def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None, normals: bool = True) -> int:
-    del normals  # point caches hold positions only
+def write_pc2(bake, folder, frame_start: int = 0, stem: str | None = None) -> int:
     n = uniform_frames(bake)
     start, step = header_numbers(bake, n, frame_start)
     return write_point_caches(
