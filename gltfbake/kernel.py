@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -45,20 +46,36 @@ def native_epilogue(dtype) -> bool:
 
 
 def default_threads() -> int:
+    """GLTFBAKE_THREADS, else the CPUs this process may use (at most 8)."""
     env = os.environ.get("GLTFBAKE_THREADS")
     if env:
-        return max(1, int(env))
+        if not env.strip().isdigit() or int(env) < 1:
+            from .errors import UsageError
+
+            raise UsageError(f"GLTFBAKE_THREADS must be a positive whole number, not {env!r}")
+        return int(env)
     try:
         return max(1, min(len(os.sched_getaffinity(0)), 8))
     except AttributeError:  # not on Linux
         return max(1, min(os.cpu_count() or 1, 8))
 
 
-@functools.cache
+_pools: dict = {}
+_pools_lock = threading.Lock()
+
+
 def _pool(threads: int) -> ThreadPoolExecutor:
-    """One pool per thread count, kept: a streamed bake calls the kernel once per chunk, and
-    starting new threads for every call measured 6% slower at 26-frame chunks."""
-    return ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
+    """The kernel's worker pool, kept between calls (a streamed bake calls the kernel once per
+    chunk, and starting new threads every call measured 6% slower at 26-frame chunks).  At most
+    one is kept: asking for another thread count shuts the old one down once it is idle."""
+    with _pools_lock:
+        pool = _pools.get(threads)
+        if pool is None:
+            for old in _pools.values():
+                old.shutdown(wait=False)
+            _pools.clear()
+            pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
+        return pool
 
 
 @functools.cache
@@ -68,6 +85,34 @@ def _blas():
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
+
+
+class _OneBlasThread:
+    """BLAS held to one thread while any bake in this process runs its products.  The limit is
+    process-wide (BLAS has one setting), so it is counted: the first bake to enter sets it and
+    the last to leave restores it, and two bakes on two threads cannot undo each other's limit
+    (which would change the summation order, and so the bytes, of the one still running)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.users = 0
+        self.restore = None
+
+    def __enter__(self):
+        with self.lock:
+            if self.users == 0:
+                self.restore = _blas().limit(limits=1, user_api="blas")
+            self.users += 1
+
+    def __exit__(self, *exc):
+        with self.lock:
+            self.users -= 1
+            if self.users == 0:
+                self.restore.restore_original_limits()
+                self.restore = None
+
+
+_one_blas_thread = _OneBlasThread()
 
 
 @dataclass
@@ -309,7 +354,7 @@ def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, thread
         return all([chunk.task(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
     # One BLAS thread per product, whatever the thread count: the same summation order in every
     # run keeps the output bytes identical from run to run.
-    with _blas().limit(limits=1, user_api="blas"):
+    with _one_blas_thread:
         if threads <= 1:
             return all([chunk.task(t) for t in tasks])
         return all(list(_pool(threads).map(chunk.task, tasks)))

@@ -20,7 +20,7 @@ class Main(click.Group):
         from .signals import raised
 
         try:
-            with raised():
+            with raised(), warnings.catch_warnings():  # show_warnings' filters last for this command only
                 return super().invoke(ctx)
         except GltfbakeError as exc:
             click.echo(f"error: {exc}", err=True)
@@ -60,7 +60,7 @@ def show_warnings(quiet: bool = False, strict: bool = False) -> None:
         prefix = "warning" if issubclass(category, GltfWarning) else category.__name__
         print(f"{prefix}: {message}", file=sys.stderr)
 
-    warnings.showwarning = show
+    warnings.showwarning = show  # restored, with the filters, when the command ends (Main.invoke)
     warnings.simplefilter("always", category=UserWarning)
     if strict:
         warnings.simplefilter("error", category=GltfWarning)
