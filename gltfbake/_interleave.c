@@ -21,6 +21,34 @@ static int is_float32(const Py_buffer *b) {
                                                      || strcmp(b->format, "=f") == 0);
 }
 
+/* The bytes [lo, hi) a strided buffer can touch. */
+static void extent(const Py_buffer *b, uintptr_t *lo, uintptr_t *hi) {
+    intptr_t first = 0, last = 0;
+    for (int i = 0; i < b->ndim; i++) {
+        if (b->shape[i] == 0) {
+            *lo = *hi = (uintptr_t)b->buf;
+            return;
+        }
+        intptr_t span = (intptr_t)(b->shape[i] - 1) * (b->strides ? b->strides[i] : 0);
+        if (span < 0) first += span; else last += span;
+    }
+    *lo = (uintptr_t)b->buf + first;
+    *hi = (uintptr_t)b->buf + last + b->itemsize;
+}
+
+/* Every float is read and written as an aligned float (and streamed in 16-byte stores once
+ * aligned), and the output must not overwrite input still to be read: both are checked, not
+ * assumed, since a caller can hand any buffers over. */
+static int aligned_apart(const Py_buffer *src, const Py_buffer *dst) {
+    if (((uintptr_t)src->buf & 3) || ((uintptr_t)dst->buf & 3)) return 0;
+    for (int i = 0; i < dst->ndim; i++)
+        if (dst->strides && (dst->strides[i] & 3)) return 0;
+    uintptr_t slo, shi, dlo, dhi;
+    extent(src, &slo, &shi);
+    extent(dst, &dlo, &dhi);
+    return shi <= dlo || dhi <= slo || slo == shi || dlo == dhi;
+}
+
 /* src: C-contiguous float32 [3, fc, vb]; dst: writable float32 [fc, vb, 3], any strides. */
 static int get_pair(PyObject *args, Py_buffer *src, Py_buffer *dst, float *tiny, int with_tiny) {
     PyObject *s, *d;
@@ -39,6 +67,12 @@ static int get_pair(PyObject *args, Py_buffer *src, Py_buffer *dst, float *tiny,
         PyBuffer_Release(src);
         PyBuffer_Release(dst);
         PyErr_SetString(PyExc_ValueError, "expected float32 src [3, F, V] (C order) and dst [F, V, 3]");
+        return -1;
+    }
+    if (!aligned_apart(src, dst)) {
+        PyBuffer_Release(src);
+        PyBuffer_Release(dst);
+        PyErr_SetString(PyExc_ValueError, "src and dst must be 4-byte aligned float32 buffers that do not overlap");
         return -1;
     }
     return 0;

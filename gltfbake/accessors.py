@@ -7,7 +7,7 @@ import numpy as np
 
 from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_INT, UNSIGNED_SHORT
 
-COMPONENT_DTYPES = {
+COMPONENT_DTYPES: dict[int, np.dtype] = {
     BYTE: np.dtype("<i1"),
     UNSIGNED_BYTE: np.dtype("<u1"),
     SHORT: np.dtype("<i2"),
@@ -77,7 +77,7 @@ class Accessors:
         ptr = f"/accessors/{index}"
         dtype = COMPONENT_DTYPES[acc.componentType]
         ncomp = TYPE_SIZES[acc.type]
-        count = acc.count
+        count = int(acc.count)
         if count * ncomp * max(dtype.itemsize, 8) > MAX_ACCESSOR_BYTES:
             raise self.doc.error(f"count {count} is too large to be real ({count * ncomp} components)", ptr + "/count")
         if acc.bufferView is not None:
@@ -133,7 +133,7 @@ class Accessors:
             )
         raw = np.frombuffer(mem, np.uint8)
         rows_u8 = np.lib.stride_tricks.as_strided(raw[offset:], shape=(count, elem), strides=(stride, 1))
-        if col_bytes is not None and col_bytes != rows * csize:
+        if rows is not None and col_bytes is not None and col_bytes != rows * csize:
             rows_u8 = rows_u8.reshape(count, rows, col_bytes)[:, :, : rows * csize].reshape(count, rows * rows * csize)
         return np.ascontiguousarray(rows_u8).view(dtype).reshape(count, ncomp)
 

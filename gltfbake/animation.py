@@ -119,7 +119,7 @@ def read_clip(doc, accessors, index: int) -> Clip:
     samplers = anim.samplers or []
     cache: dict[int, Sampler] = {}
     clip = Clip(index=index, name=anim.name)
-    seen = {}
+    seen: dict = {}
     for ci, ch in enumerate(anim.channels or []):
         cptr = f"{aptr}/channels/{ci}"
         target = ch.target
@@ -212,8 +212,5 @@ def _reshape_weights(doc, sampler: Sampler, sptr: str) -> Sampler:
     k = flat.size // (n * per_key)
     if k * n * per_key != flat.size or k == 0:
         raise doc.error(f"weights output has {flat.size} values, not a multiple of {n} keys", sptr + "/output")
-    if per_key == 3:
-        values = flat.reshape(n, 3, k)
-    else:
-        values = flat.reshape(n, k)
+    values = flat.reshape(n, 3, k) if per_key == 3 else flat.reshape(n, k)
     return Sampler(sampler.times, values, sampler.interpolation)

@@ -14,9 +14,9 @@ import numpy as np
 
 from .accessors import Accessors
 from .defaults import BakeOptions
+from .document import load_document
 
 _D = BakeOptions()  # the defaults
-from .document import load_document
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ Data flow: times -> local matrices [F, N, 4, 4] -> world matrices -> per instanc
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -139,8 +140,8 @@ class PreparedPrimitive:
     ``info``: its manifest entry.  The rest is the kernel's (plan, joints, morph weights)."""
 
     key: str
-    inst: object
-    geom: object
+    inst: Any  # asset.Instance
+    geom: Any  # primitives.Geometry
     skinned: bool
     joint_nodes: np.ndarray | None
     ibm: np.ndarray | None
@@ -174,8 +175,8 @@ class Bake:
             raise ValueError(f"space must be 'world' or 'local', not {space!r}")
         self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
         self.progress = progress  # called with (frames done, frames in all) as chunks finish
-        self._world_all = None  # every frame's world matrices, once evaluated (see _world)
-        self._samples_all = None  # every frame's channel samples, once evaluated (see _channel_samples)
+        self._world_all: Any = None  # every frame's world matrices, once evaluated (see _world)
+        self._samples_all: Any = None  # every frame's channel samples, once evaluated (see _channel_samples)
         self.dtype = np.float32 if precision == "single" else np.float64
         doc = asset.doc
         if animation is FIRST_CLIP:
@@ -298,7 +299,7 @@ class Bake:
                 nrm = into[pr.key][1][:len(t)] if self.normals else None
             else:
                 pos = np.empty((len(t), v, 3), np.float32)
-                nrm = np.empty((len(t), v, 3), np.float32) if self.normals else None
+                nrm = np.empty((len(t), len(pr.geom.triangles) if pr.flat else v, 3), np.float32) if self.normals else None
             smooth = self.normals and not pr.flat
             coef = None
             if pr.rest_weights is not None:  # animated weights replace the rest ones
@@ -306,7 +307,7 @@ class Bake:
                         else np.broadcast_to(pr.rest_weights, (len(t), len(pr.rest_weights))))
             finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
                                         nrm if smooth else None, threads=self.threads, chunk=chunk)
-            if self.normals and pr.flat:
+            if nrm is not None and pr.flat:
                 skinning.fill_face_normals(pos, pr.geom.triangles, nrm)
                 if not pr.skinned and self.space == "world":
                     # glTF: a negative determinant of the node's world transform makes the

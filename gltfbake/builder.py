@@ -16,6 +16,8 @@ import json
 import os
 import struct
 
+from typing import Any
+
 import numpy as np
 
 from .spec import (ARRAY_BUFFER, BYTE, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, FLOAT, GLB_MAGIC,  # noqa: F401  (re-exported)
@@ -28,7 +30,7 @@ _TYPE_BY_WIDTH = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
 class GltfBuilder:
     def __init__(self, generator: str = "gltfbake"):
-        self.gltf = {"asset": {"version": "2.0", "generator": generator}, "scene": 0,
+        self.gltf: dict[str, Any] = {"asset": {"version": "2.0", "generator": generator}, "scene": 0,
                      "scenes": [{"nodes": []}], "nodes": [], "meshes": [], "accessors": [],
                      "bufferViews": [], "buffers": []}
         # The binary buffer as a list of parts: appending never copies what is already there,
@@ -135,7 +137,7 @@ class GltfBuilder:
             samplers.append({"input": self.accessor(np.asarray(times, np.float32), minmax=True),
                              "output": self.accessor(np.asarray(values, np.float32)), "interpolation": interp})
             chans.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
-        anim = {"samplers": samplers, "channels": chans}
+        anim: dict[str, Any] = {"samplers": samplers, "channels": chans}
         if name:
             anim["name"] = name
         return self.add("animations", anim)
@@ -149,7 +151,7 @@ class GltfBuilder:
         for key in [k for k, v in doc.items() if isinstance(v, list) and not v]:
             del doc[key]  # the spec wants no empty arrays
         if self._size:
-            buf = {"byteLength": self._size}
+            buf: dict[str, Any] = {"byteLength": self._size}
             if uri is not None:
                 buf["uri"] = uri
             doc["buffers"] = [buf]

@@ -155,8 +155,8 @@ def _diff_one(key, times, pa, pb) -> PrimDiff:
         total += float(np.sum(err ** 2))
         if err.size and err.max() > worst:
             worst = float(err.max())
-            f, v = np.unravel_index(int(np.argmax(err)), err.shape)
-            where = (s + int(f), int(v))
+            f, v = (int(i) for i in np.unravel_index(int(np.argmax(err)), err.shape))
+            where = (s + f, v)
     f, v = where
     n = pa.shape[0] * pa.shape[1]
     a_, b_ = (pa[f, v].tolist(), pb[f, v].tolist()) if n else ([], [])

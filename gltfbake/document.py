@@ -129,7 +129,7 @@ def resolve_uri(doc: Document, uri, pointer: str) -> str | None:
     try:
         rel = urllib.parse.unquote(parsed.path, errors="strict") if "%" in parsed.path else parsed.path
     except UnicodeError as exc:
-        raise doc.error(f"refusing {uri!r:.80}: its %-escapes are not UTF-8 ({exc.reason})", pointer) from None
+        raise doc.error(f"refusing {uri!r:.80}: its %-escapes are not UTF-8 ({exc})", pointer) from None
     if not rel or os.path.isabs(rel) or rel.startswith(("/", "\\")):
         raise doc.error(f"refusing absolute path {uri!r}: only files beside the input are read", pointer)
     if "\0" in rel:

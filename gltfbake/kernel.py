@@ -197,7 +197,7 @@ class SkinPlan:
         present = np.zeros((nb, width), bool)
         cell = bid * width + joints  # flat [block, joint] index of every slot
         present.ravel()[cell[weights > 0]] = True
-        empty = ~present.any(axis=1)  # a block whose every weight is 0 keeps its first slots' joints
+        empty = np.logical_not(present.any(axis=1))  # a block whose every weight is 0 keeps its first slots' joints
         if empty.any():
             present.ravel()[cell[empty[bid[:, 0]], 0]] = True
         count = present.sum(axis=1)

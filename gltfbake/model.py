@@ -30,7 +30,7 @@ class SparsePart:
 
 @dataclass
 class Sparse:
-    count: int
+    count: int | None
     indices: SparsePart
     values: SparsePart
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from typing import Any
+
 import numpy as np
 
 from .builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
@@ -94,7 +96,9 @@ def twist_bar(segments: int = 20, side: float = 0.2) -> GltfBuilder:
     # Four sides, each its own strip of vertices so that each keeps its face normal.
     sides = [((0, 1, 0), (0, h, -h), (0, h, h)), ((0, 0, 1), (0, h, h), (0, -h, h)),
              ((0, -1, 0), (0, -h, h), (0, -h, -h)), ((0, 0, -1), (0, -h, -h), (0, h, -h))]
-    pos, nrm, tris = [], [], []
+    pos: Any = []
+    nrm: Any = []
+    tris: Any = []
     for normal, a, c in sides:
         off = sum(len(p) for p in pos)
         p = np.concatenate([xs[:, None] * [1, 0, 0] + a, xs[:, None] * [1, 0, 0] + c])

@@ -79,7 +79,7 @@ class Hierarchy:
         if samples is None:
             return local
         column = None if nodes is None else {int(k): c for c, k in enumerate(nodes)}
-        trs = {}
+        trs: dict = {}
         for (node, path), values in samples.values.items():
             if column is None or node in column:
                 trs.setdefault(node, {})[path] = values

@@ -10,7 +10,6 @@ import sys
 import numpy as np
 import pytest
 
-import gltfbake
 from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from shared import REPO, asset_file, outputs, shared_dir
 
@@ -182,3 +181,13 @@ def test_single_clip_replay_names_its_clip(tmp_path):
     assert run("bake", ARM, "-o", tmp_path / "r.glb", "-a", "wave", "--fps", 5).returncode == 0
     g = GLTF2.load(str(tmp_path / "r.glb"))
     assert g.asset.extras["gltfbake"]["clips"][0]["name"] == "wave" and g.animations[0].name == "wave"
+
+
+def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
+    import gltfbake
+    from gltfbake.bake import Bake
+
+    job = Bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), times=[0.0, 0.5])
+    pos, fn = job.frames(0, 2)["node0_mesh0_prim0"]
+    assert pos.shape == (2, 4, 3) and fn.shape == (2, 4, 3)  # 4 vertices, 4 faces
+    np.testing.assert_allclose(np.linalg.norm(fn, axis=-1), 1, atol=1e-6)

@@ -212,3 +212,18 @@ def test_the_c_epilogue_refuses_arrays_it_was_not_made_for():
         kernel.NATIVE.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 5, 3), np.float32))
     with pytest.raises((ValueError, BufferError, TypeError)):
         kernel.NATIVE.put(np.zeros((3, 2, 4), np.float32), np.zeros((2, 4, 3), np.float32)[:, :, ::-1].copy().T)
+
+
+def test_the_c_epilogue_refuses_overlapping_or_misaligned_buffers():
+    from gltfbake import kernel
+
+    if kernel.NATIVE is None:
+        pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
+    src = np.zeros((3, 2, 4), np.float32)
+    shared = np.zeros(64, np.float32)
+    with pytest.raises(ValueError, match="do not overlap"):
+        kernel.NATIVE.put(shared[:24].reshape(3, 2, 4), shared[10:34].reshape(2, 4, 3))
+    raw = np.zeros(200, np.uint8)
+    with pytest.raises(ValueError, match="aligned"):
+        kernel.NATIVE.put(src, raw[1:97].view(np.float32).reshape(2, 4, 3))
+    assert kernel.NATIVE.put(src, np.zeros((2, 4, 3), np.float32))

@@ -58,7 +58,7 @@ def _check_paths(inputs, outputs, fmt) -> None:
     from ..files import inside
     from ..pipeline import planned_outputs
 
-    seen = {}
+    seen: dict = {}
     reads = [(os.path.realpath(i), i) for i in inputs]
     for i, o in zip(inputs, outputs):
         for path, folder in planned_outputs(o, fmt):
@@ -127,7 +127,7 @@ def batch(inputs, pattern, jobs, quiet, **options):
 
 def _report(results, quiet):
     failed = total = 0
-    for input, output, error, size, warned in results:
+    for _input, output, error, size, warned in results:
         total += 1
         for w in warned if not quiet else []:
             click.echo(f"warning: {w}", err=True)

@@ -147,8 +147,8 @@ class Outputs:
         entry = (tmp, path, False)
         self.pending.append(entry)
         try:
-            encoding = None if "b" in mode else "utf-8"
-            with os.fdopen(fd, mode, encoding=encoding, **({} if "b" in mode else {"newline": "\n"})) as f:
+            text = {} if "b" in mode else {"encoding": "utf-8", "newline": "\n"}
+            with os.fdopen(fd, mode, **text) as f:  # type: ignore[call-overload]
                 yield f
                 f.flush()
             os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; the result gets what open() would give

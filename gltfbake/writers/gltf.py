@@ -64,7 +64,7 @@ def _drop_invalid(asset, mat: dict, ptr: str) -> None:
     """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
     for path, ok in _MATERIAL_FIELDS.items():
         *parents, key = path.split("/")
-        node = mat
+        node: object = mat
         for p in parents:
             node = node.get(p) if isinstance(node, dict) else None
         if isinstance(node, dict) and key in node and not ok(node[key]):
@@ -204,7 +204,8 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     normals or None)}, {key: [target]}, counts of empty/sparse/dense accessors).  Frames are
     evaluated a chunk at a time; only their deltas are kept (in the buffer)."""
     stats = {"empty": 0, "sparse": 0, "dense": 0}
-    base, targets = {}, {pr.key: [] for pr in bakes[0][1].prims}
+    base: dict = {}
+    targets: dict = {pr.key: [] for pr in bakes[0][1].prims}
     for _, bake in bakes:
         for s, e, frames in bake.chunks(bake.chunk_frames()):
             for pr in bake.prims:

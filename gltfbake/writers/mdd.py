@@ -18,10 +18,10 @@ from .pointcache import write_point_caches
 
 def write_mdd(bake, folder, stem: str | None = None) -> int:
     with np.errstate(over="ignore"):
-        times = np.asarray(bake.times, ">f4")
-    if not np.all(np.isfinite(times)):
+        seconds = np.asarray(bake.times, ">f4")
+    if not np.all(np.isfinite(seconds)):
         raise UsageError("MDD stores each frame's time as float32; a time past 3.4e38 s does not fit")
-    times = times.tobytes()
+    times = seconds.tobytes()
     return write_point_caches(bake, folder, "mdd",
                               lambda pr, points: struct.pack(">ii", len(bake.times), points) + times,
                               ">f4", stem=stem)

@@ -107,7 +107,7 @@ def _write_npz(result, path, compress: bool, normals: bool) -> None:
     with atomic_file(path) as f:
         z = StoredZipWriter(f)
         try:
-            streamed = {}  # bake -> {key: [positions member, normals member]}
+            streamed: dict = {}  # bake -> {key: [positions member, normals member]}
             for name, src in _all_members(result, normals):
                 if isinstance(src, _Frames):
                     head = _npy_header(src.shape, np.float32)

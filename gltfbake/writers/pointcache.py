@@ -41,7 +41,9 @@ def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int |
     ``<stem>_<key>.obj``.  Returns the number of frames written."""
     n = len(bake.times) if frames is None else frames
     stem = stem or os.path.splitext(bake.asset.doc.name)[0]
-    handles, used, first = {}, {}, {}
+    handles: dict = {}
+    used: dict = {}
+    first: dict = {}
     try:
         for pr in bake.prims:
             used[pr.key] = cache_vertices(pr)
@@ -63,6 +65,6 @@ def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int |
         for fh in handles.values():
             fh.close()
     for pr in bake.prims:
-        with open(os.path.join(folder, f"{stem}_{pr.key}.obj"), "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(rest_mesh(bake, pr, first[pr.key], used[pr.key]))
+        with open(os.path.join(folder, f"{stem}_{pr.key}.obj"), "w", encoding="utf-8", newline="\n") as text:
+            text.write(rest_mesh(bake, pr, first[pr.key], used[pr.key]))
     return n

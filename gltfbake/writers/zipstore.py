@@ -95,14 +95,14 @@ class StoredZipWriter:
                 cd.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, (3 << 8) | _V, _V, 0x0800, 0, _DOS_TIME,
                                       _DOS_DATE, crc, 0xFFFFFFFF, 0xFFFFFFFF, len(m.bname), len(extra), 0, 0, 0,
                                       0o100644 << 16, 0xFFFFFFFF) + m.bname + extra)
-            cd = b"".join(cd)
-            cd_start, cd_end = self.end, self.end + len(cd)
+            directory = b"".join(cd)
+            cd_start, cd_end = self.end, self.end + len(directory)
             n = len(self.entries)
-            tail = (struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, (3 << 8) | _V, _V, 0, 0, n, n, len(cd), cd_start)
+            tail = (struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, (3 << 8) | _V, _V, 0, 0, n, n, len(directory), cd_start)
                     + struct.pack("<IIQI", 0x07064B50, 0, cd_end, 1)
                     + struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, min(n, 0xFFFF), min(n, 0xFFFF), 0xFFFFFFFF,
                                   0xFFFFFFFF, 0))
-            _pwrite(self.fd, cd + tail, cd_start)
+            _pwrite(self.fd, directory + tail, cd_start)
             self.f.seek(cd_end + len(tail))
         finally:
             self.shutdown()
