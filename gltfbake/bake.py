@@ -33,6 +33,14 @@ class BakedPrimitive:
     info: dict = field(default_factory=dict)
     face_normals: np.ndarray | None = None  # float32 [F, T, 3]: a primitive without NORMAL is flat
 
+    def to_trimesh(self, frame: int = 0):
+        """Frame ``frame`` as a ``trimesh.Trimesh`` (vertices in glTF order, not merged), for
+        trimesh's measurements (volume, area, watertightness) and exporters."""
+        import trimesh
+
+        normals = None if self.normals is None else self.normals[frame]
+        return trimesh.Trimesh(self.positions[frame], self.indices, vertex_normals=normals, process=False)
+
 
 @dataclass
 class BakeResult:
@@ -42,6 +50,12 @@ class BakeResult:
 
     def __getitem__(self, key) -> BakedPrimitive:
         return self.primitives[key]
+
+    def scene(self, frame: int = 0):
+        """Frame ``frame`` as a ``trimesh.Scene``, one geometry per primitive, named by its key."""
+        import trimesh
+
+        return trimesh.Scene({key: p.to_trimesh(frame) for key, p in self.primitives.items()})
 
     def save(self, path, compress: bool = False) -> None:
         """Write the bake as NPZ (other formats: :func:`gltfbake.writers.write` with a ``Bake``)."""

@@ -12,6 +12,35 @@ import sys
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SAMPLES = os.path.join(REPO, "samples")
+ARM = os.path.join(SAMPLES, "arm2d.gltf")
+ARM_GLB = os.path.join(SAMPLES, "arm2d.glb")
+TWIST = os.path.join(SAMPLES, "twist_bar.glb")
+
+
+def run(*args, cwd=None, timeout=300, env=None):
+    """``gltfbake ARGS`` in a child process, as a pipeline runs it (CompletedProcess, text)."""
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
+
+
+def invoke(*args):
+    """``gltfbake ARGS`` in this process (click's CliRunner: exit_code, stdout, stderr)."""
+    from click.testing import CliRunner
+
+    from gltfbake.cli import main
+
+    return CliRunner().invoke(main, list(map(str, args)))
+
+
+def diag(p) -> float:
+    """The bounding-box diagonal of positions [..., 3]: the scale errors are measured against."""
+    import numpy as np
+
+    flat = np.asarray(p).reshape(-1, 3)
+    return float(np.linalg.norm(flat.max(0) - flat.min(0)))
 
 
 def shared_dir() -> str | None:

@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from shared import REPO, asset_file, shared_dir
+from shared import REPO, asset_file, diag, shared_dir
 
 SAMPLES = os.path.join(REPO, "samples")
 DUMP = os.path.join(REPO, "tests", "blender", "dump.py")
@@ -29,11 +29,6 @@ def bake(*args):
 
 def to_blender(p):
     return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
-
-
-def diag(p):
-    flat = p.reshape(-1, 3)
-    return float(np.linalg.norm(flat.max(0) - flat.min(0)))
 
 
 def angles(a, b):

@@ -1,19 +1,11 @@
 """The command line as a pipeline sees it: files, exit codes, stdout and stderr."""
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ARM = os.path.join(REPO, "samples", "arm2d.gltf")
-
-
-def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env={**os.environ, "PYTHONWARNINGS": ""})
+from shared import ARM, REPO, run  # noqa: F401
 
 
 def test_bake_writes_the_documented_npz_layout(tmp_path):

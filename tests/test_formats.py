@@ -2,24 +2,16 @@
 expectations and other readers: per-face flat normals, faces that index only existing lines,
 vertex colours, material names, point caches with a matching rest mesh, and frame counts."""
 import json
-import os
 import struct
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from shared import REPO, asset_file, outputs, shared_dir
+from shared import ARM, asset_file, outputs, run, shared_dir
 
-ARM = os.path.join(REPO, "samples", "arm2d.gltf")
 TETRA = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
 TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.uint16)  # outward, counter-clockwise
-
-
-def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True, cwd=cwd)
 
 
 def parse_obj(path):
@@ -191,3 +183,17 @@ def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
     pos, fn = job.frames(0, 2)["node0_mesh0_prim0"]
     assert pos.shape == (2, 4, 3) and fn.shape == (2, 4, 3)  # 4 vertices, 4 faces
     np.testing.assert_allclose(np.linalg.norm(fn, axis=-1), 1, atol=1e-6)
+
+
+def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
+    """The tetrahedron is rigid under its spin: volume 1/6 and area (3 + sqrt 3) / 2 every frame."""
+    import gltfbake
+
+    res = gltfbake.load(tetra_asset(tmp_path / "t.glb")).bake(fps=4)
+    prim = res["node0_mesh0_prim0"]
+    for f in range(len(res.times)):
+        mesh = prim.to_trimesh(f)
+        np.testing.assert_array_equal(mesh.vertices, prim.positions[f])
+        assert mesh.is_watertight and mesh.volume == pytest.approx(1 / 6, rel=1e-6)
+        assert mesh.area == pytest.approx((3 + np.sqrt(3)) / 2, rel=1e-6)
+    assert list(res.scene(2).geometry) == ["node0_mesh0_prim0"]

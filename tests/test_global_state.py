@@ -6,9 +6,7 @@ import warnings
 import numpy as np
 
 import gltfbake
-from shared import REPO
-
-ARM = os.path.join(REPO, "samples", "arm2d.gltf")
+from shared import ARM
 
 
 def test_the_cli_leaves_the_warning_machinery_as_it_found_it(tmp_path):

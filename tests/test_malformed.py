@@ -101,7 +101,7 @@ def test_validator_corpus(name, tmp_path):
     if rest.startswith("/"):
         # the element we name is one the validator names (or inside one)
         ours = rest.split(": ")[0]
-        assert any(ours == p or ours.startswith(p + "/") or p.startswith(ours) for p in pointers), (ours, pointers)
+        assert any(ours == p or ours.startswith(p + "/") or p.startswith(ours + "/") for p in pointers), (ours, pointers)
     else:
         # These files have no mesh: nothing would be written, and that is what we say.
         assert rest.startswith("nothing to bake"), msg

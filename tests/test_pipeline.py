@@ -8,19 +8,12 @@ import sys
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import gltfbake
-from gltfbake.cli import main
 from gltfbake.times import TimeSpec
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ARM = os.path.join(REPO, "samples", "arm2d.gltf")
-ARM_GLB = os.path.join(REPO, "samples", "arm2d.glb")
-
-
-def cli(*args):
-    return CliRunner().invoke(main, list(map(str, args)))
+from shared import ARM, ARM_GLB, REPO  # noqa: F401
+from shared import invoke as cli
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """Properties of the samplers and of skinning over random inputs (hypothesis)."""
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -37,8 +37,7 @@ def test_keys_are_hit_and_values_stay_between_neighbours(kv, interp):
 @given(keyed(width=4))
 def test_slerp_stays_unit_and_hits_normalised_keys(kv):
     times, values = kv
-    if np.any(np.linalg.norm(values, axis=1) < 1e-3):
-        return
+    assume(np.all(np.linalg.norm(values, axis=1) >= 1e-3))  # rotation keys are never near zero (refused)
     s = Sampler(times, values, "LINEAR")
     t = np.linspace(times[0] - 0.5, times[-1] + 0.5, 37)
     q = s.evaluate(t, rotation=True)

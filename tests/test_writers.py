@@ -10,16 +10,12 @@ import pytest
 import gltfbake
 from gltfbake.bake import Bake
 from gltfbake.writers import write
-from shared import REPO, asset_file, outputs, shared_dir
+from shared import ARM, REPO, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
 from tools import three_bake, validate
 
-ARM = os.path.join(REPO, "samples", "arm2d.gltf")
 TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]
 
 
-def _diag(p):
-    flat = p.reshape(-1, 3)
-    return float(np.linalg.norm(flat.max(0) - flat.min(0)))
 
 
 def _sources():
@@ -48,7 +44,7 @@ def test_glb_is_validator_clean_and_replays_in_threejs(tmp_path, name, src, anim
         key = doc["meshes"][node["mesh"]]["extras"]["gltfbake"]["source"]
         got = played[f"node{node_index}_mesh{node['mesh']}_prim0"]
         want = ref[key].positions[:: max(1, len(ref.times) // 8)]
-        err = np.abs(got - want).max() / _diag(ref[key].positions)
+        err = np.abs(got - want).max() / diag(ref[key].positions)
         assert err < 1e-4, (key, err)
     assert info["bytes"] == os.path.getsize(out)
 
@@ -258,7 +254,7 @@ def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
     job = Bake(gltfbake.load(ARM), animation="bend", times=times)
     ref = job.result()
     (key,) = ref.primitives
-    r = CliRunnerInvoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
+    r = invoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
     assert r.exit_code == 0, r.stderr
     (name,) = [n for n in outputs(tmp_path / "m") if n.endswith(".mdd")]
     assert name == f"arm2d_{key}.mdd"
@@ -269,14 +265,6 @@ def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
     body = np.frombuffer(data, ">f4", offset=8 + 16).reshape(frames, points, 3)
     np.testing.assert_array_equal(body, ref[key].positions)
     assert len(data) == 8 + 16 + 4 * 93 * 3 * 4
-
-
-def CliRunnerInvoke(*args):
-    from click.testing import CliRunner
-
-    from gltfbake.cli import main
-
-    return CliRunner().invoke(main, list(map(str, args)))
 
 
 @pytest.mark.parametrize("normals", [True, False])
