@@ -99,8 +99,7 @@ static void store_row(char *row, Py_ssize_t s1, Py_ssize_t s2, const float *x, c
         Py_ssize_t v = 0;
 #ifdef __SSE2__
         /* Streaming stores, 4 vertices (3 vectors) at a time once 16-byte aligned: the output is
-         * written once and not read back here, so its lines need not be read in first (measured:
-         * 5% off the kernel into new arrays, 9% into reused chunk buffers). */
+         * written once and not read back here, so its lines need not be read in first. */
         for (; v < n && ((uintptr_t)(o + 3 * v) & 15); v++) {
             o[3 * v] = x[v];
             o[3 * v + 1] = y[v];

@@ -283,10 +283,31 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="times the skinning kernel is run (median and best)")
     ap.add_argument("--three", metavar="DIR", help="three-bake folder with node_modules installed")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--markdown", metavar="FILE",
+                    help="also write the table into FILE (BENCHMARKS.md) between its bench markers")
     a = ap.parse_args(argv)
     r = run(a.vertices, a.joints, a.influences, a.duration, a.fps, a.three, threads=a.threads, repeat=a.repeat)
     print(json.dumps(r, indent=1) if a.json else format_table(r))
+    if a.markdown:
+        refresh_markdown(a.markdown, r, " ".join(["python -m gltfbake.bench", *(argv if argv is not None else sys.argv[1:])]))
     return 0
+
+
+BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
+
+
+def refresh_markdown(path: str, r: dict, command: str) -> None:
+    """Replace what stands between the bench markers in ``path`` with this run's table."""
+    with open(path, encoding="utf-8") as fh:
+        text = fh.read()
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{path} has no {BEGIN} ... {END} markers")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    block = f"{BEGIN}\nLast refreshed {stamp} by `{command}`:\n\n```\n{format_table(r)}\n```\n{END}"
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(head + block + tail)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import warnings
 
-EXIT_OK = 0
 EXIT_INVALID_INPUT = 1  # the input is malformed or uses something gltfbake cannot honour
 EXIT_USAGE = 2  # click's own status for bad options
 EXIT_OUTPUT = 3  # the output could not be written (permissions, disk full, ...)

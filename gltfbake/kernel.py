@@ -14,10 +14,8 @@ are normalised while the block is still in cache.  Morph targets enter by linear
 deltas get their own ``X`` (homogeneous 0) and their product is scaled by that frame's weight.
 
 Blocks are independent, so they run on a thread pool with BLAS held to one thread each (two
-levels of threads on two cores only fight).  Where the time goes (2 cores, 100k vertices, 64
-joints, U about 17): two thirds in the two products, the rest in the epilogue (with numpy's
-strided copies, half); sorting vertices by joint set shrinks U, but the smaller products and the
-scattered stores back cost more than that saves (measured with the C epilogue too).
+levels of threads on a few cores only fight).  Where the time goes, and the alternatives tried
+and not kept (sorting vertices by joint set, smaller tiles, numba), is in BENCHMARKS.md.
 """
 from __future__ import annotations
 
@@ -35,8 +33,8 @@ except ImportError:  # not built (no C compiler at install time): numpy, with th
     _interleave = None
 NATIVE = _interleave  # the C epilogue module, or None (tests call it directly)
 
-BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product is 1.5 MB, inside a 2 MB L2
-BLOCK_FRAMES = 128  # (python -m gltfbake.bench on 2 cores: 512 to 2048 x 64 to 128 measure within noise)
+BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product stays inside a 2 MB L2
+BLOCK_FRAMES = 128  # frames per task (see BENCHMARKS.md for the sizes compared)
 
 
 def native_epilogue(dtype) -> bool:
@@ -65,8 +63,8 @@ _pools_lock = threading.Lock()
 
 
 def _pool(threads: int) -> ThreadPoolExecutor:
-    """The kernel's worker pool, kept between calls (a streamed bake calls the kernel once per
-    chunk, and starting new threads every call measured 6% slower at 26-frame chunks).  At most
+    """The kernel's worker pool, kept between calls: a streamed bake calls the kernel once per
+    chunk, and starting threads for every call costs more than small chunks can carry.  At most
     one is kept: asking for another thread count shuts the old one down once it is idle."""
     with _pools_lock:
         pool = _pools.get(threads)
@@ -80,8 +78,8 @@ def _pool(threads: int) -> ThreadPoolExecutor:
 
 @functools.cache
 def _blas():
-    """A kept threadpoolctl controller: making one scans the loaded libraries (0.4 ms a call,
-    once per primitive and chunk), limiting through it costs 0.02 ms."""
+    """A kept threadpoolctl controller: making one scans every loaded library, which would be
+    paid once per primitive and chunk; limiting through a kept one costs next to nothing."""
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
@@ -322,8 +320,8 @@ class _Chunk:
         for r in range(3):
             dest[:, :, r] = out[r]
         # x . x is finite only if every x is (an overflow past 1e19 is a false alarm that the
-        # caller's exact check clears): one BLAS pass over data still in cache, 4x cheaper than
-        # numpy's sum and 2x cheaper than isfinite().all().
+        # caller's exact check clears): one BLAS pass over data still in cache, cheaper than
+        # numpy's sum or isfinite().all().
         return _all_finite(out)
 
     def _normals(self, b, si, frames, active) -> bool:

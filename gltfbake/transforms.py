@@ -107,7 +107,7 @@ def normal_matrices(m: np.ndarray) -> np.ndarray:
     """The inverse-transpose of the upper-left 3x3 of each matrix [..., 4, 4] -> [..., 3, 3].
 
     In closed form: row i of A^-T is the cross product of A's other two rows over det(A)
-    (np.linalg.inv runs LAPACK once per 3x3, 30 ms for a 64-joint, 301-frame bake)."""
+    (np.linalg.inv would run LAPACK once per 3x3 matrix: once per joint and frame)."""
     a = np.asarray(m[..., :3, :3], np.float64)
     cof = np.stack([np.cross(a[..., 1, :], a[..., 2, :]),
                     np.cross(a[..., 2, :], a[..., 0, :]),
