@@ -1,7 +1,7 @@
 """A loaded asset: the document plus its decoded accessors, hierarchy, clips and primitives.
 
-``gltfbake.load(path)`` returns an :class:`Asset`; ``asset.bake(...)`` evaluates it (see
-:mod:`gltfbake.bake`).  Everything is read lazily and cached, so ``info`` on a large file reads
+``gltfbake.load(path)`` returns an :class:`Asset` (one that can bake itself, see
+:class:`gltfbake.bake.BakeableAsset`).  Everything is read lazily and cached, so ``info`` on a large file reads
 no vertex data.
 """
 from __future__ import annotations
@@ -13,10 +13,7 @@ from functools import cached_property
 import numpy as np
 
 from .accessors import Accessors
-from .defaults import BakeOptions
 from .document import load_document
-
-_D = BakeOptions()  # the defaults
 
 
 @dataclass(frozen=True)
@@ -148,15 +145,6 @@ class Asset:
             self._skins[key] = skin_inputs(self.doc, self.accessors, skin, self.geometry(inst.mesh, primitive),
                                            inst.node, f"/meshes/{inst.mesh}/primitives/{primitive}")
         return self._skins[key]
-
-    # -- evaluation ---------------------------------------------------------------------------
-
-    def bake(self, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals, **options):
-        """Evaluate the asset; see :func:`gltfbake.bake.bake` for the options (``animation``
-        defaults to the first clip, or the rest pose when there is none)."""
-        from .bake import bake
-
-        return bake(self, animation=animation, times=times, fps=fps, normals=normals, **options)
 
 
 def load(path: str | os.PathLike, name: str | None = None) -> Asset:

@@ -12,7 +12,10 @@ from typing import Any
 import numpy as np
 
 from . import kernel, skinning
-from .defaults import FIRST_CLIP, MAX_OUTPUT_BYTES, BakeOptions
+from .asset import Asset
+from .defaults import FIRST_CLIP, MAX_OUTPUT_BYTES
+from .document import load_document
+from .options import BakeOptions
 from .primitives import declared
 from .transforms import normal_matrices
 from .times import TimeSpec
@@ -56,12 +59,6 @@ class BakeResult:
         import trimesh
 
         return trimesh.Scene({key: p.to_trimesh(frame) for key, p in self.primitives.items()})
-
-    def save(self, path, compress: bool = False) -> None:
-        """Write the bake as NPZ (other formats: :func:`gltfbake.writers.write` with a ``Bake``)."""
-        from .writers.npz import write_npz
-
-        write_npz(self, path, compress=compress)
 
 
 def _key(node, mesh, prim) -> str:
@@ -434,3 +431,21 @@ def bake(asset, animation=_D.animation, times=None, fps: float = _D.fps, normals
     ``max_output_bytes``: refuse larger bakes (None: no limit).
     """
     return Bake(asset, animation, times, fps, normals, **options).result()
+
+
+class BakeableAsset(Asset):
+    """An :class:`~gltfbake.asset.Asset` that bakes itself: what :func:`gltfbake.load` returns.
+
+    The bake is a later stage than the model, so the model does not know it; this class, at the
+    bake's stage, adds the convenience."""
+
+    def bake(self, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals,
+             **options) -> BakeResult:
+        """Evaluate the asset; see :func:`bake` for the options (``animation`` defaults to the
+        first clip, or the rest pose when there is none)."""
+        return bake(self, animation=animation, times=times, fps=fps, normals=normals, **options)
+
+
+def load(path, name: str | None = None) -> BakeableAsset:
+    """Read a .gltf or .glb file.  Raises :class:`gltfbake.GltfError` on invalid input."""
+    return BakeableAsset(load_document(path, name))

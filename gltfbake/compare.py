@@ -113,9 +113,10 @@ def load_any(path, times=None, animation=FIRST_CLIP) -> tuple[np.ndarray, dict]:
     if path.lower().endswith(".npz"):
         return load_npz(path)
     from .asset import load
+    from .bake import bake
 
     asset = load(path)
-    result = asset.bake(animation=animation, times=times, normals=False)
+    result = bake(asset, animation=animation, times=times, normals=False)
     prims = {}
     for key, bp in result.primitives.items():
         extras = asset.gltf.meshes[bp.mesh].extras or {}

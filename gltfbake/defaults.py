@@ -2,7 +2,6 @@
 plugin alike (so ``--help``, ``asset.bake()`` and the fixture cannot disagree)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 
 class _FirstClip:
@@ -30,43 +29,3 @@ MAX_OUTPUT_GB = 16.0
 MAX_OUTPUT_BYTES = int(MAX_OUTPUT_GB * 2**30)  # refused unless raised: a corrupt input, not real work
 COMPARE_TOLERANCE = 1e-4  # gltfbake compare: largest error allowed, relative to the diagonal
 GOLDEN_RTOL = 1e-5  # the pytest plugin's default
-
-
-@dataclass(frozen=True)
-class BakeOptions:
-    """What to bake, with gltfbake's defaults: the command line's options take their defaults
-    from here, and :meth:`bake_kwargs` gives :class:`gltfbake.bake.Bake` its arguments."""
-
-    animation: object = FIRST_CLIP  # a name, an index, None / "none" (the rest pose)
-    fps: float = FPS
-    times: tuple | None = None  # explicit seconds (override everything below)
-    start: float | None = None
-    end: float | None = None
-    frames: int | None = None
-    keys: bool = False
-    cycle: bool = False
-    space: str = "world"
-    normals: bool = True
-    precision: str = "single"
-    max_output_gb: float = MAX_OUTPUT_GB
-
-    def time_spec(self):
-        from .times import TimeSpec
-
-        return TimeSpec(fps=self.fps, times=self.times, start=self.start, end=self.end, frames=self.frames,
-                        keys=self.keys, cycle=self.cycle)
-
-    def bake_kwargs(self) -> dict:
-        return dict(times=self.time_spec(), normals=self.normals, space=self.space, precision=self.precision,
-                    max_output_bytes=int(self.max_output_gb * 2**30))
-
-
-@dataclass(frozen=True)
-class WriteOptions:
-    """How to write it; each writer takes the options it declares (:data:`gltfbake.writers.WRITERS`)."""
-
-    format: str | None = None  # from the output's extension when None
-    all_animations: bool = False
-    interpolation: str = "linear"  # glb / gltf
-    frame_start: int = 0  # obj / pc2
-    compress: bool = False  # npz

@@ -7,7 +7,8 @@ import os
 from dataclasses import asdict
 
 from .bake import Bake
-from .defaults import FIRST_CLIP, BakeOptions, WriteOptions
+from .defaults import FIRST_CLIP
+from .options import BakeOptions, WriteOptions
 from .names import unique_names
 from .writers import FOLDER_FORMATS
 

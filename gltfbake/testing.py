@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import os
 
-from .defaults import GOLDEN_RTOL, BakeOptions
+from .defaults import GOLDEN_RTOL
+from .options import BakeOptions
 
 _D = BakeOptions()  # the defaults
 
@@ -44,7 +45,9 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     golden = os.fspath(golden)
     if update:
         os.makedirs(os.path.dirname(os.path.abspath(golden)), exist_ok=True)
-        result.save(golden)
+        from .writers.npz import save
+
+        save(result, golden)
         return
     if not os.path.exists(golden):
         raise GoldenMismatch(f"golden file {golden} does not exist; run pytest --gltfbake-update-golden to create it")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .defaults import BakeOptions
+from .defaults import FPS
 from .errors import UsageError
 
 
@@ -71,7 +71,7 @@ class TimeSpec:
     the last sample when the clip's pose there equals its first pose (a loop's closing frame).
     """
 
-    fps: float = BakeOptions.fps
+    fps: float = FPS
     times: object = None
     start: float | None = None
     end: float | None = None

@@ -81,7 +81,7 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(zipstore.StoredZipWriter, "close", boom)
     with pytest.raises(RuntimeError):
-        res.save(out)
+        gltfbake.save(res, out)
     assert out.read_bytes() == b"old" and os.listdir(tmp_path) == ["x.npz"]
 
 

@@ -7,7 +7,7 @@ import click
 
 from ..writers import FORMATS
 
-from ..defaults import BakeOptions, WriteOptions
+from ..options import BakeOptions, WriteOptions
 
 BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come from the library's own
 
