@@ -180,7 +180,105 @@ static PyObject *put(PyObject *self, PyObject *args) { return interleave(args, 0
 
 static PyObject *put_unit(PyObject *self, PyObject *args) { return interleave(args, 1); }
 
+/* Dual-quaternion skinning's epilogue (gltfbake/dqs.py, _apply and the scatter after it): for
+ * each frame f and vertex k of a group, normalise the blended dual quaternion blend[:, f, k],
+ * make its dual part orthogonal to its real part, and apply it to points[:, f or 0, k] (and the
+ * unit normal), writing out_pos[f, idx[k]].  Every operation in the order the numpy path does
+ * them, without contraction: the same float32 bytes. */
+static PyObject *dqs_apply(PyObject *self, PyObject *args) {
+    PyObject *ob, *op, *on, *oi, *opos, *onrm;
+    if (!PyArg_ParseTuple(args, "OOOOOO", &ob, &op, &on, &oi, &opos, &onrm)) return NULL;
+    Py_buffer b, p, n, ix, pos, nrm;
+    int has_n = on != Py_None && onrm != Py_None;
+    if (PyObject_GetBuffer(ob, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    if (PyObject_GetBuffer(op, &p, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { PyBuffer_Release(&b); return NULL; }
+    if (PyObject_GetBuffer(oi, &ix, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&b); PyBuffer_Release(&p); return NULL;
+    }
+    if (PyObject_GetBuffer(opos, &pos, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); return NULL;
+    }
+    if (has_n) {
+        if (PyObject_GetBuffer(on, &n, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+            PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos); return NULL;
+        }
+        if (PyObject_GetBuffer(onrm, &nrm, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+            PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos);
+            PyBuffer_Release(&n); return NULL;
+        }
+    }
+    Py_ssize_t F = b.ndim == 3 ? b.shape[1] : 0, K = b.ndim == 3 ? b.shape[2] : 0;
+    int ok = is_float32(&b) && is_float32(&p) && is_float32(&pos) && b.ndim == 3 && b.shape[0] == 8
+             && p.ndim == 3 && p.shape[0] == 3 && (p.shape[1] == F || p.shape[1] == 1) && p.shape[2] == K
+             && ix.ndim == 1 && ix.shape[0] == K && ix.itemsize == (Py_ssize_t)sizeof(Py_ssize_t)
+             && pos.ndim == 3 && pos.shape[0] == F && pos.shape[2] == 3 && aligned_apart(&b, &pos)
+             && aligned_apart(&p, &pos);
+    if (ok && has_n)
+        ok = is_float32(&n) && is_float32(&nrm) && n.ndim == 3 && n.shape[0] == 3 && n.shape[2] == K
+             && (n.shape[1] == F || n.shape[1] == 1) && nrm.ndim == 3 && nrm.shape[0] == F && nrm.shape[2] == 3
+             && aligned_apart(&n, &nrm) && aligned_apart(&b, &nrm);
+    const Py_ssize_t *idx = (const Py_ssize_t *)ix.buf;
+    for (Py_ssize_t k = 0; ok && k < K; k++)
+        if (idx[k] < 0 || idx[k] >= pos.shape[1] || (has_n && idx[k] >= nrm.shape[1])) ok = 0;
+    if (!ok) {
+        PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos);
+        if (has_n) { PyBuffer_Release(&n); PyBuffer_Release(&nrm); }
+        PyErr_SetString(PyExc_ValueError, "dqs_apply: expected float32 blend [8, F, n], points [3, F|1, n], "
+                        "intp idx [n] in range, out [F, V, 3], aligned and apart");
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    const float *B = (const float *)b.buf, *P = (const float *)p.buf, *N = has_n ? (const float *)n.buf : NULL;
+    const Py_ssize_t plane = F * K, pp = p.shape[1] * K, np_ = has_n ? n.shape[1] * K : 0;
+    for (Py_ssize_t f = 0; f < F; f++) {
+        for (Py_ssize_t k = 0; k < K; k++) {
+            const Py_ssize_t e = f * K + k;
+            float x = B[e], y = B[plane + e], z = B[2 * plane + e], w = B[3 * plane + e];
+            float dx = B[4 * plane + e], dy = B[5 * plane + e], dz = B[6 * plane + e], dw = B[7 * plane + e];
+            const float inv = 1.0f / sqrtf(((x * x + y * y) + z * z) + w * w);
+            x *= inv, y *= inv, z *= inv, w *= inv, dx *= inv, dy *= inv, dz *= inv, dw *= inv;
+            const float dot = ((x * dx + y * dy) + z * dz) + w * dw;
+            dx -= dot * x, dy -= dot * y, dz -= dot * z, dw -= dot * w;
+            const float tx = (w * dx - dw * x) + (y * dz - z * dy);
+            const float ty = (w * dy - dw * y) + (z * dx - x * dz);
+            const float tz = (w * dz - dw * z) + (x * dy - y * dx);
+            const Py_ssize_t pe = (p.shape[1] == 1 ? 0 : f * K) + k;
+            const float px = P[pe], py = P[pp + pe], pz = P[2 * pp + pe];
+            float cx = y * pz - z * py, cy = z * px - x * pz, cz = x * py - y * px;
+            float ox = px + 2.0f * (w * cx + (y * cz - z * cy));
+            float oy = py + 2.0f * (w * cy + (z * cx - x * cz));
+            float oz = pz + 2.0f * (w * cz + (x * cy - y * cx));
+            ox += 2.0f * tx, oy += 2.0f * ty, oz += 2.0f * tz;
+            char *row = (char *)pos.buf + f * pos.strides[0] + idx[k] * pos.strides[1];
+            *(float *)row = ox;
+            *(float *)(row + pos.strides[2]) = oy;
+            *(float *)(row + 2 * pos.strides[2]) = oz;
+            if (has_n) {
+                const Py_ssize_t ne = (n.shape[1] == 1 ? 0 : f * K) + k;
+                const float nx = N[ne], ny = N[np_ + ne], nz = N[2 * np_ + ne];
+                cx = y * nz - z * ny, cy = z * nx - x * nz, cz = x * ny - y * nx;
+                const float mx = nx + 2.0f * (w * cx + (y * cz - z * cy));
+                const float my = ny + 2.0f * (w * cy + (z * cx - x * cz));
+                const float mz = nz + 2.0f * (w * cz + (x * cy - y * cx));
+                float len = sqrtf((mx * mx + my * my) + mz * mz);
+                if (len == 0.0f) len = 1.0f;
+                char *nrow = (char *)nrm.buf + f * nrm.strides[0] + idx[k] * nrm.strides[1];
+                *(float *)nrow = mx / len;
+                *(float *)(nrow + nrm.strides[2]) = my / len;
+                *(float *)(nrow + 2 * nrm.strides[2]) = mz / len;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos);
+    if (has_n) { PyBuffer_Release(&n); PyBuffer_Release(&nrm); }
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"dqs_apply", dqs_apply, METH_VARARGS,
+     "dqs_apply(blend [8, F, n], points [3, F|1, n], normals or None, idx [n] intp, out_pos [F, V, 3], "
+     "out_nrm or None): dual-quaternion skinning's epilogue (see gltfbake/dqs.py)"},
     {"put", put, METH_VARARGS,
      "put(src [3, F, V] float32, dst [F, V, 3] float32): dst[f, v, r] = src[r, f, v]; True if src is all finite"},
     {"put_unit", put_unit, METH_VARARGS,

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from . import kernel, skinning
+from . import dqs, kernel, skinning
 from .asset import Asset
 from .defaults import FIRST_CLIP, MAX_OUTPUT_BYTES
 from .document import load_document
@@ -161,6 +161,7 @@ class PreparedPrimitive:
     info: dict
     rest_weights: np.ndarray | None = None  # morph weights [K] without animation
     weights_channel: object = None  # the clip's weights channel for this node, if any
+    reflection_warned: bool = False  # dual quaternions: a reflecting joint was reported
 
     @property
     def primitive(self) -> int:
@@ -179,11 +180,14 @@ class Bake:
 
     def __init__(self, asset, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals,
                  max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = _D.precision,
-                 threads: int | None = None, space: str = _D.space, progress=None):
+                 threads: int | None = None, space: str = _D.space, progress=None, skinning: str = _D.skinning):
         if precision not in ("single", "double"):
             raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
         if space not in ("world", "local"):
             raise ValueError(f"space must be 'world' or 'local', not {space!r}")
+        if skinning not in ("lbs", "dqs"):
+            raise ValueError(f"skinning must be 'lbs' or 'dqs', not {skinning!r}")
+        self.skinning = skinning
         self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
         self.progress = progress  # called with (frames done, frames in all) as chunks finish
         self._world_all: Any = None  # every frame's world matrices, once evaluated (see _world)
@@ -316,8 +320,18 @@ class Bake:
             if pr.rest_weights is not None:  # animated weights replace the rest ones
                 coef = (pr.weights_channel.sampler.evaluate(t) if pr.weights_channel is not None
                         else np.broadcast_to(pr.rest_weights, (len(t), len(pr.rest_weights))))
-            finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
-                                        nrm if smooth else None, threads=self.threads, chunk=chunk)
+            if pr.skinned and self.skinning == "dqs":
+                finite, fallback = dqs.skin_frames(pr.plan, mats, coef, pos, nrm if smooth else None,
+                                                   threads=self.threads, chunk=chunk)
+                if fallback and not pr.reflection_warned:
+                    pr.reflection_warned = True
+                    self.asset.doc.warn(f"{pr.key}: a joint matrix has a reflection (negative determinant), which no "
+                                        "rotation can give: the vertices it moves are skinned linearly at those frames "
+                                        f"({fallback} vertex-frames in the first chunk with one)",
+                                        f"/nodes/{pr.inst.node}/skin")
+            else:
+                finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
+                                            nrm if smooth else None, threads=self.threads, chunk=chunk)
             if nrm is not None and pr.flat:
                 skinning.fill_face_normals(pos, pr.geom.triangles, nrm)
                 if not pr.skinned and self.space == "world":
@@ -400,6 +414,7 @@ class Bake:
             "space": self.space,
             "normals": bool(self.normals),
             "primitives": {pr.key: pr.info for pr in self.prims},
+            **({"skinning": "dqs (UsdSkel's dual-quaternion skinning)"} if self.skinning == "dqs" else {}),
         }
 
     def result(self) -> BakeResult:

@@ -145,6 +145,20 @@ class _Benchmark:
 
         return self.repeated("skin positions+normals", skin)
 
+    def skin_dqs(self, mats):
+        """Dual-quaternion skinning (``--skinning dqs``) of the same frames, into new arrays."""
+        from gltfbake import dqs, kernel
+
+        jn, ibm, jidx, w = self.skin
+        plan = kernel.SkinPlan(jidx, w, self.geom.positions, self.geom.normals)
+
+        def skin():
+            pos = np.empty((self.f, self.v, 3), np.float32)
+            nrm = np.empty((self.f, self.v, 3), np.float32)
+            dqs.skin_frames(plan, mats, None, pos, nrm, threads=self.threads)
+
+        self.repeated("skin dual quaternions", skin)
+
     def skin_streamed(self):
         """As the file writers run it: the whole Bake (hierarchy included), chunk by chunk into
         one reused set of buffers."""
@@ -212,6 +226,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         b = _Benchmark(tmp, vertices, joints, influences, duration, fps, threads, repeat)
         b.load()
         pos, nrm, mats = b.skin_in_memory()
+        b.skin_dqs(mats)
         b.skin_streamed()
         b.write_npz(pos, nrm)
         del pos, nrm

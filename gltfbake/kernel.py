@@ -85,6 +85,14 @@ def _blas():
     return ThreadpoolController()
 
 
+def map_tasks(fn, tasks, threads: int | None = None) -> list:
+    """``[fn(t) for t in tasks]`` on the kept pool (inline for one thread or one task)."""
+    threads = default_threads() if threads is None else threads
+    if threads <= 1 or len(tasks) <= 1:
+        return [fn(t) for t in tasks]
+    return list(_pool(threads).map(fn, tasks))
+
+
 class _OneBlasThread:
     """BLAS held to one thread while any bake in this process runs its products.  The limit is
     process-wide (BLAS has one setting), so it is counted: the first bake to enter sets it and
@@ -111,6 +119,11 @@ class _OneBlasThread:
 
 
 _one_blas_thread = _OneBlasThread()
+
+
+def one_blas_thread() -> _OneBlasThread:
+    """The context in which BLAS runs one thread per product (for callers with their own tasks)."""
+    return _one_blas_thread
 
 
 @dataclass
@@ -178,6 +191,7 @@ class SkinPlan:
         self.joints = np.asarray(joints, np.intp)
         self.weights = np.asarray(weights)
         self.block = block  # None: chosen per call from the chunk of frames
+        self.cache: dict = {}  # what other skinning methods derive from the plan once (dqs.py)
         self._cuts: dict[int, list[Block]] = {}
 
     def blocks_for(self, block: int) -> list:

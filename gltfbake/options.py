@@ -22,6 +22,7 @@ class BakeOptions:
     keys: bool = False
     cycle: bool = False
     space: str = "world"
+    skinning: str = "lbs"  # "dqs": dual quaternions, as UsdSkel defines them
     normals: bool = True
     precision: str = "single"
     max_output_gb: float = MAX_OUTPUT_GB
@@ -34,6 +35,7 @@ class BakeOptions:
 
     def bake_kwargs(self) -> dict:
         return dict(times=self.time_spec(), normals=self.normals, space=self.space, precision=self.precision,
+                    skinning=self.skinning,
                     max_output_bytes=int(self.max_output_gb * 2**30))
 
 

@@ -8,7 +8,8 @@ from gltfbake import bench
 def test_benchmark_reports_every_stage_on_a_small_rig():
     r = bench.run(vertices=2_500, joints=8, duration=1.0, fps=10, naive_frames=2, repeat=2)
     assert r["rig"]["frames"] == 11 and r["rig"]["vertices"] == 2_500
-    assert set(r["stages"]) == {"load", "hierarchy", "skin positions+normals", "skin streamed chunks", "write NPZ"}
+    assert set(r["stages"]) == {"load", "hierarchy", "skin positions+normals", "skin dual quaternions",
+                                "skin streamed chunks", "write NPZ"}
     assert r["stages"]["skin streamed chunks"]["frames_per_chunk"] >= 1
     assert len(r["stages"]["skin positions+normals"]["runs"]) == 2
     # the reported ratios are the reported times' ratios (how fast is read by people, not asserted)

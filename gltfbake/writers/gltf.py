@@ -291,6 +291,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     if used:
         b.gltf["extensionsUsed"] = used
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
+                                              **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
                                               "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)}
                                                         for label, bk in bakes]}}
