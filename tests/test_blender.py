@@ -95,6 +95,11 @@ def blender(tmp_path_factory):
         t = npz(name, src, "-a", clip, *when)["times"]
         jobs[name] = {"kind": "gltf", "file": str(src), "fps": 24, "frames": (t * 24).tolist(), "action": clip,
                       "slerp": True}
+    # Blender's "Preserve Volume" (its dual-quaternion skinning) beside gltfbake's --skinning dqs
+    for name, src, clip in (("arm_dqs", arm, "bend"), ("twist_dqs", os.path.join(SAMPLES, "twist_bar.glb"), "twist")):
+        t = npz(name, src, "-a", clip, "--fps", 24, "--skinning", "dqs")["times"]
+        jobs[name] = {"kind": "gltf", "file": str(src), "fps": 24, "frames": (t * 24).tolist(), "action": clip,
+                      "slerp": True, "preserve_volume": True}
     with open(d / "jobs.json", "w") as fh:
         json.dump(jobs, fh)
     r = subprocess.run([exe, "-b", "--factory-startup", "--python-exit-code", "1", "--python", DUMP, "--",
@@ -197,3 +202,15 @@ def test_blender_evaluates_the_sources_as_gltfbake_does(blender, case):
         p = to_blender(ref[key])
         errs = [np.abs(g - p).max() / diag(p) for g in got.values() if g.shape == p.shape]
         assert errs and min(errs) < 2e-6, (key, errs)
+
+
+@pytest.mark.parametrize("case", ["arm_dqs", "twist_dqs"])
+def test_blenders_preserve_volume_is_the_same_dual_quaternion_skinning(blender, case):
+    """On rigid joints (no scale: where Blender's and UsdSkel's scale handling cannot differ)
+    Blender's Armature modifier with Preserve Volume gives gltfbake's --skinning dqs."""
+    res, bakes, _ = blender
+    (key,) = [k for k in bakes[case].files if k.endswith("/positions")]
+    p = to_blender(bakes[case][key])
+    got = _only(res, case)
+    assert got.shape == p.shape
+    assert np.abs(got - p).max() / diag(p) < 2e-6

@@ -101,6 +101,11 @@ def do_gltf(job, out, tag):
     action = job.get("action")
     if action:
         choose_clip(scene, action)
+    if job.get("preserve_volume"):  # Blender's own dual-quaternion skinning
+        for o in scene.objects:
+            for m in getattr(o, "modifiers", []):
+                if m.type == "ARMATURE":
+                    m.use_deform_preserve_volume = True
     if job.get("slerp"):
         for a in {o.animation_data.action for o in scene.objects if o.animation_data and o.animation_data.action}:
             slerp_between_keys(a, job["frames"])
