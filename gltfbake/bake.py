@@ -224,6 +224,8 @@ class Bake:
         # joint and normal matrices (float64 4x4: 128 bytes each).  Chunks are sized by it.
         joints = sum(len(pr.joint_nodes) for pr in self.prims if pr.skinned) + len(self.prims)
         self.frame_cost = self.frame_bytes + asset.hierarchy.frame_bytes(self.clip, self._needed) + 128 * 3 * joints
+        if skinning == "dqs":  # dual quaternions keep the scaled, morphed frames beside the output
+            self.frame_cost += self.frame_bytes
         self._warn_if_static()
 
     def _check_size(self, limit) -> None:
