@@ -197,14 +197,14 @@ class _Benchmark:
         self.res["naive"] = {"frames_timed": nf, "seconds_extrapolated": naive_s, "mvf_per_s": self.vf / naive_s / 1e6,
                              "speedup": naive_s / skin_s}
 
-    def end_to_end(self, *extra) -> dict:
+    def end_to_end(self, *extra, suffix: str = ".npz") -> dict:
         """``gltfbake bake`` in a child process, which reports its own peak RSS (RUSAGE_CHILDREN
         would include this process's pages inherited at fork)."""
         rss_file = os.path.join(self.tmp, "rss")
         code = ("import sys\nfrom gltfbake.bench import peak_rss_kb\nfrom gltfbake.cli import main\n"
                 "try:\n    main(sys.argv[2:], prog_name='gltfbake')\nexcept SystemExit as e:\n    code = e.code\n"
                 "open(sys.argv[1], 'w').write(str(peak_rss_kb()))\nsys.exit(code)\n")
-        out = os.path.join(self.tmp, "cli%d.npz" % len(extra))  # a new name: replacing a file costs its unlink
+        out = os.path.join(self.tmp, "cli%d%s" % (len(extra), suffix))  # a new name: replacing one costs its unlink
         cmd = [sys.executable, "-c", code, rss_file, "bake", self.rig, "-o", out, "--fps", str(self.fps), "-q", *extra]
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True)
@@ -213,7 +213,7 @@ class _Benchmark:
         os.unlink(out)
         with open(rss_file, encoding="utf-8") as fh:
             child_rss = int(fh.read()) / 1024.0
-        return {"command": " ".join(["gltfbake bake rig.glb -o out.npz --fps %g" % self.fps, *extra]), "seconds": e2e,
+        return {"command": " ".join([f"gltfbake bake rig.glb -o out{suffix} --fps {self.fps:g}", *extra]), "seconds": e2e,
                 "mvf_per_s": self.vf / e2e / 1e6, "peak_rss_mb": child_rss,
                 "peak_rss_over_output": child_rss / (size / 2**20)}
 
@@ -233,6 +233,12 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         b.naive(mats, naive_frames)
         b.res["end_to_end"] = b.end_to_end()
         b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
+        try:
+            import pxr  # noqa: F401  (USD output: the [usd] extra)
+
+            b.res["end_to_end_usd"] = b.end_to_end(suffix=".usd")
+        except ImportError:
+            pass
         if three:
             b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
         return b.res
@@ -275,7 +281,7 @@ def format_table(r: dict) -> str:
     n = r["naive"]
     lines.append(f"naive per-frame, per-joint loop: {n['mvf_per_s']:.2f} M vf/s (timed on {n['frames_timed']} frames); "
                  f"kernel speed-up {n['speedup']:.0f}x")
-    for e in (r["end_to_end"], r["end_to_end_positions_only"]):
+    for e in [r["end_to_end"], r["end_to_end_positions_only"]] + ([r["end_to_end_usd"]] if "end_to_end_usd" in r else []):
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output file")
     if "three" in r:

@@ -27,6 +27,23 @@ def safe_name(name, fallback: str) -> str:
     return text
 
 
+def identifiers(names, fallbacks) -> list:
+    """Unique names usable as USD prim names (letters, digits and ``_``, not starting with a
+    digit), from :func:`unique_names`."""
+    out = []
+    for n in unique_names(names, fallbacks):
+        ident = re.sub(r"[^A-Za-z0-9_]", "_", n)
+        out.append(ident if not ident[:1].isdigit() else "_" + ident)
+    seen: dict = {}
+    for i, n in enumerate(out):  # replacing '.' and '-' can make two equal again
+        if n in seen:
+            seen[n] += 1
+            out[i] = f"{n}_{seen[n]}"
+        else:
+            seen[n] = 1
+    return out
+
+
 def unique_names(names, fallbacks) -> list:
     """:func:`safe_name` of each, made unique (case-insensitively, for case-insensitive file
     systems) by appending ``_2``, ``_3``, ... to later repeats."""

@@ -100,6 +100,10 @@ def blender(tmp_path_factory):
         t = npz(name, src, "-a", clip, "--fps", 24, "--skinning", "dqs")["times"]
         jobs[name] = {"kind": "gltf", "file": str(src), "fps": 24, "frames": (t * 24).tolist(), "action": clip,
                       "slerp": True, "preserve_volume": True}
+    # USD output through Blender's USD importer, where this Blender has one
+    t = npz("arm_usd", arm, "-a", "bend", "--fps", 10)["times"]
+    bake(arm, "-o", d / "arm_usd.usda", "-a", "bend", "--fps", 10)
+    jobs["arm_usd"] = {"kind": "usd", "file": str(d / "arm_usd.usda"), "fps": 10, "frames": (t * 10).tolist()}
     with open(d / "jobs.json", "w") as fh:
         json.dump(jobs, fh)
     r = subprocess.run([exe, "-b", "--factory-startup", "--python-exit-code", "1", "--python", DUMP, "--",
@@ -214,3 +218,14 @@ def test_blenders_preserve_volume_is_the_same_dual_quaternion_skinning(blender, 
     got = _only(res, case)
     assert got.shape == p.shape
     assert np.abs(got - p).max() / diag(p) < 2e-6
+
+
+def test_usd_output_plays_back_in_blenders_usd_importer(blender):
+    res, bakes, _ = blender
+    if "arm_usd/unsupported" in res.files:
+        pytest.skip("this Blender is built without USD support (Debian's blender 3.4 has no wm.usd_import)")
+    p = bakes["arm_usd"]["node3_mesh0_prim0/positions"]
+    got = _only(res, "arm_usd")
+    assert got.shape == p.shape
+    # the importer turns USD's Y up into Blender's Z up
+    assert min(np.abs(got - p).max(), np.abs(got - to_blender(p)).max()) / diag(p) < 1e-6

@@ -10,7 +10,7 @@ from .options import bake_kwargs, bake_options, size_text
 @main.command()
 @click.argument("input", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(),
-              help="Output: a .npz, .glb or .gltf file, or a folder for --format obj/pc2/mdd.")
+              help="Output: a .npz, .glb, .gltf or .usd/.usda/.usdc file, or a folder for --format obj/pc2/mdd.")
 @bake_options
 @click.option("--depfile", type=click.Path(dir_okay=False), default=None,
               help="Also write a Make dependency file: OUTPUT depends on every file the bake read.")

@@ -43,6 +43,7 @@ WRITERS = {
     "obj": Writer(True, ("frame_start", "normals"), "obj", "write_obj"),
     "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2"),
     "mdd": Writer(True, (), "mdd", "write_mdd"),
+    "usd": Writer(False, ("normals",), "usd", "write_usd"),  # usd-core: the [usd] extra
 }
 FORMATS = tuple(WRITERS)
 FOLDER_FORMATS = tuple(f for f, w in WRITERS.items() if w.folder)  # replaced whole by each bake
@@ -61,8 +62,10 @@ def infer_format(path, format: str | None = None) -> str:
     ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
     if ext in ("npz", "glb", "gltf"):
         return ext
-    raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb or .gltf, "
-                     "or give --format (obj, pc2 and mdd write a folder)")
+    if ext in ("usd", "usda", "usdc"):
+        return "usd"
+    raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb, .gltf, .usd, "
+                     ".usda or .usdc, or give --format (obj, pc2 and mdd write a folder)")
 
 
 # Formats that write a folder: module and function, imported on first use.

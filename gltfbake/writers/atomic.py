@@ -156,6 +156,25 @@ class Outputs:
             raise _oserror(path, exc) from None
 
     @contextlib.contextmanager
+    def path(self, path):
+        """A temporary path beside ``path`` ending in the same extension (for libraries that pick
+        a format by it and write the file themselves), renamed over ``path`` at :meth:`commit`."""
+        path = self.claim(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-",
+                                       suffix=os.path.splitext(path)[1], dir=folder)
+            os.close(fd)
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+        self.pending.append((tmp, path, False))
+        try:
+            yield tmp
+            os.chmod(tmp, 0o666 & ~_umask())
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+
+    @contextlib.contextmanager
     def folder(self, path):
         """A temporary folder beside ``path`` (with the marker in it), renamed over ``path`` as a
         whole at :meth:`commit`; yields the temporary folder's path."""
@@ -255,6 +274,13 @@ def atomic_file(path, mode: str = "wb"):
     enclosing :func:`transaction` (or, outside one, this block) succeeds."""
     with _within() as outputs, outputs.file(path, mode) as f:
         yield f
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path (same extension) that replaces ``path`` when the transaction succeeds."""
+    with _within() as outputs, outputs.path(path) as tmp:
+        yield tmp
 
 
 @contextlib.contextmanager

@@ -167,6 +167,23 @@ def slerp_between_keys(action, frames):
             curves[c].update()
 
 
+def do_usd(job, out, tag):
+    """USD import (File > Import > Universal Scene Description): point time samples come in as a
+    Mesh Sequence Cache, evaluated at each time code."""
+    fresh()
+    if "usd_import" not in dir(bpy.ops.wm):  # a Blender built without USD (Debian's 3.4 is)
+        out[f"{tag}/unsupported"] = np.ones(1)
+        return
+    scene = bpy.context.scene
+    scene.render.fps = int(job["fps"])
+    bpy.ops.wm.usd_import(filepath=job["file"])
+    for frame in job["frames"]:
+        whole = int(np.floor(frame))
+        scene.frame_set(whole, subframe=float(frame - whole))
+        for o in meshes():
+            out.setdefault(f"{tag}/{o.name}/positions", []).append(world_positions(o))
+
+
 def main():
     argv = sys.argv[sys.argv.index("--") + 1:]
     job_file, out_file = argv
@@ -174,7 +191,7 @@ def main():
         jobs = json.load(fh)
     out = {}
     for tag, job in jobs.items():
-        {"obj": do_obj, "cache": do_cache, "gltf": do_gltf}[job["kind"]](job, out, tag)
+        {"obj": do_obj, "cache": do_cache, "gltf": do_gltf, "usd": do_usd}[job["kind"]](job, out, tag)
     np.savez(out_file, **{k: np.asarray(v) for k, v in out.items()})
 
 

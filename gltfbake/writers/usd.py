@@ -1,0 +1,169 @@
+"""USD output (``--format usd``, or ``.usda`` / ``.usdc`` / ``.usd``; ``.usd`` is the binary crate
+format): the bake as point time samples, for film, VFX and DCC pipelines.  Needs usd-core
+(``pip install "gltfbake[usd]"``).
+
+- One ``UsdGeomMesh`` per baked primitive under the root ``Xform`` ``/Bake`` (the default prim),
+  named from its glTF node and mesh names (made valid and unique), its key in ``customData``:
+  ``faceVertexCounts``, ``faceVertexIndices``, ``points`` and ``normals`` as time samples (per
+  vertex, or ``uniform``, one per face, for a flat primitive), ``extent`` per time sample,
+  ``primvars:st`` from TEXCOORD_0 (V flipped, as USD's texture space has it),
+  ``primvars:displayColor`` from the base colour, ``orientation = rightHanded`` (glTF's
+  counter-clockwise front faces), ``subdivisionScheme = none`` (the triangles are the surface),
+  and a ``UsdPreviewSurface`` material with the base-colour texture (copied beside the file).
+- Stage metadata: ``upAxis = Y``, ``metersPerUnit = 1``, ``timeCodesPerSecond`` = the bake's fps,
+  start and end time codes; a sample's time code is seconds x fps (uneven ``--times`` land on
+  fractional codes, which USD allows).
+- ``--all-animations`` writes one file per clip, ``<stem>_<clip>.<ext>``: a clip is a time range
+  of its own, and a stage has one (variants would share one start and end).
+- Written atomically.  usd-core holds a layer in memory until it is saved, so a bake is authored
+  a chunk of frames at a time but the file is written whole at the end.  ``.usda`` is the same
+  bytes for the same bake; the crate format is too, as usd-core writes it (tested).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import UsageError
+from ..names import identifiers
+from .atomic import atomic_file, atomic_path
+from .source import MIME_EXT, base_color, extra_attributes, material_index, texture_image
+
+EXTENSIONS = (".usd", ".usda", ".usdc")
+
+
+def _pxr():
+    try:
+        from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+    except ImportError:
+        raise UsageError('USD output needs usd-core: pip install "gltfbake[usd]"') from None
+    return Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+
+
+def write_usd(bakes, path, normals: bool = True) -> dict:
+    """``bakes``: a Bake, or [(label, Bake)] (one file per clip).  Returns the writer's report."""
+    _pxr()
+    path = os.fspath(path)
+    stem, ext = os.path.splitext(path)
+    if ext.lower() not in EXTENSIONS:
+        ext = ".usd"
+        path = stem + ext
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
+    files, frames = [], 0
+    for label, bake in bakes:
+        target = path if label is None else f"{stem}_{label}{ext}"
+        files += _write_one(bake, target, normals)
+        frames += len(bake.times)
+    from .atomic import pending_path
+
+    return {"files": files, "bytes": sum(os.path.getsize(pending_path(f)) for f in files), "frames": frames}
+
+
+def _write_one(bake, path: str, normals: bool) -> list:
+    Gf, Sdf, Usd, UsdGeom, UsdShade, Vt = _pxr()
+    fps = float(bake.fps)
+    codes = np.asarray(bake.times, np.float64) * fps
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(float(codes.min()))
+    stage.SetEndTimeCode(float(codes.max()))
+    root = UsdGeom.Xform.Define(stage, "/Bake")
+    stage.SetDefaultPrim(root.GetPrim())
+    root.GetPrim().SetCustomDataByKey("gltfbake", {"input": bake.asset.doc.name, "times_rule": bake.rule,
+                                                   "space": bake.space, "skinning": bake.skinning})
+    names = identifiers([f"{pr.info.get('node_name') or ''}_{pr.info.get('mesh_name') or ''}".strip("_") or None
+                         for pr in bake.prims], [pr.key for pr in bake.prims])
+    meshes: dict = {}
+    extra_files: list = []
+    materials: dict = {}
+    for pr, name in zip(bake.prims, names):
+        meshes[pr.key] = _mesh(stage, f"/Bake/{name}", bake, pr, normals)
+        m = material_index(bake.asset, pr.geom.mesh, pr.geom.primitive)
+        if m is not None:
+            if m not in materials:
+                materials[m] = _material(stage, bake, m, path, extra_files)
+            UsdShade.MaterialBindingAPI.Apply(meshes[pr.key].GetPrim()).Bind(materials[m])
+            rgb = base_color(bake.asset, m)[0][:3]
+            meshes[pr.key].CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*rgb)]))
+    for s, e, chunk in bake.chunks(bake.chunk_frames()):
+        for pr in bake.prims:
+            pos, nrm = chunk[pr.key]
+            mesh = meshes[pr.key]
+            for k in range(e - s):
+                code = Usd.TimeCode(float(codes[s + k]))
+                pts = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pos[k]))
+                mesh.GetPointsAttr().Set(pts, code)
+                mesh.GetExtentAttr().Set(UsdGeom.Mesh.ComputeExtent(pts), code)
+                if normals and nrm is not None:
+                    mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(nrm[k])), code)
+    with atomic_path(path) as tmp:
+        fmt = "usda" if path.lower().endswith(".usda") else "usdc"
+        if not stage.GetRootLayer().Export(tmp, "", {"format": fmt}):
+            from ..errors import OutputError
+
+            raise OutputError(f"cannot write {path}: usd-core could not export the stage")
+    return [path] + extra_files
+
+
+def _mesh(stage, prim_path: str, bake, pr, normals: bool):
+    _, _, _, UsdGeom, _, Vt = _pxr()
+    from pxr import Sdf
+
+    mesh = UsdGeom.Mesh.Define(stage, prim_path)
+    mesh.GetPrim().SetCustomDataByKey("gltfbake:key", pr.key)
+    tri = pr.geom.triangles
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(tri), 3, np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(tri.reshape(-1), np.int32)))
+    mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreatePointsAttr()
+    mesh.CreateExtentAttr()
+    if normals and bake.normals:
+        mesh.CreateNormalsAttr()
+        mesh.SetNormalsInterpolation(UsdGeom.Tokens.uniform if pr.flat else UsdGeom.Tokens.vertex)
+    uv = extra_attributes(bake.asset, pr.geom.mesh, pr.geom.primitive, ("TEXCOORD_0",)).get("TEXCOORD_0")
+    if uv is not None:
+        st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
+                                                     UsdGeom.Tokens.vertex)
+        st.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1), np.float32)))
+    return mesh
+
+
+def _material(stage, bake, m: int, path: str, extra_files: list):
+    """A UsdPreviewSurface for glTF material ``m``: its base colour, and its base-colour texture
+    copied beside the USD file."""
+    Gf, Sdf, Usd, UsdGeom, UsdShade, Vt = _pxr()
+    name = identifiers([bake.asset.gltf.materials[m].name], [f"material{m}"])[0]
+    mat = UsdShade.Material.Define(stage, f"/Bake/Materials/{name}")
+    shader = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/Surface")
+    shader.CreateIdAttr("UsdPreviewSurface")
+    (r, g, b, a), tex = base_color(bake.asset, m)
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(r, g, b))
+    shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(a))
+    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    found = None if tex is None else texture_image(bake.asset, tex,
+                                                  f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
+    if found is not None:
+        data, mime, _ = found
+        image = f"{os.path.splitext(os.path.basename(path))[0]}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
+        full = os.path.join(os.path.dirname(os.path.abspath(path)), image)
+        with atomic_file(full) as fh:
+            fh.write(data)
+        extra_files.append(full)
+        reader = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/Texcoords")
+        reader.CreateIdAttr("UsdPrimvarReader_float2")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+        texture = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/BaseColor")
+        texture.CreateIdAttr("UsdUVTexture")
+        texture.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath("./" + image))
+        texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+        texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
+        texture.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+        shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(texture.ConnectableAPI(),
+                                                                                      "rgb")
+    return mat

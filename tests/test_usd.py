@@ -1,0 +1,113 @@
+"""USD output (issue 16), read back by usd-core itself (pxr), checked by the validators usdchecker
+runs, and against the NPZ bake at every time code."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from shared import ARM, ARM_GLB, TWIST, asset_file, run, shared_dir
+
+pxr = pytest.importorskip("pxr", reason='usd-core is not installed (pip install "gltfbake[usd]")')
+from pxr import Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
+
+
+def sources():
+    out = [("arm", ARM_GLB, ("-a", "wave", "--fps", 12)), ("twist", TWIST, ("--fps", 10))]
+    if shared_dir():
+        out += [("fox", asset_file("Fox"), ("-a", "Walk", "--fps", 10)),
+                ("character", asset_file("character"), ("-a", "walk", "--frames", 5)),
+                ("morph", asset_file("AnimatedMorphCube"), ("--frames", 7))]
+    return out
+
+
+def validate(path):
+    ctx = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
+    return [f"{e.GetName()}: {e.GetMessage()}" for e in ctx.Validate(Usd.Stage.Open(str(path)))]
+
+
+@pytest.mark.parametrize("name,src,opts", sources(), ids=[s[0] for s in sources()])
+@pytest.mark.parametrize("ext", [".usda", ".usd"])
+def test_points_and_normals_at_every_time_code_equal_the_npz(tmp_path, name, src, opts, ext):
+    out = tmp_path / f"{name}{ext}"
+    r = run("bake", src, "-o", out, *opts)
+    assert r.returncode == 0, r.stderr
+    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    assert validate(out) == []
+    stage = Usd.Stage.Open(str(out))
+    fps = stage.GetTimeCodesPerSecond()
+    assert UsdGeom.GetStageUpAxis(stage) == "Y" and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    with np.load(tmp_path / "ref.npz") as d:
+        times = d["times"]
+        man = json.loads(d["manifest"].item())
+        assert stage.GetStartTimeCode() == pytest.approx(times[0] * fps)
+        assert stage.GetEndTimeCode() == pytest.approx(times[-1] * fps)
+        meshes = {m.GetCustomDataByKey("gltfbake")["key"]: UsdGeom.Mesh(m)
+                  for m in stage.Traverse() if m.IsA(UsdGeom.Mesh)}
+        assert sorted(meshes) == sorted(man["primitives"])
+        for key, mesh in meshes.items():
+            tri = d[f"{key}/indices"]
+            assert list(mesh.GetFaceVertexCountsAttr().Get()) == [3] * len(tri)
+            np.testing.assert_array_equal(np.array(mesh.GetFaceVertexIndicesAttr().Get()), tri.reshape(-1))
+            assert mesh.GetOrientationAttr().Get() == "rightHanded" and mesh.GetSubdivisionSchemeAttr().Get() == "none"
+            flat = f"{key}/face_normals" in d.files
+            assert mesh.GetNormalsInterpolation() == ("uniform" if flat else "vertex")
+            normals = d[f"{key}/face_normals" if flat else f"{key}/normals"]
+            for f, t in enumerate(times):
+                code = Usd.TimeCode(t * fps)
+                np.testing.assert_array_equal(np.array(mesh.GetPointsAttr().Get(code)), d[f"{key}/positions"][f])
+                np.testing.assert_array_equal(np.array(mesh.GetNormalsAttr().Get(code)), normals[f])
+                lo, hi = np.array(mesh.GetExtentAttr().Get(code))
+                np.testing.assert_allclose([lo, hi], [d[f"{key}/positions"][f].min(0), d[f"{key}/positions"][f].max(0)],
+                                           atol=1e-6)
+
+
+def test_uvs_materials_and_the_same_bytes(tmp_path):
+    if not shared_dir():
+        pytest.skip("../shared (the third-party assets) is not beside this clone")
+    src = asset_file("character")
+    a, b = tmp_path / "a" / "c.usda", tmp_path / "b" / "c.usda"
+    a.parent.mkdir()
+    b.parent.mkdir()
+    assert run("bake", src, "-o", a, "--frames", 3).returncode == 0
+    assert run("bake", src, "-o", b, "--frames", 3).returncode == 0
+    assert a.read_bytes() == b.read_bytes() and sorted(os.listdir(a.parent)) == ["c.usda", "c_texture0.png"]
+    stage = Usd.Stage.Open(str(a))
+    mesh = next(UsdGeom.Mesh(m) for m in stage.Traverse() if m.IsA(UsdGeom.Mesh))
+    st = np.array(UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st").Get())
+    import gltfbake
+
+    asset = gltfbake.load(src)
+    key = mesh.GetPrim().GetCustomDataByKey("gltfbake")["key"]
+    m, p = int(key.split("_mesh")[1].split("_")[0]), 0
+    uv = asset.accessors.floats(asset.gltf.meshes[m].primitives[p].attributes["TEXCOORD_0"])
+    np.testing.assert_allclose(st, np.c_[uv[:, 0], 1 - uv[:, 1]], atol=1e-7)
+    material, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+    shaders = {s.GetPrim().GetName(): s for s in (UsdShade.Shader(c) for c in material.GetPrim().GetChildren())}
+    assert shaders["Surface"].GetIdAttr().Get() == "UsdPreviewSurface"
+    assert shaders["BaseColor"].GetInput("file").Get().path == "./c_texture0.png"
+    assert validate(a) == []
+
+
+def test_all_animations_write_one_file_per_clip(tmp_path):
+    r = run("bake", ARM, "-o", tmp_path / "arm.usda", "--all-animations", "--fps", 5)
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["arm_bend.usda", "arm_wave.usda"]
+    assert Usd.Stage.Open(str(tmp_path / "arm_wave.usda")).GetEndTimeCode() == pytest.approx(10.0)
+
+
+def test_uneven_times_land_on_fractional_time_codes(tmp_path):
+    assert run("bake", ARM, "-o", tmp_path / "u.usda", "--times", "0,0.1,0.55,1").returncode == 0
+    stage = Usd.Stage.Open(str(tmp_path / "u.usda"))
+    mesh = next(UsdGeom.Mesh(m) for m in stage.Traverse() if m.IsA(UsdGeom.Mesh))
+    assert mesh.GetPointsAttr().GetTimeSamples() == pytest.approx([0, 3, 16.5, 30])
+
+
+def test_without_usd_core_the_error_names_the_extra(tmp_path):
+    code = ("import sys; sys.modules['pxr'] = None\nfrom gltfbake.cli import main\n"
+            f"main(['bake', {ARM!r}, '-o', {str(tmp_path / 'x.usda')!r}])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.strip() == 'error: USD output needs usd-core: pip install "gltfbake[usd]"'
+    assert os.listdir(tmp_path) == []
