@@ -48,3 +48,5 @@ class WriteOptions:
     interpolation: str = "linear"  # glb / gltf
     frame_start: int = 0  # obj / pc2
     compress: bool = False  # npz
+    tolerance: float | None = None  # glb / gltf: a compact replay within this of the diagonal
+    basis: str = "auto"  # compact replays: auto, frames or a number of targets

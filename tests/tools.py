@@ -64,3 +64,14 @@ def three_bake(path, out_dir, times, animation=0, normals=False) -> dict:
     from read_ref import read_ref
 
     return {k: v["positions"] for k, v in read_ref(str(out_dir)).items()}
+
+
+def three_bake_normals(path, out_dir, times, animation=0) -> dict:
+    """Normals three.js computes for ``path`` at ``times`` (its morph and skinning path): {key: [F, V, 3]}."""
+    import sys
+
+    three_bake(path, out_dir, times, animation=animation, normals=True)
+    sys.path.insert(0, three_bake_dir())
+    from read_ref import read_ref
+
+    return {k: v["normals"] for k, v in read_ref(str(out_dir)).items() if v.get("normals") is not None}

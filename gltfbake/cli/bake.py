@@ -58,3 +58,14 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         frames = info["frames"]  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info["bakes"][0][1].prims)
         click.echo(f"wrote {where}: {size_text(info['bytes'])}, {frames} frames, {prims} primitive(s)", err=True)
+        compact = info.get("targets") if isinstance(info.get("targets"), dict) else None
+        if compact and "frames_kept" in compact:
+            exact = compact.get("exact_bytes")
+            versus = (f" = {info['bytes'] / exact:.0%} of the exact replay ({size_text(exact)})" if exact
+                      else " (the exact replay's size is not computed for bakes this large)")
+            click.echo(f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames, "
+                       f"{max(compact['targets'].values(), default=0)} targets per primitive at most"
+                       f"{', 16-bit' if compact['quantised'] else ''}; largest error "
+                       f"{compact['max_position_error']:.3g} of the diagonal (tolerance {compact['tolerance']:g}), "
+                       f"normals within {compact['max_normal_error_degrees']:.2f} degrees; "
+                       f"{size_text(info['bytes'])}{versus}", err=True)

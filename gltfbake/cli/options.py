@@ -76,6 +76,13 @@ BAKE_OPTIONS = [
                  help="glTF output: how the replay moves between baked frames."),
     click.option("--frame-start", type=INT32, default=WRITE.frame_start, help="OBJ/PC2 output: number of the first frame."),
     click.option("--compress", is_flag=True, help="NPZ output: deflate the members (smaller, slower)."),
+    click.option("--tolerance", type=Finite(0, open_min=True), default=WRITE.tolerance,
+                 help="glTF output: a compact replay within this fraction of each primitive's bounding-box "
+                      "diagonal at every baked time (fewer frames, a shared basis, 16-bit targets).  "
+                      "[default: the exact replay]"),
+    click.option("--basis", default=WRITE.basis, metavar="auto|frames|K",
+                 help="Compact replays: the smallest shared basis (auto), one target per kept frame (frames), "
+                      "or K targets."),
     click.option("--precision", type=click.Choice(["single", "double"]), default=BAKE.precision,
                  help="Skinning products in float32 (rounding like the float32 output's) or float64."),
     click.option("--max-output-gb", type=Finite(0, open_min=True), default=BAKE.max_output_gb,
@@ -91,6 +98,14 @@ def bake_options(fn):
     return functools.wraps(fn)(fn)
 
 
+def _basis(text: str):
+    if text in ("auto", "frames"):
+        return text
+    if text.isdigit() and int(text) > 0:
+        return int(text)
+    raise click.BadParameter(f"{text!r}: use auto, frames or a positive number of targets", param_hint="'--basis'")
+
+
 def bake_kwargs(o: dict) -> dict:
     """The :class:`BakeOptions` and :class:`WriteOptions` of :func:`gltfbake.pipeline.bake_file`
     from the parsed options."""
@@ -103,7 +118,7 @@ def bake_kwargs(o: dict) -> dict:
                                  max_output_gb=o["max_output_gb"]),
                 write=WriteOptions(format=o["fmt"], all_animations=o["all_animations"],
                                    interpolation=o["interpolation"], frame_start=o["frame_start"],
-                                   compress=o["compress"]))
+                                   compress=o["compress"], tolerance=o["tolerance"], basis=_basis(o["basis"])))
 
 
 def size_text(n: float) -> str:

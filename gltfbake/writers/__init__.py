@@ -38,8 +38,8 @@ class Writer:
 
 WRITERS = {
     "npz": Writer(False, ("compress", "normals"), "npz", "write_npz"),
-    "glb": Writer(False, ("interpolation", "normals"), "gltf", "write_glb"),
-    "gltf": Writer(False, ("interpolation", "normals"), "gltf", "write_gltf"),
+    "glb": Writer(False, ("interpolation", "normals", "tolerance", "basis"), "gltf", "write_glb"),
+    "gltf": Writer(False, ("interpolation", "normals", "tolerance", "basis"), "gltf", "write_gltf"),
     "obj": Writer(True, ("frame_start", "normals"), "obj", "write_obj"),
     "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2"),
     "mdd": Writer(True, (), "mdd", "write_mdd"),

@@ -224,7 +224,7 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     return base, targets, stats
 
 
-def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names) -> int:
+def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names, morph: bool | None = None) -> int:
     """The replay mesh of one primitive (base frame, targets, attributes carried over); returns
     the index of the root node that holds it."""
     asset = mats.asset
@@ -239,7 +239,8 @@ def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names) -> int:
     prim = {"attributes": attrs, "mode": 4,
             "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
                                   minmax=False)}
-    if len(names) > 1:
+    morph = len(names) > 1 if morph is None else morph
+    if morph:
         prim["targets"] = targets
     m = material_index(asset, geom.mesh, geom.primitive)
     if m is not None:
@@ -247,7 +248,7 @@ def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names) -> int:
     mesh = {"name": pr.info.get("mesh_name") or pr.key, "primitives": [prim],
             "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
                                     "primitive": pr.info["primitive"]}}}
-    if len(names) > 1:
+    if morph:
         mesh["weights"] = [0.0] * len(names)
         mesh["extras"]["targetNames"] = names
     return b.node(root=True, name=pr.info.get("node_name") or pr.key, mesh=b.add("meshes", mesh))
@@ -298,14 +299,98 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     return b, stats
 
 
-def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True) -> dict:
+def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True):
+    """The compact replay of ``bakes`` within ``tolerance`` (see :mod:`.compact`): the builder and
+    a report of what it kept and measured."""
+    from . import compact
+
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
+    _check_times(bakes)
+    first = bakes[0][1]
+    asset = first.asset
+    p = compact.plan(bakes, tolerance, basis, normals)
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = _Materials(asset, b)
+    nodes, quantised = [], False
+    for pr in first.prims:
+        c = p["prims"][pr.key]
+        targets = []
+        for k, t in enumerate(c["targets"]):
+            if c["quantised"]:
+                acc = b.accessor(t, normalized=True, target=ARRAY_BUFFER, minmax=True)
+            else:
+                acc = b.accessor(t, target=ARRAY_BUFFER)
+            target = {"POSITION": acc}
+            if c["normal_targets"] is not None:
+                target["NORMAL"] = b.accessor(c["normal_targets"][k], target=ARRAY_BUFFER, minmax=False)
+            targets.append(target)
+        quantised = quantised or c["quantised"]
+        names = [f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}" for k in range(len(targets))]
+        nodes.append(_mesh(b, mats, pr, c["base"], targets, names, morph=bool(targets)))
+    for ci, (label, bake) in enumerate(bakes):
+        s, e = p["spans"][ci]
+        ks = [i for i, k in enumerate(p["kept"]) if s <= k < e]
+        key_times = b.accessor(np.asarray(p["times"][[p["kept"][i] for i in ks]], np.float32), minmax=True)
+        samplers, channels = [], []
+        for n, pr in zip(nodes, first.prims):
+            w = p["prims"][pr.key]["weights"]
+            if w.shape[1] == 0:
+                continue
+            samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
+            channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
+        if samplers:
+            b.add("animations", {"name": _clip_name(label, bake), "samplers": samplers, "channels": channels})
+    used = set(mats.extensions & set(asset.gltf.extensionsUsed))
+    if quantised:
+        used.add("KHR_mesh_quantization")
+        b.gltf["extensionsRequired"] = ["KHR_mesh_quantization"]
+    if used:
+        b.gltf["extensionsUsed"] = sorted(used)
+    report = {"tolerance": tolerance, "basis": basis, "frames_baked": int(len(p["times"])),
+              "frames_kept": len(p["kept"]), "targets": {pr.key: len(p["prims"][pr.key]["targets"]) for pr in first.prims},
+              "quantised": quantised, "max_position_error": p["max_error"],
+              "max_normal_error_degrees": p["max_normal_error"]}
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
+                                              "frames": int(len(p["times"])), "compact": report,
+                                              **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
+                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                                         "frames": len(bk.times)} for label, bk in bakes]}}
+    return b, report
+
+
+EXACT_SIZE_LIMIT = 20_000_000  # vertex-frames up to which the exact replay is built to report its size
+
+
+def _exact_size(bakes, interpolation, normals) -> int | None:
+    """The exact replay's size in bytes (built in memory, not written), or None past the limit."""
+    items = bakes if isinstance(bakes, list) else [(None, bakes)]
+    work = sum(len(bk.times) * sum(pr.geom.vertex_count for pr in bk.prims) for _, bk in items)
+    if work > EXACT_SIZE_LIMIT:
+        return None
+    b, _ = build_document(bakes, interpolation, normals)
+    return len(b.glb_bytes())
+
+
+def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True, tolerance: float | None = None,
+              basis="auto") -> dict:
     """The replay as one binary .glb."""
-    return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals)
+    return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals, tolerance=tolerance,
+                      basis=basis)
 
 
-def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True) -> dict:
-    """The replay as a .gltf with its .bin beside it (``binary``: as one .glb)."""
-    b, stats = build_document(bakes, interpolation, normals)
+def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True,
+               tolerance: float | None = None, basis="auto") -> dict:
+    """The replay as a .gltf with its .bin beside it (``binary``: as one .glb); with
+    ``tolerance``, the compact replay (:func:`build_compact_document`)."""
+    if tolerance is None:
+        b, stats = build_document(bakes, interpolation, normals)
+    else:
+        if interpolation != "linear":
+            raise UsageError("a compact replay (--tolerance) interpolates linearly between its kept frames; "
+                             "drop --interpolation step")
+        b, stats = build_compact_document(bakes, tolerance, basis, normals)
+        stats["exact_bytes"] = _exact_size(bakes, interpolation, normals)
     total_frames = sum(len(bk.times) for _, bk in (bakes if isinstance(bakes, list) else [(None, bakes)]))
     path = os.fspath(path)
     if binary:

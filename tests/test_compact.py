@@ -1,0 +1,115 @@
+"""Compact morph-target replays (issue 14): smaller files that three.js plays back within the
+asked tolerance of the full bake at every baked time, clean for the Khronos glTF-Validator."""
+import json
+import os
+import struct
+
+import numpy as np
+import pytest
+
+from shared import ARM_GLB, TWIST, asset_file, diag, run, shared_dir
+from tools import three_bake, validate
+
+
+def glb_json(path) -> dict:
+    data = open(path, "rb").read()
+    n = struct.unpack_from("<I", data, 12)[0]
+    return json.loads(data[20:20 + n])
+
+
+def check_playback(tmp_path, glb, ref_npz, tolerance, clips):
+    """three.js plays every clip of ``glb`` at the NPZ's times: within ``tolerance`` of the
+    diagonal for every primitive, frame and vertex."""
+    doc = glb_json(glb)
+    worst = 0.0
+    with np.load(ref_npz) as d:
+        for ci, clip in enumerate(clips):
+            prefix = f"{clip}/" if clip else ""
+            times = d[prefix + "times"]
+            played = three_bake(glb, tmp_path / f"three{ci}", times, animation=ci)
+            for node_index, node in enumerate(doc["nodes"]):
+                key = doc["meshes"][node["mesh"]]["extras"]["gltfbake"]["source"]
+                want = d[f"{prefix}{key}/positions"]
+                got = played[f"node{node_index}_mesh{node['mesh']}_prim0"]
+                err = float(np.abs(got - want).max()) / diag(want)
+                worst = max(worst, err)
+                assert err <= tolerance, (clip, key, err)
+    return worst
+
+
+def test_fox_all_clips_at_1e_4_is_a_quarter_of_the_exact_replay(tmp_path):
+    if not shared_dir():
+        pytest.skip("../shared (the third-party assets) is not beside this clone")
+    fox = asset_file("Fox")
+    exact, small = tmp_path / "exact.glb", tmp_path / "small.glb"
+    assert run("bake", fox, "-o", exact, "--all-animations", "-q").returncode == 0
+    r = run("bake", fox, "-o", small, "--all-animations", "--tolerance", "1e-4")
+    assert r.returncode == 0, r.stderr
+    assert "compact replay: kept" in r.stderr and "of the exact replay" in r.stderr
+    assert os.path.getsize(small) <= 0.25 * os.path.getsize(exact), (os.path.getsize(small), os.path.getsize(exact))
+    (report,) = validate(small)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
+    doc = glb_json(small)
+    extras = doc["asset"]["extras"]["gltfbake"]["compact"]
+    assert extras["max_position_error"] <= 1e-4
+    if extras["quantised"]:
+        assert doc["extensionsRequired"] == ["KHR_mesh_quantization"] and "KHR_mesh_quantization" in doc["extensionsUsed"]
+    assert run("bake", fox, "-o", tmp_path / "ref.npz", "--all-animations", "-q").returncode == 0
+    worst = check_playback(tmp_path, small, tmp_path / "ref.npz", 1e-4, ["Survey", "Walk", "Run"])
+    assert worst > 0  # a compact replay is not the exact one: the comparison measured something
+
+
+@pytest.mark.parametrize("basis", ["frames", "3", "auto"])
+def test_basis_modes_play_back_within_the_tolerance(tmp_path, basis):
+    out = tmp_path / "a.glb"
+    r = run("bake", ARM_GLB, "-o", out, "-a", "bend", "--tolerance", "1e-2", "--basis", basis)
+    assert r.returncode == 0, r.stderr
+    (report,) = validate(out)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
+    doc = glb_json(out)
+    targets = len(doc["meshes"][0]["primitives"][0]["targets"])
+    compact = doc["asset"]["extras"]["gltfbake"]["compact"]
+    if basis == "3":
+        assert targets == 3  # a fixed K is kept even where it misses the tolerance: it is then reported
+    else:
+        assert compact["max_position_error"] <= 1e-2
+        assert run("bake", ARM_GLB, "-o", tmp_path / "ref.npz", "-a", "bend", "-q").returncode == 0
+        check_playback(tmp_path, out, tmp_path / "ref.npz", 1e-2, [None])
+    if basis == "frames":
+        assert targets == compact["frames_kept"] < compact["frames_baked"]  # the smooth bend needs few frames
+
+
+def test_normals_are_fitted_and_their_error_reported(tmp_path):
+    """Normal targets share the positions' weights: one target per kept frame reproduces the
+    normals at the keys, a small shared basis (fitted by least squares) only approximately; the
+    report says how far, measured against three.js's playback of the file."""
+    import gltfbake
+
+    ref = gltfbake.load(TWIST).bake(fps=30)
+    (key,) = ref.primitives
+    for basis in ("frames", "auto"):
+        out = tmp_path / f"{basis}.glb"
+        r = run("bake", TWIST, "-o", out, "--tolerance", "1e-2", "--basis", basis)
+        assert r.returncode == 0, r.stderr
+        doc = glb_json(out)
+        compact = doc["asset"]["extras"]["gltfbake"]["compact"]
+        assert "NORMAL" in doc["meshes"][0]["primitives"][0]["targets"][0]
+        from tools import three_bake_normals
+
+        played = three_bake_normals(out, tmp_path / f"three-{basis}", ref.times)
+        n = played["node0_mesh0_prim0"]
+        want = ref[key].normals
+        cos = np.clip(np.sum(n * want, -1) / np.linalg.norm(n, axis=-1) / np.linalg.norm(want, axis=-1), -1, 1)
+        measured = float(np.degrees(np.arccos(cos)).max())
+        assert measured <= compact["max_normal_error_degrees"] + 0.1, (basis, measured, compact)
+
+
+def test_without_tolerance_the_replay_is_the_exact_one(tmp_path):
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    assert run("bake", ARM_GLB, "-o", a, "-q").returncode == 0
+    assert run("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto").returncode == 0
+    assert a.read_bytes() == b.read_bytes() and "compact" not in glb_json(a)["asset"]["extras"]["gltfbake"]
+    r = run("bake", ARM_GLB, "-o", tmp_path / "c.glb", "--tolerance", "1e-3", "--interpolation", "step")
+    assert r.returncode == 2 and "linearly" in r.stderr
+    assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "0").returncode == 2
+    assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-3", "--basis", "x").returncode == 2
