@@ -181,14 +181,19 @@ def test_point_caches_in_a_mesh_cache_modifier(blender, case):
     assert np.abs(got - p).max() / diag(p) < 1e-6
 
 
-@pytest.mark.parametrize("case", ["arm_replay", "twist_replay"])
-def test_replay_shape_keys_at_the_baked_times(blender, case):
+def _one_mesh_error(blender, case) -> float:
+    """A one-primitive case imported from glTF: Blender's positions against the NPZ's, every frame."""
     res, bakes, _ = blender
     (key,) = [k for k in bakes[case].files if k.endswith("/positions")]
     p = to_blender(bakes[case][key])
     got = _only(res, case)
     assert got.shape == p.shape
-    assert np.abs(got - p).max() / diag(p) < 1e-6
+    return float(np.abs(got - p).max()) / diag(p)
+
+
+@pytest.mark.parametrize("case", ["arm_replay", "twist_replay"])
+def test_replay_shape_keys_at_the_baked_times(blender, case):
+    assert _one_mesh_error(blender, case) < 1e-6
 
 
 @pytest.mark.parametrize("case", ["arm_bend", "arm_wave", "twist", "fox_Survey", "fox_Walk", "fox_Run",
@@ -212,12 +217,7 @@ def test_blender_evaluates_the_sources_as_gltfbake_does(blender, case):
 def test_blenders_preserve_volume_is_the_same_dual_quaternion_skinning(blender, case):
     """On rigid joints (no scale: where Blender's and UsdSkel's scale handling cannot differ)
     Blender's Armature modifier with Preserve Volume gives gltfbake's --skinning dqs."""
-    res, bakes, _ = blender
-    (key,) = [k for k in bakes[case].files if k.endswith("/positions")]
-    p = to_blender(bakes[case][key])
-    got = _only(res, case)
-    assert got.shape == p.shape
-    assert np.abs(got - p).max() / diag(p) < 2e-6
+    assert _one_mesh_error(blender, case) < 2e-6
 
 
 def test_usd_output_plays_back_in_blenders_usd_importer(blender):
