@@ -189,7 +189,7 @@ class _Benchmark:
         self.res["skin_fraction_of_limit"] = {"fresh": (vf / skin_s) / (fresh / 24), "warm": (vf / skin_s) / (warm / 24)}
 
     def naive(self, mats, frames):
-        _, jidx, w = self.skin[0], self.skin[2], self.skin[3]
+        _, _, jidx, w = self.skin
         nf = min(frames, self.f)
         (_, _), dt = _timed(lambda: naive_skin(self.geom.positions, self.geom.normals, jidx, w, mats, nf))
         naive_s = dt * self.f / nf

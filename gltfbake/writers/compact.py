@@ -138,7 +138,7 @@ def _basis(x: np.ndarray, budget_abs: float, k_fixed):
 
 def _quantise(targets: np.ndarray):
     """Targets [K, V, 3] as SHORT normalized: (int16 [K, V, 3], scale [K], dequantised float64)."""
-    scale = np.abs(targets).reshape(len(targets), -1).max(axis=1)
+    scale = np.abs(targets).reshape(len(targets), -1).max(axis=1, initial=0.0) if targets.size else np.zeros(len(targets))
     scale = np.where(scale > 0, scale, 1.0)
     q = np.round(targets / scale[:, None, None] * Q).astype(np.int16)
     deq = np.maximum(q.astype(np.float64) / Q, -1.0) * scale[:, None, None]
@@ -190,8 +190,8 @@ def _measure(pos, nrm, p0, base_frame, kept, times, spans, weights, stored, ntar
     replay as stored, over every baked frame, a few frames at a time (BLAS products)."""
     err, nerr = 0.0, 0.0
     base = p0.astype(np.float32).astype(np.float64).reshape(1, -1)
-    flat = stored.reshape(len(stored), -1)
-    nflat = None if ntargets is None else ntargets.astype(np.float32).astype(np.float64).reshape(len(ntargets), -1)
+    flat = stored.reshape(len(stored), len(p0.reshape(-1)))
+    nflat = None if ntargets is None else ntargets.astype(np.float32).astype(np.float64).reshape(len(ntargets), len(p0.reshape(-1)))
     n0 = None if nrm is None else nrm[base_frame].astype(np.float64).reshape(1, -1)
     for s, e in spans:
         ks = [i for i, k in enumerate(kept) if s <= k < e]
@@ -220,15 +220,15 @@ def _build(data, diag, times, spans, kept, basis, k_fixed, d2, quantise: bool) -
             coef, vecs = np.eye(len(kept)), x
         else:
             coef, vecs = _basis(x, d2 * diag[key], k_fixed)
-        targets = vecs.reshape(-1, v, 3)
+        targets = vecs.reshape(len(vecs), v, 3)
         q, scale, deq = _quantise(targets)
         quantised = quantise and len(targets) > 0  # its rounding is measured below, with the rest
         weights = coef * scale if quantised else coef
-        ntargets = None
+        ntargets = None if nrm is None else np.zeros((0, v, 3))  # no targets: the normals are the base's
         if nrm is not None and len(targets):
             n0 = nrm[base_frame].astype(np.float64)
             nx = (nrm[kept].astype(np.float64) - n0).reshape(len(kept), -1)
-            ntargets = (np.linalg.pinv(weights.astype(np.float32).astype(np.float64)) @ nx).reshape(-1, v, 3)
+            ntargets = (np.linalg.pinv(weights.astype(np.float32).astype(np.float64)) @ nx).reshape(len(targets), v, 3)
         err, nerr = _measure(pos, nrm, p0, base_frame, kept, times, spans, weights,
                              (deq / scale[:, None, None]) if quantised else targets.astype(np.float32).astype(np.float64),
                              ntargets, diag[key])

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 import os
 
 import numpy as np
@@ -22,7 +21,7 @@ from ..builder import GltfBuilder
 from ..spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
 from .atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
-from .source import extra_attributes, image_bytes, material_index, texture_image
+from .source import MATERIAL_VALUES, extra_attributes, image_bytes, material_index, texture_image
 
 
 def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
@@ -38,31 +37,9 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     return b.accessor(d, target=ARRAY_BUFFER), "dense"
 
 
-def _finite(*lengths):
-    def ok(v):
-        items = v if isinstance(v, list) else [v]
-        return (len(items) in lengths and
-                all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in items)
-                and (isinstance(v, list) or 1 not in lengths or True))
-    return ok
-
-
-# material fields a viewer reads, and what glTF allows in them (others are copied as they are)
-_MATERIAL_FIELDS = {
-    "pbrMetallicRoughness/baseColorFactor": lambda v: isinstance(v, list) and _finite(4)(v) and all(0 <= c <= 1 for c in v),
-    "pbrMetallicRoughness/metallicFactor": lambda v: not isinstance(v, list) and _finite(1)(v) and 0 <= v <= 1,
-    "pbrMetallicRoughness/roughnessFactor": lambda v: not isinstance(v, list) and _finite(1)(v) and 0 <= v <= 1,
-    "emissiveFactor": lambda v: isinstance(v, list) and _finite(3)(v) and all(0 <= c <= 1 for c in v),
-    "alphaMode": lambda v: v in ("OPAQUE", "MASK", "BLEND"),
-    "alphaCutoff": lambda v: not isinstance(v, list) and _finite(1)(v) and v >= 0,
-    "doubleSided": lambda v: isinstance(v, bool),
-    "name": lambda v: isinstance(v, str),
-}
-
-
 def _drop_invalid(asset, mat: dict, ptr: str) -> None:
     """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
-    for path, ok in _MATERIAL_FIELDS.items():
+    for path, ok in MATERIAL_VALUES.items():
         *parents, key = path.split("/")
         node: object = mat
         for p in parents:

@@ -157,6 +157,4 @@ def _stream(bake, members: dict) -> None:
 
 def save(result, path, compress: bool = False) -> dict:
     """Write a :class:`~gltfbake.bake.BakeResult` (or a Bake, streamed) as NPZ: ``gltfbake.save``."""
-    from .atomic import atomic_file  # noqa: F401  (written atomically, like every writer)
-
     return write_npz(result, path, compress=compress, normals=True)

@@ -12,7 +12,7 @@ import os
 import numpy as np
 
 from ..names import unique_names
-from .source import MIME_EXT, base_color, extra_attributes, material_index, texture_image
+from .source import MIME_EXT, base_color, extra_attributes, material_index, texcoords_flipped, texture_image
 
 
 def vertex_lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = "") -> str:
@@ -73,12 +73,12 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
     has_n = normals and bake.normals
     for pr in bake.prims:
         g = pr.geom
-        extra = extra_attributes(asset, g.mesh, g.primitive, ("TEXCOORD_0", "COLOR_0"))
-        uv, colour = extra.get("TEXCOORD_0"), extra.get("COLOR_0")
+        uv = texcoords_flipped(asset, g.mesh, g.primitive)
+        colour = extra_attributes(asset, g.mesh, g.primitive, ("COLOR_0",)).get("COLOR_0")
         m = material[pr.key]
         tri = g.triangles.astype(np.int64)
         faces = face_lines(tri, v0, vt0 if uv is not None else None, vn0 if has_n else None, pr.flat)
-        vt = "" if uv is None else vertex_lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
+        vt = "" if uv is None else vertex_lines("vt", uv.astype(np.float64))
         usemtl = f"usemtl {names[m]}\n" if m is not None else ""
         rgb = None if colour is None else np.clip(colour[:, :3], 0.0, 1.0).astype(np.float64)
         prims.append((pr.key, vt, usemtl + faces, rgb))

@@ -19,17 +19,17 @@ def rest_mesh(bake, pr, first_frame: np.ndarray, used) -> str:
     """An OBJ of ``pr`` at the cache's first frame with exactly the cache's vertices, in its
     order: import it (File > Import > Wavefront), add a Mesh Cache modifier with the cache."""
     from .obj import face_lines, vertex_lines
-    from .source import extra_attributes
+    from .source import texcoords_flipped
 
     g = pr.geom
     tri = g.triangles.astype(np.int64)
     pos = first_frame.astype(np.float64)
-    uv = extra_attributes(bake.asset, g.mesh, g.primitive, ("TEXCOORD_0",)).get("TEXCOORD_0")
+    uv = texcoords_flipped(bake.asset, g.mesh, g.primitive)
     if used is not None:
         tri = np.searchsorted(used, tri)
         pos = pos[used]
         uv = None if uv is None else uv[used]
-    vt = "" if uv is None else vertex_lines("vt", np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1).astype(np.float64))
+    vt = "" if uv is None else vertex_lines("vt", uv.astype(np.float64))
     return (f"# gltfbake rest mesh of {pr.key} ({bake.asset.doc.name}), frame 0 of its point cache\n"
             f"o {pr.key}\n" + vertex_lines("v", pos) + vt + face_lines(tri, 0, 0 if uv is not None else None, None, False))
 

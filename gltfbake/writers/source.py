@@ -20,6 +20,13 @@ def extra_attributes(asset, mesh: int, primitive: int, prefixes=("TEXCOORD_", "C
     return out
 
 
+def texcoords_flipped(asset, mesh: int, primitive: int):
+    """TEXCOORD_0 [V, 2] with V flipped (1 - v): glTF's UV origin is top-left, OBJ's and USD's
+    bottom-left.  None where the primitive has none."""
+    uv = extra_attributes(asset, mesh, primitive, ("TEXCOORD_0",)).get("TEXCOORD_0")
+    return None if uv is None else np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1)
+
+
 def material_index(asset, mesh: int, primitive: int):
     m = asset.gltf.meshes[mesh].primitives[primitive].material
     if m is not None and not 0 <= m < len(asset.gltf.materials):
@@ -94,6 +101,27 @@ def sniff_mime(data: bytes) -> str:
 MIME_EXT = {"image/png": ".png", "image/jpeg": ".jpg", "image/webp": ".webp", "image/ktx2": ".ktx2"}
 
 
+def _numbers(v, n: int, lo: float | None = None, hi: float | None = None) -> bool:
+    """``v`` is n finite numbers (n = 1: a bare number), each within [lo, hi] where given."""
+    items = v if n > 1 and isinstance(v, list) else [v] if n == 1 and not isinstance(v, list) else None
+    return (items is not None and len(items) == n
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                    and (lo is None or c >= lo) and (hi is None or c <= hi) for c in items))
+
+
+# material fields a viewer reads, and what glTF allows in them (the writers copy the others as they are)
+MATERIAL_VALUES = {
+    "pbrMetallicRoughness/baseColorFactor": lambda v: _numbers(v, 4, 0.0, 1.0),
+    "pbrMetallicRoughness/metallicFactor": lambda v: _numbers(v, 1, 0.0, 1.0),
+    "pbrMetallicRoughness/roughnessFactor": lambda v: _numbers(v, 1, 0.0, 1.0),
+    "emissiveFactor": lambda v: _numbers(v, 3, 0.0, 1.0),
+    "alphaMode": lambda v: v in ("OPAQUE", "MASK", "BLEND"),
+    "alphaCutoff": lambda v: _numbers(v, 1, 0.0),
+    "doubleSided": lambda v: isinstance(v, bool),
+    "name": lambda v: isinstance(v, str),
+}
+
+
 def base_color(asset, material: int) -> tuple[tuple, object]:
     """(RGBA factor, base-colour texture index or None) of a material, with what is malformed
     replaced by glTF's defaults (warned)."""
@@ -101,8 +129,7 @@ def base_color(asset, material: int) -> tuple[tuple, object]:
     pbr = doc.gltf.materials[material].get("pbrMetallicRoughness")
     pbr = pbr if isinstance(pbr, dict) else {}
     factor = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
-    if not (isinstance(factor, list) and len(factor) == 4
-            and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in factor)):
+    if not _numbers(factor, 4):  # any finite colour can go to an MTL or USD file (glTF's range is not needed)
         doc.warn("baseColorFactor must be 4 finite numbers; white is written",
                  f"/materials/{material}/pbrMetallicRoughness/baseColorFactor")
         factor = [1.0, 1.0, 1.0, 1.0]

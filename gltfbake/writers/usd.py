@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import UsageError
 from ..names import identifiers
 from .atomic import atomic_file, atomic_path
-from .source import MIME_EXT, base_color, extra_attributes, material_index, texture_image
+from .source import MIME_EXT, base_color, material_index, texcoords_flipped, texture_image
 
 EXTENSIONS = (".usd", ".usda", ".usdc")
 
@@ -102,17 +102,31 @@ def _write_one(bake, path: str, normals: bool) -> list:
                 if normals and nrm is not None:
                     mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(nrm[k])), code)
     with atomic_path(path) as tmp:
-        fmt = "usda" if path.lower().endswith(".usda") else "usdc"
-        if not stage.GetRootLayer().Export(tmp, "", {"format": fmt}):
-            from ..errors import OutputError
-
-            raise OutputError(f"cannot write {path}: usd-core could not export the stage")
+        _export(stage, tmp, path)
     return [path] + extra_files
 
 
+def _export(stage, tmp: str, path: str) -> None:
+    """Save the stage to ``tmp``; usd-core's write errors (a full disk: one exception carrying
+    every failed write) become one line naming ``path`` and the first reason."""
+    import re
+
+    from pxr import Tf
+
+    from ..errors import OutputError
+
+    fmt = "usda" if path.lower().endswith(".usda") else "usdc"
+    try:
+        ok = stage.GetRootLayer().Export(tmp, "", {"format": fmt})
+    except Tf.ErrorException as exc:
+        reason = re.search(r"writing file: ([^'\n]+)", str(exc))
+        raise OutputError(f"cannot write {path}: {reason.group(1) if reason else 'usd-core could not save it'}") from None
+    if not ok:
+        raise OutputError(f"cannot write {path}: usd-core could not save it")
+
+
 def _mesh(stage, prim_path: str, bake, pr, normals: bool):
-    _, _, _, UsdGeom, _, Vt = _pxr()
-    from pxr import Sdf
+    _, Sdf, _, UsdGeom, _, Vt = _pxr()
 
     mesh = UsdGeom.Mesh.Define(stage, prim_path)
     mesh.GetPrim().SetCustomDataByKey("gltfbake:key", pr.key)
@@ -126,11 +140,11 @@ def _mesh(stage, prim_path: str, bake, pr, normals: bool):
     if normals and bake.normals:
         mesh.CreateNormalsAttr()
         mesh.SetNormalsInterpolation(UsdGeom.Tokens.uniform if pr.flat else UsdGeom.Tokens.vertex)
-    uv = extra_attributes(bake.asset, pr.geom.mesh, pr.geom.primitive, ("TEXCOORD_0",)).get("TEXCOORD_0")
+    uv = texcoords_flipped(bake.asset, pr.geom.mesh, pr.geom.primitive)
     if uv is not None:
         st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
                                                      UsdGeom.Tokens.vertex)
-        st.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(np.stack([uv[:, 0], 1.0 - uv[:, 1]], 1), np.float32)))
+        st.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(uv, np.float32)))
     return mesh
 
 
