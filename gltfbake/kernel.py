@@ -361,12 +361,10 @@ class _Chunk:
 def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
     chunk = _Chunk(plan, mats, normal_mats, coef, out_pos, out_nrm)
     tasks = [(b, si) for si in range(len(chunk.spans)) for b in blocks]
-    threads = default_threads() if threads is None else threads
+    threads = default_threads() if threads is None else threads  # (a bad GLTFBAKE_THREADS is refused even here)
     if len(tasks) * plan.vertex_count < 1 << 16:
         return all([chunk.task(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
     # One BLAS thread per product, whatever the thread count: the same summation order in every
     # run keeps the output bytes identical from run to run.
     with _one_blas_thread:
-        if threads <= 1:
-            return all([chunk.task(t) for t in tasks])
-        return all(list(_pool(threads).map(chunk.task, tasks)))
+        return all(map_tasks(chunk.task, tasks, threads))

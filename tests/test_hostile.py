@@ -17,15 +17,15 @@ import pytest
 import gltfbake
 from gltfbake.samples import arm2d
 from shared import ARM, REPO, outputs
+from shared import run as shared_run
 PNG = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde\x00"
        b"\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82")
 
 
-def run(*args, cwd=None, timeout=120, **kw):
+def run(*args, cwd=None, timeout=120):
     """The command in a child; returns (CompletedProcess, the child's peak RSS in MB)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    r = subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
-                       cwd=cwd, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": ""}, **kw)
+    r = shared_run(*args, cwd=cwd, timeout=timeout)
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return r, (peak if peak > before else 0) / 1024
 

@@ -1,6 +1,8 @@
 """``gltfbake bake``: evaluate one clip (or all) at the requested times and write the result."""
 from __future__ import annotations
 
+import os
+
 import click
 
 from . import main, show_warnings
@@ -54,7 +56,8 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
                            f"normals {i['normals']}", err=True)
     if not quiet:
         files = info["files"]
-        where = files[0] if len(files) == 1 else f"{len(files)} files in {output}"
+        where = (files[0] if len(files) == 1 else f"{len(files)} files in {output}" if os.path.isdir(output)
+                 else f"{len(files)} files ({', '.join(os.path.basename(f) for f in files)})")
         frames = info["frames"]  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info["bakes"][0][1].prims)
         click.echo(f"wrote {where}: {size_text(info['bytes'])}, {frames} frames, {prims} primitive(s)", err=True)

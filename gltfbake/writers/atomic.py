@@ -131,6 +131,17 @@ class Outputs:
                 raise _oserror(p, exc) from None
             self.created.append(p)
 
+    def _pending_file(self, path: str, suffix: str) -> tuple[int, str]:
+        """A new temporary file beside ``path`` (pid-stamped, so a later run can tell a killed
+        run's leftovers), registered to be renamed over ``path`` at :meth:`commit`."""
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix,
+                                       dir=os.path.dirname(os.path.abspath(path)))
+        except OSError as exc:
+            raise _oserror(path, exc) from None
+        self.pending.append((tmp, path, False))
+        return fd, tmp
+
     def _temp_name(self, path: str, suffix: str) -> str:
         folder = os.path.dirname(os.path.abspath(path))
         return tempfile.mktemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix, dir=folder)
@@ -139,13 +150,7 @@ class Outputs:
     def file(self, path, mode: str = "wb"):
         """A file object for a temporary beside ``path``, renamed over it at :meth:`commit`."""
         path = self.claim(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=".tmp", dir=folder)
-        except OSError as exc:
-            raise _oserror(path, exc) from None
-        entry = (tmp, path, False)
-        self.pending.append(entry)
+        fd, tmp = self._pending_file(path, ".tmp")
         try:
             text = {} if "b" in mode else {"encoding": "utf-8", "newline": "\n"}
             with os.fdopen(fd, mode, **text) as f:  # type: ignore[call-overload]
@@ -160,14 +165,8 @@ class Outputs:
         """A temporary path beside ``path`` ending in the same extension (for libraries that pick
         a format by it and write the file themselves), renamed over ``path`` at :meth:`commit`."""
         path = self.claim(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-",
-                                       suffix=os.path.splitext(path)[1], dir=folder)
-            os.close(fd)
-        except OSError as exc:
-            raise _oserror(path, exc) from None
-        self.pending.append((tmp, path, False))
+        fd, tmp = self._pending_file(path, os.path.splitext(path)[1])
+        os.close(fd)
         try:
             yield tmp
             os.chmod(tmp, 0o666 & ~_umask())
