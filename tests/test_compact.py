@@ -113,3 +113,15 @@ def test_without_tolerance_the_replay_is_the_exact_one(tmp_path):
     assert r.returncode == 2 and "linearly" in r.stderr
     assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "0").returncode == 2
     assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-3", "--basis", "x").returncode == 2
+
+
+def test_a_tolerance_that_allows_everything_keeps_the_first_frame(tmp_path):
+    out = tmp_path / "c.glb"
+    r = run("bake", ARM_GLB, "-o", out, "--tolerance", "1e300")
+    assert r.returncode == 0, r.stderr
+    compact = glb_json(out)["asset"]["extras"]["gltfbake"]["compact"]
+    assert compact["frames_kept"] == 2 and max(compact["targets"].values()) == 0
+    (report,) = validate(out)
+    assert report["issues"]["numErrors"] == 0
+    r = run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-300")
+    assert r.returncode == 2 and r.stderr.startswith("error: no compact replay") and not (tmp_path / "d.glb").exists()

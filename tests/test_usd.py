@@ -111,3 +111,36 @@ def test_without_usd_core_the_error_names_the_extra(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.strip() == 'error: USD output needs usd-core: pip install "gltfbake[usd]"'
     assert os.listdir(tmp_path) == []
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path):
+    full = tmp_path / "full"
+    full.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        for name in ("a.usd", "a.usda"):
+            r = run("bake", ARM, "-o", full / name, "--fps", 240)
+            assert r.returncode == 3, r.stderr
+            assert r.stderr.strip() == f"error: cannot write {full / name}: No space left on device"
+            assert os.listdir(full) == []
+    finally:
+        subprocess.run(["umount", str(full)], capture_output=True)
+
+
+def test_sigterm_while_authoring_removes_everything(tmp_path):
+    import signal
+    import time
+
+    from gltfbake.samples import scalable_rig
+
+    scalable_rig(vertices=60_000, joints=16, duration=30.0).save(tmp_path / "rig.glb")  # seconds of authoring
+    out = tmp_path / "rig.usd"
+    out.write_bytes(b"old")
+    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", str(tmp_path / "rig.glb"), "-o", str(out)],
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(2.5)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    assert out.read_bytes() == b"old" and sorted(os.listdir(tmp_path)) == ["rig.glb", "rig.usd"]
