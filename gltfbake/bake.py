@@ -61,6 +61,12 @@ class BakeResult:
         return trimesh.Scene({key: p.to_trimesh(frame) for key, p in self.primitives.items()})
 
 
+def normal_rows(geom) -> int:
+    """Rows of a primitive's normals per frame: one per vertex, or one per triangle where the
+    primitive has no NORMAL (flat normals cannot be shared by vertices)."""
+    return len(geom.triangles) if geom.normals is None else geom.vertex_count
+
+
 def _key(node, mesh, prim) -> str:
     return f"node{node}_mesh{mesh}_prim{prim}"
 
@@ -215,8 +221,7 @@ class Bake:
                     found.append((inst, p, geom))
         if not found:
             raise doc.error("nothing to bake: the default scene has no triangle mesh")
-        self.frame_bytes = sum(12 * (g.vertex_count + ((len(g.triangles) if g.normals is None else g.vertex_count)
-                                                       if normals else 0)) for _, _, g in found)
+        self.frame_bytes = sum(12 * (g.vertex_count + (normal_rows(g) if normals else 0)) for _, _, g in found)
         self.prims = [self._prepare(inst, p, geom) for inst, p, geom in found]
         self._needed = sorted({pr.inst.node for pr in self.prims}
                               | {int(j) for pr in self.prims if pr.skinned for j in pr.joint_nodes})
@@ -316,7 +321,7 @@ class Bake:
                 nrm = into[pr.key][1][:len(t)] if self.normals else None
             else:
                 pos = np.empty((len(t), v, 3), np.float32)
-                nrm = np.empty((len(t), len(pr.geom.triangles) if pr.flat else v, 3), np.float32) if self.normals else None
+                nrm = np.empty((len(t), normal_rows(pr.geom), 3), np.float32) if self.normals else None
             smooth = self.normals and not pr.flat
             coef = None
             if pr.rest_weights is not None:  # animated weights replace the rest ones
@@ -383,7 +388,7 @@ class Bake:
         """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames; the
         normals of a flat primitive (no NORMAL) are per face, [frames, T, 3]."""
         return {pr.key: (np.empty((frames, pr.geom.vertex_count, 3), np.float32),
-                         np.empty((frames, len(pr.geom.triangles) if pr.flat else pr.geom.vertex_count, 3), np.float32)
+                         np.empty((frames, normal_rows(pr.geom), 3), np.float32)
                          if self.normals else None)
                 for pr in self.prims}
 
