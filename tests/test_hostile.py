@@ -274,15 +274,20 @@ def test_termination_signals_clean_up_like_ctrl_c(tmp_path, sig, code):
     old = tmp_path / "old.npz"
     old.write_bytes(b"keep me")
     for fmt, target in (("obj", out), ("npz", old)):
-        p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", rig, "-o", target, "--format", fmt,
-                              "--fps", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 60
-        while not _temps(tmp_path) and time.monotonic() < deadline and p.poll() is None:
-            time.sleep(0.05)
-        assert p.poll() is None, p.communicate()
-        time.sleep(0.1)
-        p.send_signal(sig)
-        _, err = p.communicate(timeout=60)
+        for _attempt in range(3):  # on a loaded machine a bake can finish before the signal lands: try again
+            p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", rig, "-o", target, "--format", fmt,
+                                  "--fps", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            deadline = time.monotonic() + 60
+            while not _temps(tmp_path) and time.monotonic() < deadline and p.poll() is None:
+                time.sleep(0.02)
+            p.send_signal(sig)
+            _, err = p.communicate(timeout=60)
+            if p.returncode != 0:
+                break
+            if fmt == "obj":
+                shutil.rmtree(out)
+            else:
+                old.write_bytes(b"keep me")
         assert p.returncode == code, err
         assert "Traceback" not in err and err.strip().startswith("error: interrupted")
         assert _temps(tmp_path) == []
