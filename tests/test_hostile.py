@@ -282,10 +282,12 @@ def test_termination_signals_clean_up_like_ctrl_c(tmp_path, sig, code):
                 time.sleep(0.02)
             p.send_signal(sig)
             _, err = p.communicate(timeout=60)
-            if p.returncode != 0:
+            committed = out.exists() if fmt == "obj" else old.read_bytes() != b"keep me"
+            if p.returncode != 0 and not committed:
                 break
+            # it finished (or had committed its whole output) before the signal landed
             if fmt == "obj":
-                shutil.rmtree(out)
+                shutil.rmtree(out, ignore_errors=True)
             else:
                 old.write_bytes(b"keep me")
         assert p.returncode == code, err
