@@ -209,12 +209,16 @@ class _Benchmark:
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True)
         e2e = time.perf_counter() - t0
-        size = os.path.getsize(out)
-        os.unlink(out)
+        if os.path.isdir(out):  # a folder output (VAT): all it holds
+            size = sum(os.path.getsize(os.path.join(r, n)) for r, _, names in os.walk(out) for n in names)
+            shutil.rmtree(out)
+        else:
+            size = os.path.getsize(out)
+            os.unlink(out)
         with open(rss_file, encoding="utf-8") as fh:
             child_rss = int(fh.read()) / 1024.0
-        return {"command": " ".join([f"gltfbake bake rig.glb -o out{suffix} --fps {self.fps:g}", *extra]), "seconds": e2e,
-                "mvf_per_s": self.vf / e2e / 1e6, "peak_rss_mb": child_rss,
+        return {"command": " ".join([f"gltfbake bake rig.glb -o out{suffix or '/'} --fps {self.fps:g}", *extra]),
+                "seconds": e2e, "mvf_per_s": self.vf / e2e / 1e6, "peak_rss_mb": child_rss, "output_mb": size / 1e6,
                 "peak_rss_over_output": child_rss / (size / 2**20)}
 
 
@@ -237,6 +241,12 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
             import pxr  # noqa: F401  (USD output: the [usd] extra)
 
             b.res["end_to_end_usd"] = b.end_to_end(suffix=".usd")
+        except ImportError:
+            pass
+        try:
+            import OpenEXR  # noqa: F401  (VAT's float16 textures: the [vat] extra)
+
+            b.res["end_to_end_vat"] = b.end_to_end("--format", "vat", suffix="")
         except ImportError:
             pass
         if three:
@@ -281,9 +291,10 @@ def format_table(r: dict) -> str:
     n = r["naive"]
     lines.append(f"naive per-frame, per-joint loop: {n['mvf_per_s']:.2f} M vf/s (timed on {n['frames_timed']} frames); "
                  f"kernel speed-up {n['speedup']:.0f}x")
-    for e in [r["end_to_end"], r["end_to_end_positions_only"]] + ([r["end_to_end_usd"]] if "end_to_end_usd" in r else []):
+    extra = [r[k] for k in ("end_to_end_usd", "end_to_end_vat") if k in r]
+    for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
-                     f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output file")
+                     f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")
     if "three" in r:
         t = r["three"]
         lines.append(f"three.js `{t['command']}`: {t['wall_seconds']:.2f} s wall, {t['eval_seconds']:.2f} s evaluating; "

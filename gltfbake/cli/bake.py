@@ -12,7 +12,7 @@ from .options import bake_kwargs, bake_options, size_text
 @main.command()
 @click.argument("input", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(),
-              help="Output: a .npz, .glb, .gltf or .usd/.usda/.usdc file, or a folder for --format obj/pc2/mdd.")
+              help="Output: a .npz, .glb, .gltf or .usd/.usda/.usdc file, or a folder for --format obj/pc2/mdd/vat.")
 @bake_options
 @click.option("--depfile", type=click.Path(dir_okay=False), default=None,
               help="Also write a Make dependency file: OUTPUT depends on every file the bake read.")
@@ -30,6 +30,7 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
       gltfbake bake Fox.glb -o run.glb --animation Run --fps 60
       gltfbake bake Fox.glb -o frames/ --format obj --frame-start 1
       gltfbake bake Fox.glb -o cache/ --format pc2 --animation Walk
+      gltfbake bake Fox.glb -o vat/ --format vat -a Run --vat-encoding png16
       gltfbake bake Fox.glb -o walk.npz -a Walk --keys --cycle
       gltfbake bake Fox.glb -o all.npz --all-animations --depfile all.npz.d
     """

@@ -83,6 +83,11 @@ BAKE_OPTIONS = [
     click.option("--basis", default=WRITE.basis, metavar="auto|frames|K",
                  help="Compact replays: the smallest shared basis (auto), one target per kept frame (frames), "
                       "or K targets."),
+    click.option("--vat-width", type=click.IntRange(1, 16384), default=WRITE.vat_width,
+                 help="VAT output: texels per row.  [default: the smallest power of two that holds a frame's "
+                      "vertices, at most 8192]"),
+    click.option("--vat-encoding", type=click.Choice(["float16", "float32", "png16"]), default=WRITE.vat_encoding,
+                 help="VAT output: OpenEXR half or float positions, or 16-bit PNG remapped to the bounding box."),
     click.option("--precision", type=click.Choice(["single", "double"]), default=BAKE.precision,
                  help="Skinning products in float32 (rounding like the float32 output's) or float64."),
     click.option("--max-output-gb", type=Finite(0, open_min=True), default=BAKE.max_output_gb,
@@ -118,7 +123,8 @@ def bake_kwargs(o: dict) -> dict:
                                  max_output_gb=o["max_output_gb"]),
                 write=WriteOptions(format=o["fmt"], all_animations=o["all_animations"],
                                    interpolation=o["interpolation"], frame_start=o["frame_start"],
-                                   compress=o["compress"], tolerance=o["tolerance"], basis=_basis(o["basis"])))
+                                   compress=o["compress"], tolerance=o["tolerance"], basis=_basis(o["basis"]),
+                                   vat_width=o["vat_width"], vat_encoding=o["vat_encoding"]))
 
 
 def size_text(n: float) -> str:

@@ -15,6 +15,8 @@ a chunk of frames at a time; ``asset`` for what is copied from the source, throu
 | obj  | a folder: one ``.obj`` per frame + ``.mtl`` | one chunk of frames (``Bake.chunk_frames``) |
 | pc2  | a folder: one ``.pc2`` per primitive      | one chunk of frames |
 | mdd  | a folder: one ``.mdd`` per primitive      | one chunk of frames |
+| usd  | one ``.usd``/``.usda``/``.usdc`` file     | the whole bake (usd-core's layer) |
+| vat  | a folder: textures, ``mesh.glb``, ``vat.json`` | the whole bake |
 """
 from __future__ import annotations
 
@@ -44,6 +46,7 @@ WRITERS = {
     "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2"),
     "mdd": Writer(True, (), "mdd", "write_mdd"),
     "usd": Writer(False, ("normals",), "usd", "write_usd"),  # usd-core: the [usd] extra
+    "vat": Writer(True, ("vat_width", "vat_encoding", "normals"), "vat", "write_vat"),  # EXR: the [vat] extra
 }
 FORMATS = tuple(WRITERS)
 FOLDER_FORMATS = tuple(f for f, w in WRITERS.items() if w.folder)  # replaced whole by each bake
@@ -65,11 +68,7 @@ def infer_format(path, format: str | None = None) -> str:
     if ext in ("usd", "usda", "usdc"):
         return "usd"
     raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb, .gltf, .usd, "
-                     ".usda or .usdc, or give --format (obj, pc2 and mdd write a folder)")
-
-
-# Formats that write a folder: module and function, imported on first use.
-_FOLDER_WRITERS = {"obj": ("obj", "write_obj"), "pc2": ("pc2", "write_pc2"), "mdd": ("mdd", "write_mdd")}
+                     ".usda or .usdc, or give --format (obj, pc2, mdd and vat write a folder)")
 
 
 def _files_below(tmp: str, final: str) -> list:

@@ -201,9 +201,11 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     return base, targets, stats
 
 
-def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names, morph: bool | None = None) -> int:
-    """The replay mesh of one primitive (base frame, targets, attributes carried over); returns
-    the index of the root node that holds it."""
+def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names, morph: bool | None = None,
+          attributes: dict | None = None) -> int:
+    """The replay mesh of one primitive (base frame, targets, attributes carried over, and
+    ``attributes``: {semantic: accessor} of the writer's own); returns the index of the root
+    node that holds it."""
     asset = mats.asset
     geom = pr.geom
     p0, n0 = base
@@ -212,6 +214,7 @@ def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names, morph: boo
         attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
     for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
         attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
+    attrs.update(attributes or {})
     idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
     prim = {"attributes": attrs, "mode": 4,
             "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,

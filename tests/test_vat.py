@@ -1,0 +1,175 @@
+"""Vertex animation textures (issue 17): the textures read by an independent decoder (OpenCV's
+own OpenEXR 2 and libpng, BGR order and all) and by gltfbake.vat.decode give the NPZ bake within
+each encoding's bound at every frame and vertex; mesh.glb is valid and its TEXCOORD_1 (read by
+pygltflib) addresses each vertex's texel."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from shared import ARM_GLB, TWIST, asset_file, outputs, run, shared_dir
+from tools import validate
+
+os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # before cv2 is imported: its EXR reader is opt-in
+cv2 = pytest.importorskip("cv2", reason="opencv-python-headless (the independent image reader) is not installed")
+pytest.importorskip("OpenEXR", reason='OpenEXR is not installed (pip install "gltfbake[vat]")')
+import pygltflib  # noqa: E402
+
+import gltfbake.vat  # noqa: E402
+
+
+def sources():
+    out = [("arm", ARM_GLB, ("-a", "wave", "--fps", 12)), ("twist", TWIST, ("--fps", 10))]
+    if shared_dir():
+        out += [("fox", asset_file("Fox"), ("-a", "Run", "--fps", 15)),
+                ("character", asset_file("character"), ("-a", "walk", "--frames", 9)),
+                ("morph", asset_file("AnimatedMorphCube"), ("--frames", 7))]
+    return out
+
+
+def read_independently(path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    assert img is not None, f"OpenCV cannot read {path}"
+    return img[..., ::-1].astype(np.float64)  # OpenCV's channel order is BGR
+
+
+def gltf_accessor(g: pygltflib.GLTF2, index: int) -> np.ndarray:
+    acc = g.accessors[index]
+    view = g.bufferViews[acc.bufferView]
+    width = {"VEC2": 2, "VEC3": 3}[acc.type]
+    data = g.binary_blob()[view.byteOffset + (acc.byteOffset or 0):][: acc.count * width * 4]
+    return np.frombuffer(data, np.float32).reshape(acc.count, width)
+
+
+def bound(encoding, p, entry):
+    """The per-component bound each encoding promises (vat.py's docstring), with float32 slack."""
+    slack = np.abs(p) * 2.0**-23
+    if encoding == "float32":
+        return np.zeros_like(p)
+    if encoding == "float16":
+        return np.abs(p) * 2.0**-11 + 2.0**-25
+    return np.asarray(entry["bounds"]["size"]) / 131070.0 + slack + 1e-12
+
+
+@pytest.mark.parametrize("name,src,opts", sources(), ids=[s[0] for s in sources()])
+@pytest.mark.parametrize("encoding", ["float16", "float32", "png16"])
+def test_textures_give_the_npz_within_the_encoding_bound(tmp_path, name, src, opts, encoding):
+    out = tmp_path / "vat"
+    r = run("bake", src, "-o", out, "--format", "vat", "--vat-encoding", encoding, *opts)
+    assert r.returncode == 0, r.stderr
+    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    meta = json.loads((out / "vat.json").read_text())
+    assert meta["encoding"] == encoding and meta["frames"] == len(meta["times"])
+    decoded = gltfbake.vat.decode(out)
+    with np.load(tmp_path / "ref.npz") as d:
+        np.testing.assert_array_equal(decoded["times"], d["times"])
+        keys = [k[: -len("/positions")] for k in d.files if k.endswith("/positions")]
+        assert sorted(e["key"] for e in meta["primitives"]) == sorted(keys)
+        for e in meta["primitives"]:
+            key, w, rows = e["key"], e["width"], e["rows_per_frame"]
+            p = d[f"{key}/positions"].astype(np.float64)
+            f, v, _ = p.shape
+            assert (e["height"], w) == (f * rows, w) and w * rows >= v
+            image = read_independently(out / e["position_texture"])
+            assert image.shape == (f * rows, w, 3)
+            vid = np.arange(v)
+            texels = image.reshape(f, rows * w, 3)[:, vid]  # the layout vat.json documents, by hand
+            if encoding == "png16":
+                texels = np.asarray(e["bounds"]["min"]) + np.asarray(e["bounds"]["size"]) * texels / 65535.0
+            tol = bound(encoding, p, e)
+            assert np.all(np.abs(texels - p) <= tol), float(np.abs(texels - p).max())
+            assert np.all(np.abs(decoded["primitives"][key]["positions"] - p) <= tol + np.abs(p) * 2.0**-23)
+            if encoding == "png16":  # as a vector, within diagonal / 65535 (the issue's bound)
+                err = np.linalg.norm(texels - p, axis=-1).max()
+                assert err <= np.linalg.norm(e["bounds"]["size"]) / 65535.0
+            if f"{key}/normals" in d.files:
+                n = d[f"{key}/normals"].astype(np.float64)
+                nimg = read_independently(out / e["normal_texture"]).reshape(f, rows * w, 3)[:, vid]
+                assert np.abs(nimg * 2 / 65535 - 1 - n).max() <= 1 / 65535 + 1e-7
+                assert np.abs(decoded["primitives"][key]["normals"] - n).max() <= 1 / 65535 + 1e-6
+                assert 0 <= e["max_normal_error_degrees"] < 0.01
+            else:
+                assert e["normal_texture"] is None and decoded["primitives"][key]["normals"] is None
+
+
+@pytest.mark.parametrize("name,src,opts", sources(), ids=[s[0] for s in sources()])
+def test_mesh_glb_is_valid_and_its_texcoord_addresses_each_vertex_texel(tmp_path, name, src, opts):
+    out = tmp_path / "vat"
+    assert run("bake", src, "-o", out, "--format", "vat", "--vat-encoding", "png16", "--vat-width", 16,
+               *opts).returncode == 0
+    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    (report,) = validate(out / "mesh.glb")
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
+    meta = json.loads((out / "vat.json").read_text())
+    g = pygltflib.GLTF2().load(str(out / "mesh.glb"))
+    with np.load(tmp_path / "ref.npz") as d:
+        for e in meta["primitives"]:
+            prim = g.meshes[g.nodes[e["glb_node"]].mesh].primitives[0]
+            uv = gltf_accessor(g, getattr(prim.attributes, e["texcoord"].replace("TEXCOORD", "TEXCOORD")))
+            w, h, rows = e["width"], e["height"], e["rows_per_frame"]
+            assert w == 16 and (e["vertices"] <= 16 or rows > 1)  # the narrow width wraps rows
+            x, y = np.floor(uv[:, 0] * w).astype(int), np.floor(uv[:, 1] * h).astype(int)
+            # texel centres, not edges: a shader's nearest fetch cannot slip to a neighbour
+            np.testing.assert_allclose(uv[:, 0] * w - x, 0.5, atol=1e-3)
+            image = read_independently(out / e["position_texture"])
+            p = d[f"{e['key']}/positions"].astype(np.float64)
+            lo, size = np.asarray(e["bounds"]["min"]), np.asarray(e["bounds"]["size"])
+            for f in range(len(p)):  # frame f: the same texel, f * rows_per_frame rows down
+                got = lo + size * image[y + f * rows, x] / 65535.0
+                assert np.abs(got - p[f]).max() <= size.max() / 131070 + 1e-5
+            base = gltf_accessor(g, prim.attributes.POSITION)
+            np.testing.assert_array_equal(base, d[f"{e['key']}/positions"][0])
+
+
+def test_same_bake_same_bytes(tmp_path):
+    for k in (1, 2):
+        for enc in ("float16", "png16"):
+            assert run("bake", TWIST, "-o", tmp_path / f"{enc}{k}", "--format", "vat", "--vat-encoding", enc,
+                       "--fps", 5).returncode == 0
+    for enc in ("float16", "png16"):
+        names = sorted(outputs(tmp_path / f"{enc}1"))
+        assert names == sorted(outputs(tmp_path / f"{enc}2"))
+        for n in names:
+            assert (tmp_path / f"{enc}1" / n).read_bytes() == (tmp_path / f"{enc}2" / n).read_bytes(), n
+
+
+def test_all_animations_write_a_vat_per_clip(tmp_path):
+    out = tmp_path / "vat"
+    r = run("bake", ARM_GLB, "-o", out, "--format", "vat", "--all-animations", "--fps", 6, "--vat-encoding", "png16")
+    assert r.returncode == 0, r.stderr
+    clips = sorted(outputs(out))
+    assert len(clips) >= 2
+    for c in clips:
+        assert (out / c / "vat.json").is_file() and (out / c / "mesh.glb").is_file()
+        assert gltfbake.vat.decode(out / c)["times"].size >= 2
+
+
+def test_float16_out_of_range_is_a_usage_error(tmp_path):
+    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+
+    b = GltfBuilder()
+    pts = np.array([[1e5, 0, 0], [1e5 + 1, 0, 0], [1e5, 1, 0]], np.float32)
+    b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(pts, target=ARRAY_BUFFER)}}]})
+    b.node(root=True, mesh=0)
+    b.save(tmp_path / "far.glb")
+    r = run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat")
+    assert r.returncode == 2 and "float16" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "vat").exists()
+    assert run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat",
+               "--vat-encoding", "float32").returncode == 0
+
+
+def test_without_openexr_the_error_names_the_extra(tmp_path, monkeypatch):
+    import sys
+
+    from gltfbake.errors import UsageError
+    from gltfbake.options import WriteOptions
+    from gltfbake.pipeline import bake_file
+
+    monkeypatch.setitem(sys.modules, "OpenEXR", None)
+    with pytest.raises(UsageError, match=r"gltfbake\[vat\]"):
+        bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat"))
+    assert not (tmp_path / "vat").exists()
+    bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat", vat_encoding="png16"))  # png16 needs none
+    assert (tmp_path / "vat" / "vat.json").is_file()
