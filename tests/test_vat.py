@@ -173,3 +173,30 @@ def test_without_openexr_the_error_names_the_extra(tmp_path, monkeypatch):
     assert not (tmp_path / "vat").exists()
     bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat", vat_encoding="png16"))  # png16 needs none
     assert (tmp_path / "vat" / "vat.json").is_file()
+
+
+@pytest.mark.parametrize("name,src,opts", [s for s in sources() if s[0] in ("twist", "fox", "character")],
+                         ids=[s[0] for s in sources() if s[0] in ("twist", "fox", "character")])
+@pytest.mark.parametrize("encoding", ["float16", "float32"])
+def test_three_js_vertex_shader_plays_the_npz(tmp_path, name, src, opts, encoding):
+    """examples/vat in headless Chromium: three.js's EXRLoader reads the texture and the page's
+    vertex shader fetches every vertex at every frame (read back from a float render target)."""
+    from shared import REPO
+    from tools import NODE_DIR, _npm_ci, browser_result
+
+    _npm_ci(NODE_DIR, "three")
+    out = tmp_path / "vat"
+    assert run("bake", src, "-o", out, "--format", "vat", "--vat-encoding", encoding, "--vat-width", 512,
+               *opts).returncode == 0
+    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    got = browser_result("/examples/vat/index.html?vat=/data/&readback=1",
+                         {"/examples/vat/": os.path.join(REPO, "examples", "vat"), "/data/": str(out),
+                          "/three/": os.path.join(NODE_DIR, "node_modules", "three")})
+    assert "error" not in got, got.get("error")
+    meta = json.loads((out / "vat.json").read_text())
+    with np.load(tmp_path / "ref.npz") as d:
+        for e in meta["primitives"]:
+            p = d[f"{e['key']}/positions"].astype(np.float64)
+            shader = np.asarray(got[e["key"]], np.float64).reshape(p.shape)
+            assert np.all(np.abs(shader - p) <= bound(encoding, p, e) + np.abs(p) * 2.0**-23), \
+                float(np.abs(shader - p).max())

@@ -75,3 +75,67 @@ def three_bake_normals(path, out_dir, times, animation=0) -> dict:
     from read_ref import read_ref
 
     return {k: v["normals"] for k, v in read_ref(str(out_dir)).items() if v.get("normals") is not None}
+
+
+CHROMIUM_FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu-sandbox", "--use-angle=swiftshader",
+                  "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    pytest.skip("headless Chromium is not installed (Debian's chromium; .ci/run installs it)")
+
+
+def browser_result(page: str, routes: dict, timeout: float = 120.0) -> dict:
+    """Open ``page`` (a path such as ``/examples/vat/index.html?...``) in headless Chromium,
+    served from 127.0.0.1 with ``routes`` ({url prefix: folder}), and return the JSON the page
+    POSTs to any ``.../result`` URL."""
+    import http.server
+    import tempfile
+    import threading
+    import urllib.parse
+
+    exe = chromium()
+    got: dict = {}
+    done = threading.Event()
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def translate_path(self, path):
+            path = urllib.parse.unquote(urllib.parse.urlsplit(path).path)
+            for prefix, folder in sorted(routes.items(), key=lambda kv: -len(kv[0])):
+                if path.startswith(prefix):
+                    return os.path.join(folder, os.path.normpath(path[len(prefix):]).lstrip("/"))
+            return "/nonexistent"
+
+        def do_POST(self):
+            body = self.rfile.read(int(self.headers["Content-Length"]))
+            got.update(json.loads(body))
+            self.send_response(204)
+            self.end_headers()
+            done.set()
+
+        def log_message(self, *args):
+            pass
+
+    Handler.extensions_map = {**Handler.extensions_map, ".mjs": "text/javascript", ".js": "text/javascript"}
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    profile = tempfile.mkdtemp(prefix="gltfbake-chromium-")
+    url = f"http://127.0.0.1:{server.server_address[1]}{page}"
+    proc = subprocess.Popen([exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", url],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        if not done.wait(timeout):
+            proc.kill()
+            raise AssertionError(f"the page posted no result within {timeout:g} s: {proc.stderr.read()[-500:]}")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        server.shutdown()
+        shutil.rmtree(profile, ignore_errors=True)
+    return got
