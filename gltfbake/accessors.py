@@ -34,6 +34,7 @@ class Accessors:
     def __init__(self, doc):
         self.doc = doc
         self._cache: dict[int, np.ndarray] = {}
+        self._decoded: dict[int, bytes] = {}  # meshopt-compressed buffer views, decoded once
 
     def meta(self, index, pointer: str):
         accs = self.doc.gltf.accessors or []
@@ -57,6 +58,12 @@ class Accessors:
         arr.setflags(write=False)
         self._cache[index] = arr
         return arr
+
+    def provide(self, index: int, values: np.ndarray) -> None:
+        """Stand ``values`` (shaped and typed as accessor ``index`` declares) in for the
+        accessor's data: what a compressed primitive decodes to."""
+        values.setflags(write=False)
+        self._cache[index] = values
 
     def floats(self, index: int, pointer: str = "") -> np.ndarray:
         acc = self.meta(index, pointer)
@@ -88,25 +95,56 @@ class Accessors:
             base = self._apply_sparse(acc, base, dtype, ptr)
         return base
 
-    def _view(self, view_index, pointer):
+    def view_bytes(self, view_index, pointer):
         views = self.doc.gltf.bufferViews or []
         if not isinstance(view_index, int) or not 0 <= view_index < len(views):
             raise self.doc.error(f"bufferView {view_index!r} does not exist ({len(views)} buffer views)", pointer)
         view = views[view_index]
         vptr = f"/bufferViews/{view_index}"
-        data = self.doc.buffer_checked(view.buffer, vptr + "/buffer")
-        off = view.byteOffset or 0
         length = view.byteLength
         if not isinstance(length, int) or length < 1:
             raise self.doc.error(f"byteLength must be a positive integer, not {length!r}", vptr + "/byteLength")
+        if view.compression is not None:
+            return view, memoryview(self._decompressed(view_index, view, vptr))
+        data = self.doc.buffer_checked(view.buffer, vptr + "/buffer")
+        off = view.byteOffset or 0
         if off < 0 or off + length > len(data):
             raise self.doc.error(
                 f"bytes {off}..{off + length} are outside buffer {view.buffer} ({len(data)} bytes)", vptr + "/byteLength"
             )
         return view, memoryview(data)[off : off + length]
 
+    def _decompressed(self, index: int, view, vptr: str) -> bytes:
+        """The bytes of a meshopt-compressed buffer view (its own buffer is a fallback, never read)."""
+        if index in self._decoded:
+            return self._decoded[index]
+        from . import meshopt
+
+        ptr = f"{vptr}/extensions/{view.compression_name}"
+        ext = view.compression
+        if not isinstance(ext, dict):
+            raise self.doc.error("must be an object", ptr)
+        problem = meshopt.check(ext, view.byteLength)
+        if problem:
+            raise self.doc.error(problem, ptr)
+        if view.byteLength > MAX_ACCESSOR_BYTES:
+            raise self.doc.error(f"byteLength {view.byteLength} is too large to be real", vptr + "/byteLength")
+        data = self.doc.buffer_checked(ext["buffer"], ptr + "/buffer")
+        off = ext.get("byteOffset", 0)
+        if off + ext["byteLength"] > len(data):
+            raise self.doc.error(f"bytes {off}..{off + ext['byteLength']} are outside buffer {ext['buffer']} "
+                                 f"({len(data)} bytes)", ptr + "/byteLength")
+        try:
+            out = meshopt.decode(ext, memoryview(data)[off:off + ext["byteLength"]])
+        except meshopt.MeshoptMissing as exc:
+            raise self.doc.error(str(exc), ptr) from None
+        if isinstance(out, str):
+            raise self.doc.error(out, ptr)
+        self._decoded[index] = out
+        return out
+
     def _read_view(self, view_index, offset, count, dtype, type_, ptr) -> np.ndarray:
-        view, mem = self._view(view_index, ptr + "/bufferView")
+        view, mem = self.view_bytes(view_index, ptr + "/bufferView")
         ncomp = TYPE_SIZES[type_]
         csize = dtype.itemsize
         # Matrix columns start on 4-byte boundaries (MAT2/MAT3 with 1- or 2-byte components).

@@ -16,7 +16,7 @@ from .asset import Asset
 from .defaults import FIRST_CLIP, MAX_OUTPUT_BYTES
 from .document import load_document
 from .options import BakeOptions
-from .primitives import declared
+from .primitives import declared, primitive_compression
 from .transforms import normal_matrices
 from .times import TimeSpec
 
@@ -277,6 +277,9 @@ class Bake:
             "influences": int(jidx.shape[1]) if skinned else 0, "morph_targets": geom.target_count,
             "normals": ("none" if not self.normals else "flat: per face (face_normals)" if flat else "from NORMAL"),
         }
+        compression = primitive_compression(asset.gltf, inst.mesh, p)
+        if compression:  # (only then: manifests of uncompressed assets keep their bytes)
+            info["compression"] = compression
         pr = PreparedPrimitive(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
         if morph:
             pr.rest_weights = _rest_weights(asset, inst, geom.target_count)

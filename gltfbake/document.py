@@ -48,7 +48,9 @@ IGNORABLE_EXTENSIONS = frozenset(
     }
 )
 # Extensions whose data gltfbake decodes itself.
-SUPPORTED_EXTENSIONS = frozenset({"KHR_mesh_quantization"}) | IGNORABLE_EXTENSIONS
+SUPPORTED_EXTENSIONS = frozenset({"KHR_mesh_quantization", "EXT_meshopt_compression", "KHR_meshopt_compression",
+                                  "KHR_draco_mesh_compression", "KHR_animation_pointer",
+                                  "EXT_mesh_gpu_instancing"}) | IGNORABLE_EXTENSIONS
 
 
 @dataclass
@@ -102,6 +104,8 @@ class Document:
         length = buf.byteLength
         if not isinstance(length, int) or length < 1:
             raise self.error(f"byteLength must be a positive integer, not {length!r}", ptr + "/byteLength")
+        if buf.fallback:  # only meshopt-compressed views name it, and they read their own buffer
+            raise self.error("is a meshopt fallback buffer, which holds no data to read", ptr)
         if buf.uri is None:
             data = self.glb_bin
             if index != 0 or data is None:

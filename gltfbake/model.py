@@ -58,22 +58,47 @@ class Accessor:
                    _get(d, "byteOffset", 0), bool(_get(d, "normalized", False)), sparse)
 
 
+MESHOPT = ("KHR_meshopt_compression", "EXT_meshopt_compression")  # the same data; KHR adds a filter
+DRACO = "KHR_draco_mesh_compression"
+INSTANCING = "EXT_mesh_gpu_instancing"
+POINTER = "KHR_animation_pointer"
+
+
+def _extension(d: dict, names) -> tuple[str | None, object]:
+    """(name, object) of the first of ``names`` in ``d["extensions"]``, else (None, None)."""
+    ext = d.get("extensions") if isinstance(d, dict) else None
+    if isinstance(ext, dict):
+        for n in (names,) if isinstance(names, str) else names:
+            if n in ext:
+                return n, ext[n]
+    return None, None
+
+
 @dataclass
 class BufferView:
     buffer: int | None
     byteLength: int | None
     byteOffset: int = 0
     byteStride: int | None = None
+    compression: object = None  # the EXT_/KHR_meshopt_compression object: the bytes are decoded from it
+    compression_name: str | None = None
 
     @classmethod
     def from_json(cls, d: dict) -> "BufferView":
-        return cls(d.get("buffer"), d.get("byteLength"), _get(d, "byteOffset", 0), d.get("byteStride"))
+        name, ext = _extension(d, MESHOPT)
+        return cls(d.get("buffer"), d.get("byteLength"), _get(d, "byteOffset", 0), d.get("byteStride"), ext, name)
 
 
 @dataclass
 class Buffer:
     byteLength: int | None
     uri: str | None = None
+    fallback: bool = False  # meshopt's placeholder: only compressed views name it, and it is never read
+
+    @classmethod
+    def from_json(cls, d: dict) -> "Buffer":
+        _, ext = _extension(d, MESHOPT)
+        return cls(d.get("byteLength"), d.get("uri"), isinstance(ext, dict) and ext.get("fallback") is True)
 
 
 @dataclass
@@ -83,11 +108,12 @@ class Primitive:
     material: int | None = None
     mode: int = 4
     targets: list = field(default_factory=list)  # [{semantic: accessor index}]
+    draco: object = None  # the KHR_draco_mesh_compression object: attributes and indices decode from it
 
     @classmethod
     def from_json(cls, d: dict) -> "Primitive":
         return cls(dict(_get(d, "attributes", {})), d.get("indices"), d.get("material"), _get(d, "mode", 4),
-                   [dict(t) for t in _get(d, "targets", [])])
+                   [dict(t) for t in _get(d, "targets", [])], _extension(d, DRACO)[1])
 
 
 @dataclass
@@ -114,11 +140,13 @@ class Node:
     rotation: list | None = None
     scale: list | None = None
     weights: list | None = None  # overrides mesh.weights for this instance
+    instancing: object = None  # EXT_mesh_gpu_instancing: {"attributes": {TRANSLATION/ROTATION/SCALE: accessor}}
 
     @classmethod
     def from_json(cls, d: dict) -> "Node":
         return cls(d.get("name"), list(_get(d, "children", [])), d.get("mesh"), d.get("skin"), d.get("matrix"),
-                   d.get("translation"), d.get("rotation"), d.get("scale"), d.get("weights"))
+                   d.get("translation"), d.get("rotation"), d.get("scale"), d.get("weights"),
+                   _extension(d, INSTANCING)[1])
 
 
 @dataclass
@@ -144,6 +172,7 @@ class AnimationSampler:
 class ChannelTarget:
     node: int | None
     path: str | None
+    pointer: object = None  # KHR_animation_pointer's JSON pointer, when path is "pointer"
 
 
 @dataclass
@@ -163,8 +192,11 @@ class Animation:
         channels = []
         for c in _get(d, "channels", []):
             t = c.get("target")
-            channels.append(AnimationChannel(c.get("sampler"),
-                                             ChannelTarget(t.get("node"), t.get("path")) if isinstance(t, dict) else None))
+            target = None
+            if isinstance(t, dict):
+                ext = _extension(t, POINTER)[1]
+                target = ChannelTarget(t.get("node"), t.get("path"), ext.get("pointer") if isinstance(ext, dict) else None)
+            channels.append(AnimationChannel(c.get("sampler"), target))
         samplers = [AnimationSampler(s.get("input"), s.get("output"), _get(s, "interpolation", "LINEAR"))
                     for s in _get(d, "samplers", [])]
         return cls(channels, samplers, d.get("name"))
@@ -233,7 +265,7 @@ def from_json(raw: dict) -> Gltf:
         skins=[Skin.from_json(s) for s in items("skins")],
         accessors=[Accessor.from_json(a) for a in items("accessors")],
         bufferViews=[BufferView.from_json(b) for b in items("bufferViews")],
-        buffers=[Buffer(b.get("byteLength"), b.get("uri")) for b in items("buffers")],
+        buffers=[Buffer.from_json(b) for b in items("buffers")],
         animations=[Animation.from_json(a) for a in items("animations")],
         materials=[Copied(copy.deepcopy(m) if isinstance(m, dict) else None) for m in items("materials")],
         textures=[Copied(copy.deepcopy(t) if isinstance(t, dict) else None) for t in items("textures")],

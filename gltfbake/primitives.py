@@ -116,6 +116,10 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
         doc.warn("primitive has no POSITION and is skipped", ptr + "/attributes")
         return None
     aptr = ptr + "/attributes"
+    if prim.draco is not None:
+        from .draco import decode_primitive
+
+        decode_primitive(doc, accessors, mesh_index, prim_index, prim)
 
     pos_meta = accessors.meta(attrs["POSITION"], aptr + "/POSITION")
     _check_attr(doc, pos_meta, "POSITION", (("VEC3",), _QUANT), aptr + "/POSITION")
@@ -208,3 +212,19 @@ def _read_influences(doc, accessors, attrs, geom, aptr):
         weights.append(w)
     geom.joints = np.concatenate(joints, axis=1)
     geom.weights = np.concatenate(weights, axis=1)
+
+
+def primitive_compression(gltf, mesh: int, primitive: int) -> str | None:
+    """The compression a primitive's data comes from: ``KHR_draco_mesh_compression``, the
+    meshopt extension of its buffer views, or None (for manifests and ``info``)."""
+    prim = gltf.meshes[mesh].primitives[primitive]
+    if prim.draco is not None:
+        return "KHR_draco_mesh_compression"
+    accs = list(prim.attributes.values()) + [prim.indices] + [a for t in prim.targets for a in t.values()]
+    names = set()
+    for a in accs:
+        if isinstance(a, int) and 0 <= a < len(gltf.accessors):
+            v = gltf.accessors[a].bufferView
+            if isinstance(v, int) and 0 <= v < len(gltf.bufferViews) and gltf.bufferViews[v].compression_name:
+                names.add(gltf.bufferViews[v].compression_name)
+    return ", ".join(sorted(names)) or None

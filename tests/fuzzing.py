@@ -59,6 +59,27 @@ def seed_assets() -> list[tuple[str, dict, bytes]]:
                 bv["byteOffset"] = int(bv.get("byteOffset", 0) + starts[bv["buffer"]])
                 bv["buffer"] = 0
         out.append((os.path.basename(path), raw, data))
+    return out + _compressed_seeds(root)
+
+
+def _compressed_seeds(root) -> list:
+    """Small skins compressed by Draco and by gltfpack (meshopt, its fallback buffer kept), where
+    the npm compressors are installed: mutations then reach the decoders' streams."""
+    if not root:
+        return []
+    from tools import compressed
+
+    out = []
+    for name in ("SimpleSkin/SimpleSkin.gltf", "quad_skin/quad_skin.glb"):
+        for variant in ("draco", "gltfpack-cc"):
+            path = compressed(os.path.join(root, "assets", name), variant, required=False)
+            if path is None:
+                continue
+            raw = _json_of(path)
+            with open(path, "rb") as f:
+                data = f.read()
+            (length,) = struct.unpack_from("<I", data, 12)
+            out.append((f"{os.path.basename(name)}-{variant}.glb", raw, data[20 + length + 8:]))
     return out
 
 

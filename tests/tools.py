@@ -139,3 +139,45 @@ def browser_result(page: str, routes: dict, timeout: float = 120.0) -> dict:
         server.shutdown()
         shutil.rmtree(profile, ignore_errors=True)
     return got
+
+
+# The compressors users run, with their default settings (tests/node: npm ci): Draco and meshopt
+# through glTF-Transform, meshopt through gltfpack (-kn -km keep nodes and materials apart).
+COMPRESSORS = {
+    "draco": ["gltf-transform", "draco"],
+    "meshopt": ["gltf-transform", "meshopt"],
+    "gltfpack-c": ["gltfpack", "-c", "-kn", "-km"],
+    "gltfpack-cc": ["gltfpack", "-cc", "-kn", "-km"],
+}
+
+
+def compressed(src: str, variant: str, required: bool = True) -> str | None:
+    """``src`` compressed by ``variant`` (:data:`COMPRESSORS`), made once into .cache/compressed;
+    skipped (or None when not ``required``) where the npm tools are not installed."""
+    import hashlib
+
+    name = os.path.splitext(os.path.basename(src))[0]
+    out = os.path.join(CACHE, "compressed", f"{name}-{variant}-{hashlib.sha1(src.encode()).hexdigest()[:8]}.glb")
+    if os.path.isfile(out):
+        return out
+    tool, *args = COMPRESSORS[variant]
+    exe = os.path.join(NODE_DIR, "node_modules", ".bin", tool)
+    if not os.path.isfile(exe):
+        if not required:
+            return None
+        _npm_ci(NODE_DIR, "gltfpack" if tool == "gltfpack" else "@gltf-transform/cli")
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    cmd = [exe, *args, "-i", src, "-o", out + ".tmp.glb"] if tool == "gltfpack" else [exe, *args, src, out + ".tmp.glb"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed: {r.stderr[-500:]}")
+    os.replace(out + ".tmp.glb", out)
+    return out
+
+
+def decompressed(path: str, out: str) -> str:
+    """An uncompressed copy of ``path`` decoded by glTF-Transform (tests/node/decompress.mjs)."""
+    _npm_ci(NODE_DIR, "@gltf-transform/cli")
+    subprocess.run(["node", os.path.join(NODE_DIR, "decompress.mjs"), path, out], check=True, capture_output=True,
+                   timeout=300)
+    return out

@@ -280,8 +280,48 @@ def _(b):
     b._byte_length = 10**7
 
 
-@case("required_draco", "/extensionsRequired", "KHR_draco_mesh_compression")
+@case("required_unknown", "/extensionsRequired", "EXT_unknown_geometry")
 def _(b):
+    b.gltf["extensionsUsed"] = b.gltf["extensionsRequired"] = ["EXT_unknown_geometry"]
+
+
+# -- compressed data (the decoders: DracoPy, meshoptimizer; tests extras) -------------------------
+MESHOPT_PTR = "/bufferViews/0/extensions/EXT_meshopt_compression"  # POSITION's view in the arm
+
+
+def _meshopt(b, **fields):
+    view = b.gltf["bufferViews"][b.gltf["accessors"][acc_of(b, "POSITION")]["bufferView"]]
+    ext = {"buffer": 0, "byteOffset": view["byteOffset"], "byteLength": view["byteLength"], "byteStride": 12,
+           "count": view["byteLength"] // 12, "mode": "ATTRIBUTES", **fields}
+    view["extensions"] = {"EXT_meshopt_compression": ext}
+    b.gltf["extensionsUsed"] = b.gltf["extensionsRequired"] = ["EXT_meshopt_compression"]
+
+
+@case("meshopt_corrupt_stream", MESHOPT_PTR, "corrupt")
+def _(b):
+    _meshopt(b)  # the view's own float bytes: not an encoded stream (no 0xa0 header)
+
+
+@case("meshopt_bad_mode", MESHOPT_PTR, "mode")
+def _(b):
+    _meshopt(b, mode="WIGGLE")
+
+
+@case("meshopt_size_mismatch", MESHOPT_PTR, "byteLength")
+def _(b):
+    _meshopt(b, count=2)
+
+
+@case("meshopt_filter_on_indices", MESHOPT_PTR, "ATTRIBUTES only")
+def _(b):
+    _meshopt(b, mode="INDICES", byteStride=4, count=27, filter="OCTAHEDRAL")
+
+
+@case("draco_garbage", "/meshes/0/primitives/0/extensions/KHR_draco_mesh_compression", "cannot be decoded")
+def _(b):
+    prim = b.gltf["meshes"][0]["primitives"][0]
+    view = b.gltf["accessors"][prim["attributes"]["POSITION"]]["bufferView"]
+    prim["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": view, "attributes": {"POSITION": 0}}}
     b.gltf["extensionsUsed"] = b.gltf["extensionsRequired"] = ["KHR_draco_mesh_compression"]
 
 
@@ -349,7 +389,7 @@ def build(name):
     import base64
 
     doc["buffers"][0]["uri"] = getattr(b, "_uri", None) or (
-        "data:application/octet-stream;base64," + base64.b64encode(bytes(b._bin)).decode())
+        "data:application/octet-stream;base64," + base64.b64encode(bytes(b.binary)).decode())
     if getattr(b, "_byte_length", None):
         doc["buffers"][0]["byteLength"] = b._byte_length
     if getattr(b, "_no_asset", False):

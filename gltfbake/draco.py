@@ -1,0 +1,75 @@
+"""Primitives compressed with KHR_draco_mesh_compression, decoded by Google's Draco library
+through DracoPy (the ``[draco]`` extra: the reference decoder, which dequantises as Draco
+defines it).
+
+The decoded arrays stand in for the accessors the primitive names (attributes through the
+extension's ``attributes`` map of Draco unique ids, indices from Draco's faces), so they go
+through the same checks as uncompressed data.  Vertex order is Draco's decoded order, as the
+extension specifies; attributes the extension does not list are read from their accessors.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .accessors import COMPONENT_DTYPES, TYPE_SIZES
+
+
+def _dracopy(doc, ptr):
+    try:
+        import DracoPy
+    except ImportError:
+        raise doc.error('Draco-compressed primitives need DracoPy: pip install "gltfbake[draco]"', ptr) from None
+    return DracoPy
+
+
+def _as_accessor(doc, accessors, index, values: np.ndarray, ptr: str) -> np.ndarray:
+    acc = accessors.meta(index, ptr)
+    dtype, width = COMPONENT_DTYPES[acc.componentType], TYPE_SIZES[acc.type]
+    values = np.asarray(values)
+    if values.ndim == 1:
+        values = values[:, None]
+    if values.shape != (acc.count, width):
+        raise doc.error(f"Draco decoded {values.shape[0]} x {values.shape[1]} values, accessor {index} declares "
+                        f"{acc.count} x {width}", ptr)
+    if dtype.kind == "f":
+        out = values.astype(np.float32)
+        if not np.all(np.isfinite(out)):
+            raise doc.error("Draco decoded non-finite values", ptr)
+        return out
+    info = np.iinfo(dtype)
+    if values.dtype.kind == "f" and not np.array_equal(values, np.round(values)):
+        raise doc.error(f"Draco decoded fractional values for an integer accessor ({dtype})", ptr)
+    if values.size and (values.min() < info.min or values.max() > info.max):
+        raise doc.error(f"Draco decoded values outside {dtype}'s range", ptr)
+    return values.astype(dtype)
+
+
+def decode_primitive(doc, accessors, mesh: int, index: int, prim) -> None:
+    """Decode the Draco data of ``/meshes/mesh/primitives/index`` into ``accessors``."""
+    ptr = f"/meshes/{mesh}/primitives/{index}/extensions/KHR_draco_mesh_compression"
+    ext = prim.draco
+    if not isinstance(ext, dict) or not isinstance(ext.get("attributes"), dict):
+        raise doc.error("must be an object with bufferView and attributes", ptr)
+    view = ext.get("bufferView")
+    if not isinstance(view, int) or isinstance(view, bool):
+        raise doc.error(f"bufferView must be an index, not {view!r}", ptr + "/bufferView")
+    draco = _dracopy(doc, ptr)
+    _, data = accessors.view_bytes(view, ptr + "/bufferView")
+    try:
+        decoded = draco.decode(bytes(data))
+    except Exception as exc:  # DracoPy raises its own types (FileTypeException, ValueError, ...)
+        raise doc.error(f"the Draco stream cannot be decoded ({type(exc).__name__}: {exc})", ptr) from None
+    if prim.mode not in (4, None) or not hasattr(decoded, "faces"):
+        raise doc.error("only triangle meshes are decoded from Draco (this stream is a point cloud or the "
+                        "primitive's mode is not TRIANGLES)", ptr)
+    for sem, uid in ext["attributes"].items():
+        aptr = f"{ptr}/attributes/{sem}"
+        if sem not in prim.attributes:
+            raise doc.error(f"names {sem}, which the primitive's attributes do not have", aptr)
+        attr = decoded.get_attribute_by_unique_id(uid) if isinstance(uid, int) else None
+        if attr is None:
+            raise doc.error(f"the Draco stream has no attribute with unique id {uid!r}", aptr)
+        accessors.provide(prim.attributes[sem], _as_accessor(doc, accessors, prim.attributes[sem], attr["data"], aptr))
+    if prim.indices is not None:
+        faces = np.asarray(decoded.faces).reshape(-1)
+        accessors.provide(prim.indices, _as_accessor(doc, accessors, prim.indices, faces, ptr))

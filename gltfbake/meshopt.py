@@ -1,0 +1,98 @@
+"""Buffer views compressed with EXT_meshopt_compression / KHR_meshopt_compression (gltfpack,
+glTF-Transform's ``meshopt``), decoded by meshoptimizer's reference C decoders.
+
+The decoders come from the ``meshoptimizer`` package on PyPI (the ``[meshopt]`` extra), called
+through ctypes with buffers sized here: its Python layer allocates ``count`` elements where the
+decoder writes ``count * byteStride`` bytes (a heap overflow) and mistypes 16-bit indices, so
+only its compiled library is used.  The C decoders check their input and return an error for a
+corrupt stream; they never read or write past the sizes given.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+
+import numpy as np
+
+MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
+FILTERS = ("NONE", "OCTAHEDRAL", "QUATERNION", "EXPONENTIAL")
+
+
+class MeshoptMissing(ImportError):
+    pass
+
+
+@functools.lru_cache(maxsize=1)
+def _lib():
+    try:
+        import meshoptimizer._loader as loader
+    except ImportError:
+        raise MeshoptMissing('meshopt-compressed files need meshoptimizer: pip install "gltfbake[meshopt]"') from None
+    lib = ctypes.CDLL(loader.lib._name)  # a handle of our own: our argument types, not the wrapper's
+    vp, sz, u8 = ctypes.c_void_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_ubyte)
+    for name in ("meshopt_decodeVertexBuffer", "meshopt_decodeIndexBuffer", "meshopt_decodeIndexSequence"):
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = [vp, sz, sz, u8, sz], ctypes.c_int
+    for name in ("meshopt_decodeFilterOct", "meshopt_decodeFilterQuat", "meshopt_decodeFilterExp"):
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = [vp, sz, sz], None
+    return lib
+
+
+def available() -> bool:
+    try:
+        _lib()
+    except MeshoptMissing:
+        return False
+    return True
+
+
+def check(ext: dict, byte_length) -> str | None:
+    """What is wrong with a compression object for a view of ``byte_length`` bytes (or None)."""
+    mode, flt = ext.get("mode"), ext.get("filter", "NONE")
+    for key in ("buffer", "byteLength", "count", "byteStride"):
+        v = ext.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < (0 if key == "buffer" else 1):
+            return f"{key} must be a positive integer, not {v!r}"
+    count, stride = int(ext["count"]), int(ext["byteStride"])
+    off = ext.get("byteOffset", 0)
+    if not isinstance(off, int) or isinstance(off, bool) or off < 0:
+        return f"byteOffset must be a non-negative integer, not {off!r}"
+    if mode not in MODES:
+        return f"mode must be one of {', '.join(MODES)}, not {mode!r}"
+    if flt == "COLOR":
+        return "filter COLOR (KHR_meshopt_compression) is not decoded by gltfbake yet"
+    if flt not in FILTERS:
+        return f"filter must be one of {', '.join(FILTERS)}, not {flt!r}"
+    if count * stride != byte_length:
+        return f"count x byteStride = {count * stride} bytes, the bufferView's byteLength is {byte_length}"
+    if mode == "ATTRIBUTES" and (stride % 4 or stride > 256):
+        return f"ATTRIBUTES need a byteStride that is a multiple of 4 up to 256, not {stride}"
+    if mode != "ATTRIBUTES" and stride not in (2, 4):
+        return f"{mode} need a byteStride of 2 or 4, not {stride}"
+    if mode == "TRIANGLES" and count % 3:
+        return f"TRIANGLES need a count that is a multiple of 3, not {count}"
+    if flt != "NONE" and mode != "ATTRIBUTES":
+        return f"filter {flt} applies to ATTRIBUTES only"
+    if (flt == "OCTAHEDRAL" and stride not in (4, 8)) or (flt == "QUATERNION" and stride != 8):
+        return f"filter {flt} cannot have byteStride {stride}"
+    return None
+
+
+def decode(ext: dict, source: memoryview) -> bytes | str:
+    """The bufferView's bytes from its compressed ``source``; a string says why it failed."""
+    lib = _lib()
+    count, stride, mode = ext["count"], ext["byteStride"], ext["mode"]
+    out = np.zeros(count * stride, np.uint8)
+    src = np.frombuffer(source, np.uint8)
+    src_ptr = src.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte))
+    fn = {"ATTRIBUTES": lib.meshopt_decodeVertexBuffer, "TRIANGLES": lib.meshopt_decodeIndexBuffer,
+          "INDICES": lib.meshopt_decodeIndexSequence}[mode]
+    rc = fn(out.ctypes.data, count, stride, src_ptr, len(src))
+    if rc != 0:
+        return f"the compressed {mode.lower()} stream is corrupt (meshoptimizer's decoder returned {rc})"
+    flt = ext.get("filter", "NONE")
+    if flt != "NONE":
+        {"OCTAHEDRAL": lib.meshopt_decodeFilterOct, "QUATERNION": lib.meshopt_decodeFilterQuat,
+         "EXPONENTIAL": lib.meshopt_decodeFilterExp}[flt](out.ctypes.data, count, stride)
+    return out.tobytes()
