@@ -2,10 +2,12 @@
 at once (one ``searchsorted`` per channel, every interpolation vectorised over the sample times)."""
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .model import POINTER
 from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_SHORT
 from .transforms import normalize, slerp
 
@@ -62,7 +64,8 @@ class Channel:
     node: int
     path: str  # translation | rotation | scale | weights
     sampler: Sampler
-    pointer: str = ""
+    pointer: str = ""  # the channel's own JSON pointer, for messages
+    target_pointer: str | None = None  # KHR_animation_pointer's target, when the channel uses one
 
 
 @dataclass
@@ -70,6 +73,7 @@ class Clip:
     index: int | None
     name: str | None
     channels: list[Channel] = field(default_factory=list)
+    ignored: list = field(default_factory=list)  # KHR_animation_pointer targets a bake does not move
 
     @property
     def start(self) -> float:
@@ -116,55 +120,99 @@ def read_clip(doc, accessors, index: int) -> Clip:
     anim = anims[index]
     aptr = f"/animations/{index}"
     nodes = gltf.nodes or []
-    samplers = anim.samplers or []
     cache: dict[int, Sampler] = {}
     clip = Clip(index=index, name=anim.name)
     seen: dict = {}
+    mesh_channels: list = []
     for ci, ch in enumerate(anim.channels or []):
         cptr = f"{aptr}/channels/{ci}"
         target = ch.target
         if target is None:
             raise doc.error("channel has no target", cptr)
-        path = target.path
-        if path not in ("translation", "rotation", "scale", "weights"):
-            if path == "pointer":
-                doc.warn("KHR_animation_pointer channels are not evaluated; channel ignored", cptr + "/target/path")
+        path, node = target.path, target.node
+        if path == "pointer":
+            resolved = _pointer_target(doc, target.pointer, f"{cptr}/target/extensions/{POINTER}/pointer")
+            if resolved is None:  # a material, camera, light...: nothing a bake moves
+                clip.ignored.append(target.pointer)
                 continue
+            kind, index, path = resolved
+            if kind == "meshes":
+                mesh_channels.append((index, ci, cptr))
+                continue
+            node = index
+        elif path not in ("translation", "rotation", "scale", "weights"):
             raise doc.error(f"unknown target path {path!r}", cptr + "/target/path")
-        if target.node is None:
+        if node is None:
             continue  # the spec lets extensions target other objects; nothing to bake here
-        if not isinstance(target.node, int) or not 0 <= target.node < len(nodes):
-            raise doc.error(f"node {target.node!r} does not exist ({len(nodes)} nodes)", cptr + "/target/node")
-        if (target.node, path) in seen:
-            raise doc.error(f"channel {seen[(target.node, path)]} already animates node {target.node} {path}",
-                            cptr + "/target")
-        seen[(target.node, path)] = ci
-        si = ch.sampler
-        if not isinstance(si, int) or not 0 <= si < len(samplers):
-            raise doc.error(f"sampler {si!r} does not exist ({len(samplers)} samplers)", cptr + "/sampler")
-        if si not in cache:
-            cache[si] = _read_sampler(doc, accessors, samplers[si], f"{aptr}/samplers/{si}")
-        sampler = cache[si]
-        if path == "weights":
-            sampler = _reshape_weights(doc, sampler, f"{aptr}/samplers/{si}")
-        else:
-            width = PATH_WIDTH[path]
-            n = len(sampler.times)
-            per_key = 3 if sampler.interpolation == "CUBICSPLINE" else 1
-            if sampler.values.shape != (n * per_key, width):
-                raise doc.error(f"{path} needs {n * per_key} {width}-component outputs for {n} keys, "
-                                f"sampler has {sampler.values.shape[0]} of {sampler.values.shape[1]}",
-                                f"{aptr}/samplers/{si}/output")
-            if per_key == 3:
-                sampler = Sampler(sampler.times, sampler.values.reshape(n, 3, width), sampler.interpolation)
-            if path == "rotation":
-                keys = sampler.values[:, 1] if per_key == 3 else sampler.values
-                norms = np.linalg.norm(keys, axis=-1)
-                if np.any(norms < 1e-6):
-                    raise doc.error(f"rotation key {int(np.argmax(norms < 1e-6))} is a zero quaternion",
-                                    f"{aptr}/samplers/{si}/output")
-        clip.channels.append(Channel(target.node, path, sampler, cptr))
+        if not isinstance(node, int) or not 0 <= node < len(nodes):
+            raise doc.error(f"node {node!r} does not exist ({len(nodes)} nodes)", cptr + "/target/node")
+        if (node, path) in seen:
+            raise doc.error(f"channel {seen[(node, path)]} already animates node {node} {path}", cptr + "/target")
+        seen[(node, path)] = ci
+        clip.channels.append(Channel(node, path, _channel_sampler(doc, accessors, anim, ch, path, cache, aptr, cptr),
+                                     cptr, target.pointer if target.path == "pointer" else None))
+    # /meshes/M/weights animates every instance of mesh M whose node has no weights of its own
+    for mesh, ci, cptr in mesh_channels:
+        sampler = _channel_sampler(doc, accessors, anim, anim.channels[ci], "weights", cache, aptr, cptr)
+        for n, nd in enumerate(nodes):
+            if nd.mesh == mesh and (n, "weights") not in seen:
+                seen[(n, "weights")] = ci
+                clip.channels.append(Channel(n, "weights", sampler, cptr, f"/meshes/{mesh}/weights"))
+    if clip.ignored:
+        doc.warn(f"{len(clip.ignored)} {POINTER} channel(s) animate what a bake does not move "
+                 f"({', '.join(sorted(set(clip.ignored))[:3])}{', ...' if len(set(clip.ignored)) > 3 else ''}); ignored",
+                 aptr)
     return clip
+
+
+NODE_POINTER = re.compile(r"^/nodes/(\d+)/(translation|rotation|scale|weights)$")
+MESH_POINTER = re.compile(r"^/meshes/(\d+)/weights$")
+
+
+def _pointer_target(doc, pointer, ptr: str):
+    """("nodes", n, path) or ("meshes", m, "weights") for the pointers a bake evaluates; None
+    for any other property (materials, cameras, lights, ...)."""
+    if not isinstance(pointer, str) or not pointer.startswith("/"):
+        raise doc.error(f"must be a JSON pointer string, not {pointer!r:.60}", ptr)
+    for kind, pattern, count in (("nodes", NODE_POINTER, len(doc.gltf.nodes or [])),
+                                 ("meshes", MESH_POINTER, len(doc.gltf.meshes or []))):
+        m = pattern.match(pointer)
+        if m:
+            index = int(m.group(1))
+            if index >= count:
+                raise doc.error(f"{pointer} names {kind[:-1]} {index}, which does not exist ({count} {kind})", ptr)
+            return kind, index, m.group(2) if kind == "nodes" else "weights"
+    return None
+
+
+def _channel_sampler(doc, accessors, anim, ch, path: str, cache: dict, aptr: str, cptr: str) -> Sampler:
+    """The channel's sampler read, shaped and checked for ``path``."""
+    samplers = anim.samplers or []
+    si = ch.sampler
+    if not isinstance(si, int) or not 0 <= si < len(samplers):
+        raise doc.error(f"sampler {si!r} does not exist ({len(samplers)} samplers)", cptr + "/sampler")
+    if si not in cache:
+        cache[si] = _read_sampler(doc, accessors, samplers[si], f"{aptr}/samplers/{si}")
+    sampler = cache[si]
+    if path == "weights":
+        sampler = _reshape_weights(doc, sampler, f"{aptr}/samplers/{si}")
+    else:
+        width = PATH_WIDTH[path]
+        n = len(sampler.times)
+        per_key = 3 if sampler.interpolation == "CUBICSPLINE" else 1
+        if sampler.values.shape != (n * per_key, width):
+            raise doc.error(f"{path} needs {n * per_key} {width}-component outputs for {n} keys, "
+                            f"sampler has {sampler.values.shape[0]} of {sampler.values.shape[1]}",
+                            f"{aptr}/samplers/{si}/output")
+        if per_key == 3:
+            sampler = Sampler(sampler.times, sampler.values.reshape(n, 3, width), sampler.interpolation)
+        if path == "rotation":
+            keys = sampler.values[:, 1] if per_key == 3 else sampler.values
+            norms = np.linalg.norm(keys, axis=-1)
+            if np.any(norms < 1e-6):
+                raise doc.error(f"rotation key {int(np.argmax(norms < 1e-6))} is a zero quaternion",
+                                f"{aptr}/samplers/{si}/output")
+    return sampler
 
 
 def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:

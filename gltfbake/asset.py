@@ -16,12 +16,17 @@ from .accessors import Accessors
 from .document import load_document
 
 
+MAX_INSTANCES = 1_000_000  # GPU instances of one node baked one by one, at most
+
+
 @dataclass(frozen=True)
 class Instance:
-    """One mesh at one node of the scene: what a bake writes as ``node{N}_mesh{M}_prim{P}``."""
+    """One mesh at one node of the scene: what a bake writes as ``node{N}_mesh{M}_prim{P}``;
+    with EXT_mesh_gpu_instancing, one of the node's instances, ``node{N}_mesh{M}_prim{P}_inst{I}``."""
 
     node: int
     mesh: int
+    instance: int | None = None
 
 
 class Asset:
@@ -31,6 +36,7 @@ class Asset:
         self._geometry: dict = {}
         self._clips: dict = {}
         self._skins: dict = {}
+        self._instances: dict = {}
 
     # -- the document -------------------------------------------------------------------------
 
@@ -84,12 +90,16 @@ class Asset:
             return "the asset has no animations"
         return "available: " + ", ".join(f"{i} ({a.name!r})" if a.name else str(i) for i, a in enumerate(anims))
 
-    def scene_roots(self) -> list:
-        """Root nodes of the default scene (``scene``, else scene 0, else every parentless node)."""
+    def scene_roots(self, scene: int | None = None) -> list:
+        """Root nodes of scene ``scene``, by default the file's (``scene``, else scene 0, else
+        every parentless node)."""
         g = self.gltf
         scenes = g.scenes or []
+        if scene is not None and not (isinstance(scene, int) and 0 <= scene < len(scenes)):
+            raise self.doc.error(f"scene {scene!r} does not exist ({len(scenes)} scenes"
+                                 f"{': ' + self._scene_list() if scenes else ''})")
         if scenes:
-            si = g.scene if g.scene is not None else 0
+            si = scene if scene is not None else g.scene if g.scene is not None else 0
             if not 0 <= si < len(scenes):
                 raise self.doc.error(f"scene {si} does not exist ({len(scenes)} scenes)", "/scene")
             roots = scenes[si].nodes or []
@@ -104,12 +114,17 @@ class Asset:
             return list(roots)
         return [int(i) for i in np.flatnonzero(self.hierarchy.parents < 0)]
 
-    def instances(self) -> list:
-        """Every (node, mesh) in the default scene, in node order."""
+    def _scene_list(self) -> str:
+        return ", ".join(f"{i} ({s.name!r})" if s.name else str(i) for i, s in enumerate(self.gltf.scenes))
+
+    def instances(self, scene: int | None = None, gpu_instances: bool = True) -> list:
+        """Every (node, mesh) in the scene (default: the file's), in node order; a node with
+        EXT_mesh_gpu_instancing gives one per instance (``gpu_instances=False``: one, without
+        them)."""
         g = self.gltf
         nodes = g.nodes or []
         meshes = g.meshes or []
-        stack = list(self.scene_roots())
+        stack = list(self.scene_roots(scene))
         found = set()
         while stack:
             n = stack.pop()
@@ -117,15 +132,65 @@ class Asset:
                 continue
             found.add(n)
             stack.extend(nodes[n].children or [])
-        out = []
+        out: list[Instance] = []
         for n in sorted(found):
             m = nodes[n].mesh
             if m is None:
                 continue
             if not isinstance(m, int) or not 0 <= m < len(meshes):
                 raise self.doc.error(f"mesh {m!r} does not exist ({len(meshes)} meshes)", f"/nodes/{n}/mesh")
+            if gpu_instances and nodes[n].instancing is not None:
+                if nodes[n].skin is not None:
+                    self.doc.warn("a skinned mesh with GPU instances: baked once, without them (where the "
+                                  "instances go relative to the skeleton is not defined)",
+                                  f"/nodes/{n}/extensions/EXT_mesh_gpu_instancing")
+                else:
+                    out.extend(Instance(n, m, i) for i in range(len(self.instance_matrices(n))))
+                    continue
             out.append(Instance(n, m))
         return out
+
+    def instance_matrices(self, node: int) -> np.ndarray:
+        """[I, 4, 4] float64: the instance transforms of EXT_mesh_gpu_instancing on ``node``
+        (TRANSLATION, ROTATION, SCALE attributes; each defaults to identity), relative to it."""
+        if node in self._instances:
+            return self._instances[node]
+        from .transforms import compose_trs
+
+        ptr = f"/nodes/{node}/extensions/EXT_mesh_gpu_instancing"
+        ext = self.gltf.nodes[node].instancing
+        attrs = ext.get("attributes") if isinstance(ext, dict) else None
+        if not isinstance(attrs, dict) or not attrs:
+            raise self.doc.error("needs an attributes object naming TRANSLATION, ROTATION or SCALE", ptr)
+        parts, count = {}, None
+        for sem, width in (("TRANSLATION", 3), ("ROTATION", 4), ("SCALE", 3)):
+            if sem not in attrs:
+                continue
+            aptr = f"{ptr}/attributes/{sem}"
+            declared = self.accessors.meta(attrs[sem], aptr).count
+            if declared > MAX_INSTANCES:  # each instance is a whole copy of the mesh in the output
+                raise self.doc.error(f"{declared} instances; gltfbake bakes at most {MAX_INSTANCES} per node "
+                                     "(--no-instances bakes the node once)", aptr)
+            v = self.accessors.floats(attrs[sem], aptr)
+            if v.shape[1] != width:
+                raise self.doc.error(f"{sem} must be {'VEC4' if width == 4 else 'VEC3'}", aptr)
+            if not np.all(np.isfinite(v)):
+                raise self.doc.error(f"{sem} has non-finite values", aptr)
+            if count is not None and len(v) != count:
+                raise self.doc.error(f"{sem} has {len(v)} instances, the others {count}", aptr)
+            count = len(v)
+            parts[sem] = v
+        if count is None:
+            raise self.doc.error("names none of TRANSLATION, ROTATION, SCALE", ptr + "/attributes")
+        r = parts.get("ROTATION", np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)))
+        norms = np.linalg.norm(r, axis=1)
+        if np.any(norms < 1e-6):
+            raise self.doc.error(f"instance {int(np.argmax(norms < 1e-6))} has a zero quaternion",
+                                 ptr + "/attributes/ROTATION")
+        m = compose_trs(parts.get("TRANSLATION", np.zeros((count, 3))), r / norms[:, None],
+                        parts.get("SCALE", np.ones((count, 3))))
+        self._instances[node] = m
+        return m
 
     def geometry(self, mesh: int, primitive: int):
         from .primitives import read_geometry

@@ -67,8 +67,8 @@ def normal_rows(geom) -> int:
     return len(geom.triangles) if geom.normals is None else geom.vertex_count
 
 
-def _key(node, mesh, prim) -> str:
-    return f"node{node}_mesh{mesh}_prim{prim}"
+def _key(node, mesh, prim, instance=None) -> str:
+    return f"node{node}_mesh{mesh}_prim{prim}" + ("" if instance is None else f"_inst{instance}")
 
 
 def resolve_times(clip, times, fps) -> tuple:
@@ -167,6 +167,7 @@ class PreparedPrimitive:
     info: dict
     rest_weights: np.ndarray | None = None  # morph weights [K] without animation
     weights_channel: object = None  # the clip's weights channel for this node, if any
+    instance_matrix: object = None  # EXT_mesh_gpu_instancing: this instance's transform within its node
     reflection_warned: bool = False  # dual quaternions: a reflecting joint was reported
 
     @property
@@ -186,14 +187,15 @@ class Bake:
 
     def __init__(self, asset, animation=_D.animation, times=None, fps: float = _D.fps, normals: bool = _D.normals,
                  max_output_bytes: int | None = MAX_OUTPUT_BYTES, precision: str = _D.precision,
-                 threads: int | None = None, space: str = _D.space, progress=None, skinning: str = _D.skinning):
+                 threads: int | None = None, space: str = _D.space, progress=None, skinning: str = _D.skinning,
+                 scene: int | None = _D.scene, instances: bool = _D.instances):
         if precision not in ("single", "double"):
             raise ValueError(f"precision must be 'single' or 'double', not {precision!r}")
         if space not in ("world", "local"):
             raise ValueError(f"space must be 'world' or 'local', not {space!r}")
         if skinning not in ("lbs", "dqs"):
             raise ValueError(f"skinning must be 'lbs' or 'dqs', not {skinning!r}")
-        self.skinning = skinning
+        self.skinning, self.scene, self.gpu_instances = skinning, scene, instances
         self.asset, self.normals, self.threads, self.space = asset, normals, threads, space
         self.progress = progress  # called with (frames done, frames in all) as chunks finish
         self._world_all: Any = None  # every frame's world matrices, once evaluated (see _world)
@@ -213,14 +215,15 @@ class Bake:
 
         self._check_size(max_output_bytes)
         found = []
-        for inst in asset.instances():
+        for inst in asset.instances(scene, instances):
             mesh = asset.gltf.meshes[inst.mesh]
             for p in range(len(mesh.primitives or [])):
                 geom = asset.geometry(inst.mesh, p)
                 if geom is not None:
                     found.append((inst, p, geom))
         if not found:
-            raise doc.error("nothing to bake: the default scene has no triangle mesh")
+            raise doc.error(f"nothing to bake: {'the default scene' if scene is None else f'scene {scene}'} has "
+                            "no triangle mesh")
         self.frame_bytes = sum(12 * (g.vertex_count + (normal_rows(g) if normals else 0)) for _, _, g in found)
         self.prims = [self._prepare(inst, p, geom) for inst, p, geom in found]
         self._needed = sorted({pr.inst.node for pr in self.prims}
@@ -242,7 +245,7 @@ class Bake:
         frames = len(self.times)
         total = 0
         decoded = {}
-        for inst in asset.instances():
+        for inst in asset.instances(self.scene, self.gpu_instances):
             for p in range(len(asset.gltf.meshes[inst.mesh].primitives or [])):
                 if (inst.mesh, p) not in decoded:
                     decoded[inst.mesh, p] = declared(asset.doc, asset.accessors, inst.mesh, p)
@@ -280,7 +283,12 @@ class Bake:
         compression = primitive_compression(asset.gltf, inst.mesh, p)
         if compression:  # (only then: manifests of uncompressed assets keep their bytes)
             info["compression"] = compression
-        pr = PreparedPrimitive(_key(inst.node, inst.mesh, p), inst, geom, skinned, joint_nodes, ibm, plan, flat, info)
+        if inst.instance is not None:
+            info["instance"] = inst.instance
+        pr = PreparedPrimitive(_key(inst.node, inst.mesh, p, inst.instance), inst, geom, skinned, joint_nodes, ibm, plan,
+                               flat, info)
+        if inst.instance is not None:
+            pr.instance_matrix = asset.instance_matrices(inst.node)[inst.instance]
         if morph:
             pr.rest_weights = _rest_weights(asset, inst, geom.target_count)
             pr.weights_channel = _weights_channel(asset, inst, self.clip, geom.target_count)
@@ -311,12 +319,15 @@ class Bake:
         for pr in self.prims:
             v = pr.geom.vertex_count
             node_world = world[:, pr.inst.node]
+            if pr.instance_matrix is not None:  # an instance sits in its node's frame
+                node_world = node_world @ pr.instance_matrix
             if pr.skinned:
                 mats = skinning.joint_matrices(world, pr.joint_nodes, pr.ibm)
                 if self.space == "local":
                     mats = _inverse(self.asset.doc, node_world, pr.inst.node, t)[:, None] @ mats
             elif self.space == "local":
-                mats = np.broadcast_to(np.eye(4), (len(t), 1, 4, 4))
+                local = np.eye(4) if pr.instance_matrix is None else pr.instance_matrix
+                mats = np.broadcast_to(local, (len(t), 1, 4, 4))
             else:
                 mats = node_world[:, None]
             if into is not None:
@@ -425,6 +436,7 @@ class Bake:
             "normals": bool(self.normals),
             "primitives": {pr.key: pr.info for pr in self.prims},
             **({"skinning": "dqs (UsdSkel's dual-quaternion skinning)"} if self.skinning == "dqs" else {}),
+            **({"scene": self.scene} if self.scene is not None else {}),
         }
 
     def result(self) -> BakeResult:

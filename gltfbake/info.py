@@ -1,5 +1,8 @@
-"""A summary of an asset (scenes, meshes, skins, animations) as plain data, for ``gltfbake info``."""
+"""A summary of an asset (scenes, meshes, skins, animations, compression and extensions) as
+plain data, for ``gltfbake info``."""
 from __future__ import annotations
+
+from .primitives import primitive_compression
 
 
 def summarize(asset) -> dict:
@@ -26,6 +29,7 @@ def summarize(asset) -> dict:
                 "attributes": sorted(attrs),
                 "morph_targets": len(prim.targets),
                 "influence_sets": sum(1 for a in attrs if a.startswith("JOINTS_")),
+                "compression": primitive_compression(g, mi, pi),
             })
         meshes.append({"index": mi, "name": mesh.name, "primitives": prims,
                        "instanced_by": [i for i, n in enumerate(nodes) if n.mesh == mi]})
@@ -55,8 +59,18 @@ def summarize(asset) -> dict:
                 "keys": int(len(ch.sampler.times)),
                 "first": float(ch.sampler.times[0]),
                 "last": float(ch.sampler.times[-1]),
+                "pointer": ch.target_pointer,
             } for ch in clip.channels],
+            "ignored_pointers": sorted(set(clip.ignored)),
         })
+    views = [{"index": i, "extension": v.compression_name,
+              **{k: v.compression.get(k) for k in ("mode", "filter", "count", "byteStride")
+                 if isinstance(v.compression, dict)}}
+             for i, v in enumerate(g.bufferViews or []) if v.compression_name]
+    instanced = [{"node": i, "name": n.name, "attributes": sorted((n.instancing or {}).get("attributes") or {})
+                  if isinstance(n.instancing, dict) else [],
+                  "instances": _instance_count(asset, i)}
+                 for i, n in enumerate(nodes) if n.instancing is not None]
     return {
         "file": asset.name,
         "generator": g.generator,
@@ -66,6 +80,8 @@ def summarize(asset) -> dict:
         "meshes": meshes,
         "skins": skins,
         "animations": animations,
+        "compressed_buffer_views": views,
+        "gpu_instancing": instanced,
         "extensions_used": g.extensionsUsed,
         "extensions_required": g.extensionsRequired,
     }
@@ -82,6 +98,7 @@ def format_text(s: dict) -> str:
         for p in m["primitives"]:
             extra = f", {p['morph_targets']} morph targets" if p["morph_targets"] else ""
             extra += f", {p['influence_sets']} influence set(s)" if p["influence_sets"] else ""
+            extra += f", compressed with {p['compression']}" if p["compression"] else ""
             out.append(f"  primitive {p['index']}: {p['vertices']} vertices, mode {p['mode']}, "
                        f"attributes {', '.join(p['attributes'])}{extra}")
     for sk in s["skins"]:
@@ -94,11 +111,27 @@ def format_text(s: dict) -> str:
     for a in s["animations"]:
         out.append(f"animation {a['index']}{_nm(a['name'])}: duration {a['duration']:.6g} s, {len(a['channels'])} channel(s)")
         for c in a["channels"]:
-            out.append(f"  node {c['node']}{_nm(c['node_name'])} {c['path']}: {c['interpolation']}, {c['keys']} keys, "
-                       f"{c['first']:.6g} .. {c['last']:.6g} s")
+            via = f" (via {c['pointer']})" if c["pointer"] else ""
+            out.append(f"  node {c['node']}{_nm(c['node_name'])} {c['path']}{via}: {c['interpolation']}, "
+                       f"{c['keys']} keys, {c['first']:.6g} .. {c['last']:.6g} s")
+        for ptr in a["ignored_pointers"]:
+            out.append(f"  {ptr}: KHR_animation_pointer target a bake does not move (ignored)")
+    for v in s["compressed_buffer_views"]:
+        out.append(f"buffer view {v['index']}: {v['extension']}, {v.get('mode')}, filter {v.get('filter') or 'NONE'}, "
+                   f"{v.get('count')} x {v.get('byteStride')} bytes")
+    for n in s["gpu_instancing"]:
+        out.append(f"node {n['node']}{_nm(n['name'])}: EXT_mesh_gpu_instancing, {n['instances']} instances "
+                   f"({', '.join(n['attributes'])})")
     if s["extensions_used"]:
         out.append(f"extensions used: {', '.join(s['extensions_used'])}")
     return "\n".join(out)
+
+
+def _instance_count(asset, node: int):
+    try:
+        return len(asset.instance_matrices(node))
+    except Exception:  # info describes broken files too: the bake reports what is wrong
+        return None
 
 
 def _nm(name) -> str:

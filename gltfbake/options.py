@@ -26,6 +26,8 @@ class BakeOptions:
     normals: bool = True
     precision: str = "single"
     max_output_gb: float = MAX_OUTPUT_GB
+    scene: int | None = None  # None: the file's default scene
+    instances: bool = True  # EXT_mesh_gpu_instancing: one output per instance
 
     def time_spec(self):
         from .times import TimeSpec
@@ -35,7 +37,7 @@ class BakeOptions:
 
     def bake_kwargs(self) -> dict:
         return dict(times=self.time_spec(), normals=self.normals, space=self.space, precision=self.precision,
-                    skinning=self.skinning,
+                    skinning=self.skinning, scene=self.scene, instances=self.instances,
                     max_output_bytes=int(self.max_output_gb * 2**30))
 
 

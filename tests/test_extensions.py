@@ -1,0 +1,197 @@
+"""KHR_animation_pointer, EXT_mesh_gpu_instancing and --scene (issue 15), against the core-path
+bakes of the same assets and hand-computed transforms (scipy's Rotation)."""
+import json
+import os
+import shutil
+import struct
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from shared import ARM_GLB, asset_file, run, shared_dir
+
+from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+
+POINTER = "KHR_animation_pointer"
+
+
+def read_gltf(path):
+    data = open(path, "rb").read()
+    if data[:4] == b"glTF":
+        (n,) = struct.unpack("<I", data[12:16])
+        return json.loads(data[20:20 + n]), data[20 + n + 8:]
+    return json.loads(data), None
+
+
+def write_gltf(path, doc, binary):
+    if binary is None:
+        with open(path, "w") as fh:
+            json.dump(doc, fh)
+        return
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(binary), 0x004E4942) + binary
+    with open(path, "wb") as fh:
+        fh.write(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
+
+
+def as_pointers(doc, mesh_weights=False):
+    """Every channel rewritten to KHR_animation_pointer; with ``mesh_weights``, a node's weights
+    channel targets its mesh's weights instead (the same numbers for a mesh used once)."""
+    for anim in doc.get("animations", []):
+        for ch in anim["channels"]:
+            t = ch["target"]
+            node, path = t.pop("node"), t["path"]
+            where = f"/nodes/{node}/{path}"
+            if path == "weights" and mesh_weights:
+                where = f"/meshes/{doc['nodes'][node]['mesh']}/weights"
+            t["path"] = "pointer"
+            t["extensions"] = {POINTER: {"pointer": where}}
+    doc["extensionsUsed"] = sorted(set(doc.get("extensionsUsed", [])) | {POINTER})
+    return doc
+
+
+def pointer_sources():
+    out = [("arm", ARM_GLB)]
+    if shared_dir():
+        out += [(n, asset_file(n)) for n in ("Fox", "character", "AnimatedMorphCube", "BoxAnimated", "SimpleSkin")]
+    return out
+
+
+@pytest.mark.parametrize("name,src", pointer_sources(), ids=[s[0] for s in pointer_sources()])
+@pytest.mark.parametrize("mesh_weights", [False, True], ids=["node-pointers", "mesh-weights"])
+def test_pointer_channels_bake_byte_for_byte_like_the_core_paths(tmp_path, name, src, mesh_weights):
+    orig, ptr = tmp_path / "orig", tmp_path / "pointer"
+    shutil.copytree(os.path.dirname(src), orig)
+    shutil.copytree(os.path.dirname(src), ptr)
+    base = os.path.basename(src)
+    doc, binary = read_gltf(src)
+    write_gltf(ptr / base, as_pointers(doc, mesh_weights), binary)
+    clips = len(doc.get("animations", []))
+    for clip in range(clips):
+        a = run("bake", orig / base, "-o", tmp_path / "a.npz", "-a", clip, "--fps", 10)
+        b = run("bake", ptr / base, "-o", tmp_path / "b.npz", "-a", clip, "--fps", 10)
+        assert a.returncode == 0 and b.returncode == 0, b.stderr
+        assert b.stderr.replace("b.npz", "a.npz") == a.stderr  # no warning about the pointers
+        assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes(), f"clip {clip}"
+
+
+def test_pointers_to_other_properties_are_reported_and_ignored(tmp_path):
+    doc, binary = read_gltf(ARM_GLB)
+    anim = doc["animations"][0]
+    anim["channels"].append({"sampler": 0, "target": {"path": "pointer", "extensions": {
+        POINTER: {"pointer": "/materials/0/pbrMetallicRoughness/roughnessFactor"}}}})
+    doc["extensionsUsed"] = [POINTER]
+    write_gltf(tmp_path / "m.glb", doc, binary)
+    r = run("bake", tmp_path / "m.glb", "-o", tmp_path / "m.npz", "-a", 0, "--fps", 10)
+    assert r.returncode == 0, r.stderr
+    warnings = [line for line in r.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "/materials/0/pbrMetallicRoughness/roughnessFactor" in warnings[0], r.stderr
+    assert run("bake", ARM_GLB, "-o", tmp_path / "ref.npz", "-a", 0, "--fps", 10).returncode == 0
+    with np.load(tmp_path / "m.npz") as m, np.load(tmp_path / "ref.npz") as ref:
+        for k in ref.files:
+            if k != "manifest":
+                np.testing.assert_array_equal(m[k], ref[k])
+    info = run("info", tmp_path / "m.glb")
+    assert "roughnessFactor" in info.stdout, info.stdout
+
+
+@pytest.mark.parametrize("pointer,word", [("/nodes/99/rotation", "does not exist"), (7, "JSON pointer")])
+def test_bad_pointers_are_one_line_errors(tmp_path, pointer, word):
+    doc, binary = read_gltf(ARM_GLB)
+    as_pointers(doc)
+    doc["animations"][0]["channels"][0]["target"]["extensions"][POINTER]["pointer"] = pointer
+    write_gltf(tmp_path / "bad.glb", doc, binary)
+    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "-a", 0)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert f"/animations/0/channels/0/target/extensions/{POINTER}/pointer" in r.stderr and word in r.stderr
+
+
+# -- EXT_mesh_gpu_instancing ---------------------------------------------------------------------
+TRI = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+INST_T = np.array([[0, 0, 0], [5, 0, 0], [0, 5, 2]], np.float32)
+INST_R = Rotation.from_euler("xyz", [[0, 0, 0], [0, 0, 90], [30, 40, 50]], degrees=True)
+INST_S = np.array([[1, 1, 1], [2, 2, 2], [1, 3, 0.5]], np.float32)
+NODE_T = np.array([1.0, 2.0, 3.0])
+
+
+def instanced_asset(path, skinned=False):
+    """One triangle at a node translated by NODE_T and turning about y over one second (a
+    rotation channel), with three GPU instances."""
+    b = GltfBuilder()
+    prim = {"attributes": {"POSITION": b.accessor(TRI, target=ARRAY_BUFFER)}}
+    b.gltf["meshes"].append({"primitives": [prim]})
+    ext = {"attributes": {"TRANSLATION": b.accessor(INST_T), "ROTATION": b.accessor(INST_R.as_quat().astype(np.float32)),
+                          "SCALE": b.accessor(INST_S)}}
+    node = b.node(root=True, mesh=0, translation=NODE_T.tolist(), extensions={"EXT_mesh_gpu_instancing": ext})
+    turn = Rotation.from_euler("y", [[0], [90]], degrees=True).as_quat().astype(np.float32)
+    b.clip("turn", [(node, "rotation", [0.0, 1.0], turn, "LINEAR")])
+    b.gltf["extensionsUsed"] = ["EXT_mesh_gpu_instancing"]
+    b.save(path)
+
+
+def test_each_gpu_instance_is_baked_in_its_node_frame(tmp_path):
+    instanced_asset(tmp_path / "inst.glb")
+    times = [0.0, 0.25, 1.0]
+    r = run("bake", tmp_path / "inst.glb", "-o", tmp_path / "inst.npz", "--times", ",".join(map(str, times)))
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "inst.npz") as d:
+        man = json.loads(d["manifest"].item())
+        assert sorted(man["primitives"]) == [f"node0_mesh0_prim0_inst{i}" for i in range(3)]
+        for i in range(3):
+            assert man["primitives"][f"node0_mesh0_prim0_inst{i}"]["instance"] == i
+            for f, t in enumerate(times):
+                node_r = Rotation.from_euler("y", 90 * t, degrees=True)  # slerp between the keys
+                local = INST_R[i].apply(TRI * INST_S[i]) + INST_T[i]
+                expected = node_r.apply(local) + NODE_T
+                np.testing.assert_allclose(d[f"node0_mesh0_prim0_inst{i}/positions"][f], expected, atol=2e-6)
+    r = run("bake", tmp_path / "inst.glb", "-o", tmp_path / "one.npz", "--times", "0.25", "--no-instances")
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "one.npz") as d:
+        np.testing.assert_allclose(d["node0_mesh0_prim0/positions"][0],
+                                   Rotation.from_euler("y", 22.5, degrees=True).apply(TRI) + NODE_T, atol=2e-6)
+    r = run("bake", tmp_path / "inst.glb", "-o", tmp_path / "loc.npz", "--times", "0.25", "--space", "local")
+    with np.load(tmp_path / "loc.npz") as d:
+        np.testing.assert_allclose(d["node0_mesh0_prim0_inst2/positions"][0], INST_R[2].apply(TRI * INST_S[2]) + INST_T[2],
+                                   atol=2e-6)
+
+
+def test_instance_attributes_are_checked(tmp_path):
+    instanced_asset(tmp_path / "inst.glb")
+    doc, binary = read_gltf(tmp_path / "inst.glb")
+    ext = doc["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"]
+    doc["accessors"][ext["attributes"]["SCALE"]]["count"] = 2
+    write_gltf(tmp_path / "bad.glb", doc, binary)
+    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "--frames", 2)
+    assert r.returncode == 1 and "/nodes/0/extensions/EXT_mesh_gpu_instancing/attributes/SCALE" in r.stderr, r.stderr
+
+
+# -- scenes --------------------------------------------------------------------------------------
+def two_scenes(path):
+    b = GltfBuilder()
+    for k in range(2):
+        b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(TRI * (k + 1),
+                                                                                        target=ARRAY_BUFFER)}}]})
+    b.node(root=True, mesh=0, name="first")
+    b.node(mesh=1, name="second", translation=[0, 0, 7])
+    b.gltf["scenes"].append({"nodes": [1], "name": "other"})
+    b.save(path)
+
+
+def test_scene_option_bakes_another_scene(tmp_path):
+    two_scenes(tmp_path / "s.glb")
+    r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "d.npz", "-a", "none")
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "d.npz") as d:
+        assert [k for k in d.files if k.endswith("/positions")] == ["node0_mesh0_prim0/positions"]
+    r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "s1.npz", "-a", "none", "--scene", 1)
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "s1.npz") as d:
+        assert [k for k in d.files if k.endswith("/positions")] == ["node1_mesh1_prim0/positions"]
+        np.testing.assert_array_equal(d["node1_mesh1_prim0/positions"][0], TRI * 2 + [0, 0, 7])
+        assert json.loads(d["manifest"].item())["scene"] == 1
+    r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "x.npz", "--scene", 5)
+    assert r.returncode == 1 and "scene 5 does not exist" in r.stderr and "'other'" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
