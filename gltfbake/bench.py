@@ -249,11 +249,51 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
             b.res["end_to_end_vat"] = b.end_to_end("--format", "vat", suffix="")
         except ImportError:
             pass
+        try:
+            import distributed  # noqa: F401  (batches on a Dask cluster: the [dask] extra)
+
+            b.res["batch"] = _batch(tmp, fps)
+        except ImportError:
+            pass
         if three:
             b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
         return b.res
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+BATCH_COPIES, BATCH_RIG = 32, (10_000, 24, 4, 2.0)  # a mid-size rig: vertices, joints, influences, seconds
+
+
+def _batch(tmp, fps) -> dict:
+    """``gltfbake batch`` of BATCH_COPIES copies of a mid-size rig: ``--jobs 2`` against a local
+    2-worker Dask cluster (``--scheduler local:2``, its start-up included), and that start-up alone."""
+    from gltfbake.samples import scalable_rig
+
+    folder = os.path.join(tmp, "batch")
+    os.makedirs(folder)
+    rig = os.path.join(folder, "rig0.glb")
+    scalable_rig(*BATCH_RIG).save(rig)
+    files = [rig]
+    for k in range(1, BATCH_COPIES):
+        files.append(os.path.join(folder, f"rig{k}.glb"))
+        shutil.copyfile(rig, files[-1])
+    out = {}
+    for name, extra in (("jobs", ["--jobs", "2"]), ("dask", ["--scheduler", "local:2"])):
+        target = os.path.join(tmp, f"batch-{name}")
+        cmd = [sys.executable, "-m", "gltfbake", "batch", *files, "-o", os.path.join(target, "{stem}.npz"),
+               "--fps", str(fps), "-q", *extra]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True)
+        out[name] = time.perf_counter() - t0
+        shutil.rmtree(target)
+    code = ("import time; t = time.perf_counter(); from gltfbake.cluster import Cluster\n"
+            "with Cluster('local:2') as c: c.client.wait_for_workers(2)\nprint(time.perf_counter() - t)")
+    out["dask_startup"] = float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                                               text=True).stdout.split()[-1])
+    out["copies"], out["rig"] = BATCH_COPIES, BATCH_RIG
+    out["cost_per_job"] = (out["dask"] - out["dask_startup"] - out["jobs"]) / BATCH_COPIES
+    return out
 
 
 def _three(folder, rig, fps, tmp, e2e, vf):
@@ -295,6 +335,12 @@ def format_table(r: dict) -> str:
     for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")
+    if "batch" in r:
+        bt = r["batch"]
+        v, j, _, d = bt["rig"]
+        lines.append(f"batch of {bt['copies']} copies of a {v}-vertex, {j}-joint, {d:g} s rig: --jobs 2 {bt['jobs']:.2f} s, "
+                     f"--scheduler local:2 {bt['dask']:.2f} s (its cluster starts in {bt['dask_startup']:.2f} s); "
+                     f"the cluster costs {bt['cost_per_job'] * 1000:+.0f} ms per job beyond its start-up")
     if "three" in r:
         t = r["three"]
         lines.append(f"three.js `{t['command']}`: {t['wall_seconds']:.2f} s wall, {t['eval_seconds']:.2f} s evaluating; "

@@ -109,7 +109,7 @@ def test_info_text_and_json():
     assert [a["name"] for a in s["animations"]] == ["bend", "wave"]
     ch = s["animations"][0]["channels"][0]
     assert ch == {"node": 1, "node_name": "elbow", "path": "rotation", "interpolation": "LINEAR", "keys": 3,
-                  "first": 0.0, "last": 1.0}
+                  "first": 0.0, "last": 1.0, "pointer": None}
 
 
 def test_missing_input_is_a_clean_error(tmp_path):

@@ -86,9 +86,13 @@ def output_for(pattern: str, input: str) -> str:
 @click.option("-o", "--output", "pattern", required=True,
               help="Output pattern with {stem}, {name} or {dir} of each input, e.g. 'out/{stem}.npz'.")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, help="Files baked at once (processes).")
+@click.option("--scheduler", default=None, metavar="ADDRESS|local[:N]",
+              help="Run the jobs on a Dask cluster: a scheduler's address (tcp://host:8786), or local[:N] for a "
+                   "local cluster of N worker processes.  Inputs and outputs must be on a filesystem every worker "
+                   "sees.  Needs gltfbake[dask].  [default: --jobs, no Dask]")
 @bake_options
 @click.option("-q", "--quiet", is_flag=True, help="Print only the failures.")
-def batch(inputs, pattern, jobs, quiet, **options):
+def batch(inputs, pattern, jobs, scheduler, quiet, **options):
     """Bake every INPUT to the file named by the output pattern, each independently: a file
     that fails is reported and the others go on; the exit status is 1 if any failed.
 
@@ -96,6 +100,8 @@ def batch(inputs, pattern, jobs, quiet, **options):
     Examples:
       gltfbake batch assets/*.glb -o 'baked/{stem}.npz' --jobs 2
       gltfbake batch rigs/*.gltf -o 'replay/{stem}.glb' --fps 24
+      gltfbake batch lib/*.glb -o '/shared/out/{stem}.npz' --scheduler tcp://farm:8786
+      gltfbake batch lib/*.glb -o 'out/{stem}.npz' --scheduler local:4
     """
     show_warnings(quiet, options["strict"])
     kwargs = bake_kwargs(options)
@@ -104,7 +110,16 @@ def batch(inputs, pattern, jobs, quiet, **options):
 
     fmt = infer_format(outputs[0], kwargs["write"].format)
     _check_paths(inputs, outputs, fmt)
-    tasks = [(i, o, kwargs, options["strict"]) for i, o in zip(inputs, outputs)]
+    tasks = [(os.path.abspath(i) if scheduler else i, os.path.abspath(o) if scheduler else o, kwargs,
+              options["strict"]) for i, o in zip(inputs, outputs)]
+    if scheduler is not None:
+        if jobs != 1:
+            raise click.UsageError("--jobs and --scheduler are two ways to run jobs: give one")
+        from ..cluster import Cluster
+
+        with Cluster(scheduler) as cluster:
+            _report(cluster.run(_job, tasks, _lost), quiet, len(tasks), where=True)
+        sys.exit(0)
     pool = None
     if jobs == 1:
         results = map(_job, tasks)
@@ -117,7 +132,7 @@ def batch(inputs, pattern, jobs, quiet, **options):
         pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_worker_start)
         results = pool.imap(_job, tasks)
     try:
-        _report(results, quiet)
+        _report(((r, None) for r in results), quiet, len(tasks))
     finally:
         if pool is not None:
             pool.terminate()  # SIGTERM: a worker still baking removes its temporaries and stops
@@ -125,18 +140,31 @@ def batch(inputs, pattern, jobs, quiet, **options):
     sys.exit(0)
 
 
-def _report(results, quiet):
+def _lost(task, reason):
+    """The result of a job the cluster could not finish."""
+    input, output = task[0], task[1]
+    return input, output, f"{os.path.basename(input)}: {reason}", 0, []
+
+
+def _report(results, quiet, count: int, where: bool = False):
+    """Print each job's outcome as it arrives ([done/total]); ``where``: and which worker ran it."""
     failed = total = 0
-    for _input, output, error, size, warned in results:
+    ran: dict = {}
+    for (_input, output, error, size, warned), worker in results:
         total += 1
+        ran[worker] = ran.get(worker, 0) + 1
         for w in warned if not quiet else []:
             click.echo(f"warning: {w}", err=True)
         if error:
             failed += 1
             click.echo(f"error: {error}", err=True)
         elif not quiet:
-            click.echo(f"wrote {output}: {size_text(size)}", err=True)
+            on = f" on {worker}" if where else ""
+            click.echo(f"[{total}/{count}] wrote {output}: {size_text(size)}{on}", err=True)
     if not quiet or failed:
         click.echo(f"{total - failed} of {total} baked" + (f", {failed} failed" if failed else ""), err=True)
+    if where and not quiet:
+        click.echo("ran on: " + ", ".join(f"{w} ({n} job{'s' if n > 1 else ''})" for w, n in sorted(ran.items())),
+                   err=True)
     if failed:
         sys.exit(1)

@@ -1,0 +1,138 @@
+"""``gltfbake batch --scheduler`` (issue 18) on real Dask clusters on 127.0.0.1: a local cluster
+started by gltfbake, and a scheduler with two worker processes started here (the ``dask`` CLI),
+one of which is killed while it bakes."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from shared import ARM_GLB, TWIST, run
+
+pytest.importorskip("distributed", reason='Dask is not installed (pip install "gltfbake[dask]")')
+
+from gltfbake.samples import scalable_rig  # noqa: E402
+
+
+def inputs(folder, bad=False):
+    os.makedirs(folder, exist_ok=True)
+    out = []
+    for k, src in enumerate([ARM_GLB, TWIST, ARM_GLB]):
+        dst = os.path.join(folder, f"asset{k}.glb")
+        with open(src, "rb") as f, open(dst, "wb") as g:
+            g.write(f.read())
+        out.append(dst)
+    if bad:
+        dst = os.path.join(folder, "broken.glb")
+        with open(dst, "wb") as g:
+            g.write(b"glTF not really")
+        out.insert(1, dst)
+    return out
+
+
+def outputs(folder):
+    return {n: open(os.path.join(folder, n), "rb").read() for n in sorted(os.listdir(folder))}
+
+
+def test_local_cluster_writes_the_same_bytes_as_jobs_1(tmp_path):
+    files = inputs(tmp_path / "in")
+    a = run("batch", *files, "-o", str(tmp_path / "a" / "{stem}.npz"), "--fps", 12)
+    b = run("batch", *files, "-o", str(tmp_path / "b" / "{stem}.npz"), "--fps", 12, "--scheduler", "local:2")
+    assert a.returncode == 0 and b.returncode == 0, b.stderr
+    assert outputs(tmp_path / "a") == outputs(tmp_path / "b")
+    assert "[3/3] wrote" in b.stderr and "3 of 3 baked" in b.stderr and "ran on: tcp://127.0.0.1:" in b.stderr
+    assert b.stdout == ""
+
+
+def test_a_bad_file_among_good_ones_is_reported_and_the_rest_are_baked(tmp_path):
+    files = inputs(tmp_path / "in", bad=True)
+    r = run("batch", *files, "-o", str(tmp_path / "out" / "{stem}.glb"), "--fps", 6, "--scheduler", "local:2")
+    assert r.returncode == 1
+    errors = [line for line in r.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "broken.glb" in errors[0], r.stderr
+    assert "3 of 4 baked, 1 failed" in r.stderr
+    assert sorted(os.listdir(tmp_path / "out")) == ["asset0.glb", "asset1.glb", "asset2.glb"]
+
+
+def test_unreachable_scheduler_and_missing_jobs_combination_are_usage_errors(tmp_path):
+    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "tcp://127.0.0.1:9")
+    assert r.returncode == 2 and "cannot reach the Dask scheduler" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:2", "--jobs", 2)
+    assert r.returncode == 2
+    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:x")
+    assert r.returncode == 2 and "local:N" in r.stderr
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _dask(*args, log):
+    exe = os.path.join(os.path.dirname(sys.executable), "dask")
+    return subprocess.Popen([exe, *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def test_killing_a_worker_midway_loses_nothing(tmp_path):
+    """Six bakes of a rig that takes about a second each on two workers; one worker is killed
+    (SIGKILL) once it has started a job.  Every job must still be baked, to the bytes --jobs 1
+    writes, and no temporary may remain."""
+    rig = tmp_path / "in" / "rig.glb"
+    os.makedirs(rig.parent)
+    scalable_rig(30_000, 16, 4, 4.0).save(rig)
+    files = []
+    for k in range(6):
+        dst = tmp_path / "in" / f"rig{k}.glb"
+        dst.write_bytes(rig.read_bytes())
+        files.append(str(dst))
+    port = _free_port()
+    log = open(tmp_path / "dask.log", "w")
+    procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard", log=log)]
+    time.sleep(2)
+    address = f"tcp://127.0.0.1:{port}"
+    for _ in range(2):
+        procs.append(_dask("worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
+                           "--host", "127.0.0.1", log=log))
+    try:
+        out = tmp_path / "out"
+        batch = subprocess.Popen([sys.executable, "-m", "gltfbake", "batch", *files, "-o", str(out / "{stem}.npz"),
+                                  "--fps", "30", "--scheduler", address], stderr=subprocess.PIPE, text=True)
+        # kill a worker while it bakes: as soon as a temporary output carries the pid of a
+        # process in one worker's process group (the nanny's child that runs the job)
+        victim, deadline = None, time.time() + 120
+        while victim is None and time.time() < deadline:
+            for n in os.listdir(out) if out.exists() else []:
+                pid = n.split("-")[2] if n.startswith(".gltfbake-") and n.count("-") >= 3 else ""
+                try:
+                    group = os.getpgid(int(pid)) if pid.isdigit() else None
+                except ProcessLookupError:
+                    continue
+                victim = next((p for p in procs[1:] if p.pid == group), None)
+                if victim is not None:
+                    break
+            time.sleep(0.02)
+        assert victim is not None, "no worker was seen baking"
+        os.killpg(victim.pid, signal.SIGKILL)
+        _, err = batch.communicate(timeout=300)
+        assert batch.returncode == 0, err
+        assert "6 of 6 baked" in err
+        assert err.count(" on tcp://") == 6  # all six reported, by the worker that finished each
+        names = sorted(os.listdir(out))
+        assert names == [f"rig{k}.npz" for k in range(6)], names  # no temporaries, nothing missing
+        ref = run("batch", *files, "-o", str(tmp_path / "ref" / "{stem}.npz"), "--fps", 30)
+        assert ref.returncode == 0, ref.stderr
+        assert outputs(out) == outputs(tmp_path / "ref")
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait()
+        log.close()
