@@ -278,7 +278,7 @@ def _batch(tmp, fps) -> dict:
     for k in range(1, BATCH_COPIES):
         files.append(os.path.join(folder, f"rig{k}.glb"))
         shutil.copyfile(rig, files[-1])
-    out = {}
+    out: dict = {}
     for name, extra in (("jobs", ["--jobs", "2"]), ("dask", ["--scheduler", "local:2"])):
         target = os.path.join(tmp, f"batch-{name}")
         cmd = [sys.executable, "-m", "gltfbake", "batch", *files, "-o", os.path.join(target, "{stem}.npz"),
