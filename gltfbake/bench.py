@@ -197,6 +197,23 @@ class _Benchmark:
         self.res["naive"] = {"frames_timed": nf, "seconds_extrapolated": naive_s, "mvf_per_s": self.vf / naive_s / 1e6,
                              "speedup": naive_s / skin_s}
 
+    def preview(self, pos):
+        """One frame of the rig, its first 100,000 triangles, drawn at 512 x 512 (``gltfbake
+        preview``'s rasteriser: projection, shading, depth buffer), median of the repeats."""
+        from gltfbake.raster import Camera, rasterize, shade
+
+        tri = np.asarray(self.geom.triangles[:100_000], np.int64)
+        frame = pos[len(pos) // 2].astype(np.float64)
+        camera = Camera(np.array([frame.min(0), frame.max(0)]), 512, 512)
+        times = []
+        for _ in range(max(1, self.repeat)):
+            t0 = time.perf_counter()
+            colours = shade(frame, tri, camera)[:, None] * np.array([178.0, 190.0, 214.0])
+            rasterize(camera.project(frame), tri, colours, 512, 512)
+            times.append(time.perf_counter() - t0)
+        self.res["preview"] = {"triangles": int(len(tri)), "size": "512x512", "seconds": float(np.median(times)),
+                               "best_seconds": float(min(times))}
+
     def end_to_end(self, *extra, suffix: str = ".npz") -> dict:
         """``gltfbake bake`` in a child process, which reports its own peak RSS (RUSAGE_CHILDREN
         would include this process's pages inherited at fork)."""
@@ -233,6 +250,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         b.skin_dqs(mats)
         b.skin_streamed()
         b.write_npz(pos, nrm)
+        b.preview(pos)
         del pos, nrm
         b.naive(mats, naive_frames)
         b.res["end_to_end"] = b.end_to_end()
@@ -335,6 +353,10 @@ def format_table(r: dict) -> str:
     for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")
+    if "preview" in r:
+        pv = r["preview"]
+        lines.append(f"preview: one frame of {pv['triangles']} triangles at {pv['size']} in {pv['seconds']:.3f} s "
+                     f"(median; best {pv['best_seconds']:.3f} s)")
     if "batch" in r:
         bt = r["batch"]
         v, j, _, d = bt["rig"]

@@ -62,8 +62,32 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
         head = (f"bake of {asset.name} differs from {golden}" +
                 (f": worst {worst.key}, frame {worst.frame} (t = {worst.time:.6g} s), vertex {worst.vertex}, "
                  f"{worst.max_rel:.3g} of the diagonal (rtol {rtol:g})" if worst and not rep.problems else ""))
-        raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") +
+        raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") + _picture(golden, result) +
                              "\n(run pytest --gltfbake-update-golden to accept the new bake)")
+
+
+def _picture(golden: str, result) -> str:
+    """A line naming the error map of ``result`` against ``golden`` (``compare --plot``'s picture),
+    written to GLTFBAKE_DIFF_DIR or the temporary folder; or how to get one."""
+    import tempfile
+
+    from .errors import GltfbakeError
+
+    try:
+        from .preview import Frames, error_map, errors_of
+        from .compare import load_npz
+
+        times, prims = load_npz(golden)
+        bake = Frames.from_bake(result)
+        frames = Frames(times, {k: prims[k] for k in bake.positions if k in prims},
+                        {k: bake.triangles[k] for k in bake.positions if k in prims})
+        rel, per_frame = errors_of(frames, bake.positions)
+        folder = os.environ.get("GLTFBAKE_DIFF_DIR") or tempfile.gettempdir()
+        path = os.path.join(folder, f"gltfbake-diff-{os.path.splitext(os.path.basename(golden))[0]}.png")
+        error_map(frames, rel, per_frame, path, title=os.path.basename(golden))
+        return f"\npicture of the difference: {path}"
+    except GltfbakeError as exc:  # no Pillow, or nothing comparable to draw
+        return f"\n(no picture: {exc})"
 
 
 # -- pytest plugin --------------------------------------------------------------------------------

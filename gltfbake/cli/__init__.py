@@ -82,4 +82,4 @@ def main():
     """
 
 
-from . import bake, batch, compare, info  # noqa: E402,F401  (importing registers the verbs)
+from . import bake, batch, compare, info, preview  # noqa: E402,F401  (importing registers the verbs)

@@ -17,8 +17,11 @@ from .options import Finite
 @click.option("-a", "--animation", default=None, show_default=False,
               help="Clip of a glTF/GLB SECOND to evaluate.  [default: its first]")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Also draw diff.png: the frame with the largest error, vertices coloured by their error, "
+                   "beside the largest error per frame (needs gltfbake[preview]).")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing; the exit status says it all.")
-def compare(first, second, tolerance, animation, as_json, quiet):
+def compare(first, second, tolerance, animation, as_json, plot, quiet):
     """Compare FIRST (an NPZ) with SECOND (an NPZ, or a glTF/GLB evaluated at FIRST's times):
     per primitive, the largest and RMS position error relative to the bounding-box diagonal,
     and where the worst one is.
@@ -29,13 +32,24 @@ def compare(first, second, tolerance, animation, as_json, quiet):
     Examples:
       gltfbake compare golden.npz new.npz --tolerance 1e-5
       gltfbake compare fox.npz fox.glb --json
+      gltfbake compare golden.npz new.npz --plot diff.png
     """
     show_warnings(quiet)
     from ..compare import diff, format_report, load_any, load_npz, to_json
 
+    if plot is not None:
+        from ..preview import _pil
+
+        _pil()
     ta, a = load_npz(first)
     tb, b = load_any(second, times=ta, animation=FIRST_CLIP if animation is None else animation)
     rep = diff(ta, a, tb, b)
+    if plot is not None:
+        from ..preview import Frames, error_map, errors_of
+
+        frames = Frames.from_npz(first)
+        rel, per_frame = errors_of(frames, b)
+        error_map(frames, rel, per_frame, plot, title=f"{first} vs {second}")
     if not quiet:
         click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))
     if not rep.ok(tolerance):

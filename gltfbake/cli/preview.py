@@ -1,0 +1,67 @@
+"""``gltfbake preview``: a contact sheet or an animated GIF of a bake, drawn on the CPU."""
+from __future__ import annotations
+
+import os
+
+import click
+
+from . import main, show_warnings
+from .options import BAKE, Finite, _times
+
+
+@main.command()
+@click.argument("input", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="sheet.png: a contact sheet of --frames frames; anim.gif: every baked frame.")
+@click.option("-a", "--animation", default=None,
+              help="Clip name or index of a glTF/GLB INPUT; 'none' for the rest pose.  [default: the first clip]")
+@click.option("--frames", "count", type=click.IntRange(1, 400), default=12, show_default=True,
+              help="Frames on the contact sheet, evenly spaced over the bake.")
+@click.option("--size", default=None, metavar="WxH",
+              help="Picture size in pixels.  [default: 1024x768 for a sheet, 512x512 for a GIF]")
+@click.option("--view", type=click.Choice(["front", "side", "top"]), default="front", show_default=True,
+              help="Orthographic view: front looks down -Z, side down -X, top down -Y (glTF's Y up).")
+@click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps, show_default=True,
+              help="glTF/GLB INPUT: bake at this rate (as `gltfbake bake`).")
+@click.option("--times", callback=_times, metavar="T0,T1,...", help="glTF/GLB INPUT: bake at these times.")
+@click.option("--space", type=click.Choice(["world", "local"]), default=BAKE.space, show_default=True)
+@click.option("--skinning", type=click.Choice(["lbs", "dqs"]), default=BAKE.skinning, show_default=True)
+@click.option("--scene", type=click.IntRange(min=0), default=None, help="glTF/GLB INPUT: the scene to bake.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing on stderr but errors.")
+def preview(input, output, animation, count, size, view, fps, times, space, skinning, scene, quiet):
+    """Draw INPUT (a glTF/GLB, baked first, or an NPZ bake) as a contact sheet of evenly spaced
+    frames labelled with their times, or as an animated GIF of every baked frame: flat-shaded,
+    one camera framing the whole bake's bounding box.  Needs gltfbake[preview] (Pillow).
+
+    \b
+    Examples:
+      gltfbake preview Fox.glb -o fox.png -a Run
+      gltfbake preview walk.npz -o walk.gif --size 320x240 --view side
+    """
+    show_warnings(quiet)
+    from ..errors import UsageError
+    from ..files import same_file
+    from ..preview import Frames, _pil, parse_size, save
+
+    _pil()  # before any baking: a missing extra costs nothing
+    if os.path.exists(output) and same_file(output, input):
+        raise UsageError(f"the picture {output} would overwrite the input {input}")
+    if input.lower().endswith(".npz"):
+        frames = Frames.from_npz(input)
+    else:
+        import gltfbake
+
+        from ..defaults import FIRST_CLIP
+        from ..options import BakeOptions
+
+        asset = gltfbake.load(input)
+        opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
+                           times=None if times is None else tuple(times), space=space, skinning=skinning,
+                           normals=False, scene=scene)
+        if any(os.path.exists(p) and same_file(output, p) for p in asset.doc.referenced_files()):
+            raise UsageError(f"the picture {output} would overwrite a file {input} reads")
+        frames = Frames.from_bake(asset.bake(**{"animation": opts.animation, **opts.bake_kwargs()}))
+    info = save(frames, output, count=count, size=None if size is None else parse_size(size), view=view)
+    if not quiet:
+        what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
+        click.echo(f"wrote {output}: {what}, {info['frames']} frame(s), {info['size'][0]}x{info['size'][1]}", err=True)
