@@ -255,6 +255,8 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         b.naive(mats, naive_frames)
         b.res["end_to_end"] = b.end_to_end()
         b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
+        b.res["end_to_end_glb"] = b.end_to_end(suffix=".glb")
+        b.res["end_to_end_compact"] = b.end_to_end("--tolerance", "1e-3", suffix=".glb")
         try:
             import pxr  # noqa: F401  (USD output: the [usd] extra)
 
@@ -349,7 +351,7 @@ def format_table(r: dict) -> str:
     n = r["naive"]
     lines.append(f"naive per-frame, per-joint loop: {n['mvf_per_s']:.2f} M vf/s (timed on {n['frames_timed']} frames); "
                  f"kernel speed-up {n['speedup']:.0f}x")
-    extra = [r[k] for k in ("end_to_end_usd", "end_to_end_vat") if k in r]
+    extra = [r[k] for k in ("end_to_end_glb", "end_to_end_compact", "end_to_end_usd", "end_to_end_vat") if k in r]
     for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")

@@ -125,3 +125,30 @@ def test_a_tolerance_that_allows_everything_keeps_the_first_frame(tmp_path):
     assert report["issues"]["numErrors"] == 0
     r = run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-300")
     assert r.returncode == 2 and r.stderr.startswith("error: no compact replay") and not (tmp_path / "d.glb").exists()
+
+
+def test_mixed_8_and_16_bit_targets_validate_and_play_back(tmp_path):
+    """A generated rig whose compact replay mixes 8- and 16-bit position targets and 8-bit,
+    16-bit and float normal targets: clean for the validator, within D in three.js, and its
+    normals as three.js plays them within the reported error."""
+    from gltfbake.samples import scalable_rig
+    from tools import three_bake_normals
+
+    rig = tmp_path / "rig.glb"
+    scalable_rig(3000, 8, 4, 2.0).save(rig)
+    out = tmp_path / "c.glb"
+    r = run("bake", rig, "-o", out, "--tolerance", "1e-3")
+    assert r.returncode == 0, r.stderr
+    compact = glb_json(out)["asset"]["extras"]["gltfbake"]["compact"]
+    assert compact["position_targets"].get("int8") and compact["position_targets"].get("int16"), compact
+    assert set(compact["normal_targets"]) & {"int8", "int16"}, compact
+    (report,) = validate(out)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
+    assert run("bake", rig, "-o", tmp_path / "ref.npz", "-q").returncode == 0
+    check_playback(tmp_path, out, tmp_path / "ref.npz", 1e-3, [None])
+    with np.load(tmp_path / "ref.npz") as d:
+        times, (key,) = d["times"], [k[:-len("/normals")] for k in d.files if k.endswith("/normals")]
+        want = d[f"{key}/normals"]
+    n = three_bake_normals(out, tmp_path / "three-n", times)["node0_mesh0_prim0"]
+    cos = np.clip(np.sum(n * want, -1) / np.linalg.norm(n, axis=-1) / np.linalg.norm(want, axis=-1), -1, 1)
+    assert float(np.degrees(np.arccos(cos)).max()) <= compact["max_normal_error_degrees"] + 0.1

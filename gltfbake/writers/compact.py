@@ -3,36 +3,41 @@ stays within D of the full bake at every baked time and vertex, D a fraction of 
 bounding-box diagonal (the measure ``gltfbake compare`` uses).  The bake knows every vertex at
 every frame, so the error is measured on the deformed vertices themselves.
 
-The budget D is split three ways, and the errors add at most (triangle inequality); a few
-splits are tried and the smallest file kept:
+The budget D is split three ways, and the errors add at most (triangle inequality):
 
 1. frame reduction: only the frames that linear interpolation between kept neighbours
    cannot reproduce are kept, measured on all primitives together; the animation's keys are the
-   kept times;
+   kept times (a frame share of 0 or 0.3 of D is tried);
 2. a shared basis (``--basis auto`` or K): per primitive, a truncated SVD of the kept
-   frames' deltas from the first, the smallest K meeting the budget at every kept frame (all
-   clips share it); the weights animation holds each kept frame's K coefficients.  Linear
+   frames' deltas from the first (the right singular vectors from the small float64 Gram
+   matrix), the smallest K meeting the budget at every vertex of every kept frame (all clips
+   share it); the weights animation holds each kept frame's K coefficients.  Linear
    interpolation of the coefficients is linear interpolation of the positions, so the bound
-   holds between keys as at them.  ``--basis frames`` keeps one target per kept frame instead
-   (two active at a time: viewers that blend only 8 targets still play it);
-3. 16-bit normalised targets (the rest of D): each target scaled to [-1, 1] (its scale moves
-   into the weights) and stored as SHORT normalized under KHR_mesh_quantization (used and
-   required) where the measured result stays within D; float32 otherwise.
+   holds between keys as at them.  K is searched with a watch list: the vertex-frames that were
+   worst in the passes so far give, in a few small products, a lower bound of any K's error, so
+   a search costs a few passes over the data (each a block GEMM fused with the error measure).
+   ``--basis frames`` keeps one target per kept frame instead (two active at a time: viewers
+   that blend only 8 targets still play it);
+3. rounding (the rest of D): each target scaled to [-1, 1] (its scale moves into the weights)
+   and stored as SHORT normalized, or BYTE normalized for the targets that move vertices least
+   while the sum of their rounding bounds fits, under KHR_mesh_quantization (used and
+   required); float32 where even 16 bits do not fit.
 
-Every candidate is measured, not assumed: every baked frame reconstructed from what the file
-would store (float32 weights interpolated at the baked times, dequantised targets), and only
-those within D are kept.
-Normal targets use the same weights, fitted by least squares (float32); their largest angular
-error is reported.  Memory: the whole bake, as the exact replay holds it.
+Two basis shares (0.9 and 0.75 of D, less the frame share) are searched; their sizes are
+estimated and the smallest is built first; the first whose measured error is within D is
+written.  Every candidate is measured, not assumed: every baked frame reconstructed from what
+the file would store (float32 weights interpolated at the baked times, dequantised targets).
+Normal targets use the same weights, fitted by least squares: with a shared basis only the
+leading components needed to fit the kept frames' normals within NORMAL_FIT (searched on a
+sample of vertices) get normal data, the rest an empty accessor (zeros, no bytes); each is 8- or
+16-bit where it fits, float32 otherwise; their largest angular error over every baked frame is
+reported.  Memory: the whole bake, its deltas and two residuals (float32), and the basis.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import UsageError
-
-Q = 32767.0
-
 
 def _gather(bakes, normals: bool):
     """{key: (positions [F_total, V, 3] float32, normals or None)} over every clip, and the clip
@@ -96,53 +101,166 @@ def keep_frames(data, diag, times, spans, budget: float) -> list:
     return kept
 
 
-def _basis(x: np.ndarray, budget_abs: float, k_fixed):
-    """(coefficients [n, K], basis [K, V*3]) of deltas ``x`` [n, V*3]: the smallest K whose
-    reconstruction is within ``budget_abs`` at every vertex of every row (binary search: the
-    error does not grow with K), or ``k_fixed``."""
-    n = len(x)
-    xd = x.astype(np.float64)
-    # the right singular vectors from the small [n, n] Gram matrix: n is frames, V*3 is large
-    evals, evecs = np.linalg.eigh(xd @ xd.T)
-    order = np.argsort(evals)[::-1]
-    sv = np.sqrt(np.maximum(evals[order], 0.0))
-    rank = int(np.sum(sv > sv.max(initial=0.0) * 1e-12)) if n else 0
-    vt = (evecs[:, order[:rank]].T @ xd) / sv[:rank, None]
-
-    def fit(k):
-        b = vt[:k]
-        c = xd @ b.T
-        r = (xd - c @ b).reshape(n, -1, 3)
-        err = float(np.sqrt(np.max(np.sum(r * r, -1), initial=0.0)))
-        return c, b, err
-
-    if k_fixed is not None:
-        c, b, _ = fit(min(int(k_fixed), rank))
-        return c, b
-    # A K whose RMS residual (from the singular values) is over the budget cannot meet it at
-    # every vertex: start there, and widen upwards before bisecting.
-    tail = np.sqrt(np.maximum(np.cumsum((sv[:rank] ** 2)[::-1])[::-1], 0.0) / max(1, n * (xd.shape[1] // 3)))
-    lo = int(np.argmax(np.append(tail, 0.0) <= budget_abs)) if rank else 0
-    hi, step = lo, 1
-    while hi < rank and fit(hi)[2] > budget_abs:
-        lo, hi, step = hi + 1, min(rank, hi + step), step * 2
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if fit(mid)[2] <= budget_abs:
-            hi = mid
-        else:
-            lo = mid + 1
-    c, b, _ = fit(lo)
-    return c, b
+BLOCK = 32  # frames per block in the passes over all frames (their temporaries stay small)
+WATCH = 256  # worst vertex-frames per block that join the K search's watch list
+GRAM_COLUMNS = 1 << 16  # columns of the deltas per float64 block of the Gram matrix
 
 
-def _quantise(targets: np.ndarray):
-    """Targets [K, V, 3] as SHORT normalized: (int16 [K, V, 3], scale [K], dequantised float64)."""
-    scale = np.abs(targets).reshape(len(targets), -1).max(axis=1, initial=0.0) if targets.size else np.zeros(len(targets))
+class _Residuals:
+    """The SVD of deltas ``x`` [n, M] (float32; n frames, M = 3V) and the search for the
+    smallest K whose residual ``x - c[:, :K] @ vt[:K]`` is within a distance at every vertex of
+    every row.  The residual of the largest K known to fail is kept, so each step of the search
+    is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
+
+    def __init__(self, x: np.ndarray):
+        self.x = x
+        n, m = x.shape
+        gram = np.zeros((n, n))
+        for s in range(0, m, GRAM_COLUMNS):  # float64 sums: the tail singular values decide K
+            blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
+            gram += blk @ blk.T
+        evals, evecs = np.linalg.eigh(gram)
+        order = np.argsort(evals)[::-1]
+        sv = np.sqrt(np.maximum(evals[order], 0.0))
+        self.rank = int(np.sum(sv > sv.max(initial=0.0) * 1e-7)) if n else 0
+        self.sv = sv[:self.rank]
+        u = evecs[:, order[:self.rank]]
+        # the right singular vectors, as float32 [rank, M]; the coefficients u * sv are x @ vt.T
+        self.vt = (u.T.astype(np.float32) @ x) / self.sv[:, None].astype(np.float32) if self.rank else \
+            np.zeros((0, m), np.float32)
+        self.c = u * self.sv  # [n, rank] float64
+        self.base = 0  # the largest K known to miss, and its residual (None: x itself)
+        self.r_base: np.ndarray | None = None
+        self.ok: dict = {}  # K -> its largest vertex distance, for every K evaluated
+        self.watched = np.zeros(0, np.int64)
+
+    def _step(self, k0: int, r0, k1: int, out: np.ndarray) -> float:
+        """``out`` = residual at K = k1 from the one at k0 (``r0``; None: ``x``); its largest
+        vertex distance.  The vertex-frames with the largest residuals join the watch list."""
+        src = self.x if r0 is None else r0
+        c = self.c[:, k0:k1].astype(np.float32)
+        vt = self.vt[k0:k1]
+        v = src.shape[1] // 3
+        worst, top_d, top_i = 0.0, [], []
+        for f0 in range(0, len(src), BLOCK):
+            f1 = f0 + BLOCK
+            np.subtract(src[f0:f1], c[f0:f1] @ vt, out=out[f0:f1]) if k1 > k0 else np.copyto(out[f0:f1], src[f0:f1])
+            blk = out[f0:f1].reshape(-1, 3)
+            d2 = np.einsum("ij,ij->i", blk, blk)
+            worst = max(worst, float(d2.max(initial=0.0)))
+            pick = np.argpartition(d2, len(d2) - WATCH)[-WATCH:] if len(d2) > WATCH else np.arange(len(d2))
+            top_d.append(d2[pick])
+            top_i.append(pick + f0 * v)
+        d, i = np.concatenate(top_d), np.concatenate(top_i)
+        self._watch(i[np.argsort(d)[-WATCH:]])
+        return float(np.sqrt(worst))
+
+    def _watch(self, flat: np.ndarray) -> None:
+        """Add vertex-frames (flat indices f * V + v) to the watch list, whose residual at any K
+        is a few small products: a lower bound of the whole residual's largest distance."""
+        v = self.x.shape[1] // 3
+        flat = np.union1d(self.watched, flat)
+        self.watched = flat
+        f, vi = np.divmod(flat, v)
+        cols = (3 * vi[:, None] + np.arange(3)).reshape(-1)
+        self.w_x = self.x[f[:, None], (3 * vi[:, None] + np.arange(3))].astype(np.float64)  # [N, 3]
+        self.w_c = self.c[f]  # [N, rank]
+        self.w_vt = self.vt[:, cols].reshape(self.rank, len(flat), 3).astype(np.float64)  # [rank, N, 3]
+
+    def _watched_error(self, k: int) -> float:
+        r = self.w_x - np.einsum("nk,knc->nc", self.w_c[:, :k], self.w_vt[:k])
+        return float(np.sqrt(np.einsum("nc,nc->n", r, r).max(initial=0.0)))
+
+    def smallest_k(self, budget: float) -> int:
+        """The smallest K within ``budget`` at every vertex of every row (the error does not grow
+        with K).  A failure stays one for smaller budgets, so calls with decreasing budgets
+        search on from one another."""
+        n, m = self.x.shape
+        if self.rank == 0:
+            return 0
+        # no K whose RMS residual (from the singular values) is over the budget can meet it
+        tail = np.sqrt(np.append(np.cumsum((self.sv ** 2)[::-1])[::-1], 0.0) / max(1, n * (m // 3)))
+        k_rms = int(np.argmax(tail <= budget))
+        lo = max([k for k, e in self.ok.items() if e > budget] + [k_rms - 1])  # known to fail (-1: none)
+        hi = min([k for k, e in self.ok.items() if e <= budget and k > lo], default=None)
+        work: np.ndarray | None = None
+
+        def evaluate(k: int) -> float:
+            nonlocal work
+            if work is None:
+                work = np.empty_like(self.x)
+            err = self._step(self.base, self.r_base, k, work)
+            self.ok[k] = err
+            if err > budget and k > self.base:  # the furthest failure: later searches start from it
+                self.r_base, work = work, self.r_base
+                self.base = k
+            return err
+
+        # Each round: the smallest K the watched vertex-frames allow (a lower bound, as their
+        # residual is part of the whole), then one pass over everything at that K; a miss
+        # adds that pass's worst vertex-frames to the watch list.
+        k = max(lo + 1, k_rms)
+        while hi is None or hi - lo > 1:
+            if len(self.watched):
+                a, b = lo, self.rank if hi is None else hi
+                while b - a > 1:
+                    mid = (a + b) // 2
+                    if self._watched_error(mid) <= budget:
+                        b = mid
+                    else:
+                        a = mid
+                k = max(k, b) if hi is None else max(lo + 1, min(b, hi - 1))
+            if evaluate(k) <= budget or k >= self.rank:
+                hi = k
+                break  # the watched lower bound said nothing below k can do
+            lo = k
+            k = k + 1
+        return hi
+
+
+def _basis(res: _Residuals, budget_abs: float, k_fixed):
+    """(coefficients [n, K] float64, basis [K, M] float32): the smallest K within
+    ``budget_abs`` at every vertex of every kept frame, or ``k_fixed``."""
+    k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget_abs)
+    return res.c[:, :k], res.vt[:k]
+
+
+ENCODINGS = {"int16": (np.int16, 32767.0, 8), "int8": (np.int8, 127.0, 4), "float": (np.float32, None, 12)}
+
+
+def _choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int):
+    """(encoding names [K], scales [K]) of targets [K, V*3] stored within ``budget`` of rounding
+    at any vertex, as ``mode`` asks: 0 float32; 1 16-bit; 2, 3, ... 16-bit and, for the targets
+    that move vertices least, 8-bit while the sum of their rounding bounds stays within
+    budget / 2^(mode - 2) (a target's rounding moves a vertex by at most amplitude x scale x
+    sqrt(3) x 0.5 / Q, ``amplitude`` its largest |coefficient|)."""
+    k = len(targets)
+    scale = np.abs(targets).max(axis=1, initial=0.0) if k else np.zeros(0)
     scale = np.where(scale > 0, scale, 1.0)
-    q = np.round(targets / scale[:, None, None] * Q).astype(np.int16)
-    deq = np.maximum(q.astype(np.float64) / Q, -1.0) * scale[:, None, None]
-    return q, scale, deq
+    names = ["float" if mode == 0 else "int16"] * k
+    if mode >= 2 and k:
+        cost = amplitude * scale * np.sqrt(3) * 0.5 / 127.0
+        allowed, spent = budget / 2 ** (mode - 2), 0.0
+        for i in np.argsort(cost):
+            if spent + cost[i] > allowed:
+                break
+            names[i], spent = "int8", spent + cost[i]
+    return names, np.where(np.array([n == "float" for n in names], bool), 1.0, scale) if k else scale
+
+
+def _store(targets: np.ndarray, names: list, scale: np.ndarray):
+    """(stored arrays [K], dequantised [K, V*3] float32: what a unit of weight moves)."""
+    stored, deq = [], np.empty_like(targets)
+    for i, name in enumerate(names):
+        dtype, q, _ = ENCODINGS[name]
+        if q is None:
+            stored.append(targets[i].astype(np.float32))
+            deq[i] = stored[-1]
+        else:
+            t = np.round(targets[i] / scale[i] * q).astype(dtype)
+            stored.append(t)
+            deq[i] = np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
+    return stored, deq
 
 
 def _weights_at(key_times, weights, times):
@@ -153,13 +271,18 @@ def _weights_at(key_times, weights, times):
         np.zeros((len(times), 0))
 
 
-SPLITS = ((0.6, 0.3), (0.3, 0.6), (0.1, 0.8), (0.0, 0.9))  # (frames, basis) shares of D tried
+SPLITS = ((0.3, 0.6), (0.0, 0.9))  # (frames, basis) shares of D tried
+BASIS_SHARES = (0.9, 0.75)  # frames + basis shares; the rest of D is left for the rounding
+QUANTISE_MODES = (2, 4, 1, 0)  # see _encode
+NORMAL_FIT = 0.05  # normals fitted within this distance of the unit normals (about 3 degrees) at kept frames
+NORMAL_SAMPLE = 4096  # vertices the number of normal targets is chosen on
+NORMAL_ROUND = 0.01  # rounding of the normal targets kept, at most (a unit-vector length)
 
 
 def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPLITS) -> dict:
     """Everything the compact replay stores, per primitive, and its measured errors: of the
-    budget splits tried (frame reduction against basis; the rest of D is left for the 16-bit
-    rounding and float32), the one whose file is smallest, every one measured."""
+    budget splits tried (frame reduction against basis; the rest of D is left for rounding),
+    the one whose file is smallest, every one measured."""
     if not (tolerance > 0 and np.isfinite(tolerance)):
         raise UsageError(f"--tolerance must be a positive fraction of the diagonal, not {tolerance}")
     k_fixed = None if basis in ("auto", "frames") else int(basis)
@@ -169,76 +292,171 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPL
     diag = _diagonals(data)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     best = None
-    for f1, f2 in splits:
-        kept = keep_frames(data, diag, times, spans, tolerance * f1)
-        for quantise in (True, False):
-            result = _build(data, diag, times, spans, kept, basis, k_fixed, tolerance * f2, quantise)
+    # frame shares give kept-frame sets; each set is built with the least frame share that
+    # gives it (the rest of D is the basis's and the rounding's) and two basis shares, the
+    # larger first (their searches go on from one another: a smaller budget needs a larger K)
+    groups: dict = {}
+    for f1 in sorted({f for f, _ in splits}):
+        groups.setdefault(tuple(keep_frames(data, diag, times, spans, tolerance * f1)), f1)
+    candidates = []  # (estimated bytes, kept, f1, f2, residuals): the K searches first, then the builds
+    for kept_t, f1 in groups.items():
+        kept = list(kept_t)
+        res: dict = {}  # each primitive's SVD and search state for this kept set
+        for f2 in sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True):
+            candidates.append((_estimate(data, diag, kept, basis, k_fixed, tolerance * f2,
+                                         tolerance * (1 - f1 - f2), res), kept, f1, f2, res))
+            if basis == "frames" or k_fixed is not None:
+                break  # the basis share changes nothing then
+    # build the smallest first; the first within D is kept (a fixed K: the most accurate)
+    for _, kept, f1, f2, res in sorted(candidates, key=lambda c: c[0]):
+        for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
+            result = _build(data, diag, times, spans, kept, basis, k_fixed, tolerance * f2,
+                            tolerance * (1 - f1 - f2), mode, res)
             if result["max_error"] <= tolerance:
                 break
-        if k_fixed is not None:  # K is the user's: the most accurate split, whatever its error (reported)
+        if k_fixed is not None:
             if best is None or result["max_error"] < best["max_error"]:
                 best = result
-        elif result["max_error"] <= tolerance and (best is None or result["bytes"] < best["bytes"]):
+        elif result["max_error"] <= tolerance:
             best = result
+            break
     if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
         raise UsageError(f"no compact replay within {tolerance:g} of the diagonal was found; raise --tolerance")
     return best
 
 
-def _measure(pos, nrm, p0, base_frame, kept, times, spans, weights, stored, ntargets, diag: float, step: int = 16):
+def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float):
     """(largest position error relative to ``diag``, largest normal error in degrees) of the
-    replay as stored, over every baked frame, a few frames at a time (BLAS products)."""
-    err, nerr = 0.0, 0.0
-    base = p0.astype(np.float32).astype(np.float64).reshape(1, -1)
-    flat = stored.reshape(len(stored), len(p0.reshape(-1)))
-    nflat = None if ntargets is None else ntargets.astype(np.float32).astype(np.float64).reshape(len(ntargets), len(p0.reshape(-1)))
-    n0 = None if nrm is None else nrm[base_frame].astype(np.float64).reshape(1, -1)
+    replay as stored, over every baked frame, a block of frames at a time (BLAS products):
+    float32 weights interpolated at the baked times, dequantised targets."""
+    err, cos_min = 0.0, 1.0
+    v = pos.shape[1]
+    base = pos[base_frame].astype(np.float32).reshape(1, -1)
+    flat = deq  # [K, V*3]: what each unit of weight moves (the weights carry the targets' scales)
+    n0 = None if nrm is None else nrm[base_frame].astype(np.float32).reshape(1, -1)
     for s, e in spans:
         ks = [i for i, k in enumerate(kept) if s <= k < e]
-        w_all = _weights_at(times[[kept[i] for i in ks]], weights[ks], times[s:e])
-        for f0 in range(s, e, step):
-            f1 = min(e, f0 + step)
+        w_all = _weights_at(times[[kept[i] for i in ks]], weights[ks], times[s:e]).astype(np.float32)
+        for f0 in range(s, e, BLOCK):
+            f1 = min(e, f0 + BLOCK)
             w = w_all[f0 - s:f1 - s]
-            recon = (base + w @ flat).reshape(f1 - f0, -1, 3)
-            err = max(err, float(np.sqrt(np.max(np.sum((recon - pos[f0:f1]) ** 2, -1)))) / diag)
-            if nflat is not None:
-                rn = (n0 + w @ nflat).reshape(f1 - f0, -1, 3)
-                want = nrm[f0:f1].astype(np.float64)
-                cos = np.sum(rn * want, -1) / np.maximum(np.sqrt(np.sum(rn * rn, -1) * np.sum(want * want, -1)), 1e-30)
-                nerr = max(nerr, float(np.degrees(np.arccos(np.clip(cos.min(), -1, 1)))))
-    return err, nerr
+            d = (base + w @ flat).reshape(f1 - f0, v, 3) - pos[f0:f1]
+            err = max(err, float(np.sqrt(np.einsum("fvc,fvc->fv", d, d).max(initial=0.0))) / diag)
+            if ntargets is not None:
+                rn = (n0 + w @ ntargets).reshape(f1 - f0, v, 3)
+                want = nrm[f0:f1]
+                dot = np.einsum("fvc,fvc->fv", rn, want)
+                norms = np.sqrt(np.einsum("fvc,fvc->fv", rn, rn) * np.einsum("fvc,fvc->fv", want, want))
+                cos_min = min(cos_min, float((dot / np.maximum(norms, 1e-30)).min(initial=1.0)))
+    return err, float(np.degrees(np.arccos(np.clip(cos_min, -1.0, 1.0))))
 
 
-def _build(data, diag, times, spans, kept, basis, k_fixed, d2, quantise: bool) -> dict:
+def _fit_errors(w: np.ndarray, nx: np.ndarray):
+    """A function of k: the largest per-vertex distance of the least-squares fit of ``nx``
+    [n, S*3] by the first k columns of ``w`` [n, K] (one QR: the first k columns of Q span them)."""
+    q, _ = np.linalg.qr(w)
+    proj = q.T @ nx
+
+    def error(k: int) -> float:
+        r = nx - q[:, :k] @ proj[:k]
+        return float(np.sqrt(np.einsum("ij,ij->i", r.reshape(-1, 3), r.reshape(-1, 3)).max(initial=0.0)))
+
+    return error
+
+
+def _normal_targets(nrm, kept, base_frame, weights, ordered: bool):
+    """Normal targets [K, V*3] sharing the positions' weights, fitted by least squares.  With an
+    ``ordered`` basis (leading components first) only the first K_n are fitted, K_n the
+    fewest whose fit stays within NORMAL_FIT of every normal of the kept frames (searched on
+    NORMAL_SAMPLE vertices spread over the mesh); the others get empty normal targets (zero
+    deltas, no bytes).  Each fitted one is 16- or 8-bit where its values fit [-1, 1] and the
+    rounding stays within NORMAL_ROUND, float32 otherwise.
+    Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
+    k = weights.shape[1]
+    v = nrm.shape[1]
+    n0 = nrm[base_frame].astype(np.float32).reshape(1, -1)
+    nx = nrm[kept].reshape(len(kept), -1) - n0
+    w64 = weights.astype(np.float64)
+    kn = k
+    if ordered and k:
+        sample = np.unique(np.linspace(0, v - 1, min(v, NORMAL_SAMPLE)).astype(np.int64))
+        cols = (3 * sample[:, None] + np.arange(3)).reshape(-1)
+        error = _fit_errors(w64, nx[:, cols].astype(np.float64))
+        lo, hi = -1, k
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if error(mid) <= NORMAL_FIT:
+                hi = mid
+            else:
+                lo = mid
+        kn = hi
+    used = np.zeros((k, nx.shape[1]), np.float32)  # as the file will have them: rounded, or zero
+    fit = np.linalg.pinv(w64[:, :kn]).astype(np.float32) @ nx if kn else used[:0]
+    amp = np.abs(weights).max(axis=0, initial=0.0) if k else np.zeros(0)
+    peak = np.array([max(float(r.max(initial=0.0)), -float(r.min(initial=0.0))) for r in fit])
+    names = ["empty"] * k
+    stored: list = [None] * k
+    spent = 0.0
+    for i in sorted(range(kn), key=lambda j: amp[j] * peak[j]):
+        names[i], stored[i] = "float", fit[i]
+        used[i] = fit[i]
+        for enc in ("int8", "int16"):
+            dtype, q, _ = ENCODINGS[enc]
+            rounding = amp[i] * np.sqrt(3) * 0.5 / q
+            if peak[i] <= 1.0 and spent + rounding <= NORMAL_ROUND:
+                t = np.round(fit[i] * q).astype(dtype)
+                stored[i], used[i], names[i] = t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0), enc
+                spent += rounding
+                break
+    return stored, used, names
+
+
+def _targets(pos, kept, key, basis, k_fixed, d2_abs, res):
+    """(coefficients [n, K], targets [K, V*3] float32) of one primitive at the kept frames."""
+    if basis == "frames":
+        return np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1)
+    if key not in res:
+        res[key] = _Residuals((pos[kept] - pos[kept[0]]).reshape(len(kept), -1))
+    return _basis(res[key], d2_abs, k_fixed)
+
+
+def _estimate(data, diag, kept, basis, k_fixed, d2, d3, res) -> int:
+    """The bytes a build would write (normal targets counted as 16-bit): to build the
+    smallest candidate first."""
+    total = 0
+    for key, (pos, nrm) in data.items():
+        coef, vecs = _targets(pos, kept, key, basis, k_fixed, d2 * diag[key], res)
+        amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
+        names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0])
+        per = sum(ENCODINGS[n][2] for n in names) + (8 * len(names) if nrm is not None else 0)
+        total += pos.shape[1] * per + coef.size * 4
+    return total + 4 * len(kept)  # and the key times
+
+
+def _build(data, diag, times, spans, kept, basis, k_fixed, d2, d3, mode: int, res: dict) -> dict:
     base_frame = kept[0]
     prims, worst, worst_n = {}, 0.0, 0.0
     for key, (pos, nrm) in data.items():
         v = pos.shape[1]
-        p0 = pos[base_frame].astype(np.float64)
-        x = (pos[kept].astype(np.float64) - p0).reshape(len(kept), -1)
-        if basis == "frames":
-            coef, vecs = np.eye(len(kept)), x
-        else:
-            coef, vecs = _basis(x, d2 * diag[key], k_fixed)
-        targets = vecs.reshape(len(vecs), v, 3)
-        q, scale, deq = _quantise(targets)
-        quantised = quantise and len(targets) > 0  # its rounding is measured below, with the rest
-        weights = coef * scale if quantised else coef
-        ntargets = None if nrm is None else np.zeros((0, v, 3))  # no targets: the normals are the base's
-        if nrm is not None and len(targets):
-            n0 = nrm[base_frame].astype(np.float64)
-            nx = (nrm[kept].astype(np.float64) - n0).reshape(len(kept), -1)
-            ntargets = (np.linalg.pinv(weights.astype(np.float32).astype(np.float64)) @ nx).reshape(len(targets), v, 3)
-        err, nerr = _measure(pos, nrm, p0, base_frame, kept, times, spans, weights,
-                             (deq / scale[:, None, None]) if quantised else targets.astype(np.float32).astype(np.float64),
-                             ntargets, diag[key])
+        coef, vecs = _targets(pos, kept, key, basis, k_fixed, d2 * diag[key], res)
+        amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
+        names, scale = _choose(vecs, amplitude, d3 * diag[key], mode)
+        stored, deq = _store(vecs, names, scale)
+        weights = (coef * scale).astype(np.float32)
+        ntargets = nstored = nnames = None
+        if nrm is not None and len(vecs):
+            nstored, ntargets, nnames = _normal_targets(nrm, kept, base_frame, weights, basis != "frames")
+        err, nerr = _measure(pos, nrm, base_frame, kept, times, spans, weights, deq,
+                             None if nrm is None else (ntargets if ntargets is not None
+                                                       else np.zeros((0, v * 3), np.float32)), diag[key])
         worst, worst_n = max(worst, err), max(worst_n, nerr)
-        prims[key] = {"base": (pos[base_frame], None if nrm is None else nrm[base_frame]),
-                      "targets": q if quantised else targets.astype(np.float32), "quantised": quantised,
-                      "normal_targets": None if ntargets is None else ntargets.astype(np.float32),
-                      "weights": weights.astype(np.float32), "error": err, "normal_error": nerr}
-    size = sum((c["targets"].size * c["targets"].itemsize * (8 / 6 if c["quantised"] else 1))
-               + c["weights"].size * 4 + (0 if c["normal_targets"] is None else c["normal_targets"].size * 4)
-               for c in prims.values())
+        prims[key] = {"base": (pos[base_frame], None if nrm is None else nrm[base_frame]), "vertices": v,
+                      "targets": [t.reshape(v, 3) for t in stored], "encodings": names,
+                      "normal_targets": None if nrm is None else [None if t is None else t.reshape(v, 3)
+                                                                  for t in (nstored or [])],
+                      "normal_encodings": nnames or [], "weights": weights, "error": err, "normal_error": nerr}
+    size = sum(c["vertices"] * (sum(ENCODINGS[n][2] for n in c["encodings"])
+                                + sum(ENCODINGS[n][2] for n in c["normal_encodings"] if n != "empty"))
+               + c["weights"].size * 4 for c in prims.values())
     return {"prims": prims, "kept": kept, "times": times, "spans": spans, "max_error": worst,
             "max_normal_error": worst_n, "bytes": size}

@@ -293,19 +293,26 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
     b = GltfBuilder(generator=f"gltfbake {__version__}")
     mats = _Materials(asset, b)
     nodes, quantised = [], False
+    counts: dict = {}
     for pr in first.prims:
         c = p["prims"][pr.key]
         targets = []
         for k, t in enumerate(c["targets"]):
-            if c["quantised"]:
-                acc = b.accessor(t, normalized=True, target=ARRAY_BUFFER, minmax=True)
-            else:
-                acc = b.accessor(t, target=ARRAY_BUFFER)
+            enc = c["encodings"][k]
+            quantised |= enc != "float"
+            counts[enc] = counts.get(enc, 0) + 1
+            acc = b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=True)
             target = {"POSITION": acc}
             if c["normal_targets"] is not None:
-                target["NORMAL"] = b.accessor(c["normal_targets"][k], target=ARRAY_BUFFER, minmax=False)
+                nt = c["normal_targets"][k]
+                nenc = c["normal_encodings"][k]
+                quantised |= nenc in ("int8", "int16")
+                if nt is None:  # deltas left out: an accessor with no data is zeros (the spec)
+                    b.gltf["accessors"].append({"componentType": FLOAT, "count": int(c["vertices"]), "type": "VEC3"})
+                    target["NORMAL"] = len(b.gltf["accessors"]) - 1
+                else:
+                    target["NORMAL"] = b.accessor(nt, normalized=nenc != "float", target=ARRAY_BUFFER, minmax=False)
             targets.append(target)
-        quantised = quantised or c["quantised"]
         names = [f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}" for k in range(len(targets))]
         nodes.append(_mesh(b, mats, pr, c["base"], targets, names, morph=bool(targets)))
     for ci, (label, bake) in enumerate(bakes):
@@ -329,7 +336,8 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
         b.gltf["extensionsUsed"] = sorted(used)
     report = {"tolerance": tolerance, "basis": basis, "frames_baked": int(len(p["times"])),
               "frames_kept": len(p["kept"]), "targets": {pr.key: len(p["prims"][pr.key]["targets"]) for pr in first.prims},
-              "quantised": quantised, "max_position_error": p["max_error"],
+              "quantised": quantised, "position_targets": dict(sorted(counts.items())),
+              "normal_targets": _normal_counts(p, first.prims), "max_position_error": p["max_error"],
               "max_normal_error_degrees": p["max_normal_error"]}
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
                                               "frames": int(len(p["times"])), "compact": report,
@@ -337,6 +345,14 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
                                               "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)} for label, bk in bakes]}}
     return b, report
+
+
+def _normal_counts(p, prims) -> dict:
+    out: dict = {}
+    for pr in prims:
+        for n in p["prims"][pr.key]["normal_encodings"]:
+            out[n] = out.get(n, 0) + 1
+    return dict(sorted(out.items()))
 
 
 EXACT_SIZE_LIMIT = 20_000_000  # vertex-frames up to which the exact replay is built to report its size
