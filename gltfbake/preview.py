@@ -18,6 +18,7 @@ MESH = np.array([178.0, 190.0, 214.0])
 LABEL = 16  # pixels of each cell's label strip
 SHEET_SIZE = (1024, 768)
 SHEET_FRAMES = 12
+MAX_GIF_FRAMES = 3000  # a GIF of every baked frame: more than this is a request for a film
 
 
 def _pil():
@@ -158,6 +159,9 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
         raise UsageError(f"--view must be one of {', '.join(VIEWS)}, not {view!r}")
     lower = str(path).lower()
     if lower.endswith(".gif"):
+        if len(frames.times) > MAX_GIF_FRAMES:
+            raise UsageError(f"a GIF of {len(frames.times)} frames (at most {MAX_GIF_FRAMES}): bake fewer with --fps, "
+                             "--times or --start/--end")
         ims = gif_frames(frames, size or (512, 512), view)
         durations = np.diff(frames.times) if len(frames.times) > 1 else np.array([0.1])
         ms = [int(round(1000 * d)) for d in np.append(durations, durations[-1])]

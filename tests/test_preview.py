@@ -139,6 +139,8 @@ def test_preview_refuses_to_overwrite_its_input_and_bad_sizes(tmp_path):
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     r = run("preview", tmp_path / "a.npz", "-o", tmp_path / "x.jpg")
     assert r.returncode == 2 and ".png" in r.stderr
+    r = run("preview", ARM_GLB, "-o", tmp_path / "x.gif", "-a", "wave", "--fps", 5000)  # 10,001 frames
+    assert r.returncode == 2 and "at most" in r.stderr and not (tmp_path / "x.gif").exists()
 
 
 def test_compare_plot_draws_the_worst_frame_and_the_error_curve(tmp_path):

@@ -26,9 +26,11 @@ from .options import BAKE, Finite, _times
 @click.option("--times", callback=_times, metavar="T0,T1,...", help="glTF/GLB INPUT: bake at these times.")
 @click.option("--space", type=click.Choice(["world", "local"]), default=BAKE.space, show_default=True)
 @click.option("--skinning", type=click.Choice(["lbs", "dqs"]), default=BAKE.skinning, show_default=True)
+@click.option("--start", type=Finite(), default=None, help="glTF/GLB INPUT: first time, seconds.")
+@click.option("--end", type=Finite(), default=None, help="glTF/GLB INPUT: last time, seconds.")
 @click.option("--scene", type=click.IntRange(min=0), default=None, help="glTF/GLB INPUT: the scene to bake.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing on stderr but errors.")
-def preview(input, output, animation, count, size, view, fps, times, space, skinning, scene, quiet):
+def preview(input, output, animation, count, size, view, fps, times, space, skinning, start, end, scene, quiet):
     """Draw INPUT (a glTF/GLB, baked first, or an NPZ bake) as a contact sheet of evenly spaced
     frames labelled with their times, or as an animated GIF of every baked frame: flat-shaded,
     one camera framing the whole bake's bounding box.  Needs gltfbake[preview] (Pillow).
@@ -56,11 +58,19 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
 
         asset = gltfbake.load(input)
         opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
-                           times=None if times is None else tuple(times), space=space, skinning=skinning,
+                           times=None if times is None else tuple(times), start=start, end=end, space=space,
+                           skinning=skinning,
                            normals=False, scene=scene)
         if any(os.path.exists(p) and same_file(output, p) for p in asset.doc.referenced_files()):
             raise UsageError(f"the picture {output} would overwrite a file {input} reads")
-        frames = Frames.from_bake(asset.bake(**{"animation": opts.animation, **opts.bake_kwargs()}))
+        from ..bake import Bake
+        from ..preview import MAX_GIF_FRAMES
+
+        job = Bake(asset, opts.animation, **opts.bake_kwargs())  # the times, before any evaluation
+        if output.lower().endswith(".gif") and len(job.times) > MAX_GIF_FRAMES:
+            raise UsageError(f"a GIF of {len(job.times)} frames (at most {MAX_GIF_FRAMES}): bake fewer with --fps, "
+                             "--times or --start/--end")
+        frames = Frames.from_bake(job.result())
     info = save(frames, output, count=count, size=None if size is None else parse_size(size), view=view)
     if not quiet:
         what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
