@@ -74,13 +74,16 @@ class Frames:
 
 def render(frames: Frames, f: int, camera: Camera, colours: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(image [h, w, 3] uint8, coverage [h, w] bool) of frame ``f``: every primitive together,
-    flat-shaded (``colours``: {key: [T, 3]} colours per triangle, drawn as they are)."""
+    flat-shaded (``colours``: {key: [V, 3]} colours per vertex, interpolated, unshaded)."""
     pts, tris, cols = [], [], []
     offset = 0
     for key, pos in frames.positions.items():
         t = frames.triangles[key]
         p = pos[f].astype(np.float64)
-        cols.append(shade(p, t, camera)[:, None] * MESH if colours is None else colours[key])  # data: unshaded
+        if colours is None:
+            cols.append(shade(p, t, camera)[:, None] * MESH)
+        else:  # data, drawn unshaded: per vertex [V, 3], interpolated across each triangle
+            cols.append(colours[key][t])
         pts.append(p)
         tris.append(t + offset)
         offset += len(p)
@@ -210,9 +213,10 @@ def errors_of(frames: Frames, other: dict) -> tuple[dict, np.ndarray]:
 
 def error_map(frames: Frames, rel: dict, per_frame: np.ndarray, path: str, view: str = "front",
               size=(1100, 520), title: str = "") -> int:
-    """Write ``path`` (PNG): the frame with the largest error, each triangle coloured by the mean
-    relative error of its vertices (``rel``: {key: [F, V]} from :func:`errors_of`) with a colour
-    bar, beside a plot of the largest error per frame (``per_frame`` [F]); returns that frame."""
+    """Write ``path`` (PNG): the frame with the largest error, each vertex coloured by its
+    relative error (``rel``: {key: [F, V]} from :func:`errors_of`), interpolated across the
+    triangles, with a colour bar, beside a plot of the largest error per frame (``per_frame``
+    [F]); returns that frame."""
     from .writers.atomic import atomic_file
 
     image_mod, draw_mod, font_mod = _pil()
@@ -221,7 +225,7 @@ def error_map(frames: Frames, rel: dict, per_frame: np.ndarray, path: str, view:
     shown = Frames(frames.times, {k: frames.positions[k] for k in rel}, {k: frames.triangles[k] for k in rel})
     top = max((float(e[f].max(initial=0.0)) for e in rel.values()), default=0.0)
     scale = top if top > 0 else 1.0
-    colours = {k: colormap(rel[k][f][shown.triangles[k]].mean(axis=1) / scale) for k in rel}
+    colours = {k: colormap(rel[k][f] / scale) for k in rel}
     side = min(width // 2, height - 60)
     camera = Camera(shown.bounds(), side, side, view)
     pic, _ = render(shown, f, camera, colours)

@@ -64,8 +64,10 @@ def shade(points: np.ndarray, triangles: np.ndarray, camera: Camera) -> np.ndarr
 def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, width: int, height: int,
               background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray]:
     """(image [height, width, 3] uint8, triangle index per pixel [height, width], -1 where none)
-    of triangles [T, 3] over ``screen`` points [V, 3] (from :meth:`Camera.project`), each filled
-    with its colour [T, 3] (0-255), nearest first."""
+    of triangles [T, 3] over ``screen`` points [V, 3] (from :meth:`Camera.project`), nearest
+    first, each filled with its colour ``colours`` [T, 3] (0-255), or, given per-corner colours
+    [T, 3 corners, 3], with those interpolated across it (barycentric, as a GPU interpolates a
+    varying in an orthographic view)."""
     tri = np.asarray(triangles, np.int64)
     p = screen[tri]  # [T, 3 corners, 3]
     x0 = np.clip(np.ceil(p[:, :, 0].min(1) - 0.5), 0, width - 1).astype(np.int64)
@@ -75,7 +77,8 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
     area = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
     live = (x1 >= x0) & (y1 >= y0) & (area != 0) & np.all(np.isfinite(p.reshape(len(p), -1)), axis=1)
     span = np.maximum(x1 - x0 + 1, y1 - y0 + 1)
-    pix_all, depth_all, id_all = [], [], []
+    pix_all, depth_all, id_all, bary_all = [], [], [], []
+    smooth = np.ndim(colours) == 3
     size = 1
     while True:
         group = np.flatnonzero(live & (span <= size) & (span > size // 2))
@@ -100,6 +103,8 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
                 pix_all.append(py[rows, cols] * width + px[rows, cols])
                 depth_all.append(z[rows, cols])
                 id_all.append(g[rows])
+                if smooth:
+                    bary_all.append(np.stack([w0[rows, cols], w1[rows, cols]], axis=1))
         if size >= max(width, height) or not np.any(live & (span > size)):
             break
         size *= 2
@@ -113,5 +118,12 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
         first = np.ones(len(pix), bool)
         first[1:] = pix[1:] != pix[:-1]
         owner[pix[first]] = ids[first]
-        image[pix[first]] = np.clip(np.asarray(colours)[ids[first]], 0, 255).astype(np.uint8)
+        col = np.asarray(colours, np.float64)
+        if smooth:
+            b = np.concatenate(bary_all)[order][first]
+            c = col[ids[first]]  # [P, 3 corners, 3]
+            shaded = b[:, :1] * c[:, 0] + b[:, 1:2] * c[:, 1] + (1 - b[:, :1] - b[:, 1:2]) * c[:, 2]
+        else:
+            shaded = col[ids[first]]
+        image[pix[first]] = np.clip(np.rint(shaded), 0, 255).astype(np.uint8)
     return image.reshape(height, width, 3), owner.reshape(height, width)

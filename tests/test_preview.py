@@ -181,3 +181,15 @@ def test_the_readme_contact_sheet_is_what_the_script_makes_now(tmp_path):
     args[args.index("-o") + 1] = str(tmp_path / "sheet.png")
     assert run(*args).returncode == 0
     assert np.array_equal(read(tmp_path / "sheet.png"), read(mod.OUT)), "run python samples/contact_sheet.py"
+
+
+def test_per_corner_colours_are_interpolated_across_a_triangle():
+    pts = np.array([[0, 0, 0], [99, 0, 0], [0, 99, 0]], float)
+    corners = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255]]], float)
+    img, owner = rasterize(pts, np.array([[0, 1, 2]]), corners, 100, 100)
+    # the pixel whose centre is (33.5, 33.5): barycentric weights (1 - 67/99, 33.5/99, 33.5/99)
+    w1 = w2 = 33.5 / 99
+    expected = np.array([255 * (1 - w1 - w2), 255 * w1, 255 * w2])
+    assert np.abs(img[33, 33].astype(float) - expected).max() <= 1
+    assert tuple(img[0, 0]) == (250, 3, 3) or img[0, 0][0] > 245  # next to the red corner
+    assert owner[90, 90] == -1  # outside the triangle: background
