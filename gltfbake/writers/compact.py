@@ -228,14 +228,16 @@ def _basis(res: _Residuals, budget_abs: float, k_fixed):
 ENCODINGS = {"int16": (np.int16, 32767.0, 8), "int8": (np.int8, 127.0, 4), "float": (np.float32, None, 12)}
 
 
-def _choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int):
+def _choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int, scale=None):
     """(encoding names [K], scales [K]) of targets [K, V*3] stored within ``budget`` of rounding
     at any vertex, as ``mode`` asks: 0 float32; 1 16-bit; 2, 3, ... 16-bit and, for the targets
     that move vertices least, 8-bit while the sum of their rounding bounds stays within
     budget / 2^(mode - 2) (a target's rounding moves a vertex by at most amplitude x scale x
-    sqrt(3) x 0.5 / Q, ``amplitude`` its largest |coefficient|)."""
+    sqrt(3) x 0.5 / Q, ``amplitude`` its largest |coefficient|).  ``scale``: each target's
+    scale, at least its largest |value| (default: that)."""
     k = len(targets)
-    scale = np.abs(targets).max(axis=1, initial=0.0) if k else np.zeros(0)
+    if scale is None:
+        scale = np.abs(targets).max(axis=1, initial=0.0) if k else np.zeros(0)
     scale = np.where(scale > 0, scale, 1.0)
     names = ["float" if mode == 0 else "int16"] * k
     if mode >= 2 and k:
@@ -273,10 +275,11 @@ def _weights_at(key_times, weights, times):
 
 SPLITS = ((0.3, 0.6), (0.0, 0.9))  # (frames, basis) shares of D tried
 BASIS_SHARES = (0.9, 0.75)  # frames + basis shares; the rest of D is left for the rounding
-QUANTISE_MODES = (2, 4, 1, 0)  # see _encode
+# (rounding mode, shared scales) tried in turn, see _choose and _shared_scales
+QUANTISE_MODES = ((2, True), (2, False), (4, False), (1, False), (0, False))
 NORMAL_FIT = 0.05  # normals fitted within this distance of the unit normals (about 3 degrees) at kept frames
 NORMAL_SAMPLE = 4096  # vertices the number of normal targets is chosen on
-NORMAL_ROUND = 0.01  # rounding of the normal targets kept, at most (a unit-vector length)
+NORMAL_ROUND = 0.03  # rounding of the normal targets kept, at most (a unit-vector length)
 
 
 def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPLITS) -> dict:
@@ -309,7 +312,10 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPL
                 break  # the basis share changes nothing then
     # build the smallest first; the first within D is kept (a fixed K: the most accurate)
     for _, kept, f1, f2, res in sorted(candidates, key=lambda c: c[0]):
+        with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
         for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
+            if mode[1] and not with_normals:
+                continue  # shared scales are for normal targets
             result = _build(data, diag, times, spans, kept, basis, k_fixed, tolerance * f2,
                             tolerance * (1 - f1 - f2), mode, res)
             if result["max_error"] <= tolerance:
@@ -364,24 +370,21 @@ def _fit_errors(w: np.ndarray, nx: np.ndarray):
     return error
 
 
-def _normal_targets(nrm, kept, base_frame, weights, ordered: bool):
-    """Normal targets [K, V*3] sharing the positions' weights, fitted by least squares.  With an
-    ``ordered`` basis (leading components first) only the first K_n are fitted, K_n the
-    fewest whose fit stays within NORMAL_FIT of every normal of the kept frames (searched on
-    NORMAL_SAMPLE vertices spread over the mesh); the others get empty normal targets (zero
-    deltas, no bytes).  Each fitted one is 16- or 8-bit where its values fit [-1, 1] and the
-    rounding stays within NORMAL_ROUND, float32 otherwise.
-    Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
-    k = weights.shape[1]
+def _normal_fit(nrm, kept, base_frame, coef, ordered: bool):
+    """(K_n, normal deltas per unit of each of the first K_n coefficients [K_n, V*3] float32):
+    the least-squares fit of the kept frames' normal deltas.  With an ``ordered`` basis (leading
+    components first) K_n is the fewest whose fit stays within NORMAL_FIT of every normal of
+    the kept frames (searched on NORMAL_SAMPLE vertices spread over the mesh); else all."""
+    k = coef.shape[1]
     v = nrm.shape[1]
     n0 = nrm[base_frame].astype(np.float32).reshape(1, -1)
     nx = nrm[kept].reshape(len(kept), -1) - n0
-    w64 = weights.astype(np.float64)
+    c64 = np.asarray(coef, np.float64)
     kn = k
     if ordered and k:
         sample = np.unique(np.linspace(0, v - 1, min(v, NORMAL_SAMPLE)).astype(np.int64))
         cols = (3 * sample[:, None] + np.arange(3)).reshape(-1)
-        error = _fit_errors(w64, nx[:, cols].astype(np.float64))
+        error = _fit_errors(c64, nx[:, cols].astype(np.float64))
         lo, hi = -1, k
         while hi - lo > 1:
             mid = (lo + hi) // 2
@@ -390,9 +393,17 @@ def _normal_targets(nrm, kept, base_frame, weights, ordered: bool):
             else:
                 lo = mid
         kn = hi
-    used = np.zeros((k, nx.shape[1]), np.float32)  # as the file will have them: rounded, or zero
-    fit = np.linalg.pinv(w64[:, :kn]).astype(np.float32) @ nx if kn else used[:0]
-    amp = np.abs(weights).max(axis=0, initial=0.0) if k else np.zeros(0)
+    fit = np.linalg.pinv(c64[:, :kn]).astype(np.float32) @ nx if kn else np.zeros((0, nx.shape[1]), np.float32)
+    return kn, fit
+
+
+def _normal_store(fit: np.ndarray, k: int, amp: np.ndarray):
+    """The first len(``fit``) of ``k`` normal targets stored (the rest empty: zero deltas, no
+    bytes), each 8- or 16-bit where its values fit [-1, 1] and the rounding stays within
+    NORMAL_ROUND, float32 otherwise (``amp``: each target's largest |weight|).
+    Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
+    kn = len(fit)
+    used = np.zeros((k, fit.shape[1]), np.float32)  # as the file will have them: rounded, or zero
     peak = np.array([max(float(r.max(initial=0.0)), -float(r.min(initial=0.0))) for r in fit])
     names = ["empty"] * k
     stored: list = [None] * k
@@ -427,25 +438,38 @@ def _estimate(data, diag, kept, basis, k_fixed, d2, d3, res) -> int:
     for key, (pos, nrm) in data.items():
         coef, vecs = _targets(pos, kept, key, basis, k_fixed, d2 * diag[key], res)
         amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
-        names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0])
+        names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0][0])
         per = sum(ENCODINGS[n][2] for n in names) + (8 * len(names) if nrm is not None else 0)
         total += pos.shape[1] * per + coef.size * 4
     return total + 4 * len(kept)  # and the key times
 
 
-def _build(data, diag, times, spans, kept, basis, k_fixed, d2, d3, mode: int, res: dict) -> dict:
+def _build(data, diag, times, spans, kept, basis, k_fixed, d2, d3, mode, res: dict) -> dict:
+    """``mode``: (the rounding mode of :func:`_choose`, whether positions and normals share
+    each target's scale)."""
+    mode, shared = mode
     base_frame = kept[0]
     prims, worst, worst_n = {}, 0.0, 0.0
     for key, (pos, nrm) in data.items():
         v = pos.shape[1]
         coef, vecs = _targets(pos, kept, key, basis, k_fixed, d2 * diag[key], res)
         amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
-        names, scale = _choose(vecs, amplitude, d3 * diag[key], mode)
+        kn, nfit = _normal_fit(nrm, kept, base_frame, coef, basis != "frames") if nrm is not None and len(vecs) \
+            else (0, None)
+        scales = None
+        if shared and mode and nfit is not None:
+            # a morph target's weight moves its position and its normal deltas: one scale that
+            # both fit within lets the normal targets be 8- or 16-bit too (the positions then use
+            # less of their bits; their rounding is measured like the rest)
+            scales = np.abs(vecs).max(axis=1, initial=0.0)
+            scales[:kn] = np.maximum(scales[:kn], np.abs(nfit).max(axis=1, initial=0.0))
+        names, scale = _choose(vecs, amplitude, d3 * diag[key], mode, scales)
         stored, deq = _store(vecs, names, scale)
         weights = (coef * scale).astype(np.float32)
         ntargets = nstored = nnames = None
-        if nrm is not None and len(vecs):
-            nstored, ntargets, nnames = _normal_targets(nrm, kept, base_frame, weights, basis != "frames")
+        if nfit is not None:
+            nstored, ntargets, nnames = _normal_store(nfit / scale[:kn, None].astype(np.float32), len(vecs),
+                                                      np.abs(weights).max(axis=0, initial=0.0))
         err, nerr = _measure(pos, nrm, base_frame, kept, times, spans, weights, deq,
                              None if nrm is None else (ntargets if ntargets is not None
                                                        else np.zeros((0, v * 3), np.float32)), diag[key])
