@@ -34,6 +34,7 @@ BITS = {
     "meshopt": {"position": 14, "weights": 8, "rotation": 16, "translation": 16},
     "gltfpack-c": {"position": 14, "weights": 8, "rotation": 12, "translation": 16},
     "gltfpack-cc": {"position": 14, "weights": 8, "rotation": 12, "translation": 16},
+    "gltfpack-khr": {"position": 14, "weights": 8, "rotation": 12, "translation": 16},
 }
 FPS = 30
 
@@ -106,14 +107,15 @@ def test_compressed_bake_equals_glTF_Transform_decoding(tmp_path, asset, variant
     comp = compressed(src, variant)
     plain = decompressed(comp, str(tmp_path / "plain.glb"))
     doc = glb_json(comp)
-    filtered = any(((bv.get("extensions") or {}).get("EXT_meshopt_compression") or {}).get("filter", "NONE") != "NONE"
-                   for bv in doc.get("bufferViews", []))
+    filtered = any((ext or {}).get("filter", "NONE") != "NONE" for bv in doc.get("bufferViews", [])
+                   for name, ext in (bv.get("extensions") or {}).items() if name.endswith("meshopt_compression"))
     for clip in clips(src):
         mine, man = bake(comp, clip, tmp_path, "comp")
         theirs, _ = bake(plain, clip, tmp_path, "plain")
         assert sorted(mine) == sorted(theirs)
         for key, p in mine.items():
-            expected = "KHR_draco_mesh_compression" if variant == "draco" else "EXT_meshopt_compression"
+            expected = {"draco": "KHR_draco_mesh_compression", "gltfpack-khr": "KHR_meshopt_compression"}.get(
+                variant, "EXT_meshopt_compression")
             assert expected in man["primitives"][key].get("compression", ""), man["primitives"][key]
             if filtered:  # 1 ULP of a 16-bit quaternion (1/32767) per joint on the chain, at most d away
                 tol = chain_depth(doc) * 4 / 32767 * diag(theirs[key])
