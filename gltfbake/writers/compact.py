@@ -133,6 +133,10 @@ class _Residuals:
         self.r_base: np.ndarray | None = None
         self.ok: dict = {}  # K -> its largest vertex distance, for every K evaluated
         self.watched = np.zeros(0, np.int64)
+        self.found: dict = {}  # budget -> its smallest K
+        self.w_x: np.ndarray | None = None
+        self.w_c: np.ndarray | None = None
+        self.w_vt: np.ndarray | None = None
 
     def _step(self, k0: int, r0, k1: int, out: np.ndarray) -> float:
         """``out`` = residual at K = k1 from the one at k0 (``r0``; None: ``x``); its largest
@@ -155,6 +159,11 @@ class _Residuals:
         self._watch(i[np.argsort(d)[-WATCH:]])
         return float(np.sqrt(worst))
 
+    def release(self) -> None:
+        """Free what only the search needs (the deltas, the kept residual, the watch list): the
+        builds use the coefficients and the basis."""
+        self.x = self.r_base = self.w_x = self.w_c = self.w_vt = None  # type: ignore[assignment]
+
     def _watch(self, flat: np.ndarray) -> None:
         """Add vertex-frames (flat indices f * V + v) to the watch list, whose residual at any K
         is a few small products: a lower bound of the whole residual's largest distance."""
@@ -168,13 +177,20 @@ class _Residuals:
         self.w_vt = self.vt[:, cols].reshape(self.rank, len(flat), 3).astype(np.float64)  # [rank, N, 3]
 
     def _watched_error(self, k: int) -> float:
+        assert self.w_x is not None and self.w_c is not None and self.w_vt is not None
         r = self.w_x - np.einsum("nk,knc->nc", self.w_c[:, :k], self.w_vt[:k])
         return float(np.sqrt(np.einsum("nc,nc->n", r, r).max(initial=0.0)))
 
     def smallest_k(self, budget: float) -> int:
         """The smallest K within ``budget`` at every vertex of every row (the error does not grow
         with K).  A failure stays one for smaller budgets, so calls with decreasing budgets
-        search on from one another."""
+        search on from one another; a budget asked again is answered from memory."""
+        if budget in self.found:
+            return self.found[budget]
+        self.found[budget] = k = self._search(budget)
+        return k
+
+    def _search(self, budget: float) -> int:
         n, m = self.x.shape
         if self.rank == 0:
             return 0
@@ -310,6 +326,9 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPL
                                          tolerance * (1 - f1 - f2), res), kept, f1, f2, res))
             if basis == "frames" or k_fixed is not None:
                 break  # the basis share changes nothing then
+    for *_, res in candidates:  # every K is searched: what the searches held is not needed again
+        for r in res.values():
+            r.release()
     # build the smallest first; the first within D is kept (a fixed K: the most accurate)
     for _, kept, f1, f2, res in sorted(candidates, key=lambda c: c[0]):
         with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
