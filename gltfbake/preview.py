@@ -52,10 +52,12 @@ class Frames:
         return np.array([lo, hi], np.float64)
 
     @classmethod
-    def from_npz(cls, path):
+    def from_npz(cls, path, loaded=None):
+        """The frames of an NPZ bake; ``loaded``: its (times, {key: positions}) when the caller
+        has read them already (only the triangles are read then)."""
         from .compare import load_npz
 
-        times, prims = load_npz(path)
+        times, prims = load_npz(path) if loaded is None else loaded
         tris = {}
         with np.load(path, allow_pickle=False) as d:
             for key in prims:
@@ -153,6 +155,13 @@ def gif_frames(frames: Frames, size=(512, 512), view: str = "front") -> list:
     return out
 
 
+def check_gif(frames: int) -> None:
+    """Refuse a GIF of more than MAX_GIF_FRAMES frames (before they are baked, where possible)."""
+    if frames > MAX_GIF_FRAMES:
+        raise UsageError(f"a GIF of {frames} frames (at most {MAX_GIF_FRAMES}): bake fewer with --fps, "
+                         "--times or --start/--end")
+
+
 def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: str = "front") -> dict:
     """Write a contact sheet (``.png``) or an animated GIF of every frame (``.gif``) to ``path``
     atomically; returns what was drawn."""
@@ -162,9 +171,7 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
         raise UsageError(f"--view must be one of {', '.join(VIEWS)}, not {view!r}")
     lower = str(path).lower()
     if lower.endswith(".gif"):
-        if len(frames.times) > MAX_GIF_FRAMES:
-            raise UsageError(f"a GIF of {len(frames.times)} frames (at most {MAX_GIF_FRAMES}): bake fewer with --fps, "
-                             "--times or --start/--end")
+        check_gif(len(frames.times))
         ims = gif_frames(frames, size or (512, 512), view)
         durations = np.diff(frames.times) if len(frames.times) > 1 else np.array([0.1])
         ms = [int(round(1000 * d)) for d in np.append(durations, durations[-1])]

@@ -62,31 +62,33 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
         head = (f"bake of {asset.name} differs from {golden}" +
                 (f": worst {worst.key}, frame {worst.frame} (t = {worst.time:.6g} s), vertex {worst.vertex}, "
                  f"{worst.max_rel:.3g} of the diagonal (rtol {rtol:g})" if worst and not rep.problems else ""))
-        raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") + _picture(golden, result) +
+        raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") +
+                             _picture(golden, times_g, prims_g, result) +
                              "\n(run pytest --gltfbake-update-golden to accept the new bake)")
 
 
-def _picture(golden: str, result) -> str:
+def _picture(golden: str, times, golden_prims: dict, result) -> str:
     """A line naming the error map of ``result`` against ``golden`` (``compare --plot``'s picture),
-    written to GLTFBAKE_DIFF_DIR or the temporary folder; or how to get one."""
+    written to GLTFBAKE_DIFF_DIR or the temporary folder, never over the golden file; or why
+    there is none."""
     import tempfile
 
     from .errors import GltfbakeError
 
     try:
         from .preview import Frames, error_map, errors_of
-        from .compare import load_npz
+        from .writers.atomic import transaction
 
-        times, prims = load_npz(golden)
         bake = Frames.from_bake(result)
-        frames = Frames(times, {k: prims[k] for k in bake.positions if k in prims},
-                        {k: bake.triangles[k] for k in bake.positions if k in prims})
+        shared = [k for k in bake.positions if k in golden_prims]
+        frames = Frames(times, {k: golden_prims[k] for k in shared}, {k: bake.triangles[k] for k in shared})
         rel, per_frame = errors_of(frames, bake.positions)
         folder = os.environ.get("GLTFBAKE_DIFF_DIR") or tempfile.gettempdir()
         path = os.path.join(folder, f"gltfbake-diff-{os.path.splitext(os.path.basename(golden))[0]}.png")
-        error_map(frames, rel, per_frame, path, title=os.path.basename(golden))
+        with transaction(protect=[os.path.realpath(golden)]):
+            error_map(frames, rel, per_frame, path, title=os.path.basename(golden))
         return f"\npicture of the difference: {path}"
-    except GltfbakeError as exc:  # no Pillow, or nothing comparable to draw
+    except GltfbakeError as exc:  # no Pillow, nothing comparable to draw, an unwritable folder
         return f"\n(no picture: {exc})"
 
 

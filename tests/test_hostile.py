@@ -72,6 +72,7 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     glb = tmp_path / "arm.glb"
     gltfbake.load(src)  # sanity: the asset is fine
     assert run("bake", src, "-o", glb)[0].returncode == 0
+    assert run("bake", src, "-o", tmp_path / "a.npz")[0].returncode == 0
     os.link(glb, tmp_path / "hard.glb")
     os.symlink(glb, tmp_path / "soft.glb")
     before = snapshot(tmp_path)
@@ -84,6 +85,12 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
         ("bake", src, "-o", tmp_path / "other" / ".." / "arm.npz", "--depfile", src),   # depfile = input
         ("bake", src, "-o", tmp_path / "skin.png", "--format", "glb"),                  # over its image
         ("bake", src, "-o", tmp_path, "--format", "obj"),       # a folder output holding the input
+        ("bake", src, "-o", tmp_path, "--format", "vat"),       # the same, textures
+        ("preview", glb, "-o", tmp_path / "soft.glb"),          # a picture over (a link to) the input
+        ("preview", src, "-o", tmp_path / "skin.png"),          # a picture over the input's image
+        ("preview", tmp_path / "a.npz", "-o", tmp_path / "a.npz"),                      # over its NPZ
+        ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "a.npz"),             # a plot over A
+        ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "skin.png"),          # over B's image
     ]
     (tmp_path / "other").mkdir()
     for args in cases:

@@ -193,3 +193,37 @@ def test_per_corner_colours_are_interpolated_across_a_triangle():
     assert np.abs(img[33, 33].astype(float) - expected).max() <= 1
     assert tuple(img[0, 0]) == (250, 3, 3) or img[0, 0][0] > 245  # next to the red corner
     assert owner[90, 90] == -1  # outside the triangle: background
+
+
+def test_preview_full_disk_sigterm_and_a_second_run(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from gltfbake.samples import scalable_rig
+
+    full = tmp_path / "full"
+    full.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        r = run("preview", ARM_GLB, "-o", full / "a.gif", "--fps", 60)
+        assert r.returncode == 3 and r.stderr.strip() == f"error: cannot write {full / 'a.gif'}: No space left on device"
+        assert os.listdir(full) == []
+    finally:
+        subprocess.run(["umount", str(full)], capture_output=True)
+    out = tmp_path / "a.gif"
+    out.write_bytes(b"old")
+    rig = tmp_path / "rig.glb"
+    scalable_rig(vertices=30_000, joints=8, duration=10.0).save(rig)  # hundreds of frames to draw
+    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "preview", str(rig), "-o", str(out)],
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(3)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and err.strip().startswith("error: interrupted"), err
+    assert out.read_bytes() == b"old" and sorted(os.listdir(tmp_path)) == ["a.gif", "full", "rig.glb"]
+    for size in ("120x90", "160x100"):  # a second run replaces the first
+        assert run("preview", ARM_GLB, "-o", out, "--fps", 5, "--size", size).returncode == 0
+    assert read(out).shape[:2] == (100, 160)

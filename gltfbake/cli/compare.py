@@ -45,12 +45,27 @@ def compare(first, second, tolerance, animation, as_json, plot, quiet):
     tb, b = load_any(second, times=ta, animation=FIRST_CLIP if animation is None else animation)
     rep = diff(ta, a, tb, b)
     if plot is not None:
-        from ..preview import Frames, error_map, errors_of
-
-        frames = Frames.from_npz(first)
-        rel, per_frame = errors_of(frames, b)
-        error_map(frames, rel, per_frame, plot, title=f"{first} vs {second}")
+        _plot(first, second, (ta, a), b, plot)
     if not quiet:
         click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))
     if not rep.ok(tolerance):
         raise SystemExit(EXIT_COMPARE_MISMATCH)
+
+
+def _plot(first: str, second: str, loaded, other: dict, plot: str) -> None:
+    """The error map of ``compare --plot``, never written over FIRST, SECOND or what SECOND reads."""
+    import os
+
+    from ..preview import Frames, error_map, errors_of
+    from ..writers.atomic import transaction
+
+    protect = [os.path.realpath(first), os.path.realpath(second)]
+    if not second.lower().endswith(".npz"):
+        from ..document import load_document
+
+        protect += load_document(second).referenced_files()
+    with transaction(protect=protect) as outputs:
+        outputs.claim(plot)
+        frames = Frames.from_npz(first, loaded)
+        rel, per_frame = errors_of(frames, other)
+        error_map(frames, rel, per_frame, plot, title=f"{first} vs {second}")

@@ -41,37 +41,32 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
       gltfbake preview walk.npz -o walk.gif --size 320x240 --view side
     """
     show_warnings(quiet)
-    from ..errors import UsageError
-    from ..files import same_file
-    from ..preview import Frames, _pil, parse_size, save
+    from ..preview import Frames, _pil, check_gif, parse_size, save
+    from ..writers.atomic import transaction
 
     _pil()  # before any baking: a missing extra costs nothing
-    if os.path.exists(output) and same_file(output, input):
-        raise UsageError(f"the picture {output} would overwrite the input {input}")
+    picture_size = None if size is None else parse_size(size)
     if input.lower().endswith(".npz"):
-        frames = Frames.from_npz(input)
+        with transaction(protect=[os.path.realpath(input)]) as outputs:
+            outputs.claim(output)  # never over the input: refused before anything is read
+            info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view)
     else:
         import gltfbake
 
+        from ..bake import Bake
         from ..defaults import FIRST_CLIP
         from ..options import BakeOptions
 
         asset = gltfbake.load(input)
         opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
                            times=None if times is None else tuple(times), start=start, end=end, space=space,
-                           skinning=skinning,
-                           normals=False, scene=scene)
-        if any(os.path.exists(p) and same_file(output, p) for p in asset.doc.referenced_files()):
-            raise UsageError(f"the picture {output} would overwrite a file {input} reads")
-        from ..bake import Bake
-        from ..preview import MAX_GIF_FRAMES
-
-        job = Bake(asset, opts.animation, **opts.bake_kwargs())  # the times, before any evaluation
-        if output.lower().endswith(".gif") and len(job.times) > MAX_GIF_FRAMES:
-            raise UsageError(f"a GIF of {len(job.times)} frames (at most {MAX_GIF_FRAMES}): bake fewer with --fps, "
-                             "--times or --start/--end")
-        frames = Frames.from_bake(job.result())
-    info = save(frames, output, count=count, size=None if size is None else parse_size(size), view=view)
+                           skinning=skinning, normals=False, scene=scene)
+        with transaction(protect=asset.doc.referenced_files()) as outputs:
+            outputs.claim(output)  # nor over a file the asset names (its buffers, its images)
+            job = Bake(asset, opts.animation, **opts.bake_kwargs())  # the times, before any evaluation
+            if output.lower().endswith(".gif"):
+                check_gif(len(job.times))
+            info = save(Frames.from_bake(job.result()), output, count=count, size=picture_size, view=view)
     if not quiet:
         what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
         click.echo(f"wrote {output}: {what}, {info['frames']} frame(s), {info['size'][0]}x{info['size'][1]}", err=True)

@@ -105,7 +105,8 @@ class Outputs:
         for p in self.protect:
             if same_file(path, p) or (folder and inside(p, path)):
                 what = "is" if same_file(path, p) else "contains"
-                raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads")
+                raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads "
+                                 "(gltfbake never overwrites its input)")
         if os.path.isdir(path) and not os.path.islink(path):
             if not folder:
                 raise OutputError(f"cannot write {path}: it is a folder")
