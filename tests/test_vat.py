@@ -200,3 +200,63 @@ def test_three_js_vertex_shader_plays_the_npz(tmp_path, name, src, opts, encodin
             shader = np.asarray(got[e["key"]], np.float64).reshape(p.shape)
             assert np.all(np.abs(shader - p) <= bound(encoding, p, e) + np.abs(p) * 2.0**-23), \
                 float(np.abs(shader - p).max())
+
+
+def _tmpfs(folder, size="64k"):
+    import subprocess
+
+    folder.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
+                      capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+
+
+def test_a_full_disk_is_one_line_exit_3_and_leaves_nothing(tmp_path):
+    import subprocess
+
+    full = tmp_path / "full"
+    _tmpfs(full)
+    try:
+        for enc in ("float16", "float32", "png16"):
+            out = full / f"v_{enc}"
+            r = run("bake", ARM_GLB, "-o", out, "--format", "vat", "--vat-encoding", enc, "--fps", 240)
+            assert r.returncode == 3, r.stderr
+            assert r.stderr.strip() == f"error: cannot write {out}: No space left on device"
+            assert os.listdir(full) == []
+    finally:
+        subprocess.run(["umount", str(full)], capture_output=True)
+
+
+def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from gltfbake.samples import scalable_rig
+
+    rig = tmp_path / "rig.glb"
+    scalable_rig(vertices=60_000, joints=16, duration=20.0).save(rig)
+    out = tmp_path / "vat"
+    assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
+    before = {n: (out / n).read_bytes() for n in outputs(out)}
+    for _attempt in range(3):  # a loaded machine may finish first: then try again
+        p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", str(rig), "-o", str(out), "--format", "vat"],
+                             stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while p.poll() is None and time.monotonic() < deadline and \
+                not any(n.startswith(".gltfbake-") for n in os.listdir(tmp_path)):
+            time.sleep(0.02)
+        time.sleep(0.5)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+        if p.returncode != 0:
+            break
+        assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
+    assert p.returncode == 143 and err.strip().startswith("error: interrupted"), err
+    assert {n: (out / n).read_bytes() for n in outputs(out)} == before  # the old output, untouched
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".gltfbake-")]
+    # a second run replaces the folder whole: nothing of the first (its EXR) remains
+    assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "png16").returncode == 0
+    assert sorted(outputs(out)) == ["mesh.glb", "node3_mesh0_prim0.normal.png", "node3_mesh0_prim0.position.png",
+                                    "vat.json"]

@@ -131,10 +131,22 @@ def _angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _write_exr(path: str, image: np.ndarray) -> None:
+    """Write ``image`` as an OpenEXR file.  OpenEXR reports a failed write (a full disk) as a
+    RuntimeError: it becomes the OSError every other write gives, so the transaction reports it
+    as one line naming the output (exit 3) and removes the temporaries."""
+    import errno
+
     openexr = _openexr()
     header = {"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}
-    with openexr.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
-        f.write(path)
+    try:
+        with openexr.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
+            f.write(path)
+    except RuntimeError as exc:
+        text = str(exc)
+        if "No space left on device" in text:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)) from None
+        raise OSError(errno.EIO, f"OpenEXR could not write it ({text.splitlines()[0][:200] if text else 'no reason'})"
+                      ) from None
 
 
 def _write_image(path: str, image: np.ndarray) -> None:
@@ -158,20 +170,16 @@ def _write_images(images: list) -> None:
             f.result()
 
 
-def _free_texcoord(asset, geom) -> str:
+def _texcoord_sets(asset, geom) -> tuple[str, bool]:
+    """(the set the texel coordinates go in: TEXCOORD_1, or the first the source leaves free
+    above it; whether the source has a TEXCOORD_0)."""
     from .source import extra_attributes
 
     used = set(extra_attributes(asset, geom.mesh, geom.primitive, prefixes=("TEXCOORD_",)))
     n = 1
     while f"TEXCOORD_{n}" in used:
         n += 1
-    return f"TEXCOORD_{n}"
-
-
-def _has_uv0(asset, geom) -> bool:
-    from .source import extra_attributes
-
-    return "TEXCOORD_0" in extra_attributes(asset, geom.mesh, geom.primitive, prefixes=("TEXCOORD_",))
+    return f"TEXCOORD_{n}", "TEXCOORD_0" in used
 
 
 def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "float16",
@@ -228,12 +236,12 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
             entry["normal_texture"] = None
         _write_images(images)
         del image, images
-        texcoord = _free_texcoord(bake.asset, pr.geom)
+        texcoord, has_uv0 = _texcoord_sets(bake.asset, pr.geom)
         entry["texcoord"] = texcoord
         uv = b.accessor(texel_coords(pr.geom.vertex_count, lay), target=ARRAY_BUFFER, minmax=False)
         # glTF wants TEXCOORD_n contiguous from 0: without a TEXCOORD_0 of its own the primitive
         # gets the texel coordinates there too, so that shaders find them in TEXCOORD_1 always
-        extra = {texcoord: uv, **({"TEXCOORD_0": uv} if texcoord == "TEXCOORD_1" and not _has_uv0(bake.asset, pr.geom)
+        extra = {texcoord: uv, **({"TEXCOORD_0": uv} if texcoord == "TEXCOORD_1" and not has_uv0
                                   else {})}
         node = _mesh(b, mats, pr, (p[0], n0), [], [], morph=False, attributes=extra)
         entry["glb_node"] = node
