@@ -128,9 +128,11 @@ def format_text(s: dict) -> str:
 
 
 def _instance_count(asset, node: int):
+    from .errors import GltfbakeError
+
     try:
         return len(asset.instance_matrices(node))
-    except Exception:  # info describes broken files too: the bake reports what is wrong
+    except GltfbakeError:  # info describes broken files too: the bake reports what is wrong
         return None
 
 

@@ -39,14 +39,6 @@ def _lib():
     return lib
 
 
-def available() -> bool:
-    try:
-        _lib()
-    except MeshoptMissing:
-        return False
-    return True
-
-
 def check(ext: dict, byte_length) -> str | None:
     """What is wrong with a compression object for a view of ``byte_length`` bytes (or None)."""
     mode, flt = ext.get("mode"), ext.get("filter", "NONE")

@@ -43,14 +43,6 @@ class Camera:
         y = self.height / 2 - (p @ self.up - self.centre[1]) * self.scale
         return np.stack([x, y, -(p @ self.toward)], axis=1)
 
-    def pixel_box(self, bounds: np.ndarray) -> tuple[int, int, int, int]:
-        """(x0, y0, x1, y1): the pixels whose centres lie inside the projection of ``bounds``."""
-        lo, hi = bounds
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        s = self.project(corners)
-        return (int(np.ceil(s[:, 0].min() - 0.5)), int(np.ceil(s[:, 1].min() - 0.5)),
-                int(np.floor(s[:, 0].max() - 0.5)), int(np.floor(s[:, 1].max() - 0.5)))
-
 
 def shade(points: np.ndarray, triangles: np.ndarray, camera: Camera) -> np.ndarray:
     """Flat shading per triangle [T] in [0.2, 1]: the light comes from the viewer."""
