@@ -308,7 +308,7 @@ def _batch(tmp, fps) -> dict:
         out[name] = time.perf_counter() - t0
         shutil.rmtree(target)
     code = ("import time; t = time.perf_counter(); from gltfbake.cluster import Cluster\n"
-            "with Cluster('local:2') as c: c.client.wait_for_workers(2)\nprint(time.perf_counter() - t)")
+            "with Cluster('local:2', 2) as c: c.client.wait_for_workers(2)\nprint(time.perf_counter() - t)")
     out["dask_startup"] = float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                                                text=True).stdout.split()[-1])
     out["copies"], out["rig"] = BATCH_COPIES, BATCH_RIG

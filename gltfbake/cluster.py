@@ -15,6 +15,7 @@ import os
 from .errors import UsageError
 
 ALLOWED_FAILURES = 3  # workers that may die running one job before it is reported as failed
+MAX_WORKERS = 1024  # local:N beyond this is a typo, not a machine (the same cap as --jobs)
 CONNECT_TIMEOUT = "10s"
 
 
@@ -26,13 +27,14 @@ def _distributed():
     return distributed
 
 
-def parse_scheduler(text: str):
-    """("local", N) for ``local`` / ``local:N``, else ("address", text)."""
+def parse_scheduler(text: str, jobs: int):
+    """("local", N) for ``local`` / ``local:N`` (no more workers than ``jobs``), else
+    ("address", text)."""
     if text == "local" or text.startswith("local:"):
         n = text.partition(":")[2] or str(os.cpu_count() or 1)
-        if not n.isdigit() or int(n) < 1:
-            raise UsageError(f"--scheduler {text!r}: local:N needs a positive number of workers")
-        return "local", int(n)
+        if not n.isdigit() or not 1 <= int(n) <= MAX_WORKERS:
+            raise UsageError(f"--scheduler {text!r}: local:N needs a number of workers from 1 to {MAX_WORKERS}")
+        return "local", min(int(n), max(1, jobs))
     return "address", text
 
 
@@ -50,9 +52,9 @@ def _run_job(job, task):
 class Cluster:
     """A Dask client (and, for ``local[:N]``, the local cluster it started), closed on exit."""
 
-    def __init__(self, scheduler: str):
+    def __init__(self, scheduler: str, jobs: int):
         distributed = _distributed()
-        kind, value = parse_scheduler(scheduler)
+        kind, value = parse_scheduler(scheduler, jobs)
         self.cluster = None
         import dask
 
@@ -71,6 +73,10 @@ class Cluster:
         except (OSError, TimeoutError) as exc:
             self.close()
             raise UsageError(f"cannot reach the Dask scheduler at {value}: {exc}") from None
+        except ValueError as exc:  # Dask's own parse of the address
+            self.close()
+            raise UsageError(f"--scheduler {value!r} is not a Dask scheduler address (tcp://HOST:PORT) or "
+                             f"local[:N]: {exc}") from None
 
     def run(self, job, tasks, lost):
         """Yield ``(job(task), worker address)`` for every task as it finishes; a task whose

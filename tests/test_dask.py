@@ -64,6 +64,12 @@ def test_unreachable_scheduler_and_missing_jobs_combination_are_usage_errors(tmp
     assert r.returncode == 2
     r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:x")
     assert r.returncode == 2 and "local:N" in r.stderr
+    for bad in ("", "nan", "inf", "tcp://[::1", "a/b", "local:0", "local:-1", "local:99999"):
+        r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", bad)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
+    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--jobs", 99999)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert os.listdir(tmp_path) == []
 
 
 def _free_port():

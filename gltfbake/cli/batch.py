@@ -85,7 +85,8 @@ def output_for(pattern: str, input: str) -> str:
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("-o", "--output", "pattern", required=True,
               help="Output pattern with {stem}, {name} or {dir} of each input, e.g. 'out/{stem}.npz'.")
-@click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, help="Files baked at once (processes).")
+@click.option("-j", "--jobs", type=click.IntRange(1, 1024), default=1,
+              help="Files baked at once (processes; never more than there are files).")
 @click.option("--scheduler", default=None, metavar="ADDRESS|local[:N]",
               help="Run the jobs on a Dask cluster: a scheduler's address (tcp://host:8786), or local[:N] for a "
                    "local cluster of N worker processes.  Inputs and outputs must be on a filesystem every worker "
@@ -117,7 +118,7 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
             raise click.UsageError("--jobs and --scheduler are two ways to run jobs: give one")
         from ..cluster import Cluster
 
-        with Cluster(scheduler) as cluster:
+        with Cluster(scheduler, len(tasks)) as cluster:
             _report(cluster.run(_job, tasks, _lost), quiet, len(tasks), where=True)
         sys.exit(0)
     pool = None
@@ -129,7 +130,7 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
 
         # "spawn": workers start clean (no inherited BLAS thread pools); results come back in order.
         # multiprocessing.Pool, for its terminate(): an interrupted batch stops its workers at once.
-        pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_worker_start)
+        pool = multiprocessing.get_context("spawn").Pool(min(jobs, len(tasks)), initializer=_worker_start)
         results = pool.imap(_job, tasks)
     try:
         _report(((r, None) for r in results), quiet, len(tasks))
