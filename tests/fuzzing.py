@@ -75,11 +75,10 @@ def _compressed_seeds(root) -> list:
             path = compressed(os.path.join(root, "assets", name), variant, required=False)
             if path is None:
                 continue
-            raw = _json_of(path)
-            with open(path, "rb") as f:
-                data = f.read()
-            (length,) = struct.unpack_from("<I", data, 12)
-            out.append((f"{os.path.basename(name)}-{variant}.glb", raw, data[20 + length + 8:]))
+            from shared import read_gltf
+
+            raw, binary = read_gltf(path)
+            out.append((f"{os.path.basename(name)}-{variant}.glb", raw, binary or b""))
     return out
 
 
@@ -114,22 +113,15 @@ def _textured_seed():
 
 def _json_of(path: str) -> dict:
     """The JSON of a .gltf, or of a GLB's first chunk, read here (not through gltfbake)."""
-    with open(path, "rb") as f:
-        data = f.read()
-    if data[:4] == b"glTF":
-        (length,) = struct.unpack_from("<I", data, 12)
-        data = data[20:20 + length]
-    return json.loads(data)
+    from shared import read_gltf
+
+    return read_gltf(path)[0]
 
 
 def glb(doc: dict, binary: bytes) -> bytes:
-    js = json.dumps(doc, allow_nan=True).encode()
-    js += b" " * (-len(js) % 4)
-    binary = binary + b"\0" * (-len(binary) % 4)
-    body = struct.pack("<II", len(js), 0x4E4F534A) + js
-    if binary:
-        body += struct.pack("<II", len(binary), 0x004E4942) + binary
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+    from shared import glb_bytes
+
+    return glb_bytes(doc, binary)
 
 
 def _paths(node, prefix=()):

@@ -94,3 +94,38 @@ def outputs(folder) -> list:
     names = os.listdir(folder)
     assert ".gltfbake" in names, f"{folder} has no .gltfbake marker"
     return [n for n in names if n != ".gltfbake"]
+
+
+def read_gltf(path) -> tuple[dict, bytes | None]:
+    """(JSON, binary chunk or None) of a .glb or .gltf, read here (not through gltfbake)."""
+    import json
+    import struct
+
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data[:4] != b"glTF":
+        return json.loads(data), None
+    (n,) = struct.unpack_from("<I", data, 12)
+    return json.loads(data[20:20 + n]), data[20 + n + 8:] if len(data) > 20 + n else None
+
+
+def glb_bytes(doc: dict, binary: bytes | None) -> bytes:
+    """A GLB of ``doc`` and ``binary`` (chunks padded as the spec says; NaN kept for hostile JSON)."""
+    import json
+    import struct
+
+    js = json.dumps(doc, allow_nan=True).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js
+    if binary:
+        binary = binary + b"\0" * (-len(binary) % 4)
+        body += struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+def write_gltf(path, doc: dict, binary: bytes | None) -> None:
+    """Write ``doc`` as a .gltf (no ``binary``) or a GLB."""
+    import json
+
+    with open(path, "w" if binary is None else "wb") as fh:
+        fh.write(json.dumps(doc) if binary is None else glb_bytes(doc, binary))

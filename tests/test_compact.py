@@ -1,20 +1,16 @@
 """Compact morph-target replays (issue 14): smaller files that three.js plays back within the
 asked tolerance of the full bake at every baked time, clean for the Khronos glTF-Validator."""
-import json
 import os
-import struct
 
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, TWIST, asset_file, diag, run, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, diag, read_gltf, run, shared_dir
 from tools import three_bake, validate
 
 
 def glb_json(path) -> dict:
-    data = open(path, "rb").read()
-    n = struct.unpack_from("<I", data, 12)[0]
-    return json.loads(data[20:20 + n])
+    return read_gltf(path)[0]
 
 
 def check_playback(tmp_path, glb, ref_npz, tolerance, clips):

@@ -10,12 +10,11 @@ run (glTF-Transform's ``draco`` and ``meshopt``, gltfpack ``-c``/``-cc``, defaul
 """
 import json
 import os
-import struct
 
 import numpy as np
 import pytest
 
-from shared import asset_file, diag, require_shared, run
+from shared import asset_file, diag, read_gltf, require_shared, run, write_gltf
 from tools import compressed, decompressed
 
 pytest.importorskip("DracoPy", reason='DracoPy is not installed (pip install "gltfbake[draco]")')
@@ -40,17 +39,11 @@ FPS = 30
 
 
 def glb_json(path) -> dict:
-    with open(path, "rb") as fh:
-        data = fh.read()
-    (n,) = struct.unpack("<I", data[12:16])
-    return json.loads(data[20:20 + n])
+    return read_gltf(path)[0]
 
 
 def source_json(path) -> dict:
-    if path.endswith(".glb"):
-        return glb_json(path)
-    with open(path) as fh:
-        return json.load(fh)
+    return read_gltf(path)[0]
 
 
 def chain_depth(doc: dict) -> int:
@@ -153,20 +146,18 @@ def test_corrupt_compressed_streams_are_one_line_naming_the_element(tmp_path):
     require_shared()
     for variant, pointer in (("meshopt", "/bufferViews/"), ("draco", "/extensions/KHR_draco_mesh_compression")):
         comp = compressed(asset_file("Fox"), variant)
-        data = bytearray(open(comp, "rb").read())
-        doc = glb_json(comp)
-        (n,) = struct.unpack("<I", data[12:16])
-        bin_start = 20 + n + 8
+        doc, binary = read_gltf(comp)
+        data = bytearray(binary)
         if variant == "meshopt":
             ext = next(bv["extensions"]["EXT_meshopt_compression"] for bv in doc["bufferViews"]
                        if "extensions" in bv and bv["extensions"]["EXT_meshopt_compression"]["mode"] == "ATTRIBUTES")
         else:
             ext = doc["bufferViews"][doc["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]
                                      ["bufferView"]]
-        start = bin_start + ext.get("byteOffset", 0)
+        start = ext.get("byteOffset", 0)
         data[start:start + ext["byteLength"]] = bytes([0xA5]) * ext["byteLength"]
         bad = tmp_path / f"bad_{variant}.glb"
-        bad.write_bytes(bytes(data))
+        write_gltf(bad, doc, bytes(data))
         r = run("bake", bad, "-o", tmp_path / "out.npz", "--frames", 2)
         assert r.returncode == 1, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and pointer in r.stderr, r.stderr
@@ -178,10 +169,8 @@ def test_fallback_buffer_is_never_read(tmp_path):
     require_shared()
     comp = compressed(asset_file("Fox"), "meshopt")
     plain_bin = tmp_path / "data.bin"
-    data = open(comp, "rb").read()
-    doc = glb_json(comp)
-    (n,) = struct.unpack("<I", data[12:16])
-    plain_bin.write_bytes(data[20 + n + 8:])
+    doc, binary = read_gltf(comp)
+    plain_bin.write_bytes(binary)
     doc["buffers"][0]["uri"] = "data.bin"
     fallback = [b for b in doc["buffers"] if (b.get("extensions") or {}).get("EXT_meshopt_compression")]
     assert fallback

@@ -3,38 +3,16 @@ bakes of the same assets and hand-computed transforms (scipy's Rotation)."""
 import json
 import os
 import shutil
-import struct
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from shared import ARM_GLB, asset_file, run, shared_dir
+from shared import ARM_GLB, asset_file, read_gltf, run, shared_dir, write_gltf
 
 from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
 
 POINTER = "KHR_animation_pointer"
-
-
-def read_gltf(path):
-    data = open(path, "rb").read()
-    if data[:4] == b"glTF":
-        (n,) = struct.unpack("<I", data[12:16])
-        return json.loads(data[20:20 + n]), data[20 + n + 8:]
-    return json.loads(data), None
-
-
-def write_gltf(path, doc, binary):
-    if binary is None:
-        with open(path, "w") as fh:
-            json.dump(doc, fh)
-        return
-    js = json.dumps(doc).encode()
-    js += b" " * (-len(js) % 4)
-    binary += b"\0" * (-len(binary) % 4)
-    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(binary), 0x004E4942) + binary
-    with open(path, "wb") as fh:
-        fh.write(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
 
 
 def as_pointers(doc, mesh_weights=False):

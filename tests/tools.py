@@ -180,20 +180,14 @@ def decompressed(path: str, out: str) -> str:
     """An uncompressed copy of ``path`` decoded by glTF-Transform (tests/node/decompress.mjs).
     glTF-Transform 4.5 knows EXT_meshopt_compression only: a KHR_meshopt_compression file is
     handed to it renamed (the same JSON and streams; its JS decoder reads both codec versions)."""
-    import struct
+    from shared import read_gltf, write_gltf
 
     _npm_ci(NODE_DIR, "@gltf-transform/cli")
-    with open(path, "rb") as fh:
-        data = fh.read()
-    (n,) = struct.unpack_from("<I", data, 12)
-    text = data[20:20 + n]
-    if b"KHR_meshopt_compression" in text:
-        text = text.replace(b"KHR_meshopt_compression", b"EXT_meshopt_compression")
-        rest = data[20 + n:]
-        body = struct.pack("<II", len(text), 0x4E4F534A) + text + rest
+    doc, binary = read_gltf(path)
+    text = json.dumps(doc)
+    if "KHR_meshopt_compression" in text:
         path = out + ".ext.glb"
-        with open(path, "wb") as fh:
-            fh.write(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
+        write_gltf(path, json.loads(text.replace("KHR_meshopt_compression", "EXT_meshopt_compression")), binary)
     subprocess.run(["node", os.path.join(NODE_DIR, "decompress.mjs"), path, out], check=True, capture_output=True,
                    timeout=300)
     return out
