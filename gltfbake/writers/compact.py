@@ -289,7 +289,7 @@ def _weights_at(key_times, weights, times):
         np.zeros((len(times), 0))
 
 
-SPLITS = ((0.3, 0.6), (0.0, 0.9))  # (frames, basis) shares of D tried
+FRAME_SHARES = (0.0, 0.3)  # shares of D tried for frame reduction
 BASIS_SHARES = (0.9, 0.75)  # frames + basis shares; the rest of D is left for the rounding
 # (rounding mode, shared scales) tried in turn, see _choose and _shared_scales
 QUANTISE_MODES = ((2, True), (2, False), (4, False), (1, False), (0, False))
@@ -298,10 +298,10 @@ NORMAL_SAMPLE = 4096  # vertices the number of normal targets is chosen on
 NORMAL_ROUND = 0.03  # rounding of the normal targets kept, at most (a unit-vector length)
 
 
-def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPLITS) -> dict:
+def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shares=FRAME_SHARES) -> dict:
     """Everything the compact replay stores, per primitive, and its measured errors: of the
-    budget splits tried (frame reduction against basis; the rest of D is left for rounding),
-    the one whose file is smallest, every one measured."""
+    budget splits tried (each frame share with each basis share; the rest of D is left for
+    rounding), the smallest by estimate whose measured error is within D."""
     if not (tolerance > 0 and np.isfinite(tolerance)):
         raise UsageError(f"--tolerance must be a positive fraction of the diagonal, not {tolerance}")
     k_fixed = None if basis in ("auto", "frames") else int(basis)
@@ -315,7 +315,7 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, splits=SPL
     # gives it (the rest of D is the basis's and the rounding's) and two basis shares, the
     # larger first (their searches go on from one another: a smaller budget needs a larger K)
     groups: dict = {}
-    for f1 in sorted({f for f, _ in splits}):
+    for f1 in sorted(set(frame_shares)):
         groups.setdefault(tuple(keep_frames(data, diag, times, spans, tolerance * f1)), f1)
     candidates = []  # (estimated bytes, kept, f1, f2, residuals): the K searches first, then the builds
     for kept_t, f1 in groups.items():
