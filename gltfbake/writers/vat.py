@@ -88,18 +88,6 @@ def encode_image(values: np.ndarray, lay: dict, dtype, encode, error) -> tuple[n
     return img.reshape(lay["height"], lay["width"], 3), worst
 
 
-def _gather(bake):
-    pos = {pr.key: np.empty((len(bake.times), pr.geom.vertex_count, 3), np.float32) for pr in bake.prims}
-    nrm = {pr.key: np.empty_like(pos[pr.key]) for pr in bake.prims if bake.normals and not pr.flat}
-    for s, e, chunk in bake.chunks(bake.chunk_frames()):
-        for pr in bake.prims:
-            p, n = chunk[pr.key]
-            pos[pr.key][s:e] = p
-            if pr.key in nrm:
-                nrm[pr.key][s:e] = n
-    return pos, nrm
-
-
 def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndarray):
     """(texel values, what a reader decodes from them) for positions [..., 3]."""
     if encoding == "float32":
@@ -197,7 +185,9 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
     if vat_encoding != "png16":
         _openexr()  # before the bake: a missing extra costs nothing
     frames = len(bake.times)
-    pos, nrm = _gather(bake)
+    baked = bake.result().primitives  # the whole bake, as the textures are written whole
+    pos = {k: p.positions for k, p in baked.items()}
+    nrm = {k: p.normals for k, p in baked.items() if p.normals is not None}
     b = GltfBuilder(generator=f"gltfbake {__version__}")
     mats = _Materials(bake.asset, b)
     entries = []
