@@ -368,7 +368,7 @@ def test_clip_names_from_the_file_cannot_escape_the_output(tmp_path):
     inner = tmp_path / "in"
     inner.mkdir()
     b.save(inner / "arm.glb")
-    for fmt in ("obj", "pc2", "mdd"):
+    for fmt in ("obj", "pc2", "mdd", "vat"):
         r, _ = run("bake", inner / "arm.glb", "-o", inner / fmt, "--format", fmt, "--all-animations", "--fps", 5)
         assert r.returncode == 0, r.stderr
         subs = sorted(outputs(inner / fmt))
