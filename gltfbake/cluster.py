@@ -10,6 +10,7 @@ whose workers died :data:`ALLOWED_FAILURES` times is reported as failed, never l
 """
 from __future__ import annotations
 
+import contextlib
 import os
 
 from .errors import UsageError
@@ -93,9 +94,37 @@ class Cluster:
                     yield lost(futures[fut], f"its worker died {ALLOWED_FAILURES} times while baking it"), "-"
                 except Exception as exc:  # noqa: BLE001 - the job itself never raises: this is Dask's
                     yield lost(futures[fut], f"the cluster could not run it ({type(exc).__name__}: {exc})"), "-"
+        except KeyboardInterrupt:  # Ctrl-C, SIGTERM, SIGHUP
+            self._stop_local_workers([t[1] for t in tasks])
+            raise
         finally:
             for fut in futures:
                 fut.cancel()
+
+    def _stop_local_workers(self, outputs) -> None:
+        """An interrupted batch on a local cluster: its worker processes are killed (a running
+        task cannot be stopped any other way, and none may write after the command is gone),
+        then the temporaries of their unfinished jobs removed.  On an external cluster the
+        queued jobs are cancelled; a job already running there finishes (Dask cannot stop it)."""
+        import signal
+        import time
+
+        from .writers.atomic import alive, remove_stale
+
+        if self.cluster is None:
+            return
+        pids = []
+        for nanny in list(self.cluster.workers.values()):
+            proc = getattr(getattr(nanny, "process", None), "process", None)  # the worker process
+            if proc is not None and proc.pid:
+                pids.append(proc.pid)
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(proc.pid, signal.SIGKILL)
+        deadline = time.monotonic() + 5  # SIGKILL is delivered, not waited for: their temporaries
+        while any(alive(p) for p in pids) and time.monotonic() < deadline:  # are stale once they are gone
+            time.sleep(0.02)
+        for out in outputs:
+            remove_stale(out)
 
     def close(self):
         for thing in (getattr(self, "client", None), self.cluster):

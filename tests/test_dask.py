@@ -142,3 +142,24 @@ def test_killing_a_worker_midway_loses_nothing(tmp_path):
                 pass
             p.wait()
         log.close()
+
+
+def test_sigterm_stops_a_local_cluster_batch_and_leaves_nothing(tmp_path):
+    """SIGTERM while two local workers bake: exit 143 with one line, no output and no temporary,
+    and no worker writes one after the command has gone."""
+    rig = tmp_path / "in" / "r0.glb"
+    os.makedirs(rig.parent)
+    scalable_rig(60_000, 16, 4, 20.0).save(rig)
+    (tmp_path / "in" / "r1.glb").write_bytes(rig.read_bytes())
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "batch", str(rig), str(tmp_path / "in" / "r1.glb"),
+                          "-o", str(out / "{stem}.npz"), "--scheduler", "local:2"], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out.exists() and any(n.startswith(".gltfbake-") for n in os.listdir(out))):
+        time.sleep(0.02)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143, err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("error: interrupted"), err
+    time.sleep(5)  # a worker still running would commit its output by now
+    assert not out.exists() or os.listdir(out) == [], os.listdir(out)

@@ -41,7 +41,7 @@ def _tag(path: str) -> str:
     return hashlib.sha1(os.path.basename(os.path.abspath(path)).encode("utf-8", "surrogatepass")).hexdigest()[:12]
 
 
-def _alive(pid: int) -> bool:
+def alive(pid: int) -> bool:
     """Whether process ``pid`` still runs; a zombie (killed, not yet reaped: an init that reaps
     late, a parent killed with it) is gone."""
     try:
@@ -67,7 +67,7 @@ def remove_stale(path: str) -> None:
         return
     for n in names:
         pid = n[len(head):].split("-", 1)[0]
-        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not alive(int(pid)):
             full = os.path.join(folder, n)
             if os.path.isdir(full) and not os.path.islink(full):
                 shutil.rmtree(full, ignore_errors=True)
