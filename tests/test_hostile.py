@@ -466,6 +466,23 @@ def test_non_finite_option_values_are_usage_errors(tmp_path, args):
     assert r.returncode == 2 and "Traceback" not in r.stderr and not os.listdir(tmp_path)
 
 
+@pytest.mark.parametrize("args", [
+    ("bake", "--format", "vat", "--vat-width", v) for v in ("0", "-1", "nan", "inf", "1e30", "99999")] + [
+    ("bake", "--scene", v) for v in ("-1", "nan", "inf", "1e30")] + [
+    ("preview", "--frames", v) for v in ("0", "-1", "nan", "1e9")] + [
+    ("preview", "--size", v) for v in ("nanxnan", "infx10", "0x0", "-5x5", "99999x99999", "x")] + [
+    ("preview", "--fps", v) for v in ("nan", "inf", "0", "-1")] + [
+    ("batch", "--jobs", v) for v in ("0", "-1", "nan", "99999")] + [
+    ("batch", "--scheduler", v) for v in ("", "nan", "local:0", "local:-1", "local:99999", "tcp://[::1")],
+    ids=lambda a: " ".join(a))
+def test_option_values_of_the_new_verbs_and_formats_are_one_line_usage_errors(tmp_path, args):
+    verb, *opts = args
+    out = ["-o", str(tmp_path / ("{stem}.npz" if verb == "batch" else "o.png" if verb == "preview" else "o"))]
+    r, _ = run(verb, ARM, *out, *opts)
+    one_error_line(r, 2, "")
+    assert not os.listdir(tmp_path)
+
+
 def test_bad_uris_and_stdout_output(tmp_path):
     for uri in ("a%00.bin", "\ud800.bin", "%ff%fe.bin"):
         doc = _tiny_doc()
