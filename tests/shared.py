@@ -6,6 +6,7 @@ Set GLTFBAKE_SHARED to point elsewhere.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
@@ -129,3 +130,19 @@ def write_gltf(path, doc: dict, binary: bytes | None) -> None:
 
     with open(path, "w" if binary is None else "wb") as fh:
         fh.write(json.dumps(doc) if binary is None else glb_bytes(doc, binary))
+
+
+@contextlib.contextmanager
+def full_disk(folder, size: str = "64k"):
+    """A ``size`` tmpfs mounted at ``folder`` (made here) for the body: a disk that fills up.
+    Skips the test where it cannot be mounted (not root)."""
+    import subprocess
+
+    os.mkdir(folder)
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
+                      capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], capture_output=True)

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, run
+from shared import ARM_GLB, full_disk, run
 
 pytest.importorskip("PIL", reason='Pillow is not installed (pip install "gltfbake[preview]")')
 cv2 = pytest.importorskip("cv2", reason="opencv-python-headless (the independent image reader) is not installed")
@@ -203,16 +203,10 @@ def test_preview_full_disk_sigterm_and_a_second_run(tmp_path):
 
     from gltfbake.samples import scalable_rig
 
-    full = tmp_path / "full"
-    full.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)], capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    try:
+    with full_disk(tmp_path / "full") as full:
         r = run("preview", ARM_GLB, "-o", full / "a.gif", "--fps", 60)
         assert r.returncode == 3 and r.stderr.strip() == f"error: cannot write {full / 'a.gif'}: No space left on device"
         assert os.listdir(full) == []
-    finally:
-        subprocess.run(["umount", str(full)], capture_output=True)
     out = tmp_path / "a.gif"
     out.write_bytes(b"old")
     rig = tmp_path / "rig.glb"

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, TWIST, asset_file, run, shared_dir
+from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, run, shared_dir
 
 pxr = pytest.importorskip("pxr", reason='usd-core is not installed (pip install "gltfbake[usd]")')
 from pxr import Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
@@ -114,18 +114,12 @@ def test_without_usd_core_the_error_names_the_extra(tmp_path):
 
 
 def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path):
-    full = tmp_path / "full"
-    full.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(full)], capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    try:
+    with full_disk(tmp_path / "full") as full:
         for name in ("a.usd", "a.usda"):
             r = run("bake", ARM, "-o", full / name, "--fps", 240)
             assert r.returncode == 3, r.stderr
             assert r.stderr.strip() == f"error: cannot write {full / name}: No space left on device"
             assert os.listdir(full) == []
-    finally:
-        subprocess.run(["umount", str(full)], capture_output=True)
 
 
 def test_sigterm_while_authoring_removes_everything(tmp_path):

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, TWIST, asset_file, outputs, run, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, full_disk, outputs, run, shared_dir
 from tools import validate
 
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # before cv2 is imported: its EXR reader is opt-in
@@ -202,29 +202,14 @@ def test_three_js_vertex_shader_plays_the_npz(tmp_path, name, src, opts, encodin
                 float(np.abs(shader - p).max())
 
 
-def _tmpfs(folder, size="64k"):
-    import subprocess
-
-    folder.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
-                      capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-
-
 def test_a_full_disk_is_one_line_exit_3_and_leaves_nothing(tmp_path):
-    import subprocess
-
-    full = tmp_path / "full"
-    _tmpfs(full)
-    try:
+    with full_disk(tmp_path / "full") as full:
         for enc in ("float16", "float32", "png16"):
             out = full / f"v_{enc}"
             r = run("bake", ARM_GLB, "-o", out, "--format", "vat", "--vat-encoding", enc, "--fps", 240)
             assert r.returncode == 3, r.stderr
             assert r.stderr.strip() == f"error: cannot write {out}: No space left on device"
             assert os.listdir(full) == []
-    finally:
-        subprocess.run(["umount", str(full)], capture_output=True)
 
 
 def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
