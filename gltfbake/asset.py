@@ -16,7 +16,7 @@ from .accessors import Accessors
 from .document import load_document
 
 
-MAX_INSTANCES = 1_000_000  # GPU instances of one node baked one by one, at most
+MAX_INSTANCES = 100_000  # GPU instances of one node baked one by one (each a primitive of its own), at most
 
 
 @dataclass(frozen=True)

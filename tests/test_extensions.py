@@ -173,3 +173,17 @@ def test_scene_option_bakes_another_scene(tmp_path):
     r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "x.npz", "--scene", 5)
     assert r.returncode == 1 and "scene 5 does not exist" in r.stderr and "'other'" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_too_many_instances_are_refused_before_they_are_baked(tmp_path):
+    from gltfbake.asset import MAX_INSTANCES
+
+    b = GltfBuilder()
+    b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(TRI, target=ARRAY_BUFFER)}}]})
+    ext = {"attributes": {"TRANSLATION": b.accessor(np.zeros((MAX_INSTANCES + 1, 3), np.float32))}}
+    b.node(root=True, mesh=0, extensions={"EXT_mesh_gpu_instancing": ext})
+    b.save(tmp_path / "many.glb")
+    r = run("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz")
+    assert r.returncode == 1 and "--no-instances" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "m.npz").exists()
+    assert run("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz", "--no-instances").returncode == 0
