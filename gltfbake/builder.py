@@ -102,20 +102,38 @@ class GltfBuilder:
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
 
-    def sparse_accessor(self, count: int, indices, values, base: int | None = None, type: str | None = None) -> int:
+    def sparse_indices(self, indices, count: int) -> tuple[int, int]:
+        """A view of increasing vertex ``indices`` (all below ``count``) in the smallest index
+        type, for sparse accessors to share: (buffer view, componentType)."""
+        dtype, comp = (np.uint16, UNSIGNED_SHORT) if count <= 65536 else (np.uint32, UNSIGNED_INT)
+        return self.view(np.asarray(indices).astype(dtype).astype(np.dtype(dtype).newbyteorder("<")).tobytes()), comp
+
+    def sparse_accessor(self, count: int, indices, values, base: int | None = None, type: str | None = None,
+                        normalized: bool = False) -> int:
         """A sparse accessor of ``count`` elements: ``values`` at ``indices`` over zeros (or
-        over buffer view ``base``)."""
-        idx = np.asarray(indices, np.uint32)
-        vals = np.asarray(values, np.float32).reshape(len(idx), -1)
-        full = np.zeros((count, vals.shape[1]), np.float32)
-        full[idx] = vals
-        acc = {"componentType": FLOAT, "count": int(count), "type": type or _TYPE_BY_WIDTH[vals.shape[1]],
-               "sparse": {"count": int(len(idx)),
-                          "indices": {"bufferView": self.view(idx.astype("<u4").tobytes()), "componentType": UNSIGNED_INT},
-                          "values": {"bufferView": self.view(vals.astype("<f4").tobytes())}},
-               }
+        over buffer view ``base``).  ``indices``: an array (stored as UNSIGNED_INT) or a
+        (view, componentType) from :meth:`sparse_indices`; integer ``values`` keep their type
+        (``normalized`` for KHR_mesh_quantization)."""
+        if isinstance(indices, tuple):
+            view, comp_i = indices
+            n = len(values)
+        else:
+            idx = np.asarray(indices, np.uint32)
+            view, comp_i, n = self.view(idx.astype("<u4").tobytes()), UNSIGNED_INT, len(idx)
+        vals = np.asarray(values)
+        vals = (vals.astype(np.float32) if vals.dtype.kind == "f" else vals).reshape(n, -1)
+        acc = {"componentType": _DTYPE_COMPONENT[vals.dtype], "count": int(count),
+               "type": type or _TYPE_BY_WIDTH[vals.shape[1]],
+               "sparse": {"count": int(n), "indices": {"bufferView": view, "componentType": comp_i},
+                          "values": {"bufferView": self.view(np.ascontiguousarray(vals, vals.dtype.newbyteorder("<")))}}}
+        if normalized:
+            acc["normalized"] = True
         if base is None:
-            acc["min"], acc["max"] = column_bounds(full)
+            lo, hi = column_bounds(vals)
+            if n < count:  # the elements not listed are zeros
+                zero = 0 if vals.dtype.kind in "iu" else 0.0
+                lo, hi = [min(v, zero) for v in lo], [max(v, zero) for v in hi]
+            acc["min"], acc["max"] = lo, hi
         else:
             acc["bufferView"] = base
         self.gltf["accessors"].append(acc)

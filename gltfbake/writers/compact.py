@@ -38,13 +38,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import UsageError
+from . import regions
 
-def _gather(bakes, normals: bool):
-    """{key: (positions [F_total, V, 3] float32, normals or None)} over every clip, and the clip
-    spans [(start, stop)] in that frame axis."""
+def _gather(bakes, normals: bool, arrange=None):
+    """({key: (positions [F_total, V, 3] float32, normals or None)} over every clip, the clip
+    spans [(start, stop)] in that frame axis, {key: what ``arrange`` returned}).
+    ``arrange(points [V, 3])``, called with each primitive's first frame, may return (vertex
+    order, anything): the frames are then stored in that order (gathered as they are copied)."""
     first = bakes[0][1]
     total = sum(len(bk.times) for _, bk in bakes)
-    out = {}
+    out, arranged = {}, {}
     for pr in first.prims:
         v = pr.geom.vertex_count
         keep_n = normals and first.normals and not pr.flat
@@ -54,34 +57,52 @@ def _gather(bakes, normals: bool):
         for s, e, frames in bake.chunks(bake.chunk_frames()):
             for key, (pos, nrm) in out.items():
                 p, n = frames[key]
-                pos[offset + s:offset + e] = p[:e - s]
-                if nrm is not None:
-                    nrm[offset + s:offset + e] = n[:e - s]
+                if key not in arranged:
+                    arranged[key] = arrange(p[0]) if arrange is not None else None
+                got = arranged[key]
+                order = None if got is None else got[0]
+                for dst, src in ((pos, p), (nrm, n)):
+                    if dst is None:
+                        continue
+                    if order is None:
+                        dst[offset + s:offset + e] = src[:e - s]
+                    else:
+                        np.take(src[:e - s], order, axis=1, out=dst[offset + s:offset + e])
         spans.append((offset, offset + len(bake.times)))
         offset += len(bake.times)
-    return out, spans
+    return out, spans, {k: a for k, a in arranged.items() if a is not None}
 
 
 def _diagonals(data) -> dict:
     out = {}
     for key, (pos, _) in data.items():
-        flat = pos.reshape(-1, 3)
-        d = float(np.linalg.norm(flat.max(0).astype(np.float64) - flat.min(0)))
+        flat = pos.reshape(len(pos), -1)  # frames first: numpy reduces a narrow last axis slowly
+        hi = flat.max(axis=0).reshape(-1, 3).max(axis=0).astype(np.float64)
+        lo = flat.min(axis=0).reshape(-1, 3).min(axis=0).astype(np.float64)
+        d = float(np.linalg.norm(hi - lo))
         out[key] = d if d > 0 else 1.0
     return out
 
 
-def _interp_error(data, diag, times, a: int, b: int) -> float:
+SAMPLE = 1024  # vertices per primitive that test a frame span before all of them do
+
+
+def _interp_error(data, diag, times, a: int, b: int, budget: float = np.inf) -> float:
     """Largest error (relative to each primitive's diagonal) of linear interpolation between
-    frames a and b, over the frames between them."""
+    frames a and b, over the frames between them; a value over ``budget`` as soon as a sample
+    of the vertices shows one."""
     if b - a < 2:
         return 0.0
     u = ((times[a + 1:b] - times[a]) / (times[b] - times[a]))[:, None, None]
     worst = 0.0
     for key, (pos, _) in data.items():
-        pa, pb = pos[a].astype(np.float64), pos[b].astype(np.float64)
-        err = np.linalg.norm((1 - u) * pa + u * pb - pos[a + 1:b], axis=-1).max()
-        worst = max(worst, float(err) / diag[key])
+        step = max(1, pos.shape[1] // SAMPLE)
+        for sel in ((slice(None, None, step), slice(None)) if step > 1 else (slice(None),)):
+            pa, pb = pos[a, sel].astype(np.float64), pos[b, sel].astype(np.float64)
+            err = float(np.linalg.norm((1 - u) * pa + u * pb - pos[a + 1:b, sel], axis=-1).max()) / diag[key]
+            worst = max(worst, err)
+            if worst > budget:
+                return worst
     return worst
 
 
@@ -94,7 +115,7 @@ def keep_frames(data, diag, times, spans, budget: float) -> list:
         kept.append(a)
         while a < e - 1:
             b = a + 1
-            while b + 1 < e and _interp_error(data, diag, times, a, b + 1) <= budget:
+            while b + 1 < e and _interp_error(data, diag, times, a, b + 1, budget) <= budget:
                 b += 1
             kept.append(b)
             a = b
@@ -112,13 +133,14 @@ class _Residuals:
     every row.  The residual of the largest K known to fail is kept, so each step of the search
     is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
 
-    def __init__(self, x: np.ndarray):
+    def __init__(self, x: np.ndarray, gram: np.ndarray | None = None):
         self.x = x
         n, m = x.shape
-        gram = np.zeros((n, n))
-        for s in range(0, m, GRAM_COLUMNS):  # float64 sums: the tail singular values decide K
-            blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
-            gram += blk @ blk.T
+        if gram is None:
+            gram = np.zeros((n, n))
+            for s in range(0, m, GRAM_COLUMNS):  # float64 sums: the tail singular values decide K
+                blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
+                gram += blk @ blk.T
         evals, evecs = np.linalg.eigh(gram)
         order = np.argsort(evals)[::-1]
         sv = np.sqrt(np.maximum(evals[order], 0.0))
@@ -181,16 +203,16 @@ class _Residuals:
         r = self.w_x - np.einsum("nk,knc->nc", self.w_c[:, :k], self.w_vt[:k])
         return float(np.sqrt(np.einsum("nc,nc->n", r, r).max(initial=0.0)))
 
-    def smallest_k(self, budget: float) -> int:
+    def smallest_k(self, budget: float, hint: int | None = None) -> int:
         """The smallest K within ``budget`` at every vertex of every row (the error does not grow
-        with K).  A failure stays one for smaller budgets, so calls with decreasing budgets
-        search on from one another; a budget asked again is answered from memory."""
-        if budget in self.found:
-            return self.found[budget]
-        self.found[budget] = k = self._search(budget)
-        return k
+        with K), its search starting at ``hint`` if given.  A failure stays one for smaller
+        budgets, so calls with decreasing budgets search on from one another; a budget asked
+        again is answered from memory."""
+        if budget not in self.found:
+            self.found[budget] = self._search(budget, hint)
+        return self.found[budget]
 
-    def _search(self, budget: float) -> int:
+    def _search(self, budget: float, hint: int | None) -> int:
         n, m = self.x.shape
         if self.rank == 0:
             return 0
@@ -201,7 +223,7 @@ class _Residuals:
         hi = min([k for k, e in self.ok.items() if e <= budget and k > lo], default=None)
         work: np.ndarray | None = None
 
-        def evaluate(k: int) -> float:
+        def evaluate(k: int) -> bool:
             nonlocal work
             if work is None:
                 work = np.empty_like(self.x)
@@ -210,35 +232,42 @@ class _Residuals:
             if err > budget and k > self.base:  # the furthest failure: later searches start from it
                 self.r_base, work = work, self.r_base
                 self.base = k
-            return err
+            return err <= budget
 
         # Each round: the smallest K the watched vertex-frames allow (a lower bound, as their
         # residual is part of the whole), then one pass over everything at that K; a miss
-        # adds that pass's worst vertex-frames to the watch list.
-        k = max(lo + 1, k_rms)
+        # adds that pass's worst vertex-frames to the watch list.  A pass at the lower bound
+        # ends the search; one at a larger K (the hint) narrows it.
+        k = max(lo + 1, k_rms if hint is None else min(int(hint), self.rank))
         while hi is None or hi - lo > 1:
-            if len(self.watched):
-                a, b = lo, self.rank if hi is None else hi
-                while b - a > 1:
-                    mid = (a + b) // 2
-                    if self._watched_error(mid) <= budget:
-                        b = mid
-                    else:
-                        a = mid
-                k = max(k, b) if hi is None else max(lo + 1, min(b, hi - 1))
-            if evaluate(k) <= budget or k >= self.rank:
+            if hi is not None:
+                k = min(k, hi - 1)
+            bound = self._lower_bound(lo, self.rank if hi is None else hi, budget)
+            if hi is not None and bound >= hi:
+                break  # nothing below hi can do
+            # at least a quarter of the way up (a weak bound must not creep by ones)
+            k = max(k, bound, lo + 1) if hi is None else max(lo + 1, bound, (3 * lo + hi) // 4)
+            if evaluate(k) or k >= self.rank:
                 hi = k
-                break  # the watched lower bound said nothing below k can do
-            lo = k
-            k = k + 1
+                if k == bound:
+                    break
+            else:
+                lo = k
+                k = min(self.rank, max(k + 1, (5 * k) // 4))
         return hi
 
-
-def _basis(res: _Residuals, budget_abs: float, k_fixed):
-    """(coefficients [n, K] float64, basis [K, M] float32): the smallest K within
-    ``budget_abs`` at every vertex of every kept frame, or ``k_fixed``."""
-    k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget_abs)
-    return res.c[:, :k], res.vt[:k]
+    def _lower_bound(self, lo: int, hi: int, budget: float) -> int:
+        """The smallest K in (lo, hi] the watched vertex-frames allow (hi if none is watched)."""
+        if not len(self.watched):
+            return lo + 1
+        a, b = lo, hi
+        while b - a > 1:
+            mid = (a + b) // 2
+            if self._watched_error(mid) <= budget:
+                b = mid
+            else:
+                a = mid
+        return b
 
 
 ENCODINGS = {"int16": (np.int16, 32767.0, 8), "int8": (np.int8, 127.0, 4), "float": (np.float32, None, 12)}
@@ -293,8 +322,7 @@ FRAME_SHARES = (0.0, 0.3)  # shares of D tried for frame reduction
 BASIS_SHARES = (0.9, 0.75)  # frames + basis shares; the rest of D is left for the rounding
 # (rounding mode, shared scales) tried in turn, see _choose and _shared_scales
 QUANTISE_MODES = ((2, True), (2, False), (4, False), (1, False), (0, False))
-NORMAL_FIT = 0.05  # normals fitted within this distance of the unit normals (about 3 degrees) at kept frames
-NORMAL_SAMPLE = 4096  # vertices the number of normal targets is chosen on
+NORMAL_FIT = 0.05  # a basis fits the kept frames' normals within this distance (about 3 degrees) too
 NORMAL_ROUND = 0.03  # rounding of the normal targets kept, at most (a unit-vector length)
 
 
@@ -304,39 +332,43 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     rounding), the smallest by estimate whose measured error is within D."""
     if not (tolerance > 0 and np.isfinite(tolerance)):
         raise UsageError(f"--tolerance must be a positive fraction of the diagonal, not {tolerance}")
-    k_fixed = None if basis in ("auto", "frames") else int(basis)
+    k_fixed = None if basis in ("auto", "global", "frames") else int(basis)
     if k_fixed is not None and k_fixed < 1:
-        raise UsageError(f"--basis must be auto, frames or a positive number of targets, not {basis}")
-    data, spans = _gather(bakes, normals)
+        raise UsageError(f"--basis must be auto, global, frames or a positive number of targets, not {basis}")
+    # auto: each primitive's vertices in k-d tree order, so that every region is a range
+    arrange = None
+    if basis == "auto":
+        def arrange(points):
+            return regions.tree(points.astype(np.float64)) if len(points) >= 2 * regions.MIN_REGION else None
+    data, spans, trees = _gather(bakes, normals, arrange)
     diag = _diagonals(data)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     best = None
     # frame shares give kept-frame sets; each set is built with the least frame share that
     # gives it (the rest of D is the basis's and the rounding's) and two basis shares, the
-    # larger first (their searches go on from one another: a smaller budget needs a larger K)
+    # larger first (one search per region answers both: a smaller budget needs a larger K)
     groups: dict = {}
     for f1 in sorted(set(frame_shares)):
         groups.setdefault(tuple(keep_frames(data, diag, times, spans, tolerance * f1)), f1)
-    candidates = []  # (estimated bytes, kept, f1, f2, residuals): the K searches first, then the builds
+    candidates = []  # (estimated bytes, kept, f1, f2, bases)
     for kept_t, f1 in groups.items():
         kept = list(kept_t)
-        res: dict = {}  # each primitive's SVD and search state for this kept set
-        for f2 in sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True):
-            candidates.append((_estimate(data, diag, kept, basis, k_fixed, tolerance * f2,
-                                         tolerance * (1 - f1 - f2), res), kept, f1, f2, res))
-            if basis == "frames" or k_fixed is not None:
-                break  # the basis share changes nothing then
-    for *_, res in candidates:  # every K is searched: what the searches held is not needed again
-        for r in res.values():
-            r.release()
+        shares = sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True)
+        if basis == "frames" or k_fixed is not None:
+            shares = shares[:1]  # the basis share changes nothing then
+        bases = {key: None if basis == "frames" else
+                 _bases(pos, nrm, kept, basis, k_fixed, {f2: tolerance * f2 * diag[key] for f2 in shares},
+                        diag[key], trees.get(key))
+                 for key, (pos, nrm) in data.items()}
+        for f2 in shares:
+            candidates.append((_estimate(data, diag, kept, f2, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
     # build the smallest first; the first within D is kept (a fixed K: the most accurate)
-    for _, kept, f1, f2, res in sorted(candidates, key=lambda c: c[0]):
+    for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
         with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
         for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
             if mode[1] and not with_normals:
                 continue  # shared scales are for normal targets
-            result = _build(data, diag, times, spans, kept, basis, k_fixed, tolerance * f2,
-                            tolerance * (1 - f1 - f2), mode, res)
+            result = _build(data, diag, times, spans, kept, f2, tolerance * (1 - f1 - f2), mode, bases)
             if result["max_error"] <= tolerance:
                 break
         if k_fixed is not None:
@@ -353,11 +385,12 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
 def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float):
     """(largest position error relative to ``diag``, largest normal error in degrees) of the
     replay as stored, over every baked frame, a block of frames at a time (BLAS products):
-    float32 weights interpolated at the baked times, dequantised targets."""
+    float32 weights interpolated at the baked times, dequantised targets.  ``pos``, ``nrm``:
+    [F, n, 3] of the vertices measured (one region)."""
     err, cos_min = 0.0, 1.0
     v = pos.shape[1]
     base = pos[base_frame].astype(np.float32).reshape(1, -1)
-    flat = deq  # [K, V*3]: what each unit of weight moves (the weights carry the targets' scales)
+    flat = deq  # [K, n*3]: what each unit of weight moves (the weights carry the targets' scales)
     n0 = None if nrm is None else nrm[base_frame].astype(np.float32).reshape(1, -1)
     for s, e in spans:
         ks = [i for i, k in enumerate(kept) if s <= k < e]
@@ -376,44 +409,9 @@ def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, d
     return err, float(np.degrees(np.arccos(np.clip(cos_min, -1.0, 1.0))))
 
 
-def _fit_errors(w: np.ndarray, nx: np.ndarray):
-    """A function of k: the largest per-vertex distance of the least-squares fit of ``nx``
-    [n, S*3] by the first k columns of ``w`` [n, K] (one QR: the first k columns of Q span them)."""
-    q, _ = np.linalg.qr(w)
-    proj = q.T @ nx
-
-    def error(k: int) -> float:
-        r = nx - q[:, :k] @ proj[:k]
-        return float(np.sqrt(np.einsum("ij,ij->i", r.reshape(-1, 3), r.reshape(-1, 3)).max(initial=0.0)))
-
-    return error
-
-
-def _normal_fit(nrm, kept, base_frame, coef, ordered: bool):
-    """(K_n, normal deltas per unit of each of the first K_n coefficients [K_n, V*3] float32):
-    the least-squares fit of the kept frames' normal deltas.  With an ``ordered`` basis (leading
-    components first) K_n is the fewest whose fit stays within NORMAL_FIT of every normal of
-    the kept frames (searched on NORMAL_SAMPLE vertices spread over the mesh); else all."""
-    k = coef.shape[1]
-    v = nrm.shape[1]
-    n0 = nrm[base_frame].astype(np.float32).reshape(1, -1)
-    nx = nrm[kept].reshape(len(kept), -1) - n0
-    c64 = np.asarray(coef, np.float64)
-    kn = k
-    if ordered and k:
-        sample = np.unique(np.linspace(0, v - 1, min(v, NORMAL_SAMPLE)).astype(np.int64))
-        cols = (3 * sample[:, None] + np.arange(3)).reshape(-1)
-        error = _fit_errors(c64, nx[:, cols].astype(np.float64))
-        lo, hi = -1, k
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if error(mid) <= NORMAL_FIT:
-                hi = mid
-            else:
-                lo = mid
-        kn = hi
-    fit = np.linalg.pinv(c64[:, :kn]).astype(np.float32) @ nx if kn else np.zeros((0, nx.shape[1]), np.float32)
-    return kn, fit
+def _frame_normals(nrm, kept, base_frame) -> np.ndarray:
+    """The kept frames' normal deltas [n, 3V] float32: the normal targets of ``--basis frames``."""
+    return (nrm[kept] - nrm[base_frame]).reshape(len(kept), -1).astype(np.float32)
 
 
 def _normal_store(fit: np.ndarray, k: int, amp: np.ndarray):
@@ -441,29 +439,104 @@ def _normal_store(fit: np.ndarray, k: int, amp: np.ndarray):
     return stored, used, names
 
 
-def _targets(pos, kept, key, basis, k_fixed, d2_abs, res):
-    """(coefficients [n, K], targets [K, V*3] float32) of one primitive at the kept frames."""
-    if basis == "frames":
-        return np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1)
-    if key not in res:
-        res[key] = _Residuals((pos[kept] - pos[kept[0]]).reshape(len(kept), -1))
-    return _basis(res[key], d2_abs, k_fixed)
+GRAM_BYTES = 512e6  # the region tree's Gram matrices (float64 [n, n] each) take at most this
+EIGEN_FLOPS = 2e10  # and their eigenvalues about this much work
 
 
-def _estimate(data, diag, kept, basis, k_fixed, d2, d3, res) -> int:
+def _depth(frames: int) -> int:
+    """The deepest region tree whose Gram matrices and eigenvalues stay within GRAM_BYTES and
+    EIGEN_FLOPS for ``frames`` kept frames (a tree of depth d has 2^(d+1) - 1 regions)."""
+    nodes = min(GRAM_BYTES / (8.0 * frames * frames), EIGEN_FLOPS / float(frames) ** 3)
+    return max(0, min(regions.MAX_DEPTH, int(np.floor(np.log2(nodes + 1))) - 1))
+
+
+def _bases(pos, nrm, kept, basis, k_fixed, budgets: dict, diag: float, tree=None) -> dict:
+    """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
+    the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
+    [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32, {share: K})]}, a region being
+    vertices start:stop of ``pos``, K the smallest within each of ``budgets`` ({share:
+    absolute distance}) at every vertex of every kept frame (or ``k_fixed``).  With normals,
+    the SVD is of the positions' and the normals' deltas together, the normals scaled so that
+    the same search holds them within NORMAL_FIT: one set of weights serves both, as glTF's
+    targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
+    regions (:mod:`.regions`); without it one basis covers the whole primitive."""
+    n, v = len(kept), pos.shape[1]
+    base = pos[kept[0]]
+    # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
+    # whole diagonal, positions and normals alike may be anything; below float32's resolution
+    # of the positions no basis meets it anyway)
+    scale = min(max(max(budgets.values()), 1e-9 * diag), diag) / NORMAL_FIT
+    n0 = None if nrm is None else nrm[kept[0]]
+
+    def deltas(a: int, b: int):
+        x = pos[:, a:b][kept] - base[a:b]
+        if n0 is None:
+            return x.reshape(n, -1)
+        y = nrm[:, a:b][kept] - n0[a:b]
+        y *= np.float32(scale)
+        return np.concatenate([x.reshape(n, -1), y.reshape(n, -1)], axis=1)
+
+    parts: list = [(0, v, None, None)]
+    if tree is not None and n > 1:
+        root = regions.pruned(tree[1], _depth(n))
+        if root.children:
+            regions.grams(root, lambda node: deltas(node.start, node.stop))
+            chosen = regions.choose(root, max(budgets.values()), n, nrm is not None)
+            parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
+    out = []
+    for a, b, gram, hint in parts:
+        res = _Residuals(deltas(a, b), gram)
+        ks: dict = {}
+        for share, budget in sorted(budgets.items(), key=lambda sb: -sb[1]):
+            ks[share] = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
+            hint = None
+        k = max(ks.values(), default=0)
+        m = 3 * (b - a)
+        vt = res.vt[:k]
+        out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if n0 is None else vt[:, m:] / np.float32(scale),
+                    ks))
+        res.release()  # only the coefficients and the basis are needed from here
+        res.vt = res.c = None  # type: ignore[assignment]
+    return {"order": None if tree is None else tree[0], "regions": out}
+
+
+def _targets(pos, nrm, kept, key, share, bases) -> list:
+    """[(start, stop, coefficients [n, K], position targets [K, 3 n_r] float32, normal targets
+    [K, 3 n_r] or None)] of one primitive's regions at the kept frames, for the basis share
+    ``share``."""
+    if bases[key] is None:  # --basis frames: one target per kept frame
+        return [(0, pos.shape[1], np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1),
+                 None if nrm is None else _frame_normals(nrm, kept, kept[0]))]
+    return [(a, b, c[:, :ks[share]], vt[:ks[share]], None if nv is None else nv[:ks[share]])
+            for a, b, c, vt, nv, ks in bases[key]["regions"]]
+
+
+def _index_bytes(vertices: int) -> int:
+    return 2 if vertices <= 65536 else 4
+
+
+def _bytes(name: str, sparse: bool) -> int:
+    """Bytes per vertex of a VEC3 target: padded to 4 as a vertex attribute, tight as sparse values."""
+    dtype, _, dense = ENCODINGS[name]
+    return 3 * np.dtype(dtype).itemsize if sparse else dense
+
+
+def _estimate(data, diag, kept, share, d3, bases) -> int:
     """The bytes a build would write (normal targets counted as 16-bit): to build the
     smallest candidate first."""
     total = 0
     for key, (pos, nrm) in data.items():
-        coef, vecs = _targets(pos, kept, key, basis, k_fixed, d2 * diag[key], res)
-        amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
-        names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0][0])
-        per = sum(ENCODINGS[n][2] for n in names) + (8 * len(names) if nrm is not None else 0)
-        total += pos.shape[1] * per + coef.size * 4
+        for a, b, coef, vecs, _ in _targets(pos, nrm, kept, key, share, bases):
+            amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
+            names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0][0])
+            verts = b - a
+            sparse = verts < pos.shape[1]
+            per = sum(_bytes(n, sparse) for n in names) + (len(names) * _bytes("int16", sparse) if nrm is not None else 0)
+            total += verts * per + coef.size * 4 + (verts * _index_bytes(pos.shape[1]) if sparse else 0)
     return total + 4 * len(kept)  # and the key times
 
 
-def _build(data, diag, times, spans, kept, basis, k_fixed, d2, d3, mode, res: dict) -> dict:
+def _build(data, diag, times, spans, kept, share, d3, mode, bases) -> dict:
     """``mode``: (the rounding mode of :func:`_choose`, whether positions and normals share
     each target's scale)."""
     mode, shared = mode
@@ -471,35 +544,56 @@ def _build(data, diag, times, spans, kept, basis, k_fixed, d2, d3, mode, res: di
     prims, worst, worst_n = {}, 0.0, 0.0
     for key, (pos, nrm) in data.items():
         v = pos.shape[1]
-        coef, vecs = _targets(pos, kept, key, basis, k_fixed, d2 * diag[key], res)
-        amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
-        kn, nfit = _normal_fit(nrm, kept, base_frame, coef, basis != "frames") if nrm is not None and len(vecs) \
-            else (0, None)
-        scales = None
-        if shared and mode and nfit is not None:
-            # a morph target's weight moves its position and its normal deltas: one scale that
-            # both fit within lets the normal targets be 8- or 16-bit too (the positions then use
-            # less of their bits; their rounding is measured like the rest)
-            scales = np.abs(vecs).max(axis=1, initial=0.0)
-            scales[:kn] = np.maximum(scales[:kn], np.abs(nfit).max(axis=1, initial=0.0))
-        names, scale = _choose(vecs, amplitude, d3 * diag[key], mode, scales)
-        stored, deq = _store(vecs, names, scale)
-        weights = (coef * scale).astype(np.float32)
-        ntargets = nstored = nnames = None
-        if nfit is not None:
-            nstored, ntargets, nnames = _normal_store(nfit / scale[:kn, None].astype(np.float32), len(vecs),
-                                                      np.abs(weights).max(axis=0, initial=0.0))
-        err, nerr = _measure(pos, nrm, base_frame, kept, times, spans, weights, deq,
-                             None if nrm is None else (ntargets if ntargets is not None
-                                                       else np.zeros((0, v * 3), np.float32)), diag[key])
+        parts, weights, err, nerr = [], [], 0.0, 0.0
+        order = None if bases[key] is None else bases[key]["order"]
+        for a, b, coef, vecs, nfit in _targets(pos, nrm, kept, key, share, bases):
+            pos_r = pos[:, a:b]
+            nrm_r = None if nrm is None else nrm[:, a:b]
+            n_r = pos_r.shape[1]
+            amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
+            if nfit is not None and not len(vecs):
+                nfit = None
+            kn = 0 if nfit is None else len(nfit)
+            scales = None
+            if shared and mode and nfit is not None:
+                # a morph target's weight moves its position and its normal deltas: one scale that
+                # both fit within lets the normal targets be 8- or 16-bit too (the positions then
+                # use less of their bits; their rounding is measured like the rest)
+                scales = np.abs(vecs).max(axis=1, initial=0.0)
+                scales[:kn] = np.maximum(scales[:kn], np.abs(nfit).max(axis=1, initial=0.0))
+            names, scale = _choose(vecs, amplitude, d3 * diag[key], mode, scales)
+            stored, deq = _store(vecs, names, scale)
+            w = (coef * scale).astype(np.float32)
+            ntargets = nstored = nnames = None
+            if nfit is not None:
+                nstored, ntargets, nnames = _normal_store(nfit / scale[:kn, None].astype(np.float32), len(vecs),
+                                                          np.abs(w).max(axis=0, initial=0.0))
+            e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
+                             None if nrm_r is None else (ntargets if ntargets is not None
+                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key])
+            err, nerr = max(err, e), max(nerr, ne)
+            weights.append(w)
+            # back to the file's vertex order: sparse indices must increase
+            ids = np.arange(a, b) if order is None else order[a:b]
+            perm = np.argsort(ids, kind="stable")
+            parts.append({"indices": None if n_r == v else ids[perm], "vertices": n_r,
+                          "targets": [t.reshape(n_r, 3)[perm] for t in stored], "encodings": names,
+                          "normal_targets": None if nrm is None else [None if t is None else t.reshape(n_r, 3)[perm]
+                                                                      for t in (nstored or [])],
+                          "normal_encodings": nnames or []})
         worst, worst_n = max(worst, err), max(worst_n, nerr)
-        prims[key] = {"base": (pos[base_frame], None if nrm is None else nrm[base_frame]), "vertices": v,
-                      "targets": [t.reshape(v, 3) for t in stored], "encodings": names,
-                      "normal_targets": None if nrm is None else [None if t is None else t.reshape(v, 3)
-                                                                  for t in (nstored or [])],
-                      "normal_encodings": nnames or [], "weights": weights, "error": err, "normal_error": nerr}
-    size = sum(c["vertices"] * (sum(ENCODINGS[n][2] for n in c["encodings"])
-                                + sum(ENCODINGS[n][2] for n in c["normal_encodings"] if n != "empty"))
-               + c["weights"].size * 4 for c in prims.values())
+        back = slice(None) if order is None else np.argsort(order)
+        prims[key] = {"base": (pos[base_frame][back], None if nrm is None else nrm[base_frame][back]), "vertices": v,
+                      "regions": parts, "targets": sum(len(p["targets"]) for p in parts),
+                      "weights": np.hstack(weights) if weights else np.zeros((len(kept), 0), np.float32),
+                      "error": err, "normal_error": nerr}
+    size = 4 * len(kept)
+    for c in prims.values():
+        size += c["weights"].size * 4
+        for p in c["regions"]:
+            sparse = p["indices"] is not None
+            size += p["vertices"] * (sum(_bytes(n, sparse) for n in p["encodings"])
+                                     + sum(_bytes(n, sparse) for n in p["normal_encodings"] if n != "empty")
+                                     + (_index_bytes(c["vertices"]) if sparse and p["encodings"] else 0))
     return {"prims": prims, "kept": kept, "times": times, "spans": spans, "max_error": worst,
             "max_normal_error": worst_n, "bytes": size}

@@ -279,6 +279,37 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
     return b, stats
 
 
+def _region_targets(b: GltfBuilder, region: dict, vertices: int, targets: list, counts: dict) -> bool:
+    """Append one region's morph targets to ``targets``: dense accessors for a region of every
+    vertex, else sparse ones over the region's vertices (one index view shared by all of them);
+    True if any is quantised."""
+    quantised = False
+    idx = region["indices"]
+    shared = b.sparse_indices(idx, vertices) if idx is not None and region["targets"] else None
+
+    def accessor(t, enc, minmax):
+        if shared is None:
+            return b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=minmax)
+        return b.sparse_accessor(vertices, shared, t, normalized=enc != "float")
+
+    for k, t in enumerate(region["targets"]):
+        enc = region["encodings"][k]
+        quantised |= enc != "float"
+        counts[enc] = counts.get(enc, 0) + 1
+        target = {"POSITION": accessor(t, enc, True)}
+        if region["normal_targets"] is not None:
+            nt = region["normal_targets"][k]
+            nenc = region["normal_encodings"][k]
+            quantised |= nenc in ("int8", "int16")
+            if nt is None:  # deltas left out: an accessor with no data is zeros (the spec)
+                b.gltf["accessors"].append({"componentType": FLOAT, "count": int(vertices), "type": "VEC3"})
+                target["NORMAL"] = len(b.gltf["accessors"]) - 1
+            else:
+                target["NORMAL"] = accessor(nt, nenc, False)
+        targets.append(target)
+    return quantised
+
+
 def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True):
     """The compact replay of ``bakes`` within ``tolerance`` (see :mod:`.compact`): the builder and
     a report of what it kept and measured."""
@@ -296,24 +327,14 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
     counts: dict = {}
     for pr in first.prims:
         c = p["prims"][pr.key]
-        targets = []
-        for k, t in enumerate(c["targets"]):
-            enc = c["encodings"][k]
-            quantised |= enc != "float"
-            counts[enc] = counts.get(enc, 0) + 1
-            acc = b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=True)
-            target = {"POSITION": acc}
-            if c["normal_targets"] is not None:
-                nt = c["normal_targets"][k]
-                nenc = c["normal_encodings"][k]
-                quantised |= nenc in ("int8", "int16")
-                if nt is None:  # deltas left out: an accessor with no data is zeros (the spec)
-                    b.gltf["accessors"].append({"componentType": FLOAT, "count": int(c["vertices"]), "type": "VEC3"})
-                    target["NORMAL"] = len(b.gltf["accessors"]) - 1
-                else:
-                    target["NORMAL"] = b.accessor(nt, normalized=nenc != "float", target=ARRAY_BUFFER, minmax=False)
-            targets.append(target)
-        names = [f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}" for k in range(len(targets))]
+        targets: list = []
+        names: list = []
+        for ri, region in enumerate(c["regions"]):
+            enc_q = _region_targets(b, region, c["vertices"], targets, counts)
+            quantised |= enc_q
+            prefix = f"region{ri:02d}/" if len(c["regions"]) > 1 else ""
+            names += [prefix + (f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}")
+                      for k in range(len(region["targets"]))]
         nodes.append(_mesh(b, mats, pr, c["base"], targets, names, morph=bool(targets)))
     for ci, (label, bake) in enumerate(bakes):
         s, e = p["spans"][ci]
@@ -335,7 +356,8 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
     if used:
         b.gltf["extensionsUsed"] = sorted(used)
     report = {"tolerance": tolerance, "basis": basis, "frames_baked": int(len(p["times"])),
-              "frames_kept": len(p["kept"]), "targets": {pr.key: len(p["prims"][pr.key]["targets"]) for pr in first.prims},
+              "frames_kept": len(p["kept"]), "targets": {pr.key: p["prims"][pr.key]["targets"] for pr in first.prims},
+              "regions": {pr.key: len(p["prims"][pr.key]["regions"]) for pr in first.prims},
               "quantised": quantised, "position_targets": dict(sorted(counts.items())),
               "normal_targets": _normal_counts(p, first.prims), "max_position_error": p["max_error"],
               "max_normal_error_degrees": p["max_normal_error"]}
@@ -350,8 +372,9 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
 def _normal_counts(p, prims) -> dict:
     out: dict = {}
     for pr in prims:
-        for n in p["prims"][pr.key]["normal_encodings"]:
-            out[n] = out.get(n, 0) + 1
+        for region in p["prims"][pr.key]["regions"]:
+            for n in region["normal_encodings"]:
+                out[n] = out.get(n, 0) + 1
     return dict(sorted(out.items()))
 
 

@@ -1,0 +1,137 @@
+"""Regions of a primitive's vertices, each with its own basis, for compact replays.
+
+A skinned vertex follows the few joints that weight it, so the vertices of one part of a mesh
+move in far fewer independent ways than the whole mesh does: a forearm needs the few components
+of its own joints, not the hundreds the whole rig needs.  A primitive is split by median cuts of
+its base-frame positions (a k-d tree, deterministic) and each chosen region gets its own
+truncated SVD; its targets are sparse accessors over its vertices (one index list shared by all
+of them).  More regions mean fewer stored vertex-components but more targets, and players that
+keep every target dense (three.js keeps each as a texture layer and a shader uniform) pay for
+targets, so the total is capped (MAX_TARGETS).
+
+The choice is made from estimates: the eigenvalues of each region's Gram matrix (one float64
+pass over the deltas for the leaves, summed up the tree) give its RMS residual for every K, and
+the K whose RMS is KAPPA times below the budget estimates the K meeting the budget at every
+vertex (the largest vertex distance runs 5 to 15 times the RMS on the assets measured).  The
+estimate only chooses the regions; their K are then searched and measured exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MIN_REGION = 32  # vertices a region keeps at least
+MAX_DEPTH = 6  # median cuts: at most 64 regions per primitive
+MAX_TARGETS = 1024  # targets per primitive the regions may add up to
+KAPPA = 9.0  # estimated largest vertex distance over the RMS residual
+GRAM_COLUMNS = 1 << 16
+
+
+@dataclass
+class Region:
+    """Vertices ``order[start:stop]`` of the primitive (``order``: the k-d tree's vertex order,
+    in which every region is a contiguous range)."""
+
+    start: int
+    stop: int
+    children: tuple = ()
+    gram: np.ndarray | None = field(default=None, repr=False)
+    k: int = 0  # estimated K
+    cost: float = 0.0  # estimated bytes
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+
+def tree(points: np.ndarray, min_size: int = MIN_REGION, max_depth: int = MAX_DEPTH):
+    """(vertex order [V], root Region): median cuts across the longest side of each region's
+    bounding box, stable for ties."""
+    order = np.arange(len(points))
+
+    def cut(start: int, stop: int, depth: int) -> Region:
+        node = Region(start, stop)
+        if depth >= max_depth or stop - start < 2 * min_size:
+            return node
+        idx = order[start:stop]
+        p = points[idx]
+        axis = int(np.argmax(p.max(0) - p.min(0)))
+        order[start:stop] = idx[np.argsort(p[:, axis], kind="stable")]
+        mid = (start + stop) // 2
+        node.children = (cut(start, mid, depth + 1), cut(mid, stop, depth + 1))
+        return node
+
+    root = cut(0, len(points), 0)
+    return order, root
+
+
+def pruned(node: Region, depth: int) -> Region:
+    """A copy of the tree ``node`` cut ``depth`` levels down (the same vertex order)."""
+    return Region(node.start, node.stop, tuple(pruned(c, depth - 1) for c in node.children) if depth > 0 else ())
+
+
+def leaves(node: Region):
+    if not node.children:
+        yield node
+    for c in node.children:
+        yield from leaves(c)
+
+
+def grams(root: Region, deltas) -> None:
+    """Each region's Gram matrix [n, n] float64 of its deltas (``deltas(region)``: [n, 3 n_r]
+    float32): the leaves' in one pass over the data, the others as sums of their children's
+    (column order does not change a Gram matrix)."""
+    def fill(node: Region) -> np.ndarray:
+        if node.children:
+            node.gram = fill(node.children[0]) + fill(node.children[1])
+        else:
+            x = deltas(node)
+            g = np.zeros((len(x), len(x)))
+            for s in range(0, x.shape[1], GRAM_COLUMNS):  # float64 sums: the tail eigenvalues decide K
+                blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
+                g += blk @ blk.T
+            node.gram = g
+        return node.gram
+
+    fill(root)
+
+
+def _estimate(node: Region, budget: float, frames: int, per_vertex: float, whole: bool) -> None:
+    """The region's estimated K and bytes: its vertices' data, its weights, its index list."""
+    assert node.gram is not None
+    ev = np.maximum(np.linalg.eigvalsh(node.gram)[::-1], 0.0)
+    tail = np.sqrt(np.append(np.cumsum(ev[::-1])[::-1], 0.0) / max(1, node.size * frames))
+    node.k = int(np.argmax(tail <= budget / KAPPA))
+    node.cost = node.k * (node.size * per_vertex + frames * 4.0) + (0 if whole else node.size * 4.0)
+
+
+def choose(root: Region, budget: float, frames: int, normals: bool, max_targets: int = MAX_TARGETS) -> list:
+    """The regions to build (a list of Region covering every vertex once): starting from the whole
+    primitive, the cut that saves the most estimated bytes per target it adds is made while it
+    saves bytes and the estimated targets stay within ``max_targets``."""
+    def walk(node: Region, whole: bool):
+        _estimate(node, budget, frames, (9.0 if normals else 6.0) if not whole else (12.0 if normals else 8.0), whole)
+        for c in node.children:
+            walk(c, False)
+
+    walk(root, True)
+    parts = [root]
+    while True:
+        best, best_gain = None, 0.0
+        total = sum(p.k for p in parts)
+        for i, p in enumerate(parts):
+            if not p.children:
+                continue
+            a, b = p.children
+            gain = p.cost - a.cost - b.cost
+            added = a.k + b.k - p.k
+            if gain <= 0 or total + added > max_targets:
+                continue
+            score = gain / max(added, 1)
+            if score > best_gain:
+                best, best_gain = i, score
+        if best is None:
+            return parts
+        p = parts.pop(best)
+        parts[best:best] = list(p.children)
