@@ -51,6 +51,6 @@ class WriteOptions:
     frame_start: int = 0  # obj / pc2
     compress: bool = False  # npz
     tolerance: float | None = None  # glb / gltf: a compact replay within this of the diagonal
-    basis: str = "auto"  # compact replays: auto, frames or a number of targets
+    basis: str = "auto"  # compact replays: auto (regions), global, frames or a number of targets
     vat_width: int | None = None  # vat: texels per row (None: the smallest power of two that fits, <= 8192)
     vat_encoding: str = "float16"  # vat: float16 / float32 (OpenEXR) or png16

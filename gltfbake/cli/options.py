@@ -85,9 +85,10 @@ BAKE_OPTIONS = [
                  help="glTF output: a compact replay within this fraction of each primitive's bounding-box "
                       "diagonal at every baked time (fewer frames, a shared basis, 16-bit targets).  "
                       "[default: the exact replay]"),
-    click.option("--basis", default=WRITE.basis, metavar="auto|frames|K",
-                 help="Compact replays: the smallest shared basis (auto), one target per kept frame (frames), "
-                      "or K targets."),
+    click.option("--basis", default=WRITE.basis, metavar="auto|global|frames|K",
+                 help="Compact replays: the smallest file, each region of a mesh with its own basis (auto); "
+                      "one basis per primitive, the fewest targets (global); one target per kept frame (frames); "
+                      "or one basis of K targets."),
     click.option("--vat-width", type=click.IntRange(1, 16384), default=WRITE.vat_width,
                  help="VAT output: texels per row.  [default: the smallest power of two that holds a frame's "
                       "vertices, at most 8192]"),
@@ -109,11 +110,11 @@ def bake_options(fn):
 
 
 def _basis(text: str):
-    if text in ("auto", "frames"):
+    if text in ("auto", "global", "frames"):
         return text
     if text.isdigit() and int(text) > 0:
         return int(text)
-    raise click.BadParameter(f"{text!r}: use auto, frames or a positive number of targets", param_hint="'--basis'")
+    raise click.BadParameter(f"{text!r}: use auto, global, frames or a positive number of targets", param_hint="'--basis'")
 
 
 def bake_kwargs(o: dict) -> dict:

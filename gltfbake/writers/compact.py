@@ -350,32 +350,39 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     groups: dict = {}
     for f1 in sorted(set(frame_shares)):
         groups.setdefault(tuple(keep_frames(data, diag, times, spans, tolerance * f1)), f1)
-    candidates = []  # (estimated bytes, kept, f1, f2, bases)
-    for kept_t, f1 in groups.items():
-        kept = list(kept_t)
-        shares = sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True)
-        if basis == "frames" or k_fixed is not None:
-            shares = shares[:1]  # the basis share changes nothing then
-        bases = {key: None if basis == "frames" else
-                 _bases(pos, nrm, kept, basis, k_fixed, {f2: tolerance * f2 * diag[key] for f2 in shares},
-                        diag[key], trees.get(key))
-                 for key, (pos, nrm) in data.items()}
-        for f2 in shares:
-            candidates.append((_estimate(data, diag, kept, f2, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
-    # build the smallest first; the first within D is kept (a fixed K: the most accurate)
-    for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
-        with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
-        for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
-            if mode[1] and not with_normals:
-                continue  # shared scales are for normal targets
-            result = _build(data, diag, times, spans, kept, f2, tolerance * (1 - f1 - f2), mode, bases)
-            if result["max_error"] <= tolerance:
-                break
-        if k_fixed is not None:
-            if best is None or result["max_error"] < best["max_error"]:
+    # Rounds: each kept set with its larger basis share first (the estimates order the builds
+    # within a round); the smaller shares, which leave more of D to the rounding, only if no
+    # build of the round is within D.
+    with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
+    for round_ in range(len(BASIS_SHARES)):
+        candidates = []  # (estimated bytes, kept, f1, f2, bases)
+        for kept_t, f1 in groups.items():
+            kept = list(kept_t)
+            shares = sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True)
+            if basis == "frames" or k_fixed is not None:
+                shares = shares[:1]  # the basis share changes nothing then
+            if round_ >= len(shares):
+                continue
+            f2 = shares[round_]
+            bases = {key: None if basis == "frames" else
+                     _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key))
+                     for key, (pos, nrm) in data.items()}
+            candidates.append((_estimate(data, diag, kept, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
+        # build the smallest first; the first within D is kept (a fixed K: the most accurate)
+        for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
+            for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
+                if mode[1] and not with_normals:
+                    continue  # shared scales are for normal targets
+                result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases)
+                if result["max_error"] <= tolerance:
+                    break
+            if k_fixed is not None:
+                if best is None or result["max_error"] < best["max_error"]:
+                    best = result
+            elif result["max_error"] <= tolerance:
                 best = result
-        elif result["max_error"] <= tolerance:
-            best = result
+                break
+        if best is not None and k_fixed is None:
             break
     if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
         raise UsageError(f"no compact replay within {tolerance:g} of the diagonal was found; raise --tolerance")
@@ -450,12 +457,12 @@ def _depth(frames: int) -> int:
     return max(0, min(regions.MAX_DEPTH, int(np.floor(np.log2(nodes + 1))) - 1))
 
 
-def _bases(pos, nrm, kept, basis, k_fixed, budgets: dict, diag: float, tree=None) -> dict:
+def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None) -> dict:
     """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
     the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
-    [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32, {share: K})]}, a region being
-    vertices start:stop of ``pos``, K the smallest within each of ``budgets`` ({share:
-    absolute distance}) at every vertex of every kept frame (or ``k_fixed``).  With normals,
+    [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32)]}, a region being vertices
+    start:stop of ``pos``, K the smallest within ``budget`` (a distance) at every vertex of
+    every kept frame (or ``k_fixed``).  With normals,
     the SVD is of the positions' and the normals' deltas together, the normals scaled so that
     the same search holds them within NORMAL_FIT: one set of weights serves both, as glTF's
     targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
@@ -465,7 +472,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budgets: dict, diag: float, tree=None
     # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
     # whole diagonal, positions and normals alike may be anything; below float32's resolution
     # of the positions no basis meets it anyway)
-    scale = min(max(max(budgets.values()), 1e-9 * diag), diag) / NORMAL_FIT
+    scale = min(max(budget, 1e-9 * diag), diag) / NORMAL_FIT
     n0 = None if nrm is None else nrm[kept[0]]
 
     def deltas(a: int, b: int):
@@ -481,34 +488,27 @@ def _bases(pos, nrm, kept, basis, k_fixed, budgets: dict, diag: float, tree=None
         root = regions.pruned(tree[1], _depth(n))
         if root.children:
             regions.grams(root, lambda node: deltas(node.start, node.stop))
-            chosen = regions.choose(root, max(budgets.values()), n, nrm is not None)
+            chosen = regions.choose(root, budget, n, nrm is not None)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
     out = []
     for a, b, gram, hint in parts:
         res = _Residuals(deltas(a, b), gram)
-        ks: dict = {}
-        for share, budget in sorted(budgets.items(), key=lambda sb: -sb[1]):
-            ks[share] = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
-            hint = None
-        k = max(ks.values(), default=0)
+        k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
         m = 3 * (b - a)
         vt = res.vt[:k]
-        out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if n0 is None else vt[:, m:] / np.float32(scale),
-                    ks))
+        out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if n0 is None else vt[:, m:] / np.float32(scale)))
         res.release()  # only the coefficients and the basis are needed from here
         res.vt = res.c = None  # type: ignore[assignment]
     return {"order": None if tree is None else tree[0], "regions": out}
 
 
-def _targets(pos, nrm, kept, key, share, bases) -> list:
+def _targets(pos, nrm, kept, key, bases) -> list:
     """[(start, stop, coefficients [n, K], position targets [K, 3 n_r] float32, normal targets
-    [K, 3 n_r] or None)] of one primitive's regions at the kept frames, for the basis share
-    ``share``."""
+    [K, 3 n_r] or None)] of one primitive's regions at the kept frames."""
     if bases[key] is None:  # --basis frames: one target per kept frame
         return [(0, pos.shape[1], np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1),
                  None if nrm is None else _frame_normals(nrm, kept, kept[0]))]
-    return [(a, b, c[:, :ks[share]], vt[:ks[share]], None if nv is None else nv[:ks[share]])
-            for a, b, c, vt, nv, ks in bases[key]["regions"]]
+    return bases[key]["regions"]
 
 
 def _index_bytes(vertices: int) -> int:
@@ -521,12 +521,12 @@ def _bytes(name: str, sparse: bool) -> int:
     return 3 * np.dtype(dtype).itemsize if sparse else dense
 
 
-def _estimate(data, diag, kept, share, d3, bases) -> int:
+def _estimate(data, diag, kept, d3, bases) -> int:
     """The bytes a build would write (normal targets counted as 16-bit): to build the
     smallest candidate first."""
     total = 0
     for key, (pos, nrm) in data.items():
-        for a, b, coef, vecs, _ in _targets(pos, nrm, kept, key, share, bases):
+        for a, b, coef, vecs, _ in _targets(pos, nrm, kept, key, bases):
             amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
             names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0][0])
             verts = b - a
@@ -536,7 +536,7 @@ def _estimate(data, diag, kept, share, d3, bases) -> int:
     return total + 4 * len(kept)  # and the key times
 
 
-def _build(data, diag, times, spans, kept, share, d3, mode, bases) -> dict:
+def _build(data, diag, times, spans, kept, d3, mode, bases) -> dict:
     """``mode``: (the rounding mode of :func:`_choose`, whether positions and normals share
     each target's scale)."""
     mode, shared = mode
@@ -546,7 +546,7 @@ def _build(data, diag, times, spans, kept, share, d3, mode, bases) -> dict:
         v = pos.shape[1]
         parts, weights, err, nerr = [], [], 0.0, 0.0
         order = None if bases[key] is None else bases[key]["order"]
-        for a, b, coef, vecs, nfit in _targets(pos, nrm, kept, key, share, bases):
+        for a, b, coef, vecs, nfit in _targets(pos, nrm, kept, key, bases):
             pos_r = pos[:, a:b]
             nrm_r = None if nrm is None else nrm[:, a:b]
             n_r = pos_r.shape[1]
