@@ -148,3 +148,66 @@ def test_mixed_8_and_16_bit_targets_validate_and_play_back(tmp_path):
     n = three_bake_normals(out, tmp_path / "three-n", times)["node0_mesh0_prim0"]
     cos = np.clip(np.sum(n * want, -1) / np.linalg.norm(n, axis=-1) / np.linalg.norm(want, axis=-1), -1, 1)
     assert float(np.degrees(np.arccos(cos)).max()) <= compact["max_normal_error_degrees"] + 0.1
+
+
+def _bin_chunk(path) -> bytes:
+    data = path.read_bytes()
+    (json_len,) = np.frombuffer(data[12:16], "<u4")
+    return data[20 + int(json_len) + 8:]
+
+
+def test_regions_are_sparse_targets_smaller_than_one_basis_and_play_back(tmp_path):
+    """``auto`` gives each region of a skinned grid its own basis, stored as sparse targets (one
+    increasing index list per region, shared by its targets); ``global`` one dense basis.  Both
+    play back in three.js within D; the regional file is the smaller; every vertex belongs to
+    exactly one region."""
+    from gltfbake.samples import scalable_rig
+
+    rig = tmp_path / "rig.glb"
+    scalable_rig(4000, 16, 4, 2.0).save(rig)
+    assert run("bake", rig, "-o", tmp_path / "ref.npz", "-q").returncode == 0
+    sizes = {}
+    for basis in ("auto", "global"):
+        out = tmp_path / f"{basis}.glb"
+        r = run("bake", rig, "-o", out, "--tolerance", "1e-3", "--basis", basis)
+        assert r.returncode == 0, r.stderr
+        sizes[basis] = os.path.getsize(out)
+        (report,) = validate(out)
+        assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
+            report["issues"]["messages"][:5]
+        check_playback(tmp_path, out, tmp_path / "ref.npz", 1e-3, [None])
+        doc = glb_json(out)
+        (regions,) = doc["asset"]["extras"]["gltfbake"]["compact"]["regions"].values()
+        targets = doc["meshes"][0]["primitives"][0]["targets"]
+        accessors = [doc["accessors"][t["POSITION"]] for t in targets]
+        if basis == "global":
+            assert regions == 1 and not any("sparse" in a for a in accessors)
+            continue
+        assert regions > 1 and all("sparse" in a and "bufferView" not in a for a in accessors)
+        blob, views = _bin_chunk(out), doc["bufferViews"]
+        owner = np.zeros(accessors[0]["count"], int)
+        for view in sorted({a["sparse"]["indices"]["bufferView"] for a in accessors}):
+            users = [a for a in accessors if a["sparse"]["indices"]["bufferView"] == view]
+            (comp,) = {a["sparse"]["indices"]["componentType"] for a in users}
+            idx = np.frombuffer(blob, {5123: "<u2", 5125: "<u4"}[comp], users[0]["sparse"]["count"],
+                                views[view].get("byteOffset", 0))
+            assert np.all(np.diff(idx.astype(np.int64)) > 0)  # the spec: strictly increasing
+            owner[idx] += 1
+        assert np.all(owner == 1)  # the regions cover the mesh once
+    assert sizes["auto"] < sizes["global"], sizes
+
+
+def test_region_tree_cuts_at_medians_across_the_longest_side():
+    from gltfbake.writers import regions
+
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(0, 10, 300), rng.uniform(0, 1, 300), np.zeros(300)])
+    order, root = regions.tree(pts, min_size=32, max_depth=6)
+    assert sorted(order.tolist()) == list(range(300))
+    left, right = root.children
+    assert (left.start, left.stop, right.start, right.stop) == (0, 150, 150, 300)
+    # the first cut is across x (the long side): every left vertex is left of every right one
+    assert pts[order[:150], 0].max() <= pts[order[150:], 0].min()
+    sizes = [leaf.size for leaf in regions.leaves(root)]
+    assert sum(sizes) == 300 and min(sizes) >= 32 and max(sizes) < 64
+    assert regions.pruned(root, 1).children[0].children == ()

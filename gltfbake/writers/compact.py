@@ -8,10 +8,15 @@ The budget D is split three ways, and the errors add at most (triangle inequalit
 1. frame reduction: only the frames that linear interpolation between kept neighbours
    cannot reproduce are kept, measured on all primitives together; the animation's keys are the
    kept times (a frame share of 0 or 0.3 of D is tried);
-2. a shared basis (``--basis auto`` or K): per primitive, a truncated SVD of the kept
-   frames' deltas from the first (the right singular vectors from the small float64 Gram
-   matrix), the smallest K meeting the budget at every vertex of every kept frame (all clips
-   share it); the weights animation holds each kept frame's K coefficients.  Linear
+2. bases (``--basis auto``, ``global`` or K): a truncated SVD of the kept frames' deltas
+   from the first (the right singular vectors from the small float64 Gram matrix), the
+   smallest K meeting the budget at every vertex of every kept frame (all clips share it); the
+   weights animation holds each kept frame's K coefficients.  ``auto`` gives each region of a
+   primitive its own basis where that makes the file smaller (:mod:`.regions`: a skinned part
+   moves in far fewer ways than the whole mesh), stored as sparse targets over the region's
+   vertices; ``global`` and K use one basis per primitive (the fewest targets).  With normals
+   the SVD is of positions and normals together (normals scaled so that NORMAL_FIT is their
+   budget): one set of weights serves both, as glTF's targets share them.  Linear
    interpolation of the coefficients is linear interpolation of the positions, so the bound
    holds between keys as at them.  K is searched with a watch list: the vertex-frames that were
    worst in the passes so far give, in a few small products, a lower bound of any K's error, so
@@ -23,15 +28,13 @@ The budget D is split three ways, and the errors add at most (triangle inequalit
    while the sum of their rounding bounds fits, under KHR_mesh_quantization (used and
    required); float32 where even 16 bits do not fit.
 
-Two basis shares (0.9 and 0.75 of D, less the frame share) are searched; their sizes are
-estimated and the smallest is built first; the first whose measured error is within D is
-written.  Every candidate is measured, not assumed: every baked frame reconstructed from what
-the file would store (float32 weights interpolated at the baked times, dequantised targets).
-Normal targets use the same weights, fitted by least squares: with a shared basis only the
-leading components needed to fit the kept frames' normals within NORMAL_FIT (searched on a
-sample of vertices) get normal data, the rest an empty accessor (zeros, no bytes); each is 8- or
-16-bit where it fits, float32 otherwise; their largest angular error over every baked frame is
-reported.  Memory: the whole bake, its deltas and two residuals (float32), and the basis.
+The basis share is 0.9 of D less the frame share, then 0.75 if no build of the first is within
+D; candidates' sizes are estimated and the smallest is built first; the first whose measured
+error is within D is written.  Every candidate is measured, not assumed: every baked frame
+reconstructed from what the file would store (float32 weights interpolated at the baked times,
+dequantised targets).  Normal targets are 8- or 16-bit where they fit, float32 otherwise; their
+largest angular error over every baked frame is reported.  Memory: the whole bake (in the
+regions' vertex order), one region's deltas and residuals at a time, and the bases.
 """
 from __future__ import annotations
 
