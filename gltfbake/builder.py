@@ -112,7 +112,7 @@ class GltfBuilder:
                         normalized: bool = False) -> int:
         """A sparse accessor of ``count`` elements: ``values`` at ``indices`` over zeros (or
         over buffer view ``base``).  ``indices``: an array (stored as UNSIGNED_INT) or a
-        (view, componentType) from :meth:`sparse_indices`; integer ``values`` keep their type
+        (view, componentType) from :meth:`sparse_indices`; 8- and 16-bit integer ``values`` keep their type
         (``normalized`` for KHR_mesh_quantization)."""
         if isinstance(indices, tuple):
             view, comp_i = indices
@@ -121,7 +121,8 @@ class GltfBuilder:
             idx = np.asarray(indices, np.uint32)
             view, comp_i, n = self.view(idx.astype("<u4").tobytes()), UNSIGNED_INT, len(idx)
         vals = np.asarray(values)
-        vals = (vals.astype(np.float32) if vals.dtype.kind == "f" else vals).reshape(n, -1)
+        keep = vals.dtype in (np.dtype(np.int8), np.dtype(np.uint8), np.dtype(np.int16), np.dtype(np.uint16))
+        vals = (vals if keep else vals.astype(np.float32)).reshape(n, -1)
         acc = {"componentType": _DTYPE_COMPONENT[vals.dtype], "count": int(count),
                "type": type or _TYPE_BY_WIDTH[vals.shape[1]],
                "sparse": {"count": int(n), "indices": {"bufferView": view, "componentType": comp_i},
