@@ -105,8 +105,8 @@ class GltfBuilder:
     def sparse_indices(self, indices, count: int) -> tuple[int, int]:
         """A view of increasing vertex ``indices`` (all below ``count``) in the smallest index
         type, for sparse accessors to share: (buffer view, componentType)."""
-        dtype, comp = (np.uint16, UNSIGNED_SHORT) if count <= 65536 else (np.uint32, UNSIGNED_INT)
-        return self.view(np.asarray(indices).astype(dtype).astype(np.dtype(dtype).newbyteorder("<")).tobytes()), comp
+        dtype = sparse_index_type(count)
+        return self.view(np.asarray(indices).astype(dtype.newbyteorder("<")).tobytes()), _DTYPE_COMPONENT[dtype]
 
     def sparse_accessor(self, count: int, indices, values, base: int | None = None, type: str | None = None,
                         normalized: bool = False) -> int:
@@ -213,6 +213,11 @@ class GltfBuilder:
             json.dump(self.document(uri), f, indent=1, sort_keys=True)
             f.write("\n")
         return written
+
+
+def sparse_index_type(count: int) -> np.dtype:
+    """The smallest unsigned type of indices into ``count`` elements."""
+    return np.dtype(np.uint16) if count <= 65536 else np.dtype(np.uint32)
 
 
 def column_bounds(a: np.ndarray) -> tuple[list, list]:

@@ -150,12 +150,6 @@ def test_mixed_8_and_16_bit_targets_validate_and_play_back(tmp_path):
     assert float(np.degrees(np.arccos(cos)).max()) <= compact["max_normal_error_degrees"] + 0.1
 
 
-def _bin_chunk(path) -> bytes:
-    data = path.read_bytes()
-    (json_len,) = np.frombuffer(data[12:16], "<u4")
-    return data[20 + int(json_len) + 8:]
-
-
 def test_regions_are_sparse_targets_smaller_than_one_basis_and_play_back(tmp_path):
     """``auto`` gives each region of a skinned grid its own basis, stored as sparse targets (one
     increasing index list per region, shared by its targets); ``global`` one dense basis.  Both
@@ -176,7 +170,7 @@ def test_regions_are_sparse_targets_smaller_than_one_basis_and_play_back(tmp_pat
         assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
             report["issues"]["messages"][:5]
         check_playback(tmp_path, out, tmp_path / "ref.npz", 1e-3, [None])
-        doc = glb_json(out)
+        doc, blob = read_gltf(out)
         (regions,) = doc["asset"]["extras"]["gltfbake"]["compact"]["regions"].values()
         targets = doc["meshes"][0]["primitives"][0]["targets"]
         accessors = [doc["accessors"][t["POSITION"]] for t in targets]
@@ -184,7 +178,7 @@ def test_regions_are_sparse_targets_smaller_than_one_basis_and_play_back(tmp_pat
             assert regions == 1 and not any("sparse" in a for a in accessors)
             continue
         assert regions > 1 and all("sparse" in a and "bufferView" not in a for a in accessors)
-        blob, views = _bin_chunk(out), doc["bufferViews"]
+        views = doc["bufferViews"]
         owner = np.zeros(accessors[0]["count"], int)
         for view in sorted({a["sparse"]["indices"]["bufferView"] for a in accessors}):
             users = [a for a in accessors if a["sparse"]["indices"]["bufferView"] == view]
@@ -208,6 +202,9 @@ def test_region_tree_cuts_at_medians_across_the_longest_side():
     assert (left.start, left.stop, right.start, right.stop) == (0, 150, 150, 300)
     # the first cut is across x (the long side): every left vertex is left of every right one
     assert pts[order[:150], 0].max() <= pts[order[150:], 0].min()
-    sizes = [leaf.size for leaf in regions.leaves(root)]
+    def leaves(node):
+        return [node] if not node.children else [leaf for c in node.children for leaf in leaves(c)]
+
+    sizes = [leaf.size for leaf in leaves(root)]
     assert sum(sizes) == 300 and min(sizes) >= 32 and max(sizes) < 64
     assert regions.pruned(root, 1).children[0].children == ()

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..builder import sparse_index_type
 from ..errors import UsageError
 from . import regions
 
@@ -184,11 +185,6 @@ class _Residuals:
         self._watch(i[np.argsort(d)[-WATCH:]])
         return float(np.sqrt(worst))
 
-    def release(self) -> None:
-        """Free what only the search needs (the deltas, the kept residual, the watch list): the
-        builds use the coefficients and the basis."""
-        self.x = self.r_base = self.w_x = self.w_c = self.w_vt = None  # type: ignore[assignment]
-
     def _watch(self, flat: np.ndarray) -> None:
         """Add vertex-frames (flat indices f * V + v) to the watch list, whose residual at any K
         is a few small products: a lower bound of the whole residual's largest distance."""
@@ -220,7 +216,7 @@ class _Residuals:
         if self.rank == 0:
             return 0
         # no K whose RMS residual (from the singular values) is over the budget can meet it
-        tail = np.sqrt(np.append(np.cumsum((self.sv ** 2)[::-1])[::-1], 0.0) / max(1, n * (m // 3)))
+        tail = regions.residual_rms(self.sv ** 2, n * (m // 3))
         k_rms = int(np.argmax(tail <= budget))
         lo = max([k for k, e in self.ok.items() if e > budget] + [k_rms - 1])  # known to fail (-1: none)
         hi = min([k for k, e in self.ok.items() if e <= budget and k > lo], default=None)
@@ -491,7 +487,9 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
         root = regions.pruned(tree[1], _depth(n))
         if root.children:
             regions.grams(root, lambda node: deltas(node.start, node.stop))
-            chosen = regions.choose(root, budget, n, nrm is not None)
+            per = (_bytes("int16", False) + (_bytes("int8", False) if nrm is not None else 0),
+                   _bytes("int16", True) + (_bytes("int8", True) if nrm is not None else 0))
+            chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize))
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
     out = []
     for a, b, gram, hint in parts:
@@ -500,8 +498,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
         m = 3 * (b - a)
         vt = res.vt[:k]
         out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if n0 is None else vt[:, m:] / np.float32(scale)))
-        res.release()  # only the coefficients and the basis are needed from here
-        res.vt = res.c = None  # type: ignore[assignment]
+        del res, vt  # the next region's search starts with this one's memory free
     return {"order": None if tree is None else tree[0], "regions": out}
 
 
@@ -512,10 +509,6 @@ def _targets(pos, nrm, kept, key, bases) -> list:
         return [(0, pos.shape[1], np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1),
                  None if nrm is None else _frame_normals(nrm, kept, kept[0]))]
     return bases[key]["regions"]
-
-
-def _index_bytes(vertices: int) -> int:
-    return 2 if vertices <= 65536 else 4
 
 
 def _bytes(name: str, sparse: bool) -> int:
@@ -535,7 +528,7 @@ def _estimate(data, diag, kept, d3, bases) -> int:
             verts = b - a
             sparse = verts < pos.shape[1]
             per = sum(_bytes(n, sparse) for n in names) + (len(names) * _bytes("int16", sparse) if nrm is not None else 0)
-            total += verts * per + coef.size * 4 + (verts * _index_bytes(pos.shape[1]) if sparse else 0)
+            total += verts * per + coef.size * 4 + (verts * sparse_index_type(pos.shape[1]).itemsize if sparse else 0)
     return total + 4 * len(kept)  # and the key times
 
 
@@ -597,6 +590,6 @@ def _build(data, diag, times, spans, kept, d3, mode, bases) -> dict:
             sparse = p["indices"] is not None
             size += p["vertices"] * (sum(_bytes(n, sparse) for n in p["encodings"])
                                      + sum(_bytes(n, sparse) for n in p["normal_encodings"] if n != "empty")
-                                     + (_index_bytes(c["vertices"]) if sparse and p["encodings"] else 0))
+                                     + (sparse_index_type(c["vertices"]).itemsize if sparse and p["encodings"] else 0))
     return {"prims": prims, "kept": kept, "times": times, "spans": spans, "max_error": worst,
             "max_normal_error": worst_n, "bytes": size}

@@ -71,13 +71,6 @@ def pruned(node: Region, depth: int) -> Region:
     return Region(node.start, node.stop, tuple(pruned(c, depth - 1) for c in node.children) if depth > 0 else ())
 
 
-def leaves(node: Region):
-    if not node.children:
-        yield node
-    for c in node.children:
-        yield from leaves(c)
-
-
 def grams(root: Region, deltas) -> None:
     """Each region's Gram matrix [n, n] float64 of its deltas (``deltas(region)``: [n, 3 n_r]
     float32): the leaves' in one pass over the data, the others as sums of their children's
@@ -97,21 +90,30 @@ def grams(root: Region, deltas) -> None:
     fill(root)
 
 
-def _estimate(node: Region, budget: float, frames: int, per_vertex: float, whole: bool) -> None:
+def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:
+    """[len + 1]: the RMS distance over ``groups`` vertex-frames of the residual left by the first
+    k components (k = 0 .. len), from the Gram eigenvalues (largest first)."""
+    return np.sqrt(np.append(np.cumsum(eigenvalues[::-1])[::-1], 0.0) / max(1, groups))
+
+
+def _estimate(node: Region, budget: float, frames: int, per_vertex: float, index: float) -> None:
     """The region's estimated K and bytes: its vertices' data, its weights, its index list."""
     assert node.gram is not None
     ev = np.maximum(np.linalg.eigvalsh(node.gram)[::-1], 0.0)
-    tail = np.sqrt(np.append(np.cumsum(ev[::-1])[::-1], 0.0) / max(1, node.size * frames))
-    node.k = int(np.argmax(tail <= budget / KAPPA))
-    node.cost = node.k * (node.size * per_vertex + frames * 4.0) + (0 if whole else node.size * 4.0)
+    node.k = int(np.argmax(residual_rms(ev, node.size * frames) <= budget / KAPPA))
+    node.cost = node.k * (node.size * per_vertex + frames * 4.0) + node.size * index
 
 
-def choose(root: Region, budget: float, frames: int, normals: bool, max_targets: int = MAX_TARGETS) -> list:
+def choose(root: Region, budget: float, frames: int, sizes: tuple, max_targets: int = MAX_TARGETS) -> list:
     """The regions to build (a list of Region covering every vertex once): starting from the whole
     primitive, the cut that saves the most estimated bytes per target it adds is made while it
-    saves bytes and the estimated targets stay within ``max_targets``."""
+    saves bytes and the estimated targets stay within ``max_targets``.  ``sizes``: bytes per
+    vertex of a target stored dense (the whole primitive), stored sparse, and of a sparse
+    index."""
+    dense, sparse, index = sizes
+
     def walk(node: Region, whole: bool):
-        _estimate(node, budget, frames, (9.0 if normals else 6.0) if not whole else (12.0 if normals else 8.0), whole)
+        _estimate(node, budget, frames, dense if whole else sparse, 0.0 if whole else index)
         for c in node.children:
             walk(c, False)
 
