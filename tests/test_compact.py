@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, TWIST, asset_file, diag, read_gltf, run, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, diag, full_disk, read_gltf, run, shared_dir
 from tools import three_bake, validate
 
 
@@ -208,3 +208,21 @@ def test_region_tree_cuts_at_medians_across_the_longest_side():
     sizes = [leaf.size for leaf in leaves(root)]
     assert sum(sizes) == 300 and min(sizes) >= 32 and max(sizes) < 64
     assert regions.pruned(root, 1).children[0].children == ()
+
+
+def test_misuse_of_a_compact_replay_is_one_line_and_leaves_nothing(tmp_path):
+    """Into its own input, onto a full disk: one line, the documented exit code, nothing left;
+    a second run into the same output writes the same bytes."""
+    src = tmp_path / "arm.glb"
+    original = open(ARM_GLB, "rb").read()
+    src.write_bytes(original)
+    r = run("bake", src, "-o", src, "--tolerance", "1e-3")
+    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1 and src.read_bytes() == original
+    out = tmp_path / "c.glb"
+    assert run("bake", src, "-o", out, "--tolerance", "1e-3", "-q").returncode == 0
+    first = out.read_bytes()
+    assert run("bake", src, "-o", out, "--tolerance", "1e-3", "-q").returncode == 0 and out.read_bytes() == first
+    with full_disk(tmp_path / "full", "8k") as full:
+        r = run("bake", src, "-o", full / "c.glb", "--tolerance", "1e-3")
+        assert r.returncode == 3 and len(r.stderr.splitlines()) == 1, r.stderr
+        assert os.listdir(full) == []

@@ -469,6 +469,9 @@ def test_non_finite_option_values_are_usage_errors(tmp_path, args):
 @pytest.mark.parametrize("args", [
     ("bake", "--format", "vat", "--vat-width", v) for v in ("0", "-1", "nan", "inf", "1e30", "99999")] + [
     ("bake", "--scene", v) for v in ("-1", "nan", "inf", "1e30")] + [
+    ("bake", "--format", "glb", "--tolerance", v) for v in ("0", "-1", "nan", "inf", "1e400")] + [
+    ("bake", "--format", "glb", "--tolerance", "1e-3", "--basis", v)
+    for v in ("0", "-1", "nan", "inf", "1e30", "", "global2")] + [
     ("preview", "--frames", v) for v in ("0", "-1", "nan", "1e9")] + [
     ("preview", "--size", v) for v in ("nanxnan", "infx10", "0x0", "-5x5", "99999x99999", "x")] + [
     ("preview", "--fps", v) for v in ("nan", "inf", "0", "-1")] + [
