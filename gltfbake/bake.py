@@ -6,7 +6,8 @@ Data flow: times -> local matrices [F, N, 4, 4] -> world matrices -> per instanc
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import copy
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -115,14 +116,17 @@ def _inverse(doc, m, node, times):
     return np.linalg.inv(m)
 
 
-def _check_finite(doc, key, times, pos, nrm):
-    """Finite input can still overflow float32 (a scale of 1e30); say so rather than write inf."""
+def _check_finite(doc, key, times, pos, nrm, order=None):
+    """Finite input can still overflow float32 (a scale of 1e30); say so rather than write inf.
+    ``order``: the vertex order of ``pos`` and ``nrm`` (:meth:`Bake.reordered`), so that the
+    message names the file's vertex."""
     for name, arr in (("positions", pos), ("normals", nrm)):
         if arr is None:
             continue
         bad = ~np.isfinite(arr)
         if bad.any():
             f, v, _ = np.unravel_index(int(np.argmax(bad)), arr.shape)
+            v = v if order is None else int(order[v])
             raise doc.error(f"{key}: {name} are not finite at t = {times[f]:.9g} s, vertex {v} "
                             "(transforms or morph weights overflow float32)")
 
@@ -169,6 +173,7 @@ class PreparedPrimitive:
     weights_channel: object = None  # the clip's weights channel for this node, if any
     instance_matrix: object = None  # EXT_mesh_gpu_instancing: this instance's transform within its node
     reflection_warned: bool = False  # dual quaternions: a reflecting joint was reported
+    order: np.ndarray | None = None  # the vertex order of its frames (Bake.reordered; None: the file's)
 
     @property
     def primitive(self) -> int:
@@ -361,11 +366,41 @@ class Bake:
                     mirrored = np.linalg.det(node_world[:, :3, :3]) < 0
                     nrm[mirrored] *= -1
             if not finite:  # the kernel's cheap test tripped: find the first bad value, if any
-                _check_finite(self.asset.doc, pr.key, t, pos, nrm)
+                _check_finite(self.asset.doc, pr.key, t, pos, None if pr.flat else nrm, pr.order)
+                if pr.flat:  # per face: the faces keep their order
+                    _check_finite(self.asset.doc, pr.key, t, None, nrm)
             elif self.normals and pr.flat:  # face normals of finite (huge) positions can still overflow
                 _check_finite(self.asset.doc, pr.key, t, None, nrm)
             result[pr.key] = (pos, nrm)
         return result
+
+    def reordered(self, orders: dict) -> Bake:
+        """This bake with the vertices of the primitives ``orders`` names ({key: vertex order
+        [V]}) in that order: vertex i of their frames is the file's vertex ``order[i]``.  A
+        writer that wants the frames so gets them from the kernel rather than by gathering
+        every frame (spatially coherent orders also skin faster: a block touches fewer joints).
+        Triangles are renumbered to match."""
+        out = copy.copy(self)
+        out.prims = []
+        for pr in self.prims:
+            order = orders.get(pr.key)
+            if order is not None:
+                order = np.asarray(order, np.intp)
+                inv = np.empty_like(order)
+                inv[order] = np.arange(len(order))
+                g = pr.geom
+
+                def rows(a, axis=0, order=order):
+                    return None if a is None else np.take(a, order, axis=axis)
+
+                geom = replace(g, positions=rows(g.positions), normals=rows(g.normals),
+                               triangles=inv[g.triangles].astype(g.triangles.dtype),
+                               morph_positions=rows(g.morph_positions, 1), morph_normals=rows(g.morph_normals, 1),
+                               joints=rows(g.joints), weights=rows(g.weights))
+                pr = replace(pr, geom=geom, plan=pr.plan.permuted(order),
+                             order=order if pr.order is None else pr.order[order])
+            out.prims.append(pr)
+        return out
 
     def _world(self, start: int, stop: int) -> np.ndarray:
         """World matrices [f, N, 4, 4] of frames ``start:stop``.  Sampling every channel costs

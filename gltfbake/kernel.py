@@ -194,6 +194,14 @@ class SkinPlan:
         self.cache: dict = {}  # what other skinning methods derive from the plan once (dqs.py)
         self._cuts: dict[int, list[Block]] = {}
 
+    def permuted(self, order: np.ndarray) -> SkinPlan:
+        """The same plan for the vertices in ``order`` (vertex i is this plan's ``order[i]``)."""
+        def rows(a, axis=0):
+            return None if a is None else np.take(a, order, axis=axis)
+
+        return SkinPlan(self.joints[order], self.weights[order], self.points[order, :3], rows(self.normals),
+                        rows(self.morph_points, 1), rows(self.morph_normals, 1), dtype=self.dtype, block=self.block)
+
     def blocks_for(self, block: int) -> list:
         if block not in self._cuts:
             self._cuts[block] = self._cut(block)

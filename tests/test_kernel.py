@@ -227,3 +227,61 @@ def test_the_c_epilogue_refuses_overlapping_or_misaligned_buffers():
     with pytest.raises(ValueError, match="aligned"):
         kernel.NATIVE.put(src, raw[1:97].view(np.float32).reshape(2, 4, 3))
     assert kernel.NATIVE.put(src, np.zeros((2, 4, 3), np.float32))
+
+
+@pytest.mark.parametrize("skinning", ["lbs", "dqs"])
+def test_a_reordered_bake_gives_every_vertex_the_bytes_it_had(rig, skinning):
+    """Bake.reordered (compact replays bake in their regions' order): vertex i of the new bake
+    is the file's vertex order[i], bit for bit (a block's extra joints carry exact zeros)."""
+    from gltfbake.bake import Bake
+
+    bake = Bake(rig, times=np.linspace(0, 2, 40), skinning=skinning)
+    (key,) = [pr.key for pr in bake.prims]
+    order = np.random.default_rng(1).permutation(rig.geometry(0, 0).vertex_count)
+    want = bake.frames()[key]
+    got = bake.reordered({key: order}).frames()[key]
+    assert got[0].tobytes() == want[0][:, order].tobytes()
+    assert got[1].tobytes() == want[1][:, order].tobytes()
+    assert bake.frames()[key][0].tobytes() == want[0].tobytes()  # the original is untouched
+
+
+def _flat_morph_grid(b, n=6):
+    """An n x n grid without NORMAL whose one morph target lifts vertex (i, j) by i * j,
+    animated 0 -> 1; vertex 7 is far out at (1e15, 0, 0) and a STEP node scale of 1e30 at t = 1
+    overflows float32 there only."""
+    from gltfbake.builder import ARRAY_BUFFER
+
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    pos = np.stack([i, j, 0 * i], -1).reshape(-1, 3).astype(float)
+    pos[7] = [1e15, 0, 0]
+    lift = np.zeros_like(pos)
+    lift[:, 2] = (i * j).reshape(-1)
+    tri = np.array([[a * n + c, (a + 1) * n + c, a * n + c + 1] for a in range(n - 1) for c in range(n - 1)])
+    attrs = {"POSITION": b.accessor(pos, target=ARRAY_BUFFER)}
+    m = b.add("meshes", {"primitives": [{"attributes": attrs, "indices": b.accessor(tri.reshape(-1).astype(np.uint16)),
+                                         "targets": [{"POSITION": b.accessor(lift, target=ARRAY_BUFFER)}]}]})
+    node = b.node(root=True, mesh=m, weights=[0.0])
+    b.clip("lift", [(node, "weights", [0, 1], [0.0, 1.0], "LINEAR"),
+                    (node, "scale", [0, 1], [[1, 1, 1], [1e30, 1e30, 1e30]], "STEP")])
+
+
+def test_a_reordered_flat_morphed_bake_keeps_its_faces_and_names_the_files_vertex(build):
+    from gltfbake.bake import Bake
+    from gltfbake.builder import GltfBuilder
+    from gltfbake.errors import GltfError
+
+    b = GltfBuilder()
+    _flat_morph_grid(b)
+    asset = build(b)
+    bake = Bake(asset, times=[0.0, 0.25, 0.5, 1.0])
+    (key,) = [pr.key for pr in bake.prims]
+    order = np.random.default_rng(2).permutation(36)
+    moved = bake.reordered({key: order})
+    want, got = bake.frames(0, 3)[key], moved.frames(0, 3)[key]
+    np.testing.assert_allclose(want[0][2, 5 * 6 + 5], [5, 5, 0.5 * 25], rtol=1e-6)  # weight 0.5 at t = 0.5
+    assert got[0].tobytes() == want[0][:, order].tobytes()
+    assert got[1].tobytes() == want[1].tobytes()  # face normals: the faces keep their order
+    assert np.flatnonzero(order == 7)[0] != 7
+    for b_ in (bake, moved):
+        with pytest.raises(GltfError, match=r"positions are not finite at t = 1 s, vertex 7 "):
+            b_.frames(3, 4)

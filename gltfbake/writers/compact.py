@@ -48,33 +48,38 @@ def _gather(bakes, normals: bool, arrange=None):
     """({key: (positions [F_total, V, 3] float32, normals or None)} over every clip, the clip
     spans [(start, stop)] in that frame axis, {key: what ``arrange`` returned}).
     ``arrange(points [V, 3])``, called with each primitive's first frame, may return (vertex
-    order, anything): the frames are then stored in that order (gathered as they are copied)."""
+    order, anything): the frames are then in that order (the bake skins them so)."""
     first = bakes[0][1]
     total = sum(len(bk.times) for _, bk in bakes)
     out, arranged = {}, {}
+    if arrange is not None:
+        for key, (p, _) in first.frames(0, 1).items():
+            got = arrange(p[0])
+            if got is not None:
+                arranged[key] = got
     for pr in first.prims:
         v = pr.geom.vertex_count
         keep_n = normals and first.normals and not pr.flat
         out[pr.key] = (np.empty((total, v, 3), np.float32), np.empty((total, v, 3), np.float32) if keep_n else None)
     spans, offset = [], 0
     for _, bake in bakes:
-        for s, e, frames in bake.chunks(bake.chunk_frames()):
-            for key, (pos, nrm) in out.items():
-                p, n = frames[key]
-                if key not in arranged:
-                    arranged[key] = arrange(p[0]) if arrange is not None else None
-                got = arranged[key]
-                order = None if got is None else got[0]
-                for dst, src in ((pos, p), (nrm, n)):
-                    if dst is None:
-                        continue
-                    if order is None:
-                        dst[offset + s:offset + e] = src[:e - s]
-                    else:
-                        np.take(src[:e - s], order, axis=1, out=dst[offset + s:offset + e])
+        bake = bake.reordered({key: got[0] for key, got in arranged.items()})
+        step = bake.chunk_frames()
+        scratch = None  # what the bake computes and is not kept (a flat primitive's face normals)
+        for s, e in bake.spans(step):
+            into = {}
+            for pr in bake.prims:
+                pos, nrm = out[pr.key]
+                if nrm is None and bake.normals:
+                    scratch = scratch or bake.buffers(step)
+                    nrm = scratch[pr.key][1]
+                else:
+                    nrm = None if nrm is None else nrm[offset + s:offset + e]
+                into[pr.key] = (pos[offset + s:offset + e], nrm)
+            bake.frames(s, e, into=into, chunk=step)
         spans.append((offset, offset + len(bake.times)))
         offset += len(bake.times)
-    return out, spans, {k: a for k, a in arranged.items() if a is not None}
+    return out, spans, arranged
 
 
 def _diagonals(data) -> dict:
@@ -128,6 +133,15 @@ def keep_frames(data, diag, times, spans, budget: float) -> list:
 
 BLOCK = 32  # frames per block in the passes over all frames (their temporaries stay small)
 WATCH = 256  # worst vertex-frames per block that join the K search's watch list
+WATCH_CUT = 0.5  # of the budget: vertex-frames this close at one K are the ones that bound smaller Ks
+_ONES = np.ones(3, np.float32)
+
+
+def _length2(a: np.ndarray) -> np.ndarray:
+    """Squared lengths of the 3-vectors in ``a`` (any shape whose size divides by 3), flat:
+    one BLAS product (numpy reduces a last axis of 3 slowly)."""
+    return np.square(a).reshape(-1, 3) @ _ONES
+
 GRAM_COLUMNS = 1 << 16  # columns of the deltas per float64 block of the Gram matrix
 
 
@@ -164,25 +178,31 @@ class _Residuals:
         self.w_c: np.ndarray | None = None
         self.w_vt: np.ndarray | None = None
 
-    def _step(self, k0: int, r0, k1: int, out: np.ndarray) -> float:
+    def _step(self, k0: int, r0, k1: int, out: np.ndarray, budget: float) -> float:
         """``out`` = residual at K = k1 from the one at k0 (``r0``; None: ``x``); its largest
-        vertex distance.  The vertex-frames with the largest residuals join the watch list."""
+        vertex distance.  The vertex-frames with the largest residuals over WATCH_CUT x
+        ``budget`` join the watch list."""
         src = self.x if r0 is None else r0
         c = self.c[:, k0:k1].astype(np.float32)
         vt = self.vt[k0:k1]
         v = src.shape[1] // 3
+        cut = min(WATCH_CUT * budget, 1e150) ** 2  # (a budget of 1e300 squared overflows)
         worst, top_d, top_i = 0.0, [], []
         for f0 in range(0, len(src), BLOCK):
             f1 = f0 + BLOCK
             np.subtract(src[f0:f1], c[f0:f1] @ vt, out=out[f0:f1]) if k1 > k0 else np.copyto(out[f0:f1], src[f0:f1])
-            blk = out[f0:f1].reshape(-1, 3)
-            d2 = np.einsum("ij,ij->i", blk, blk)
+            d2 = _length2(out[f0:f1])
             worst = max(worst, float(d2.max(initial=0.0)))
-            pick = np.argpartition(d2, len(d2) - WATCH)[-WATCH:] if len(d2) > WATCH else np.arange(len(d2))
-            top_d.append(d2[pick])
-            top_i.append(pick + f0 * v)
-        d, i = np.concatenate(top_d), np.concatenate(top_i)
-        self._watch(i[np.argsort(d)[-WATCH:]])
+            if worst <= cut:
+                continue
+            over = np.flatnonzero(d2 > cut)
+            if len(over) > WATCH:
+                over = over[np.argpartition(d2[over], len(over) - WATCH)[-WATCH:]]
+            top_d.append(d2[over])
+            top_i.append(over + f0 * v)
+        if top_d:
+            d, i = np.concatenate(top_d), np.concatenate(top_i)
+            self._watch(i[np.argsort(d)[-WATCH:]])
         return float(np.sqrt(worst))
 
     def _watch(self, flat: np.ndarray) -> None:
@@ -226,7 +246,7 @@ class _Residuals:
             nonlocal work
             if work is None:
                 work = np.empty_like(self.x)
-            err = self._step(self.base, self.r_base, k, work)
+            err = self._step(self.base, self.r_base, k, work, budget)
             self.ok[k] = err
             if err > budget and k > self.base:  # the furthest failure: later searches start from it
                 self.r_base, work = work, self.r_base
@@ -405,12 +425,12 @@ def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, d
             f1 = min(e, f0 + BLOCK)
             w = w_all[f0 - s:f1 - s]
             d = (base + w @ flat).reshape(f1 - f0, v, 3) - pos[f0:f1]
-            err = max(err, float(np.sqrt(np.einsum("fvc,fvc->fv", d, d).max(initial=0.0))) / diag)
+            err = max(err, float(np.sqrt(_length2(d).max(initial=0.0))) / diag)
             if ntargets is not None:
                 rn = (n0 + w @ ntargets).reshape(f1 - f0, v, 3)
                 want = nrm[f0:f1]
-                dot = np.einsum("fvc,fvc->fv", rn, want)
-                norms = np.sqrt(np.einsum("fvc,fvc->fv", rn, rn) * np.einsum("fvc,fvc->fv", want, want))
+                dot = (rn * want).reshape(-1, 3) @ _ONES
+                norms = np.sqrt(_length2(rn) * _length2(want))
                 cos_min = min(cos_min, float((dot / np.maximum(norms, 1e-30)).min(initial=1.0)))
     return err, float(np.degrees(np.arccos(np.clip(cos_min, -1.0, 1.0))))
 
