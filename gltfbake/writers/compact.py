@@ -42,7 +42,17 @@ import numpy as np
 
 from ..builder import sparse_index_type
 from ..errors import UsageError
+from ..kernel import map_tasks, one_blas_thread
 from . import regions
+
+
+def _runner(threads):
+    """``run(fn, items)`` = ``[fn(i) for i in items]`` on the kernel's pool of ``threads``
+    (None: its default).  The plan runs with BLAS held to one thread, so every product's bytes
+    are those of one thread whatever the count: the tasks, not BLAS, use the cores."""
+    def run(fn, items):
+        return map_tasks(fn, list(items), threads)
+    return run
 
 def _gather(bakes, normals: bool, arrange=None):
     """({key: (positions [F_total, V, 3] float32, normals or None)} over every clip, the clip
@@ -142,7 +152,8 @@ def _length2(a: np.ndarray) -> np.ndarray:
     one BLAS product (numpy reduces a last axis of 3 slowly)."""
     return np.square(a).reshape(-1, 3) @ _ONES
 
-GRAM_COLUMNS = 1 << 16  # columns of the deltas per float64 block of the Gram matrix
+VT_COLUMNS = 1 << 14  # columns of the singular vectors per task
+TILE = (256, 3 << 9)  # frames and columns (512 vertices) per task of a pass: tall (BLAS is fast) and in cache
 
 
 class _Residuals:
@@ -151,24 +162,22 @@ class _Residuals:
     every row.  The residual of the largest K known to fail is kept, so each step of the search
     is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
 
-    def __init__(self, x: np.ndarray, gram: np.ndarray | None = None):
+    def __init__(self, x: np.ndarray, gram: np.ndarray | None = None, run=None):
         self.x = x
+        self.run = run = run or _runner(1)
         n, m = x.shape
         if gram is None:
-            gram = np.zeros((n, n))
-            for s in range(0, m, GRAM_COLUMNS):  # float64 sums: the tail singular values decide K
-                blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
-                gram += blk @ blk.T
+            gram = regions.gram(x)
         evals, evecs = np.linalg.eigh(gram)
         order = np.argsort(evals)[::-1]
         sv = np.sqrt(np.maximum(evals[order], 0.0))
         self.rank = int(np.sum(sv > sv.max(initial=0.0) * 1e-7)) if n else 0
         self.sv = sv[:self.rank]
-        u = evecs[:, order[:self.rank]]
-        # the right singular vectors, as float32 [rank, M]; the coefficients u * sv are x @ vt.T
-        self.vt = (u.T.astype(np.float32) @ x) / self.sv[:, None].astype(np.float32) if self.rank else \
-            np.zeros((0, m), np.float32)
+        self.u = u = evecs[:, order[:self.rank]]
         self.c = u * self.sv  # [n, rank] float64
+        # the right singular vectors, as float32 [<= rank, M]: the first few a pass needs,
+        # made on its first need (see rows); the coefficients u * sv are x @ vt.T
+        self.vt = np.zeros((0, m), np.float32)
         self.base = 0  # the largest K known to miss, and its residual (None: x itself)
         self.r_base: np.ndarray | None = None
         self.ok: dict = {}  # K -> its largest vertex distance, for every K evaluated
@@ -178,32 +187,63 @@ class _Residuals:
         self.w_c: np.ndarray | None = None
         self.w_vt: np.ndarray | None = None
 
-    def _step(self, k0: int, r0, k1: int, out: np.ndarray, budget: float) -> float:
-        """``out`` = residual at K = k1 from the one at k0 (``r0``; None: ``x``); its largest
-        vertex distance.  The vertex-frames with the largest residuals over WATCH_CUT x
-        ``budget`` join the watch list."""
+    def _vectors(self, rows: slice, x: np.ndarray) -> np.ndarray:
+        """Rows ``rows`` of the right singular vectors at the columns ``x`` [n, c] of the data."""
+        return (self.u[:, rows].T.astype(np.float32) @ x) * (1.0 / self.sv[rows, None]).astype(np.float32)
+
+    def rows(self, k: int) -> None:
+        """Make ``vt`` hold at least its first ``k`` rows (of ``rank``): only as many as the
+        search evaluates are ever made, as they cost a product over all the data."""
+        have, m = self.vt.shape
+        k = min(k, self.rank)
+        if k <= have:
+            return
+        vt = np.empty((k, m), np.float32)
+        vt[:have] = self.vt
+
+        def columns(s: int) -> None:
+            vt[have:, s:s + VT_COLUMNS] = self._vectors(slice(have, k), self.x[:, s:s + VT_COLUMNS])
+
+        self.run(columns, range(0, m, VT_COLUMNS))
+        self.vt = vt
+
+    def _step(self, k0: int, r0, k1: int, out: np.ndarray | None, budget: float) -> float:
+        """The residual at K = k1 from the one at k0 (``r0``; None: ``x``), into ``out`` (None:
+        not kept); its largest vertex distance.  Its vertex-frames over WATCH_CUT x ``budget``
+        with the largest residuals join the watch list.  A task is a block of frames and of
+        columns, small enough that its product, residual and distances stay in cache."""
         src = self.x if r0 is None else r0
+        self.rows(k1)
         c = self.c[:, k0:k1].astype(np.float32)
         vt = self.vt[k0:k1]
-        v = src.shape[1] // 3
+        n, m = src.shape
+        v = m // 3
         cut = min(WATCH_CUT * budget, 1e150) ** 2  # (a budget of 1e300 squared overflows)
-        worst, top_d, top_i = 0.0, [], []
-        for f0 in range(0, len(src), BLOCK):
-            f1 = f0 + BLOCK
-            np.subtract(src[f0:f1], c[f0:f1] @ vt, out=out[f0:f1]) if k1 > k0 else np.copyto(out[f0:f1], src[f0:f1])
-            d2 = _length2(out[f0:f1])
-            worst = max(worst, float(d2.max(initial=0.0)))
+
+        def block(task):
+            f0, s = task
+            f1, e = min(n, f0 + TILE[0]), s + TILE[1]
+            r = src[f0:f1, s:e] if out is None else out[f0:f1, s:e]
+            if k1 > k0:
+                r = np.subtract(src[f0:f1, s:e], c[f0:f1] @ vt[:, s:e], out=None if out is None else r)
+            elif out is not None:
+                np.copyto(r, src[f0:f1, s:e])
+            d2 = _length2(r)
+            worst = float(d2.max(initial=0.0))
             if worst <= cut:
-                continue
+                return worst, None, None
             over = np.flatnonzero(d2 > cut)
             if len(over) > WATCH:
                 over = over[np.argpartition(d2[over], len(over) - WATCH)[-WATCH:]]
-            top_d.append(d2[over])
-            top_i.append(over + f0 * v)
-        if top_d:
-            d, i = np.concatenate(top_d), np.concatenate(top_i)
-            self._watch(i[np.argsort(d)[-WATCH:]])
-        return float(np.sqrt(worst))
+            f, j = np.divmod(over, r.shape[1] // 3)
+            return worst, d2[over], (f0 + f) * v + s // 3 + j
+
+        got = self.run(block, [(f0, s) for f0 in range(0, n, TILE[0]) for s in range(0, m, TILE[1])])
+        tops = [(d, i) for _, d, i in got if d is not None]
+        if tops:
+            d, i = np.concatenate([t[0] for t in tops]), np.concatenate([t[1] for t in tops])
+            self._watch(i[np.argsort(d, kind="stable")[-WATCH:]])
+        return float(np.sqrt(max(w for w, _, _ in got)))
 
     def _watch(self, flat: np.ndarray) -> None:
         """Add vertex-frames (flat indices f * V + v) to the watch list, whose residual at any K
@@ -215,7 +255,9 @@ class _Residuals:
         cols = (3 * vi[:, None] + np.arange(3)).reshape(-1)
         self.w_x = self.x[f[:, None], (3 * vi[:, None] + np.arange(3))].astype(np.float64)  # [N, 3]
         self.w_c = self.c[f]  # [N, rank]
-        self.w_vt = self.vt[:, cols].reshape(self.rank, len(flat), 3).astype(np.float64)  # [rank, N, 3]
+        # every row at the watched columns, made from the data there (a lower bound for any K,
+        # whatever rows vt holds yet)
+        self.w_vt = self._vectors(slice(None), self.x[:, cols]).reshape(self.rank, len(flat), 3).astype(np.float64)
 
     def _watched_error(self, k: int) -> float:
         assert self.w_x is not None and self.w_c is not None and self.w_vt is not None
@@ -242,13 +284,15 @@ class _Residuals:
         hi = min([k for k, e in self.ok.items() if e <= budget and k > lo], default=None)
         work: np.ndarray | None = None
 
-        def evaluate(k: int) -> bool:
+        def evaluate(k: int, keep: bool) -> bool:
+            """``keep``: keep the residual, should it miss (not at the lower bound, which is
+            expected to meet the budget: not writing it saves a pass over memory)."""
             nonlocal work
-            if work is None:
+            if work is None and keep:
                 work = np.empty_like(self.x)
-            err = self._step(self.base, self.r_base, k, work, budget)
+            err = self._step(self.base, self.r_base, k, work if keep else None, budget)
             self.ok[k] = err
-            if err > budget and k > self.base:  # the furthest failure: later searches start from it
+            if err > budget and k > self.base and keep:  # the furthest failure: later searches start from it
                 self.r_base, work = work, self.r_base
                 self.base = k
             return err <= budget
@@ -258,6 +302,7 @@ class _Residuals:
         # adds that pass's worst vertex-frames to the watch list.  A pass at the lower bound
         # ends the search; one at a larger K (the hint) narrows it.
         k = max(lo + 1, k_rms if hint is None else min(int(hint), self.rank))
+        misses = 0
         while hi is None or hi - lo > 1:
             if hi is not None:
                 k = min(k, hi - 1)
@@ -266,13 +311,15 @@ class _Residuals:
                 break  # nothing below hi can do
             # at least a quarter of the way up (a weak bound must not creep by ones)
             k = max(k, bound, lo + 1) if hi is None else max(lo + 1, bound, (3 * lo + hi) // 4)
-            if evaluate(k) or k >= self.rank:
+            if evaluate(k, k != bound) or k >= self.rank:
                 hi = k
                 if k == bound:
                     break
             else:
-                lo = k
-                k = min(self.rank, max(k + 1, (5 * k) // 4))
+                # the miss's worst vertex-frames usually make the next bound the answer; a second
+                # miss in a row jumps a quarter up (a weak bound must not creep by ones)
+                lo, misses = k, misses + 1
+                k = lo + 1 if misses < 2 else min(self.rank, (5 * k) // 4)
         return hi
 
     def _lower_bound(self, lo: int, hi: int, budget: float) -> int:
@@ -360,8 +407,13 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
         def arrange(points):
             return regions.tree(points.astype(np.float64)) if len(points) >= 2 * regions.MIN_REGION else None
     data, spans, trees = _gather(bakes, normals, arrange)
-    diag = _diagonals(data)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
+    with one_blas_thread():
+        return _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, _runner(bakes[0][1].threads))
+
+
+def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, run) -> dict:
+    diag = _diagonals(data)
     best = None
     # frame shares give kept-frame sets; each set is built with the least frame share that
     # gives it (the rest of D is the basis's and the rounding's) and two basis shares, the
@@ -384,7 +436,7 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
                 continue
             f2 = shares[round_]
             bases = {key: None if basis == "frames" else
-                     _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key))
+                     _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run)
                      for key, (pos, nrm) in data.items()}
             candidates.append((_estimate(data, diag, kept, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
         # build the smallest first; the first within D is kept (a fixed K: the most accurate)
@@ -392,7 +444,7 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
             for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
                 if mode[1] and not with_normals:
                     continue  # shared scales are for normal targets
-                result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases)
+                result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run)
                 if result["max_error"] <= tolerance:
                     break
             if k_fixed is not None:
@@ -408,30 +460,39 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     return best
 
 
-def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float):
+def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float, run=None):
     """(largest position error relative to ``diag``, largest normal error in degrees) of the
-    replay as stored, over every baked frame, a block of frames at a time (BLAS products):
+    replay as stored, over every baked frame, a block of frames per task (BLAS products):
     float32 weights interpolated at the baked times, dequantised targets.  ``pos``, ``nrm``:
     [F, n, 3] of the vertices measured (one region)."""
-    err, cos_min = 0.0, 1.0
     v = pos.shape[1]
     base = pos[base_frame].astype(np.float32).reshape(1, -1)
     flat = deq  # [K, n*3]: what each unit of weight moves (the weights carry the targets' scales)
     n0 = None if nrm is None else nrm[base_frame].astype(np.float32).reshape(1, -1)
+    blocks = []
     for s, e in spans:
         ks = [i for i, k in enumerate(kept) if s <= k < e]
         w_all = _weights_at(times[[kept[i] for i in ks]], weights[ks], times[s:e]).astype(np.float32)
-        for f0 in range(s, e, BLOCK):
-            f1 = min(e, f0 + BLOCK)
-            w = w_all[f0 - s:f1 - s]
-            d = (base + w @ flat).reshape(f1 - f0, v, 3) - pos[f0:f1]
-            err = max(err, float(np.sqrt(_length2(d).max(initial=0.0))) / diag)
-            if ntargets is not None:
-                rn = (n0 + w @ ntargets).reshape(f1 - f0, v, 3)
-                want = nrm[f0:f1]
-                dot = (rn * want).reshape(-1, 3) @ _ONES
-                norms = np.sqrt(_length2(rn) * _length2(want))
-                cos_min = min(cos_min, float((dot / np.maximum(norms, 1e-30)).min(initial=1.0)))
+        blocks += [(w_all[f0 - s:min(e, f0 + TILE[0]) - s], f0, c0)
+                   for f0 in range(s, e, TILE[0]) for c0 in range(0, 3 * v, TILE[1])]
+
+    def block(task):
+        w, f0, c0 = task
+        f1, c1 = f0 + len(w), min(3 * v, c0 + TILE[1])
+        want = pos[f0:f1].reshape(f1 - f0, -1)[:, c0:c1]
+        d = (base[:, c0:c1] + w @ flat[:, c0:c1]) - want
+        err = float(np.sqrt(_length2(d).max(initial=0.0))) / diag
+        if ntargets is None:
+            return err, 1.0
+        rn = n0[:, c0:c1] + w @ ntargets[:, c0:c1]
+        want = nrm[f0:f1].reshape(f1 - f0, -1)[:, c0:c1]
+        dot = (rn * want).reshape(-1, 3) @ _ONES
+        norms = np.sqrt(_length2(rn) * _length2(want))
+        return err, float((dot / np.maximum(norms, 1e-30)).min(initial=1.0))
+
+    got = (run or _runner(1))(block, blocks)
+    err = max([e for e, _ in got], default=0.0)
+    cos_min = min([c for _, c in got], default=1.0)
     return err, float(np.degrees(np.arccos(np.clip(cos_min, -1.0, 1.0))))
 
 
@@ -476,7 +537,7 @@ def _depth(frames: int) -> int:
     return max(0, min(regions.MAX_DEPTH, int(np.floor(np.log2(nodes + 1))) - 1))
 
 
-def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None) -> dict:
+def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None) -> dict:
     """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
     the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
     [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32)]}, a region being vertices
@@ -494,27 +555,40 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     scale = min(max(budget, 1e-9 * diag), diag) / NORMAL_FIT
     n0 = None if nrm is None else nrm[kept[0]]
 
-    def deltas(a: int, b: int):
-        x = pos[:, a:b][kept] - base[a:b]
-        if n0 is None:
-            return x.reshape(n, -1)
-        y = nrm[:, a:b][kept] - n0[a:b]
-        y *= np.float32(scale)
-        return np.concatenate([x.reshape(n, -1), y.reshape(n, -1)], axis=1)
+    run = run or _runner(1)
+
+    def deltas(a: int, b: int, dtype=np.float32, tasks=run) -> np.ndarray:
+        """[n, 3 n_r (+ 3 n_r)]: the positions' deltas, then the scaled normals', a block of
+        frames per task of ``tasks``."""
+        nr = b - a
+        x = np.empty((n, (3 if n0 is None else 6) * nr), dtype)
+
+        def frames(i0: int) -> None:
+            for i in range(i0, min(n, i0 + BLOCK)):
+                np.subtract(pos[kept[i], a:b], base[a:b], out=x[i, :3 * nr].reshape(nr, 3))
+                if n0 is not None:  # (scaled in float32 whatever x holds)
+                    y = nrm[kept[i], a:b] - n0[a:b]
+                    y *= np.float32(scale)
+                    x[i, 3 * nr:] = y.reshape(-1)
+
+        tasks(frames, range(0, n, BLOCK))
+        return x
 
     parts: list = [(0, v, None, None)]
     if tree is not None and n > 1:
         root = regions.pruned(tree[1], _depth(n))
         if root.children:
-            regions.grams(root, lambda node: deltas(node.start, node.stop))
+            # the leaves are the tasks (a task's own work cannot queue on the pool it runs on)
+            regions.grams(root, lambda node: deltas(node.start, node.stop, np.float64, _runner(1)), run)
             per = (_bytes("int16", False) + (_bytes("int8", False) if nrm is not None else 0),
                    _bytes("int16", True) + (_bytes("int8", True) if nrm is not None else 0))
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize))
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
     out = []
     for a, b, gram, hint in parts:
-        res = _Residuals(deltas(a, b), gram)
+        res = _Residuals(deltas(a, b), gram, run)
         k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
+        res.rows(k)
         m = 3 * (b - a)
         vt = res.vt[:k]
         out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if n0 is None else vt[:, m:] / np.float32(scale)))
@@ -552,7 +626,7 @@ def _estimate(data, diag, kept, d3, bases) -> int:
     return total + 4 * len(kept)  # and the key times
 
 
-def _build(data, diag, times, spans, kept, d3, mode, bases) -> dict:
+def _build(data, diag, times, spans, kept, d3, mode, bases, run=None) -> dict:
     """``mode``: (the rounding mode of :func:`_choose`, whether positions and normals share
     each target's scale)."""
     mode, shared = mode
@@ -586,7 +660,7 @@ def _build(data, diag, times, spans, kept, d3, mode, bases) -> dict:
                                                           np.abs(w).max(axis=0, initial=0.0))
             e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
                              None if nrm_r is None else (ntargets if ntargets is not None
-                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key])
+                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key], run)
             err, nerr = max(err, e), max(nerr, ne)
             weights.append(w)
             # back to the file's vertex order: sparse indices must increase

@@ -25,7 +25,7 @@ MIN_REGION = 32  # vertices a region keeps at least
 MAX_DEPTH = 6  # median cuts: at most 64 regions per primitive
 MAX_TARGETS = 1024  # targets per primitive the regions may add up to
 KAPPA = 9.0  # estimated largest vertex distance over the RMS residual
-GRAM_COLUMNS = 1 << 16
+GRAM_COLUMNS = 1 << 16  # float32 columns converted to float64 at a time
 
 
 @dataclass
@@ -71,20 +71,38 @@ def pruned(node: Region, depth: int) -> Region:
     return Region(node.start, node.stop, tuple(pruned(c, depth - 1) for c in node.children) if depth > 0 else ())
 
 
-def grams(root: Region, deltas) -> None:
-    """Each region's Gram matrix [n, n] float64 of its deltas (``deltas(region)``: [n, 3 n_r]
-    float32): the leaves' in one pass over the data, the others as sums of their children's
-    (column order does not change a Gram matrix)."""
+def gram(x: np.ndarray) -> np.ndarray:
+    """The Gram matrix x @ x.T [n, n] of deltas x [n, M], summed in float64 (the tail
+    eigenvalues decide K), a block of float64 columns at a time."""
+    if x.dtype == np.float64:
+        return x @ x.T
+    g = np.zeros((len(x), len(x)))
+    for s in range(0, x.shape[1], GRAM_COLUMNS):
+        blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
+        g += blk @ blk.T
+    return g
+
+
+def grams(root: Region, deltas, run=None) -> None:
+    """Each region's Gram matrix [n, n] float64 of its deltas (``deltas(region)``: [n, 3 n_r]):
+    the leaves' from the data (``run(fn, leaves)`` maps over them, e.g. on threads), the others
+    as sums of their children's (column order does not change a Gram matrix)."""
+    leaves: list = []
+
+    def collect(node: Region) -> None:
+        for c in node.children:
+            collect(c)
+        if not node.children:
+            leaves.append(node)
+
+    collect(root)
+    for node, g in zip(leaves, (run or (lambda fn, items: [fn(i) for i in items]))(lambda n: gram(deltas(n)), leaves)):
+        node.gram = g
+
     def fill(node: Region) -> np.ndarray:
         if node.children:
             node.gram = fill(node.children[0]) + fill(node.children[1])
-        else:
-            x = deltas(node)
-            g = np.zeros((len(x), len(x)))
-            for s in range(0, x.shape[1], GRAM_COLUMNS):  # float64 sums: the tail eigenvalues decide K
-                blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
-                g += blk @ blk.T
-            node.gram = g
+        assert node.gram is not None
         return node.gram
 
     fill(root)
