@@ -191,6 +191,78 @@ def test_regions_are_sparse_targets_smaller_than_one_basis_and_play_back(tmp_pat
     assert sizes["auto"] < sizes["global"], sizes
 
 
+def test_compact_bytes_do_not_depend_on_the_thread_count(tmp_path):
+    """The plan's tasks run on the kernel's pool with BLAS at one thread, so one or two
+    threads write the same file."""
+    from gltfbake.samples import scalable_rig
+
+    rig = tmp_path / "rig.glb"
+    scalable_rig(4000, 16, 4, 2.0).save(rig)
+    out = {}
+    for threads in ("1", "2"):
+        out[threads] = tmp_path / f"t{threads}.glb"
+        r = run("bake", rig, "-o", out[threads], "--tolerance", "1e-3", env={"GLTFBAKE_THREADS": threads})
+        assert r.returncode == 0, r.stderr
+    assert out["1"].read_bytes() == out["2"].read_bytes()
+
+
+def _low_rank_motion(rng, frames=40, vertices=300, rank=12):
+    """Positions [F, V, 3] and unit normals moving in ``rank`` ways, plus a little noise."""
+    modes = rng.normal(size=(rank, vertices * 3)) * np.geomspace(1, 1e-3, rank)[:, None]
+    coef = rng.normal(size=(frames, rank))
+    pos = (coef @ modes + 1e-5 * rng.normal(size=(frames, vertices * 3))).reshape(frames, vertices, 3)
+    nrm = rng.normal(size=(frames, vertices, 3))
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    return pos.astype(np.float32), nrm.astype(np.float32)
+
+
+def test_deltas_tiles_are_the_deltas_numpy_computes():
+    """The passes read the deltas tile by tile from the bake, never stored whole: every tile,
+    point lookup and the Gram matrix against the deltas built in one numpy expression, at kept
+    frames that are not a contiguous run."""
+    from gltfbake.writers.compact import _Deltas
+
+    pos, nrm = _low_rank_motion(np.random.default_rng(3))
+    kept, a, b, scale = [0, 3, 4, 9, 17, 39], 20, 270, 7.5
+    want = np.concatenate([(pos[kept, a:b] - pos[kept[0], a:b]).reshape(len(kept), -1),
+                           ((nrm[kept, a:b] - nrm[kept[0], a:b]) * np.float32(scale)).reshape(len(kept), -1)], 1)
+    x = _Deltas(pos, nrm, kept, a, b, scale)
+    assert x.shape == want.shape
+    spans = x.spans(96)
+    assert spans[0][0] == 0 and spans[-1][1] == want.shape[1] and all(s[1] == t[0] for s, t in zip(spans, spans[1:]))
+    assert all(c1 <= 3 * (b - a) or c0 >= 3 * (b - a) for c0, c1 in spans)  # none across the positions' end
+    got = np.concatenate([np.concatenate([x.tile(f0, f0 + 4, c0, c1) for f0 in range(0, len(kept), 4)])
+                          for c0, c1 in spans], 1)
+    assert got.tobytes() == want.astype(np.float32).tobytes()
+    f, c = np.array([[0], [5], [2]]), np.array([[1, 2, 749, 750, 1499]])
+    np.testing.assert_array_equal(x.at(f, c), want[f, c])
+    np.testing.assert_allclose(x.gram(), want.astype(np.float64) @ want.T.astype(np.float64), rtol=1e-12)
+    contiguous = _Deltas(pos, nrm, list(range(5, 30)), a, b, scale)
+    assert isinstance(contiguous.rows, slice)
+    np.testing.assert_array_equal(contiguous.tile(2, 9, 0, 30), (pos[7:14, a:a + 10] - pos[5, a:a + 10]).reshape(7, 30))
+
+
+@pytest.mark.parametrize("hint", [None, 1, 6, 11, 30])
+def test_the_k_search_finds_the_k_a_brute_force_finds(hint):
+    """The watch-list search against every K tried with numpy's own SVD (float64): the
+    smallest K whose residual is within the budget at every vertex of every frame, whatever
+    the hint (too low, right, too high, none)."""
+    from gltfbake.writers.compact import _Deltas, _Residuals
+
+    pos, _ = _low_rank_motion(np.random.default_rng(4))
+    kept = list(range(len(pos)))
+    x = (pos - pos[0]).reshape(len(pos), -1).astype(np.float64)
+    u, sv, vt = np.linalg.svd(x, full_matrices=False)
+    errs = [float(np.linalg.norm((x - (u[:, :k] * sv[:k]) @ vt[:k]).reshape(len(x), -1, 3), axis=-1).max())
+            for k in range(len(sv) + 1)]
+    for k_true in (3, 7, 10):  # a budget half-way between K - 1 and K: rounding cannot move the answer
+        assert errs[k_true] < 0.7 * errs[k_true - 1]
+        budget = 0.5 * (errs[k_true] + errs[k_true - 1])
+        want = min(k for k, e in enumerate(errs) if e <= budget)
+        res = _Residuals(_Deltas(pos, None, kept, 0, pos.shape[1], 1.0))
+        assert res.smallest_k(budget, hint) == want == k_true
+
+
 def test_region_tree_cuts_at_medians_across_the_longest_side():
     from gltfbake.writers import regions
 

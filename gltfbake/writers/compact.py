@@ -54,6 +54,29 @@ def _runner(threads):
         return map_tasks(fn, list(items), threads)
     return run
 
+class _Scratch:
+    """Buffers kept for a whole plan and handed out again by name: a page touched for the first
+    time costs the kernel's zeroing (and, in a VM, the host's), and every region's residuals,
+    singular vectors and dequantised targets would otherwise be new memory."""
+
+    def __init__(self):
+        self.buffers: dict = {}
+
+    def take(self, name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
+        """An uninitialised array of ``shape`` in the buffer ``name`` (valid until it is taken
+        again)."""
+        size = int(np.prod(shape)) * np.dtype(dtype).itemsize
+        buf = self.buffers.get(name)
+        if buf is None or buf.size < size:
+            buf = self.buffers[name] = np.empty(size, np.uint8)
+        return buf[:size].view(dtype).reshape(shape)
+
+
+def _peak(a: np.ndarray, axis: int) -> np.ndarray:
+    """Largest |value| along ``axis`` (0 for none), without an |a| temporary as large as ``a``."""
+    return np.maximum(a.max(axis=axis, initial=0.0), -a.min(axis=axis, initial=0.0))
+
+
 def _gather(bakes, normals: bool, arrange=None):
     """({key: (positions [F_total, V, 3] float32, normals or None)} over every clip, the clip
     spans [(start, stop)] in that frame axis, {key: what ``arrange`` returned}).
@@ -152,8 +175,73 @@ def _length2(a: np.ndarray) -> np.ndarray:
     one BLAS product (numpy reduces a last axis of 3 slowly)."""
     return np.square(a).reshape(-1, 3) @ _ONES
 
-VT_COLUMNS = 1 << 14  # columns of the singular vectors per task
+VT_COLUMNS = 3 << 11  # columns of the singular vectors per task (its tile of the data stays in cache)
+FUSED_FRAMES = 768  # up to this many kept frames a tile of a pass holds them all (see _step)
 TILE = (256, 3 << 9)  # frames and columns (512 vertices) per task of a pass: tall (BLAS is fast) and in cache
+
+
+class _Deltas:
+    """The deltas x [n, M] of one region at the kept frames, never stored whole: each pass
+    makes the tiles it reads from the bake.  Columns 0:3 n_r are the positions' deltas from
+    the first kept frame, 3 n_r:6 n_r (with normals) the normals', times ``scale`` (float32,
+    so every tile holds the same values whoever makes it)."""
+
+    def __init__(self, pos, nrm, kept, a: int, b: int, scale: float):
+        kept = np.asarray(kept)
+        run_ = len(kept) and np.array_equal(kept, np.arange(kept[0], kept[0] + len(kept)))
+        self.rows = slice(int(kept[0]), int(kept[0]) + len(kept)) if run_ else kept
+        self.nr = nr = b - a
+        self.pos = pos[:, a:b].reshape(len(pos), 3 * nr)
+        self.base = pos[kept[0], a:b].reshape(-1)
+        self.nrm = None if nrm is None else nrm[:, a:b].reshape(len(nrm), 3 * nr)
+        self.n0 = None if nrm is None else nrm[kept[0], a:b].reshape(-1)
+        self.scale = np.float32(scale)
+        self.shape = (len(kept), (3 if nrm is None else 6) * nr)
+
+    def spans(self, width: int) -> list:
+        """Column ranges [(c0, c1)] of at most ``width``, none across the positions' end."""
+        m, half = self.shape[1], 3 * self.nr
+        return [(c, min(c + width, half if c < half else m)) for c in
+                list(range(0, half, width)) + list(range(half, m, width))]
+
+    def tile(self, f0: int, f1: int, c0: int, c1: int) -> np.ndarray:
+        """x[f0:f1, c0:c1] as a new float32 array (c0:c1 within one of the two halves)."""
+        half, f1 = 3 * self.nr, min(f1, self.shape[0])
+        rows = (slice(self.rows.start + f0, self.rows.start + f1) if isinstance(self.rows, slice)
+                else self.rows[f0:f1])
+        if c0 < half:
+            return np.subtract(self.pos[rows, c0:c1], self.base[c0:c1])
+        assert self.nrm is not None and self.n0 is not None
+        t = np.subtract(self.nrm[rows, c0 - half:c1 - half], self.n0[c0 - half:c1 - half])
+        t *= self.scale
+        return t
+
+    def at(self, frames: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """x[frames[:, None], cols] (any shapes that broadcast), float32."""
+        rows = np.arange(self.shape[0])[self.rows] if isinstance(self.rows, slice) else self.rows
+        f, half = rows[frames], 3 * self.nr
+        out = np.subtract(self.pos[f, np.minimum(cols, half - 1)], self.base[np.minimum(cols, half - 1)])
+        if self.nrm is not None and self.n0 is not None:
+            nc = np.maximum(cols - half, 0)
+            t = np.subtract(self.nrm[f, nc], self.n0[nc])
+            t *= self.scale
+            out = np.where(cols >= half, t, out)
+        return out
+
+    def columns(self, c0: int, c1: int) -> np.ndarray:
+        return self.tile(0, self.shape[0], c0, c1)
+
+    def gram(self, run=None) -> np.ndarray:
+        """x @ x.T [n, n], summed in float64 (the tail eigenvalues decide K), a tile of columns
+        per task of ``run`` (the partial sums are added in one order)."""
+        def part(span) -> np.ndarray:
+            t = self.columns(*span).astype(np.float64)
+            return t @ t.T
+
+        g = np.zeros((self.shape[0], self.shape[0]))
+        for p in (run or _runner(1))(part, self.spans(TILE[1])):
+            g += p
+        return g
 
 
 class _Residuals:
@@ -162,12 +250,13 @@ class _Residuals:
     every row.  The residual of the largest K known to fail is kept, so each step of the search
     is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
 
-    def __init__(self, x: np.ndarray, gram: np.ndarray | None = None, run=None):
+    def __init__(self, x: _Deltas, gram: np.ndarray | None = None, run=None, scratch: _Scratch | None = None):
         self.x = x
         self.run = run = run or _runner(1)
+        self.scratch = scratch or _Scratch()
         n, m = x.shape
         if gram is None:
-            gram = regions.gram(x)
+            gram = x.gram(run)
         evals, evecs = np.linalg.eigh(gram)
         order = np.argsort(evals)[::-1]
         sv = np.sqrt(np.maximum(evals[order], 0.0))
@@ -178,8 +267,10 @@ class _Residuals:
         # the right singular vectors, as float32 [<= rank, M]: the first few a pass needs,
         # made on its first need (see rows); the coefficients u * sv are x @ vt.T
         self.vt = np.zeros((0, m), np.float32)
+        self._vt: np.ndarray | None = None
         self.base = 0  # the largest K known to miss, and its residual (None: x itself)
         self.r_base: np.ndarray | None = None
+        self.r_slot = 1  # its scratch buffer's number
         self.ok: dict = {}  # K -> its largest vertex distance, for every K evaluated
         self.watched = np.zeros(0, np.int64)
         self.found: dict = {}  # budget -> its smallest K
@@ -194,40 +285,59 @@ class _Residuals:
     def rows(self, k: int) -> None:
         """Make ``vt`` hold at least its first ``k`` rows (of ``rank``): only as many as the
         search evaluates are ever made, as they cost a product over all the data."""
-        have, m = self.vt.shape
-        k = min(k, self.rank)
-        if k <= have:
-            return
-        vt = np.empty((k, m), np.float32)
-        vt[:have] = self.vt
+        have, k = self._room(k)
+        if k > have:
+            def columns(s: tuple) -> None:
+                self._make(have, k, s, self.x.columns(*s))
 
-        def columns(s: int) -> None:
-            vt[have:, s:s + VT_COLUMNS] = self._vectors(slice(have, k), self.x[:, s:s + VT_COLUMNS])
+            self.run(columns, self.x.spans(VT_COLUMNS))
+            self.vt = self._all[:k]
 
-        self.run(columns, range(0, m, VT_COLUMNS))
-        self.vt = vt
+    def _room(self, k: int) -> tuple:
+        """(rows held, rows wanted): room for every row is made once (its pages are only
+        touched as rows are made)."""
+        if self._vt is None:
+            self._vt = self.scratch.take("vectors", (self.rank, self.x.shape[1]))
+        return len(self.vt), min(k, self.rank)
+
+    @property
+    def _all(self) -> np.ndarray:
+        assert self._vt is not None
+        return self._vt
+
+    def _make(self, have: int, k: int, span: tuple, x: np.ndarray) -> None:
+        """Rows have:k of the singular vectors at the columns ``span`` (``x``: the data there)."""
+        assert self._vt is not None
+        self._vt[have:k, span[0]:span[1]] = self._vectors(slice(have, k), x)
 
     def _step(self, k0: int, r0, k1: int, out: np.ndarray | None, budget: float) -> float:
         """The residual at K = k1 from the one at k0 (``r0``; None: ``x``), into ``out`` (None:
         not kept); its largest vertex distance.  Its vertex-frames over WATCH_CUT x ``budget``
         with the largest residuals join the watch list.  A task is a block of frames and of
         columns, small enough that its product, residual and distances stay in cache."""
-        src = self.x if r0 is None else r0
-        self.rows(k1)
+        n, m = self.x.shape
+        # Few frames (a tile of columns holds them all): the singular vectors the pass needs are
+        # made in its own tasks from the tile it reads anyway, one read of the data for both.
+        fused = n <= FUSED_FRAMES
+        rows = n if fused else TILE[0]
+        have, want = self._room(k1) if fused else (len(self.vt), len(self.vt))
+        if not fused:
+            self.rows(k1)
         c = self.c[:, k0:k1].astype(np.float32)
-        vt = self.vt[k0:k1]
-        n, m = src.shape
         v = m // 3
         cut = min(WATCH_CUT * budget, 1e150) ** 2  # (a budget of 1e300 squared overflows)
 
         def block(task):
-            f0, s = task
-            f1, e = min(n, f0 + TILE[0]), s + TILE[1]
-            r = src[f0:f1, s:e] if out is None else out[f0:f1, s:e]
-            if k1 > k0:
-                r = np.subtract(src[f0:f1, s:e], c[f0:f1] @ vt[:, s:e], out=None if out is None else r)
-            elif out is not None:
-                np.copyto(r, src[f0:f1, s:e])
+            f0, (s, e) = task
+            f1 = min(n, f0 + rows)
+            x = self.x.tile(f0, f1, s, e) if r0 is None or want > have else None
+            if want > have:
+                self._make(have, want, (s, e), x)
+            src = x if r0 is None else r0[f0:f1, s:e]
+            vt = self._vt[k0:k1, s:e] if self._vt is not None else None
+            r = src if k1 == k0 else np.subtract(src, c[f0:f1] @ vt, out=None if out is None else out[f0:f1, s:e])
+            if out is not None and k1 == k0:
+                np.copyto(out[f0:f1, s:e], r)
             d2 = _length2(r)
             worst = float(d2.max(initial=0.0))
             if worst <= cut:
@@ -238,7 +348,9 @@ class _Residuals:
             f, j = np.divmod(over, r.shape[1] // 3)
             return worst, d2[over], (f0 + f) * v + s // 3 + j
 
-        got = self.run(block, [(f0, s) for f0 in range(0, n, TILE[0]) for s in range(0, m, TILE[1])])
+        got = self.run(block, [(f0, span) for f0 in range(0, n, rows) for span in self.x.spans(TILE[1])])
+        if want > have:
+            self.vt = self._all[:want]
         tops = [(d, i) for _, d, i in got if d is not None]
         if tops:
             d, i = np.concatenate([t[0] for t in tops]), np.concatenate([t[1] for t in tops])
@@ -253,11 +365,12 @@ class _Residuals:
         self.watched = flat
         f, vi = np.divmod(flat, v)
         cols = (3 * vi[:, None] + np.arange(3)).reshape(-1)
-        self.w_x = self.x[f[:, None], (3 * vi[:, None] + np.arange(3))].astype(np.float64)  # [N, 3]
+        self.w_x = self.x.at(f[:, None], 3 * vi[:, None] + np.arange(3)).astype(np.float64)  # [N, 3]
         self.w_c = self.c[f]  # [N, rank]
         # every row at the watched columns, made from the data there (a lower bound for any K,
         # whatever rows vt holds yet)
-        self.w_vt = self._vectors(slice(None), self.x[:, cols]).reshape(self.rank, len(flat), 3).astype(np.float64)
+        self.w_vt = self._vectors(slice(None), self.x.at(np.arange(self.x.shape[0])[:, None], cols[None])).reshape(
+            self.rank, len(flat), 3).astype(np.float64)
 
     def _watched_error(self, k: int) -> float:
         assert self.w_x is not None and self.w_c is not None and self.w_vt is not None
@@ -288,13 +401,13 @@ class _Residuals:
             """``keep``: keep the residual, should it miss (not at the lower bound, which is
             expected to meet the budget: not writing it saves a pass over memory)."""
             nonlocal work
-            if work is None and keep:
-                work = np.empty_like(self.x)
+            if work is None and keep:  # (two scratch buffers: the kept residual's and the next)
+                work = self.scratch.take("residual " + str(1 - self.r_slot), self.x.shape)
             err = self._step(self.base, self.r_base, k, work if keep else None, budget)
             self.ok[k] = err
             if err > budget and k > self.base and keep:  # the furthest failure: later searches start from it
                 self.r_base, work = work, self.r_base
-                self.base = k
+                self.base, self.r_slot = k, 1 - self.r_slot
             return err <= budget
 
         # Each round: the smallest K the watched vertex-frames allow (a lower bound, as their
@@ -348,7 +461,7 @@ def _choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int
     scale, at least its largest |value| (default: that)."""
     k = len(targets)
     if scale is None:
-        scale = np.abs(targets).max(axis=1, initial=0.0) if k else np.zeros(0)
+        scale = _peak(targets, 1) if k else np.zeros(0)
     scale = np.where(scale > 0, scale, 1.0)
     names = ["float" if mode == 0 else "int16"] * k
     if mode >= 2 and k:
@@ -361,9 +474,10 @@ def _choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int
     return names, np.where(np.array([n == "float" for n in names], bool), 1.0, scale) if k else scale
 
 
-def _store(targets: np.ndarray, names: list, scale: np.ndarray):
-    """(stored arrays [K], dequantised [K, V*3] float32: what a unit of weight moves)."""
-    stored, deq = [], np.empty_like(targets)
+def _store(targets: np.ndarray, names: list, scale: np.ndarray, scratch: _Scratch):
+    """(stored arrays [K], dequantised [K, V*3] float32: what a unit of weight moves, in
+    ``scratch``)."""
+    stored, deq = [], scratch.take("dequantised", targets.shape)
     for i, name in enumerate(names):
         dtype, q, _ = ENCODINGS[name]
         if q is None:
@@ -414,6 +528,7 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
 
 def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, run) -> dict:
     diag = _diagonals(data)
+    scratch = _Scratch()
     best = None
     # frame shares give kept-frame sets; each set is built with the least frame share that
     # gives it (the rest of D is the basis's and the rounding's) and two basis shares, the
@@ -436,7 +551,8 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
                 continue
             f2 = shares[round_]
             bases = {key: None if basis == "frames" else
-                     _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run)
+                     _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
+                            scratch)
                      for key, (pos, nrm) in data.items()}
             candidates.append((_estimate(data, diag, kept, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
         # build the smallest first; the first within D is kept (a fixed K: the most accurate)
@@ -444,7 +560,7 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
             for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
                 if mode[1] and not with_normals:
                     continue  # shared scales are for normal targets
-                result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run)
+                result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run, scratch)
                 if result["max_error"] <= tolerance:
                     break
             if k_fixed is not None:
@@ -457,7 +573,7 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
             break
     if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
         raise UsageError(f"no compact replay within {tolerance:g} of the diagonal was found; raise --tolerance")
-    return best
+    return _file_order(best, run)
 
 
 def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float, run=None):
@@ -501,20 +617,19 @@ def _frame_normals(nrm, kept, base_frame) -> np.ndarray:
     return (nrm[kept] - nrm[base_frame]).reshape(len(kept), -1).astype(np.float32)
 
 
-def _normal_store(fit: np.ndarray, k: int, amp: np.ndarray):
+def _normal_store(fit: np.ndarray, k: int, amp: np.ndarray, scratch: _Scratch):
     """The first len(``fit``) of ``k`` normal targets stored (the rest empty: zero deltas, no
     bytes), each 8- or 16-bit where its values fit [-1, 1] and the rounding stays within
     NORMAL_ROUND, float32 otherwise (``amp``: each target's largest |weight|).
     Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
     kn = len(fit)
-    used = np.zeros((k, fit.shape[1]), np.float32)  # as the file will have them: rounded, or zero
-    peak = np.array([max(float(r.max(initial=0.0)), -float(r.min(initial=0.0))) for r in fit])
+    used = scratch.take("normals", (k, fit.shape[1]))  # as the file will have them: rounded, or zero
+    used[kn:] = 0.0
+    peak = _peak(fit, 1) if kn else np.zeros(0)
     names = ["empty"] * k
     stored: list = [None] * k
     spent = 0.0
     for i in sorted(range(kn), key=lambda j: amp[j] * peak[j]):
-        names[i], stored[i] = "float", fit[i]
-        used[i] = fit[i]
         for enc in ("int8", "int16"):
             dtype, q, _ = ENCODINGS[enc]
             rounding = amp[i] * np.sqrt(3) * 0.5 / q
@@ -523,6 +638,9 @@ def _normal_store(fit: np.ndarray, k: int, amp: np.ndarray):
                 stored[i], used[i], names[i] = t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0), enc
                 spent += rounding
                 break
+        else:
+            names[i], stored[i] = "float", fit[i].copy()  # (fit may be a scratch buffer)
+            used[i] = fit[i]
     return stored, used, names
 
 
@@ -537,7 +655,8 @@ def _depth(frames: int) -> int:
     return max(0, min(regions.MAX_DEPTH, int(np.floor(np.log2(nodes + 1))) - 1))
 
 
-def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None) -> dict:
+def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None,
+           scratch: _Scratch | None = None) -> dict:
     """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
     the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
     [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32)]}, a region being vertices
@@ -548,50 +667,33 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
     regions (:mod:`.regions`); without it one basis covers the whole primitive."""
     n, v = len(kept), pos.shape[1]
-    base = pos[kept[0]]
     # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
     # whole diagonal, positions and normals alike may be anything; below float32's resolution
     # of the positions no basis meets it anyway)
     scale = min(max(budget, 1e-9 * diag), diag) / NORMAL_FIT
-    n0 = None if nrm is None else nrm[kept[0]]
-
     run = run or _runner(1)
 
-    def deltas(a: int, b: int, dtype=np.float32, tasks=run) -> np.ndarray:
-        """[n, 3 n_r (+ 3 n_r)]: the positions' deltas, then the scaled normals', a block of
-        frames per task of ``tasks``."""
-        nr = b - a
-        x = np.empty((n, (3 if n0 is None else 6) * nr), dtype)
-
-        def frames(i0: int) -> None:
-            for i in range(i0, min(n, i0 + BLOCK)):
-                np.subtract(pos[kept[i], a:b], base[a:b], out=x[i, :3 * nr].reshape(nr, 3))
-                if n0 is not None:  # (scaled in float32 whatever x holds)
-                    y = nrm[kept[i], a:b] - n0[a:b]
-                    y *= np.float32(scale)
-                    x[i, 3 * nr:] = y.reshape(-1)
-
-        tasks(frames, range(0, n, BLOCK))
-        return x
+    def deltas(a: int, b: int) -> _Deltas:
+        return _Deltas(pos, nrm, kept, a, b, scale)
 
     parts: list = [(0, v, None, None)]
     if tree is not None and n > 1:
         root = regions.pruned(tree[1], _depth(n))
         if root.children:
             # the leaves are the tasks (a task's own work cannot queue on the pool it runs on)
-            regions.grams(root, lambda node: deltas(node.start, node.stop, np.float64, _runner(1)), run)
+            regions.grams(root, lambda node: deltas(node.start, node.stop).gram(), run)
             per = (_bytes("int16", False) + (_bytes("int8", False) if nrm is not None else 0),
                    _bytes("int16", True) + (_bytes("int8", True) if nrm is not None else 0))
-            chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize))
+            chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
     out = []
     for a, b, gram, hint in parts:
-        res = _Residuals(deltas(a, b), gram, run)
+        res = _Residuals(deltas(a, b), gram, run, scratch)
         k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
         res.rows(k)
         m = 3 * (b - a)
         vt = res.vt[:k]
-        out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if n0 is None else vt[:, m:] / np.float32(scale)))
+        out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if nrm is None else vt[:, m:] / np.float32(scale)))
         del res, vt  # the next region's search starts with this one's memory free
     return {"order": None if tree is None else tree[0], "regions": out}
 
@@ -617,7 +719,7 @@ def _estimate(data, diag, kept, d3, bases) -> int:
     total = 0
     for key, (pos, nrm) in data.items():
         for a, b, coef, vecs, _ in _targets(pos, nrm, kept, key, bases):
-            amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
+            amplitude = _peak(coef, 0) if len(vecs) else np.zeros(0)
             names, _ = _choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0][0])
             verts = b - a
             sparse = verts < pos.shape[1]
@@ -626,10 +728,27 @@ def _estimate(data, diag, kept, d3, bases) -> int:
     return total + 4 * len(kept)  # and the key times
 
 
-def _build(data, diag, times, spans, kept, d3, mode, bases, run=None) -> dict:
+def _file_order(result: dict, run) -> dict:
+    """The built ``result`` with every region's targets [V_r, 3] in the file's vertex order (the
+    order of its sparse indices), a target per task: only the build written pays for it."""
+    for c in result["prims"].values():
+        for p in c["regions"]:
+            perm, n_r = p.pop("perm"), p["vertices"]
+
+            def put(t, perm=perm, n_r=n_r):
+                return None if t is None else t.reshape(n_r, 3)[perm]
+
+            p["targets"] = run(put, p["targets"])
+            if p["normal_targets"] is not None:
+                p["normal_targets"] = run(put, p["normal_targets"])
+    return result
+
+
+def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: _Scratch | None = None) -> dict:
     """``mode``: (the rounding mode of :func:`_choose`, whether positions and normals share
     each target's scale)."""
     mode, shared = mode
+    scratch = scratch or _Scratch()
     base_frame = kept[0]
     prims, worst, worst_n = {}, 0.0, 0.0
     for key, (pos, nrm) in data.items():
@@ -640,7 +759,7 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None) -> dict:
             pos_r = pos[:, a:b]
             nrm_r = None if nrm is None else nrm[:, a:b]
             n_r = pos_r.shape[1]
-            amplitude = np.abs(coef).max(axis=0, initial=0.0) if len(vecs) else np.zeros(0)
+            amplitude = _peak(coef, 0) if len(vecs) else np.zeros(0)
             if nfit is not None and not len(vecs):
                 nfit = None
             kn = 0 if nfit is None else len(nfit)
@@ -649,27 +768,26 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None) -> dict:
                 # a morph target's weight moves its position and its normal deltas: one scale that
                 # both fit within lets the normal targets be 8- or 16-bit too (the positions then
                 # use less of their bits; their rounding is measured like the rest)
-                scales = np.abs(vecs).max(axis=1, initial=0.0)
-                scales[:kn] = np.maximum(scales[:kn], np.abs(nfit).max(axis=1, initial=0.0))
+                scales = _peak(vecs, 1)
+                scales[:kn] = np.maximum(scales[:kn], _peak(nfit, 1))
             names, scale = _choose(vecs, amplitude, d3 * diag[key], mode, scales)
-            stored, deq = _store(vecs, names, scale)
+            stored, deq = _store(vecs, names, scale, scratch)
             w = (coef * scale).astype(np.float32)
             ntargets = nstored = nnames = None
             if nfit is not None:
-                nstored, ntargets, nnames = _normal_store(nfit / scale[:kn, None].astype(np.float32), len(vecs),
-                                                          np.abs(w).max(axis=0, initial=0.0))
+                fit = np.divide(nfit, scale[:kn, None].astype(np.float32), out=scratch.take("fit", nfit.shape))
+                nstored, ntargets, nnames = _normal_store(fit, len(vecs), _peak(w, 0), scratch)
             e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
                              None if nrm_r is None else (ntargets if ntargets is not None
                                                          else np.zeros((0, n_r * 3), np.float32)), diag[key], run)
             err, nerr = max(err, e), max(nerr, ne)
             weights.append(w)
-            # back to the file's vertex order: sparse indices must increase
+            # back to the file's vertex order (sparse indices must increase): see _file_order
             ids = np.arange(a, b) if order is None else order[a:b]
             perm = np.argsort(ids, kind="stable")
-            parts.append({"indices": None if n_r == v else ids[perm], "vertices": n_r,
-                          "targets": [t.reshape(n_r, 3)[perm] for t in stored], "encodings": names,
-                          "normal_targets": None if nrm is None else [None if t is None else t.reshape(n_r, 3)[perm]
-                                                                      for t in (nstored or [])],
+            parts.append({"indices": None if n_r == v else ids[perm], "vertices": n_r, "perm": perm,
+                          "targets": stored, "encodings": names,
+                          "normal_targets": None if nrm is None else (nstored or []),
                           "normal_encodings": nnames or []})
         worst, worst_n = max(worst, err), max(worst_n, nerr)
         back = slice(None) if order is None else np.argsort(order)

@@ -25,7 +25,6 @@ MIN_REGION = 32  # vertices a region keeps at least
 MAX_DEPTH = 6  # median cuts: at most 64 regions per primitive
 MAX_TARGETS = 1024  # targets per primitive the regions may add up to
 KAPPA = 9.0  # estimated largest vertex distance over the RMS residual
-GRAM_COLUMNS = 1 << 16  # float32 columns converted to float64 at a time
 
 
 @dataclass
@@ -71,22 +70,14 @@ def pruned(node: Region, depth: int) -> Region:
     return Region(node.start, node.stop, tuple(pruned(c, depth - 1) for c in node.children) if depth > 0 else ())
 
 
-def gram(x: np.ndarray) -> np.ndarray:
-    """The Gram matrix x @ x.T [n, n] of deltas x [n, M], summed in float64 (the tail
-    eigenvalues decide K), a block of float64 columns at a time."""
-    if x.dtype == np.float64:
-        return x @ x.T
-    g = np.zeros((len(x), len(x)))
-    for s in range(0, x.shape[1], GRAM_COLUMNS):
-        blk = x[:, s:s + GRAM_COLUMNS].astype(np.float64)
-        g += blk @ blk.T
-    return g
+def _inline(fn, items) -> list:
+    return [fn(i) for i in items]
 
 
-def grams(root: Region, deltas, run=None) -> None:
-    """Each region's Gram matrix [n, n] float64 of its deltas (``deltas(region)``: [n, 3 n_r]):
-    the leaves' from the data (``run(fn, leaves)`` maps over them, e.g. on threads), the others
-    as sums of their children's (column order does not change a Gram matrix)."""
+def grams(root: Region, gram_of, run=None) -> None:
+    """Each region's Gram matrix [n, n] float64 of its deltas: the leaves' from the data
+    (``gram_of(region)``; ``run(fn, leaves)`` maps over them, e.g. on threads), the others as
+    sums of their children's (column order does not change a Gram matrix)."""
     leaves: list = []
 
     def collect(node: Region) -> None:
@@ -96,7 +87,7 @@ def grams(root: Region, deltas, run=None) -> None:
             leaves.append(node)
 
     collect(root)
-    for node, g in zip(leaves, (run or (lambda fn, items: [fn(i) for i in items]))(lambda n: gram(deltas(n)), leaves)):
+    for node, g in zip(leaves, (run or _inline)(gram_of, leaves)):
         node.gram = g
 
     def fill(node: Region) -> np.ndarray:
@@ -114,30 +105,34 @@ def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:
     return np.sqrt(np.append(np.cumsum(eigenvalues[::-1])[::-1], 0.0) / max(1, groups))
 
 
-def _estimate(node: Region, budget: float, frames: int, per_vertex: float, index: float) -> None:
-    """The region's estimated K and bytes: its vertices' data, its weights, its index list."""
-    assert node.gram is not None
-    ev = np.maximum(np.linalg.eigvalsh(node.gram)[::-1], 0.0)
+def _estimate(node: Region, ev: np.ndarray, budget: float, frames: int, per_vertex: float, index: float) -> None:
+    """The region's estimated K and bytes (its vertices' data, its weights, its index list)
+    from its Gram eigenvalues ``ev``."""
+    ev = np.maximum(ev[::-1], 0.0)
     node.k = int(np.argmax(residual_rms(ev, node.size * frames) <= budget / KAPPA))
     node.cost = node.k * (node.size * per_vertex + frames * 4.0) + node.size * index
 
 
-def choose(root: Region, budget: float, frames: int, sizes: tuple, max_targets: int = MAX_TARGETS) -> list:
+def choose(root: Region, budget: float, frames: int, sizes: tuple, max_targets: int = MAX_TARGETS, run=None) -> list:
     """The regions to build (a list of Region covering every vertex once): starting from the whole
     primitive, the cut that saves the most estimated bytes per target it adds is made while it
     saves bytes and the estimated targets stay within ``max_targets``.  ``sizes``: bytes per
     vertex of a target stored dense (the whole primitive), stored sparse, and of a sparse
-    index."""
+    index; ``run(fn, nodes)`` maps over the nodes (e.g. on threads).  Only the regions a cut
+    could make are estimated (each estimate is an eigenvalue problem of the frames' size)."""
     dense, sparse, index = sizes
+    done: set = set()
 
-    def walk(node: Region, whole: bool):
-        _estimate(node, budget, frames, dense if whole else sparse, 0.0 if whole else index)
-        for c in node.children:
-            walk(c, False)
+    def estimate(nodes: list) -> None:
+        todo = [n for n in nodes if id(n) not in done]
+        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.gram), todo)):
+            whole = node is root
+            _estimate(node, ev, budget, frames, dense if whole else sparse, 0.0 if whole else index)
+            done.add(id(node))
 
-    walk(root, True)
     parts = [root]
     while True:
+        estimate([p for p in parts] + [c for p in parts for c in p.children])
         best, best_gain = None, 0.0
         total = sum(p.k for p in parts)
         for i, p in enumerate(parts):
