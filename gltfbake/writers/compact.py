@@ -297,7 +297,7 @@ class _Residuals:
         """(rows held, rows wanted): room for every row is made once (its pages are only
         touched as rows are made)."""
         if self._vt is None:
-            self._vt = self.scratch.take("vectors", (self.rank, self.x.shape[1]))
+            self._vt = np.empty((self.rank, self.x.shape[1]), np.float32)  # (the caller keeps its rows)
         return len(self.vt), min(k, self.rank)
 
     @property
@@ -692,8 +692,10 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
         k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
         res.rows(k)
         m = 3 * (b - a)
-        vt = res.vt[:k]
-        out.append((a, b, res.c[:, :k].copy(), vt[:, :m].copy(), None if nrm is None else vt[:, m:] / np.float32(scale)))
+        vt = res.vt[:k]  # kept as they are (views: copying them would touch as much new memory again)
+        if nrm is not None:
+            np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
+        out.append((a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:]))
         del res, vt  # the next region's search starts with this one's memory free
     return {"order": None if tree is None else tree[0], "regions": out}
 
