@@ -263,6 +263,34 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint):
         assert res.smallest_k(budget, hint) == want == k_true
 
 
+def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
+    """Regions take the lower bound after a missed pass as K, unmeasured, since the build is
+    measured anyway; if that build misses D, the regions are searched again to measured Ks.
+    With a lower bound that proves nothing (K = the miss + 1) the first build must miss, and
+    the file must still be within D with the targets of the normal search."""
+    import gltfbake
+    from gltfbake.bake import Bake
+    from gltfbake.samples import scalable_rig
+    from gltfbake.writers import compact
+
+    scalable_rig(3000, 16, 4, 1.0).save(tmp_path / "rig.glb")
+    asset = gltfbake.load(tmp_path / "rig.glb")
+    want = compact.plan([(None, Bake(asset))], 1e-3)
+    builds = []
+    real_build = compact._build
+
+    def build(*args, **kw):
+        builds.append(real_build(*args, **kw)["max_error"])
+        return real_build(*args, **kw)
+
+    monkeypatch.setattr(compact._Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
+    monkeypatch.setattr(compact, "_build", build)
+    got = compact.plan([(None, Bake(asset))], 1e-3)
+    assert builds[0] > 1e-3 and got["max_error"] <= 1e-3
+    (key,) = want["prims"]
+    assert got["prims"][key]["targets"] == want["prims"][key]["targets"]
+
+
 def test_region_tree_cuts_at_medians_across_the_longest_side():
     from gltfbake.writers import regions
 

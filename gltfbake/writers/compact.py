@@ -33,8 +33,13 @@ D; candidates' sizes are estimated and the smallest is built first; the first wh
 error is within D is written.  Every candidate is measured, not assumed: every baked frame
 reconstructed from what the file would store (float32 weights interpolated at the baked times,
 dequantised targets).  Normal targets are 8- or 16-bit where they fit, float32 otherwise; their
-largest angular error over every baked frame is reported.  Memory: the whole bake (in the
-regions' vertex order), one region's deltas and residuals at a time, and the bases.
+largest angular error over every baked frame is reported.
+
+Work: the bake is skinned straight into the regions' vertex order (``Bake.reordered``); every
+pass over a region is a set of tiles (all or 256 of its frames x 512 vertices) that make their
+deltas from the bake, multiply and measure in cache, run as tasks on the kernel's thread pool
+with BLAS held to one thread (so the bytes do not depend on the thread count).  Memory: the
+whole bake, one region's kept residual (two reused scratch buffers), and the bases.
 """
 from __future__ import annotations
 
@@ -164,7 +169,6 @@ def keep_frames(data, diag, times, spans, budget: float) -> list:
     return kept
 
 
-BLOCK = 32  # frames per block in the passes over all frames (their temporaries stay small)
 WATCH = 256  # worst vertex-frames per block that join the K search's watch list
 WATCH_CUT = 0.5  # of the budget: vertex-frames this close at one K are the ones that bound smaller Ks
 _ONES = np.ones(3, np.float32)
@@ -273,7 +277,8 @@ class _Residuals:
         self.r_slot = 1  # its scratch buffer's number
         self.ok: dict = {}  # K -> its largest vertex distance, for every K evaluated
         self.watched = np.zeros(0, np.int64)
-        self.found: dict = {}  # budget -> its smallest K
+        self.found: dict = {}  # (budget, verify) -> its smallest K
+        self.verified = True  # every K this search returned was measured
         self.w_x: np.ndarray | None = None
         self.w_c: np.ndarray | None = None
         self.w_vt: np.ndarray | None = None
@@ -377,16 +382,18 @@ class _Residuals:
         r = self.w_x - np.einsum("nk,knc->nc", self.w_c[:, :k], self.w_vt[:k])
         return float(np.sqrt(np.einsum("nc,nc->n", r, r).max(initial=0.0)))
 
-    def smallest_k(self, budget: float, hint: int | None = None) -> int:
+    def smallest_k(self, budget: float, hint: int | None = None, verify: bool = True) -> int:
         """The smallest K within ``budget`` at every vertex of every row (the error does not grow
         with K), its search starting at ``hint`` if given.  A failure stays one for smaller
         budgets, so calls with decreasing budgets search on from one another; a budget asked
-        again is answered from memory."""
-        if budget not in self.found:
-            self.found[budget] = self._search(budget, hint)
-        return self.found[budget]
+        again is answered from memory.  ``verify=False``: after a pass that misses, the lower
+        bound its worst vertex-frames give is the answer, unmeasured (``verified`` says so):
+        for a caller that measures what it builds anyway, a pass fewer."""
+        if (budget, verify) not in self.found:
+            self.found[budget, verify] = self._search(budget, hint, verify)
+        return self.found[budget, verify]
 
-    def _search(self, budget: float, hint: int | None) -> int:
+    def _search(self, budget: float, hint: int | None, verify: bool = True) -> int:
         n, m = self.x.shape
         if self.rank == 0:
             return 0
@@ -422,6 +429,9 @@ class _Residuals:
             bound = self._lower_bound(lo, self.rank if hi is None else hi, budget)
             if hi is not None and bound >= hi:
                 break  # nothing below hi can do
+            if not verify and hi is None and misses and bound > lo:
+                self.verified = False
+                return bound
             # at least a quarter of the way up (a weak bound must not creep by ones)
             k = max(k, bound, lo + 1) if hi is None else max(lo + 1, bound, (3 * lo + hi) // 4)
             if evaluate(k, k != bound) or k >= self.rank:
@@ -540,6 +550,13 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
     # within a round); the smaller shares, which leave more of D to the rounding, only if no
     # build of the round is within D.
     with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
+
+    def all_bases(kept, f2, verify):
+        return {key: None if basis == "frames" else
+                _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
+                       scratch, verify)
+                for key, (pos, nrm) in data.items()}
+
     for round_ in range(len(BASIS_SHARES)):
         candidates = []  # (estimated bytes, kept, f1, f2, bases)
         for kept_t, f1 in groups.items():
@@ -550,19 +567,22 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
             if round_ >= len(shares):
                 continue
             f2 = shares[round_]
-            bases = {key: None if basis == "frames" else
-                     _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
-                            scratch)
-                     for key, (pos, nrm) in data.items()}
+            bases = all_bases(kept, f2, verify=False)
             candidates.append((_estimate(data, diag, kept, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
         # build the smallest first; the first within D is kept (a fixed K: the most accurate)
         for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
-            for mode in QUANTISE_MODES:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
-                if mode[1] and not with_normals:
-                    continue  # shared scales are for normal targets
+            modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
+            for i, mode in enumerate(modes):  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
                 result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run, scratch)
                 if result["max_error"] <= tolerance:
                     break
+                if i == 0 and not all(b is None or b["verified"] for b in bases.values()):
+                    # K from lower bounds missed: search on to measured Ks and build again
+                    bases = all_bases(kept, f2, verify=True)
+                    result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run,
+                                    scratch)
+                    if result["max_error"] <= tolerance:
+                        break
             if k_fixed is not None:
                 if best is None or result["max_error"] < best["max_error"]:
                     best = result
@@ -656,7 +676,7 @@ def _depth(frames: int) -> int:
 
 
 def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None,
-           scratch: _Scratch | None = None) -> dict:
+           scratch: _Scratch | None = None, verify: bool = True) -> dict:
     """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
     the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
     [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32)]}, a region being vertices
@@ -686,10 +706,11 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
                    _bytes("int16", True) + (_bytes("int8", True) if nrm is not None else 0))
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
-    out = []
+    out, verified = [], True
     for a, b, gram, hint in parts:
         res = _Residuals(deltas(a, b), gram, run, scratch)
-        k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint)
+        k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint, verify)
+        verified = verified and res.verified
         res.rows(k)
         m = 3 * (b - a)
         vt = res.vt[:k]  # kept as they are (views: copying them would touch as much new memory again)
@@ -697,7 +718,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
             np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
         out.append((a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:]))
         del res, vt  # the next region's search starts with this one's memory free
-    return {"order": None if tree is None else tree[0], "regions": out}
+    return {"order": None if tree is None else tree[0], "regions": out, "verified": verified}
 
 
 def _targets(pos, nrm, kept, key, bases) -> list:
