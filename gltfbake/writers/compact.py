@@ -21,6 +21,8 @@ The budget D is split three ways, and the errors add at most (triangle inequalit
    holds between keys as at them.  K is searched with a watch list: the vertex-frames that were
    worst in the passes so far give, in a few small products, a lower bound of any K's error, so
    a search costs a few passes over the data (each a block GEMM fused with the error measure).
+   The plan takes the bound after a pass that misses as K unmeasured (the build measures every
+   frame anyway) and searches again to measured Ks only if that build misses D.
    ``--basis frames`` keeps one target per kept frame instead (two active at a time: viewers
    that blend only 8 targets still play it);
 3. rounding (the rest of D): each target scaled to [-1, 1] (its scale moves into the weights)
