@@ -240,6 +240,8 @@ def test_deltas_tiles_are_the_deltas_numpy_computes():
     contiguous = _Deltas(pos, nrm, list(range(5, 30)), a, b, scale)
     assert isinstance(contiguous.rows, slice)
     np.testing.assert_array_equal(contiguous.tile(2, 9, 0, 30), (pos[7:14, a:a + 10] - pos[5, a:a + 10]).reshape(7, 30))
+    np.testing.assert_array_equal(contiguous.at(np.array([[0], [24]]), np.array([[0, 5]])),
+                                  (pos[[[5], [29]], a + np.array([[0, 1]]), [[0, 2]]] - pos[5, a + np.array([0, 1]), [0, 2]]))
 
 
 @pytest.mark.parametrize("hint", [None, 1, 6, 11, 30])

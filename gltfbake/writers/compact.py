@@ -224,7 +224,7 @@ class _Deltas:
 
     def at(self, frames: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """x[frames[:, None], cols] (any shapes that broadcast), float32."""
-        rows = np.arange(self.shape[0])[self.rows] if isinstance(self.rows, slice) else self.rows
+        rows = np.arange(self.rows.start, self.rows.stop) if isinstance(self.rows, slice) else self.rows
         f, half = rows[frames], 3 * self.nr
         out = np.subtract(self.pos[f, np.minimum(cols, half - 1)], self.base[np.minimum(cols, half - 1)])
         if self.nrm is not None and self.n0 is not None:
@@ -251,7 +251,7 @@ class _Deltas:
 
 
 class _Residuals:
-    """The SVD of deltas ``x`` [n, M] (float32; n frames, M = 3V) and the search for the
+    """The SVD of deltas ``x`` [n, M] (:class:`_Deltas`; n frames, M = 3V or 6V) and the search for the
     smallest K whose residual ``x - c[:, :K] @ vt[:K]`` is within a distance at every vertex of
     every row.  The residual of the largest K known to fail is kept, so each step of the search
     is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
@@ -314,8 +314,7 @@ class _Residuals:
 
     def _make(self, have: int, k: int, span: tuple, x: np.ndarray) -> None:
         """Rows have:k of the singular vectors at the columns ``span`` (``x``: the data there)."""
-        assert self._vt is not None
-        self._vt[have:k, span[0]:span[1]] = self._vectors(slice(have, k), x)
+        self._all[have:k, span[0]:span[1]] = self._vectors(slice(have, k), x)
 
     def _step(self, k0: int, r0, k1: int, out: np.ndarray | None, budget: float) -> float:
         """The residual at K = k1 from the one at k0 (``r0``; None: ``x``), into ``out`` (None:
@@ -341,8 +340,8 @@ class _Residuals:
             if want > have:
                 self._make(have, want, (s, e), x)
             src = x if r0 is None else r0[f0:f1, s:e]
-            vt = self._vt[k0:k1, s:e] if self._vt is not None else None
-            r = src if k1 == k0 else np.subtract(src, c[f0:f1] @ vt, out=None if out is None else out[f0:f1, s:e])
+            r = src if k1 == k0 else np.subtract(src, c[f0:f1] @ self._all[k0:k1, s:e],
+                                                 out=None if out is None else out[f0:f1, s:e])
             if out is not None and k1 == k0:
                 np.copyto(out[f0:f1, s:e], r)
             d2 = _length2(r)
