@@ -68,9 +68,11 @@ def fill_face_normals(positions: np.ndarray, triangles: np.ndarray, out: np.ndar
     f, t = len(positions), len(triangles)
     per_frame = max(1, FACE_BLOCK_BYTES // (t * 60 + 1)) if t else f
     tris = max(1, min(t, FACE_BLOCK_BYTES // 60)) if t else 1
-    for s in range(0, f, per_frame):
-        for k in range(0, t, tris):
-            out[s:s + per_frame, k:k + tris] = face_normals(positions[s:s + per_frame], triangles[k:k + tris])
+    # positions that overflowed are the bake's finite check's to report (one line), not numpy's
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for s in range(0, f, per_frame):
+            for k in range(0, t, tris):
+                out[s:s + per_frame, k:k + tris] = face_normals(positions[s:s + per_frame], triangles[k:k + tris])
 
 
 def skin_inputs(doc, accessors, skin_index, geom, node: int, prim_ptr: str):

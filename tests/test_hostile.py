@@ -535,3 +535,23 @@ def test_depfile_paths_with_colons_work_in_make(tmp_path):
     os.utime(d / "arm.gltf", (time.time() + 10, time.time() + 10))
     r = subprocess.run(["make", "-q", "out.npz"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 1, (r.stdout, r.stderr)
+
+
+@pytest.mark.parametrize("extra", [[], ["--format", "obj"], ["--tolerance", "1e-3"], ["--skinning", "dqs"]])
+def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra):
+    """A node scale of 1e30 on a vertex at 1e15 overflows float32: the bake's finite check
+    names the primitive, time and vertex in one line; numpy's overflow warnings from the face
+    normals of the overflowed triangles must not reach stderr."""
+    from test_kernel import _flat_morph_grid
+
+    from gltfbake.builder import GltfBuilder
+
+    b = GltfBuilder()
+    _flat_morph_grid(b)
+    b.save(tmp_path / "far.glb")
+    out = tmp_path / ("frames" if "obj" in extra else "out.glb")
+    r = shared_run("bake", tmp_path / "far.glb", "-o", out, *extra)
+    assert r.returncode == 1 and r.stdout == ""
+    assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
+                                     "(transforms or morph weights overflow float32)"], r.stderr
+    assert not out.exists()
