@@ -182,6 +182,7 @@ def _length2(a: np.ndarray) -> np.ndarray:
     return np.square(a).reshape(-1, 3) @ _ONES
 
 VT_COLUMNS = 3 << 11  # columns of the singular vectors per task (its tile of the data stays in cache)
+ROWS_AHEAD = 1.5
 FUSED_FRAMES = 768  # up to this many kept frames a tile of a pass holds them all (see _step)
 TILE = (256, 3 << 9)  # frames and columns (512 vertices) per task of a pass: tall (BLAS is fast) and in cache
 
@@ -326,7 +327,10 @@ class _Residuals:
         # made in its own tasks from the tile it reads anyway, one read of the data for both.
         fused = n <= FUSED_FRAMES
         rows = n if fused else TILE[0]
-        have, want = self._room(k1) if fused else (len(self.vt), len(self.vt))
+        # (the first pass makes ROWS_AHEAD x as many: the search ends a little above it, and
+        # rows made now cost no second read of the data)
+        have, want = self._room(k1 if len(self.vt) else int(ROWS_AHEAD * k1)) if fused else (len(self.vt), len(self.vt))
+        want = max(want, min(k1, self.rank))
         if not fused:
             self.rows(k1)
         c = self.c[:, k0:k1].astype(np.float32)
