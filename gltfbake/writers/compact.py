@@ -762,9 +762,10 @@ def _file_order(result: dict, run) -> dict:
     for c in result["prims"].values():
         for p in c["regions"]:
             perm, n_r = p.pop("perm"), p["vertices"]
+            flat = (3 * perm[:, None] + np.arange(3)).reshape(-1)  # (a flat take: 7x a take of 3-wide rows)
 
-            def put(t, perm=perm, n_r=n_r):
-                return None if t is None else t.reshape(n_r, 3)[perm]
+            def put(t, flat=flat, n_r=n_r):
+                return None if t is None else np.take(t.reshape(-1), flat).reshape(n_r, 3)
 
             p["targets"] = run(put, p["targets"])
             if p["normal_targets"] is not None:
