@@ -239,6 +239,22 @@ class _Benchmark:
                 "peak_rss_over_output": child_rss / (size / 2**20)}
 
 
+    def compact_against_exact(self) -> None:
+        """The exact GLB replay and the compact one (``--tolerance 1e-3``), run in turn
+        ``repeat`` times: their ratio from the best of each (one run of each drifts too much on a
+        shared machine to compare)."""
+        exact, compact = [], []
+        for _ in range(max(1, self.repeat)):
+            exact.append(self.end_to_end(suffix=".glb"))
+            compact.append(self.end_to_end("--tolerance", "1e-3", suffix=".glb"))
+        best_e, best_c = (min(runs, key=lambda e: e["seconds"]) for runs in (exact, compact))
+        self.res["end_to_end_glb"], self.res["end_to_end_compact"] = best_e, best_c
+        self.res["compact_against_exact"] = {
+            "runs": len(exact), "exact_seconds": [e["seconds"] for e in exact],
+            "compact_seconds": [e["seconds"] for e in compact], "ratio_of_best": best_c["seconds"] / best_e["seconds"],
+            "ratio_of_medians": float(np.median([e["seconds"] for e in compact]) / np.median([e["seconds"] for e in exact]))}
+
+
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
         threads=None, repeat=3) -> dict:
     """Every stage on a generated rig; returns the figures as a dict (see :func:`format_table`)."""
@@ -255,8 +271,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         b.naive(mats, naive_frames)
         b.res["end_to_end"] = b.end_to_end()
         b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
-        b.res["end_to_end_glb"] = b.end_to_end(suffix=".glb")
-        b.res["end_to_end_compact"] = b.end_to_end("--tolerance", "1e-3", suffix=".glb")
+        b.compact_against_exact()
         try:
             import pxr  # noqa: F401  (USD output: the [usd] extra)
 
@@ -355,6 +370,12 @@ def format_table(r: dict) -> str:
     for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")
+    if "compact_against_exact" in r:
+        c = r["compact_against_exact"]
+        lines.append(f"compact replay against the exact one, {c['runs']} runs of each in turn (best above): "
+                     f"{c['ratio_of_best']:.2f}x from the best, {c['ratio_of_medians']:.2f}x from the medians "
+                     f"(exact {', '.join(f'{x:.2f}' for x in c['exact_seconds'])} s; "
+                     f"compact {', '.join(f'{x:.2f}' for x in c['compact_seconds'])} s)")
     if "preview" in r:
         pv = r["preview"]
         lines.append(f"preview: one frame of {pv['triangles']} triangles at {pv['size']} in {pv['seconds']:.3f} s "

@@ -19,5 +19,9 @@ def test_benchmark_reports_every_stage_on_a_small_rig():
     e2e = r["end_to_end"]
     assert e2e["mvf_per_s"] == pytest.approx(11 * 2_500 / e2e["seconds"] / 1e6)
     assert 0 < e2e["peak_rss_mb"] < 2_000  # a child's own peak, in MB (not KB, not the parent's)
+    pair = r["compact_against_exact"]  # in turn, the ratio of the best of each
+    assert pair["runs"] == 2 and r["end_to_end_compact"]["seconds"] == min(pair["compact_seconds"])
+    assert pair["ratio_of_best"] == pytest.approx(min(pair["compact_seconds"]) / min(pair["exact_seconds"]))
     text = bench.format_table(r)
     assert "naive per-frame, per-joint loop" in text and "end to end `gltfbake bake rig.glb" in text
+    assert "compact replay against the exact one, 2 runs of each in turn" in text
