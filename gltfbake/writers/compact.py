@@ -45,6 +45,8 @@ whole bake, one region's kept residual (two reused scratch buffers), and the bas
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..builder import sparse_index_type
@@ -64,18 +66,20 @@ def _runner(threads):
 class _Scratch:
     """Buffers kept for a whole plan and handed out again by name: a page touched for the first
     time costs the kernel's zeroing (and, in a VM, the host's), and every region's residuals,
-    singular vectors and dequantised targets would otherwise be new memory."""
+    singular vectors and dequantised targets would otherwise be new memory.  Each thread has
+    its own (regions are built on several at once)."""
 
     def __init__(self):
         self.buffers: dict = {}
 
     def take(self, name: str, shape: tuple, dtype=np.float32) -> np.ndarray:
-        """An uninitialised array of ``shape`` in the buffer ``name`` (valid until it is taken
-        again)."""
+        """An uninitialised array of ``shape`` in this thread's buffer ``name`` (valid until
+        this thread takes it again)."""
         size = int(np.prod(shape)) * np.dtype(dtype).itemsize
-        buf = self.buffers.get(name)
+        key = (name, threading.get_ident())
+        buf = self.buffers.get(key)
         if buf is None or buf.size < size:
-            buf = self.buffers[name] = np.empty(size, np.uint8)
+            buf = self.buffers[key] = np.empty(size, np.uint8)
         return buf[:size].view(dtype).reshape(shape)
 
 
@@ -775,16 +779,21 @@ def _file_order(result: dict, run) -> dict:
 
 def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: _Scratch | None = None) -> dict:
     """``mode``: (the rounding mode of :func:`_choose`, whether positions and normals share
-    each target's scale)."""
+    each target's scale).  Several regions are built at once, a region per task (one region:
+    its measurement's tiles are the tasks)."""
     mode, shared = mode
     scratch = scratch or _Scratch()
+    run = run or _runner(1)
     base_frame = kept[0]
     prims, worst, worst_n = {}, 0.0, 0.0
     for key, (pos, nrm) in data.items():
         v = pos.shape[1]
-        parts, weights, err, nerr = [], [], 0.0, 0.0
         order = None if bases[key] is None else bases[key]["order"]
-        for a, b, coef, vecs, nfit in _targets(pos, nrm, kept, key, bases):
+        regions_ = _targets(pos, nrm, kept, key, bases)
+        inner = run if len(regions_) == 1 else _runner(1)
+
+        def region(task, pos=pos, nrm=nrm, key=key, v=v, order=order, inner=inner):
+            a, b, coef, vecs, nfit = task
             pos_r = pos[:, a:b]
             nrm_r = None if nrm is None else nrm[:, a:b]
             n_r = pos_r.shape[1]
@@ -808,16 +817,21 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: _
                 nstored, ntargets, nnames = _normal_store(fit, len(vecs), _peak(w, 0), scratch)
             e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
                              None if nrm_r is None else (ntargets if ntargets is not None
-                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key], run)
-            err, nerr = max(err, e), max(nerr, ne)
-            weights.append(w)
+                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key], inner)
             # back to the file's vertex order (sparse indices must increase): see _file_order
             ids = np.arange(a, b) if order is None else order[a:b]
             perm = np.argsort(ids, kind="stable")
-            parts.append({"indices": None if n_r == v else ids[perm], "vertices": n_r, "perm": perm,
-                          "targets": stored, "encodings": names,
-                          "normal_targets": None if nrm is None else (nstored or []),
-                          "normal_encodings": nnames or []})
+            part = {"indices": None if n_r == v else ids[perm], "vertices": n_r, "perm": perm,
+                    "targets": stored, "encodings": names,
+                    "normal_targets": None if nrm is None else (nstored or []),
+                    "normal_encodings": nnames or []}
+            return part, w, e, ne
+
+        built = (run if len(regions_) > 1 else _runner(1))(region, regions_)
+        parts = [p for p, _, _, _ in built]
+        weights = [w for _, w, _, _ in built]
+        err = max([e for _, _, e, _ in built], default=0.0)
+        nerr = max([ne for _, _, _, ne in built], default=0.0)
         worst, worst_n = max(worst, err), max(worst_n, nerr)
         back = slice(None) if order is None else np.argsort(order)
         prims[key] = {"base": (pos[base_frame][back], None if nrm is None else nrm[base_frame][back]), "vertices": v,
