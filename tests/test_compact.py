@@ -293,6 +293,34 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     assert got["prims"][key]["targets"] == want["prims"][key]["targets"]
 
 
+def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_path, monkeypatch):
+    """The build measures positions against D; the normals' bound (NORMAL_FIT plus the
+    rounding, in degrees) is what only a measured search holds, so an unmeasured build over it
+    is searched again too.  Here the first build is made to report normals off by 30 degrees."""
+    import gltfbake
+    from gltfbake.bake import Bake
+    from gltfbake.samples import scalable_rig
+    from gltfbake.writers import compact
+
+    scalable_rig(3000, 16, 4, 1.0).save(tmp_path / "rig.glb")
+    asset = gltfbake.load(tmp_path / "rig.glb")
+    want = compact.plan([(None, Bake(asset))], 1e-3)
+    seen = []
+    real_build = compact._build
+
+    def build(*args, **kw):
+        result = real_build(*args, **kw)
+        seen.append(all(b is None or b["verified"] for b in args[7].values()))
+        if len(seen) == 1:
+            result["max_normal_error"] = 30.0
+        return result
+
+    monkeypatch.setattr(compact, "_build", build)
+    got = compact.plan([(None, Bake(asset))], 1e-3)
+    assert seen[:2] == [False, True] and got["max_normal_error"] <= compact.NORMAL_LIMIT
+    assert want["max_normal_error"] <= compact.NORMAL_LIMIT and got["max_error"] <= 1e-3
+
+
 def test_region_tree_cuts_at_medians_across_the_longest_side():
     from gltfbake.writers import regions
 

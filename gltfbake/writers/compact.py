@@ -523,6 +523,7 @@ BASIS_SHARES = (0.9, 0.75)  # frames + basis shares; the rest of D is left for t
 QUANTISE_MODES = ((2, True), (2, False), (4, False), (1, False), (0, False))
 NORMAL_FIT = 0.05  # a basis fits the kept frames' normals within this distance (about 3 degrees) too
 NORMAL_ROUND = 0.03  # rounding of the normal targets kept, at most (a unit-vector length)
+NORMAL_LIMIT = float(np.degrees(np.arcsin(NORMAL_FIT + NORMAL_ROUND)))  # what those two allow at kept frames
 
 
 def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shares=FRAME_SHARES) -> dict:
@@ -581,17 +582,17 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
         # build the smallest first; the first within D is kept (a fixed K: the most accurate)
         for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
             modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
-            for i, mode in enumerate(modes):  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
+            unmeasured = not all(b is None or b["verified"] for b in bases.values())
+            for mode in modes:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
                 result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run, scratch)
-                if result["max_error"] <= tolerance:
-                    break
-                if i == 0 and not all(b is None or b["verified"] for b in bases.values()):
-                    # K from lower bounds missed: search on to measured Ks and build again
-                    bases = all_bases(kept, f2, verify=True)
+                if unmeasured and (result["max_error"] > tolerance or result["max_normal_error"] > NORMAL_LIMIT):
+                    # Ks from lower bounds missed D, or the normals' bound a measured search holds:
+                    # search on to measured Ks and build again
+                    bases, unmeasured = all_bases(kept, f2, verify=True), False
                     result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run,
                                     scratch)
-                    if result["max_error"] <= tolerance:
-                        break
+                if result["max_error"] <= tolerance:
+                    break
             if k_fixed is not None:
                 if best is None or result["max_error"] < best["max_error"]:
                     best = result
