@@ -265,11 +265,8 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint):
         assert res.smallest_k(budget, hint) == want == k_true
 
 
-def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
-    """Regions take the lower bound after a missed pass as K, unmeasured, since the build is
-    measured anyway; if that build misses D, the regions are searched again to measured Ks.
-    With a lower bound that proves nothing (K = the miss + 1) the first build must miss, and
-    the file must still be within D with the targets of the normal search."""
+def _small_rig_and_its_plan(tmp_path):
+    """(a 3,000-vertex rig with normals, its compact plan at 1e-3 as the search makes it)."""
     import gltfbake
     from gltfbake.bake import Bake
     from gltfbake.samples import scalable_rig
@@ -277,13 +274,25 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
 
     scalable_rig(3000, 16, 4, 1.0).save(tmp_path / "rig.glb")
     asset = gltfbake.load(tmp_path / "rig.glb")
-    want = compact.plan([(None, Bake(asset))], 1e-3)
+    return asset, compact.plan([(None, Bake(asset))], 1e-3)
+
+
+def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
+    """Regions take the lower bound after a missed pass as K, unmeasured, since the build is
+    measured anyway; if that build misses D, the regions are searched again to measured Ks.
+    With a lower bound that proves nothing (K = the miss + 1) the first build must miss, and
+    the file must still be within D with the targets of the normal search."""
+    from gltfbake.bake import Bake
+    from gltfbake.writers import compact
+
+    asset, want = _small_rig_and_its_plan(tmp_path)
     builds = []
     real_build = compact._build
 
     def build(*args, **kw):
-        builds.append(real_build(*args, **kw)["max_error"])
-        return real_build(*args, **kw)
+        result = real_build(*args, **kw)
+        builds.append(result["max_error"])
+        return result
 
     monkeypatch.setattr(compact._Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
     monkeypatch.setattr(compact, "_build", build)
@@ -297,14 +306,10 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
     """The build measures positions against D; the normals' bound (NORMAL_FIT plus the
     rounding, in degrees) is what only a measured search holds, so an unmeasured build over it
     is searched again too.  Here the first build is made to report normals off by 30 degrees."""
-    import gltfbake
     from gltfbake.bake import Bake
-    from gltfbake.samples import scalable_rig
     from gltfbake.writers import compact
 
-    scalable_rig(3000, 16, 4, 1.0).save(tmp_path / "rig.glb")
-    asset = gltfbake.load(tmp_path / "rig.glb")
-    want = compact.plan([(None, Bake(asset))], 1e-3)
+    asset, want = _small_rig_and_its_plan(tmp_path)
     seen = []
     real_build = compact._build
 
