@@ -220,13 +220,13 @@ def test_deltas_tiles_are_the_deltas_numpy_computes():
     """The passes read the deltas tile by tile from the bake, never stored whole: every tile,
     point lookup and the Gram matrix against the deltas built in one numpy expression, at kept
     frames that are not a contiguous run."""
-    from gltfbake.writers.compact import _Deltas
+    from gltfbake.writers.svd import Deltas
 
     pos, nrm = _low_rank_motion(np.random.default_rng(3))
     kept, a, b, scale = [0, 3, 4, 9, 17, 39], 20, 270, 7.5
     want = np.concatenate([(pos[kept, a:b] - pos[kept[0], a:b]).reshape(len(kept), -1),
                            ((nrm[kept, a:b] - nrm[kept[0], a:b]) * np.float32(scale)).reshape(len(kept), -1)], 1)
-    x = _Deltas(pos, nrm, kept, a, b, scale)
+    x = Deltas(pos, nrm, kept, a, b, scale)
     assert x.shape == want.shape
     spans = x.spans(96)
     assert spans[0][0] == 0 and spans[-1][1] == want.shape[1] and all(s[1] == t[0] for s, t in zip(spans, spans[1:]))
@@ -237,7 +237,7 @@ def test_deltas_tiles_are_the_deltas_numpy_computes():
     f, c = np.array([[0], [5], [2]]), np.array([[1, 2, 749, 750, 1499]])
     np.testing.assert_array_equal(x.at(f, c), want[f, c])
     np.testing.assert_allclose(x.gram(), want.astype(np.float64) @ want.T.astype(np.float64), rtol=1e-12)
-    contiguous = _Deltas(pos, nrm, list(range(5, 30)), a, b, scale)
+    contiguous = Deltas(pos, nrm, list(range(5, 30)), a, b, scale)
     assert isinstance(contiguous.rows, slice)
     np.testing.assert_array_equal(contiguous.tile(2, 9, 0, 30), (pos[7:14, a:a + 10] - pos[5, a:a + 10]).reshape(7, 30))
     np.testing.assert_array_equal(contiguous.at(np.array([[0], [24]]), np.array([[0, 5]])),
@@ -249,7 +249,7 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint):
     """The watch-list search against every K tried with numpy's own SVD (float64): the
     smallest K whose residual is within the budget at every vertex of every frame, whatever
     the hint (too low, right, too high, none)."""
-    from gltfbake.writers.compact import _Deltas, _Residuals
+    from gltfbake.writers.svd import Deltas, Residuals
 
     pos, _ = _low_rank_motion(np.random.default_rng(4))
     kept = list(range(len(pos)))
@@ -261,7 +261,7 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint):
         assert errs[k_true] < 0.7 * errs[k_true - 1]
         budget = 0.5 * (errs[k_true] + errs[k_true - 1])
         want = min(k for k, e in enumerate(errs) if e <= budget)
-        res = _Residuals(_Deltas(pos, None, kept, 0, pos.shape[1], 1.0))
+        res = Residuals(Deltas(pos, None, kept, 0, pos.shape[1], 1.0))
         assert res.smallest_k(budget, hint) == want == k_true
 
 
@@ -294,7 +294,7 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
         builds.append(result["max_error"])
         return result
 
-    monkeypatch.setattr(compact._Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
+    monkeypatch.setattr(compact.Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
     monkeypatch.setattr(compact, "_build", build)
     got = compact.plan([(None, Bake(asset))], 1e-3)
     assert builds[0] > 1e-3 and got["max_error"] <= 1e-3

@@ -1,0 +1,90 @@
+"""How compact replays store their targets: each target scaled to [-1, 1] (its scale moves
+into the weights) and stored as 16- or 8-bit normalised integers where the rounding bounds fit
+the budget (KHR_mesh_quantization), float32 otherwise; normal targets alike, within
+NORMAL_ROUND."""
+from __future__ import annotations
+
+import numpy as np
+
+from .svd import Scratch
+
+NORMAL_ROUND = 0.03  # rounding of the normal targets kept, at most (a unit-vector length)
+
+
+def peak(a: np.ndarray, axis: int) -> np.ndarray:
+    """Largest |value| along ``axis`` (0 for none), without an |a| temporary as large as ``a``."""
+    return np.maximum(a.max(axis=axis, initial=0.0), -a.min(axis=axis, initial=0.0))
+
+
+ENCODINGS = {"int16": (np.int16, 32767.0, 8), "int8": (np.int8, 127.0, 4), "float": (np.float32, None, 12)}
+
+
+def choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int, scale=None):
+    """(encoding names [K], scales [K]) of targets [K, V*3] stored within ``budget`` of rounding
+    at any vertex, as ``mode`` asks: 0 float32; 1 16-bit; 2, 3, ... 16-bit and, for the targets
+    that move vertices least, 8-bit while the sum of their rounding bounds stays within
+    budget / 2^(mode - 2) (a target's rounding moves a vertex by at most amplitude x scale x
+    sqrt(3) x 0.5 / Q, ``amplitude`` its largest |coefficient|).  ``scale``: each target's
+    scale, at least its largest |value| (default: that)."""
+    k = len(targets)
+    if scale is None:
+        scale = peak(targets, 1) if k else np.zeros(0)
+    scale = np.where(scale > 0, scale, 1.0)
+    names = ["float" if mode == 0 else "int16"] * k
+    if mode >= 2 and k:
+        cost = amplitude * scale * np.sqrt(3) * 0.5 / 127.0
+        allowed, spent = budget / 2 ** (mode - 2), 0.0
+        for i in np.argsort(cost):
+            if spent + cost[i] > allowed:
+                break
+            names[i], spent = "int8", spent + cost[i]
+    return names, np.where(np.array([n == "float" for n in names], bool), 1.0, scale) if k else scale
+
+
+def store(targets: np.ndarray, names: list, scale: np.ndarray, scratch: Scratch):
+    """(stored arrays [K], dequantised [K, V*3] float32: what a unit of weight moves, in
+    ``scratch``)."""
+    stored, deq = [], scratch.take("dequantised", targets.shape)
+    for i, name in enumerate(names):
+        dtype, q, _ = ENCODINGS[name]
+        if q is None:
+            stored.append(targets[i].astype(np.float32))
+            deq[i] = stored[-1]
+        else:
+            t = np.round(targets[i] / scale[i] * q).astype(dtype)
+            stored.append(t)
+            deq[i] = np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
+    return stored, deq
+
+
+def normal_store(fit: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
+    """The first len(``fit``) of ``k`` normal targets stored (the rest empty: zero deltas, no
+    bytes), each 8- or 16-bit where its values fit [-1, 1] and the rounding stays within
+    NORMAL_ROUND, float32 otherwise (``amp``: each target's largest |weight|).
+    Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
+    kn = len(fit)
+    used = scratch.take("normals", (k, fit.shape[1]))  # as the file will have them: rounded, or zero
+    used[kn:] = 0.0
+    top = peak(fit, 1) if kn else np.zeros(0)
+    names = ["empty"] * k
+    stored: list = [None] * k
+    spent = 0.0
+    for i in sorted(range(kn), key=lambda j: amp[j] * top[j]):
+        for enc in ("int8", "int16"):
+            dtype, q, _ = ENCODINGS[enc]
+            rounding = amp[i] * np.sqrt(3) * 0.5 / q
+            if top[i] <= 1.0 and spent + rounding <= NORMAL_ROUND:
+                t = np.round(fit[i] * q).astype(dtype)
+                stored[i], used[i], names[i] = t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0), enc
+                spent += rounding
+                break
+        else:
+            names[i], stored[i] = "float", fit[i].copy()  # (fit may be a scratch buffer)
+            used[i] = fit[i]
+    return stored, used, names
+
+
+def vertex_bytes(name: str, sparse: bool) -> int:
+    """Bytes per vertex of a VEC3 target: padded to 4 as a vertex attribute, tight as sparse values."""
+    dtype, _, dense = ENCODINGS[name]
+    return 3 * np.dtype(dtype).itemsize if sparse else dense
