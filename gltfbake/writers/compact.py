@@ -60,11 +60,6 @@ from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_by
 from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
 
 
-
-
-
-
-
 def _gather(bakes, normals: bool, arrange=None):
     """({key: (positions [F_total, V, 3] float32, normals or None)} over every clip, the clip
     spans [(start, stop)] in that frame axis, {key: what ``arrange`` returned}).
@@ -86,14 +81,14 @@ def _gather(bakes, normals: bool, arrange=None):
     for _, bake in bakes:
         bake = bake.reordered({key: got[0] for key, got in arranged.items()})
         step = bake.chunk_frames()
-        scratch = None  # what the bake computes and is not kept (a flat primitive's face normals)
+        unkept = None  # what the bake computes and is not kept (a flat primitive's face normals)
         for s, e in bake.spans(step):
             into = {}
             for pr in bake.prims:
                 pos, nrm = out[pr.key]
                 if nrm is None and bake.normals:
-                    scratch = scratch or bake.buffers(step)
-                    nrm = scratch[pr.key][1]
+                    unkept = unkept or bake.buffers(step)
+                    nrm = unkept[pr.key][1]
                 else:
                     nrm = None if nrm is None else nrm[offset + s:offset + e]
                 into[pr.key] = (pos[offset + s:offset + e], nrm)
@@ -150,18 +145,6 @@ def keep_frames(data, diag, times, spans, budget: float) -> list:
             kept.append(b)
             a = b
     return kept
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 def _weights_at(key_times, weights, times):
@@ -301,8 +284,6 @@ def _frame_normals(nrm, kept, base_frame) -> np.ndarray:
     return (nrm[kept] - nrm[base_frame]).reshape(len(kept), -1).astype(np.float32)
 
 
-
-
 GRAM_BYTES = 512e6  # the region tree's Gram matrices (float64 [n, n] each) take at most this
 EIGEN_FLOPS = 2e10  # and their eigenvalues about this much work
 
@@ -369,8 +350,6 @@ def _targets(pos, nrm, kept, key, bases) -> list:
     return bases[key]["regions"]
 
 
-
-
 def _estimate(data, diag, kept, d3, bases) -> int:
     """The bytes a build would write (normal targets counted as 16-bit): to build the
     smallest candidate first."""
@@ -379,11 +358,17 @@ def _estimate(data, diag, kept, d3, bases) -> int:
         for a, b, coef, vecs, _ in _targets(pos, nrm, kept, key, bases):
             amplitude = peak(coef, 0) if len(vecs) else np.zeros(0)
             names, _ = choose(vecs, amplitude, d3 * diag[key], QUANTISE_MODES[0][0])
-            verts = b - a
-            sparse = verts < pos.shape[1]
-            per = sum(vertex_bytes(n, sparse) for n in names) + (len(names) * vertex_bytes("int16", sparse) if nrm is not None else 0)
-            total += verts * per + coef.size * 4 + (verts * sparse_index_type(pos.shape[1]).itemsize if sparse else 0)
+            total += _region_bytes(b - a, pos.shape[1], names, ["int16"] * len(names) if nrm is not None else [])
+            total += coef.size * 4
     return total + 4 * len(kept)  # and the key times
+
+
+def _region_bytes(vertices: int, of: int, names: list, normal_names: list) -> int:
+    """Bytes of one region's targets (``vertices`` of the primitive's ``of``; sparse unless
+    all): position and normal values in their encodings, and the index list they share."""
+    sparse = vertices < of
+    per = sum(vertex_bytes(n, sparse) for n in names) + sum(vertex_bytes(n, sparse) for n in normal_names if n != "empty")
+    return vertices * (per + (sparse_index_type(of).itemsize if sparse and names else 0))
 
 
 def _file_order(result: dict, run) -> dict:
@@ -468,9 +453,6 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: S
     for c in prims.values():
         size += c["weights"].size * 4
         for p in c["regions"]:
-            sparse = p["indices"] is not None
-            size += p["vertices"] * (sum(vertex_bytes(n, sparse) for n in p["encodings"])
-                                     + sum(vertex_bytes(n, sparse) for n in p["normal_encodings"] if n != "empty")
-                                     + (sparse_index_type(c["vertices"]).itemsize if sparse and p["encodings"] else 0))
+            size += _region_bytes(p["vertices"], c["vertices"], p["encodings"], p["normal_encodings"])
     return {"prims": prims, "kept": kept, "times": times, "spans": spans, "max_error": worst,
             "max_normal_error": worst_n, "bytes": size}

@@ -46,15 +46,20 @@ def store(targets: np.ndarray, names: list, scale: np.ndarray, scratch: Scratch)
     ``scratch``)."""
     stored, deq = [], scratch.take("dequantised", targets.shape)
     for i, name in enumerate(names):
-        dtype, q, _ = ENCODINGS[name]
-        if q is None:
-            stored.append(targets[i].astype(np.float32))
-            deq[i] = stored[-1]
-        else:
-            t = np.round(targets[i] / scale[i] * q).astype(dtype)
-            stored.append(t)
-            deq[i] = np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
+        t, deq[i] = _rounded(targets[i] if ENCODINGS[name][1] is None else targets[i] / scale[i], name)
+        stored.append(t)
     return stored, deq
+
+
+def _rounded(row: np.ndarray, name: str):
+    """(``row`` as stored in encoding ``name``, what it dequantises to): normalised integers
+    (a value of 1 is the largest), or float32 as it is."""
+    dtype, q, _ = ENCODINGS[name]
+    if q is None:
+        t = row.astype(np.float32)
+        return t, t
+    t = np.round(row * q).astype(dtype)
+    return t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
 
 
 def normal_store(fit: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
@@ -70,17 +75,13 @@ def normal_store(fit: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
     stored: list = [None] * k
     spent = 0.0
     for i in sorted(range(kn), key=lambda j: amp[j] * top[j]):
+        names[i] = "float"
         for enc in ("int8", "int16"):
-            dtype, q, _ = ENCODINGS[enc]
-            rounding = amp[i] * np.sqrt(3) * 0.5 / q
+            rounding = amp[i] * np.sqrt(3) * 0.5 / ENCODINGS[enc][1]
             if top[i] <= 1.0 and spent + rounding <= NORMAL_ROUND:
-                t = np.round(fit[i] * q).astype(dtype)
-                stored[i], used[i], names[i] = t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0), enc
-                spent += rounding
+                names[i], spent = enc, spent + rounding
                 break
-        else:
-            names[i], stored[i] = "float", fit[i].copy()  # (fit may be a scratch buffer)
-            used[i] = fit[i]
+        stored[i], used[i] = _rounded(fit[i], names[i])  # (a copy: fit may be a scratch buffer)
     return stored, used, names
 
 
