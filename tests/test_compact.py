@@ -244,12 +244,19 @@ def test_deltas_tiles_are_the_deltas_numpy_computes():
                                   (pos[[[5], [29]], a + np.array([[0, 1]]), [[0, 2]]] - pos[5, a + np.array([0, 1]), [0, 2]]))
 
 
+@pytest.mark.parametrize("tiles", ["all frames", "blocks of frames"])
 @pytest.mark.parametrize("hint", [None, 1, 6, 11, 30])
-def test_the_k_search_finds_the_k_a_brute_force_finds(hint):
+def test_the_k_search_finds_the_k_a_brute_force_finds(hint, tiles, monkeypatch):
     """The watch-list search against every K tried with numpy's own SVD (float64): the
     smallest K whose residual is within the budget at every vertex of every frame, whatever
-    the hint (too low, right, too high, none)."""
+    the hint (too low, right, too high, none), with tiles of every frame (the singular vectors
+    made inside the passes) or of 16 frames (made before each pass)."""
+    from gltfbake.writers import svd
     from gltfbake.writers.svd import Deltas, Residuals
+
+    if tiles == "blocks of frames":
+        monkeypatch.setattr(svd, "FUSED_FRAMES", 0)
+        monkeypatch.setattr(svd, "TILE", (16, 96))
 
     pos, _ = _low_rank_motion(np.random.default_rng(4))
     kept = list(range(len(pos)))

@@ -59,7 +59,7 @@ def length2(a: np.ndarray) -> np.ndarray:
     return np.square(a).reshape(-1, 3) @ ONES
 
 VT_COLUMNS = 3 << 11  # columns of the singular vectors per task (its tile of the data stays in cache)
-ROWS_AHEAD = 1.5
+ROWS_AHEAD = 1.5  # singular vectors the first pass makes, per one it needs
 FUSED_FRAMES = 768  # up to this many kept frames a tile of a pass holds them all (see _step)
 TILE = (256, 3 << 9)  # frames and columns (512 vertices) per task of a pass: tall (BLAS is fast) and in cache
 
@@ -148,16 +148,16 @@ class Residuals:
         self.sv = sv[:self.rank]
         self.u = u = evecs[:, order[:self.rank]]
         self.c = u * self.sv  # [n, rank] float64
-        # the right singular vectors, as float32 [<= rank, M]: the first few a pass needs,
-        # made on its first need (see rows); the coefficients u * sv are x @ vt.T
-        self.vt = np.zeros((0, m), np.float32)
-        self._vt: np.ndarray | None = None
+        # the right singular vectors, float32 [rank, M]: room for all (pages are touched only as
+        # rows are made), the first ``made`` made, as far as a pass needs (see rows); the
+        # coefficients u * sv are x @ vt.T
+        self._vt = np.empty((self.rank, m), np.float32)
+        self.made = 0
         self.base = 0  # the largest K known to miss, and its residual (None: x itself)
         self.r_base: np.ndarray | None = None
         self.r_slot = 1  # its scratch buffer's number
         self.ok: dict = {}  # K -> its largest vertex distance, for every K evaluated
         self.watched = np.zeros(0, np.int64)
-        self.found: dict = {}  # (budget, verify) -> its smallest K
         self.verified = True  # every K this search returned was measured
         self.w_x: np.ndarray | None = None
         self.w_c: np.ndarray | None = None
@@ -167,32 +167,25 @@ class Residuals:
         """Rows ``rows`` of the right singular vectors at the columns ``x`` [n, c] of the data."""
         return (self.u[:, rows].T.astype(np.float32) @ x) * (1.0 / self.sv[rows, None]).astype(np.float32)
 
+    @property
+    def vt(self) -> np.ndarray:
+        """The right singular vectors made so far [made, M] (a view: the caller keeps its rows)."""
+        return self._vt[:self.made]
+
     def rows(self, k: int) -> None:
-        """Make ``vt`` hold at least its first ``k`` rows (of ``rank``): only as many as the
-        search evaluates are ever made, as they cost a product over all the data."""
-        have, k = self._room(k)
+        """Make at least the first ``k`` rows (of ``rank``): only as many as the search
+        evaluates are ever made, as they cost a product over all the data."""
+        have, k = self.made, min(k, self.rank)
         if k > have:
             def columns(s: tuple) -> None:
                 self._make(have, k, s, self.x.columns(*s))
 
             self.run(columns, self.x.spans(VT_COLUMNS))
-            self.vt = self._all[:k]
-
-    def _room(self, k: int) -> tuple:
-        """(rows held, rows wanted): room for every row is made once (its pages are only
-        touched as rows are made)."""
-        if self._vt is None:
-            self._vt = np.empty((self.rank, self.x.shape[1]), np.float32)  # (the caller keeps its rows)
-        return len(self.vt), min(k, self.rank)
-
-    @property
-    def _all(self) -> np.ndarray:
-        assert self._vt is not None
-        return self._vt
+            self.made = k
 
     def _make(self, have: int, k: int, span: tuple, x: np.ndarray) -> None:
         """Rows have:k of the singular vectors at the columns ``span`` (``x``: the data there)."""
-        self._all[have:k, span[0]:span[1]] = self._vectors(slice(have, k), x)
+        self._vt[have:k, span[0]:span[1]] = self._vectors(slice(have, k), x)
 
     def _step(self, k0: int, r0, k1: int, out: np.ndarray | None, budget: float) -> float:
         """The residual at K = k1 from the one at k0 (``r0``; None: ``x``), into ``out`` (None:
@@ -206,10 +199,10 @@ class Residuals:
         rows = n if fused else TILE[0]
         # (the first pass makes ROWS_AHEAD x as many: the search ends a little above it, and
         # rows made now cost no second read of the data)
-        have, want = self._room(k1 if len(self.vt) else int(ROWS_AHEAD * k1)) if fused else (len(self.vt), len(self.vt))
-        want = max(want, min(k1, self.rank))
         if not fused:
             self.rows(k1)
+        have = self.made
+        want = min(self.rank, max(k1, int(ROWS_AHEAD * k1) if have == 0 else k1)) if fused else have
         c = self.c[:, k0:k1].astype(np.float32)
         v = m // 3
         cut = min(WATCH_CUT * budget, 1e150) ** 2  # (a budget of 1e300 squared overflows)
@@ -221,7 +214,7 @@ class Residuals:
             if want > have:
                 self._make(have, want, (s, e), x)
             src = x if r0 is None else r0[f0:f1, s:e]
-            r = src if k1 == k0 else np.subtract(src, c[f0:f1] @ self._all[k0:k1, s:e],
+            r = src if k1 == k0 else np.subtract(src, c[f0:f1] @ self._vt[k0:k1, s:e],
                                                  out=None if out is None else out[f0:f1, s:e])
             if out is not None and k1 == k0:
                 np.copyto(out[f0:f1, s:e], r)
@@ -236,8 +229,7 @@ class Residuals:
             return worst, d2[over], (f0 + f) * v + s // 3 + j
 
         got = self.run(block, [(f0, span) for f0 in range(0, n, rows) for span in self.x.spans(TILE[1])])
-        if want > have:
-            self.vt = self._all[:want]
+        self.made = max(have, want)
         tops = [(d, i) for _, d, i in got if d is not None]
         if tops:
             d, i = np.concatenate([t[0] for t in tops]), np.concatenate([t[1] for t in tops])
@@ -267,13 +259,11 @@ class Residuals:
     def smallest_k(self, budget: float, hint: int | None = None, verify: bool = True) -> int:
         """The smallest K within ``budget`` at every vertex of every row (the error does not grow
         with K), its search starting at ``hint`` if given.  A failure stays one for smaller
-        budgets, so calls with decreasing budgets search on from one another; a budget asked
-        again is answered from memory.  ``verify=False``: after a pass that misses, the lower
-        bound its worst vertex-frames give is the answer, unmeasured (``verified`` says so):
-        for a caller that measures what it builds anyway, a pass fewer."""
-        if (budget, verify) not in self.found:
-            self.found[budget, verify] = self._search(budget, hint, verify)
-        return self.found[budget, verify]
+        budgets, so calls with decreasing budgets search on from one another.
+        ``verify=False``: after a pass that misses, the lower bound its worst vertex-frames give
+        is the answer, unmeasured (``verified`` says so): for a caller that measures what it
+        builds anyway, a pass fewer."""
+        return self._search(budget, hint, verify)
 
     def _search(self, budget: float, hint: int | None, verify: bool = True) -> int:
         n, m = self.x.shape
