@@ -236,7 +236,12 @@ def test_deltas_tiles_are_the_deltas_numpy_computes():
     assert got.tobytes() == want.astype(np.float32).tobytes()
     f, c = np.array([[0], [5], [2]]), np.array([[1, 2, 749, 750, 1499]])
     np.testing.assert_array_equal(x.at(f, c), want[f, c])
-    np.testing.assert_allclose(x.gram(), want.astype(np.float64) @ want.T.astype(np.float64), rtol=1e-12)
+    # the Gram: the positions' products summed in float64 (a float32 sum is off by ~1e-7), the
+    # scaled normals' in float32 (see Deltas.gram)
+    half, w64 = 3 * (b - a), want.astype(np.float64)
+    g_pos, g_nrm = w64[:, :half] @ w64[:, :half].T, w64[:, half:] @ w64[:, half:].T
+    np.testing.assert_allclose(Deltas(pos, None, kept, a, b, scale).gram(), g_pos, rtol=1e-12)
+    np.testing.assert_allclose(x.gram() - g_pos, g_nrm, rtol=0, atol=1e-6 * np.abs(g_nrm).max())
     contiguous = Deltas(pos, nrm, list(range(5, 30)), a, b, scale)
     assert isinstance(contiguous.rows, slice)
     np.testing.assert_array_equal(contiguous.tile(2, 9, 0, 30), (pos[7:14, a:a + 10] - pos[5, a:a + 10]).reshape(7, 30))

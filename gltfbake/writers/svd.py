@@ -53,10 +53,11 @@ WATCH_CUT = 0.5  # of the budget: vertex-frames this close at one K are the ones
 ONES = np.ones(3, np.float32)
 
 
-def length2(a: np.ndarray) -> np.ndarray:
+def length2(a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Squared lengths of the 3-vectors in ``a`` (any shape whose size divides by 3), flat:
-    one BLAS product (numpy reduces a last axis of 3 slowly)."""
-    return np.square(a).reshape(-1, 3) @ ONES
+    one BLAS product (numpy reduces a last axis of 3 slowly).  ``out``: where the squares go
+    (a buffer of ``a``'s shape, or ``a`` itself when it is not needed after)."""
+    return np.square(a, out=out).reshape(-1, 3) @ ONES
 
 VT_COLUMNS = 3 << 11  # columns of the singular vectors per task (its tile of the data stays in cache)
 ROWS_AHEAD = 1.5  # singular vectors the first pass makes, per one it needs
@@ -88,15 +89,15 @@ class Deltas:
         return [(c, min(c + width, half if c < half else m)) for c in
                 list(range(0, half, width)) + list(range(half, m, width))]
 
-    def tile(self, f0: int, f1: int, c0: int, c1: int) -> np.ndarray:
-        """x[f0:f1, c0:c1] as a new float32 array (c0:c1 within one of the two halves)."""
+    def tile(self, f0: int, f1: int, c0: int, c1: int, out: np.ndarray | None = None) -> np.ndarray:
+        """x[f0:f1, c0:c1], float32, in ``out`` if given (c0:c1 within one of the two halves)."""
         half, f1 = 3 * self.nr, min(f1, self.shape[0])
         rows = (slice(self.rows.start + f0, self.rows.start + f1) if isinstance(self.rows, slice)
                 else self.rows[f0:f1])
         if c0 < half:
-            return np.subtract(self.pos[rows, c0:c1], self.base[c0:c1])
+            return np.subtract(self.pos[rows, c0:c1], self.base[c0:c1], out=out)
         assert self.nrm is not None and self.n0 is not None
-        t = np.subtract(self.nrm[rows, c0 - half:c1 - half], self.n0[c0 - half:c1 - half])
+        t = np.subtract(self.nrm[rows, c0 - half:c1 - half], self.n0[c0 - half:c1 - half], out=out)
         t *= self.scale
         return t
 
@@ -116,10 +117,19 @@ class Deltas:
         return self.tile(0, self.shape[0], c0, c1)
 
     def gram(self, run=None) -> np.ndarray:
-        """x @ x.T [n, n], summed in float64 (the tail eigenvalues decide K), a tile of columns
-        per task of ``run`` (the partial sums are added in one order)."""
+        """x @ x.T [n, n], summed in float64, a tile of columns per task of ``run`` (the partial
+        sums are added in one order).  The positions' products are float64: the tail
+        eigenvalues that decide K can be 1e-7 of the largest, below float32's rounding of
+        their sums.  The normals' are float32: scaled, their deltas are at most
+        2 / NORMAL_FIT = 40 budgets long whatever the tolerance, so their rounding is far below
+        any eigenvalue a budget's residual leaves (and float32 products are twice as fast)."""
+        half = 3 * self.nr
+
         def part(span) -> np.ndarray:
-            t = self.columns(*span).astype(np.float64)
+            t = self.columns(*span)
+            if span[0] >= half:
+                return (t @ t.T).astype(np.float64)
+            t = t.astype(np.float64)
             return t @ t.T
 
         g = np.zeros((self.shape[0], self.shape[0]))
@@ -163,9 +173,14 @@ class Residuals:
         self.w_c: np.ndarray | None = None
         self.w_vt: np.ndarray | None = None
 
+    def _left(self, rows: slice) -> np.ndarray:
+        """(u / sv)[:, rows].T, float32: what makes rows ``rows`` of the right singular vectors
+        from the data (vt = (u / sv).T @ x)."""
+        return (self.u[:, rows] / self.sv[rows]).T.astype(np.float32)
+
     def _vectors(self, rows: slice, x: np.ndarray) -> np.ndarray:
         """Rows ``rows`` of the right singular vectors at the columns ``x`` [n, c] of the data."""
-        return (self.u[:, rows].T.astype(np.float32) @ x) * (1.0 / self.sv[rows, None]).astype(np.float32)
+        return self._left(rows) @ x
 
     @property
     def vt(self) -> np.ndarray:
@@ -177,15 +192,14 @@ class Residuals:
         evaluates are ever made, as they cost a product over all the data."""
         have, k = self.made, min(k, self.rank)
         if k > have:
+            left = self._left(slice(have, k))
+
             def columns(s: tuple) -> None:
-                self._make(have, k, s, self.x.columns(*s))
+                x = self.x.tile(0, self.x.shape[0], *s, out=self.scratch.take("x", (self.x.shape[0], s[1] - s[0])))
+                np.matmul(left, x, out=self._vt[have:k, s[0]:s[1]])
 
             self.run(columns, self.x.spans(VT_COLUMNS))
             self.made = k
-
-    def _make(self, have: int, k: int, span: tuple, x: np.ndarray) -> None:
-        """Rows have:k of the singular vectors at the columns ``span`` (``x``: the data there)."""
-        self._vt[have:k, span[0]:span[1]] = self._vectors(slice(have, k), x)
 
     def _step(self, k0: int, r0, k1: int, out: np.ndarray | None, budget: float) -> float:
         """The residual at K = k1 from the one at k0 (``r0``; None: ``x``), into ``out`` (None:
@@ -204,21 +218,28 @@ class Residuals:
         have = self.made
         want = min(self.rank, max(k1, int(ROWS_AHEAD * k1) if have == 0 else k1)) if fused else have
         c = self.c[:, k0:k1].astype(np.float32)
+        left = self._left(slice(have, want)) if want > have else None
         v = m // 3
         cut = min(WATCH_CUT * budget, 1e150) ** 2  # (a budget of 1e300 squared overflows)
+        take = self.scratch.take  # (a tile's temporaries in this thread's warm buffers)
 
         def block(task):
             f0, (s, e) = task
             f1 = min(n, f0 + rows)
-            x = self.x.tile(f0, f1, s, e) if r0 is None or want > have else None
-            if want > have:
-                self._make(have, want, (s, e), x)
+            x = self.x.tile(f0, f1, s, e, out=take("x", (f1 - f0, e - s))) if r0 is None or left is not None else None
+            if left is not None:
+                np.matmul(left, x, out=self._vt[have:want, s:e])
             src = x if r0 is None else r0[f0:f1, s:e]
-            r = src if k1 == k0 else np.subtract(src, c[f0:f1] @ self._vt[k0:k1, s:e],
-                                                 out=None if out is None else out[f0:f1, s:e])
-            if out is not None and k1 == k0:
-                np.copyto(out[f0:f1, s:e], r)
-            d2 = length2(r)
+            kept = None if out is None else out[f0:f1, s:e]
+            squares = take("squares", (f1 - f0, e - s))
+            if k1 == k0:
+                r = src
+                if kept is not None:
+                    np.copyto(kept, r)
+            else:
+                r = np.subtract(src, np.matmul(c[f0:f1], self._vt[k0:k1, s:e], out=squares),
+                                out=squares if kept is None else kept)
+            d2 = length2(r, out=squares)
             worst = float(d2.max(initial=0.0))
             if worst <= cut:
                 return worst, None, None
@@ -306,7 +327,8 @@ class Residuals:
                 return bound
             # at least a quarter of the way up (a weak bound must not creep by ones)
             k = max(k, bound, lo + 1) if hi is None else max(lo + 1, bound, (3 * lo + hi) // 4)
-            if evaluate(k, k != bound) or k >= self.rank:
+            # (unverified, a miss ends the search: its residual would never be read)
+            if evaluate(k, verify and k != bound) or k >= self.rank:
                 hi = k
                 if k == bound:
                     break
