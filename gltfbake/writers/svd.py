@@ -195,7 +195,7 @@ class Residuals:
             left = self._left(slice(have, k))
 
             def columns(s: tuple) -> None:
-                x = self.x.tile(0, self.x.shape[0], *s, out=self.scratch.take("x", (self.x.shape[0], s[1] - s[0])))
+                x = self.x.tile(0, self.x.shape[0], s[0], s[1], out=self.scratch.take("x", (self.x.shape[0], s[1] - s[0])))
                 np.matmul(left, x, out=self._vt[have:k, s[0]:s[1]])
 
             self.run(columns, self.x.spans(VT_COLUMNS))
