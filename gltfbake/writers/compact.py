@@ -243,11 +243,13 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
     return _file_order(best, run)
 
 
-def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float, run=None):
+def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float, run=None,
+             scratch: Scratch | None = None):
     """(largest position error relative to ``diag``, largest normal error in degrees) of the
     replay as stored, over every baked frame, a block of frames per task (BLAS products):
     float32 weights interpolated at the baked times, dequantised targets.  ``pos``, ``nrm``:
     [F, n, 3] of the vertices measured (one region)."""
+    take = (scratch or Scratch()).take  # (a tile's temporaries in its thread's warm buffers)
     v = pos.shape[1]
     base = pos[base_frame].astype(np.float32).reshape(1, -1)
     flat = deq  # [K, n*3]: what each unit of weight moves (the weights carry the targets' scales)
@@ -262,15 +264,20 @@ def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, d
     def block(task):
         w, f0, c0 = task
         f1, c1 = f0 + len(w), min(3 * v, c0 + TILE[1])
-        want = pos[f0:f1].reshape(f1 - f0, -1)[:, c0:c1]
-        d = (base[:, c0:c1] + w @ flat[:, c0:c1]) - want
-        err = float(np.sqrt(length2(d).max(initial=0.0))) / diag
+        d = np.matmul(w, flat[:, c0:c1], out=take("measured", (f1 - f0, c1 - c0)))
+        d += base[:, c0:c1]
+        d -= pos[f0:f1].reshape(f1 - f0, -1)[:, c0:c1]
+        err = float(np.sqrt(length2(d, out=d).max(initial=0.0))) / diag
         if ntargets is None:
             return err, 1.0
-        rn = n0[:, c0:c1] + w @ ntargets[:, c0:c1]
+        rn = np.matmul(w, ntargets[:, c0:c1], out=d)
+        rn += n0[:, c0:c1]
         want = nrm[f0:f1].reshape(f1 - f0, -1)[:, c0:c1]
-        dot = (rn * want).reshape(-1, 3) @ ONES
-        norms = np.sqrt(length2(rn) * length2(want))
+        squares = take("squares", rn.shape)
+        dot = np.multiply(rn, want, out=squares).reshape(-1, 3) @ ONES
+        norms = length2(rn, out=rn)
+        norms *= length2(want, out=squares)
+        np.sqrt(norms, out=norms)
         return err, float((dot / np.maximum(norms, 1e-30)).min(initial=1.0))
 
     got = (run or runner(1))(block, blocks)
@@ -424,11 +431,11 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: S
             w = (coef * scale).astype(np.float32)
             ntargets = nstored = nnames = None
             if nfit is not None:
-                fit = np.divide(nfit, scale[:kn, None].astype(np.float32), out=scratch.take("fit", nfit.shape))
-                nstored, ntargets, nnames = normal_store(fit, len(vecs), peak(w, 0), scratch)
+                nstored, ntargets, nnames = normal_store(nfit, scale, len(vecs), peak(w, 0), scratch)
             e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
                              None if nrm_r is None else (ntargets if ntargets is not None
-                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key], inner)
+                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
+                             scratch)
             # back to the file's vertex order (sparse indices must increase): see _file_order
             ids = np.arange(a, b) if order is None else order[a:b]
             perm = np.argsort(ids, kind="stable")

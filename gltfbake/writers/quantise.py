@@ -62,15 +62,18 @@ def _rounded(row: np.ndarray, name: str):
     return t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
 
 
-def normal_store(fit: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
-    """The first len(``fit``) of ``k`` normal targets stored (the rest empty: zero deltas, no
-    bytes), each 8- or 16-bit where its values fit [-1, 1] and the rounding stays within
-    NORMAL_ROUND, float32 otherwise (``amp``: each target's largest |weight|).
+def normal_store(normals: np.ndarray, scale: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
+    """The first len(``normals``) of ``k`` normal targets stored (the rest empty: zero deltas,
+    no bytes), each the normal vectors [K_n, V*3] over its target's ``scale`` (the weights carry
+    it), 8- or 16-bit where its values fit [-1, 1] and the rounding stays within NORMAL_ROUND,
+    float32 otherwise (``amp``: each target's largest |weight|).  A target is divided as it is
+    stored (a divided copy of them all would be as much new memory again).
     Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
-    kn = len(fit)
-    used = scratch.take("normals", (k, fit.shape[1]))  # as the file will have them: rounded, or zero
+    kn = len(normals)
+    scale = np.asarray(scale[:kn], np.float32)
+    used = scratch.take("normals", (k, normals.shape[1]))  # as the file will have them: rounded, or zero
     used[kn:] = 0.0
-    top = peak(fit, 1) if kn else np.zeros(0)
+    top = peak(normals, 1) / scale if kn else np.zeros(0)  # (= the divided rows' peaks: division is monotonic)
     names = ["empty"] * k
     stored: list = [None] * k
     spent = 0.0
@@ -81,7 +84,7 @@ def normal_store(fit: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
             if top[i] <= 1.0 and spent + rounding <= NORMAL_ROUND:
                 names[i], spent = enc, spent + rounding
                 break
-        stored[i], used[i] = _rounded(fit[i], names[i])  # (a copy: fit may be a scratch buffer)
+        stored[i], used[i] = _rounded(normals[i] / scale[i], names[i])
     return stored, used, names
 
 

@@ -60,7 +60,7 @@ def length2(a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return np.square(a, out=out).reshape(-1, 3) @ ONES
 
 VT_COLUMNS = 3 << 11  # columns of the singular vectors per task (its tile of the data stays in cache)
-ROWS_AHEAD = 1.5  # singular vectors the first pass makes, per one it needs
+ROWS_AHEAD = 1.0  # singular vectors the first pass makes, per one it needs
 FUSED_FRAMES = 768  # up to this many kept frames a tile of a pass holds them all (see _step)
 TILE = (256, 3 << 9)  # frames and columns (512 vertices) per task of a pass: tall (BLAS is fast) and in cache
 
