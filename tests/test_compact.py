@@ -289,6 +289,38 @@ def _small_rig_and_its_plan(tmp_path):
     return asset, compact.plan([(None, Bake(asset))], 1e-3)
 
 
+def test_one_candidate_is_built_as_it_is_searched_and_writes_what_kept_vectors_would(tmp_path, monkeypatch):
+    """One kept-frame set (nothing to estimate between): each region is built as soon as its
+    basis is found, so the vectors of all regions are never in memory at once, and _build
+    (which takes them all) is not called.  Made to miss once, the general path builds the
+    same file from kept vectors: the same targets, encodings and weights, byte for byte."""
+    from gltfbake.bake import Bake
+    from gltfbake.writers import compact
+
+    general = []
+    real_build, real_assemble = compact._build, compact._assemble
+    monkeypatch.setattr(compact, "_build", lambda *a, **k: general.append(1) or real_build(*a, **k))
+    asset, want = _small_rig_and_its_plan(tmp_path)
+    assert not general and want["max_error"] <= 1e-3
+    assembled = []
+
+    def assemble(*args, **kw):
+        result = real_assemble(*args, **kw)
+        assembled.append(1)
+        return dict(result, max_error=np.inf) if len(assembled) == 1 else result
+
+    monkeypatch.setattr(compact, "_assemble", assemble)
+    got = compact.plan([(None, Bake(asset))], 1e-3)
+    assert general and got["max_error"] == want["max_error"]
+    (key,) = want["prims"]
+    w, g = want["prims"][key], got["prims"][key]
+    assert w["weights"].tobytes() == g["weights"].tobytes() and len(w["regions"]) == len(g["regions"]) > 1
+    for a, b in zip(w["regions"], g["regions"]):
+        assert a["encodings"] == b["encodings"] and a["normal_encodings"] == b["normal_encodings"]
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(a["targets"], b["targets"]))
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(a["normal_targets"], b["normal_targets"]) if x is not None)
+
+
 def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     """Regions take the lower bound after a missed pass as K, unmeasured, since the build is
     measured anyway; if that build misses D, the regions are searched again to measured Ks.
@@ -299,15 +331,15 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
 
     asset, want = _small_rig_and_its_plan(tmp_path)
     builds = []
-    real_build = compact._build
+    real_assemble = compact._assemble  # every build's result, as searched (streamed) or from kept vectors
 
-    def build(*args, **kw):
-        result = real_build(*args, **kw)
+    def assemble(*args, **kw):
+        result = real_assemble(*args, **kw)
         builds.append(result["max_error"])
         return result
 
     monkeypatch.setattr(compact.Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
-    monkeypatch.setattr(compact, "_build", build)
+    monkeypatch.setattr(compact, "_assemble", assemble)
     got = compact.plan([(None, Bake(asset))], 1e-3)
     assert builds[0] > 1e-3 and got["max_error"] <= 1e-3
     (key,) = want["prims"]
@@ -322,19 +354,24 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
     from gltfbake.writers import compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)
-    seen = []
-    real_build = compact._build
+    searches, builds = [], []  # each search's verify flag; each build's bases, verified or not
+    real_bases, real_assemble = compact._bases, compact._assemble
 
-    def build(*args, **kw):
-        result = real_build(*args, **kw)
-        seen.append(all(b is None or b["verified"] for b in args[7].values()))
-        if len(seen) == 1:
+    def bases(*args, **kw):
+        searches.append(args[10] if len(args) > 10 else kw.get("verify", True))
+        return real_bases(*args, **kw)
+
+    def assemble(*args, **kw):
+        result = real_assemble(*args, **kw)
+        builds.append(searches[-1])
+        if len(builds) == 1:
             result["max_normal_error"] = 30.0
         return result
 
-    monkeypatch.setattr(compact, "_build", build)
+    monkeypatch.setattr(compact, "_bases", bases)
+    monkeypatch.setattr(compact, "_assemble", assemble)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    assert seen[:2] == [False, True] and got["max_normal_error"] <= compact.NORMAL_LIMIT
+    assert builds[:2] == [False, True] and got["max_normal_error"] <= compact.NORMAL_LIMIT
     assert want["max_normal_error"] <= compact.NORMAL_LIMIT and got["max_error"] <= 1e-3
 
 

@@ -204,21 +204,45 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
                        scratch, verify)
                 for key, (pos, nrm) in data.items()}
 
+    modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
+
+    def streamed(kept, f1, f2) -> dict:
+        """The build in the first mode of the unverified bases at (kept, f2), each region built as
+        soon as its basis is found: their vectors are never all in memory at once."""
+        region = _builder(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), modes[0], scratch)
+        built, orders, verified = {}, {}, True
+        for key, (pos, nrm) in data.items():
+            order = orders[key] = trees[key][0] if key in trees else None
+            b = _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
+                       scratch, False, build=lambda task, key=key, order=order: region(key, order, task, run))
+            built[key], verified = b["regions"], verified and b["verified"]
+        return dict(_assemble(data, kept, times, spans, orders, built), verified=verified)
+
     for round_ in range(len(BASIS_SHARES)):
-        candidates = []  # (estimated bytes, kept, f1, f2, bases)
+        plans = []  # (kept, f1, f2)
         for kept_t, f1 in groups.items():
-            kept = list(kept_t)
             shares = sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True)
             if basis == "frames" or k_fixed is not None:
                 shares = shares[:1]  # the basis share changes nothing then
-            if round_ >= len(shares):
-                continue
-            f2 = shares[round_]
-            bases = all_bases(kept, f2, verify=False)
+            if round_ < len(shares):
+                plans.append((list(kept_t), f1, shares[round_]))
+        verify_first = False
+        if len(plans) == 1 and basis in ("auto", "global"):
+            # One candidate (no estimates to compare): built as it is searched, the common case.
+            # Should it miss D (or, unverified, the normals' limit), the general path below
+            # builds it again from kept vectors, every mode in turn, to measured Ks if its
+            # were not.
+            result = streamed(*plans[0])
+            if result["max_error"] <= tolerance and (result["verified"] or result["max_normal_error"] <= NORMAL_LIMIT):
+                best = result
+                break
+            verify_first = not result["verified"]
+        candidates = []  # (estimated bytes, kept, f1, f2, bases)
+        for kept, f1, f2 in plans:
+            bases = all_bases(kept, f2, verify=verify_first)
             candidates.append((_estimate(data, diag, kept, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
         # build the smallest first; the first within D is kept (a fixed K: the most accurate)
         for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
-            modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
             unmeasured = not all(b is None or b["verified"] for b in bases.values())
             for mode in modes:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
                 result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run, scratch)
@@ -303,7 +327,7 @@ def _depth(frames: int) -> int:
 
 
 def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None,
-           scratch: Scratch | None = None, verify: bool = True) -> dict:
+           scratch: Scratch | None = None, verify: bool = True, build=None) -> dict:
     """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
     the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
     [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32)]}, a region being vertices
@@ -312,7 +336,10 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     the SVD is of the positions' and the normals' deltas together, the normals scaled so that
     the same search holds them within NORMAL_FIT: one set of weights serves both, as glTF's
     targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
-    regions (:mod:`.regions`); without it one basis covers the whole primitive."""
+    regions (:mod:`.regions`); without it one basis covers the whole primitive.  ``build``:
+    each region's tuple is passed to it as soon as its basis is found, and "regions" holds
+    what it returns (the vectors are then in a scratch buffer the next region reuses: they
+    are never all in memory at once)."""
     n, v = len(kept), pos.shape[1]
     # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
     # whole diagonal, positions and normals alike may be anything; below float32's resolution
@@ -335,7 +362,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
     out, verified = [], True
     for a, b, gram, hint in parts:
-        res = Residuals(deltas(a, b), gram, run, scratch)
+        res = Residuals(deltas(a, b), gram, run, scratch, vectors=None if build is None else "vectors")
         k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint, verify)
         verified = verified and res.verified
         res.rows(k)
@@ -344,6 +371,8 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
         if nrm is not None:
             np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
         out.append((a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:]))
+        if build is not None:
+            out[-1] = build(out[-1])
         del res, vt  # the next region's search starts with this one's memory free
     return {"order": None if tree is None else tree[0], "regions": out, "verified": verified}
 
@@ -399,57 +428,78 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: S
     """``mode``: (the rounding mode of :func:`choose`, whether positions and normals share
     each target's scale).  Several regions are built at once, a region per task (one region:
     its measurement's tiles are the tasks)."""
-    mode, shared = mode
     scratch = scratch or Scratch()
     run = run or runner(1)
-    base_frame = kept[0]
-    prims, worst, worst_n = {}, 0.0, 0.0
+    region = _builder(data, diag, times, spans, kept, d3, mode, scratch)
+    built, orders = {}, {}
     for key, (pos, nrm) in data.items():
-        v = pos.shape[1]
-        order = None if bases[key] is None else bases[key]["order"]
+        order = orders[key] = None if bases[key] is None else bases[key]["order"]
         regions_ = _targets(pos, nrm, kept, key, bases)
         inner = run if len(regions_) == 1 else runner(1)
+        built[key] = (run if len(regions_) > 1 else runner(1))(
+            lambda task, key=key, order=order, inner=inner: region(key, order, task, inner), regions_)
+    return _assemble(data, kept, times, spans, orders, built)
 
-        def region(task, pos=pos, nrm=nrm, key=key, v=v, order=order, inner=inner):
-            a, b, coef, vecs, nfit = task
-            pos_r = pos[:, a:b]
-            nrm_r = None if nrm is None else nrm[:, a:b]
-            n_r = pos_r.shape[1]
-            amplitude = peak(coef, 0) if len(vecs) else np.zeros(0)
-            if nfit is not None and not len(vecs):
-                nfit = None
-            kn = 0 if nfit is None else len(nfit)
-            scales = None
-            if shared and mode and nfit is not None:
-                # a morph target's weight moves its position and its normal deltas: one scale that
-                # both fit within lets the normal targets be 8- or 16-bit too (the positions then
-                # use less of their bits; their rounding is measured like the rest)
-                scales = peak(vecs, 1)
-                scales[:kn] = np.maximum(scales[:kn], peak(nfit, 1))
-            names, scale = choose(vecs, amplitude, d3 * diag[key], mode, scales)
-            stored, deq = store(vecs, names, scale, scratch)
-            w = (coef * scale).astype(np.float32)
-            ntargets = nstored = nnames = None
-            if nfit is not None:
-                nstored, ntargets, nnames = normal_store(nfit, scale, len(vecs), peak(w, 0), scratch)
-            e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
-                             None if nrm_r is None else (ntargets if ntargets is not None
-                                                         else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
-                             scratch)
-            # back to the file's vertex order (sparse indices must increase): see _file_order
-            ids = np.arange(a, b) if order is None else order[a:b]
-            perm = np.argsort(ids, kind="stable")
-            part = {"indices": None if n_r == v else ids[perm], "vertices": n_r, "perm": perm,
-                    "targets": stored, "encodings": names,
-                    "normal_targets": None if nrm is None else (nstored or []),
-                    "normal_encodings": nnames or []}
-            return part, w, e, ne
 
-        built = (run if len(regions_) > 1 else runner(1))(region, regions_)
-        parts = [p for p, _, _, _ in built]
-        weights = [w for _, w, _, _ in built]
-        err = max([e for _, _, e, _ in built], default=0.0)
-        nerr = max([ne for _, _, _, ne in built], default=0.0)
+def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
+    """``region(key, order, (start, stop, coefficients, position vectors, normal vectors), run)``
+    -> (part, weights [n, K] float32, position error, normal error): one region's targets
+    stored as ``mode`` says (see :func:`_build`) and measured, ``order`` the primitive's vertex
+    order (None: the file's).  Nothing it returns shares memory with the vectors."""
+    mode, shared = mode
+    base_frame = kept[0]
+
+    def region(key, order, task, inner):
+        pos, nrm = data[key]
+        v = pos.shape[1]
+        a, b, coef, vecs, nfit = task
+        pos_r = pos[:, a:b]
+        nrm_r = None if nrm is None else nrm[:, a:b]
+        n_r = pos_r.shape[1]
+        amplitude = peak(coef, 0) if len(vecs) else np.zeros(0)
+        if nfit is not None and not len(vecs):
+            nfit = None
+        kn = 0 if nfit is None else len(nfit)
+        scales = None
+        if shared and mode and nfit is not None:
+            # a morph target's weight moves its position and its normal deltas: one scale that
+            # both fit within lets the normal targets be 8- or 16-bit too (the positions then
+            # use less of their bits; their rounding is measured like the rest)
+            scales = peak(vecs, 1)
+            scales[:kn] = np.maximum(scales[:kn], peak(nfit, 1))
+        names, scale = choose(vecs, amplitude, d3 * diag[key], mode, scales)
+        stored, deq = store(vecs, names, scale, scratch)
+        w = (coef * scale).astype(np.float32)
+        ntargets = nstored = nnames = None
+        if nfit is not None:
+            nstored, ntargets, nnames = normal_store(nfit, scale, len(vecs), peak(w, 0), scratch)
+        e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
+                         None if nrm_r is None else (ntargets if ntargets is not None
+                                                     else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
+                         scratch)
+        # back to the file's vertex order (sparse indices must increase): see _file_order
+        ids = np.arange(a, b) if order is None else order[a:b]
+        perm = np.argsort(ids, kind="stable")
+        part = {"indices": None if n_r == v else ids[perm], "vertices": n_r, "perm": perm,
+                "targets": stored, "encodings": names,
+                "normal_targets": None if nrm is None else (nstored or []),
+                "normal_encodings": nnames or []}
+        return part, w, e, ne
+
+    return region
+
+
+def _assemble(data, kept, times, spans, orders: dict, built: dict) -> dict:
+    """The build's result from its regions (``built``: {key: [what a region of
+    :func:`_builder` returns]}, ``orders``: {key: vertex order or None})."""
+    prims, worst, worst_n = {}, 0.0, 0.0
+    base_frame = kept[0]
+    for key, (pos, nrm) in data.items():
+        regions_, order, v = built[key], orders[key], pos.shape[1]
+        parts = [p for p, _, _, _ in regions_]
+        weights = [w for _, w, _, _ in regions_]
+        err = max([e for _, _, e, _ in regions_], default=0.0)
+        nerr = max([ne for _, _, _, ne in regions_], default=0.0)
         worst, worst_n = max(worst, err), max(worst_n, nerr)
         back = slice(None) if order is None else np.argsort(order)
         prims[key] = {"base": (pos[base_frame][back], None if nrm is None else nrm[base_frame][back]), "vertices": v,

@@ -144,7 +144,10 @@ class Residuals:
     every row.  The residual of the largest K known to fail is kept, so each step of the search
     is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
 
-    def __init__(self, x: Deltas, gram: np.ndarray | None = None, run=None, scratch: Scratch | None = None):
+    def __init__(self, x: Deltas, gram: np.ndarray | None = None, run=None, scratch: Scratch | None = None,
+                 vectors: str | None = None):
+        """``vectors``: the scratch buffer that holds the singular vectors (None: their own
+        memory, for a caller that keeps them)."""
         self.x = x
         self.run = run = run or runner(1)
         self.scratch = scratch or Scratch()
@@ -161,7 +164,7 @@ class Residuals:
         # the right singular vectors, float32 [rank, M]: room for all (pages are touched only as
         # rows are made), the first ``made`` made, as far as a pass needs (see rows); the
         # coefficients u * sv are x @ vt.T
-        self._vt = np.empty((self.rank, m), np.float32)
+        self._vt = np.empty((self.rank, m), np.float32) if vectors is None else self.scratch.take(vectors, (self.rank, m))
         self.made = 0
         self.base = 0  # the largest K known to miss, and its residual (None: x itself)
         self.r_base: np.ndarray | None = None
