@@ -45,7 +45,11 @@ Work: the bake is skinned straight into the regions' vertex order (``Bake.reorde
 pass over a region is a set of tiles (all or 256 of its frames x 512 vertices) that make their
 deltas from the bake, multiply and measure in cache, run as tasks on the kernel's thread pool
 with BLAS held to one thread (so the bytes do not depend on the thread count).  Memory: the
-whole bake, one region's kept residual (two reused scratch buffers), and the bases.
+whole bake, per-thread scratch buffers, and the stored targets.  With one candidate (one
+kept-frame set: nothing to estimate between) each region is built as soon as its basis is found,
+its singular vectors in a scratch buffer the next region reuses; several candidates keep every
+region's vectors until their estimates are compared.  A residual is kept only by a measured
+search (two reused scratch buffers), which an unmeasured one falls back to.
 """
 from __future__ import annotations
 
