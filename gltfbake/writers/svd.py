@@ -60,7 +60,6 @@ def length2(a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return np.square(a, out=out).reshape(-1, 3) @ ONES
 
 VT_COLUMNS = 3 << 11  # columns of the singular vectors per task (its tile of the data stays in cache)
-ROWS_AHEAD = 1.0  # singular vectors the first pass makes, per one it needs
 FUSED_FRAMES = 768  # up to this many kept frames a tile of a pass holds them all (see _step)
 TILE = (256, 3 << 9)  # frames and columns (512 vertices) per task of a pass: tall (BLAS is fast) and in cache
 
@@ -214,12 +213,12 @@ class Residuals:
         # made in its own tasks from the tile it reads anyway, one read of the data for both.
         fused = n <= FUSED_FRAMES
         rows = n if fused else TILE[0]
-        # (the first pass makes ROWS_AHEAD x as many: the search ends a little above it, and
-        # rows made now cost no second read of the data)
+        # (only the rows this pass needs: the rows above that the search then wants cost one more
+        # read of the data, where rows made ahead and never used cost products and memory)
         if not fused:
             self.rows(k1)
         have = self.made
-        want = min(self.rank, max(k1, int(ROWS_AHEAD * k1) if have == 0 else k1)) if fused else have
+        want = max(have, min(self.rank, k1)) if fused else have
         c = self.c[:, k0:k1].astype(np.float32)
         left = self._left(slice(have, want)) if want > have else None
         v = m // 3
