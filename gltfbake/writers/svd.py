@@ -112,8 +112,9 @@ class Deltas:
             out = np.where(cols >= half, t, out)
         return out
 
-    def columns(self, c0: int, c1: int) -> np.ndarray:
-        return self.tile(0, self.shape[0], c0, c1)
+    def columns(self, c0: int, c1: int, out: np.ndarray | None = None) -> np.ndarray:
+        """x[:, c0:c1] (every kept frame), in ``out`` if given."""
+        return self.tile(0, self.shape[0], c0, c1, out)
 
     def gram(self, run=None) -> np.ndarray:
         """x @ x.T [n, n], summed in float64, a tile of columns per task of ``run`` (the partial
@@ -197,11 +198,16 @@ class Residuals:
             left = self._left(slice(have, k))
 
             def columns(s: tuple) -> None:
-                x = self.x.tile(0, self.x.shape[0], s[0], s[1], out=self.scratch.take("x", (self.x.shape[0], s[1] - s[0])))
-                np.matmul(left, x, out=self._vt[have:k, s[0]:s[1]])
+                x = self.x.columns(s[0], s[1], out=self.scratch.take("x", (self.x.shape[0], s[1] - s[0])))
+                self._make(left, have, k, s, x)
 
             self.run(columns, self.x.spans(VT_COLUMNS))
             self.made = k
+
+    def _make(self, left: np.ndarray, have: int, k: int, span: tuple, x: np.ndarray) -> None:
+        """Rows have:k of the singular vectors at the columns ``span``, straight into their rows
+        (``left``: :meth:`_left` of those rows; ``x``: the data at the span)."""
+        np.matmul(left, x, out=self._vt[have:k, span[0]:span[1]])
 
     def _step(self, k0: int, r0, k1: int, out: np.ndarray | None, budget: float) -> float:
         """The residual at K = k1 from the one at k0 (``r0``; None: ``x``), into ``out`` (None:
@@ -230,7 +236,7 @@ class Residuals:
             f1 = min(n, f0 + rows)
             x = self.x.tile(f0, f1, s, e, out=take("x", (f1 - f0, e - s))) if r0 is None or left is not None else None
             if left is not None:
-                np.matmul(left, x, out=self._vt[have:want, s:e])
+                self._make(left, have, want, (s, e), x)
             src = x if r0 is None else r0[f0:f1, s:e]
             kept = None if out is None else out[f0:f1, s:e]
             squares = take("squares", (f1 - f0, e - s))
@@ -286,9 +292,6 @@ class Residuals:
         ``verify=False``: after a pass that misses, the lower bound its worst vertex-frames give
         is the answer, unmeasured (``verified`` says so): for a caller that measures what it
         builds anyway, a pass fewer."""
-        return self._search(budget, hint, verify)
-
-    def _search(self, budget: float, hint: int | None, verify: bool = True) -> int:
         n, m = self.x.shape
         if self.rank == 0:
             return 0
