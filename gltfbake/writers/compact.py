@@ -53,6 +53,7 @@ search (two reused scratch buffers), which an unmeasured one falls back to.
 """
 from __future__ import annotations
 
+import functools
 
 import numpy as np
 
@@ -202,10 +203,12 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
     # build of the round is within D.
     with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
 
-    def all_bases(kept, f2, verify):
+    def all_bases(kept, f2, verify, build=None):
+        """{key: :func:`_bases` of each primitive}; ``build(key, order, region)``: each region
+        built as soon as its basis is found (see _bases)."""
         return {key: None if basis == "frames" else
                 _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
-                       scratch, verify)
+                       scratch, verify, None if build is None else functools.partial(build, key))
                 for key, (pos, nrm) in data.items()}
 
     modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
@@ -214,13 +217,11 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
         """The build in the first mode of the unverified bases at (kept, f2), each region built as
         soon as its basis is found: their vectors are never all in memory at once."""
         region = _builder(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), modes[0], scratch)
-        built, orders, verified = {}, {}, True
-        for key, (pos, nrm) in data.items():
-            order = orders[key] = trees[key][0] if key in trees else None
-            b = _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
-                       scratch, False, build=lambda task, key=key, order=order: region(key, order, task, run))
-            built[key], verified = b["regions"], verified and b["verified"]
-        return dict(_assemble(data, kept, times, spans, orders, built), verified=verified)
+        bases = all_bases(kept, f2, False, lambda key, order, task: region(key, order, task, run))
+        built = {key: b["regions"] for key, b in bases.items()}
+        orders = {key: b["order"] for key, b in bases.items()}
+        return dict(_assemble(data, kept, times, spans, orders, built),
+                    verified=all(b["verified"] for b in bases.values()))
 
     for round_ in range(len(BASIS_SHARES)):
         plans = []  # (kept, f1, f2)
@@ -340,8 +341,8 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     the SVD is of the positions' and the normals' deltas together, the normals scaled so that
     the same search holds them within NORMAL_FIT: one set of weights serves both, as glTF's
     targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
-    regions (:mod:`.regions`); without it one basis covers the whole primitive.  ``build``:
-    each region's tuple is passed to it as soon as its basis is found, and "regions" holds
+    regions (:mod:`.regions`); without it one basis covers the whole primitive.  ``build(order,
+    region)``: each region's tuple is passed to it as soon as its basis is found, and "regions" holds
     what it returns (the vectors are then in a scratch buffer the next region reuses: they
     are never all in memory at once)."""
     n, v = len(kept), pos.shape[1]
@@ -364,7 +365,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
                    vertex_bytes("int16", True) + (vertex_bytes("int8", True) if nrm is not None else 0))
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
-    out, verified = [], True
+    out, verified, order = [], True, None if tree is None else tree[0]
     for a, b, gram, hint in parts:
         res = Residuals(deltas(a, b), gram, run, scratch, vectors=None if build is None else "vectors")
         k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint, verify)
@@ -376,9 +377,9 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
             np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
         out.append((a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:]))
         if build is not None:
-            out[-1] = build(out[-1])
+            out[-1] = build(order, out[-1])
         del res, vt  # the next region's search starts with this one's memory free
-    return {"order": None if tree is None else tree[0], "regions": out, "verified": verified}
+    return {"order": order, "regions": out, "verified": verified}
 
 
 def _targets(pos, nrm, kept, key, bases) -> list:
