@@ -238,7 +238,6 @@ class _Benchmark:
                 "seconds": e2e, "mvf_per_s": self.vf / e2e / 1e6, "peak_rss_mb": child_rss, "output_mb": size / 1e6,
                 "peak_rss_over_output": child_rss / (size / 2**20)}
 
-
     def compact_against_exact(self) -> None:
         """The exact GLB replay and the compact one (``--tolerance 1e-3``), run in turn
         ``repeat`` times: their ratio from the best of each (one run of each drifts too much on a
@@ -249,10 +248,10 @@ class _Benchmark:
             compact.append(self.end_to_end("--tolerance", "1e-3", suffix=".glb"))
         best_e, best_c = (min(runs, key=lambda e: e["seconds"]) for runs in (exact, compact))
         self.res["end_to_end_glb"], self.res["end_to_end_compact"] = best_e, best_c
+        te, tc = [e["seconds"] for e in exact], [e["seconds"] for e in compact]
         self.res["compact_against_exact"] = {
-            "runs": len(exact), "exact_seconds": [e["seconds"] for e in exact],
-            "compact_seconds": [e["seconds"] for e in compact], "ratio_of_best": best_c["seconds"] / best_e["seconds"],
-            "ratio_of_medians": float(np.median([e["seconds"] for e in compact]) / np.median([e["seconds"] for e in exact]))}
+            "runs": len(exact), "exact_seconds": te, "compact_seconds": tc, "ratio_of_best": min(tc) / min(te),
+            "ratio_of_medians": float(np.median(tc) / np.median(te))}
 
 
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
