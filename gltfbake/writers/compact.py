@@ -213,6 +213,11 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
 
     modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
 
+    def holds(result, measured: bool) -> bool:
+        """A build to write: within D, and, its Ks unmeasured, its normals within the bound a
+        measured search holds (the build measures positions against D only)."""
+        return result["max_error"] <= tolerance and (measured or result["max_normal_error"] <= NORMAL_LIMIT)
+
     def streamed(kept, f1, f2) -> dict:
         """The build in the first mode of the unverified bases at (kept, f2), each region built as
         soon as its basis is found: their vectors are never all in memory at once."""
@@ -238,7 +243,7 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
             # builds it again from kept vectors, every mode in turn, to measured Ks if its
             # were not.
             result = streamed(*plans[0])
-            if result["max_error"] <= tolerance and (result["verified"] or result["max_normal_error"] <= NORMAL_LIMIT):
+            if holds(result, result["verified"]):
                 best = result
                 break
             verify_first = not result["verified"]
@@ -251,9 +256,8 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
             unmeasured = not all(b is None or b["verified"] for b in bases.values())
             for mode in modes:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
                 result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run, scratch)
-                if unmeasured and (result["max_error"] > tolerance or result["max_normal_error"] > NORMAL_LIMIT):
-                    # Ks from lower bounds missed D, or the normals' bound a measured search holds:
-                    # search on to measured Ks and build again
+                if unmeasured and not holds(result, False):
+                    # Ks from lower bounds: search on to measured Ks and build again
                     bases, unmeasured = all_bases(kept, f2, verify=True), False
                     result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run,
                                     scratch)
