@@ -273,7 +273,7 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
             break
     if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
         raise UsageError(f"no compact replay within {tolerance:g} of the diagonal was found; raise --tolerance")
-    return _file_order(best, run)
+    return best
 
 
 def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float, run=None,
@@ -416,23 +416,6 @@ def _region_bytes(vertices: int, of: int, names: list, normal_names: list) -> in
     return vertices * (per + (sparse_index_type(of).itemsize if sparse and names else 0))
 
 
-def _file_order(result: dict, run) -> dict:
-    """The built ``result`` with every region's targets [V_r, 3] in the file's vertex order (the
-    order of its sparse indices), a target per task: only the build written pays for it."""
-    for c in result["prims"].values():
-        for p in c["regions"]:
-            perm, n_r = p.pop("perm"), p["vertices"]
-            flat = (3 * perm[:, None] + np.arange(3)).reshape(-1)  # (a flat take: 7x a take of 3-wide rows)
-
-            def put(t, flat=flat, n_r=n_r):
-                return None if t is None else np.take(t.reshape(-1), flat).reshape(n_r, 3)
-
-            p["targets"] = run(put, p["targets"])
-            if p["normal_targets"] is not None:
-                p["normal_targets"] = run(put, p["normal_targets"])
-    return result
-
-
 def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None) -> dict:
     """``mode``: (the rounding mode of :func:`choose`, whether positions and normals share
     each target's scale).  Several regions are built at once, a region per task (one region:
@@ -476,20 +459,21 @@ def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
             # use less of their bits; their rounding is measured like the rest)
             scales = peak(vecs, 1)
             scales[:kn] = np.maximum(scales[:kn], peak(nfit, 1))
+        # the targets are stored in the file's vertex order (sparse indices must increase)
+        ids = np.arange(a, b) if order is None else order[a:b]
+        perm = np.argsort(ids, kind="stable")
+        flat = None if order is None else (3 * perm[:, None] + np.arange(3)).reshape(-1)
         names, scale = choose(vecs, amplitude, d3 * diag[key], mode, scales)
-        stored, deq = store(vecs, names, scale, scratch)
+        stored, deq = store(vecs, names, scale, scratch, flat)
         w = (coef * scale).astype(np.float32)
         ntargets = nstored = nnames = None
         if nfit is not None:
-            nstored, ntargets, nnames = normal_store(nfit, scale, len(vecs), peak(w, 0), scratch)
+            nstored, ntargets, nnames = normal_store(nfit, scale, len(vecs), peak(w, 0), scratch, flat)
         e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
                          None if nrm_r is None else (ntargets if ntargets is not None
                                                      else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
                          scratch)
-        # back to the file's vertex order (sparse indices must increase): see _file_order
-        ids = np.arange(a, b) if order is None else order[a:b]
-        perm = np.argsort(ids, kind="stable")
-        part = {"indices": None if n_r == v else ids[perm], "vertices": n_r, "perm": perm,
+        part = {"indices": None if n_r == v else ids[perm], "vertices": n_r,
                 "targets": stored, "encodings": names,
                 "normal_targets": None if nrm is None else (nstored or []),
                 "normal_encodings": nnames or []}

@@ -41,14 +41,21 @@ def choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int,
     return names, np.where(np.array([n == "float" for n in names], bool), 1.0, scale) if k else scale
 
 
-def store(targets: np.ndarray, names: list, scale: np.ndarray, scratch: Scratch):
-    """(stored arrays [K], dequantised [K, V*3] float32: what a unit of weight moves, in
-    ``scratch``)."""
+def store(targets: np.ndarray, names: list, scale: np.ndarray, scratch: Scratch, order: np.ndarray | None = None):
+    """(stored arrays [K] of [V, 3], dequantised [K, V*3] float32: what a unit of weight moves,
+    in ``scratch``).  ``order``: the flat value indices of the stored vertex order (the file's,
+    see :func:`in_order`); the dequantised rows stay in the targets' own."""
     stored, deq = [], scratch.take("dequantised", targets.shape)
     for i, name in enumerate(names):
         t, deq[i] = _rounded(targets[i] if ENCODINGS[name][1] is None else targets[i] / scale[i], name)
-        stored.append(t)
+        stored.append(in_order(t, order))
     return stored, deq
+
+
+def in_order(row: np.ndarray, order: np.ndarray | None) -> np.ndarray:
+    """A stored row [V*3] as [V, 3] with its values at ``order`` (None: as it is).  Taken as it
+    is rounded, the rows in file order are the only copy the file's targets make."""
+    return (row if order is None else np.take(row, order)).reshape(-1, 3)
 
 
 def _rounded(row: np.ndarray, name: str):
@@ -62,7 +69,8 @@ def _rounded(row: np.ndarray, name: str):
     return t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
 
 
-def normal_store(normals: np.ndarray, scale: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch):
+def normal_store(normals: np.ndarray, scale: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch,
+                 order: np.ndarray | None = None):
     """The first len(``normals``) of ``k`` normal targets stored (the rest empty: zero deltas,
     no bytes), each the normal vectors [K_n, V*3] over its target's ``scale`` (the weights carry
     it), 8- or 16-bit where its values fit [-1, 1] and the rounding stays within NORMAL_ROUND,
@@ -84,7 +92,8 @@ def normal_store(normals: np.ndarray, scale: np.ndarray, k: int, amp: np.ndarray
             if top[i] <= 1.0 and spent + rounding <= NORMAL_ROUND:
                 names[i], spent = enc, spent + rounding
                 break
-        stored[i], used[i] = _rounded(normals[i] / scale[i], names[i])
+        t, used[i] = _rounded(normals[i] / scale[i], names[i])
+        stored[i] = in_order(t, order)
     return stored, used, names
 
 
