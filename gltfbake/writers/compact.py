@@ -464,11 +464,17 @@ def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
         perm = np.argsort(ids, kind="stable")
         flat = None if order is None else (3 * perm[:, None] + np.arange(3)).reshape(-1)
         names, scale = choose(vecs, amplitude, d3 * diag[key], mode, scales)
-        stored, deq = store(vecs, names, scale, scratch, flat)
         w = (coef * scale).astype(np.float32)
-        ntargets = nstored = nnames = None
+        # positions and normals are stored as two tasks of ``inner`` (a task's row loop runs
+        # while the other's numpy calls have let go of the GIL), into this thread's buffers
+        jobs = [functools.partial(store, vecs, names, scale, scratch.take("dequantised", vecs.shape), flat)]
         if nfit is not None:
-            nstored, ntargets, nnames = normal_store(nfit, scale, len(vecs), peak(w, 0), scratch, flat)
+            jobs.append(functools.partial(normal_store, nfit, scale, peak(w, 0),
+                                          scratch.take("normals", (len(vecs), nfit.shape[1])), flat))
+        (stored, deq), *stored_n = inner(lambda job: job(), jobs)
+        ntargets = nstored = nnames = None
+        if stored_n:
+            nstored, ntargets, nnames = stored_n[0]
         e, ne = _measure(pos_r, nrm_r, base_frame, kept, times, spans, w, deq,
                          None if nrm_r is None else (ntargets if ntargets is not None
                                                      else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,

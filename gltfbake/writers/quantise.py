@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .svd import Scratch
-
 NORMAL_ROUND = 0.03  # rounding of the normal targets kept, at most (a unit-vector length)
 
 
@@ -41,11 +39,11 @@ def choose(targets: np.ndarray, amplitude: np.ndarray, budget: float, mode: int,
     return names, np.where(np.array([n == "float" for n in names], bool), 1.0, scale) if k else scale
 
 
-def store(targets: np.ndarray, names: list, scale: np.ndarray, scratch: Scratch, order: np.ndarray | None = None):
-    """(stored arrays [K] of [V, 3], dequantised [K, V*3] float32: what a unit of weight moves,
-    in ``scratch``).  ``order``: the flat value indices of the stored vertex order (the file's,
-    see :func:`in_order`); the dequantised rows stay in the targets' own."""
-    stored, deq = [], scratch.take("dequantised", targets.shape)
+def store(targets: np.ndarray, names: list, scale: np.ndarray, deq: np.ndarray, order: np.ndarray | None = None):
+    """(stored arrays [K] of [V, 3], ``deq``): ``deq`` [K, V*3] float32 (a caller's buffer) gets
+    what a unit of weight moves.  ``order``: the flat value indices of the stored vertex order
+    (the file's, see :func:`in_order`); the dequantised rows stay in the targets' own."""
+    stored = []
     for i, name in enumerate(names):
         t, deq[i] = _rounded(targets[i] if ENCODINGS[name][1] is None else targets[i] / scale[i], name)
         stored.append(in_order(t, order))
@@ -69,17 +67,18 @@ def _rounded(row: np.ndarray, name: str):
     return t, np.maximum(t.astype(np.float32) / np.float32(q), -1.0)
 
 
-def normal_store(normals: np.ndarray, scale: np.ndarray, k: int, amp: np.ndarray, scratch: Scratch,
+def normal_store(normals: np.ndarray, scale: np.ndarray, amp: np.ndarray, used: np.ndarray,
                  order: np.ndarray | None = None):
-    """The first len(``normals``) of ``k`` normal targets stored (the rest empty: zero deltas,
-    no bytes), each the normal vectors [K_n, V*3] over its target's ``scale`` (the weights carry
-    it), 8- or 16-bit where its values fit [-1, 1] and the rounding stays within NORMAL_ROUND,
-    float32 otherwise (``amp``: each target's largest |weight|).  A target is divided as it is
-    stored (a divided copy of them all would be as much new memory again).
-    Returns (stored: [K] arrays or None, as used [K, V*3] float32, encodings [K])."""
-    kn = len(normals)
+    """The first len(``normals``) of the len(``used``) normal targets stored (the rest empty:
+    zero deltas, no bytes), each the normal vectors [K_n, V*3] over its target's ``scale`` (the
+    weights carry it), 8- or 16-bit where its values fit [-1, 1] and the rounding stays within
+    NORMAL_ROUND, float32 otherwise (``amp``: each target's largest |weight|).  A target is
+    divided as it is stored (a divided copy of them all would be as much new memory again).
+    ``used`` [K, V*3] float32 (a caller's buffer) gets them as the file will have them: rounded,
+    or zero.  ``order``: as for :func:`store`.
+    Returns (stored: [K] arrays [V, 3] or None, ``used``, encodings [K])."""
+    kn, k = len(normals), len(used)
     scale = np.asarray(scale[:kn], np.float32)
-    used = scratch.take("normals", (k, normals.shape[1]))  # as the file will have them: rounded, or zero
     used[kn:] = 0.0
     top = peak(normals, 1) / scale if kn else np.zeros(0)  # (= the divided rows' peaks: division is monotonic)
     names = ["empty"] * k
