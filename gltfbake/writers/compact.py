@@ -369,6 +369,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
                    vertex_bytes("int16", True) + (vertex_bytes("int8", True) if nrm is not None else 0))
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
+            del root, chosen  # the other regions' Grams: their memory is reused warm by what follows
     out, verified, order = [], True, None if tree is None else tree[0]
     for a, b, gram, hint in parts:
         res = Residuals(deltas(a, b), gram, run, scratch, vectors=None if build is None else "vectors")
