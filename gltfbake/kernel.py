@@ -86,36 +86,82 @@ def _blas():
 
 
 def map_tasks(fn, tasks, threads: int | None = None) -> list:
-    """``[fn(t) for t in tasks]`` on the kept pool (inline for one thread or one task)."""
+    """``[fn(t) for t in tasks]`` on the kept pool (inline for one thread or one task), BLAS at
+    one thread in whichever thread runs a task (see :class:`_OneBlasThread`)."""
     threads = default_threads() if threads is None else threads
-    if threads <= 1 or len(tasks) <= 1:
-        return [fn(t) for t in tasks]
-    return list(_pool(threads).map(fn, tasks))
+    with _one_blas_thread:
+        if threads <= 1 or len(tasks) <= 1:
+            return [fn(t) for t in tasks]
+        return list(_pool(threads).map(functools.partial(_in_worker, fn), tasks))
+
+
+_thread = threading.local()  # this thread's own BLAS limit, where BLAS keeps one per thread
+
+
+def _blas_libraries() -> list:
+    return [c for c in _blas().lib_controllers if c.user_api == "blas"]
+
+
+def _set_threads(pairs) -> None:
+    """Set each (BLAS controller, thread count).  threadpoolctl 3.8+ lets one "controlling"
+    thread set OpenBLAS's process-wide count and silently ignores every other thread; gltfbake's
+    own lock (:class:`_OneBlasThread`) already orders its changes, so the control is taken for
+    the call and released after."""
+    import threadpoolctl
+
+    release = getattr(getattr(threadpoolctl, "OpenBLASController", None), "clear_controlling_thread", None)
+    for c, n in pairs:
+        if release is not None:
+            release(force=True)
+        c.set_num_threads(n)
+    if release is not None:
+        release(force=True)
+
+
+def _in_worker(fn, task):
+    """``fn(task)`` on a pool thread, within the caller's limit.  Where BLAS keeps a count per
+    thread (OpenBLAS on OpenMP), the pool thread sets its own once: the pool runs only
+    gltfbake's tasks."""
+    if not getattr(_thread, "worker", False):
+        _set_threads([(c, 1) for c in _blas_libraries() if c.get_num_threads() != 1])
+        _thread.worker = True
+    return fn(task)
 
 
 class _OneBlasThread:
-    """BLAS held to one thread while any bake in this process runs its products.  The limit is
-    process-wide (BLAS has one setting), so it is counted: the first bake to enter sets it and
-    the last to leave restores it, and two bakes on two threads cannot undo each other's limit
-    (which would change the summation order, and so the bytes, of the one still running)."""
+    """BLAS held to one thread while any bake in this process runs its products, so that the
+    summation order, and so the bytes, do not depend on what else runs.  Most BLAS builds keep
+    one count for the process: it is counted, the first bake to enter sets it and the last to
+    leave restores it (two bakes on two threads cannot undo each other's limit).  Where the
+    count is per thread (OpenBLAS on OpenMP), each thread that enters with another count also
+    sets its own, restored as it leaves."""
 
     def __init__(self):
         self.lock = threading.Lock()
         self.users = 0
-        self.restore = None
+        self.before: list = []
 
     def __enter__(self):
         with self.lock:
             if self.users == 0:
-                self.restore = _blas().limit(limits=1, user_api="blas")
+                self.before = [(c, c.get_num_threads()) for c in _blas_libraries()]
+                _set_threads([(c, 1) for c, _ in self.before])
             self.users += 1
+        depth = getattr(_thread, "depth", 0)
+        if depth == 0:
+            _thread.own = [(c, n) for c in _blas_libraries() if (n := c.get_num_threads()) != 1]
+            _set_threads([(c, 1) for c, _ in _thread.own])
+        _thread.depth = depth + 1
 
     def __exit__(self, *exc):
+        _thread.depth -= 1
+        if _thread.depth == 0:
+            _set_threads(_thread.own)
         with self.lock:
             self.users -= 1
             if self.users == 0:
-                self.restore.restore_original_limits()
-                self.restore = None
+                _set_threads(self.before)
+                self.before = []
 
 
 _one_blas_thread = _OneBlasThread()
