@@ -183,6 +183,7 @@ class PreparedPrimitive:
 WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this
 CHUNK_WORK = 64 << 20  # node and joint matrices of one chunk of frames, at most
 CHUNK_BYTES = 64 << 20  # what one chunk of a streaming writer holds, outputs included
+GROUP_BYTES = 64 << 20  # what one group of frames (the kernel's products, see Bake.group_frames) holds at most
 
 
 class Bake:
@@ -236,9 +237,18 @@ class Bake:
         # What one frame costs beyond its output: local, world and temporary node matrices,
         # joint and normal matrices (float64 4x4: 128 bytes each).  Chunks are sized by it.
         joints = sum(len(pr.joint_nodes) for pr in self.prims if pr.skinned) + len(self.prims)
-        self.frame_cost = self.frame_bytes + asset.hierarchy.frame_bytes(self.clip, self._needed) + 128 * 3 * joints
+        matrices = asset.hierarchy.frame_bytes(self.clip, self._needed) + 128 * 3 * joints
+        self.frame_cost = self.frame_bytes + matrices
         if skinning == "dqs":  # dual quaternions keep the scaled, morphed frames beside the output
             self.frame_cost += self.frame_bytes
+        # Frames per kernel product; every chunk starts at a multiple of it, so the bytes do not
+        # depend on how a writer walks the bake.  The most (up to the kernel's default) whose
+        # frames of a linear blend bake with normals fit GROUP_BYTES, so that neither
+        # --no-normals nor the skinning method changes it.
+        full = matrices + sum(12 * (g.vertex_count + normal_rows(g)) for _, _, g in found)
+        self.group_frames = kernel.GROUP_FRAMES
+        while self.group_frames > 1 and self.group_frames * full > GROUP_BYTES:
+            self.group_frames //= 2
         self._warn_if_static()
 
     def _check_size(self, limit) -> None:
@@ -310,13 +320,13 @@ class Bake:
             self.asset.doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame "
                                 "is the rest pose", f"/animations/{clip.index}")
 
-    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None,
-               chunk: int | None = None) -> dict:
+    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None) -> dict:
         """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``.  With ``into``
         ({key: (positions, normals)} of at least ``stop - start`` frames, e.g. from
         :meth:`buffers`) they are written into its first frames: buffers reused chunk after chunk
-        cost no page faults, where new arrays are zeroed by the kernel first.  ``chunk``: the
-        frames per call of a caller that walks the bake in chunks (sizes the kernel's tasks)."""
+        cost no page faults, where new arrays are zeroed by the kernel first.  A ``start`` that
+        is a multiple of :attr:`group_frames` gives the bytes of the whole bake's frames there
+        (the kernel's products are that many frames from ``start``)."""
         stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
         world = self._world(start, stop)
@@ -348,7 +358,7 @@ class Bake:
                         else np.broadcast_to(pr.rest_weights, (len(t), len(pr.rest_weights))))
             if pr.skinned and self.skinning == "dqs":
                 finite, fallback = dqs.skin_frames(pr.plan, mats, coef, pos, nrm if smooth else None,
-                                                   threads=self.threads, chunk=chunk)
+                                                   threads=self.threads, group=self.group_frames)
                 if fallback and not pr.reflection_warned:
                     pr.reflection_warned = True
                     self.asset.doc.warn(f"{pr.key}: a joint matrix has a reflection (negative determinant), which no "
@@ -357,7 +367,7 @@ class Bake:
                                         f"/nodes/{pr.inst.node}/skin")
             else:
                 finite = kernel.skin_frames(pr.plan, mats, normal_matrices(mats) if smooth else None, coef, pos,
-                                            nrm if smooth else None, threads=self.threads, chunk=chunk)
+                                            nrm if smooth else None, threads=self.threads, group=self.group_frames)
             if nrm is not None and pr.flat:
                 skinning.fill_face_normals(pos, pr.geom.triangles, nrm)
                 if not pr.skinned and self.space == "world":
@@ -427,11 +437,16 @@ class Bake:
             self._samples_all = self.clip.sampled(self.times)
         return self._samples_all.frames(start, stop)
 
-    def chunk_frames(self) -> int:
+    def chunk_frames(self, at_most: int | None = None) -> int:
         """Frames per chunk for a streaming writer: all that a chunk allocates (its outputs and
         the node and joint matrices behind them, :attr:`frame_cost`) stays within
-        :data:`CHUNK_BYTES`."""
-        return max(1, CHUNK_BYTES // max(1, self.frame_cost))
+        :data:`CHUNK_BYTES` (and ``at_most`` frames, if given), a multiple of
+        :attr:`group_frames` (at least one)."""
+        g = self.group_frames
+        n = CHUNK_BYTES // max(1, self.frame_cost)
+        if at_most is not None:
+            n = min(n, -(-at_most // g) * g)
+        return max(g, n // g * g)
 
     def buffers(self, frames: int) -> dict:
         """{key: (positions, normals or None)}: empty float32 arrays of ``frames`` frames; the
@@ -457,7 +472,7 @@ class Bake:
         for s, e in self.spans(frames_per_chunk):
             if into is None:
                 into = self.buffers(min(frames_per_chunk, len(self.times)))
-            yield s, e, self.frames(s, e, into=into, chunk=frames_per_chunk)
+            yield s, e, self.frames(s, e, into=into)
 
     def manifest(self) -> dict:
         clip = self.clip
@@ -477,10 +492,10 @@ class Bake:
     def result(self) -> BakeResult:
         arrays = self.buffers(len(self.times))
         # the kernel's own frame block (spans cost nothing), fewer where node matrices are many
-        step = max(1, min(kernel.BLOCK_FRAMES, CHUNK_WORK // max(1, self.frame_cost - self.frame_bytes)))
+        g = self.group_frames
+        step = max(g, min(kernel.BLOCK_FRAMES, CHUNK_WORK // max(1, self.frame_cost - self.frame_bytes)) // g * g)
         for s, e in self.spans(step):
-            self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()},
-                        chunk=step)
+            self.frames(s, e, into={k: (p[s:e], None if n is None else n[s:e]) for k, (p, n) in arrays.items()})
         prims = {}
         for pr in self.prims:
             pos, nrm = arrays[pr.key]

@@ -123,13 +123,17 @@ def _apply(b: np.ndarray, p: np.ndarray, n: np.ndarray | None):
     return out, m
 
 
-def _blend_group(group, q, d, points, normals, out_pos, out_nrm):
-    """Blend, normalise and apply the dual quaternions of one group over a chunk of frames."""
+def _blend_group(group, q, d, points, normals, out_pos, out_nrm, frames):
+    """Blend, normalise and apply the dual quaternions of one group over a chunk of frames, a
+    product per ``frames`` of them (as the kernel's: see :func:`kernel.skin_frames`)."""
     ref, idx, used, dense = group
     qu, du = q[:, used], d[:, used]  # [F, U, 4]
     sign = np.where(np.sum(qu * q[:, ref:ref + 1], -1) < 0, -1.0, 1.0)[..., None]
     table = np.ascontiguousarray(np.concatenate([qu * sign, du * sign], -1).transpose(2, 0, 1), np.float32)
-    blend = np.matmul(table, dense.T.astype(np.float32))  # [8, F, U] @ [U, n] -> [8, F, n]
+    weights = dense.T.astype(np.float32)
+    blend = np.empty(table.shape[:2] + (weights.shape[1],), np.float32)  # [8, F, U] @ [U, n] -> [8, F, n]
+    for f0 in range(0, table.shape[1], frames):
+        np.matmul(table[:, f0:f0 + frames], weights, out=blend[:, f0:f0 + frames])
     p = points(idx)  # [3, F or 1, n] float32
     n = normals(idx) if out_nrm is not None else None
     if kernel.native_epilogue(np.float32) and hasattr(kernel.NATIVE, "dqs_apply"):  # the same bytes, in one pass
@@ -142,10 +146,12 @@ def _blend_group(group, q, d, points, normals, out_pos, out_nrm):
         out_nrm[:, idx] = np.moveaxis(new_n, 0, -1)
 
 
-def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None, chunk=None) -> tuple[bool, int]:
+def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
+                group: int = kernel.GROUP_FRAMES) -> tuple[bool, int]:
     """Dual-quaternion skinning of ``plan``'s vertices for joint matrices ``mats`` [F, J, 4, 4]
-    into ``out_pos`` / ``out_nrm`` [F, V, 3] (``coef``: morph weights [F, K] or None).  Returns
-    (all finite?, vertex-frames that fell back to linear blend skinning at a reflection)."""
+    into ``out_pos`` / ``out_nrm`` [F, V, 3] (``coef``: morph weights [F, K] or None), a
+    product per ``group`` frames (see :func:`kernel.skin_frames`).  Returns (all finite?,
+    vertex-frames that fell back to linear blend skinning at a reflection)."""
     q, d, s4, sn, reflect = decompose(mats)
     # UsdSkel blends the scale parts only where some joint has one (beyond 1e-6 of the identity);
     # otherwise every point is taken as it is (morphed, here)
@@ -155,7 +161,7 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None, chunk=None) ->
         finite = kernel.skin_frames(plan, s4 if scaled else np.broadcast_to(np.eye(4), s4.shape),
                                     (sn if scaled else np.broadcast_to(np.eye(3), sn.shape))
                                     if out_nrm is not None else None, coef, out_pos, out_nrm,
-                                    threads=threads, chunk=chunk)
+                                    threads=threads, group=group)
         before_p = out_pos.copy()
         before_n = None if out_nrm is None else out_nrm.copy()
 
@@ -176,20 +182,20 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None, chunk=None) ->
 
     groups = _groups(plan).groups
 
-    def task(group):
+    def task(vertices):
         with np.errstate(over="ignore", invalid="ignore"):
-            _blend_group(group, q, d, points, normals, out_pos, out_nrm)
+            _blend_group(vertices, q, d, points, normals, out_pos, out_nrm, group)
 
     with kernel.one_blas_thread():
         kernel.map_tasks(task, groups, threads)
     finite = finite and bool(np.isfinite(out_pos).all()) and (out_nrm is None or bool(np.isfinite(out_nrm).all()))
     fallback = 0
     if reflect.any():
-        fallback = _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, chunk)
+        fallback = _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group)
     return finite, fallback
 
 
-def _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, chunk) -> int:
+def _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group) -> int:
     """Where a vertex's joint reflects at a frame, that vertex-frame is linear blend skinned."""
     touched = np.any(reflect[:, plan.joints] & (np.asarray(plan.weights)[None] > 0), axis=2)  # [F, V]
     if not touched.any():
@@ -197,7 +203,7 @@ def _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, ch
     pos = np.empty_like(out_pos)
     nrm = None if out_nrm is None else np.empty_like(out_nrm)
     kernel.skin_frames(plan, mats, None if nrm is None else normal_matrices(mats), coef, pos, nrm,
-                       threads=threads, chunk=chunk)
+                       threads=threads, group=group)
     out_pos[touched] = pos[touched]
     if nrm is not None:
         out_nrm[touched] = nrm[touched]

@@ -34,7 +34,8 @@ except ImportError:  # not built (no C compiler at install time): numpy, with th
 NATIVE = _interleave  # the C epilogue module, or None (tests call it directly)
 
 BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product stays inside a 2 MB L2
-BLOCK_FRAMES = 128  # frames per task (see BENCHMARKS.md for the sizes compared)
+BLOCK_FRAMES = 128  # frames a task's product may hold (see BENCHMARKS.md for the sizes compared)
+GROUP_FRAMES = 24  # frames per product, by default (see skin_frames; BENCHMARKS.md for the sizes compared)
 
 
 def native_epilogue(dtype) -> bool:
@@ -206,9 +207,9 @@ PLAN_BYTES = 128 << 20  # expanded rest data kept between frame chunks; beyond i
 
 
 def block_for(frames: int) -> int:
-    """Vertices per task for chunks of ``frames`` frames: fewer frames, more vertices, so that a
-    task's products stay large (every product and copy hands the GIL over: at 10-frame chunks,
-    1,024-vertex tasks ran at half the speed of 8,192-vertex ones)."""
+    """Vertices per task for products of ``frames`` frames: fewer frames, more vertices, so that
+    a task's products stay large (every product and copy hands the GIL over: at 10-frame
+    chunks, 1,024-vertex tasks ran at half the speed of 8,192-vertex ones)."""
     k = max(1, min(8, BLOCK_FRAMES // max(1, frames)))
     return BLOCK_VERTICES << (k.bit_length() - 1)
 
@@ -216,8 +217,8 @@ def block_for(frames: int) -> int:
 class SkinPlan:
     """The per-primitive, frame-independent half of the kernel (built once per bake).
 
-    Vertices are cut into blocks (``block`` vertices, or :func:`block_for` the chunk of frames
-    asked for; each block size's cut is made once and kept).  Each block's expanded rest
+    Vertices are cut into blocks (``block`` vertices, or :func:`block_for` the frames per
+    product; each block size's cut is made once and kept).  Each block's expanded rest
     positions/normals are kept when that cut's expansions fit in ``PLAN_BYTES`` (vertex orders
     that scatter a block over many joints make them large) and rebuilt per task otherwise.
     Morph deltas are expanded per block only when a chunk of frames gives them weight, so memory
@@ -236,7 +237,7 @@ class SkinPlan:
         self.normals = normals
         self.joints = np.asarray(joints, np.intp)
         self.weights = np.asarray(weights)
-        self.block = block  # None: chosen per call from the chunk of frames
+        self.block = block  # None: chosen per call from the frames per product
         self.cache: dict = {}  # what other skinning methods derive from the plan once (dqs.py)
         self._cuts: dict[int, list[Block]] = {}
 
@@ -305,37 +306,47 @@ def _joint_rows(m: np.ndarray, dtype) -> np.ndarray:
 
 
 def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, out_nrm, threads=None,
-                chunk: int | None = None) -> bool:
+                group: int = GROUP_FRAMES) -> bool:
     """Fill ``out_pos``/``out_nrm`` [F, V, 3] for joint matrices ``mats`` [F, J, 4, 4] (and
     their inverse-transposes [F, J, 3, 3]); ``coef`` [F, K] morph weights or None.  Returns
-    False if the output may hold a non-finite value (True: it holds none).  ``chunk``: the
-    frames per call the caller uses (its last call may be shorter), for the block size."""
+    False if the output may hold a non-finite value (True: it holds none).
+
+    ``group``: frames per product, frames [0, group), [group, 2 group), ... of the call (and
+    blocks of :func:`block_for` ``group`` vertices).  BLAS rounds a product's rows differently
+    by the product's shape and a row's place in it (on some CPUs), so it is the products, not
+    the calls, that fix the bytes: calls that start at multiples of ``group`` frames write the
+    bytes of one call over all of them."""
     # The caller reports inf/NaN output in one line (which primitive, which frame); numpy's
     # overflow warnings on the way would only be noise on stderr.
     with np.errstate(over="ignore", invalid="ignore"):
-        blocks = plan.blocks_for(plan.block or block_for(chunk or len(mats)))
-        return _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads)
+        group = max(1, min(int(group), BLOCK_FRAMES))
+        blocks = plan.blocks_for(plan.block or block_for(group))
+        return _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads, group)
 
 
 class _Chunk:
     """One call of :func:`skin_frames`, prepared: the joints' rows per span of frames and the
     recentring; :meth:`task` skins one block of vertices over one span."""
 
-    def __init__(self, plan, mats, normal_mats, coef, out_pos, out_nrm):
+    def __init__(self, plan, mats, normal_mats, coef, out_pos, out_nrm, group):
         f_total = len(mats)
         dt = self.dtype = plan.dtype
         self.plan, self.out_pos, self.out_nrm = plan, out_pos, out_nrm
         # Products run relative to a per-frame centre (the mean joint translation), added back at
         # the end: an asset far from the origin then loses no float32 digits in the sums.  Exact
-        # because every vertex's weights sum to 1 (they are normalised before).
+        # because every vertex's weights sum to 1 (they are normalised before).  Only frames
+        # where it buys digits are recentred (near the origin the extra pass is pure cost),
+        # decided per frame so that a frame's bytes do not depend on the frames beside it.
         trans = np.asarray(mats[:, :, :3, 3], np.float64)
         centre = trans.mean(axis=1)  # [F, 3]
         shifted = np.array(mats[:, :, :3, :], np.float64)
-        spread = np.abs(trans - centre[:, None]).max(initial=0.0)
-        self.recentre = dt == np.float32 and np.abs(centre).max(initial=0.0) > 4 * spread
-        if self.recentre:  # only where it buys digits: near the origin the extra pass is pure cost
+        spread = np.abs(trans - centre[:, None]).max(axis=(1, 2), initial=0.0)
+        self.far = (np.abs(centre).max(axis=1, initial=0.0) > 4 * spread) if dt == np.float32 else \
+            np.zeros(f_total, bool)
+        centre[~self.far] = 0.0
+        if self.far.any():
             shifted[..., 3] -= centre[:, None, :]
-        self.spans = [(f0, min(f_total, f0 + BLOCK_FRAMES)) for f0 in range(0, f_total, BLOCK_FRAMES)]
+        self.spans = [(f0, min(f_total, f0 + group)) for f0 in range(0, f_total, group)]
         # Per frame span, each joint's rows as one contiguous row of a [J, C * 3 * fc] table (order
         # c, r, f): a block's joints are then gathered as whole rows (a memcpy each, where fancy
         # indexing the frame-major layout cost a quarter of the kernel), and the product reads that
@@ -380,8 +391,12 @@ class _Chunk:
         deltas = [(k, b.expand(np.concatenate([plan.morph_points[k][b.start:b.stop], np.zeros((vb, 1))], 1), dt))
                   for k in active]
         out = self._product(self.rows[si], b, frames, rest, deltas)
-        if self.recentre:
+        far = self.far[frames]
+        if far.all():
             out += self.centre[:, frames, None]
+        elif far.any():  # (only those frames: x + 0 would turn a -0 into +0)
+            idx = np.flatnonzero(far)
+            out[:, idx] += self.centre[:, frames][:, idx, None]
         dest = self.out_pos[frames, b.start:b.stop]
         if self.native:  # it also says whether every value was finite, on the way
             return _interleave.put(out, dest)
@@ -412,13 +427,12 @@ class _Chunk:
         return _all_finite(n)  # n / length is finite where n is
 
 
-def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads) -> bool:
-    chunk = _Chunk(plan, mats, normal_mats, coef, out_pos, out_nrm)
+def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads, group) -> bool:
+    chunk = _Chunk(plan, mats, normal_mats, coef, out_pos, out_nrm, group)
     tasks = [(b, si) for si in range(len(chunk.spans)) for b in blocks]
     threads = default_threads() if threads is None else threads  # (a bad GLTFBAKE_THREADS is refused even here)
     if len(tasks) * plan.vertex_count < 1 << 16:
-        return all([chunk.task(t) for t in tasks])  # tiny: threads and BLAS limits cost more than they save
-    # One BLAS thread per product, whatever the thread count: the same summation order in every
-    # run keeps the output bytes identical from run to run.
-    with _one_blas_thread:
-        return all(map_tasks(chunk.task, tasks, threads))
+        threads = 1  # tiny: the pool costs more than it saves
+    # One BLAS thread per product, whatever the thread count (map_tasks holds it): BLAS on
+    # several threads splits a product, and on some CPUs how it is split changes the bytes.
+    return all(map_tasks(chunk.task, tasks, threads))

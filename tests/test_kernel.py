@@ -47,9 +47,16 @@ def test_threads_and_precision_do_not_change_the_result(rig):
         np.testing.assert_allclose(one[k].positions, dbl[k].positions, atol=1e-6)
 
 
-def test_block_size_does_not_change_the_bytes(rig):
-    """Chunks of few frames get wider vertex blocks (kernel.block_for); a wider block adds joints
-    with weight 0, i.e. exact zero terms, so the output must not move by a bit."""
+def _ulps_of_the_largest(a, b) -> float:
+    """max |a - b| in float32 steps of the largest |coordinate| (a sum's rounding scale)."""
+    return float(np.abs(a.astype(np.float64) - b).max() / np.spacing(np.abs(a).max().astype(np.float32)))
+
+
+def test_block_size_changes_at_most_the_rounding(rig):
+    """A wider block adds joints with weight 0 (exact zero terms), but it changes the BLAS
+    product's inner size, which on some CPUs (AMD Zen) moves where each term is summed: the
+    output may differ in its last bits, never more.  So a bake's cut is fixed by its frames per
+    product (kernel.block_for), the same for every writer."""
     from gltfbake import kernel
     from gltfbake.skinning import skin_inputs
     from gltfbake.transforms import normal_matrices
@@ -59,12 +66,14 @@ def test_block_size_does_not_change_the_bytes(rig):
     mats = np.random.default_rng(5).normal(size=(20, 24, 4, 4))
     mats[:, :, 3] = [0, 0, 0, 1]
     outs = []
-    for block in (1024, 8192, 333):
+    for block in (1024, 8192, 333, 1024):
         plan = kernel.SkinPlan(jidx, w, geom.positions, geom.normals, block=block)
         pos, nrm = np.empty((20, geom.vertex_count, 3), np.float32), np.empty((20, geom.vertex_count, 3), np.float32)
         kernel.skin_frames(plan, mats, normal_matrices(mats), None, pos, nrm)
-        outs.append(pos.tobytes() + nrm.tobytes())
-    assert outs[0] == outs[1] == outs[2]
+        outs.append((pos, nrm))
+    assert outs[0][0].tobytes() == outs[3][0].tobytes() and outs[0][1].tobytes() == outs[3][1].tobytes()
+    for pos, nrm in outs[1:3]:  # (normals are normalised after: a short blend's rounding grows)
+        assert _ulps_of_the_largest(outs[0][0], pos) <= 8 and _ulps_of_the_largest(outs[0][1], nrm) <= 32
     assert kernel.block_for(128) == 1024 and kernel.block_for(28) == 4096 and kernel.block_for(1) == 8192
 
 
@@ -134,7 +143,7 @@ def test_the_finite_check_flags_nan_and_huge_but_finite_output_still_bakes(tmp_p
     assert np.all(np.isfinite(res.positions)) and np.allclose(res.positions[..., 0], 1e20, rtol=1e-6)
 
 
-def _skin_both_ways(monkeypatch, plan, mats, coef, chunk=None):
+def _skin_both_ways(monkeypatch, plan, mats, coef, group=16):
     """(C epilogue, numpy epilogue) outputs of one kernel call."""
     from gltfbake import kernel
     from gltfbake.transforms import normal_matrices
@@ -144,7 +153,7 @@ def _skin_both_ways(monkeypatch, plan, mats, coef, chunk=None):
         monkeypatch.setenv("GLTFBAKE_KERNEL", mode)
         shape = (len(mats), plan.vertex_count, 3)
         pos, nrm = np.empty(shape, np.float32), np.empty(shape, np.float32)
-        kernel.skin_frames(plan, mats, normal_matrices(mats), coef, pos, nrm, chunk=chunk)
+        kernel.skin_frames(plan, mats, normal_matrices(mats), coef, pos, nrm, group=group)
         outs.append((pos, nrm))
     return outs
 
@@ -152,7 +161,7 @@ def _skin_both_ways(monkeypatch, plan, mats, coef, chunk=None):
 def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
     """The optional C epilogue (interleave, normalise) against the numpy path it replaces: same
     bytes, with morph targets, far from the origin (recentred products), zero normals, and
-    chunks that widen the blocks."""
+    fewer frames per product (wider blocks)."""
     from gltfbake import kernel
 
     if not kernel.native_epilogue(np.float32):
@@ -171,8 +180,8 @@ def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
     mats[..., :3, :3] += rng.normal(size=(f, j, 3, 3)) * 0.3
     mats[..., :3, 3] = 1000.0 + rng.normal(size=(f, j, 3))
     coef = rng.random((f, k))
-    for chunk in (None, 5):
-        (p1, n1), (p2, n2) = _skin_both_ways(monkeypatch, plan, mats, coef, chunk)
+    for group in (16, 5):
+        (p1, n1), (p2, n2) = _skin_both_ways(monkeypatch, plan, mats, coef, group)
         assert p1.tobytes() == p2.tobytes() and n1.tobytes() == n2.tobytes()
         assert np.all(n1[:, ::97] == 0.0) and np.allclose(np.linalg.norm(n1[:, 1::97], axis=-1), 1, atol=1e-6)
 
@@ -232,7 +241,8 @@ def test_the_c_epilogue_refuses_overlapping_or_misaligned_buffers():
 @pytest.mark.parametrize("skinning", ["lbs", "dqs"])
 def test_a_reordered_bake_gives_every_vertex_the_bytes_it_had(rig, skinning):
     """Bake.reordered (compact replays bake in their regions' order): vertex i of the new bake
-    is the file's vertex order[i], bit for bit (a block's extra joints carry exact zeros)."""
+    is the file's vertex order[i], to the rounding (its blocks hold other vertices, so other
+    joints: see test_block_size_changes_at_most_the_rounding)."""
     from gltfbake.bake import Bake
 
     bake = Bake(rig, times=np.linspace(0, 2, 40), skinning=skinning)
@@ -240,9 +250,31 @@ def test_a_reordered_bake_gives_every_vertex_the_bytes_it_had(rig, skinning):
     order = np.random.default_rng(1).permutation(rig.geometry(0, 0).vertex_count)
     want = bake.frames()[key]
     got = bake.reordered({key: order}).frames()[key]
-    assert got[0].tobytes() == want[0][:, order].tobytes()
-    assert got[1].tobytes() == want[1][:, order].tobytes()
+    assert _ulps_of_the_largest(want[0][:, order], got[0]) <= 8
+    assert _ulps_of_the_largest(want[1][:, order], got[1]) <= 32
+    assert bake.reordered({key: np.arange(len(order))}).frames()[key][0].tobytes() == want[0].tobytes()
     assert bake.frames()[key][0].tobytes() == want[0].tobytes()  # the original is untouched
+
+
+@pytest.mark.parametrize("skinning", ["lbs", "dqs"])
+def test_how_a_writer_walks_the_bake_does_not_change_the_bytes(rig, skinning):
+    """BLAS rounds a product's rows by the product's shape (on AMD's Zen, by a row's place in it
+    too), so the kernel's products are the bake's own groups of frames, whatever chunks a writer
+    asks for: the in-memory bake and chunks of any multiple of group_frames agree bit for bit."""
+    from gltfbake.bake import Bake
+
+    bake = Bake(rig, times=np.linspace(0, 2, 77), skinning=skinning)
+    (key,) = [pr.key for pr in bake.prims]
+    want = bake.result()[key]
+    g = bake.group_frames
+    assert g == 24  # (this rig's chunks hold the kernel's default)
+    for n in (g, 3 * g, bake.chunk_frames(), bake.chunk_frames(at_most=20)):
+        assert n % g == 0
+        got = [(f[key][0][:e - s].copy(), f[key][1][:e - s].copy()) for s, e, f in bake.chunks(n)]
+        assert np.concatenate([p for p, _ in got]).tobytes() == want.positions.tobytes()
+        assert np.concatenate([q for _, q in got]).tobytes() == want.normals.tobytes()
+    mid = bake.frames(2 * g, 3 * g)[key]  # one group, called alone
+    assert mid[0].tobytes() == want.positions[2 * g:3 * g].tobytes()
 
 
 def _flat_morph_grid(b, n=6):

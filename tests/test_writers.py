@@ -278,15 +278,15 @@ def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypat
 
     scalable_rig(vertices=3000, joints=12, influences=4, duration=1.0, keys=6).save(tmp_path / "rig.glb")
     asset = gltfbake.load(tmp_path / "rig.glb")
-    times = np.linspace(0, 1, 23)
+    times = np.linspace(0, 1, 31)
     npz.write_npz(Bake(asset, times=times, normals=normals).result(), tmp_path / "mem.npz", normals=normals)
-    monkeypatch.setattr("gltfbake.bake.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of a few frames, the last short
+    monkeypatch.setattr("gltfbake.bake.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of one group (24 frames), the last short
     npz.write_npz(Bake(asset, times=times, normals=normals), tmp_path / "str.npz", normals=normals)
     assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
     assert zipfile.ZipFile(tmp_path / "str.npz").testzip() is None  # every CRC checks out
     with np.load(tmp_path / "str.npz") as z:
         assert ("node12_mesh0_prim0/normals" in z.files) == normals
-        assert z["node12_mesh0_prim0/positions"].shape == (23, asset.geometry(0, 0).vertex_count, 3)
+        assert z["node12_mesh0_prim0/positions"].shape == (31, asset.geometry(0, 0).vertex_count, 3)
 
 
 def test_streamed_npz_of_several_clips_matches_the_in_memory_one(tmp_path):

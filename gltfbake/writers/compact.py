@@ -97,7 +97,7 @@ def _gather(bakes, normals: bool, arrange=None):
                 else:
                     nrm = None if nrm is None else nrm[offset + s:offset + e]
                 into[pr.key] = (pos[offset + s:offset + e], nrm)
-            bake.frames(s, e, into=into, chunk=step)
+            bake.frames(s, e, into=into)
         spans.append((offset, offset + len(bake.times)))
         offset += len(bake.times)
     return out, spans, arranged

@@ -131,8 +131,8 @@ def _stream(bake, members: dict) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
     f = len(bake.times)
-    n = min(bake.chunk_frames(), max(1, -(-f // 2)))  # at least two chunks, so that writing overlaps
-    sets = [bake.buffers(n), bake.buffers(n)] if f > n else [bake.buffers(n)]
+    n = bake.chunk_frames(at_most=-(-f // 2))  # two chunks at least where it can, so that writing overlaps
+    sets = [bake.buffers(n), bake.buffers(n)] if f > n else [bake.buffers(f)]
 
     def put(frames, count):
         for key, (mp, mn) in members.items():
@@ -147,7 +147,7 @@ def _stream(bake, members: dict) -> None:
     with ThreadPoolExecutor(1) as writer:
         pending = None
         for i, (s, e) in enumerate(bake.spans(n)):
-            frames = bake.frames(s, e, into=sets[i % len(sets)], chunk=n)
+            frames = bake.frames(s, e, into=sets[i % len(sets)])
             if pending is not None:
                 pending.result()  # the other set's write: done before that set is refilled
             pending = writer.submit(put, frames, e - s)
