@@ -43,12 +43,15 @@ search, :mod:`.quantise` how targets are stored.
 
 Work: the bake is skinned straight into the regions' vertex order (``Bake.reordered``); every
 pass over a region is a set of tiles (all or 256 of its frames x 512 vertices) that make their
-deltas from the bake, multiply and measure in cache, run as tasks on the kernel's thread pool
-with BLAS held to one thread (so the bytes do not depend on the thread count).  Memory: the
-whole bake, per-thread scratch buffers, and the stored targets.  With one candidate (one
-kept-frame set: nothing to estimate between) each region is built as soon as its basis is found,
-its singular vectors in a scratch buffer the next region reuses; several candidates keep every
-region's vectors until their estimates are compared.  A residual is kept only by a measured
+deltas from the bake, multiply and measure in cache.  A primitive of several regions has them
+searched (and built) a region per task on the kernel's thread pool, the most work first, so that
+one region's serial steps run beside another's products; a single region's tiles are the tasks.
+BLAS is held to one thread, so the bytes do not depend on the thread count or on which thread
+ran a region.  Memory: the whole bake, per-thread scratch buffers, and the stored targets.  With
+one candidate (one kept-frame set: nothing to estimate between) each region is built as soon as
+its basis is found, its singular vectors in its thread's scratch buffer that the thread's next
+region reuses; several candidates keep every region's vectors until their estimates are
+compared.  A residual is kept only by a measured
 search (two reused scratch buffers), which an unmeasured one falls back to.
 """
 from __future__ import annotations
@@ -204,8 +207,8 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
     with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
 
     def all_bases(kept, f2, verify, build=None):
-        """{key: :func:`_bases` of each primitive}; ``build(key, order, region)``: each region
-        built as soon as its basis is found (see _bases)."""
+        """{key: :func:`_bases` of each primitive}; ``build(key, order, region, run)``: each
+        region built as soon as its basis is found (see _bases)."""
         return {key: None if basis == "frames" else
                 _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
                        scratch, verify, None if build is None else functools.partial(build, key))
@@ -222,7 +225,7 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
         """The build in the first mode of the unverified bases at (kept, f2), each region built as
         soon as its basis is found: their vectors are never all in memory at once."""
         region = _builder(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), modes[0], scratch)
-        bases = all_bases(kept, f2, False, lambda key, order, task: region(key, order, task, run))
+        bases = all_bases(kept, f2, False, region)
         built = {key: b["regions"] for key, b in bases.items()}
         orders = {key: b["order"] for key, b in bases.items()}
         return dict(_assemble(data, kept, times, spans, orders, built),
@@ -346,9 +349,10 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     the same search holds them within NORMAL_FIT: one set of weights serves both, as glTF's
     targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
     regions (:mod:`.regions`); without it one basis covers the whole primitive.  ``build(order,
-    region)``: each region's tuple is passed to it as soon as its basis is found, and "regions" holds
-    what it returns (the vectors are then in a scratch buffer the next region reuses: they
-    are never all in memory at once)."""
+    region, run)``: each region's tuple is passed to it as soon as its basis is found (with the
+    runner its build may use), and "regions" holds what it returns (the vectors are then in a
+    scratch buffer of the thread's that its next region reuses: they are never all in memory
+    at once)."""
     n, v = len(kept), pos.shape[1]
     # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
     # whole diagonal, positions and normals alike may be anything; below float32's resolution
@@ -370,20 +374,29 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
             del root, chosen  # the other regions' Grams: their memory is reused warm by what follows
-    out, verified, order = [], True, None if tree is None else tree[0]
-    for a, b, gram, hint in parts:
-        res = Residuals(deltas(a, b), gram, run, scratch, vectors=None if build is None else "vectors")
+    order = None if tree is None else tree[0]
+    # Several regions: each is searched (and built) on one thread of the pool, the most work
+    # first, so that one region's serial steps (its eigenvectors, watch list, rounding) run
+    # beside the other's products.  One region: the tiles of its passes are the tasks.
+    inner = runner(1) if len(parts) > 1 else run
+
+    def solve(part):
+        a, b, gram, hint = part
+        res = Residuals(deltas(a, b), gram, inner, scratch, vectors=None if build is None else "vectors")
         k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint, verify)
-        verified = verified and res.verified
         res.rows(k)
         m = 3 * (b - a)
         vt = res.vt[:k]  # kept as they are (views: copying them would touch as much new memory again)
         if nrm is not None:
             np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
-        out.append((a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:]))
-        if build is not None:
-            out[-1] = build(order, out[-1])
-        del res, vt  # the next region's search starts with this one's memory free
+        item = (a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:])
+        # (built before this thread's next region reuses the vectors' buffer)
+        return (item if build is None else build(order, item, inner)), res.verified
+
+    first = sorted(range(len(parts)), key=lambda i: -(parts[i][1] - parts[i][0]) * max(parts[i][3] or 1, 1))
+    got = dict(zip(first, run(solve, [parts[i] for i in first])))
+    out = [got[i][0] for i in range(len(parts))]
+    verified = all(got[i][1] for i in range(len(parts)))
     return {"order": order, "regions": out, "verified": verified}
 
 
