@@ -324,8 +324,9 @@ def test_one_candidate_is_built_as_it_is_searched_and_writes_what_kept_vectors_w
 def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     """Regions take the lower bound after a missed pass as K, unmeasured, since the build is
     measured anyway; if that build misses D, the regions are searched again to measured Ks.
-    With a lower bound that proves nothing (K = the miss + 1) the first build must miss, and
-    the file must still be within D with the targets of the normal search."""
+    With a first pass far short of K and a lower bound that proves nothing (K = the miss + 1)
+    the first build must miss, and the file must still be within D with the targets of the
+    normal search."""
     from gltfbake.bake import Bake
     from gltfbake.writers import compact
 
@@ -338,6 +339,12 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
         builds.append(result["max_error"])
         return result
 
+    real_search = compact.Residuals.smallest_k
+
+    def search(self, budget, hint=None, verify=True):  # (a first pass far short of K)
+        return real_search(self, budget, None if hint is None else max(1, hint // 3), verify)
+
+    monkeypatch.setattr(compact.Residuals, "smallest_k", search)
     monkeypatch.setattr(compact.Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
     monkeypatch.setattr(compact, "_assemble", assemble)
     got = compact.plan([(None, Bake(asset))], 1e-3)

@@ -71,16 +71,16 @@ from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
 def _gather(bakes, normals: bool, arrange=None):
     """({key: (positions [F_total, V, 3] float32, normals or None)} over every clip, the clip
     spans [(start, stop)] in that frame axis, {key: what ``arrange`` returned}).
-    ``arrange(points [V, 3])``, called with each primitive's first frame, may return (vertex
-    order, anything): the frames are then in that order (the bake skins them so)."""
+    ``arrange(points [V, 3])``, called with each primitive's own (bind-pose) positions, may
+    return (vertex order, anything): the frames are then in that order (the bake skins them so)."""
     first = bakes[0][1]
     total = sum(len(bk.times) for _, bk in bakes)
     out, arranged = {}, {}
     if arrange is not None:
-        for key, (p, _) in first.frames(0, 1).items():
-            got = arrange(p[0])
+        for pr in first.prims:
+            got = arrange(np.asarray(pr.geom.positions))
             if got is not None:
-                arranged[key] = got
+                arranged[pr.key] = got
     for pr in first.prims:
         v = pr.geom.vertex_count
         keep_n = normals and first.normals and not pr.flat

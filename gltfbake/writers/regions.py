@@ -3,8 +3,8 @@
 A skinned vertex follows the few joints that weight it, so the vertices of one part of a mesh
 move in far fewer independent ways than the whole mesh does: a forearm needs the few components
 of its own joints, not the hundreds the whole rig needs.  A primitive is split by median cuts of
-its base-frame positions (a k-d tree, deterministic) and each chosen region gets its own
-truncated SVD; its targets are sparse accessors over its vertices (one index list shared by all
+its own positions (the bind pose, where its weights are laid out: a k-d tree, deterministic)
+and each chosen region gets its own truncated SVD; its targets are sparse accessors over its vertices (one index list shared by all
 of them).  More regions mean fewer stored vertex-components but more targets, and players that
 keep every target dense (three.js keeps each as a texture layer and a shader uniform) pay for
 targets, so the total is capped (MAX_TARGETS).
