@@ -324,9 +324,9 @@ class Bake:
         """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``.  With ``into``
         ({key: (positions, normals)} of at least ``stop - start`` frames, e.g. from
         :meth:`buffers`) they are written into its first frames: buffers reused chunk after chunk
-        cost no page faults, where new arrays are zeroed by the kernel first.  A ``start`` that
-        is a multiple of :attr:`group_frames` gives the bytes of the whole bake's frames there
-        (the kernel's products are that many frames from ``start``)."""
+        cost no page faults, where new arrays are zeroed by the kernel first.  A ``start`` and a
+        ``stop`` that are multiples of :attr:`group_frames` (or the end) give the bytes of the
+        whole bake's frames there (the kernel's products are that many frames from ``start``)."""
         stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
         world = self._world(start, stop)

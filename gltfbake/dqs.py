@@ -186,8 +186,7 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
         with np.errstate(over="ignore", invalid="ignore"):
             _blend_group(vertices, q, d, points, normals, out_pos, out_nrm, group)
 
-    with kernel.one_blas_thread():
-        kernel.map_tasks(task, groups, threads)
+    kernel.map_tasks(task, groups, threads)  # (which holds BLAS at one thread)
     finite = finite and bool(np.isfinite(out_pos).all()) and (out_nrm is None or bool(np.isfinite(out_nrm).all()))
     fallback = 0
     if reflect.any():

@@ -119,12 +119,20 @@ def _set_threads(pairs) -> None:
         release(force=True)
 
 
+def _this_thread_to_one() -> list:
+    """Where BLAS keeps a count per thread (OpenBLAS on OpenMP), set this thread's to one;
+    returns the (controller, count) pairs it changed (none where the count is the process's,
+    which the caller's limit already holds at one)."""
+    before = [(c, n) for c in _blas_libraries() if (n := c.get_num_threads()) != 1]
+    _set_threads([(c, 1) for c, _ in before])
+    return before
+
+
 def _in_worker(fn, task):
-    """``fn(task)`` on a pool thread, within the caller's limit.  Where BLAS keeps a count per
-    thread (OpenBLAS on OpenMP), the pool thread sets its own once: the pool runs only
-    gltfbake's tasks."""
+    """``fn(task)`` on a pool thread, within the caller's limit; the pool thread's own count is
+    set once and kept (the pool runs only gltfbake's tasks)."""
     if not getattr(_thread, "worker", False):
-        _set_threads([(c, 1) for c in _blas_libraries() if c.get_num_threads() != 1])
+        _this_thread_to_one()
         _thread.worker = True
     return fn(task)
 
@@ -150,8 +158,7 @@ class _OneBlasThread:
             self.users += 1
         depth = getattr(_thread, "depth", 0)
         if depth == 0:
-            _thread.own = [(c, n) for c in _blas_libraries() if (n := c.get_num_threads()) != 1]
-            _set_threads([(c, 1) for c, _ in _thread.own])
+            _thread.own = _this_thread_to_one()
         _thread.depth = depth + 1
 
     def __exit__(self, *exc):
