@@ -146,3 +146,38 @@ def full_disk(folder, size: str = "64k"):
         yield folder
     finally:
         subprocess.run(["umount", str(folder)], capture_output=True)
+
+
+def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=None) -> tuple[int, str]:
+    """Run ``gltfbake ARGS`` in a child process and send it ``sig`` as soon as ``ready(stderr so
+    far)`` is true (an observable state, never a fixed wait); returns (exit status, stderr).
+
+    A run that ends before the signal lands (a fast machine) is tried again, up to ``attempts``
+    times; then the test is skipped with that reason.  ``ready`` is polled every 20 ms for at
+    most ``timeout`` seconds."""
+    import subprocess
+    import threading
+    import time
+
+    for _ in range(attempts):
+        p = subprocess.Popen([sys.executable, "-m", "gltfbake", *map(str, args)], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
+        seen = bytearray()
+
+        def read(stream=p.stderr, seen=seen):
+            for block in iter(lambda: stream.read1(4096), b""):
+                seen.extend(block)
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        deadline = time.monotonic() + timeout
+        while p.poll() is None and not ready(seen.decode(errors="replace")) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        signalled = p.poll() is None
+        if signalled:
+            p.send_signal(sig)
+        p.wait(timeout=timeout)
+        reader.join(timeout)
+        if signalled and p.returncode != 0:
+            return p.returncode, seen.decode(errors="replace")
+    pytest.skip(f"the command ended before the signal could land, {attempts} times: {' '.join(map(str, args))}")

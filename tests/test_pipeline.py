@@ -123,6 +123,36 @@ def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
         np.testing.assert_array_equal(d["node3_mesh0_prim0/positions"], single["node3_mesh0_prim0"].positions)
 
 
+def test_a_failing_batch_job_never_removes_a_folder_another_job_writes_into(tmp_path):
+    """The batch makes the output folders once: a job's rollback leaves them to the jobs beside it,
+    and the folders that end up empty (every job writing there failed) go when the batch ends."""
+    from gltfbake.cli.batch import _job
+    from gltfbake.cli.options import bake_kwargs
+    from gltfbake.writers.atomic import shared_parents
+
+    bad = os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf")
+    kwargs = bake_kwargs({**_cli_defaults(), "fps": 5.0})
+    out = tmp_path / "out" / "deep"
+    with shared_parents([str(out / "bad.npz"), str(out / "good.npz")]):
+        assert out.is_dir()
+        _, _, error, _, _ = _job((bad, str(out / "bad.npz"), kwargs, False))
+        assert error and out.is_dir()  # the failed job's rollback kept the batch's folder
+        _, _, error, size, _ = _job((ARM_GLB, str(out / "good.npz"), kwargs, False))
+        assert error is None and size > 0
+    assert os.listdir(out) == ["good.npz"]
+    with shared_parents([str(tmp_path / "none" / "x.npz")]):
+        _job((bad, str(tmp_path / "none" / "x.npz"), kwargs, False))
+    assert not (tmp_path / "none").exists()  # nothing was written there: the batch leaves no empty folder
+
+
+def _cli_defaults() -> dict:
+    """The parsed options of ``gltfbake batch`` with nothing given."""
+    from gltfbake.cli import main
+
+    ctx = main.commands["batch"].make_context("batch", ["x.glb", "-o", "{stem}.npz"])
+    return dict(ctx.params)
+
+
 def test_compare_exit_codes_and_json(tmp_path):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     cli("bake", ARM, "-o", a, "--fps", 10)

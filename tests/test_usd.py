@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, run, shared_dir
+from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, run, shared_dir, signal_when
 
 pxr = pytest.importorskip("pxr", reason='usd-core is not installed (pip install "gltfbake[usd]")')
 from pxr import Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
@@ -123,18 +123,20 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path):
 
 
 def test_sigterm_while_authoring_removes_everything(tmp_path):
+    import re
     import signal
-    import time
 
     from gltfbake.samples import scalable_rig
 
     scalable_rig(vertices=60_000, joints=16, duration=30.0).save(tmp_path / "rig.glb")  # seconds of authoring
     out = tmp_path / "rig.usd"
     out.write_bytes(b"old")
-    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", str(tmp_path / "rig.glb"), "-o", str(out)],
-                         stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 143, err
+
+    def authoring(err):  # the progress line says chunks are being authored and more are to come
+        return any(int(d) < int(t) for d, t in re.findall(r"(\d+)/(\d+) frames", err))
+
+    code, err = signal_when(["bake", tmp_path / "rig.glb", "-o", out], authoring, signal.SIGTERM,
+                            env={"GLTFBAKE_PROGRESS": "1"})
+    assert code == 143, err
+    assert "error: interrupted" in err and "Traceback" not in err
     assert out.read_bytes() == b"old" and sorted(os.listdir(tmp_path)) == ["rig.glb", "rig.usd"]

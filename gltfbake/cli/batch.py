@@ -113,6 +113,13 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
     _check_paths(inputs, outputs, fmt)
     tasks = [(os.path.abspath(i) if scheduler else i, os.path.abspath(o) if scheduler else o, kwargs,
               options["strict"]) for i, o in zip(inputs, outputs)]
+    from ..writers.atomic import shared_parents
+
+    with shared_parents(outputs):  # made once, so no job's rollback removes a folder another writes into
+        _run(tasks, jobs, scheduler, quiet)
+
+
+def _run(tasks, jobs, scheduler, quiet) -> None:
     if scheduler is not None:
         if jobs != 1:
             raise click.UsageError("--jobs and --scheduler are two ways to run jobs: give one")
@@ -120,7 +127,7 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
 
         with Cluster(scheduler, len(tasks)) as cluster:
             _report(cluster.run(_job, tasks, _lost), quiet, len(tasks), where=True)
-        sys.exit(0)
+        return
     pool = None
     if jobs == 1:
         results = map(_job, tasks)
@@ -138,7 +145,6 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
         if pool is not None:
             pool.terminate()  # SIGTERM: a worker still baking removes its temporaries and stops
             pool.join()
-    sys.exit(0)
 
 
 def _lost(task, reason):

@@ -76,6 +76,42 @@ def remove_stale(path: str) -> None:
                     os.unlink(full)
 
 
+def make_parents(path) -> list:
+    """Create the missing folders above ``path``; returns those this call made, outermost first."""
+    parent = os.path.dirname(os.path.abspath(os.fspath(path)))
+    missing = []
+    while parent and not os.path.exists(parent):
+        missing.append(parent)
+        parent = os.path.dirname(parent)
+    made = []
+    for p in reversed(missing):
+        try:
+            os.mkdir(p)
+        except FileExistsError:  # another process made it first: it is theirs too
+            continue
+        except OSError as exc:
+            raise _oserror(p, exc) from None
+        made.append(p)
+    return made
+
+
+@contextlib.contextmanager
+def shared_parents(paths):
+    """The folders above every path in ``paths``, made once for a group of jobs that run side by
+    side (a batch): a job that fails then removes only its own temporaries, never a folder
+    another job is writing into.  Those this block made and that are still empty at its end
+    (every job writing there failed) are removed then, when no job is running."""
+    made: list = []
+    try:
+        for p in paths:
+            made.extend(make_parents(p))
+        yield
+    finally:
+        for p in reversed(made):
+            with contextlib.suppress(OSError):
+                os.rmdir(p)  # only if empty
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -124,19 +160,7 @@ class Outputs:
 
     def make_parents(self, path) -> None:
         """Create the missing folders above ``path``; a failed bake removes them again."""
-        parent = os.path.dirname(os.path.abspath(os.fspath(path)))
-        missing = []
-        while parent and not os.path.exists(parent):
-            missing.append(parent)
-            parent = os.path.dirname(parent)
-        for p in reversed(missing):
-            try:
-                os.mkdir(p)
-            except FileExistsError:
-                continue
-            except OSError as exc:
-                raise _oserror(p, exc) from None
-            self.created.append(p)
+        self.created.extend(make_parents(path))
 
     def _pending_file(self, path: str, suffix: str) -> tuple[int, str]:
         """A new temporary file beside ``path`` (pid-stamped, so a later run can tell a killed
