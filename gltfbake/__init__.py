@@ -2,36 +2,40 @@
 
     import gltfbake
     asset = gltfbake.load("samples/arm2d.gltf")
-    result = asset.bake(animation="bend", fps=30)      # or times=[0, 0.5, 1]
-    result["node3_mesh0_prim0"].positions               # float32 [F, V, 3], world space
-    gltfbake.save(result, "arm.npz")
+    job = gltfbake.bake(asset, animation="bend", fps=30)   # or times=[0, 0.5, 1]
+    gltfbake.write(job, "arm.usda")                        # any format: npz, glb, gltf, obj, ...
+    result = job.result()                                  # every frame in memory
+    result["node3_mesh0_prim0"].positions                  # float32 [F, V, 3], world space
+
+See :mod:`gltfbake.api` for the three calls and :class:`gltfbake.options.BakeOptions` /
+:class:`gltfbake.options.WriteOptions` for every option.
 """
 from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .errors import GltfError, GltfWarning, GltfbakeError, OutputError  # noqa: E402  (tiny, no numpy)
+# tiny, no numpy: `gltfbake --help` starts fast
+from .errors import GltfbakeError, GltfError, GltfWarning, OutputError, UsageError  # noqa: E402
+from .options import BakeOptions, WriteOptions  # noqa: E402
 
-__all__ = ["load", "save", "Asset", "BakeResult", "GltfError", "GltfWarning", "GltfbakeError", "OutputError",
-           "__version__"]
+__all__ = ["load", "bake", "write", "save", "Asset", "Bake", "BakeResult", "BakedPrimitive", "BakeOptions",
+           "WriteOptions", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "UsageError", "__version__"]
+
+_LAZY = {  # numpy loads on first use of these
+    "load": ("api", "load"), "bake": ("api", "bake"), "write": ("api", "write"),
+    "Asset": ("asset", "Asset"), "Bake": ("engine.bake", "Bake"), "BakeResult": ("engine.result", "BakeResult"),
+    "BakedPrimitive": ("engine.result", "BakedPrimitive"), "save": ("writers.npz", "save"),
+}
 
 
 def __getattr__(name):
-    # numpy loads on first use, so `gltfbake --help` starts fast.
-    if name == "load":
-        from .bake import load
+    if name in _LAZY:
+        import importlib
 
-        return load
-    if name == "Asset":
-        from .asset import Asset
-
-        return Asset
-    if name == "save":
-        from .writers.npz import save
-
-        return save
-    if name == "BakeResult":
-        from .bake import BakeResult
-
-        return BakeResult
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(f"{__name__}.{module}"), attr)
     raise AttributeError(f"module 'gltfbake' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -1,8 +1,7 @@
 """A loaded asset: the document plus its decoded accessors, hierarchy, clips and primitives.
 
-``gltfbake.load(path)`` returns an :class:`Asset` (one that can bake itself, see
-:class:`gltfbake.bake.BakeableAsset`).  Everything is read lazily and cached, so ``info`` on a large file reads
-no vertex data.
+``gltfbake.load(path)`` returns an :class:`Asset`, which :func:`gltfbake.bake` bakes.  Everything
+is read lazily and cached, so ``info`` on a large file reads no vertex data.
 """
 from __future__ import annotations
 
@@ -13,6 +12,7 @@ from functools import cached_property
 import numpy as np
 
 from .accessors import Accessors
+from .defaults import FIRST_CLIP
 from .document import load_document
 
 
@@ -58,8 +58,9 @@ class Asset:
     def animation_names(self) -> list:
         return [a.name for a in (self.gltf.animations or [])]
 
-    def clip(self, animation=0):
-        """The clip for an index, a name, or ``None``/``"none"`` (no animation: ``None``)."""
+    def clip(self, animation=FIRST_CLIP):
+        """The clip for an index, a name, :data:`~gltfbake.defaults.FIRST_CLIP`, or
+        ``None``/``"none"`` (no animation: ``None``)."""
         from .animation import read_clip
 
         index = self.animation_index(animation)
@@ -70,7 +71,12 @@ class Asset:
         return self._clips[index]
 
     def animation_index(self, animation) -> int | None:
+        """The index of the clip ``animation`` names, or None for the rest pose: the one place
+        the default clip is decided (:data:`~gltfbake.defaults.FIRST_CLIP`: the first clip, or
+        the rest pose when the asset has none; ``None``/``"none"``: the rest pose)."""
         anims = self.gltf.animations or []
+        if animation is FIRST_CLIP:
+            return 0 if anims else None
         if animation is None or (isinstance(animation, str) and animation.lower() == "none"):
             return None
         if isinstance(animation, (int, np.integer)) and not isinstance(animation, bool):

@@ -162,7 +162,7 @@ class _Benchmark:
     def skin_streamed(self):
         """As the file writers run it: the whole Bake (hierarchy included), chunk by chunk into
         one reused set of buffers."""
-        from gltfbake.bake import Bake
+        from gltfbake import Bake
 
         def streamed():
             job = Bake(self.asset, times=self.t)
@@ -174,7 +174,7 @@ class _Benchmark:
         self.res["stages"]["skin streamed chunks"]["frames_per_chunk"] = chunk
 
     def write_npz(self, pos, nrm):
-        from gltfbake.bake import BakedPrimitive, BakeResult
+        from gltfbake import BakedPrimitive, BakeResult
         from gltfbake.writers.npz import write_npz
 
         arrays = BakeResult(self.t, {"p": BakedPrimitive("p", 0, 0, 0, pos, nrm, self.geom.triangles)}, {})

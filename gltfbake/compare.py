@@ -112,11 +112,10 @@ def load_any(path, times=None, animation=FIRST_CLIP) -> tuple[np.ndarray, dict]:
     path = os.fspath(path)
     if path.lower().endswith(".npz"):
         return load_npz(path)
-    from .asset import load
-    from .bake import bake
+    from .api import bake, load
 
     asset = load(path)
-    result = bake(asset, animation=animation, times=times, normals=False)
+    result = bake(asset, animation=animation, times=times, normals=False).result()
     prims = {}
     for key, bp in result.primitives.items():
         extras = asset.gltf.meshes[bp.mesh].extras or {}

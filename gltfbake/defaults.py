@@ -1,5 +1,5 @@
 """The one home of gltfbake's defaults, read by the library, the command line and the pytest
-plugin alike (so ``--help``, ``asset.bake()`` and the fixture cannot disagree)."""
+plugin alike (so ``--help``, ``gltfbake.bake(asset).result()`` and the fixture cannot disagree)."""
 from __future__ import annotations
 
 

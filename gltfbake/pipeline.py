@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import os
 
-from dataclasses import asdict
-
-from .bake import Bake
-from .defaults import FIRST_CLIP
+from .engine.bake import Bake
 from .options import BakeOptions, WriteOptions
 from .names import unique_names
 from .writers import FOLDER_FORMATS
@@ -37,29 +34,24 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
     Before anything is read past the document, every planned output is checked against the files
     the asset names (itself, its buffers and images): writing over any of them is refused.
     Returns the writer's report plus the bakes made."""
-    from .asset import load
-    from .writers import infer_format, options_for
-    from .writers import write as write_one
-    from .writers import write_multi
+    from .api import load
+    from .writers import infer_format, write_source
     from .writers.atomic import transaction
 
     fmt = infer_format(output, write.format)  # a bad name fails before the bake, not after
     asset = load(input)
-    common = dict(bake.bake_kwargs(), progress=progress)
-    options = options_for(fmt, dict(asdict(write), normals=bake.normals))
     with transaction(protect=asset.doc.referenced_files()) as outputs:
         for path, folder in planned_outputs(output, fmt, depfile):
             outputs.claim(path, folder=folder)
         if make_parents:
             outputs.make_parents(output)
         if write.all_animations and asset.gltf.animations:
-            bakes = [(label, Bake(asset, animation=i, **common)) for i, label in enumerate(clip_labels(asset))]
-            info = write_multi(bakes, output, format=fmt, **options)
+            bakes = [(label, Bake(asset, bake, animation=i, progress=progress))
+                     for i, label in enumerate(clip_labels(asset))]
+            info = write_source(bakes, output, write.replace(format=fmt))
         else:
-            animation = FIRST_CLIP if bake.animation is None else bake.animation
-            job = Bake(asset, animation=animation, **common)
-            bakes = [(None, job)]
-            info = write_one(job, output, format=fmt, **options)
+            bakes = [(None, Bake(asset, bake, progress=progress))]
+            info = write_source(bakes[0][1], output, write.replace(format=fmt))
         if depfile:
             write_depfile(depfile, output, asset.doc.files_read)
     info["bakes"] = bakes

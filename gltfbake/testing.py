@@ -41,7 +41,7 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
         update = _update_option or os.environ.get(UPDATE_ENV) == "1"
     if not isinstance(asset, gltfbake.Asset):
         asset = gltfbake.load(asset)
-    result = asset.bake(animation=animation, times=times, fps=fps, **bake_options)
+    result = gltfbake.bake(asset, animation=animation, times=times, fps=fps, **bake_options).result()
     golden = os.fspath(golden)
     if update:
         os.makedirs(os.path.dirname(os.path.abspath(golden)), exist_ok=True)

@@ -41,8 +41,8 @@ def closed_volume(positions, triangles):
 def twist_rows(fps=4):
     asset = gltfbake.load(os.path.join(HERE, "twist_bar.glb"))
     rows = []
-    lbs = asset.bake(fps=fps)
-    dqs = asset.bake(fps=fps, skinning="dqs")
+    lbs = gltfbake.bake(asset, fps=fps).result()
+    dqs = gltfbake.bake(asset, fps=fps, skinning="dqs").result()
     key = next(iter(lbs.primitives))
     tri = lbs[key].indices
     rest = None
@@ -63,8 +63,8 @@ def elbow_rows(times=(0.0, 0.4, 0.5, 0.7, 1.0)):
     rest_p = asset.geometry(0, 0).positions
     col = np.flatnonzero(np.abs(rest_p[:, 0] - 1.0) < 1e-6)
     top, bottom = col[np.argmax(rest_p[col, 1])], col[np.argmin(rest_p[col, 1])]
-    lbs = asset.bake(animation="bend", times=list(times))
-    dqs = asset.bake(animation="bend", times=list(times), skinning="dqs")
+    lbs = gltfbake.bake(asset, animation="bend", times=list(times)).result()
+    dqs = gltfbake.bake(asset, animation="bend", times=list(times), skinning="dqs").result()
     key = next(iter(lbs.primitives))
     width = float(rest_p[top, 1] - rest_p[bottom, 1])
     return [(t, *(float(np.linalg.norm(r[key].positions[f, top] - r[key].positions[f, bottom])) / width

@@ -199,9 +199,9 @@ def run_case(path: str, times=(0.0, 0.37, 1.0), write_to: str | None = None) -> 
         warnings.simplefilter("ignore")
         try:
             asset = gltfbake.load(path)
-            res = asset.bake(times=list(times))
+            res = gltfbake.bake(asset, times=list(times)).result()
             if write_to:
-                from gltfbake.bake import Bake
+                from gltfbake import Bake
                 from gltfbake.writers import write
 
                 for fmt in ("glb", "obj"):

@@ -79,7 +79,7 @@ def test_quantized_positions_with_node_scale(tmp_path):
     b.node(root=True, mesh=m, scale=[4.0, 4.0, 4.0])
     b.gltf["extensionsUsed"] = b.gltf["extensionsRequired"] = ["KHR_mesh_quantization"]
     b.save(tmp_path / "q.glb")
-    p = gltfbake.load(tmp_path / "q.glb").bake(animation=None)["node0_mesh0_prim0"].positions[0]
+    p = gltfbake.bake(gltfbake.load(tmp_path / "q.glb"), animation=None).result()["node0_mesh0_prim0"].positions[0]
     np.testing.assert_allclose(p, [[4, 0, 0], [0, -4, 0], [0, 0, 4 * 16384 / 32767]], rtol=1e-6)
 
 
@@ -89,7 +89,7 @@ def test_gltf_with_external_bin_and_data_uri(tmp_path):
     arm2d().save(tmp_path / "ext.gltf")
     arm2d().save(tmp_path / "emb.gltf", embed=True)
     arm2d().save(tmp_path / "bin.glb")
-    results = [gltfbake.load(tmp_path / n).bake(times=[0.7])["node3_mesh0_prim0"].positions
+    results = [gltfbake.bake(gltfbake.load(tmp_path / n), times=[0.7]).result()["node3_mesh0_prim0"].positions
                for n in ("ext.gltf", "emb.gltf", "bin.glb")]
     np.testing.assert_array_equal(results[0], results[1])
     np.testing.assert_array_equal(results[0], results[2])

@@ -72,7 +72,7 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
     import gltfbake
     from gltfbake.writers import zipstore
 
-    res = gltfbake.load(ARM).bake(times=[0.0])
+    res = gltfbake.bake(gltfbake.load(ARM), times=[0.0]).result()
     out = tmp_path / "x.npz"
     out.write_bytes(b"old")
 

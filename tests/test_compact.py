@@ -81,7 +81,7 @@ def test_normals_are_fitted_and_their_error_reported(tmp_path):
     report says how far, measured against three.js's playback of the file."""
     import gltfbake
 
-    ref = gltfbake.load(TWIST).bake(fps=30)
+    ref = gltfbake.bake(gltfbake.load(TWIST), fps=30).result()
     (key,) = ref.primitives
     for basis in ("frames", "auto"):
         out = tmp_path / f"{basis}.glb"
@@ -280,7 +280,7 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint, tiles, monkeypatch):
 def _small_rig_and_its_plan(tmp_path):
     """(a 3,000-vertex rig with normals, its compact plan at 1e-3 as the search makes it)."""
     import gltfbake
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
     from gltfbake.samples import scalable_rig
     from gltfbake.writers import compact
 
@@ -294,7 +294,7 @@ def test_one_candidate_is_built_as_it_is_searched_and_writes_what_kept_vectors_w
     basis is found, so the vectors of all regions are never in memory at once, and _build
     (which takes them all) is not called.  Made to miss once, the general path builds the
     same file from kept vectors: the same targets, encodings and weights, byte for byte."""
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
     from gltfbake.writers import compact
 
     general = []
@@ -327,7 +327,7 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     With a first pass far short of K and a lower bound that proves nothing (K = the miss + 1)
     the first build must miss, and the file must still be within D with the targets of the
     normal search."""
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
     from gltfbake.writers import compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)
@@ -357,7 +357,7 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
     """The build measures positions against D; the normals' bound (NORMAL_FIT plus the
     rounding, in degrees) is what only a measured search holds, so an unmeasured build over it
     is searched again too.  Here the first build is made to report normals off by 30 degrees."""
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
     from gltfbake.writers import compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)

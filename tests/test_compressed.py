@@ -191,12 +191,12 @@ def test_missing_decoder_names_the_extra(tmp_path, monkeypatch):
 
     monkeypatch.setitem(sys.modules, "DracoPy", None)
     with pytest.raises(gltfbake.GltfError, match=r"gltfbake\[draco\]"):
-        gltfbake.load(compressed(asset_file("Fox"), "draco")).bake(animation=0, times=[0.0, 0.5])
+        gltfbake.bake(gltfbake.load(compressed(asset_file("Fox"), "draco")), animation=0, times=[0.0, 0.5]).result()
     monkeypatch.setitem(sys.modules, "meshoptimizer", None)
     monkeypatch.setitem(sys.modules, "meshoptimizer._loader", None)
     meshopt._lib.cache_clear()
     try:
         with pytest.raises(gltfbake.GltfError, match=r"gltfbake\[meshopt\]"):
-            gltfbake.load(compressed(asset_file("Fox"), "meshopt")).bake(animation=0, times=[0.0, 0.5])
+            gltfbake.bake(gltfbake.load(compressed(asset_file("Fox"), "meshopt")), animation=0, times=[0.0, 0.5]).result()
     finally:
         meshopt._lib.cache_clear()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.bake import Bake
+from gltfbake import Bake
 from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
 from shared import ARM_GLB, TWIST, asset_file, diag, run, shared_dir
@@ -27,8 +27,8 @@ def usd_reference(bake: Bake, key: str):
     pr = next(p for p in bake.prims if p.key == key)
     hier = asset.hierarchy
     world = hier.world_matrices(hier.local_matrices(bake.times, bake.clip))
-    mats = skinning.joint_matrices(world, pr.joint_nodes, pr.ibm)
-    joints, weights = pr.plan.joints, pr.plan.weights
+    joint_nodes, ibm, joints, weights = asset.skin_inputs(asset.gltf.nodes[pr.inst.node].skin, pr.inst, pr.primitive)
+    mats = skinning.joint_matrices(world, joint_nodes, ibm)
     n_inf = joints.shape[1]
     jidx = Vt.IntArray([int(j) for j in joints.ravel()])
     jw = Vt.FloatArray([float(w) for w in weights.ravel()])
@@ -58,7 +58,7 @@ def check(path, animation=0, times=None, normal_deg=0.1, fps=15):
     res = bake.result()
     worst = {}
     for pr in bake.prims:
-        if not pr.skinned:
+        if not pr.info.skinned:
             continue
         ref_p, ref_n = usd_reference(bake, pr.key)
         got = res[pr.key]
@@ -180,8 +180,8 @@ def test_two_influence_sets_and_single_influences_equal_lbs(tmp_path):
     b.save(tmp_path / "sets.glb")
     check(tmp_path / "sets.glb")
     asset = gltfbake.load(tmp_path / "sets.glb")
-    lbs = asset.bake(fps=10)["node3_mesh0_prim0"].positions
-    dq = asset.bake(fps=10, skinning="dqs")["node3_mesh0_prim0"].positions
+    lbs = gltfbake.bake(asset, fps=10).result()["node3_mesh0_prim0"].positions
+    dq = gltfbake.bake(asset, fps=10, skinning="dqs").result()["node3_mesh0_prim0"].positions
     rigid = asset.geometry(0, 0).positions[:, 0] < 1.0
     np.testing.assert_allclose(dq[:, rigid], lbs[:, rigid], atol=1e-6)
 
@@ -193,8 +193,8 @@ def test_a_reflecting_joint_falls_back_to_lbs_with_a_warning(tmp_path):
     b.save(tmp_path / "mirror.glb")
     asset = gltfbake.load(tmp_path / "mirror.glb")
     with pytest.warns(gltfbake.GltfWarning, match="reflection"):
-        dq = asset.bake(times=[1.0], skinning="dqs")["node3_mesh0_prim0"].positions
-    lbs = asset.bake(times=[1.0])["node3_mesh0_prim0"].positions
+        dq = gltfbake.bake(asset, times=[1.0], skinning="dqs").result()["node3_mesh0_prim0"].positions
+    lbs = gltfbake.bake(asset, times=[1.0]).result()["node3_mesh0_prim0"].positions
     np.testing.assert_allclose(dq, lbs, atol=1e-6)  # every vertex here has a reflecting joint at t = 1
 
 
@@ -207,8 +207,8 @@ def mid_radius(positions, x=1.0):
 
 def test_dqs_keeps_the_twisted_bars_radius_where_lbs_collapses_it(tmp_path):
     asset = gltfbake.load(TWIST)
-    lbs = asset.bake(fps=10)["node2_mesh0_prim0"].positions
-    dq = asset.bake(fps=10, skinning="dqs")["node2_mesh0_prim0"].positions
+    lbs = gltfbake.bake(asset, fps=10).result()["node2_mesh0_prim0"].positions
+    dq = gltfbake.bake(asset, fps=10, skinning="dqs").result()["node2_mesh0_prim0"].positions
     rest = mid_radius(lbs[:1])[0]
     assert mid_radius(lbs)[-1] < 0.5 * rest  # the candy wrapper: LBS loses more than half at 180 degrees
     np.testing.assert_allclose(mid_radius(dq), rest, rtol=0.01)
@@ -242,9 +242,9 @@ def test_the_c_epilogue_writes_the_numpy_paths_bytes(tmp_path, monkeypatch, case
         _strip(b, nodes, _three_way)
         b.save(tmp_path / "s.glb")
         path = tmp_path / "s.glb"
-    native = gltfbake.load(path).bake(fps=20, skinning="dqs")
+    native = gltfbake.bake(gltfbake.load(path), fps=20, skinning="dqs").result()
     monkeypatch.setenv("GLTFBAKE_KERNEL", "numpy")
-    plain = gltfbake.load(path).bake(fps=20, skinning="dqs")
+    plain = gltfbake.bake(gltfbake.load(path), fps=20, skinning="dqs").result()
     for key, p in native.primitives.items():
         assert np.array_equal(p.positions, plain[key].positions)
         assert np.array_equal(p.normals, plain[key].normals)

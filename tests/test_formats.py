@@ -177,7 +177,7 @@ def test_single_clip_replay_names_its_clip(tmp_path):
 
 def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
     import gltfbake
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
 
     job = Bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), times=[0.0, 0.5])
     pos, fn = job.frames(0, 2)["node0_mesh0_prim0"]
@@ -189,7 +189,7 @@ def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
     """The tetrahedron is rigid under its spin: volume 1/6 and area (3 + sqrt 3) / 2 every frame."""
     import gltfbake
 
-    res = gltfbake.load(tetra_asset(tmp_path / "t.glb")).bake(fps=4)
+    res = gltfbake.bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), fps=4).result()
     prim = res["node0_mesh0_prim0"]
     for f in range(len(res.times)):
         mesh = prim.to_trimesh(f)

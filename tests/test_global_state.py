@@ -27,11 +27,11 @@ def test_two_bakes_on_two_threads_give_the_bytes_of_one(tmp_path):
 
     scalable_rig(vertices=40_000, joints=16, duration=2.0).save(tmp_path / "rig.glb")
     asset = gltfbake.load(tmp_path / "rig.glb")
-    alone = asset.bake(fps=30)["node16_mesh0_prim0"].positions
+    alone = gltfbake.bake(asset, fps=30).result()["node16_mesh0_prim0"].positions
     out = [None, None]
 
     def run(i):
-        out[i] = gltfbake.load(tmp_path / "rig.glb").bake(fps=30)["node16_mesh0_prim0"].positions
+        out[i] = gltfbake.bake(gltfbake.load(tmp_path / "rig.glb"), fps=30).result()["node16_mesh0_prim0"].positions
 
     threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
     for t in threads:

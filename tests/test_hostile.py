@@ -163,7 +163,7 @@ def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
     r, peak = run("bake", ARM, "-o", tmp_path / "o.npz", "--frames", 1_000_000_000)
     assert r.returncode == 2 and peak < 300
     with pytest.raises(gltfbake.GltfbakeError):
-        gltfbake.load(ARM).bake(times=np.zeros(10_000_001))
+        gltfbake.bake(gltfbake.load(ARM), times=np.zeros(10_000_001)).result()
     assert os.listdir(tmp_path) == ["idx.gltf", "pos.gltf"]
 
 

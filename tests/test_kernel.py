@@ -28,21 +28,21 @@ def _naive(asset, times):
 
 def test_kernel_matches_the_naive_loop_with_two_influence_sets(rig):
     t = np.linspace(0, 2, 9)
-    (res,) = rig.bake(times=t).primitives.values()
+    (res,) = gltfbake.bake(rig, times=t).result().primitives.values()
     pos, nrm = _naive(rig, t)
-    assert res.info["influences"] == 6
+    assert res.info.influences == 6
     np.testing.assert_allclose(res.positions, pos, atol=2e-6)
     np.testing.assert_allclose(res.normals, nrm, atol=2e-6)
 
 
 def test_threads_and_precision_do_not_change_the_result(rig):
     t = np.linspace(0, 2, 140)  # more than one block of frames and of vertices
-    one = rig.bake(times=t, threads=1)
-    two = rig.bake(times=t, threads=2)
+    one = gltfbake.bake(rig, times=t, threads=1).result()
+    two = gltfbake.bake(rig, times=t, threads=2).result()
     for k in one.primitives:
         assert one[k].positions.tobytes() == two[k].positions.tobytes()
         assert one[k].normals.tobytes() == two[k].normals.tobytes()
-    dbl = rig.bake(times=t, precision="double")
+    dbl = gltfbake.bake(rig, times=t, precision="double").result()
     for k in one.primitives:
         np.testing.assert_allclose(one[k].positions, dbl[k].positions, atol=1e-6)
 
@@ -87,8 +87,8 @@ def test_single_precision_keeps_its_digits_far_from_the_origin(tmp_path):
     b.save(tmp_path / "far.glb")
     asset = gltfbake.load(tmp_path / "far.glb")
     t = np.linspace(0, 1, 11)
-    single = asset.bake(times=t)["node3_mesh0_prim0"].positions
-    double = asset.bake(times=t, precision="double")["node3_mesh0_prim0"].positions
+    single = gltfbake.bake(asset, times=t).result()["node3_mesh0_prim0"].positions
+    double = gltfbake.bake(asset, times=t, precision="double").result()["node3_mesh0_prim0"].positions
     assert np.abs(single.astype(np.float64) - double).max() <= np.spacing(np.float32(1000.0))
 
 
@@ -139,7 +139,7 @@ def test_the_finite_check_flags_nan_and_huge_but_finite_output_still_bakes(tmp_p
     b = arm2d()
     b.gltf["nodes"][0]["translation"] = [1e20, 0.0, 0.0]
     b.save(tmp_path / "far.glb")
-    (res,) = gltfbake.load(tmp_path / "far.glb").bake(times=[0.0, 0.5]).primitives.values()
+    (res,) = gltfbake.bake(gltfbake.load(tmp_path / "far.glb"), times=[0.0, 0.5]).result().primitives.values()
     assert np.all(np.isfinite(res.positions)) and np.allclose(res.positions[..., 0], 1e20, rtol=1e-6)
 
 
@@ -243,7 +243,7 @@ def test_a_reordered_bake_gives_every_vertex_the_bytes_it_had(rig, skinning):
     """Bake.reordered (compact replays bake in their regions' order): vertex i of the new bake
     is the file's vertex order[i], to the rounding (its blocks hold other vertices, so other
     joints: see test_block_size_changes_at_most_the_rounding)."""
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
 
     bake = Bake(rig, times=np.linspace(0, 2, 40), skinning=skinning)
     (key,) = [pr.key for pr in bake.prims]
@@ -261,7 +261,7 @@ def test_how_a_writer_walks_the_bake_does_not_change_the_bytes(rig, skinning):
     """BLAS rounds a product's rows by the product's shape (on AMD's Zen, by a row's place in it
     too), so the kernel's products are the bake's own groups of frames, whatever chunks a writer
     asks for: the in-memory bake and chunks of any multiple of group_frames agree bit for bit."""
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
 
     bake = Bake(rig, times=np.linspace(0, 2, 77), skinning=skinning)
     (key,) = [pr.key for pr in bake.prims]
@@ -298,7 +298,7 @@ def _flat_morph_grid(b, n=6):
 
 
 def test_a_reordered_flat_morphed_bake_keeps_its_faces_and_names_the_files_vertex(build):
-    from gltfbake.bake import Bake
+    from gltfbake import Bake
     from gltfbake.builder import GltfBuilder
     from gltfbake.errors import GltfError
 

@@ -61,7 +61,7 @@ def test_all_animations_npz_glb_and_folders(tmp_path):
     assert replay.animation_names == ["bend", "wave"]
     with np.load(tmp_path / "all.npz") as d:
         for clip in ("bend", "wave"):
-            res = replay.bake(animation=clip, times=d[f"{clip}/times"])
+            res = gltfbake.bake(replay, animation=clip, times=d[f"{clip}/times"]).result()
             np.testing.assert_allclose(res["node0_mesh0_prim0"].positions, d[f"{clip}/node3_mesh0_prim0/positions"],
                                        atol=1e-5)
     r = cli("bake", ARM, "-o", tmp_path / "objs", "--format", "obj", "--all-animations", "--fps", 5)
@@ -118,7 +118,7 @@ def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
     assert "error: bad.gltf: /skins/0/inverseBindMatrices: accessor 5 has 2 matrices, skin has 3 joints" in r.stderr
     assert "2 of 3 baked, 1 failed" in r.stderr
     assert sorted(os.listdir(tmp_path / "out")) == ["good1.npz", "good2.npz"]
-    single = gltfbake.load(ARM_GLB).bake(fps=5)
+    single = gltfbake.bake(gltfbake.load(ARM_GLB), fps=5).result()
     with np.load(tmp_path / "out" / "good1.npz") as d:
         np.testing.assert_array_equal(d["node3_mesh0_prim0/positions"], single["node3_mesh0_prim0"].positions)
 

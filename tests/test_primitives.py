@@ -27,7 +27,7 @@ def _asset(tmp_path, mode, indices=None, normals=False):
 
 
 def test_strip_primitive_bakes_as_triangles(tmp_path):
-    res = _asset(tmp_path, 5).bake(animation=None)
+    res = gltfbake.bake(_asset(tmp_path, 5), animation=None).result()
     np.testing.assert_array_equal(res["node0_mesh0_prim0"].indices, [[0, 1, 2], [1, 3, 2]])
     # both triangles face +z (the strip's winding formula keeps them front-facing): flat, per face
     assert res["node0_mesh0_prim0"].normals is None
@@ -37,17 +37,17 @@ def test_strip_primitive_bakes_as_triangles(tmp_path):
 def test_points_and_lines_are_skipped_with_a_warning_and_nothing_is_an_error(tmp_path):
     with pytest.warns(gltfbake.GltfWarning, match="LINES primitive skipped"):
         with pytest.raises(gltfbake.GltfError, match="nothing to bake"):
-            _asset(tmp_path, 1).bake(animation=None)
+            gltfbake.bake(_asset(tmp_path, 1), animation=None).result()
 
 
 def test_flat_normals_of_shared_vertices_are_per_face(tmp_path):
     # triangle 0 faces +z; triangle 1 (reusing vertices 1 and 2) faces -z: a shared vertex
     # cannot hold both, so flat normals are one per face
-    res = _asset(tmp_path, 4, indices=[0, 1, 2, 1, 2, 3]).bake(animation=None)
+    res = gltfbake.bake(_asset(tmp_path, 4, indices=[0, 1, 2, 1, 2, 3]), animation=None).result()
     np.testing.assert_allclose(res["node0_mesh0_prim0"].face_normals[0], [[0, 0, 1], [0, 0, -1]], atol=1e-7)
 
 
 def test_a_partial_triangle_is_dropped_with_a_warning(tmp_path):
     with pytest.warns(gltfbake.GltfWarning, match="4 indices are not a whole number of triangles"):
-        res = _asset(tmp_path, 4, indices=[0, 1, 2, 3]).bake(animation=None)
+        res = gltfbake.bake(_asset(tmp_path, 4, indices=[0, 1, 2, 3]), animation=None).result()
     np.testing.assert_array_equal(res["node0_mesh0_prim0"].indices, [[0, 1, 2]])

@@ -26,7 +26,7 @@ def test_matches_threejs(asset_name, case):
     asset = gltfbake.load(asset_file(asset_name))
     anim = None if man["animation"] is None else man["animation"]["index"]
     with _nowarn():
-        result = asset.bake(animation=anim, times=man["times"])
+        result = gltfbake.bake(asset, animation=anim, times=man["times"]).result()
     assert set(result.primitives) == set(ref), "same primitives baked as three.js"
     np.testing.assert_array_equal(result.times, np.asarray(man["times"]))
     dev = _rotation_key_deviation(asset, asset.clip(anim))

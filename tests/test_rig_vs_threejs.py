@@ -103,7 +103,7 @@ def build_rig(path, seed=3):
 def test_complex_rig_matches_threejs(tmp_path, clip):
     src = build_rig(tmp_path / "rig.glb")
     asset = gltfbake.load(src)
-    res = asset.bake(animation=clip, fps=30)
+    res = gltfbake.bake(asset, animation=clip, fps=30).result()
     assert len(res.primitives) == 4  # two skinned primitives, the prop at two nodes
     import subprocess
     import sys

@@ -2,6 +2,8 @@
 import numpy as np
 import pytest
 
+import gltfbake
+
 from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
 
@@ -47,7 +49,7 @@ def test_two_joint_bend_at_known_angles(build):
             [root, elbow], ibm=[np.eye(4), translate(-1)], normals=[[0, 1, 0]] * 3,
             mesh_node_fields={"translation": [10.0, 0.0, 0.0]})
     b.clip("clip", [(elbow, "rotation", [0, 1], quat_axis_angle(Z, [0, 90]), "LINEAR")])
-    res = build(b).bake(times=[0.0, 0.5, 1.0])
+    res = gltfbake.bake(build(b), times=[0.0, 0.5, 1.0]).result()
     (prim,) = res.primitives.values()
     for f, theta in enumerate([0.0, 45.0, 90.0]):
         r0, r01 = rot_z(30), rot_z(30 + theta)
@@ -65,7 +67,7 @@ def test_inverse_bind_defaults_to_identity(build):
     b = GltfBuilder()
     j = b.node(root=True, translation=[1.0, 2.0, 3.0])
     skinned(b, [[0, 0, 0], [1, 1, 1]], [[0] * 4] * 2, [[1, 0, 0, 0]] * 2, [j])
-    (prim,) = build(b).bake(animation=None).primitives.values()
+    (prim,) = gltfbake.bake(build(b), animation=None).result().primitives.values()
     np.testing.assert_allclose(prim.positions[0], [[1, 2, 3], [2, 3, 4]], atol=1e-6)
 
 
@@ -75,9 +77,9 @@ def test_eight_influences_use_both_sets(build):
     joints = [b.node(root=True, translation=[float(i + 1), 0.0, 0.0]) for i in range(8)]
     w = [[0.125] * 4]
     skinned(b, [[0, 0, 0]], [[0, 1, 2, 3]], w, joints, extra_sets=[([[4, 5, 6, 7]], w)])
-    (prim,) = build(b).bake(animation=None).primitives.values()
+    (prim,) = gltfbake.bake(build(b), animation=None).result().primitives.values()
     np.testing.assert_allclose(prim.positions[0, 0], [np.mean(np.arange(1, 9)), 0, 0], atol=1e-6)
-    assert prim.info["influences"] == 8
+    assert prim.info.influences == 8
 
 
 def test_normalized_integer_weights(build):
@@ -91,7 +93,7 @@ def test_normalized_integer_weights(build):
     m = b.add("meshes", {"primitives": [{"attributes": attrs}]})
     s = b.add("skins", {"joints": [j0, j1]})
     b.node(root=True, mesh=m, skin=s)
-    (prim,) = build(b).bake(animation=None).primitives.values()
+    (prim,) = gltfbake.bake(build(b), animation=None).result().primitives.values()
     np.testing.assert_allclose(prim.positions[0, :, 1], [127.0, 255.0], atol=1e-4)
 
 
@@ -103,7 +105,7 @@ def test_weights_that_do_not_sum_to_one_are_renormalised_with_a_warning(build):
     j1 = b.node(root=True, translation=[0.0, 4.0, 0.0])
     skinned(b, [[0, 0, 0]], [[0, 1, 0, 0]], [[0.25, 0.25, 0, 0]], [j0, j1])
     with pytest.warns(gltfbake.GltfWarning, match="do not sum to 1"):
-        (prim,) = build(b).bake(animation=None).primitives.values()
+        (prim,) = gltfbake.bake(build(b), animation=None).result().primitives.values()
     np.testing.assert_allclose(prim.positions[0, 0], [0, 2, 0], atol=1e-6)
 
 
@@ -113,7 +115,7 @@ def test_normals_use_the_inverse_transpose(build):
     j = b.node(root=True, scale=[2.0, 1.0, 1.0])
     n = np.array([[1.0, 1.0, 0.0]]) / np.sqrt(2)
     skinned(b, [[1, 1, 0]], [[0] * 4], [[1, 0, 0, 0]], [j], normals=n)
-    (prim,) = build(b).bake(animation=None).primitives.values()
+    (prim,) = gltfbake.bake(build(b), animation=None).result().primitives.values()
     expected = np.array([0.5, 1.0, 0.0]) / np.linalg.norm([0.5, 1.0, 0.0])
     np.testing.assert_allclose(prim.normals[0, 0], expected, atol=1e-6)
     np.testing.assert_allclose(prim.positions[0, 0], [2, 1, 0], atol=1e-6)
@@ -127,7 +129,7 @@ def test_rigid_meshes_follow_their_node_and_instances_are_baked_separately(build
     b.node(mesh=m, translation=[1.0, 0.0, 0.0])
     b.node(mesh=m, scale=[2.0, 2.0, 2.0])
     b.clip("clip", [(parent, "translation", [0, 2], [[0, 0, 5], [0, 0, 7]], "LINEAR")])
-    res = build(b).bake(times=[1.0])
+    res = gltfbake.bake(build(b), times=[1.0]).result()
     assert sorted(res.primitives) == ["node1_mesh0_prim0", "node2_mesh0_prim0"]
     np.testing.assert_allclose(res["node1_mesh0_prim0"].positions[0], [[1, 0, 6], [2, 0, 6], [1, 1, 6]], atol=1e-6)
     np.testing.assert_allclose(res["node2_mesh0_prim0"].positions[0], [[0, 0, 6], [2, 0, 6], [0, 2, 6]], atol=1e-6)
@@ -149,14 +151,14 @@ def _morph_asset(b, node_weights=None, mesh_weights=None):
 def test_morph_weight_precedence(build):
     b = GltfBuilder()
     _morph_asset(b, mesh_weights=[0.5, 0.25])
-    p = build(b, "a.glb").bake(animation=None)["node0_mesh0_prim0"].positions
+    p = gltfbake.bake(build(b, "a.glb"), animation=None).result()["node0_mesh0_prim0"].positions
     np.testing.assert_allclose(p[0, 0], [0.5, 0.25, 0])
     b = GltfBuilder()
     node = _morph_asset(b, node_weights=[0.1, 0.2], mesh_weights=[0.5, 0.25])
-    p = build(b, "b.glb").bake(animation=None)["node0_mesh0_prim0"].positions
+    p = gltfbake.bake(build(b, "b.glb"), animation=None).result()["node0_mesh0_prim0"].positions
     np.testing.assert_allclose(p[0, 0], [0.1, 0.2, 0], atol=1e-7)
     b.clip("clip", [(node, "weights", [0, 1], [0, 0, 1, 0.5], "LINEAR")])
-    p = build(b, "c.glb").bake(times=[0.5])["node0_mesh0_prim0"].positions
+    p = gltfbake.bake(build(b, "c.glb"), times=[0.5]).result()["node0_mesh0_prim0"].positions
     np.testing.assert_allclose(p[0, 0], [0.5, 0.25, 0], atol=1e-7)
 
 
@@ -172,7 +174,7 @@ def test_morph_is_applied_before_skinning(build):
     m = b.add("meshes", {"weights": [1.0], "primitives": [{"attributes": attrs, "targets": [{"POSITION": tgt}]}]})
     s = b.add("skins", {"joints": [j]})
     b.node(root=True, mesh=m, skin=s)
-    p = build(b).bake(animation=None)["node1_mesh0_prim0"].positions
+    p = gltfbake.bake(build(b), animation=None).result()["node1_mesh0_prim0"].positions
     np.testing.assert_allclose(p[0, 0], [0, 2, 0], atol=1e-6)
 
 
@@ -183,7 +185,7 @@ def test_sample_arm_tip_matches_forward_kinematics(build):
     import gltfbake
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    res = gltfbake.load(os.path.join(here, "samples", "arm2d.gltf")).bake(animation="bend", times=[1.0])
+    res = gltfbake.bake(gltfbake.load(os.path.join(here, "samples", "arm2d.gltf")), animation="bend", times=[1.0]).result()
     tip = res["node3_mesh0_prim0"].positions[0, 61]  # (3, 0, 0) in the bind pose
     a = np.radians
     expected = (np.array([np.cos(a(30)), np.sin(a(30))]) + [np.cos(a(120)), np.sin(a(120))]
@@ -198,7 +200,7 @@ def test_flat_normals_of_a_mirrored_node_keep_facing_out(build):
     pos = b.accessor(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), target=ARRAY_BUFFER)
     m = b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]})
     b.node(root=True, mesh=m, scale=[1.0, 1.0, -1.0])  # mirror in z: +z face normal -> -z
-    n = build(b).bake(animation=None)["node0_mesh0_prim0"].face_normals[0]
+    n = gltfbake.bake(build(b), animation=None).result()["node0_mesh0_prim0"].face_normals[0]
     np.testing.assert_allclose(n, [[0, 0, -1]], atol=1e-7)
 
 
@@ -210,6 +212,6 @@ def test_cubicspline_morph_weights(build):
     samplers = [{"input": b.accessor(np.array([0.0, 2.0], np.float32), minmax=True),
                  "output": b.accessor(vals.reshape(-1)), "interpolation": "CUBICSPLINE"}]
     b.add("animations", {"samplers": samplers, "channels": [{"sampler": 0, "target": {"node": node, "path": "weights"}}]})
-    p = build(b).bake(times=[1.0, 2.0])["node0_mesh0_prim0"].positions
+    p = gltfbake.bake(build(b), times=[1.0, 2.0]).result()["node0_mesh0_prim0"].positions
     # zero tangents: h01(0.5) = 0.5 at mid-interval
     np.testing.assert_allclose(p[:, 0], [[0.5, 0.25, 0], [1.0, 0.5, 0]], atol=1e-7)

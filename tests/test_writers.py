@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.bake import Bake
+from gltfbake import Bake
 from gltfbake.writers import write
 from shared import ARM, REPO, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
 from tools import three_bake, validate
@@ -63,7 +63,7 @@ def test_glb_round_trips_through_our_reader_pygltflib_and_trimesh(tmp_path):
     ref = job.result()
     out = tmp_path / "arm.glb"
     write(job, out)
-    again = gltfbake.load(out).bake(times=TIMES)
+    again = gltfbake.bake(gltfbake.load(out), times=TIMES).result()
     (key,) = ref.primitives
     (back,) = again.primitives.values()
     np.testing.assert_allclose(back.positions, ref[key].positions, atol=1e-6)
@@ -84,7 +84,7 @@ def test_midway_between_frames_is_linear_or_held(tmp_path):
     for interp, expected in (("linear", 0.5 * (p[0] + p[1])), ("step", p[0])):
         out = tmp_path / f"{interp}.glb"
         write(job, out, interpolation=interp)
-        got = gltfbake.load(out).bake(times=[0.25])
+        got = gltfbake.bake(gltfbake.load(out), times=[0.25]).result()
         np.testing.assert_allclose(next(iter(got.primitives.values())).positions[0], expected, atol=1e-6)
 
 
@@ -220,8 +220,8 @@ def test_local_space_is_the_mesh_nodes_frame(tmp_path):
     b.gltf["nodes"][3]["translation"] = [10.0, 0.0, 0.0]  # the skinned mesh's node (ignored in world space)
     b.save(tmp_path / "moved.glb")
     asset = gltfbake.load(tmp_path / "moved.glb")
-    world = asset.bake(times=[0.6])
-    local = asset.bake(times=[0.6], space="local")
+    world = gltfbake.bake(asset, times=[0.6]).result()
+    local = gltfbake.bake(asset, times=[0.6], space="local").result()
     (k,) = world.primitives
     np.testing.assert_allclose(local[k].positions, world[k].positions - [10, 0, 0], atol=1e-5)
     np.testing.assert_allclose(local[k].normals, world[k].normals, atol=1e-6)
@@ -246,7 +246,7 @@ def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
     b.gltf["nodes"][3]["scale"] = [0.0, 1.0, 1.0]
     b.save(tmp_path / "flat.glb")
     with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
-        gltfbake.load(tmp_path / "flat.glb").bake(times=[0.0], space="local")
+        gltfbake.bake(gltfbake.load(tmp_path / "flat.glb"), times=[0.0], space="local").result()
 
 
 def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
@@ -280,7 +280,7 @@ def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypat
     asset = gltfbake.load(tmp_path / "rig.glb")
     times = np.linspace(0, 1, 31)
     npz.write_npz(Bake(asset, times=times, normals=normals).result(), tmp_path / "mem.npz", normals=normals)
-    monkeypatch.setattr("gltfbake.bake.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of one group (24 frames), the last short
+    monkeypatch.setattr("gltfbake.engine.frames.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of one group (24 frames), the last short
     npz.write_npz(Bake(asset, times=times, normals=normals), tmp_path / "str.npz", normals=normals)
     assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
     assert zipfile.ZipFile(tmp_path / "str.npz").testzip() is None  # every CRC checks out
@@ -313,7 +313,7 @@ def test_a_failure_midway_through_a_streamed_npz_leaves_nothing(tmp_path, monkey
         return real(s, e, **kw)
 
     monkeypatch.setattr(job, "frames", frames)
-    monkeypatch.setattr("gltfbake.bake.CHUNK_BYTES", 1)  # one frame per chunk
+    monkeypatch.setattr("gltfbake.engine.frames.CHUNK_BYTES", 1)  # one frame per chunk
     with pytest.raises(RuntimeError):
         write(job, tmp_path / "out.npz")
     assert os.listdir(tmp_path) == []

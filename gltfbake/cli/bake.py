@@ -51,10 +51,10 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
             click.echo(f"{head}{what}, {len(job.times)} frames: {job.rule}", err=True)
             for pr in job.prims:
                 i = pr.info
-                kind = f"skinned, {i['influences']} influences" if i["skinned"] else "rigid"
-                morph = f", {i['morph_targets']} morph targets" if i["morph_targets"] else ""
-                click.echo(f"  {pr.key}: {i['vertex_count']} vertices, {i['triangle_count']} triangles, {kind}{morph}, "
-                           f"normals {i['normals']}", err=True)
+                kind = f"skinned, {i.influences} influences" if i.skinned else "rigid"
+                morph = f", {i.morph_targets} morph targets" if i.morph_targets else ""
+                click.echo(f"  {pr.key}: {i.vertex_count} vertices, {i.triangle_count} triangles, {kind}{morph}, "
+                           f"normals {i.normals}", err=True)
     if not quiet:
         files = info["files"]
         where = (files[0] if len(files) == 1 else f"{len(files)} files in {output}" if os.path.isdir(output)

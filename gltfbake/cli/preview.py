@@ -51,19 +51,17 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
             outputs.claim(output)  # never over the input: refused before anything is read
             info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view)
     else:
-        import gltfbake
-
-        from ..bake import Bake
+        from ..api import bake, load
         from ..defaults import FIRST_CLIP
         from ..options import BakeOptions
 
-        asset = gltfbake.load(input)
+        asset = load(input)
         opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
                            times=None if times is None else tuple(times), start=start, end=end, space=space,
                            skinning=skinning, normals=False, scene=scene)
         with transaction(protect=asset.doc.referenced_files()) as outputs:
             outputs.claim(output)  # nor over a file the asset names (its buffers, its images)
-            job = Bake(asset, opts.animation, **opts.bake_kwargs())  # the times, before any evaluation
+            job = bake(asset, opts)  # the times, before any evaluation
             if output.lower().endswith(".gif"):
                 check_gif(len(job.times))
             info = save(Frames.from_bake(job.result()), output, count=count, size=picture_size, view=view)

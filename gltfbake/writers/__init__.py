@@ -1,12 +1,8 @@
-"""Output formats.  Every writer takes a prepared :class:`gltfbake.bake.Bake` and a path and
-writes atomically: a failed bake leaves nothing behind (see :mod:`.atomic`).
-
-What a writer may use of a Bake (its public interface): ``times`` [F], ``clip`` (None for the
-rest pose), ``rule``, ``fps`` and ``fps_grid``, ``space``, ``normals``, ``manifest()``; ``prims``,
-a list of :class:`gltfbake.bake.PreparedPrimitive` (key, instance, geometry, flat, info);
-``chunk_frames()`` and ``chunks(n)``, which yield ``(start, stop, {key: (positions, normals)})``
-a chunk of frames at a time; ``asset`` for what is copied from the source, through
-:mod:`.source` (extra attributes, materials, textures, images).
+"""Output formats.  Every writer takes a :class:`~gltfbake.engine.frames.FrameSource` (a
+:class:`~gltfbake.engine.bake.Bake`, streamed, or the :class:`~gltfbake.engine.result.BakeResult`
+it made: writers cannot tell them apart) and a path, and writes atomically: a failed bake leaves
+nothing behind (see :mod:`.atomic`).  What a writer may read of its source is listed in
+:mod:`gltfbake.engine.frames`.
 
 | format | output | memory |
 |---|---|---|
@@ -107,9 +103,22 @@ def _write(bakes, path, fmt: str, options: dict) -> dict:
 
 
 def write(bake, path, format: str | None = None, **options) -> dict:
-    """Write ``bake`` (a :class:`~gltfbake.bake.Bake`, or a :class:`~gltfbake.bake.BakeResult`
-    for npz); returns {"files": [...], "bytes": N}."""
+    """Write ``bake`` (a :class:`~gltfbake.engine.bake.Bake` or the
+    :class:`~gltfbake.engine.result.BakeResult` it made) with the writer's own options;
+    returns {"files": [...], "bytes": N, "frames": F}.  :func:`gltfbake.write` is the public
+    form (options as a :class:`~gltfbake.options.WriteOptions`)."""
     return _write(bake, path, infer_format(path, format), options)
+
+
+def write_source(source, path, options) -> dict:
+    """Write ``source`` (a frame source, or [(clip label, frame source)] for several clips of one
+    asset) as :class:`~gltfbake.options.WriteOptions` ``options`` say: each format takes the
+    options it declares (:data:`WRITERS`), and normals when its source has them."""
+    from dataclasses import asdict
+
+    fmt = infer_format(path, options.format)
+    first = source[0][1] if isinstance(source, list) else source
+    return _write(source, path, fmt, options_for(fmt, dict(asdict(options), normals=first.normals)))
 
 
 def write_multi(bakes, path, format: str | None = None, **options) -> dict:

@@ -225,13 +225,13 @@ def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names, morph: boo
     m = material_index(asset, geom.mesh, geom.primitive)
     if m is not None:
         prim["material"] = mats.material(m)
-    mesh = {"name": pr.info.get("mesh_name") or pr.key, "primitives": [prim],
+    mesh = {"name": pr.info.mesh_name or pr.key, "primitives": [prim],
             "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
-                                    "primitive": pr.info["primitive"]}}}
+                                    "primitive": pr.info.primitive}}}
     if morph:
         mesh["weights"] = [0.0] * len(names)
         mesh["extras"]["targetNames"] = names
-    return b.node(root=True, name=pr.info.get("node_name") or pr.key, mesh=b.add("meshes", mesh))
+    return b.node(root=True, name=pr.info.node_name or pr.key, mesh=b.add("meshes", mesh))
 
 
 def _animations(b: GltfBuilder, bakes, mesh_nodes, total: int, interpolation: str) -> None:

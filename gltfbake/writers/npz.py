@@ -17,6 +17,7 @@ import zipfile
 
 import numpy as np
 
+from ..engine.result import BakeResult
 from .atomic import atomic_file, pending_path
 from .zipstore import StoredZipWriter
 
@@ -24,7 +25,7 @@ _EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
 class _Frames:
-    """A member filled from a :class:`~gltfbake.bake.Bake` chunk by chunk: the positions
+    """A member filled from a :class:`~gltfbake.engine.bake.Bake` chunk by chunk: the positions
     (``which`` 0) or normals (1) of primitive ``key``."""
 
     def __init__(self, bake, key: str, which: int, shape):
@@ -32,9 +33,10 @@ class _Frames:
 
 
 def _members(item, normals: bool = True, prefix: str = ""):
-    """(name, array or _Frames) in file order, for a BakeResult (arrays in memory) or a Bake."""
+    """(name, array or _Frames) in file order: a BakeResult's arrays as they are, a Bake's frames
+    as they are evaluated."""
     yield prefix + "times", np.asarray(item.times, np.float64)
-    if hasattr(item, "prims"):  # a Bake: its frames are evaluated as they are written
+    if not isinstance(item, BakeResult):  # a Bake: its frames are evaluated as they are written
         for pr in item.prims:
             shape = (len(item.times), pr.geom.vertex_count, 3)
             yield f"{prefix}{pr.key}/positions", _Frames(item, pr.key, 0, shape)
@@ -55,20 +57,16 @@ def _members(item, normals: bool = True, prefix: str = ""):
         yield f"{prefix}{key}/indices", np.asarray(bp.indices, np.uint32)
 
 
-def _manifest(item) -> dict:
-    return item.manifest() if callable(item.manifest) else item.manifest
-
-
 def _all_members(results, normals):
     """``results``: a BakeResult or Bake, or [(clip label, either)] grouped under ``{label}/``."""
     if not isinstance(results, list):
         yield from _members(results, normals)
-        yield "manifest", np.array(json.dumps(_manifest(results), sort_keys=True, indent=1))
+        yield "manifest", np.array(json.dumps(results.manifest, sort_keys=True, indent=1))
         return
     for label, r in results:
         yield from _members(r, normals, f"{label}/")
     manifest = {"generator": "gltfbake", "clips": [label for label, _ in results],
-                "manifests": {label: _manifest(r) for label, r in results}}
+                "manifests": {label: r.manifest for label, r in results}}
     yield "manifest", np.array(json.dumps(manifest, sort_keys=True, indent=1))
 
 
@@ -156,5 +154,5 @@ def _stream(bake, members: dict) -> None:
 
 
 def save(result, path, compress: bool = False) -> dict:
-    """Write a :class:`~gltfbake.bake.BakeResult` (or a Bake, streamed) as NPZ: ``gltfbake.save``."""
+    """Write a :class:`~gltfbake.engine.result.BakeResult` (or a Bake, streamed) as NPZ: ``gltfbake.save``."""
     return write_npz(result, path, compress=compress, normals=True)

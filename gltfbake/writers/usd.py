@@ -76,7 +76,7 @@ def _write_one(bake, path: str, normals: bool) -> list:
     stage.SetDefaultPrim(root.GetPrim())
     root.GetPrim().SetCustomDataByKey("gltfbake", {"input": bake.asset.doc.name, "times_rule": bake.rule,
                                                    "space": bake.space, "skinning": bake.skinning})
-    names = identifiers([f"{pr.info.get('node_name') or ''}_{pr.info.get('mesh_name') or ''}".strip("_") or None
+    names = identifiers([f"{pr.info.node_name or ''}_{pr.info.mesh_name or ''}".strip("_") or None
                          for pr in bake.prims], [pr.key for pr in bake.prims])
     meshes: dict = {}
     extra_files: list = []

@@ -210,7 +210,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
         diag = float(np.linalg.norm(size64))
         ext = "png" if vat_encoding == "png16" else "exr"
         position_file = f"{pr.key}.position.{ext}"
-        entry = {"key": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info["primitive"],
+        entry = {"key": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info.primitive,
                  "vertices": int(pr.geom.vertex_count), **lay, "position_texture": position_file,
                  "bounds": {"min": [float(x) for x in lo], "size": [float(x) for x in size]},
                  "max_position_error": err, "max_position_error_of_diagonal": err / diag if diag > 0 else 0.0}

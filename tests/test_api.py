@@ -1,0 +1,87 @@
+"""The library's three calls (load, bake, write), their options objects, and the one default clip."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+import gltfbake
+from gltfbake.options import BakeOptions, WriteOptions
+from gltfbake.pipeline import bake_file
+
+from shared import ARM, read_gltf
+
+# every format, by output name and format (compact: a glb with a tolerance)
+OUTPUTS = [("a.npz", None, {}), ("a.glb", None, {}), ("a.gltf", None, {"interpolation": "step"}),
+           ("c.glb", None, {"tolerance": 1e-3}), ("obj", "obj", {"frame_start": 1}), ("pc2", "pc2", {}),
+           ("mdd", "mdd", {}), ("a.usda", None, {}), ("vat", "vat", {"vat_encoding": "png16"})]
+
+
+def _files(path) -> dict:
+    if os.path.isfile(path):
+        with open(path, "rb") as fh:
+            return {"": fh.read()}
+    out = {}
+    for root, _, names in os.walk(path):
+        for n in names:
+            with open(os.path.join(root, n), "rb") as fh:
+                out[os.path.relpath(os.path.join(root, n), path)] = fh.read()
+    return out
+
+
+@pytest.mark.parametrize("name, fmt, options", OUTPUTS, ids=[o[0] for o in OUTPUTS])
+def test_a_result_in_memory_writes_the_bytes_its_streamed_bake_writes(tmp_path, name, fmt, options):
+    if name.endswith(".usda"):
+        pytest.importorskip("pxr", reason="usd-core is not installed")
+    job = gltfbake.bake(gltfbake.load(ARM), animation="bend", fps=10)
+    (tmp_path / "s").mkdir()
+    (tmp_path / "m").mkdir()
+    streamed = gltfbake.write(job, tmp_path / "s" / name, format=fmt, **options)
+    in_memory = gltfbake.write(job.result(), tmp_path / "m" / name, format=fmt, **options)
+    assert streamed["bytes"] == in_memory["bytes"] > 0
+    assert _files(tmp_path / "s" / name) == _files(tmp_path / "m" / name)
+
+
+def test_load_bake_write_in_three_calls_and_a_replay_other_readers_open(tmp_path):
+    pygltflib = pytest.importorskip("pygltflib")
+    asset = gltfbake.load(ARM)
+    job = gltfbake.bake(asset, BakeOptions(fps=5), animation="wave")
+    report = gltfbake.write(job, tmp_path / "wave.glb", options=WriteOptions(interpolation="step"))
+    assert report["files"] == [str(tmp_path / "wave.glb")] and report["frames"] == len(job.times) == 11
+    doc = pygltflib.GLTF2().load(str(tmp_path / "wave.glb"))
+    assert [len(m.primitives[0].targets) for m in doc.meshes] == [11]
+    assert doc.animations[0].samplers[0].interpolation == "STEP"
+    np.testing.assert_allclose(job.times, np.arange(11) / 5)
+
+
+def test_rest_pose_is_none_everywhere_and_the_first_clip_is_the_default(tmp_path):
+    asset = gltfbake.load(ARM)  # clips: bend, wave
+    rest = gltfbake.bake(asset, animation=None).result()
+    assert rest.manifest["animation"] is None and len(rest.times) == 1
+    first = gltfbake.bake(asset).result()
+    assert first.manifest["animation"]["name"] == "bend"
+    for options, clip in ((BakeOptions(animation=None), None), (BakeOptions(), "bend"),
+                          (BakeOptions(animation="wave"), "wave")):
+        out = tmp_path / f"{clip}.npz"
+        bake_file(ARM, out, options)
+        with np.load(out) as d:
+            manifest = json.loads(d["manifest"].item())
+            assert (manifest["animation"] or {}).get("name") == clip
+            if clip is None:
+                np.testing.assert_array_equal(d["node3_mesh0_prim0/positions"], rest["node3_mesh0_prim0"].positions)
+
+
+def test_options_name_what_is_wrong():
+    asset = gltfbake.load(ARM)
+    with pytest.raises(gltfbake.UsageError, match="BakeOptions has no option fsp"):
+        gltfbake.bake(asset, fsp=30)
+    with pytest.raises(gltfbake.UsageError, match="skinning must be 'lbs' or 'dqs', not 'xyz'"):
+        BakeOptions(skinning="xyz")
+    with pytest.raises(gltfbake.UsageError, match="WriteOptions has no option tolerence"):
+        gltfbake.write(gltfbake.bake(asset), "x.glb", tolerence=1e-3)
+
+
+def test_the_exact_replay_names_its_meshes_after_the_source(tmp_path):
+    gltfbake.write(gltfbake.bake(ARM, animation="bend", times=[0, 1]), tmp_path / "b.glb")
+    doc, _ = read_gltf(tmp_path / "b.glb")
+    assert doc["meshes"][0]["extras"]["gltfbake"]["source"] == "node3_mesh0_prim0"
