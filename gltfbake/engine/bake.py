@@ -43,9 +43,9 @@ def _check_finite(doc, key, times, pos, nrm, order=None):
             continue
         bad = ~np.isfinite(arr)
         if bad.any():
-            f, v, _ = np.unravel_index(int(np.argmax(bad)), arr.shape)
-            v = v if order is None else int(order[v])
-            raise doc.error(f"{key}: {name} are not finite at t = {times[f]:.9g} s, vertex {v} "
+            f, v, _ = (int(i) for i in np.unravel_index(int(np.argmax(bad)), arr.shape))
+            vertex = v if order is None else int(order[v])
+            raise doc.error(f"{key}: {name} are not finite at t = {times[f]:.9g} s, vertex {vertex} "
                             "(transforms or morph weights overflow float32)")
 
 
@@ -98,9 +98,9 @@ class Bake(FrameSource):
         prepared = [plans.prepare(asset, inst, p, geom, clip, o.normals, self.dtype) for inst, p, geom in found]
         self.prims = [pr for pr, _ in prepared]
         self._plans = [plan for _, plan in prepared]
-        self._needed = sorted({pr.inst.node for pr in self.prims}
-                              | {int(j) for plan in self._plans if plan.skinned for j in plan.joint_nodes})
-        joints = sum(len(plan.joint_nodes) for plan in self._plans if plan.skinned) + len(self.prims)
+        joint_sets = [plan.joint_nodes for plan in self._plans if plan.joint_nodes is not None]
+        self._needed = sorted({pr.inst.node for pr in self.prims} | {int(j) for js in joint_sets for j in js})
+        joints = sum(len(js) for js in joint_sets) + len(self.prims)
         self.budget = Budget.of(asset, clip, [g for _, _, g in found], joints, self._needed, o.normals,
                                 self._strategy.extra_frame_cost)
         self.frame_bytes, self.frame_cost = self.budget.frame_bytes, self.budget.frame_cost
