@@ -15,7 +15,7 @@ from .frames import Primitive, PrimitiveInfo, reorder_primitive
 
 
 @dataclass
-class PrimitivePlan:
+class Evaluation:
     """How one primitive instance is evaluated.
 
     ``joint_nodes`` [J] and ``ibm`` [J, 4, 4] for a skinned primitive (None for a rigid one,
@@ -33,7 +33,7 @@ class PrimitivePlan:
     instance_matrix: np.ndarray | None = None
     reflection_warned: bool = False  # dual quaternions: a reflecting joint was reported once
 
-    def permuted(self, order: np.ndarray) -> PrimitivePlan:
+    def permuted(self, order: np.ndarray) -> Evaluation:
         return replace(self, kernel=self.kernel.permuted(order))
 
 
@@ -67,7 +67,7 @@ def weights_channel(asset, inst, clip, k):
     return None
 
 
-def prepare(asset, inst, p: int, geom, clip, normals: bool, dtype) -> tuple[Primitive, PrimitivePlan]:
+def prepare(asset, inst, p: int, geom, clip, normals: bool, dtype) -> tuple[Primitive, Evaluation]:
     """The writer's view and the engine's plan of primitive ``p`` of instance ``inst``."""
     node = asset.gltf.nodes[inst.node]
     skinned = node.skin is not None
@@ -90,7 +90,7 @@ def prepare(asset, inst, p: int, geom, clip, normals: bool, dtype) -> tuple[Prim
                                   else "from NORMAL"),
                          compression=primitive_compression(asset.gltf, inst.mesh, p) or None,
                          instance=inst.instance)
-    plan = PrimitivePlan(skinned, joint_nodes, ibm, skin_plan)
+    plan = Evaluation(skinned, joint_nodes, ibm, skin_plan)
     if inst.instance is not None:
         plan.instance_matrix = asset.instance_matrices(inst.node)[inst.instance]
     if morph:
