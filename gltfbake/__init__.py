@@ -22,9 +22,10 @@ __all__ = ["load", "bake", "write", "save", "Asset", "Bake", "BakeResult", "Bake
            "WriteOptions", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "UsageError", "__version__"]
 
 _LAZY = {  # numpy loads on first use of these
-    "load": ("api", "load"), "bake": ("api", "bake"), "write": ("api", "write"),
-    "Asset": ("asset", "Asset"), "Bake": ("engine.bake", "Bake"), "BakeResult": ("engine.result", "BakeResult"),
-    "BakedPrimitive": ("engine.result", "BakedPrimitive"), "save": ("writers.npz", "save"),
+    "load": ("gltfbake.api", "load"), "bake": ("gltfbake.api", "bake"), "write": ("gltfbake.api", "write"),
+    "Asset": ("gltfbake.asset", "Asset"), "Bake": ("gltfbake.engine.bake", "Bake"),
+    "BakeResult": ("gltfbake.engine.result", "BakeResult"), "BakedPrimitive": ("gltfbake.engine.result", "BakedPrimitive"),
+    "save": ("gltfbake.writers.npz", "save"),
 }
 
 
@@ -33,7 +34,7 @@ def __getattr__(name):
         import importlib
 
         module, attr = _LAZY[name]
-        return getattr(importlib.import_module(f"{__name__}.{module}"), attr)
+        return getattr(importlib.import_module(module), attr)
     raise AttributeError(f"module 'gltfbake' has no attribute {name!r}")
 
 
