@@ -10,7 +10,7 @@ from .bake import Bake
 from .defaults import FIRST_CLIP
 from .options import BakeOptions, WriteOptions
 from .names import unique_names
-from .writers import FOLDER_FORMATS
+from .writers import FOLDER_FORMATS, WriteReport
 
 
 def clip_labels(asset) -> list:
@@ -31,12 +31,12 @@ def planned_outputs(output, fmt: str, depfile=None) -> list:
 
 
 def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOptions = WriteOptions(), *,
-              depfile=None, progress=None, make_parents=False) -> dict:
+              depfile=None, progress=None, make_parents=False) -> WriteReport:
     """Bake ``input`` to ``output`` (and ``depfile``): everything is written, or nothing.
 
     Before anything is read past the document, every planned output is checked against the files
     the asset names (itself, its buffers and images): writing over any of them is refused.
-    Returns the writer's report plus the bakes made."""
+    Returns the writer's report with the bakes made (``bakes``)."""
     from .asset import load
     from .writers import infer_format, options_for
     from .writers import write as write_one
@@ -62,7 +62,7 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
             info = write_one(job, output, format=fmt, **options)
         if depfile:
             write_depfile(depfile, output, asset.doc.files_read)
-    info["bakes"] = bakes
+    info.bakes = bakes
     return info
 
 

@@ -1,5 +1,6 @@
 """Compact morph-target replays (issue 14): smaller files that three.js plays back within the
 asked tolerance of the full bake at every baked time, clean for the Khronos glTF-Validator."""
+import dataclasses
 import os
 
 import numpy as np
@@ -301,24 +302,24 @@ def test_one_candidate_is_built_as_it_is_searched_and_writes_what_kept_vectors_w
     real_build, real_assemble = compact._build, compact._assemble
     monkeypatch.setattr(compact, "_build", lambda *a, **k: general.append(1) or real_build(*a, **k))
     asset, want = _small_rig_and_its_plan(tmp_path)
-    assert not general and want["max_error"] <= 1e-3
+    assert not general and want.max_error <= 1e-3
     assembled = []
 
     def assemble(*args, **kw):
         result = real_assemble(*args, **kw)
         assembled.append(1)
-        return dict(result, max_error=np.inf) if len(assembled) == 1 else result
+        return dataclasses.replace(result, max_error=np.inf) if len(assembled) == 1 else result
 
     monkeypatch.setattr(compact, "_assemble", assemble)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    assert general and got["max_error"] == want["max_error"]
-    (key,) = want["prims"]
-    w, g = want["prims"][key], got["prims"][key]
-    assert w["weights"].tobytes() == g["weights"].tobytes() and len(w["regions"]) == len(g["regions"]) > 1
-    for a, b in zip(w["regions"], g["regions"]):
-        assert a["encodings"] == b["encodings"] and a["normal_encodings"] == b["normal_encodings"]
-        assert all(x.tobytes() == y.tobytes() for x, y in zip(a["targets"], b["targets"]))
-        assert all(x.tobytes() == y.tobytes() for x, y in zip(a["normal_targets"], b["normal_targets"]) if x is not None)
+    assert general and got.max_error == want.max_error
+    (key,) = want.prims
+    w, g = want.prims[key], got.prims[key]
+    assert w.weights.tobytes() == g.weights.tobytes() and len(w.regions) == len(g.regions) > 1
+    for a, b in zip(w.regions, g.regions):
+        assert a.encodings == b.encodings and a.normal_encodings == b.normal_encodings
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(a.targets, b.targets))
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(a.normal_targets, b.normal_targets) if x is not None)
 
 
 def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
@@ -336,7 +337,7 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
 
     def assemble(*args, **kw):
         result = real_assemble(*args, **kw)
-        builds.append(result["max_error"])
+        builds.append(result.max_error)
         return result
 
     real_search = compact.Residuals.smallest_k
@@ -348,9 +349,9 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     monkeypatch.setattr(compact.Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
     monkeypatch.setattr(compact, "_assemble", assemble)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    assert builds[0] > 1e-3 and got["max_error"] <= 1e-3
-    (key,) = want["prims"]
-    assert got["prims"][key]["targets"] == want["prims"][key]["targets"]
+    assert builds[0] > 1e-3 and got.max_error <= 1e-3
+    (key,) = want.prims
+    assert got.prims[key].targets == want.prims[key].targets
 
 
 def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_path, monkeypatch):
@@ -371,15 +372,13 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
     def assemble(*args, **kw):
         result = real_assemble(*args, **kw)
         builds.append(searches[-1])
-        if len(builds) == 1:
-            result["max_normal_error"] = 30.0
-        return result
+        return dataclasses.replace(result, max_normal_error=30.0) if len(builds) == 1 else result
 
     monkeypatch.setattr(compact, "_bases", bases)
     monkeypatch.setattr(compact, "_assemble", assemble)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    assert builds[:2] == [False, True] and got["max_normal_error"] <= compact.NORMAL_LIMIT
-    assert want["max_normal_error"] <= compact.NORMAL_LIMIT and got["max_error"] <= 1e-3
+    assert builds[:2] == [False, True] and got.max_normal_error <= compact.NORMAL_LIMIT
+    assert want.max_normal_error <= compact.NORMAL_LIMIT and got.max_error <= 1e-3
 
 
 def test_region_tree_cuts_at_medians_across_the_longest_side():
@@ -417,3 +416,43 @@ def test_misuse_of_a_compact_replay_is_one_line_and_leaves_nothing(tmp_path):
         r = run("bake", src, "-o", full / "c.glb", "--tolerance", "1e-3")
         assert r.returncode == 3 and len(r.stderr.splitlines()) == 1, r.stderr
         assert os.listdir(full) == []
+
+
+def test_the_writer_reports_what_the_file_holds_and_the_error_three_js_plays(tmp_path):
+    """``write`` returns a report whose compact part is the file's own extras, field for field;
+    a fixed K too small for the tolerance is still written, and the error it reports, over the
+    tolerance, is the one three.js's playback of the file shows (what a caller warns on)."""
+    import gltfbake
+    from gltfbake.bake import Bake
+    from gltfbake.writers import write
+
+    job = Bake(gltfbake.load(ARM_GLB), animation="bend")
+    out = tmp_path / "k1.glb"
+    info = write(job, out, tolerance=1e-4, basis="1")
+    doc = glb_json(out)
+    assert info.compact.to_json() == doc["asset"]["extras"]["gltfbake"]["compact"]
+    assert info.files == [str(out)] and info.bytes == os.path.getsize(out) and info.accessors is None
+    (key,) = info.compact.targets
+    assert info.compact.targets[key] == len(doc["meshes"][0]["primitives"][0]["targets"]) == 1
+    assert info.compact.frames_baked == len(job.times) and info.compact.exact_bytes > info.bytes
+    ref = job.result()
+    played = three_bake(out, tmp_path / "three", ref.times)["node0_mesh0_prim0"]
+    measured = float(np.linalg.norm(played - ref[key].positions, axis=-1).max()) / diag(ref[key].positions)
+    assert info.compact.max_position_error > 1e-4
+    assert measured == pytest.approx(info.compact.max_position_error, rel=1e-3)
+
+
+def test_a_replay_without_normals_reports_no_normal_error(tmp_path):
+    """Without normals there is no normal error to report: the report says None (the file's
+    extras keep their 0) and the command line says nothing about normals."""
+    import gltfbake
+    from gltfbake.bake import Bake
+    from gltfbake.writers import write
+
+    info = write(Bake(gltfbake.load(ARM_GLB), animation="bend"), tmp_path / "a.glb", tolerance=1e-3, normals=False)
+    assert info.compact.max_normal_error_degrees is None
+    assert glb_json(tmp_path / "a.glb")["asset"]["extras"]["gltfbake"]["compact"]["max_normal_error_degrees"] == 0
+    r = run("bake", ARM_GLB, "-o", tmp_path / "b.glb", "-a", "bend", "--tolerance", "1e-3", "--no-normals")
+    assert r.returncode == 0 and "compact replay: kept" in r.stderr and "degrees" not in r.stderr, r.stderr
+    r = run("bake", ARM_GLB, "-o", tmp_path / "c.glb", "-a", "bend", "--tolerance", "1e-3")
+    assert r.returncode == 0 and "normals within" in r.stderr, r.stderr

@@ -46,7 +46,7 @@ def test_glb_is_validator_clean_and_replays_in_threejs(tmp_path, name, src, anim
         want = ref[key].positions[:: max(1, len(ref.times) // 8)]
         err = np.abs(got - want).max() / diag(ref[key].positions)
         assert err < 1e-4, (key, err)
-    assert info["bytes"] == os.path.getsize(out)
+    assert info.bytes == os.path.getsize(out) and info.compact is None
 
 
 def _glb_json(path) -> str:
@@ -113,7 +113,7 @@ def test_static_and_partly_moving_primitives_use_empty_and_sparse_targets(tmp_pa
     b.save(tmp_path / "in.glb")
     info = write(Bake(gltfbake.load(tmp_path / "in.glb"), times=[0, 0.5, 1]), tmp_path / "out.glb")
     # frame 0 of both, and every frame of the static mesh, are empty; the moving frames sparse
-    assert info["targets"] == {"empty": 4, "sparse": 2, "dense": 0}
+    assert (info.accessors.empty, info.accessors.sparse, info.accessors.dense) == (4, 2, 0)
     doc = json.loads(_glb_json(tmp_path / "out.glb"))
     t = doc["meshes"][0]["primitives"][0]["targets"]
     assert "bufferView" not in doc["accessors"][t[0]["POSITION"]] and "sparse" not in doc["accessors"][t[0]["POSITION"]]
@@ -131,7 +131,7 @@ def test_obj_sequence_loads_in_trimesh(tmp_path):
     info = write(job, tmp_path / "obj", format="obj", frame_start=1)
     names = sorted(outputs(tmp_path / "obj"))
     assert names == [f"arm2d_{k:04d}.obj" for k in range(1, len(TIMES) + 1)]
-    assert len(info["files"]) == len(TIMES)
+    assert len(info.files) == len(TIMES) and info.accessors is None
     for k, name in enumerate(names):
         mesh = trimesh.load(str(tmp_path / "obj" / name), process=False, maintain_order=True)
         np.testing.assert_allclose(mesh.vertices, ref[key].positions[k], rtol=1e-7, atol=1e-7)

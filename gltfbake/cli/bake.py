@@ -44,7 +44,7 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
     finally:
         bar.close()
     if verbose and not quiet:
-        for label, job in info["bakes"]:
+        for label, job in info.bakes:
             clip = job.clip
             head = f"{label}: " if label else ""
             what = "rest pose" if clip is None else f"animation {clip.index} ({clip.name!r})"
@@ -56,21 +56,22 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
                 click.echo(f"  {pr.key}: {i['vertex_count']} vertices, {i['triangle_count']} triangles, {kind}{morph}, "
                            f"normals {i['normals']}", err=True)
     if not quiet:
-        files = info["files"]
+        files = info.files
         where = (files[0] if len(files) == 1 else f"{len(files)} files in {output}" if os.path.isdir(output)
                  else f"{len(files)} files ({', '.join(os.path.basename(f) for f in files)})")
-        frames = info["frames"]  # written, which a PC2 without an off-grid end sample can make fewer
-        prims = len(info["bakes"][0][1].prims)
-        click.echo(f"wrote {where}: {size_text(info['bytes'])}, {frames} frames, {prims} primitive(s)", err=True)
-        compact = info.get("targets") if isinstance(info.get("targets"), dict) else None
-        if compact and "frames_kept" in compact:
-            exact = compact.get("exact_bytes")
-            versus = (f" = {info['bytes'] / exact:.0%} of the exact replay ({size_text(exact)})" if exact
+        frames = info.frames  # written, which a PC2 without an off-grid end sample can make fewer
+        prims = len(info.bakes[0][1].prims)
+        click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frames, {prims} primitive(s)", err=True)
+        compact = info.compact
+        if compact is not None:
+            exact = compact.exact_bytes
+            versus = (f" = {info.bytes / exact:.0%} of the exact replay ({size_text(exact)})" if exact
                       else " (the exact replay's size is not computed for bakes this large)")
-            click.echo(f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames, "
-                       f"{max(compact['targets'].values(), default=0)} targets"
-                       f" in {max(compact.get('regions', {}).values(), default=1)} region(s) per primitive at most"
-                       f"{', 16-bit' if compact['quantised'] else ''}; largest error "
-                       f"{compact['max_position_error']:.3g} of the diagonal (tolerance {compact['tolerance']:g}), "
-                       f"normals within {compact['max_normal_error_degrees']:.2f} degrees; "
-                       f"{size_text(info['bytes'])}{versus}", err=True)
+            normals = ("" if compact.max_normal_error_degrees is None else
+                       f"normals within {compact.max_normal_error_degrees:.2f} degrees; ")
+            click.echo(f"compact replay: kept {compact.frames_kept} of {compact.frames_baked} frames, "
+                       f"{max(compact.targets.values(), default=0)} targets"
+                       f" in {max(compact.regions.values(), default=1)} region(s) per primitive at most"
+                       f"{', 16-bit' if compact.quantised else ''}; largest error "
+                       f"{compact.max_position_error:.3g} of the diagonal (tolerance {compact.tolerance:g}), "
+                       f"{normals}{size_text(info.bytes)}{versus}", err=True)

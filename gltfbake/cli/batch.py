@@ -32,7 +32,7 @@ def _job(args):
         warnings.simplefilter("error" if strict else "always", GltfWarning)
         try:
             info = bake_file(input, output, make_parents=True, **kwargs)
-            return input, output, None, info["bytes"], [str(w.message) for w in caught]
+            return input, output, None, info.bytes, [str(w.message) for w in caught]
         except (GltfbakeError, GltfWarning) as exc:
             return input, output, str(exc), 0, [str(w.message) for w in caught]
         except MemoryError:

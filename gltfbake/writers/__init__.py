@@ -22,10 +22,116 @@ from __future__ import annotations
 
 import os
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..errors import UsageError
 from .atomic import MARKER, atomic_folder
+
+
+@dataclass(frozen=True)
+class TargetAccessors:
+    """How the exact glTF replay stored its position targets (one per primitive and frame).
+
+    Attributes
+    ----------
+    empty : int
+        Targets whose deltas are all zero: an accessor with no data.
+    sparse : int
+        Sparse accessors over the vertices that move.
+    dense : int
+        Dense accessors.
+    """
+
+    empty: int = 0
+    sparse: int = 0
+    dense: int = 0
+
+
+@dataclass(frozen=True)
+class CompactReport:
+    """What a compact glTF replay (``tolerance``) kept and measured; :meth:`to_json` is the
+    ``asset.extras.gltfbake.compact`` object of the file.
+
+    Attributes
+    ----------
+    tolerance : float
+        The tolerance asked for, a fraction of each primitive's bounding-box diagonal.
+    basis : str or int
+        The basis asked for: "auto", "global", "frames" or a number of targets K.
+    frames_baked : int
+        Baked frames over every clip.
+    frames_kept : int
+        Frames kept as animation keys.
+    targets : dict of str to int
+        Morph targets per primitive key.
+    regions : dict of str to int
+        Regions (each with its own basis) per primitive key.
+    quantised : bool
+        Whether any target is 8- or 16-bit (the file then requires KHR_mesh_quantization).
+    position_targets : dict of str to int
+        Position targets per encoding ("int8", "int16", "float").
+    normal_targets : dict of str to int
+        Normal targets per encoding ("int8", "int16", "float", "empty").
+    max_position_error : float
+        Largest position error measured over every baked frame and vertex, relative to the
+        diagonal: within ``tolerance``, except for a fixed K that cannot reach it.
+    max_normal_error_degrees : float or None
+        Largest normal error measured over every baked frame and vertex, degrees; None when no
+        primitive has normals.
+    exact_bytes : int or None
+        The exact replay's size, or None for bakes past the size up to which it is computed.
+    """
+
+    tolerance: float
+    basis: str | int
+    frames_baked: int
+    frames_kept: int
+    targets: dict
+    regions: dict
+    quantised: bool
+    position_targets: dict
+    normal_targets: dict
+    max_position_error: float
+    max_normal_error_degrees: float | None
+    exact_bytes: int | None
+
+    def to_json(self) -> dict:
+        """The report as the file's extras hold it (a normal error of 0 without normals)."""
+        return {"tolerance": self.tolerance, "basis": self.basis, "frames_baked": self.frames_baked,
+                "frames_kept": self.frames_kept, "targets": dict(self.targets), "regions": dict(self.regions),
+                "quantised": self.quantised, "position_targets": dict(self.position_targets),
+                "normal_targets": dict(self.normal_targets), "max_position_error": self.max_position_error,
+                "max_normal_error_degrees": self.max_normal_error_degrees or 0.0, "exact_bytes": self.exact_bytes}
+
+
+@dataclass
+class WriteReport:
+    """What a writer wrote.
+
+    Attributes
+    ----------
+    files : list of str
+        Every file written, sorted within a folder.
+    bytes : int
+        Their total size.
+    frames : int
+        Frames written over every clip (a PC2 without an off-grid end sample can hold fewer
+        than were baked).
+    compact : CompactReport or None
+        A compact glTF replay's report; None for every other output.
+    accessors : TargetAccessors or None
+        The exact glTF replay's position targets by accessor kind; None for other outputs.
+    bakes : list of (str or None, Bake)
+        The (clip label, bake) pairs written, set by :func:`gltfbake.pipeline.bake_file`
+        (empty from the writers themselves).
+    """
+
+    files: list
+    bytes: int
+    frames: int
+    compact: CompactReport | None = None
+    accessors: TargetAccessors | None = None
+    bakes: list = field(default_factory=list)
 
 @dataclass(frozen=True)
 class Writer:
@@ -80,7 +186,7 @@ def _files_below(tmp: str, final: str) -> list:
     return sorted(out)
 
 
-def _write(bakes, path, fmt: str, options: dict) -> dict:
+def _write(bakes, path, fmt: str, options: dict) -> WriteReport:
     """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
     import importlib
 
@@ -103,16 +209,16 @@ def _write(bakes, path, fmt: str, options: dict) -> dict:
             frames += writer(b, where, **options)
         files = _files_below(tmp, final)
         size = sum(os.path.getsize(os.path.join(tmp, os.path.relpath(f, final))) for f in files)
-    return {"files": files, "bytes": size, "frames": frames}
+    return WriteReport(files, size, frames)
 
 
-def write(bake, path, format: str | None = None, **options) -> dict:
+def write(bake, path, format: str | None = None, **options) -> WriteReport:
     """Write ``bake`` (a :class:`~gltfbake.bake.Bake`, or a :class:`~gltfbake.bake.BakeResult`
-    for npz); returns {"files": [...], "bytes": N}."""
+    for npz); returns what was written (:class:`WriteReport`)."""
     return _write(bake, path, infer_format(path, format), options)
 
 
-def write_multi(bakes, path, format: str | None = None, **options) -> dict:
+def write_multi(bakes, path, format: str | None = None, **options) -> WriteReport:
     """Write several clips of one asset ([(label, Bake)]): NPZ members under ``{label}/``, one
     glTF animation per clip, or a subfolder per clip for OBJ, PC2 and MDD."""
     return _write(list(bakes), path, infer_format(path, format), options)

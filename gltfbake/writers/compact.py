@@ -57,6 +57,8 @@ search (two reused scratch buffers), which an unmeasured one falls back to.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,6 +68,146 @@ from ..kernel import one_blas_thread
 from . import regions
 from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_bytes
 from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
+
+
+@dataclass(frozen=True)
+class RegionTargets:
+    """One region's morph targets as the file stores them (K targets over n vertices).
+
+    Attributes
+    ----------
+    indices : numpy.ndarray or None
+        [n] int64: the primitive's vertex indices (the file's order) that the region covers,
+        strictly increasing, the indices of its sparse targets; None when it covers every
+        vertex (dense targets).
+    vertices : int
+        n, how many vertices the region covers.
+    targets : list of numpy.ndarray
+        K position targets, each [n, 3] in the file's vertex order: int8 or int16 (normalised
+        integers; the weights carry each target's scale) or float32, as ``encodings`` says.
+    encodings : list of str
+        K: each position target's encoding, "int8", "int16" or "float".
+    normal_targets : list of (numpy.ndarray or None), or None
+        None when the primitive has no normals; else K normal targets, each [n, 3] int8,
+        int16 or float32 as ``normal_encodings`` says, or None where its deltas are left out
+        (an accessor with no data: zeros).
+    normal_encodings : list of str
+        The normal targets' encodings ("int8", "int16", "float", or "empty" for a None
+        target); empty when the primitive has no normals.
+    """
+
+    indices: np.ndarray | None
+    vertices: int
+    targets: list
+    encodings: list
+    normal_targets: list | None
+    normal_encodings: list
+
+
+@dataclass(frozen=True)
+class PrimitivePlan:
+    """What the compact replay stores for one primitive (K targets over all its regions, n kept
+    frames, V vertices).
+
+    Attributes
+    ----------
+    base_positions : numpy.ndarray
+        [V, 3] float32, the first kept frame's positions in the file's vertex order: the mesh's
+        POSITION, from which the targets are deltas.
+    base_normals : numpy.ndarray or None
+        [V, 3] float32, that frame's normals (NORMAL), or None when none are written.
+    vertices : int
+        V.
+    regions : tuple of RegionTargets
+        The regions' targets, in the order the mesh lists them (one region covering every
+        vertex unless ``--basis auto`` cut the primitive).
+    targets : int
+        K, the targets of all regions together.
+    weights : numpy.ndarray
+        [n, K] float32: each kept frame's target weights (the animation's keys), the regions'
+        columns side by side.
+    error : float
+        Largest position error over every baked frame and vertex, relative to the diagonal.
+    normal_error : float
+        Largest normal error over every baked frame and vertex, degrees (0 without normals).
+    """
+
+    base_positions: np.ndarray
+    base_normals: np.ndarray | None
+    vertices: int
+    regions: tuple
+    targets: int
+    weights: np.ndarray
+    error: float
+    normal_error: float
+
+
+@dataclass(frozen=True)
+class CompactPlan:
+    """Everything a compact replay stores, and its measured errors (F baked frames over every
+    clip, n kept).
+
+    Attributes
+    ----------
+    prims : dict of str to PrimitivePlan
+        Per primitive key.
+    kept : list of int
+        n indices into the baked frame axis (every clip's frames one after another) of the
+        frames kept, increasing: each clip's first and last among them.
+    times : numpy.ndarray
+        [F] float64, the baked times, clip after clip.
+    spans : list of (int, int)
+        Each clip's (start, stop) in the baked frame axis, in the order of the bakes.
+    max_error : float
+        Largest position error over every primitive, relative to its diagonal.
+    max_normal_error : float
+        Largest normal error, degrees (0 when no primitive has normals).
+    normals : bool
+        Whether any primitive's normals were replayed (and so measured).
+    bytes : int
+        What the targets, weights and key times take in the file (the estimate's measure).
+    """
+
+    prims: dict
+    kept: list
+    times: np.ndarray
+    spans: list
+    max_error: float
+    max_normal_error: float
+    normals: bool
+    bytes: int
+
+
+class RegionBasis(NamedTuple):
+    """One region's basis at the kept frames (n kept, K targets, vertices start:stop of the
+    primitive in the order the bases were found in)."""
+
+    start: int
+    stop: int
+    coefficients: np.ndarray  # [n, K] float64: each kept frame's weight of each vector
+    positions: np.ndarray  # [K, 3 (stop - start)] float32, the position vectors
+    normals: np.ndarray | None  # [K, 3 (stop - start)] float32, the normal vectors, or None
+
+
+class BuiltRegion(NamedTuple):
+    """One region stored and measured (:func:`_builder`)."""
+
+    targets: RegionTargets
+    weights: np.ndarray  # [n, K] float32: the kept frames' weights (coefficients times scales)
+    error: float  # largest position error over every baked frame, relative to the diagonal
+    normal_error: float  # largest normal error, degrees
+
+
+@dataclass(frozen=True)
+class PrimitiveBases:
+    """One primitive's bases (:func:`_bases`): ``order`` [V] the vertex order the regions'
+    ranges index (None: the file's), ``regions`` a RegionBasis per region (or, given a
+    ``build``, what it made of each), ``verified`` whether every K was measured, not taken
+    from a lower bound."""
+
+    order: np.ndarray | None
+    regions: list
+    verified: bool
 
 
 def _gather(bakes, normals: bool, arrange=None):
@@ -171,7 +313,7 @@ NORMAL_FIT = 0.05  # a basis fits the kept frames' normals within this distance 
 NORMAL_LIMIT = float(np.degrees(np.arcsin(NORMAL_FIT + NORMAL_ROUND)))  # what those two allow at kept frames
 
 
-def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shares=FRAME_SHARES) -> dict:
+def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shares=FRAME_SHARES) -> CompactPlan:
     """Everything the compact replay stores, per primitive, and its measured errors: of the
     budget splits tried (each frame share with each basis share; the rest of D is left for
     rounding), the smallest by estimate whose measured error is within D."""
@@ -188,95 +330,132 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     data, spans, trees = _gather(bakes, normals, arrange)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     with one_blas_thread():
-        return _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, runner(bakes[0][1].threads))
+        search = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(bakes[0][1].threads))
+        return search.best(frame_shares)
 
 
-def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, run) -> dict:
-    diag = _diagonals(data)
-    scratch = Scratch()
-    best = None
-    # frame shares give kept-frame sets; each set is built with the least frame share that
-    # gives it (the rest of D is the basis's and the rounding's) and two basis shares, the
-    # larger first (one search per region answers both: a smaller budget needs a larger K)
-    groups: dict = {}
-    for f1 in sorted(set(frame_shares)):
-        groups.setdefault(tuple(keep_frames(data, diag, times, spans, tolerance * f1)), f1)
-    # Rounds: each kept set with its larger basis share first (the estimates order the builds
-    # within a round); the smaller shares, which leave more of D to the rounding, only if no
-    # build of the round is within D.
-    with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
+class _Search:
+    """The plan's search over budget splits (see :func:`plan`): the gathered frames ``data``
+    ({key: (positions [F, V, 3], normals or None)}), their clips' ``spans`` and ``times``, the
+    region ``trees`` ({key: (order, root)}), and the runner and scratch buffers every pass
+    shares."""
 
-    def all_bases(kept, f2, verify, build=None):
-        """{key: :func:`_bases` of each primitive}; ``build(key, order, region, run)``: each
-        region built as soon as its basis is found (see _bases)."""
-        return {key: None if basis == "frames" else
-                _bases(pos, nrm, kept, basis, k_fixed, tolerance * f2 * diag[key], diag[key], trees.get(key), run,
-                       scratch, verify, None if build is None else functools.partial(build, key))
-                for key, (pos, nrm) in data.items()}
+    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run):
+        self.data, self.spans, self.trees, self.times = data, spans, trees, times
+        self.tolerance, self.basis, self.k_fixed, self.run = tolerance, basis, k_fixed, run
+        self.diag = _diagonals(data)
+        self.scratch = Scratch()
+        with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
+        self.modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
 
-    modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets
+    def best(self, frame_shares) -> CompactPlan:
+        """Rounds: each kept set with its larger basis share first (the estimates order the
+        builds within a round); the smaller shares, which leave more of D to the rounding, only
+        if no build of the round is within D."""
+        groups = self.kept_sets(frame_shares)
+        best = None
+        for round_ in range(len(BASIS_SHARES)):
+            plans = self.round_plans(groups, round_)
+            verify_first = False
+            if len(plans) == 1 and self.basis in ("auto", "global"):
+                # One candidate (no estimates to compare): built as it is searched, the common
+                # case.  Should it miss D (or, unverified, the normals' limit), the general path
+                # builds it again from kept vectors, every mode in turn, to measured Ks if its
+                # were not.
+                result, verified = self.streamed(*plans[0])
+                if self.holds(result, verified):
+                    best = result
+                    break
+                verify_first = not verified
+            best = self.general(plans, verify_first, best)
+            if best is not None and self.k_fixed is None:
+                break
+        if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
+            raise UsageError(f"no compact replay within {self.tolerance:g} of the diagonal was found; "
+                             "raise --tolerance")
+        return best
 
-    def holds(result, measured: bool) -> bool:
-        """A build to write: within D, and, its Ks unmeasured, its normals within the bound a
-        measured search holds (the build measures positions against D only)."""
-        return result["max_error"] <= tolerance and (measured or result["max_normal_error"] <= NORMAL_LIMIT)
+    def kept_sets(self, frame_shares) -> dict:
+        """{kept frames (a tuple): the least frame share that gives them}: each set is built with
+        that share (the rest of D is the basis's and the rounding's) and two basis shares, the
+        larger first (one search per region answers both: a smaller budget needs a larger K)."""
+        groups: dict = {}
+        for f1 in sorted(set(frame_shares)):
+            groups.setdefault(tuple(keep_frames(self.data, self.diag, self.times, self.spans, self.tolerance * f1)), f1)
+        return groups
 
-    def streamed(kept, f1, f2) -> dict:
-        """The build in the first mode of the unverified bases at (kept, f2), each region built as
-        soon as its basis is found: their vectors are never all in memory at once."""
-        region = _builder(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), modes[0], scratch)
-        bases = all_bases(kept, f2, False, region)
-        built = {key: b["regions"] for key, b in bases.items()}
-        orders = {key: b["order"] for key, b in bases.items()}
-        return dict(_assemble(data, kept, times, spans, orders, built),
-                    verified=all(b["verified"] for b in bases.values()))
-
-    for round_ in range(len(BASIS_SHARES)):
-        plans = []  # (kept, f1, f2)
+    def round_plans(self, groups: dict, round_: int) -> list:
+        """[(kept, frame share, basis share)] built in round ``round_``."""
+        plans = []
         for kept_t, f1 in groups.items():
             shares = sorted({share - f1 for share in BASIS_SHARES if share - f1 > 0}, reverse=True)
-            if basis == "frames" or k_fixed is not None:
+            if self.basis == "frames" or self.k_fixed is not None:
                 shares = shares[:1]  # the basis share changes nothing then
             if round_ < len(shares):
                 plans.append((list(kept_t), f1, shares[round_]))
-        verify_first = False
-        if len(plans) == 1 and basis in ("auto", "global"):
-            # One candidate (no estimates to compare): built as it is searched, the common case.
-            # Should it miss D (or, unverified, the normals' limit), the general path below
-            # builds it again from kept vectors, every mode in turn, to measured Ks if its
-            # were not.
-            result = streamed(*plans[0])
-            if holds(result, result["verified"]):
-                best = result
-                break
-            verify_first = not result["verified"]
+        return plans
+
+    def all_bases(self, kept, f2: float, verify: bool, build=None) -> dict:
+        """{key: :func:`_bases` of each primitive (None for ``--basis frames``)};
+        ``build(key, order, region, run)``: each region built as soon as its basis is found."""
+        return {key: None if self.basis == "frames" else
+                _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key], self.diag[key],
+                       self.trees.get(key), self.run, self.scratch, verify,
+                       None if build is None else functools.partial(build, key))
+                for key, (pos, nrm) in self.data.items()}
+
+    def holds(self, result: CompactPlan, measured: bool) -> bool:
+        """A build to write: within D, and, its Ks unmeasured, its normals within the bound a
+        measured search holds (the build measures positions against D only)."""
+        return result.max_error <= self.tolerance and (measured or result.max_normal_error <= NORMAL_LIMIT)
+
+    def streamed(self, kept, f1: float, f2: float) -> tuple[CompactPlan, bool]:
+        """(the build in the first mode of the unverified bases at (kept, f2), whether every K
+        was measured): each region built as soon as its basis is found, so that their vectors
+        are never all in memory at once."""
+        region = _builder(self.data, self.diag, self.times, self.spans, kept, self.tolerance * (1 - f1 - f2),
+                          self.modes[0], self.scratch)
+        bases = self.all_bases(kept, f2, False, region)
+        built = {key: b.regions for key, b in bases.items()}
+        orders = {key: b.order for key, b in bases.items()}
+        return (_assemble(self.data, kept, self.times, self.spans, orders, built),
+                all(b.verified for b in bases.values()))
+
+    def general(self, plans: list, verify_first: bool, best: CompactPlan | None) -> CompactPlan | None:
+        """The plans' bases kept, the smallest by estimate built first: the first within D (a
+        fixed K: the most accurate of these and ``best``)."""
         candidates = []  # (estimated bytes, kept, f1, f2, bases)
         for kept, f1, f2 in plans:
-            bases = all_bases(kept, f2, verify=verify_first)
-            candidates.append((_estimate(data, diag, kept, tolerance * (1 - f1 - f2), bases), kept, f1, f2, bases))
-        # build the smallest first; the first within D is kept (a fixed K: the most accurate)
+            bases = self.all_bases(kept, f2, verify=verify_first)
+            candidates.append((_estimate(self.data, self.diag, kept, self.tolerance * (1 - f1 - f2), bases),
+                               kept, f1, f2, bases))
         for _, kept, f1, f2, bases in sorted(candidates, key=lambda c: c[0]):
-            unmeasured = not all(b is None or b["verified"] for b in bases.values())
-            for mode in modes:  # 8 and 16 bits, fewer 8-bit targets, 16 bits only, float32
-                result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run, scratch)
-                if unmeasured and not holds(result, False):
-                    # Ks from lower bounds: search on to measured Ks and build again
-                    bases, unmeasured = all_bases(kept, f2, verify=True), False
-                    result = _build(data, diag, times, spans, kept, tolerance * (1 - f1 - f2), mode, bases, run,
-                                    scratch)
-                if result["max_error"] <= tolerance:
-                    break
-            if k_fixed is not None:
-                if best is None or result["max_error"] < best["max_error"]:
+            result = self.build_modes(kept, f1, f2, bases)
+            if self.k_fixed is not None:
+                if best is None or result.max_error < best.max_error:
                     best = result
-            elif result["max_error"] <= tolerance:
-                best = result
+            elif result.max_error <= self.tolerance:
+                return result
+        return best
+
+    def build_modes(self, kept, f1: float, f2: float, bases: dict) -> CompactPlan:
+        """The build of ``bases`` in each rounding mode in turn (8 and 16 bits, fewer 8-bit
+        targets, 16 bits only, float32) until one is within D, or the last; Ks from lower bounds
+        that miss are searched on to measured Ks and built again."""
+        unmeasured = not all(b is None or b.verified for b in bases.values())
+        d3 = self.tolerance * (1 - f1 - f2)
+        result: CompactPlan | None = None
+        for mode in self.modes:
+            result = _build(self.data, self.diag, self.times, self.spans, kept, d3, mode, bases, self.run,
+                            self.scratch)
+            if unmeasured and not self.holds(result, False):
+                bases, unmeasured = self.all_bases(kept, f2, verify=True), False
+                result = _build(self.data, self.diag, self.times, self.spans, kept, d3, mode, bases, self.run,
+                                self.scratch)
+            if result.max_error <= self.tolerance:
                 break
-        if best is not None and k_fixed is None:
-            break
-    if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
-        raise UsageError(f"no compact replay within {tolerance:g} of the diagonal was found; raise --tolerance")
-    return best
+        assert result is not None  # (modes is never empty)
+        return result
 
 
 def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, diag: float, run=None,
@@ -304,7 +483,7 @@ def _measure(pos, nrm, base_frame, kept, times, spans, weights, deq, ntargets, d
         d += base[:, c0:c1]
         d -= pos[f0:f1].reshape(f1 - f0, -1)[:, c0:c1]
         err = float(np.sqrt(length2(d, out=d).max(initial=0.0))) / diag
-        if ntargets is None:
+        if ntargets is None or n0 is None:  # (normals are measured where the primitive has them)
             return err, 1.0
         rn = np.matmul(w, ntargets[:, c0:c1], out=d)
         rn += n0[:, c0:c1]
@@ -339,20 +518,17 @@ def _depth(frames: int) -> int:
 
 
 def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None,
-           scratch: Scratch | None = None, verify: bool = True, build=None) -> dict:
-    """One primitive's bases at the kept frames: {"order": the vertex order of ``pos`` (None:
-    the file's), "regions": [(start, stop, coefficients [n, K] float64, position vectors
-    [K, 3 n_r] and normal vectors [K, 3 n_r] or None, float32)]}, a region being vertices
-    start:stop of ``pos``, K the smallest within ``budget`` (a distance) at every vertex of
-    every kept frame (or ``k_fixed``).  With normals,
-    the SVD is of the positions' and the normals' deltas together, the normals scaled so that
-    the same search holds them within NORMAL_FIT: one set of weights serves both, as glTF's
-    targets share them.  ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose
-    regions (:mod:`.regions`); without it one basis covers the whole primitive.  ``build(order,
-    region, run)``: each region's tuple is passed to it as soon as its basis is found (with the
-    runner its build may use), and "regions" holds what it returns (the vectors are then in a
-    scratch buffer of the thread's that its next region reuses: they are never all in memory
-    at once)."""
+           scratch: Scratch | None = None, verify: bool = True, build=None) -> PrimitiveBases:
+    """One primitive's bases at the kept frames: a :class:`RegionBasis` per region, a region
+    being vertices start:stop of ``pos``, K the smallest within ``budget`` (a distance) at
+    every vertex of every kept frame (or ``k_fixed``).  With normals, the SVD is of the
+    positions' and the normals' deltas together, the normals scaled so that the same search
+    holds them within NORMAL_FIT: one set of weights serves both, as glTF's targets share them.
+    ``tree`` (order, root: ``pos`` is in that order) lets ``auto`` choose regions
+    (:mod:`.regions`); without it one basis covers the whole primitive.  ``build(order, region,
+    run)``: each region's basis is passed to it as soon as it is found (with the runner its
+    build may use), and ``regions`` holds what it returns (the vectors are then in a scratch
+    buffer of the thread's that its next region reuses: they are never all in memory at once)."""
     n, v = len(kept), pos.shape[1]
     # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
     # whole diagonal, positions and normals alike may be anything; below float32's resolution
@@ -389,7 +565,7 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
         vt = res.vt[:k]  # kept as they are (views: copying them would touch as much new memory again)
         if nrm is not None:
             np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
-        item = (a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:])
+        item = RegionBasis(a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:])
         # (built before this thread's next region reuses the vectors' buffer)
         return (item if build is None else build(order, item, inner)), res.verified
 
@@ -397,16 +573,15 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     got = dict(zip(first, run(solve, [parts[i] for i in first])))
     out = [got[i][0] for i in range(len(parts))]
     verified = all(got[i][1] for i in range(len(parts)))
-    return {"order": order, "regions": out, "verified": verified}
+    return PrimitiveBases(order, out, verified)
 
 
 def _targets(pos, nrm, kept, key, bases) -> list:
-    """[(start, stop, coefficients [n, K], position targets [K, 3 n_r] float32, normal targets
-    [K, 3 n_r] or None)] of one primitive's regions at the kept frames."""
+    """[:class:`RegionBasis`] of one primitive's regions at the kept frames."""
     if bases[key] is None:  # --basis frames: one target per kept frame
-        return [(0, pos.shape[1], np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1),
-                 None if nrm is None else _frame_normals(nrm, kept, kept[0]))]
-    return bases[key]["regions"]
+        return [RegionBasis(0, pos.shape[1], np.eye(len(kept)), (pos[kept] - pos[kept[0]]).reshape(len(kept), -1),
+                            None if nrm is None else _frame_normals(nrm, kept, kept[0]))]
+    return bases[key].regions
 
 
 def _estimate(data, diag, kept, d3, bases) -> int:
@@ -430,7 +605,7 @@ def _region_bytes(vertices: int, of: int, names: list, normal_names: list) -> in
     return vertices * (per + (sparse_index_type(of).itemsize if sparse and names else 0))
 
 
-def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None) -> dict:
+def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None) -> CompactPlan:
     """``mode``: (the rounding mode of :func:`choose`, whether positions and normals share
     each target's scale).  Several regions are built at once, a region per task (one region:
     its measurement's tiles are the tasks)."""
@@ -439,7 +614,7 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: S
     region = _builder(data, diag, times, spans, kept, d3, mode, scratch)
     built, orders = {}, {}
     for key, (pos, nrm) in data.items():
-        order = orders[key] = None if bases[key] is None else bases[key]["order"]
+        order = orders[key] = None if bases[key] is None else bases[key].order
         regions_ = _targets(pos, nrm, kept, key, bases)
         inner = run if len(regions_) == 1 else runner(1)
         built[key] = (run if len(regions_) > 1 else runner(1))(
@@ -448,8 +623,8 @@ def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: S
 
 
 def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
-    """``region(key, order, (start, stop, coefficients, position vectors, normal vectors), run)``
-    -> (part, weights [n, K] float32, position error, normal error): one region's targets
+    """``region(key, order, basis, run)`` -> :class:`BuiltRegion`: one region's targets (its
+    :class:`RegionBasis`)
     stored as ``mode`` says (see :func:`_build`) and measured, ``order`` the primitive's vertex
     order (None: the file's).  Nothing it returns shares memory with the vectors."""
     mode, shared = mode
@@ -493,36 +668,33 @@ def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
                          None if nrm_r is None else (ntargets if ntargets is not None
                                                      else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
                          scratch)
-        part = {"indices": None if n_r == v else ids[perm], "vertices": n_r,
-                "targets": stored, "encodings": names,
-                "normal_targets": None if nrm is None else (nstored or []),
-                "normal_encodings": nnames or []}
-        return part, w, e, ne
+        part = RegionTargets(None if n_r == v else ids[perm], n_r, stored, names,
+                             None if nrm is None else (nstored or []), nnames or [])
+        return BuiltRegion(part, w, e, ne)
 
     return region
 
 
-def _assemble(data, kept, times, spans, orders: dict, built: dict) -> dict:
-    """The build's result from its regions (``built``: {key: [what a region of
-    :func:`_builder` returns]}, ``orders``: {key: vertex order or None})."""
+def _assemble(data, kept, times, spans, orders: dict, built: dict) -> CompactPlan:
+    """The build's result from its regions (``built``: {key: [:class:`BuiltRegion`]},
+    ``orders``: {key: vertex order or None})."""
     prims, worst, worst_n = {}, 0.0, 0.0
     base_frame = kept[0]
     for key, (pos, nrm) in data.items():
         regions_, order, v = built[key], orders[key], pos.shape[1]
-        parts = [p for p, _, _, _ in regions_]
-        weights = [w for _, w, _, _ in regions_]
-        err = max([e for _, _, e, _ in regions_], default=0.0)
-        nerr = max([ne for _, _, _, ne in regions_], default=0.0)
+        parts = tuple(r.targets for r in regions_)
+        weights = [r.weights for r in regions_]
+        err = max([r.error for r in regions_], default=0.0)
+        nerr = max([r.normal_error for r in regions_], default=0.0)
         worst, worst_n = max(worst, err), max(worst_n, nerr)
         back = slice(None) if order is None else np.argsort(order)
-        prims[key] = {"base": (pos[base_frame][back], None if nrm is None else nrm[base_frame][back]), "vertices": v,
-                      "regions": parts, "targets": sum(len(p["targets"]) for p in parts),
-                      "weights": np.hstack(weights) if weights else np.zeros((len(kept), 0), np.float32),
-                      "error": err, "normal_error": nerr}
+        prims[key] = PrimitivePlan(pos[base_frame][back], None if nrm is None else nrm[base_frame][back], v, parts,
+                                   sum(len(p.targets) for p in parts),
+                                   np.hstack(weights) if weights else np.zeros((len(kept), 0), np.float32), err, nerr)
     size = 4 * len(kept)
     for c in prims.values():
-        size += c["weights"].size * 4
-        for p in c["regions"]:
-            size += _region_bytes(p["vertices"], c["vertices"], p["encodings"], p["normal_encodings"])
-    return {"prims": prims, "kept": kept, "times": times, "spans": spans, "max_error": worst,
-            "max_normal_error": worst_n, "bytes": size}
+        size += c.weights.size * 4
+        for p in c.regions:
+            size += _region_bytes(p.vertices, c.vertices, p.encodings, p.normal_encodings)
+    return CompactPlan(prims, kept, times, spans, worst, worst_n, any(nrm is not None for _, nrm in data.values()),
+                       size)

@@ -13,15 +13,20 @@ from __future__ import annotations
 import copy
 import json
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import __version__
 from ..builder import GltfBuilder
 from ..spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
+from . import CompactReport, TargetAccessors, WriteReport
 from .atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
 from .source import MATERIAL_VALUES, extra_attributes, image_bytes, material_index, texture_image
+
+if TYPE_CHECKING:  # the compact planner is imported when a compact replay is asked for
+    from .compact import CompactPlan, RegionTargets
 
 
 def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
@@ -178,8 +183,8 @@ def _check_times(bakes) -> None:
 
 def _targets(b: GltfBuilder, bakes, normals: bool):
     """Every frame of every clip as a morph target per primitive: ({key: (base positions, base
-    normals or None)}, {key: [target]}, counts of empty/sparse/dense accessors).  Frames are
-    evaluated a chunk at a time; only their deltas are kept (in the buffer)."""
+    normals or None)}, {key: [target]}, {accessor kind: count} of the position targets).  Frames
+    are evaluated a chunk at a time; only their deltas are kept (in the buffer)."""
     stats = {"empty": 0, "sparse": 0, "dense": 0}
     base: dict = {}
     targets: dict = {pr.key: [] for pr in bakes[0][1].prims}
@@ -249,10 +254,11 @@ def _animations(b: GltfBuilder, bakes, mesh_nodes, total: int, interpolation: st
                                           for n in mesh_nodes]})
 
 
-def build_document(bakes, interpolation: str = "linear", normals: bool = True):
+def build_document(bakes, interpolation: str = "linear", normals: bool = True) -> tuple[GltfBuilder, TargetAccessors]:
     """The builder holding the morph-target replay of ``bakes``: a Bake, or [(label, Bake)] of
     one asset (``--all-animations``), whose frames all become targets of the same meshes and
-    whose clips each get an animation over their own targets."""
+    whose clips each get an animation over their own targets; and how its position targets
+    are stored."""
     if not isinstance(bakes, list):
         bakes = [(None, bakes)]
     if interpolation not in ("linear", "step"):
@@ -276,30 +282,30 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True):
                                               "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)}
                                                         for label, bk in bakes]}}
-    return b, stats
+    return b, TargetAccessors(**stats)
 
 
-def _region_targets(b: GltfBuilder, region: dict, vertices: int, targets: list, counts: dict) -> bool:
+def _region_targets(b: GltfBuilder, region: RegionTargets, vertices: int, targets: list, counts: dict) -> bool:
     """Append one region's morph targets to ``targets``: dense accessors for a region of every
     vertex, else sparse ones over the region's vertices (one index view shared by all of them);
-    True if any is quantised."""
+    True if any is quantised.  ``counts``: {encoding: position targets}, counted on."""
     quantised = False
-    idx = region["indices"]
-    shared = b.sparse_indices(idx, vertices) if idx is not None and region["targets"] else None
+    idx = region.indices
+    shared = b.sparse_indices(idx, vertices) if idx is not None and region.targets else None
 
     def accessor(t, enc, minmax):
         if shared is None:
             return b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=minmax)
         return b.sparse_accessor(vertices, shared, t, normalized=enc != "float")
 
-    for k, t in enumerate(region["targets"]):
-        enc = region["encodings"][k]
+    for k, t in enumerate(region.targets):
+        enc = region.encodings[k]
         quantised |= enc != "float"
         counts[enc] = counts.get(enc, 0) + 1
         target = {"POSITION": accessor(t, enc, True)}
-        if region["normal_targets"] is not None:
-            nt = region["normal_targets"][k]
-            nenc = region["normal_encodings"][k]
+        if region.normal_targets is not None:
+            nt = region.normal_targets[k]
+            nenc = region.normal_encodings[k]
             quantised |= nenc in ("int8", "int16")
             if nt is None:  # deltas left out: an accessor with no data is zeros (the spec)
                 b.gltf["accessors"].append({"componentType": FLOAT, "count": int(vertices), "type": "VEC3"})
@@ -310,70 +316,84 @@ def _region_targets(b: GltfBuilder, region: dict, vertices: int, targets: list, 
     return quantised
 
 
-def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True):
-    """The compact replay of ``bakes`` within ``tolerance`` (see :mod:`.compact`): the builder and
-    a report of what it kept and measured."""
-    from . import compact
-
-    if not isinstance(bakes, list):
-        bakes = [(None, bakes)]
-    _check_times(bakes)
-    first = bakes[0][1]
-    asset = first.asset
-    p = compact.plan(bakes, tolerance, basis, normals)
-    b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = _Materials(asset, b)
+def _compact_meshes(b: GltfBuilder, mats: _Materials, prims, p: CompactPlan, basis) -> tuple[list, bool, dict]:
+    """The compact replay's mesh of each primitive: (their root nodes, whether any target is
+    quantised, {encoding: position targets})."""
     nodes, quantised = [], False
     counts: dict = {}
-    for pr in first.prims:
-        c = p["prims"][pr.key]
+    for pr in prims:
+        c = p.prims[pr.key]
         targets: list = []
         names: list = []
-        for ri, region in enumerate(c["regions"]):
-            enc_q = _region_targets(b, region, c["vertices"], targets, counts)
-            quantised |= enc_q
-            prefix = f"region{ri:02d}/" if len(c["regions"]) > 1 else ""
+        for ri, region in enumerate(c.regions):
+            quantised |= _region_targets(b, region, c.vertices, targets, counts)
+            prefix = f"region{ri:02d}/" if len(c.regions) > 1 else ""
             names += [prefix + (f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}")
-                      for k in range(len(region["targets"]))]
-        nodes.append(_mesh(b, mats, pr, c["base"], targets, names, morph=bool(targets)))
+                      for k in range(len(region.targets))]
+        nodes.append(_mesh(b, mats, pr, (c.base_positions, c.base_normals), targets, names, morph=bool(targets)))
+    return nodes, quantised, dict(sorted(counts.items()))
+
+
+def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> None:
+    """One animation per clip: each primitive's weights at the clip's kept frames."""
+    prims = bakes[0][1].prims
     for ci, (label, bake) in enumerate(bakes):
-        s, e = p["spans"][ci]
-        ks = [i for i, k in enumerate(p["kept"]) if s <= k < e]
-        key_times = b.accessor(np.asarray(p["times"][[p["kept"][i] for i in ks]], np.float32), minmax=True)
+        s, e = p.spans[ci]
+        ks = [i for i, k in enumerate(p.kept) if s <= k < e]
+        key_times = b.accessor(np.asarray(p.times[[p.kept[i] for i in ks]], np.float32), minmax=True)
         samplers, channels = [], []
-        for n, pr in zip(nodes, first.prims):
-            w = p["prims"][pr.key]["weights"]
+        for n, pr in zip(nodes, prims):
+            w = p.prims[pr.key].weights
             if w.shape[1] == 0:
                 continue
             samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
         if samplers:
             b.add("animations", {"name": _clip_name(label, bake), "samplers": samplers, "channels": channels})
+
+
+def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True
+                           ) -> tuple[GltfBuilder, CompactReport]:
+    """The compact replay of ``bakes`` within ``tolerance`` (see :mod:`.compact`): the builder and
+    a report of what it kept and measured (with the exact replay's size, built to measure it)."""
+    from .compact import plan
+
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
+    _check_times(bakes)
+    first = bakes[0][1]
+    asset = first.asset
+    p = plan(bakes, tolerance, basis, normals)
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = _Materials(asset, b)
+    nodes, quantised, counts = _compact_meshes(b, mats, first.prims, p, basis)
+    _compact_animations(b, bakes, nodes, p)
     used = set(mats.extensions & set(asset.gltf.extensionsUsed))
     if quantised:
         used.add("KHR_mesh_quantization")
         b.gltf["extensionsRequired"] = ["KHR_mesh_quantization"]
     if used:
         b.gltf["extensionsUsed"] = sorted(used)
-    report = {"tolerance": tolerance, "basis": basis, "frames_baked": int(len(p["times"])),
-              "frames_kept": len(p["kept"]), "targets": {pr.key: p["prims"][pr.key]["targets"] for pr in first.prims},
-              "regions": {pr.key: len(p["prims"][pr.key]["regions"]) for pr in first.prims},
-              "quantised": quantised, "position_targets": dict(sorted(counts.items())),
-              "normal_targets": _normal_counts(p, first.prims), "max_position_error": p["max_error"],
-              "max_normal_error_degrees": p["max_normal_error"]}
+    report = CompactReport(
+        tolerance=tolerance, basis=basis, frames_baked=int(len(p.times)), frames_kept=len(p.kept),
+        targets={pr.key: p.prims[pr.key].targets for pr in first.prims},
+        regions={pr.key: len(p.prims[pr.key].regions) for pr in first.prims}, quantised=quantised,
+        position_targets=counts, normal_targets=_normal_counts(p, first.prims), max_position_error=p.max_error,
+        max_normal_error_degrees=p.max_normal_error if p.normals else None,
+        exact_bytes=_exact_size(bakes, "linear", normals))
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
-                                              "frames": int(len(p["times"])), "compact": report,
+                                              "frames": int(len(p.times)), "compact": report.to_json(),
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
                                               "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)} for label, bk in bakes]}}
     return b, report
 
 
-def _normal_counts(p, prims) -> dict:
+def _normal_counts(p: CompactPlan, prims) -> dict:
     out: dict = {}
     for pr in prims:
-        for region in p["prims"][pr.key]["regions"]:
-            for n in region["normal_encodings"]:
+        for region in p.prims[pr.key].regions:
+            for n in region.normal_encodings:
                 out[n] = out.get(n, 0) + 1
     return dict(sorted(out.items()))
 
@@ -392,24 +412,24 @@ def _exact_size(bakes, interpolation, normals) -> int | None:
 
 
 def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True, tolerance: float | None = None,
-              basis="auto") -> dict:
+              basis="auto") -> WriteReport:
     """The replay as one binary .glb."""
     return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals, tolerance=tolerance,
                       basis=basis)
 
 
 def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True,
-               tolerance: float | None = None, basis="auto") -> dict:
+               tolerance: float | None = None, basis="auto") -> WriteReport:
     """The replay as a .gltf with its .bin beside it (``binary``: as one .glb); with
     ``tolerance``, the compact replay (:func:`build_compact_document`)."""
+    compact, accessors = None, None
     if tolerance is None:
-        b, stats = build_document(bakes, interpolation, normals)
+        b, accessors = build_document(bakes, interpolation, normals)
     else:
         if interpolation != "linear":
             raise UsageError("a compact replay (--tolerance) interpolates linearly between its kept frames; "
                              "drop --interpolation step")
-        b, stats = build_compact_document(bakes, tolerance, basis, normals)
-        stats["exact_bytes"] = _exact_size(bakes, interpolation, normals)
+        b, compact = build_compact_document(bakes, tolerance, basis, normals)
     total_frames = sum(len(bk.times) for _, bk in (bakes if isinstance(bakes, list) else [(None, bakes)]))
     path = os.fspath(path)
     if binary:
@@ -425,5 +445,5 @@ def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear",
             json.dump(b.document(bin_name), fh, indent=1, sort_keys=True)
             fh.write("\n")
         files = [path, bin_path]
-    return {"files": files, "bytes": sum(os.path.getsize(pending_path(p)) for p in files), "targets": stats,
-            "frames": total_frames}
+    return WriteReport(files, sum(os.path.getsize(pending_path(p)) for p in files), total_frames, compact=compact,
+                       accessors=accessors)

@@ -17,6 +17,7 @@ import zipfile
 
 import numpy as np
 
+from . import WriteReport
 from .atomic import atomic_file, pending_path
 from .zipstore import StoredZipWriter
 
@@ -81,13 +82,13 @@ def _npy_header(shape, dtype) -> bytes:
     return buf.getvalue()
 
 
-def write_npz(result, path, compress: bool = False, normals: bool = True) -> dict:
+def write_npz(result, path, compress: bool = False, normals: bool = True) -> WriteReport:
     """``result``: a BakeResult, or a Bake whose frames are evaluated chunk by chunk while they
     are written (memory: two chunks, not the bake), or a list of (label, either) for clips.
-    Returns {"files", "bytes", "frames"}."""
+    Returns a :class:`~gltfbake.writers.WriteReport`."""
     _write_npz(result, path, compress, normals)
     frames = sum(len(r.times) for _, r in result) if isinstance(result, list) else len(result.times)
-    return {"files": [os.fspath(path)], "bytes": os.path.getsize(pending_path(path)), "frames": frames}
+    return WriteReport([os.fspath(path)], os.path.getsize(pending_path(path)), frames)
 
 
 def _write_npz(result, path, compress: bool, normals: bool) -> None:
@@ -155,6 +156,6 @@ def _stream(bake, members: dict) -> None:
             pending.result()
 
 
-def save(result, path, compress: bool = False) -> dict:
+def save(result, path, compress: bool = False) -> WriteReport:
     """Write a :class:`~gltfbake.bake.BakeResult` (or a Bake, streamed) as NPZ: ``gltfbake.save``."""
     return write_npz(result, path, compress=compress, normals=True)

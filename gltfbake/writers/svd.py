@@ -234,10 +234,13 @@ class Residuals:
         def block(task):
             f0, (s, e) = task
             f1 = min(n, f0 + rows)
-            x = self.x.tile(f0, f1, s, e, out=take("x", (f1 - f0, e - s))) if r0 is None or left is not None else None
-            if left is not None:
-                self._make(left, have, want, (s, e), x)
-            src = x if r0 is None else r0[f0:f1, s:e]
+            if r0 is None or left is not None:  # (the data's tile: the residual's start, or the vectors' source)
+                x = self.x.tile(f0, f1, s, e, out=take("x", (f1 - f0, e - s)))
+                if left is not None:
+                    self._make(left, have, want, (s, e), x)
+                src = x if r0 is None else r0[f0:f1, s:e]
+            else:
+                src = r0[f0:f1, s:e]
             kept = None if out is None else out[f0:f1, s:e]
             squares = take("squares", (f1 - f0, e - s))
             if k1 == k0:

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..names import identifiers
+from . import WriteReport
 from .atomic import atomic_file, atomic_path
 from .source import MIME_EXT, base_color, material_index, texcoords_flipped, texture_image
 
@@ -41,7 +42,7 @@ def _pxr():
     return Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
 
 
-def write_usd(bakes, path, normals: bool = True) -> dict:
+def write_usd(bakes, path, normals: bool = True) -> WriteReport:
     """``bakes``: a Bake, or [(label, Bake)] (one file per clip).  Returns the writer's report."""
     _pxr()
     path = os.fspath(path)
@@ -58,7 +59,7 @@ def write_usd(bakes, path, normals: bool = True) -> dict:
         frames += len(bake.times)
     from .atomic import pending_path
 
-    return {"files": files, "bytes": sum(os.path.getsize(pending_path(f)) for f in files), "frames": frames}
+    return WriteReport(files, sum(os.path.getsize(pending_path(f)) for f in files), frames)
 
 
 def _write_one(bake, path: str, normals: bool) -> list:
