@@ -88,7 +88,9 @@ def _blas():
 
 def map_tasks(fn, tasks, threads: int | None = None) -> list:
     """``[fn(t) for t in tasks]`` on the kept pool (inline for one thread or one task), BLAS at
-    one thread in whichever thread runs a task (see :class:`_OneBlasThread`)."""
+    one thread in whichever thread runs a task (see :class:`_OneBlasThread`).  Shared: the
+    skinning here, :mod:`gltfbake.dqs` and the compact replay's planner
+    (:func:`gltfbake.writers.svd.runner`) run their tasks on it."""
     threads = default_threads() if threads is None else threads
     with _one_blas_thread:
         if threads <= 1 or len(tasks) <= 1:
@@ -176,7 +178,9 @@ _one_blas_thread = _OneBlasThread()
 
 
 def one_blas_thread() -> _OneBlasThread:
-    """The context in which BLAS runs one thread per product (for callers with their own tasks)."""
+    """The context in which BLAS runs one thread per product (for callers with their own tasks:
+    the compact replay's plan, :func:`gltfbake.writers.compact.plan`, holds it for its whole
+    search, so that its bytes do not depend on the thread count)."""
     return _one_blas_thread
 
 
