@@ -39,7 +39,9 @@ largest angular error over every baked frame is reported.
 
 Modules: this one holds the plan (gather, frame reduction, the budget's rounds, builds and
 their measurement); :mod:`.regions` the regions, :mod:`.svd` each region's basis and K
-search, :mod:`.quantise` how targets are stored.
+search, :mod:`.quantise` how targets are stored.  :func:`plan` returns a :class:`CompactPlan`
+(a :class:`PrimitivePlan` per primitive, a :class:`RegionTargets` per region), which
+:mod:`.gltf` writes.
 
 Work: the bake is skinned straight into the regions' vertex order (``Bake.reordered``); every
 pass over a region is a set of tiles (all or 256 of its frames x 512 vertices) that make their
@@ -51,8 +53,8 @@ ran a region.  Memory: the whole bake, per-thread scratch buffers, and the store
 one candidate (one kept-frame set: nothing to estimate between) each region is built as soon as
 its basis is found, its singular vectors in its thread's scratch buffer that the thread's next
 region reuses; several candidates keep every region's vectors until their estimates are
-compared.  A residual is kept only by a measured
-search (two reused scratch buffers), which an unmeasured one falls back to.
+compared.  A residual is kept only by a measured search (two reused scratch buffers), which an
+unmeasured one falls back to.
 """
 from __future__ import annotations
 
@@ -70,7 +72,7 @@ from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_by
 from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RegionTargets:
     """One region's morph targets as the file stores them (K targets over n vertices).
 
@@ -104,7 +106,7 @@ class RegionTargets:
     normal_encodings: list
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PrimitivePlan:
     """What the compact replay stores for one primitive (K targets over all its regions, n kept
     frames, V vertices).
@@ -142,7 +144,7 @@ class PrimitivePlan:
     normal_error: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CompactPlan:
     """Everything a compact replay stores, and its measured errors (F baked frames over every
     clip, n kept).
@@ -179,8 +181,8 @@ class CompactPlan:
 
 
 class RegionBasis(NamedTuple):
-    """One region's basis at the kept frames (n kept, K targets, vertices start:stop of the
-    primitive in the order the bases were found in)."""
+    """One region's basis at the kept frames (n kept, K targets): vertices start:stop of the
+    primitive in its bases' vertex order (:attr:`PrimitiveBases.order`)."""
 
     start: int
     stop: int
@@ -198,7 +200,7 @@ class BuiltRegion(NamedTuple):
     normal_error: float  # largest normal error, degrees
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PrimitiveBases:
     """One primitive's bases (:func:`_bases`): ``order`` [V] the vertex order the regions'
     ranges index (None: the file's), ``regions`` a RegionBasis per region (or, given a
