@@ -38,7 +38,7 @@ def test_a_result_in_memory_writes_the_bytes_its_streamed_bake_writes(tmp_path, 
     (tmp_path / "m").mkdir()
     streamed = gltfbake.write(job, tmp_path / "s" / name, format=fmt, **options)
     in_memory = gltfbake.write(job.result(), tmp_path / "m" / name, format=fmt, **options)
-    assert streamed["bytes"] == in_memory["bytes"] > 0
+    assert streamed.bytes == in_memory.bytes > 0
     assert _files(tmp_path / "s" / name) == _files(tmp_path / "m" / name)
 
 
@@ -47,7 +47,7 @@ def test_load_bake_write_in_three_calls_and_a_replay_other_readers_open(tmp_path
     asset = gltfbake.load(ARM)
     job = gltfbake.bake(asset, BakeOptions(fps=5), animation="wave")
     report = gltfbake.write(job, tmp_path / "wave.glb", options=WriteOptions(interpolation="step"))
-    assert report["files"] == [str(tmp_path / "wave.glb")] and report["frames"] == len(job.times) == 11
+    assert report.files == [str(tmp_path / "wave.glb")] and report.frames == len(job.times) == 11
     doc = pygltflib.GLTF2().load(str(tmp_path / "wave.glb"))
     assert [len(m.primitives[0].targets) for m in doc.meshes] == [11]
     assert doc.animations[0].samplers[0].interpolation == "STEP"
