@@ -27,33 +27,47 @@ def safe_name(name, fallback: str) -> str:
     return text
 
 
+def identifier(name: str) -> str:
+    """``name`` (already :func:`safe_name`) as a USD prim name: letters, digits and ``_``, not
+    starting with a digit."""
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return ident if not ident[:1].isdigit() else "_" + ident
+
+
 def identifiers(names, fallbacks) -> list:
     """Unique names usable as USD prim names (letters, digits and ``_``, not starting with a
-    digit), from :func:`unique_names`."""
-    out = []
-    for n in unique_names(names, fallbacks):
-        ident = re.sub(r"[^A-Za-z0-9_]", "_", n)
-        out.append(ident if not ident[:1].isdigit() else "_" + ident)
-    seen: dict = {}
-    for i, n in enumerate(out):  # replacing '.' and '-' can make two equal again
-        if n in seen:
-            seen[n] += 1
-            out[i] = f"{n}_{seen[n]}"
-        else:
-            seen[n] = 1
-    return out
+    digit), made unique as :func:`unique_names` does."""
+    return _unique([identifier(safe_name(n, f)) for n, f in zip(names, fallbacks)])
+
+
+def primitive_names(prims) -> dict:
+    """{key: name} of baked primitives: the one rule every format names them by (USD prims, OBJ
+    objects, point-cache and VAT files).  A primitive's name is its glTF node's and mesh's names
+    joined by ``_`` (either alone where the other has none), else its key, made an
+    :func:`identifier` and unique in order (``arm``, ``arm_2``): a mesh with several primitives, or
+    used by several nodes, gets a name per primitive."""
+    keys = [pr.key for pr in prims]
+    labels = [f"{pr.info.get('node_name') or ''}_{pr.info.get('mesh_name') or ''}".strip("_") or None
+              for pr in prims]
+    return dict(zip(keys, identifiers(labels, keys)))
 
 
 def unique_names(names, fallbacks) -> list:
     """:func:`safe_name` of each, made unique (case-insensitively, for case-insensitive file
     systems) by appending ``_2``, ``_3``, ... to later repeats."""
-    out, seen = [], set()
-    for name, fallback in zip(names, fallbacks):
-        base = safe_name(name, fallback)
-        cand, n = base, 1
+    return _unique([safe_name(n, f) for n, f in zip(names, fallbacks)])
+
+
+def _unique(bases) -> list:
+    """``bases`` made unique case-insensitively, later repeats getting ``_2``, ``_3``, ...; the
+    next suffix of each base is remembered, so many repeats (instances) cost linear time."""
+    out, seen, tried = [], set(), {}
+    for base in bases:
+        cand, n = base, tried.get(base.lower(), 1)
         while cand.lower() in seen:
             n += 1
             cand = f"{base[:MAX_LENGTH - len(str(n)) - 1]}_{n}"
+        tried[base.lower()] = n
         seen.add(cand.lower())
         out.append(cand)
     return out

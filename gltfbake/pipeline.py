@@ -20,11 +20,37 @@ def clip_labels(asset) -> list:
     return unique_names([a.name for a in anims], [f"animation{i}" for i in range(len(anims))])
 
 
-def planned_outputs(output, fmt: str, depfile=None) -> list:
-    """(path, is a folder) of everything a bake to ``output`` writes, known before it runs."""
-    out = [(os.fspath(output), fmt in FOLDER_FORMATS)]
+PER_CLIP_FILES = ("usd",)  # the formats whose --all-animations bake writes a file per clip
+
+
+def planned_clips(input) -> list | None:
+    """The clip labels an ``--all-animations`` bake of ``input`` would use, read from its
+    document alone (no buffer is read); None without clips, or where the file cannot be read
+    (its own bake reports that)."""
+    from .asset import load
+    from .errors import GltfbakeError
+
+    try:
+        asset = load(input)
+    except GltfbakeError:
+        return None
+    return clip_labels(asset) if asset.gltf.animations else None
+
+
+def planned_outputs(output, fmt: str, depfile=None, clips=None) -> list:
+    """(path, is a folder) of everything a bake to ``output`` writes, known before it runs (all
+    but USD's copied textures, whose names need the images' types).  ``clips``: the labels
+    (:func:`clip_labels`) of an ``--all-animations`` bake, for the formats that write a file per
+    clip (USD)."""
+    output = os.fspath(output)
+    if fmt == "usd" and clips:
+        from .writers.usd import clip_paths
+
+        out = [(p, False) for p in clip_paths(output, clips)]
+    else:
+        out = [(output, fmt in FOLDER_FORMATS)]
     if fmt == "gltf":
-        out.append((os.path.splitext(os.fspath(output))[0] + ".bin", False))
+        out.append((os.path.splitext(output)[0] + ".bin", False))
     if depfile:
         out.append((os.fspath(depfile), False))
     return out
@@ -47,13 +73,14 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
     asset = load(input)
     common = dict(bake.bake_kwargs(), progress=progress)
     options = options_for(fmt, dict(asdict(write), normals=bake.normals))
+    labels = clip_labels(asset) if write.all_animations and asset.gltf.animations else None
     with transaction(protect=asset.doc.referenced_files()) as outputs:
-        for path, folder in planned_outputs(output, fmt, depfile):
+        for path, folder in planned_outputs(output, fmt, depfile, labels):
             outputs.claim(path, folder=folder)
         if make_parents:
             outputs.make_parents(output)
-        if write.all_animations and asset.gltf.animations:
-            bakes = [(label, Bake(asset, animation=i, **common)) for i, label in enumerate(clip_labels(asset))]
+        if labels:
+            bakes = [(label, Bake(asset, animation=i, **common)) for i, label in enumerate(labels)]
             info = write_multi(bakes, output, format=fmt, **options)
         else:
             animation = FIRST_CLIP if bake.animation is None else bake.animation
@@ -61,7 +88,7 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
             bakes = [(None, job)]
             info = write_one(job, output, format=fmt, **options)
         if depfile:
-            write_depfile(depfile, output, asset.doc.files_read)
+            write_depfile(depfile, depfile_targets(output, fmt, info["files"]), asset.doc.files_read)
     info["bakes"] = bakes
     return info
 
@@ -72,8 +99,21 @@ def _escape(path: str) -> str:
             .replace("$", "$$"))
 
 
-def write_depfile(depfile, target, inputs) -> None:
-    """A Make rule ``target: every file the bake read`` (the .gltf, its .bin files, images)."""
+def depfile_targets(output, fmt: str, files) -> list:
+    """What a depfile names as written: a folder output itself (it is replaced whole), else every
+    file the writer reports (a ``.gltf`` and its ``.bin``, USD's file per clip and its textures),
+    spelled from ``output`` as given, the way the Makefile's rule names it (``$@``)."""
+    output = os.fspath(output)
+    if fmt in FOLDER_FORMATS:
+        return [output]
+    folder = os.path.dirname(output)
+    return [output if os.path.basename(f) == os.path.basename(output) else os.path.join(folder, os.path.basename(f))
+            for f in files]
+
+
+def write_depfile(depfile, targets, inputs) -> None:
+    """A Make rule ``targets: every file the bake read`` (the .gltf, its .bin files, images).
+    ``targets``: the files written (a path, or a list of them)."""
     from .writers.atomic import atomic_file
 
     cwd = os.getcwd()
@@ -83,6 +123,7 @@ def write_depfile(depfile, target, inputs) -> None:
         name = p if rel.startswith("..") else rel  # relative below the working folder, else absolute
         if name not in seen:
             seen.append(name)
-    text = f"{_escape(os.fspath(target))}: " + " ".join(_escape(p) for p in seen) + "\n"
+    targets = [os.fspath(targets)] if isinstance(targets, (str, os.PathLike)) else [os.fspath(t) for t in targets]
+    text = " ".join(_escape(t) for t in dict.fromkeys(targets)) + ": " + " ".join(_escape(p) for p in seen) + "\n"
     with atomic_file(depfile, "w") as fh:
         fh.write(text)

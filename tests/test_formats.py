@@ -132,7 +132,7 @@ def test_point_caches_come_with_a_rest_mesh_of_the_same_vertices(tmp_path):
         r = run("bake", src, "-o", tmp_path / fmt, "--format", fmt, "--fps", 10)
         assert r.returncode == 0, r.stderr
         files = sorted(outputs(tmp_path / fmt), key=lambda f: f.endswith(fmt))
-        assert files == ["t_node0_mesh0_prim0.obj", f"t_node0_mesh0_prim0.{fmt}"]
+        assert files == ["t_tetra_tetra.obj", f"t_tetra_tetra.{fmt}"]  # node and mesh "tetra"
         data = open(tmp_path / fmt / files[1], "rb").read()
         points = struct.unpack_from("<i", data, 16)[0] if fmt == "pc2" else struct.unpack_from(">i", data, 4)[0]
         v, vt, _, faces, _ = parse_obj(tmp_path / fmt / files[0])

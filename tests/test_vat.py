@@ -243,5 +243,4 @@ def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".gltfbake-")]
     # a second run replaces the folder whole: nothing of the first (its EXR) remains
     assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "png16").returncode == 0
-    assert sorted(outputs(out)) == ["mesh.glb", "node3_mesh0_prim0.normal.png", "node3_mesh0_prim0.position.png",
-                                    "vat.json"]
+    assert sorted(outputs(out)) == ["arm_mesh_arm.normal.png", "arm_mesh_arm.position.png", "mesh.glb", "vat.json"]

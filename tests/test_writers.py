@@ -257,7 +257,7 @@ def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
     r = invoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
     assert r.exit_code == 0, r.stderr
     (name,) = [n for n in outputs(tmp_path / "m") if n.endswith(".mdd")]
-    assert name == f"arm2d_{key}.mdd"
+    assert name == "arm2d_arm_mesh_arm.mdd"  # node "arm_mesh", mesh "arm"
     data = open(tmp_path / "m" / name, "rb").read()
     frames, points = struct.unpack_from(">ii", data)
     assert (frames, points) == (4, 93)

@@ -52,16 +52,18 @@ def _worker_start():
     die_with_parent()
 
 
-def _check_paths(inputs, outputs, fmt) -> None:
+def _check_paths(inputs, outputs, fmt, all_animations: bool = False) -> None:
     """Refuse, before any bake, two jobs writing one file, or a job writing a file another reads
-    (compared by real path: links and ``./x`` versus ``x`` alike)."""
+    (compared by real path: links and ``./x`` versus ``x`` alike).  Where a format writes a file
+    per clip, each input's document is read (not its buffers) for its clips' names."""
     from ..files import inside
-    from ..pipeline import planned_outputs
+    from ..pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
 
     seen: dict = {}
     reads = [(os.path.realpath(i), i) for i in inputs]
     for i, o in zip(inputs, outputs):
-        for path, folder in planned_outputs(o, fmt):
+        clips = planned_clips(i) if all_animations and fmt in PER_CLIP_FILES else None
+        for path, folder in planned_outputs(o, fmt, clips=clips):
             real = os.path.realpath(path)
             if real in seen and seen[real] != i:
                 raise click.BadParameter(f"{seen[real]} and {i} would both write {path}; add {{dir}} or {{name}} "
@@ -110,7 +112,7 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
     from ..writers import infer_format
 
     fmt = infer_format(outputs[0], kwargs["write"].format)
-    _check_paths(inputs, outputs, fmt)
+    _check_paths(inputs, outputs, fmt, kwargs["write"].all_animations)
     tasks = [(os.path.abspath(i) if scheduler else i, os.path.abspath(o) if scheduler else o, kwargs,
               options["strict"]) for i, o in zip(inputs, outputs)]
     from ..writers.atomic import shared_parents

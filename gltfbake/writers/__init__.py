@@ -57,16 +57,25 @@ def options_for(fmt: str, available: dict) -> dict:
     return {k: available[k] for k in WRITERS[fmt].options if k in available}
 
 
+EXTENSIONS = {"npz": (".npz",), "glb": (".glb",), "gltf": (".gltf",), "usd": (".usd", ".usda", ".usdc")}
+
+
 def infer_format(path, format: str | None = None) -> str:
+    """The format of an output ``path``: ``format`` if given, else its extension's.  A
+    single-file format is written to exactly the name given, so a name with another format's
+    extension is refused (``-o mine.glb --format usd``), as is a USD name that is not
+    ``.usd``/``.usda``/``.usdc`` (USD readers tell a layer's format by its extension)."""
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    named = next((f for f, exts in EXTENSIONS.items() if ext in exts), None)
     if format:
         if format not in FORMATS:
             raise UsageError(f"unknown output format {format!r} (known: {', '.join(FORMATS)})")
+        if not WRITERS[format].folder and named not in (None, format) or format == "usd" and named != "usd":
+            raise UsageError(f"output {os.fspath(path)!r} does not fit format {format}: name it "
+                             f"{', '.join(EXTENSIONS[format])}")
         return format
-    ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
-    if ext in ("npz", "glb", "gltf"):
-        return ext
-    if ext in ("usd", "usda", "usdc"):
-        return "usd"
+    if named:
+        return named
     raise UsageError(f"cannot tell the output format from {os.fspath(path)!r}: name it .npz, .glb, .gltf, .usd, "
                      ".usda or .usdc, or give --format (obj, pc2, mdd and vat write a folder)")
 

@@ -1,5 +1,5 @@
-"""OBJ sequences: ``DIR/<stem>_<frame:04d>.obj`` per frame, every primitive an ``o`` object with
-``v`` (with COLOR_0 as ``v x y z r g b``), ``vt`` (TEXCOORD_0, V flipped to OBJ's bottom-left
+"""OBJ sequences: ``DIR/<stem>_<frame:04d>.obj`` per frame, every primitive an ``o`` object
+(named by :func:`gltfbake.names.primitive_names`, after a ``# key <key>`` comment) with ``v`` (with COLOR_0 as ``v x y z r g b``), ``vt`` (TEXCOORD_0, V flipped to OBJ's bottom-left
 origin), ``vn`` (per vertex, or per face for a flat primitive: one without NORMAL) and ``f``
 lines, plus one ``DIR/<stem>.mtl`` with each material's base colour and texture, named as in
 the glTF file (made safe and unique).  Positions are printed
@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from ..names import unique_names
+from ..names import primitive_names, unique_names
 from .source import MIME_EXT, base_color, extra_attributes, material_index, texcoords_flipped, texture_image
 
 
@@ -68,6 +68,7 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
     material = {pr.key: material_index(asset, pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
     used = list(dict.fromkeys(m for m in material.values() if m is not None))
     names = material_names(asset, used)
+    objects = primitive_names(bake.prims)
     prims = []
     v0 = vt0 = vn0 = 0
     has_n = normals and bake.normals
@@ -81,7 +82,7 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
         vt = "" if uv is None else vertex_lines("vt", uv.astype(np.float64))
         usemtl = f"usemtl {names[m]}\n" if m is not None else ""
         rgb = None if colour is None else np.clip(colour[:, :3], 0.0, 1.0).astype(np.float64)
-        prims.append((pr.key, vt, usemtl + faces, rgb))
+        prims.append((pr.key, f"# key {pr.key}\no {objects[pr.key]}\n", vt, usemtl + faces, rgb))
         v0 += g.vertex_count
         vt0 += 0 if uv is None else g.vertex_count
         vn0 += (len(tri) if pr.flat else g.vertex_count) if has_n else 0
@@ -94,11 +95,11 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
         for k in range(s, e):
             name = f"{stem}_{frame_start + k:04d}.obj"
             parts = [f"# gltfbake {asset.doc.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
-            for key, vt, faces, rgb in prims:
+            for key, head, vt, faces, rgb in prims:
                 pos, nrm = frames[key]
                 p = pos[k - s].astype(np.float64)
                 v = vertex_lines("v", p) if rgb is None else vertex_lines("v", np.hstack([p, rgb]), tail=" %.6g %.6g %.6g")
-                parts += [f"o {key}\n", v, vt]
+                parts += [head, v, vt]
                 if has_n:
                     parts.append(vertex_lines("vn", nrm[k - s].astype(np.float64)))
                 parts.append(faces)

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 
+from ..names import primitive_names
 
 
 def cache_vertices(pr) -> np.ndarray | None:
@@ -15,7 +16,7 @@ def cache_vertices(pr) -> np.ndarray | None:
     return None if len(used) == pr.geom.vertex_count else used
 
 
-def rest_mesh(bake, pr, first_frame: np.ndarray, used) -> str:
+def rest_mesh(bake, pr, name: str, first_frame: np.ndarray, used) -> str:
     """An OBJ of ``pr`` at the cache's first frame with exactly the cache's vertices, in its
     order: import it (File > Import > Wavefront), add a Mesh Cache modifier with the cache."""
     from .obj import face_lines, vertex_lines
@@ -31,16 +32,18 @@ def rest_mesh(bake, pr, first_frame: np.ndarray, used) -> str:
         uv = None if uv is None else uv[used]
     vt = "" if uv is None else vertex_lines("vt", uv.astype(np.float64))
     return (f"# gltfbake rest mesh of {pr.key} ({bake.asset.doc.name}), frame 0 of its point cache\n"
-            f"o {pr.key}\n" + vertex_lines("v", pos) + vt + face_lines(tri, 0, 0 if uv is not None else None, None, False))
+            f"o {name}\n" + vertex_lines("v", pos) + vt + face_lines(tri, 0, 0 if uv is not None else None, None, False))
 
 
 def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int | None = None,
                        stem: str | None = None) -> int:
-    """Write into ``folder``: per primitive ``<stem>_<key>.<ext>`` (``header(prim, points)``
+    """Write into ``folder``: per primitive ``<stem>_<name>.<ext>`` (``header(prim, points)``
     then positions as ``dtype``, e.g. "<f4", the first ``frames`` only) and its rest mesh
-    ``<stem>_<key>.obj``.  Returns the number of frames written."""
+    ``<stem>_<name>.obj``, ``name`` by :func:`gltfbake.names.primitive_names`.  Returns the
+    number of frames written."""
     n = len(bake.times) if frames is None else frames
     stem = stem or os.path.splitext(bake.asset.doc.name)[0]
+    names = primitive_names(bake.prims)
     handles: dict = {}
     used: dict = {}
     first: dict = {}
@@ -48,7 +51,7 @@ def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int |
         for pr in bake.prims:
             used[pr.key] = cache_vertices(pr)
             points = pr.geom.vertex_count if used[pr.key] is None else len(used[pr.key])
-            fh = open(os.path.join(folder, f"{stem}_{pr.key}.{ext}"), "wb")
+            fh = open(os.path.join(folder, f"{stem}_{names[pr.key]}.{ext}"), "wb")
             handles[pr.key] = fh
             fh.write(header(pr, points))
         for s, _, chunk in bake.chunks(bake.chunk_frames()):
@@ -65,6 +68,6 @@ def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int |
         for fh in handles.values():
             fh.close()
     for pr in bake.prims:
-        with open(os.path.join(folder, f"{stem}_{pr.key}.obj"), "w", encoding="utf-8", newline="\n") as text:
-            text.write(rest_mesh(bake, pr, first[pr.key], used[pr.key]))
+        with open(os.path.join(folder, f"{stem}_{names[pr.key]}.obj"), "w", encoding="utf-8", newline="\n") as text:
+            text.write(rest_mesh(bake, pr, names[pr.key], first[pr.key], used[pr.key]))
     return n

@@ -26,7 +26,7 @@ import os
 import numpy as np
 
 from ..errors import UsageError
-from ..names import identifiers
+from ..names import identifiers, primitive_names
 from .atomic import atomic_file, atomic_path
 from .source import MIME_EXT, base_color, material_index, texcoords_flipped, texture_image
 
@@ -41,30 +41,60 @@ def _pxr():
     return Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
 
 
+def usd_path(path) -> str:
+    """``path`` as a USD output name, refused (a usage error) unless it ends in ``.usd``,
+    ``.usda`` or ``.usdc``: USD readers tell a layer's format by its extension, and writing any
+    other name than the one given could overwrite an unrelated file."""
+    path = os.fspath(path)
+    if os.path.splitext(path)[1].lower() not in EXTENSIONS:
+        raise UsageError(f"{path}: USD output is named .usd, .usda or .usdc (USD readers tell the format by the "
+                         "extension)")
+    return path
+
+
+def clip_paths(path, labels) -> list:
+    """The file of each clip label (``None``: the single clip's, ``path`` itself)."""
+    stem, ext = os.path.splitext(os.fspath(path))
+    return [os.fspath(path) if label is None else f"{stem}_{label}{ext}" for label in labels]
+
+
+def check_time_codes(bake) -> np.ndarray:
+    """The bake's time codes (seconds x fps), refused unless finite and increasing: USD keys a
+    time sample by its code, so a repeated code would drop a frame."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        codes = np.asarray(bake.times, np.float64) * float(bake.fps)
+    if not np.all(np.isfinite(codes)):
+        raise UsageError(f"USD time codes are seconds x fps; {float(np.max(np.abs(bake.times))):.6g} s at "
+                         f"{float(bake.fps):g} fps is not a finite number (--times, --fps)")
+    if len(codes) > 1 and np.any(np.diff(codes) <= 0):
+        raise UsageError("USD output needs increasing, distinct times (a time sample per time code); sort --times "
+                         "and remove repeats")
+    return codes
+
+
 def write_usd(bakes, path, normals: bool = True) -> dict:
     """``bakes``: a Bake, or [(label, Bake)] (one file per clip).  Returns the writer's report."""
     _pxr()
-    path = os.fspath(path)
-    stem, ext = os.path.splitext(path)
-    if ext.lower() not in EXTENSIONS:
-        ext = ".usd"
-        path = stem + ext
+    path = usd_path(path)
     if not isinstance(bakes, list):
         bakes = [(None, bakes)]
+    for _, bake in bakes:  # every clip's codes before any is authored
+        check_time_codes(bake)
     files, frames = [], 0
-    for label, bake in bakes:
-        target = path if label is None else f"{stem}_{label}{ext}"
-        files += _write_one(bake, target, normals)
+    textures: dict = {}  # texture index -> (file name beside the output, full path) or None, shared by the clips
+    for (_, bake), target in zip(bakes, clip_paths(path, [label for label, _ in bakes])):
+        files += _write_one(bake, target, normals, path, textures)
         frames += len(bake.times)
     from .atomic import pending_path
 
+    files += [t[1] for t in textures.values() if t is not None]
     return {"files": files, "bytes": sum(os.path.getsize(pending_path(f)) for f in files), "frames": frames}
 
 
-def _write_one(bake, path: str, normals: bool) -> list:
+def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> list:
     Gf, Sdf, Usd, UsdGeom, UsdShade, Vt = _pxr()
     fps = float(bake.fps)
-    codes = np.asarray(bake.times, np.float64) * fps
+    codes = check_time_codes(bake)
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
@@ -76,20 +106,32 @@ def _write_one(bake, path: str, normals: bool) -> list:
     stage.SetDefaultPrim(root.GetPrim())
     root.GetPrim().SetCustomDataByKey("gltfbake", {"input": bake.asset.doc.name, "times_rule": bake.rule,
                                                    "space": bake.space, "skinning": bake.skinning})
-    names = identifiers([f"{pr.info.get('node_name') or ''}_{pr.info.get('mesh_name') or ''}".strip("_") or None
-                         for pr in bake.prims], [pr.key for pr in bake.prims])
-    meshes: dict = {}
-    extra_files: list = []
+    names = primitive_names(bake.prims)
+    index = {pr.key: material_index(bake.asset, pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
+    used = list(dict.fromkeys(m for m in index.values() if m is not None))
+    # unique as the MTL writer makes them: two materials never share one prim (and one colour)
+    mat_names = dict(zip(used, identifiers([bake.asset.gltf.materials[m].name for m in used],
+                                           [f"material{m}" for m in used])))
     materials: dict = {}
-    for pr, name in zip(bake.prims, names):
-        meshes[pr.key] = _mesh(stage, f"/Bake/{name}", bake, pr, normals)
-        m = material_index(bake.asset, pr.geom.mesh, pr.geom.primitive)
+    meshes: dict = {}
+    for pr in bake.prims:
+        meshes[pr.key] = _mesh(stage, f"/Bake/{names[pr.key]}", bake, pr, normals)
+        m = index[pr.key]
         if m is not None:
-            if m not in materials:
-                materials[m] = _material(stage, bake, m, path, extra_files)
+            if m not in materials:  # defined where first bound: the prims' order in the file
+                materials[m] = _material(stage, bake, m, mat_names[m], output, textures)
             UsdShade.MaterialBindingAPI.Apply(meshes[pr.key].GetPrim()).Bind(materials[m])
             rgb = base_color(bake.asset, m)[0][:3]
             meshes[pr.key].CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*rgb)]))
+    _author_points(bake, meshes, codes, normals)
+    with atomic_path(path) as tmp:
+        _export(stage, tmp, path)
+    return [path]
+
+
+def _author_points(bake, meshes: dict, codes, normals: bool) -> None:
+    """Points, extents and normals as time samples, a chunk of frames at a time."""
+    _, _, Usd, UsdGeom, _, Vt = _pxr()
     for s, e, chunk in bake.chunks(bake.chunk_frames()):
         for pr in bake.prims:
             pos, nrm = chunk[pr.key]
@@ -101,9 +143,6 @@ def _write_one(bake, path: str, normals: bool) -> list:
                 mesh.GetExtentAttr().Set(UsdGeom.Mesh.ComputeExtent(pts), code)
                 if normals and nrm is not None:
                     mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(nrm[k])), code)
-    with atomic_path(path) as tmp:
-        _export(stage, tmp, path)
-    return [path] + extra_files
 
 
 def _export(stage, tmp: str, path: str) -> None:
@@ -148,11 +187,26 @@ def _mesh(stage, prim_path: str, bake, pr, normals: bool):
     return mesh
 
 
-def _material(stage, bake, m: int, path: str, extra_files: list):
-    """A UsdPreviewSurface for glTF material ``m``: its base colour, and its base-colour texture
-    copied beside the USD file."""
+def _texture_file(bake, tex: int, m: int, output: str, textures: dict):
+    """The file name (beside ``output``) of texture ``tex``'s image, copied there once for every
+    clip's file; None where it cannot be carried over (warned once)."""
+    if tex not in textures:
+        found = texture_image(bake.asset, tex, f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
+        textures[tex] = None
+        if found is not None:
+            data, mime, _ = found
+            image = f"{os.path.splitext(os.path.basename(output))[0]}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
+            full = os.path.join(os.path.dirname(os.path.abspath(output)), image)
+            with atomic_file(full) as fh:
+                fh.write(data)
+            textures[tex] = (image, full)
+    return None if textures[tex] is None else textures[tex][0]
+
+
+def _material(stage, bake, m: int, name: str, output: str, textures: dict):
+    """A UsdPreviewSurface for glTF material ``m`` at ``/Bake/Materials/<name>``: its base colour,
+    and its base-colour texture copied beside the USD file."""
     Gf, Sdf, Usd, UsdGeom, UsdShade, Vt = _pxr()
-    name = identifiers([bake.asset.gltf.materials[m].name], [f"material{m}"])[0]
     mat = UsdShade.Material.Define(stage, f"/Bake/Materials/{name}")
     shader = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/Surface")
     shader.CreateIdAttr("UsdPreviewSurface")
@@ -160,15 +214,8 @@ def _material(stage, bake, m: int, path: str, extra_files: list):
     shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(r, g, b))
     shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(a))
     mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
-    found = None if tex is None else texture_image(bake.asset, tex,
-                                                  f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
-    if found is not None:
-        data, mime, _ = found
-        image = f"{os.path.splitext(os.path.basename(path))[0]}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
-        full = os.path.join(os.path.dirname(os.path.abspath(path)), image)
-        with atomic_file(full) as fh:
-            fh.write(data)
-        extra_files.append(full)
+    image = None if tex is None else _texture_file(bake, tex, m, output, textures)
+    if image is not None:
         reader = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/Texcoords")
         reader.CreateIdAttr("UsdPrimvarReader_float2")
         reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")

@@ -1,11 +1,12 @@
 """Vertex animation textures (``--format vat -o DIR``): the bake as images a vertex shader plays.
 
-Per baked primitive ``KEY`` (``node{N}_mesh{M}_prim{P}``) the folder holds
+Per baked primitive ``NAME`` (its name by :func:`gltfbake.names.primitive_names`, the rule every
+format names primitives by; ``vat.json`` gives each one's ``name`` and ``key``) the folder holds
 
-- ``KEY.position.exr`` (``float16``/``float32``: absolute positions, RGB = xyz, half or float) or
-  ``KEY.position.png`` (``png16``: 16-bit RGB, positions remapped to the primitive's bounding box
+- ``NAME.position.exr`` (``float16``/``float32``: absolute positions, RGB = xyz, half or float) or
+  ``NAME.position.png`` (``png16``: 16-bit RGB, positions remapped to the primitive's bounding box
   over the whole bake: ``p = min + size * value / 65535``);
-- ``KEY.normal.png``: 16-bit RGB unit normals remapped to [0, 1] (``n = 2 * value / 65535 - 1``),
+- ``NAME.normal.png``: 16-bit RGB unit normals remapped to [0, 1] (``n = 2 * value / 65535 - 1``),
   absent for a primitive without NORMAL (its shading is flat: derive it in the shader);
 
 and, once, ``mesh.glb`` (every primitive at its first baked frame, with its materials as in the
@@ -176,6 +177,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
     transaction's temporary folder); returns the number of frames."""
     from .. import __version__
     from ..builder import GltfBuilder
+    from ..names import primitive_names
     from .gltf import _Materials, _mesh
 
     if vat_encoding not in ENCODINGS:
@@ -190,6 +192,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
     nrm = {k: p.normals for k, p in baked.items() if p.normals is not None}
     b = GltfBuilder(generator=f"gltfbake {__version__}")
     mats = _Materials(bake.asset, b)
+    names = primitive_names(bake.prims)
     entries = []
     for pr in bake.prims:
         p = pos[pr.key]
@@ -209,8 +212,8 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
                                   _distance)
         diag = float(np.linalg.norm(size64))
         ext = "png" if vat_encoding == "png16" else "exr"
-        position_file = f"{pr.key}.position.{ext}"
-        entry = {"key": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info["primitive"],
+        position_file = f"{names[pr.key]}.position.{ext}"
+        entry = {"key": pr.key, "name": names[pr.key], "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info["primitive"],
                  "vertices": int(pr.geom.vertex_count), **lay, "position_texture": position_file,
                  "bounds": {"min": [float(x) for x in lo], "size": [float(x) for x in size]},
                  "max_position_error": err, "max_position_error_of_diagonal": err / diag if diag > 0 else 0.0}
@@ -219,8 +222,8 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
         if normals and pr.key in nrm:
             nimage, entry["max_normal_error_degrees"] = encode_image(nrm[pr.key], lay, np.uint16, encode_normals,
                                                                      _angle_degrees)
-            images.append((os.path.join(folder, f"{pr.key}.normal.png"), nimage))
-            entry["normal_texture"] = f"{pr.key}.normal.png"
+            images.append((os.path.join(folder, f"{names[pr.key]}.normal.png"), nimage))
+            entry["normal_texture"] = f"{names[pr.key]}.normal.png"
             n0 = nrm[pr.key][0]
         else:
             entry["normal_texture"] = None
