@@ -74,7 +74,7 @@ def blender(tmp_path_factory):
                                               ("arm_mdd_time", "bend", 30, "MDD", "TIME", 0)):
         n = len(npz(name, arm, "-a", clip, "--fps", fps)["times"])
         bake(arm, "-o", d / name, "--format", fmt.lower(), "-a", clip, "--fps", fps, "--frame-start", start)
-        base = d / name / "arm2d_node3_mesh0_prim0"
+        base = d / name / "arm2d_arm_mesh_arm"  # named after the glTF node "arm_mesh" and its mesh "arm"
         jobs[name] = {"kind": "cache", "rest": f"{base}.obj", "cache": f"{base}.{fmt.lower()}", "format": fmt,
                       "fps": fps, "frames": n, "time_mode": mode, "frame_start": start}
     # the morph-target replay, played back as shape keys at the baked times
@@ -153,13 +153,22 @@ def test_obj_of_a_textured_asset_positions_normals_and_uvs(blender):
     src = asset_file("character")
     keys = sorted(k[: -len("/positions")] for k in ref.files if k.endswith("/positions"))
     assert len(keys) == 6
+    from pygltflib import GLTF2
+
+    g = GLTF2.load(src)
+    # Blender's objects carry the glTF node and mesh names ("leg-left" + "leg-left"), made identifiers
+    names = {}
     for key in keys:
-        p = ref[f"{key}/positions"]
-        assert np.abs(res[f"character_obj/{key}/positions"] - p).max() / diag(p) < 1e-6
-        vi = res[f"character_obj/{key}/loop_vertices"]
-        assert angles(res[f"character_obj/{key}/loop_normals"], ref[f"{key}/normals"][:, vi]).max() < 0.1
+        node = g.nodes[int(key[len("node"):].split("_")[0])]
+        names[key] = f"{node.name}_{g.meshes[node.mesh].name}".replace("-", "_")
+    assert sorted({k.split("/")[1] for k in res.files if k.startswith("character_obj/")}) == sorted(names.values())
+    for key in keys:
+        p, obj = ref[f"{key}/positions"], f"character_obj/{names[key]}"
+        assert np.abs(res[f"{obj}/positions"] - p).max() / diag(p) < 1e-6
+        vi = res[f"{obj}/loop_vertices"]
+        assert angles(res[f"{obj}/loop_normals"], ref[f"{key}/normals"][:, vi]).max() < 0.1
         uv = _uvs(src, int(key.split("_mesh")[1].split("_")[0]))[vi]
-        np.testing.assert_allclose(res[f"character_obj/{key}/loop_uvs"], np.c_[uv[:, 0], 1 - uv[:, 1]], atol=1e-6)
+        np.testing.assert_allclose(res[f"{obj}/loop_uvs"], np.c_[uv[:, 0], 1 - uv[:, 1]], atol=1e-6)
 
 
 def test_obj_flat_corner_normals_are_the_face_normals(blender):

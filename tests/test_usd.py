@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, run, shared_dir, signal_when
+from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, invoke, run, shared_dir, signal_when
 
 pxr = pytest.importorskip("pxr", reason='usd-core is not installed (pip install "gltfbake[usd]")')
 from pxr import Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
@@ -140,3 +140,102 @@ def test_sigterm_while_authoring_removes_everything(tmp_path):
     assert code == 143, err
     assert "error: interrupted" in err and "Traceback" not in err
     assert out.read_bytes() == b"old" and sorted(os.listdir(tmp_path)) == ["rig.glb", "rig.usd"]
+
+
+def _bound_colours(path):
+    """{mesh prim name: (material prim path, diffuseColor)} as usd-core resolves the bindings."""
+    stage = Usd.Stage.Open(str(path))
+    out = {}
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.Mesh):
+            material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+            surface = UsdShade.Shader(material.GetPrim().GetChild("Surface"))
+            out[prim.GetName()] = (str(material.GetPath()), tuple(surface.GetInput("diffuseColor").Get()))
+    return out
+
+
+@pytest.mark.parametrize("names", [("Skin Tone", "Skin_Tone"), ("Skin", "Skin")])
+def test_materials_named_alike_stay_two_materials(tmp_path, names):
+    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from test_formats import TETRA
+
+    b = GltfBuilder()
+    colours = [(1.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
+    for i, (name, rgb) in enumerate(zip(names, colours)):
+        b.add("materials", {"name": name, "pbrMetallicRoughness": {"baseColorFactor": [*rgb, 1.0]}})
+        prim = {"attributes": {"POSITION": b.accessor(TETRA + [2 * i, 0, 0], target=ARRAY_BUFFER)}, "material": i}
+        b.node(root=True, name=f"part{i}", mesh=b.add("meshes", {"primitives": [prim]}))
+    b.save(tmp_path / "m.glb")
+    r = invoke("bake", tmp_path / "m.glb", "-o", tmp_path / "m.usda", "-a", "none")
+    assert r.exit_code == 0, r.stderr
+    got = _bound_colours(tmp_path / "m.usda")
+    assert got["part0"][1] == colours[0] and got["part1"][1] == colours[1]
+    assert got["part0"][0] != got["part1"][0]
+    assert validate(tmp_path / "m.usda") == []
+
+
+@pytest.mark.parametrize("times,says", [("0,1e308", "not a finite number (--times, --fps)"),
+                                        ("0,0.5,0.5,1", "distinct times"), ("0,1,0.5", "increasing")])
+def test_times_usd_cannot_hold_are_refused(tmp_path, times, says):
+    """A time code is seconds x fps: 1e308 s at 30 fps is infinite, and a repeated code would
+    keep one of its two frames."""
+    r = invoke("bake", ARM, "-o", tmp_path / "t.usda", "--times", times)
+    assert r.exit_code == 2 and r.stderr.startswith("error: ") and says in r.stderr, r.stderr
+    assert len(r.stderr.splitlines()) == 1 and os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("name", ["mine.glb", "mine.npz", "mine", "mine.bake"])
+def test_a_usd_output_is_the_named_file_or_refused(tmp_path, name):
+    """``-o mine.glb --format usd`` wrote mine.usd (over whatever was there): a single-file
+    output is written to the name given, so a name that does not fit the format is refused."""
+    (tmp_path / "mine.usd").write_bytes(b"unrelated")
+    r = invoke("bake", ARM, "-o", tmp_path / name, "--format", "usd")
+    assert r.exit_code == 2 and "does not fit format usd: name it .usd, .usda, .usdc" in r.stderr, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["mine.usd"] and (tmp_path / "mine.usd").read_bytes() == b"unrelated"
+    r = invoke("bake", ARM, "-o", tmp_path / "m.glb", "--format", "npz")  # the same rule for every file format
+    assert r.exit_code == 2 and "does not fit format npz: name it .npz" in r.stderr
+    r = invoke("bake", ARM, "-o", tmp_path / "m.USDA", "--format", "usd", "-a", "none")
+    assert r.exit_code == 0 and Usd.Stage.Open(str(tmp_path / "m.USDA")).GetDefaultPrim().GetName() == "Bake"
+
+
+def test_all_animations_share_one_copy_of_each_texture(tmp_path):
+    if not shared_dir():
+        pytest.skip("../shared (the third-party assets) is not beside this clone")
+    src = asset_file("character")
+    r = invoke("bake", src, "-o", tmp_path / "c.usda", "--all-animations", "--frames", 2)
+    assert r.exit_code == 0, r.stderr
+    clips = [a.name for a in __import__("pygltflib").GLTF2.load(src).animations]
+    assert len(clips) > 1
+    assert sorted(os.listdir(tmp_path)) == sorted([f"c_{c}.usda" for c in clips] + ["c_texture0.png"])
+    for c in clips:
+        stage = Usd.Stage.Open(str(tmp_path / f"c_{c}.usda"))
+        files = {UsdShade.Shader(p).GetInput("file").Get().path for p in stage.Traverse()
+                 if p.IsA(UsdShade.Shader) and UsdShade.Shader(p).GetInput("file")}
+        assert files == {"./c_texture0.png"}
+
+
+@pytest.mark.skipif(__import__("shutil").which("make") is None, reason="GNU make is not installed")
+def test_depfile_names_each_clip_file_and_make_finds_them_up_to_date(tmp_path):
+    """With --all-animations USD writes rig_bend.usda and rig_wave.usda: the depfile's targets
+    are those files (not rig.usda, which never exists), so a second make is a no-op and touching
+    the .bin (a dependency only the depfile names) rebakes."""
+    from gltfbake.samples import arm2d
+
+    arm2d(segments=4).save(tmp_path / "rig.gltf")  # with rig.bin beside it
+    (tmp_path / "Makefile").write_text(
+        f"GLTFBAKE = {sys.executable} -m gltfbake\n"
+        "all: rig_bend.usda rig_wave.usda\n"
+        "rig_bend.usda rig_wave.usda &: rig.gltf\n"
+        "\t$(GLTFBAKE) bake $< -o rig.usda --all-animations --fps 5 --depfile rig.usda.d -q\n"
+        "-include rig.usda.d\n")
+    first = subprocess.run(["make", "-s"], cwd=tmp_path, capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    assert (tmp_path / "rig.usda.d").read_text() == "rig_bend.usda rig_wave.usda: rig.gltf rig.bin\n"
+    for goal in ("all", "rig_bend.usda", "rig_wave.usda"):  # -q: 0 = nothing to do
+        assert subprocess.run(["make", "-q", goal], cwd=tmp_path).returncode == 0, goal
+    for name in ("rig_bend.usda", "rig_wave.usda"):  # the outputs older than the .bin, no clock in the future
+        earlier = os.path.getmtime(tmp_path / "rig.bin") - 10
+        os.utime(tmp_path / name, (earlier, earlier))
+    assert subprocess.run(["make", "-q"], cwd=tmp_path).returncode == 1
+    assert subprocess.run(["make", "-s"], cwd=tmp_path).returncode == 0
+    assert subprocess.run(["make", "-q"], cwd=tmp_path).returncode == 0

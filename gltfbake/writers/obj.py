@@ -1,10 +1,11 @@
 """OBJ sequences: ``DIR/<stem>_<frame:04d>.obj`` per frame, every primitive an ``o`` object
-(named by :func:`gltfbake.names.primitive_names`, after a ``# key <key>`` comment) with ``v`` (with COLOR_0 as ``v x y z r g b``), ``vt`` (TEXCOORD_0, V flipped to OBJ's bottom-left
-origin), ``vn`` (per vertex, or per face for a flat primitive: one without NORMAL) and ``f``
-lines, plus one ``DIR/<stem>.mtl`` with each material's base colour and texture, named as in
-the glTF file (made safe and unique).  Positions are printed
-with ``%.9g`` (enough digits to read back the same float32).  Frames are numbered from 0, or
-from ``frame_start``.  Memory: one chunk of frames at a time."""
+(named by :func:`gltfbake.names.primitive_names`, after a ``# key <key>`` comment) with ``v``
+(with COLOR_0 as ``v x y z r g b``), ``vt`` (TEXCOORD_0, V flipped to OBJ's bottom-left origin),
+``vn`` (per vertex, or per face for a flat primitive: one without NORMAL) and ``f`` lines, plus
+one ``DIR/<stem>.mtl`` with each material's base colour and texture, named as in the glTF file
+(made safe and unique).  Positions are printed with ``%.9g`` (enough digits to read back the
+same float32).  Frames are numbered from 0, or from ``frame_start``.  Memory: one chunk of
+frames at a time."""
 from __future__ import annotations
 
 import os
