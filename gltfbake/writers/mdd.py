@@ -1,5 +1,6 @@
 """MDD point caches (LightWave, Blender's Mesh Cache modifier, 3ds Max): one
-``DIR/<stem>_<key>.mdd`` per baked primitive, big-endian:
+``DIR/<stem>_<name>.mdd`` per baked primitive (``name`` by
+:func:`gltfbake.names.primitive_names`), big-endian:
 
     int32 frames, int32 points, float32 time of each frame (seconds), then float32 x, y, z
     per point per frame.

@@ -1,4 +1,5 @@
-"""Point caches: one ``DIR/<stem>_<key>.pc2`` per baked primitive, the format of Blender's Mesh
+"""Point caches: one ``DIR/<stem>_<name>.pc2`` per baked primitive (``name`` by
+:func:`gltfbake.names.primitive_names`), the format of Blender's Mesh
 Cache modifier, 3ds Max's Point Cache and Houdini:
 
     char[12] "POINTCACHE2\\0", int32 version = 1, int32 points, float32 start frame,

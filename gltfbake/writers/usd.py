@@ -3,18 +3,23 @@ format): the bake as point time samples, for film, VFX and DCC pipelines.  Needs
 (``pip install "gltfbake[usd]"``).
 
 - One ``UsdGeomMesh`` per baked primitive under the root ``Xform`` ``/Bake`` (the default prim),
-  named from its glTF node and mesh names (made valid and unique), its key in ``customData``:
+  named by :func:`gltfbake.names.primitive_names` (every format's rule), its key in ``customData``:
   ``faceVertexCounts``, ``faceVertexIndices``, ``points`` and ``normals`` as time samples (per
   vertex, or ``uniform``, one per face, for a flat primitive), ``extent`` per time sample,
   ``primvars:st`` from TEXCOORD_0 (V flipped, as USD's texture space has it),
   ``primvars:displayColor`` from the base colour, ``orientation = rightHanded`` (glTF's
   counter-clockwise front faces), ``subdivisionScheme = none`` (the triangles are the surface),
-  and a ``UsdPreviewSurface`` material with the base-colour texture (copied beside the file).
+  and a ``UsdPreviewSurface`` material per glTF material (named as in the glTF file, made a
+  unique identifier: two names alike are two materials) with the base-colour texture (copied
+  beside the file).
 - Stage metadata: ``upAxis = Y``, ``metersPerUnit = 1``, ``timeCodesPerSecond`` = the bake's fps,
   start and end time codes; a sample's time code is seconds x fps (uneven ``--times`` land on
-  fractional codes, which USD allows).
+  fractional codes, which USD allows); codes that are not finite or not increasing are refused
+  (USD keys a sample by its code: a repeated one would drop a frame).
+- The output is the name given, which must end ``.usd``, ``.usda`` or ``.usdc``.
 - ``--all-animations`` writes one file per clip, ``<stem>_<clip>.<ext>``: a clip is a time range
-  of its own, and a stage has one (variants would share one start and end).
+  of its own, and a stage has one (variants would share one start and end).  The clips' files
+  share one copy of each texture, ``<stem>_texture<i>.<ext>``.
 - Written atomically.  usd-core holds a layer in memory until it is saved, so a bake is authored
   a chunk of frames at a time but the file is written whole at the end.  ``.usda`` is the same
   bytes for the same bake; the crate format is too, as usd-core writes it (tested).
