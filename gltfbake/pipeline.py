@@ -24,17 +24,31 @@ PER_CLIP_FILES = ("usd",)  # the formats whose --all-animations bake writes a fi
 
 
 def planned_clips(input) -> list | None:
-    """The clip labels an ``--all-animations`` bake of ``input`` would use, read from its
-    document alone (no buffer is read); None without clips, or where the file cannot be read
-    (its own bake reports that)."""
-    from .asset import load
-    from .errors import GltfbakeError
+    """The clip labels an ``--all-animations`` bake of ``input`` would use (:func:`clip_labels`),
+    from its JSON alone: a GLB's first chunk is read, not its binary chunk, nor any buffer.  None
+    without clips, or where the JSON cannot be read (the input's own bake reports that)."""
+    import json
+    import struct
+
+    from .document import MAX_JSON_BYTES
+    from .spec import CHUNK_JSON, GLB_MAGIC
 
     try:
-        asset = load(input)
-    except GltfbakeError:
+        with open(input, "rb") as fh:
+            head = fh.read(20)
+            if head[:4] == GLB_MAGIC and len(head) == 20:
+                size, kind = struct.unpack_from("<II", head, 12)
+                text = fh.read(size) if kind == CHUNK_JSON and size <= MAX_JSON_BYTES else b"null"
+            else:
+                text = head + fh.read(MAX_JSON_BYTES)
+        doc = json.loads(text.decode("utf-8-sig"))
+    except (OSError, ValueError, RecursionError):
         return None
-    return clip_labels(asset) if asset.gltf.animations else None
+    anims = doc.get("animations") if isinstance(doc, dict) else None
+    if not isinstance(anims, list) or not anims:
+        return None
+    return unique_names([a.get("name") if isinstance(a, dict) else None for a in anims],
+                        [f"animation{i}" for i in range(len(anims))])
 
 
 def planned_outputs(output, fmt: str, depfile=None, clips=None) -> list:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from shared import ARM, invoke, outputs
+from shared import invoke, outputs
 from test_formats import TETRA, TETRA_FACES, parse_obj
 
 # (node name, mesh name) of each node; "body" has two primitives
@@ -107,20 +107,40 @@ def test_many_instances_of_one_name_are_named_in_linear_time():
     assert names["node0_mesh0_prim0_inst0"] == "crowd_man" and names["node0_mesh0_prim0_inst99999"] == "crowd_man_100000"
 
 
-def test_batch_refuses_two_inputs_whose_clip_files_collide(tmp_path, monkeypatch):
-    """a.gltf's clip "x_y" and a_x.gltf's clip "y" both make out/a_x_y.usda: refused before any
-    bake, naming both inputs, and nothing is written."""
+@pytest.mark.parametrize("ext", [".gltf", ".glb"])
+def test_batch_refuses_two_inputs_whose_clip_files_collide(tmp_path, monkeypatch, ext):
+    """a's clip "x_y" and a_x's clip "y" both make out/a_x_y.usda: refused before any bake (from
+    each input's JSON, a GLB's too), naming both inputs, and nothing is written."""
+    from gltfbake.samples import arm2d
+
     for name, clip in (("a", "x_y"), ("a_x", "y")):
-        with open(ARM) as fh:
-            doc = json.load(fh)
-        doc["animations"][0]["name"] = clip
-        with open(tmp_path / f"{name}.gltf", "w") as fh:
-            json.dump(doc, fh)
+        b = arm2d(segments=4)
+        b.gltf["animations"][0]["name"] = clip
+        b.save(tmp_path / f"{name}{ext}")
     monkeypatch.chdir(tmp_path)
-    r = invoke("batch", "a.gltf", "a_x.gltf", "-o", "out/{stem}.usda", "--all-animations")
+    before = sorted(os.listdir(tmp_path))
+    r = invoke("batch", f"a{ext}", f"a_x{ext}", "-o", "out/{stem}.usda", "--all-animations")
     assert r.exit_code == 2, r.stderr
-    assert "a.gltf and a_x.gltf would both write out/a_x_y.usda" in r.stderr and len(r.stderr.splitlines()) == 1
-    assert not os.path.exists("out")
+    assert f"a{ext} and a_x{ext} would both write out/a_x_y.usda" in r.stderr and len(r.stderr.splitlines()) == 1
+    assert sorted(os.listdir(tmp_path)) == before
     # without --all-animations there is one file per input, and no collision
-    r = invoke("batch", "a.gltf", "a_x.gltf", "-o", "out/{stem}.npz")
+    r = invoke("batch", f"a{ext}", f"a_x{ext}", "-o", "out/{stem}.npz")
     assert r.exit_code == 0, r.stderr
+
+
+def test_planned_clips_are_the_labels_the_bake_uses(tmp_path):
+    """The batch's check reads only the JSON; its labels must be the bake's own (made safe and
+    unique the same way), or the check would guard other names than those written."""
+    import gltfbake
+    from gltfbake.pipeline import clip_labels, planned_clips
+    from gltfbake.samples import arm2d
+
+    b = arm2d(segments=4)
+    b.gltf["animations"][0]["name"] = "Walk Cycle"
+    b.gltf["animations"][1]["name"] = "walk cycle"
+    for ext in (".gltf", ".glb"):
+        b.save(tmp_path / f"w{ext}")
+        assert planned_clips(tmp_path / f"w{ext}") == clip_labels(gltfbake.load(tmp_path / f"w{ext}")) == \
+            ["Walk_Cycle", "walk_cycle_2"]
+    (tmp_path / "bad.glb").write_bytes(b"glTF\x02\x00\x00\x00")
+    assert planned_clips(tmp_path / "bad.glb") is None and planned_clips(tmp_path / "none.gltf") is None
