@@ -239,3 +239,22 @@ def test_depfile_names_each_clip_file_and_make_finds_them_up_to_date(tmp_path):
     assert subprocess.run(["make", "-q"], cwd=tmp_path).returncode == 1
     assert subprocess.run(["make", "-s"], cwd=tmp_path).returncode == 0
     assert subprocess.run(["make", "-q"], cwd=tmp_path).returncode == 0
+
+
+def test_a_mesh_named_like_the_materials_scope_keeps_its_own_prim(tmp_path):
+    """A node named "Materials": its mesh is /Bake/Materials, so the materials go elsewhere
+    (under a mesh, a material would make a gprim with children)."""
+    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from test_formats import TETRA
+
+    b = GltfBuilder()
+    b.add("materials", {"name": "paint", "pbrMetallicRoughness": {"baseColorFactor": [0.0, 1.0, 0.0, 1.0]}})
+    prim = {"attributes": {"POSITION": b.accessor(TETRA, target=ARRAY_BUFFER)}, "material": 0}
+    b.node(root=True, name="Materials", mesh=b.add("meshes", {"primitives": [prim]}))
+    b.save(tmp_path / "m.glb")
+    assert invoke("bake", tmp_path / "m.glb", "-o", tmp_path / "m.usda", "-a", "none").exit_code == 0
+    stage = Usd.Stage.Open(str(tmp_path / "m.usda"))
+    assert stage.GetPrimAtPath("/Bake/Materials").IsA(UsdGeom.Mesh)
+    assert stage.GetPrimAtPath("/Bake/Materials").GetChildren() == []
+    assert _bound_colours(tmp_path / "m.usda") == {"Materials": ("/Bake/Materials_2/paint", (0.0, 1.0, 0.0))}
+    assert validate(tmp_path / "m.usda") == []

@@ -115,6 +115,9 @@ def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> l
     index = {pr.key: material_index(bake.asset, pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
     used = list(dict.fromkeys(m for m in index.values() if m is not None))
     # unique as the MTL writer makes them: two materials never share one prim (and one colour)
+    # the scope's name is one no mesh has (a node named "Materials" would be the materials' parent)
+    taken = {n.lower() for n in names.values()}
+    scope = next(c for c in ("Materials", *(f"Materials_{i}" for i in range(2, len(taken) + 3))) if c.lower() not in taken)
     mat_names = dict(zip(used, identifiers([bake.asset.gltf.materials[m].name for m in used],
                                            [f"material{m}" for m in used])))
     materials: dict = {}
@@ -124,7 +127,7 @@ def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> l
         m = index[pr.key]
         if m is not None:
             if m not in materials:  # defined where first bound: the prims' order in the file
-                materials[m] = _material(stage, bake, m, mat_names[m], output, textures)
+                materials[m] = _material(stage, bake, m, f"/Bake/{scope}/{mat_names[m]}", output, textures)
             UsdShade.MaterialBindingAPI.Apply(meshes[pr.key].GetPrim()).Bind(materials[m])
             rgb = base_color(bake.asset, m)[0][:3]
             meshes[pr.key].CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*rgb)]))
@@ -208,12 +211,12 @@ def _texture_file(bake, tex: int, m: int, output: str, textures: dict):
     return None if textures[tex] is None else textures[tex][0]
 
 
-def _material(stage, bake, m: int, name: str, output: str, textures: dict):
-    """A UsdPreviewSurface for glTF material ``m`` at ``/Bake/Materials/<name>``: its base colour,
+def _material(stage, bake, m: int, where: str, output: str, textures: dict):
+    """A UsdPreviewSurface for glTF material ``m`` at prim path ``where``: its base colour,
     and its base-colour texture copied beside the USD file."""
     Gf, Sdf, Usd, UsdGeom, UsdShade, Vt = _pxr()
-    mat = UsdShade.Material.Define(stage, f"/Bake/Materials/{name}")
-    shader = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/Surface")
+    mat = UsdShade.Material.Define(stage, where)
+    shader = UsdShade.Shader.Define(stage, f"{where}/Surface")
     shader.CreateIdAttr("UsdPreviewSurface")
     (r, g, b, a), tex = base_color(bake.asset, m)
     shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(r, g, b))
@@ -221,10 +224,10 @@ def _material(stage, bake, m: int, name: str, output: str, textures: dict):
     mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
     image = None if tex is None else _texture_file(bake, tex, m, output, textures)
     if image is not None:
-        reader = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/Texcoords")
+        reader = UsdShade.Shader.Define(stage, f"{where}/Texcoords")
         reader.CreateIdAttr("UsdPrimvarReader_float2")
         reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
-        texture = UsdShade.Shader.Define(stage, f"/Bake/Materials/{name}/BaseColor")
+        texture = UsdShade.Shader.Define(stage, f"{where}/BaseColor")
         texture.CreateIdAttr("UsdUVTexture")
         texture.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath("./" + image))
         texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
