@@ -57,7 +57,7 @@ def planned_outputs(output, fmt: str, depfile=None, clips=None) -> list:
     (:func:`clip_labels`) of an ``--all-animations`` bake, for the formats that write a file per
     clip (USD)."""
     output = os.fspath(output)
-    if fmt == "usd" and clips:
+    if fmt in PER_CLIP_FILES and clips:
         from .writers.usd import clip_paths
 
         out = [(p, False) for p in clip_paths(output, clips)]

@@ -70,7 +70,7 @@ def infer_format(path, format: str | None = None) -> str:
     if format:
         if format not in FORMATS:
             raise UsageError(f"unknown output format {format!r} (known: {', '.join(FORMATS)})")
-        if not WRITERS[format].folder and named not in (None, format) or format == "usd" and named != "usd":
+        if (not WRITERS[format].folder and named not in (None, format)) or (format == "usd" and named != "usd"):
             raise UsageError(f"output {os.fspath(path)!r} does not fit format {format}: name it "
                              f"{', '.join(EXTENSIONS[format])}")
         return format
