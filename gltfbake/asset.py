@@ -14,6 +14,7 @@ import numpy as np
 
 from .accessors import Accessors
 from .document import load_document
+from .errors import ParameterError
 
 
 MAX_INSTANCES = 100_000  # GPU instances of one node baked one by one (each a primitive of its own), at most
@@ -75,14 +76,18 @@ class Asset:
             return None
         if isinstance(animation, (int, np.integer)) and not isinstance(animation, bool):
             if not 0 <= animation < len(anims):
-                raise self.doc.error(f"animation {animation} does not exist; {self._clip_list()}")
+                raise self._misfit("animation", f"animation {animation} does not exist; {self._clip_list()}")
             return int(animation)
         names = [a.name for a in anims]
         if animation in names:
             return names.index(animation)
         if isinstance(animation, str) and animation.isdigit() and int(animation) < len(anims):
             return int(animation)
-        raise self.doc.error(f"no animation named {animation!r}; {self._clip_list()}")
+        raise self._misfit("animation", f"no animation named {animation!r}; {self._clip_list()}")
+
+    def _misfit(self, parameter: str, text: str):
+        """An option that does not fit this asset (a usage error, not a fault of the file)."""
+        return ParameterError("{file}: {text}", parameter, file=self.doc.label or self.doc.name, text=text)
 
     def _clip_list(self) -> str:
         anims = self.gltf.animations or []
@@ -96,8 +101,8 @@ class Asset:
         g = self.gltf
         scenes = g.scenes or []
         if scene is not None and not (isinstance(scene, int) and 0 <= scene < len(scenes)):
-            raise self.doc.error(f"scene {scene!r} does not exist ({len(scenes)} scenes"
-                                 f"{': ' + self._scene_list() if scenes else ''})")
+            raise self._misfit("scene", f"scene {scene!r} does not exist ({len(scenes)} scenes"
+                                        f"{': ' + self._scene_list() if scenes else ''})")
         if scenes:
             si = scene if scene is not None else g.scene if g.scene is not None else 0
             if not 0 <= si < len(scenes):

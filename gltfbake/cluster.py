@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 
-from .errors import UsageError
+from .errors import ParameterError
 
 ALLOWED_FAILURES = 3  # workers that may die running one job before it is reported as failed
 MAX_WORKERS = 1024  # local:N beyond this is a typo, not a machine (the same cap as --jobs)
@@ -24,7 +24,7 @@ def _distributed():
     try:
         import distributed
     except ImportError:
-        raise UsageError('--scheduler needs Dask: pip install "gltfbake[dask]"') from None
+        raise ParameterError('{scheduler} needs Dask: pip install "gltfbake[dask]"', "scheduler") from None
     return distributed
 
 
@@ -34,7 +34,8 @@ def parse_scheduler(text: str, jobs: int):
     if text == "local" or text.startswith("local:"):
         n = text.partition(":")[2] or str(os.cpu_count() or 1)
         if not n.isdigit() or not 1 <= int(n) <= MAX_WORKERS:
-            raise UsageError(f"--scheduler {text!r}: local:N needs a number of workers from 1 to {MAX_WORKERS}")
+            raise ParameterError("{scheduler} {text!r}: local:N needs a number of workers from 1 to {most}",
+                                 "scheduler", text=text, most=MAX_WORKERS)
         return "local", min(int(n), max(1, jobs))
     return "address", text
 
@@ -73,11 +74,12 @@ class Cluster:
                 self.client = distributed.Client(value, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as exc:
             self.close()
-            raise UsageError(f"cannot reach the Dask scheduler at {value}: {exc}") from None
+            raise ParameterError("{scheduler}: cannot reach the Dask scheduler at {value}: {exc}", "scheduler",
+                                 value=value, exc=exc) from None
         except ValueError as exc:  # Dask's own parse of the address
             self.close()
-            raise UsageError(f"--scheduler {value!r} is not a Dask scheduler address (tcp://HOST:PORT) or "
-                             f"local[:N]: {exc}") from None
+            raise ParameterError("{scheduler} {value!r} is not a Dask scheduler address (tcp://HOST:PORT) or "
+                                 "local[:N]: {exc}", "scheduler", value=value, exc=exc) from None
 
     def run(self, job, tasks, lost):
         """Yield ``(job(task), worker address)`` for every task as it finishes; a task whose

@@ -60,15 +60,16 @@ class Document:
     gltf: Gltf
     buffers: list = field(default_factory=list)  # bytes per buffer index (lazily loaded)
     path: str = ""
-    name: str = ""  # the file name used in messages
+    name: str = ""  # the file's name, as outputs record their input (its bytes are part of theirs)
+    label: str = ""  # the file as messages name it: the path as the caller gave it
     files_read: list = field(default_factory=list)  # every file the bake read (for depfiles)
     glb_bin: bytes | None = None  # the GLB's binary chunk, buffer 0 when it has no uri
 
     def error(self, message: str, pointer: str | None = None) -> GltfError:
-        return GltfError(message, pointer, self.name)
+        return GltfError(message, pointer, self.label or self.name)
 
     def warn(self, message: str, pointer: str | None = None) -> None:
-        warn(message, pointer, self.name)
+        warn(message, pointer, self.label or self.name)
 
     def referenced_files(self) -> list:
         """Real paths of every file the asset names (itself, buffer and image URIs), resolved
@@ -228,35 +229,38 @@ def _parse_glb(data: bytes, name: str) -> tuple[str, bytes | None]:
 
 
 def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
-    """Read ``path`` (.gltf or .glb) into a :class:`Document`; buffers load on first use."""
+    """Read ``path`` (.gltf or .glb) into a :class:`Document`; buffers load on first use.
+    Messages name it ``name`` if given, else ``path`` as given; outputs record ``name`` or the
+    path's basename."""
     path = os.fspath(path)
+    label = name or path
     name = name or os.path.basename(path)
     try:
         data = read_regular(path)
     except (OSError, ValueError) as exc:
-        raise GltfError(f"cannot read input: {getattr(exc, 'strerror', None) or exc}", None, name) from None
+        raise GltfError(f"cannot read input: {getattr(exc, 'strerror', None) or exc}", None, label) from None
     bin_chunk = None
     if data[:4] == GLB_MAGIC:
-        text, bin_chunk = _parse_glb(data, name)
+        text, bin_chunk = _parse_glb(data, label)
     else:
         if len(data) > MAX_JSON_BYTES:
             raise GltfError(f"the JSON is {len(data)} bytes, more than the {MAX_JSON_BYTES >> 20} MiB gltfbake reads "
-                            "(embed large buffers in a GLB or beside the .gltf, not as data: URIs)", None, name)
+                            "(embed large buffers in a GLB or beside the .gltf, not as data: URIs)", None, label)
         try:
             text = data.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
-            raise GltfError(f"not a GLB and not UTF-8 JSON ({exc.reason} at byte {exc.start})", None, name) from None
+            raise GltfError(f"not a GLB and not UTF-8 JSON ({exc.reason} at byte {exc.start})", None, label) from None
     try:
         raw = json.loads(text)
     except (ValueError, RecursionError) as exc:
-        raise GltfError(f"invalid JSON: {exc}", None, name) from None
+        raise GltfError(f"invalid JSON: {exc}", None, label) from None
     if not isinstance(raw, dict):
-        raise GltfError("the JSON document is not an object", None, name)
+        raise GltfError("the JSON document is not an object", None, label)
     from .validate import check_schema
 
-    check_schema(raw, name)
+    check_schema(raw, label)
     gltf = from_json(raw)
-    doc = Document(gltf=gltf, path=path, name=name, files_read=[os.path.abspath(path)], glb_bin=bin_chunk)
+    doc = Document(gltf=gltf, path=path, name=name, label=label, files_read=[os.path.abspath(path)], glb_bin=bin_chunk)
     doc.buffers = [None] * len(gltf.buffers or [])
     _check_extensions(doc)
     return doc

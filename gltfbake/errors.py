@@ -54,6 +54,32 @@ class UsageError(GltfbakeError):
     exit_code = EXIT_USAGE
 
 
+class ParameterError(UsageError):
+    """A parameter's value that does not fit (alone, with another's, or with the asset).
+
+    ``parameter`` is the library's name for it (``fps``).  The message is a template naming
+    parameters as ``{name}`` fields and values as keyword fields (``{value}``): ``str()`` names
+    the parameters as the library does (``fps must be ...``), :meth:`render` as a caller does
+    (the command line: ``--fps must be ...``).  Values are filled in by the template, so a
+    value holding braces is shown as it is."""
+
+    def __init__(self, template: str, parameter: str, **values):
+        self.template, self.parameter, self.values = template, parameter, values
+        super().__init__(self.render())
+
+    def parameters(self) -> list:
+        """The parameters the message names, the first the one at fault."""
+        import string
+
+        named = [f for _, f, _, _ in string.Formatter().parse(self.template) if f and f not in self.values]
+        return list(dict.fromkeys([self.parameter, *named]))
+
+    def render(self, names: dict | None = None) -> str:
+        """The message with each parameter called ``names[parameter]`` (its own name if absent)."""
+        names = names or {}
+        return self.template.format(**{p: names.get(p, p) for p in self.parameters()}, **self.values)
+
+
 class GltfWarning(UserWarning):
     """A problem the bake tolerates (the result is still well defined)."""
 

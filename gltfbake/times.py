@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .defaults import FPS
-from .errors import UsageError
+from .errors import ParameterError
 
 
 MAX_FRAMES = 10_000_000  # beyond this a corrupt duration or a typo, not a bake
@@ -26,13 +26,14 @@ def fps_times(duration: float, fps: float) -> np.ndarray:
     rather than followed by a near-duplicate sample, so a 3.4167 s clip at 30 fps has 104
     samples and a 0.6667 s one has 21, matching three.js's reference sampling."""
     if not (fps > 0 and math.isfinite(fps)):
-        raise UsageError(f"--fps must be a positive, finite number, not {fps}")
+        raise ParameterError("{fps} must be a positive, finite number, not {value}", "fps", value=fps)
     duration = max(float(duration), 0.0)
     eps = grid_tolerance(duration)
     n = (duration + eps) * fps
     if not n <= MAX_FRAMES:
-        raise UsageError(f"{duration:g} s at {fps:g} fps is {n:.3g} frames; at most {MAX_FRAMES} are baked at once "
-                         "(use a lower --fps, --frames or --times)")
+        raise ParameterError("{duration:g} s at {value:g} fps is {n:.3g} frames; at most {most} are baked at once "
+                             "(use a lower {fps}, {frames} or {times})", "fps", duration=duration, value=fps, n=n,
+                             most=MAX_FRAMES)
     n = int(math.floor(n))
     t = np.arange(n + 1, dtype=np.float64) / fps
     if duration - t[-1] > eps:
@@ -79,23 +80,36 @@ class TimeSpec:
     keys: bool = False
     cycle: bool = False
 
+    def __post_init__(self):
+        """Refuse what would be ignored: explicit times are baked as given, and key times are
+        neither a number of samples nor a grid."""
+        idle = [n for n, v in (("start", self.start), ("end", self.end), ("frames", self.frames)) if v is not None]
+        idle += [n for n, v in (("keys", self.keys), ("cycle", self.cycle)) if v]
+        if self.times is not None and idle:
+            raise ParameterError("{%s} does nothing with {times}: explicit times are baked as given" % idle[0],
+                                 idle[0])
+        if self.keys and self.frames is not None:
+            raise ParameterError("{frames} does nothing with {keys}: the clip's key times are baked", "frames")
+
     def resolve(self, clip) -> tuple[np.ndarray, str, bool]:
         """(times, rule, evenly spaced grid?) for ``clip`` (None: the rest pose)."""
         if self.times is not None:
             t = np.asarray(self.times, dtype=np.float64).reshape(-1)
             if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0):
-                raise UsageError("times must be a non-empty list of finite, non-negative seconds")
+                raise ParameterError("{times} must be a non-empty list of finite, non-negative seconds", "times")
             if t.size > MAX_FRAMES:
-                raise UsageError(f"{t.size} times; at most {MAX_FRAMES} are baked at once")
+                raise ParameterError("{times}: {size} times; at most {most} are baked at once", "times", size=t.size,
+                                     most=MAX_FRAMES)
             return t, "explicit", False
         duration = clip.end if clip is not None else 0.0
-        for name, value in (("--start", self.start), ("--end", self.end)):
+        for name, value in (("start", self.start), ("end", self.end)):
             if value is not None and not math.isfinite(value):
-                raise UsageError(f"{name} must be a finite number of seconds, not {value}")
+                raise ParameterError(f"{{{name}}} must be a finite number of seconds, not {{value}}", name, value=value)
         start = 0.0 if self.start is None else min(max(float(self.start), 0.0), duration)
         end = duration if self.end is None else min(max(float(self.end), 0.0), duration)
         if end < start:
-            raise UsageError(f"--start {self.start:g} is after --end {self.end:g} (clip: 0 to {duration:.9g} s)")
+            raise ParameterError("{start} {s:g} is after {end} {e:g} (clip: 0 to {duration:.9g} s)", "start",
+                                 s=self.start, e=self.end, duration=duration)
         span = f"[{start:.9g}, {end:.9g}] s"
         if self.keys:
             kt = clip.key_times() if clip is not None else np.zeros(1)
@@ -105,7 +119,8 @@ class TimeSpec:
             rule, grid = f"the clip's key times in {span}", False
         elif self.frames is not None:
             if not 1 <= self.frames <= MAX_FRAMES:
-                raise UsageError(f"--frames must be between 1 and {MAX_FRAMES}, not {self.frames}")
+                raise ParameterError("{frames} must be between 1 and {most}, not {value}", "frames", most=MAX_FRAMES,
+                                     value=self.frames)
             t = np.linspace(start, end, self.frames) if self.frames > 1 else np.array([start])
             rule, grid = f"{self.frames} evenly spaced samples over {span}", True
         else:

@@ -23,7 +23,7 @@ class Main(click.Group):
             with raised(), warnings.catch_warnings():  # show_warnings' filters last for this command only
                 return super().invoke(ctx)
         except GltfbakeError as exc:
-            click.echo(f"error: {exc}", err=True)
+            click.echo(f"error: {message(exc)}", err=True)
             ctx.exit(exc.exit_code)
         except GltfWarning as exc:  # raised, not shown, under --strict
             click.echo(f"error: {exc}", err=True)
@@ -48,6 +48,26 @@ class Main(click.Group):
             click.echo(f"error: internal error ({type(exc).__name__}: {exc}); "
                        "rerun with GLTFBAKE_DEBUG=1 for the traceback and please report it", err=True)
             ctx.exit(EXIT_INTERNAL)
+
+
+def flags() -> dict:
+    """The command line's flag for each library parameter: ``fps`` -> ``--fps``, ``vat_width``
+    -> ``--vat-width`` (the options of every command; a parameter the CLI spells otherwise is
+    named here)."""
+    table = {"format": "--format"}
+    for command in main.commands.values():
+        for p in command.params:
+            long = [o for o in p.opts if o.startswith("--")]
+            if isinstance(p, click.Option) and long and p.name not in table:
+                table[p.name] = max(long, key=len)
+    return table
+
+
+def message(exc: Exception) -> str:
+    """A library error as the command line says it: parameters named by their flags."""
+    from ..errors import ParameterError
+
+    return exc.render(flags()) if isinstance(exc, ParameterError) else str(exc)
 
 
 def show_warnings(quiet: bool = False, strict: bool = False) -> None:

@@ -6,7 +6,7 @@ import os
 import click
 
 from . import main, show_warnings
-from .options import bake_kwargs, bake_options, size_text
+from .options import bake_kwargs, bake_options, refuse_idle, size_text
 
 
 @main.command()
@@ -36,11 +36,14 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
     """
     show_warnings(quiet, options["strict"])
     from ..pipeline import bake_file
+    from ..writers import infer_format
     from .progress import Progress
 
+    kwargs = bake_kwargs(options)
+    refuse_idle(click.get_current_context(), [infer_format(output, options["fmt"])], kwargs)
     bar = Progress(enabled=False if quiet else progress)
     try:
-        info = bake_file(input, output, depfile=depfile, progress=bar, **bake_kwargs(options))
+        info = bake_file(input, output, depfile=depfile, progress=bar, **kwargs)
     finally:
         bar.close()
     if verbose and not quiet:

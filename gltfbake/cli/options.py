@@ -133,6 +133,34 @@ def bake_kwargs(o: dict) -> dict:
                                    vat_width=o["vat_width"], vat_encoding=o["vat_encoding"]))
 
 
+def given(ctx) -> set:
+    """The parameters given on the command line (or by the environment), not left to their defaults."""
+    from click.core import ParameterSource
+
+    return {n for n in ctx.params if ctx.get_parameter_source(n) not in (ParameterSource.DEFAULT,
+                                                                         ParameterSource.DEFAULT_MAP, None)}
+
+
+def refuse_idle(ctx, formats, kwargs: dict) -> None:
+    """Refuse, before anything is read, an option given that would do nothing: with the output
+    ``formats``, with the other options given, or with ``-q``."""
+    from ..errors import ParameterError
+    from ..writers import check_frame_rate, check_options
+
+    names, o = given(ctx), ctx.params
+    if "animation" in names and o["all_animations"]:
+        raise ParameterError("{animation} does nothing with {all_animations}: every clip is baked", "animation")
+    kwargs["bake"].time_spec()  # refuses what explicit or key times would ignore
+    times_from = next((n for n in ("times", "frames", "keys") if n in names), None)
+    for fmt in sorted(set(formats)):
+        check_options(fmt, names)
+        check_frame_rate(fmt, "fps" in names, times_from)
+    if o.get("quiet"):
+        for name in ("verbose", "progress"):
+            if name in names and o[name]:
+                raise ParameterError("{%s} does nothing with {quiet}: it prints only errors" % name, name)
+
+
 def size_text(n: float) -> str:
     for unit in ("B", "KB", "MB", "GB"):
         if n < 1000 or unit == "GB":

@@ -24,7 +24,7 @@ import os
 
 from dataclasses import dataclass
 
-from ..errors import UsageError
+from ..errors import ParameterError, UsageError
 from .atomic import MARKER, atomic_folder
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class Writer:
     options: tuple
     module: str
     function: str
+    frame_rate: bool = False  # counts its frames at the bake's fps (which then matters with explicit times)
 
 
 WRITERS = {
@@ -43,13 +44,37 @@ WRITERS = {
     "glb": Writer(False, ("interpolation", "normals", "tolerance", "basis"), "gltf", "write_glb"),
     "gltf": Writer(False, ("interpolation", "normals", "tolerance", "basis"), "gltf", "write_gltf"),
     "obj": Writer(True, ("frame_start", "normals"), "obj", "write_obj"),
-    "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2"),
+    "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2", frame_rate=True),
     "mdd": Writer(True, (), "mdd", "write_mdd"),
-    "usd": Writer(False, ("normals",), "usd", "write_usd"),  # usd-core: the [usd] extra
-    "vat": Writer(True, ("vat_width", "vat_encoding", "normals"), "vat", "write_vat"),  # EXR: the [vat] extra
+    "usd": Writer(False, ("normals",), "usd", "write_usd", frame_rate=True),  # usd-core: the [usd] extra
+    "vat": Writer(True, ("vat_width", "vat_encoding", "normals"), "vat", "write_vat",
+                  frame_rate=True),  # EXR: the [vat] extra
 }
 FORMATS = tuple(WRITERS)
 FOLDER_FORMATS = tuple(f for f, w in WRITERS.items() if w.folder)  # replaced whole by each bake
+# options some formats take and others do not (normals are every bake's, and skipped by those without)
+FORMAT_OPTIONS = tuple(sorted({o for w in WRITERS.values() for o in w.options} - {"normals"}))
+
+
+def check_options(fmt: str, given) -> None:
+    """Refuse, naming it, a format option among ``given`` (the parameters a caller set) that
+    ``fmt`` does not take, or that does nothing without another: it would be ignored."""
+    for name in sorted(given):
+        if name in FORMAT_OPTIONS and name not in WRITERS[fmt].options:
+            takers = ", ".join(f for f, w in WRITERS.items() if name in w.options)
+            raise ParameterError("{%s} does nothing for {fmt} output (it is for {takers})" % name, name,
+                                 fmt=fmt, takers=takers)
+    if "basis" in given and "tolerance" not in given:
+        raise ParameterError("{basis} does nothing without {tolerance}: it shapes compact replays", "basis")
+
+
+def check_frame_rate(fmt: str, fps_given: bool, times_from: str | None) -> None:
+    """Refuse an fps given with times that are not its grid (``times_from``: the parameter that
+    chose them, ``times``, ``frames`` or ``keys``) for a format that does not count frames at it."""
+    if fps_given and times_from and not WRITERS[fmt].frame_rate:
+        counted = ", ".join(f for f, w in WRITERS.items() if w.frame_rate)
+        raise ParameterError("{fps} does nothing with {%s} for {fmt} output (only {counted} count frames at "
+                             "{fps})" % times_from, "fps", fmt=fmt, counted=counted)
 
 
 def options_for(fmt: str, available: dict) -> dict:

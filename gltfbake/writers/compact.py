@@ -61,7 +61,7 @@ import functools
 import numpy as np
 
 from ..builder import sparse_index_type
-from ..errors import UsageError
+from ..errors import ParameterError, warn
 from ..kernel import one_blas_thread
 from . import regions
 from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_bytes
@@ -176,10 +176,12 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     budget splits tried (each frame share with each basis share; the rest of D is left for
     rounding), the smallest by estimate whose measured error is within D."""
     if not (tolerance > 0 and np.isfinite(tolerance)):
-        raise UsageError(f"--tolerance must be a positive fraction of the diagonal, not {tolerance}")
+        raise ParameterError("{tolerance} must be a positive fraction of the diagonal, not {value}", "tolerance",
+                             value=tolerance)
     k_fixed = None if basis in ("auto", "global", "frames") else int(basis)
     if k_fixed is not None and k_fixed < 1:
-        raise UsageError(f"--basis must be auto, global, frames or a positive number of targets, not {basis}")
+        raise ParameterError("{basis} must be auto, global, frames or a positive number of targets, not {value}",
+                             "basis", value=basis)
     # auto: each primitive's vertices in k-d tree order, so that every region is a range
     arrange = None
     if basis == "auto":
@@ -275,7 +277,11 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
         if best is not None and k_fixed is None:
             break
     if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
-        raise UsageError(f"no compact replay within {tolerance:g} of the diagonal was found; raise --tolerance")
+        raise ParameterError("no compact replay within {value:g} of the diagonal was found; raise {tolerance}",
+                             "tolerance", value=tolerance)
+    if k_fixed is not None and best["max_error"] > tolerance:  # a fixed K is the user's choice: kept, and said
+        warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best['max_error']:.3g} of "
+             f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
     return best
 
 

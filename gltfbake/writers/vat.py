@@ -35,7 +35,7 @@ import os
 
 import numpy as np
 
-from ..errors import UsageError, warn
+from ..errors import ParameterError, warn
 from ..spec import ARRAY_BUFFER
 from .png import write_png
 
@@ -49,8 +49,8 @@ def _openexr():
     try:
         import OpenEXR
     except ImportError:
-        raise UsageError('--vat-encoding float16/float32 writes OpenEXR: pip install "gltfbake[vat]" '
-                         "(or use --vat-encoding png16)") from None
+        raise ParameterError('{vat_encoding} float16/float32 writes OpenEXR: pip install "gltfbake[vat]" '
+                             "(or use {vat_encoding} png16)", "vat_encoding") from None
     return OpenEXR
 
 
@@ -179,9 +179,10 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
     from .gltf import _Materials, _mesh
 
     if vat_encoding not in ENCODINGS:
-        raise UsageError(f"--vat-encoding must be one of {', '.join(ENCODINGS)}, not {vat_encoding!r}")
+        raise ParameterError("{vat_encoding} must be one of {known}, not {value!r}", "vat_encoding",
+                             known=", ".join(ENCODINGS), value=vat_encoding)
     if vat_width is not None and not 1 <= vat_width <= 16384:
-        raise UsageError(f"--vat-width must be between 1 and 16384, not {vat_width}")
+        raise ParameterError("{vat_width} must be between 1 and 16384, not {value}", "vat_width", value=vat_width)
     if vat_encoding != "png16":
         _openexr()  # before the bake: a missing extra costs nothing
     frames = len(bake.times)
@@ -196,13 +197,14 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
         lay = layout(pr.geom.vertex_count, frames, vat_width)
         if lay["height"] > TALL:
             warn(f"{pr.key}: its textures are {lay['height']} rows tall; many engines take at most {TALL} "
-                 "(fewer frames or a wider --vat-width)", None, bake.asset.doc.name)
+                 "(fewer frames or more texels per row)", None, bake.asset.doc.label)
         flat = p.reshape(-1, 3)
         lo = flat.min(0) if len(flat) else np.zeros(3, np.float32)
         size = (flat.max(0) - lo) if len(flat) else np.zeros(3, np.float32)
         if vat_encoding == "float16" and len(flat) and float(np.abs(flat).max()) > HALF_MAX:
-            raise UsageError(f"{pr.key}: positions reach {float(np.abs(flat).max()):.6g}, past float16's "
-                             f"{HALF_MAX:g}; use --vat-encoding float32 or png16")
+            raise ParameterError("{key}: positions reach {reach:.6g}, past float16's {most:g}; use {vat_encoding} "
+                                 "float32 or png16", "vat_encoding", key=pr.key, reach=float(np.abs(flat).max()),
+                                 most=HALF_MAX)
         lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
         dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
         image, err = encode_image(p, lay, dtype, functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64),
