@@ -47,17 +47,8 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
     finally:
         bar.close()
     if verbose and not quiet:
-        for label, job in info["bakes"]:
-            clip = job.clip
-            head = f"{label}: " if label else ""
-            what = "rest pose" if clip is None else f"animation {clip.index} ({clip.name!r})"
-            click.echo(f"{head}{what}, {len(job.times)} frames: {job.rule}", err=True)
-            for pr in job.prims:
-                i = pr.info
-                kind = f"skinned, {i['influences']} influences" if i["skinned"] else "rigid"
-                morph = f", {i['morph_targets']} morph targets" if i["morph_targets"] else ""
-                click.echo(f"  {pr.key}: {i['vertex_count']} vertices, {i['triangle_count']} triangles, {kind}{morph}, "
-                           f"normals {i['normals']}", err=True)
+        for line in detail_lines(info):
+            click.echo(line, err=True)
     if not quiet:
         files = info["files"]
         where = (files[0] if len(files) == 1 else f"{len(files)} files in {output}" if os.path.isdir(output)
@@ -65,15 +56,40 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         frames = info["frames"]  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info["bakes"][0][1].prims)
         click.echo(f"wrote {where}: {size_text(info['bytes'])}, {frames} frames, {prims} primitive(s)", err=True)
-        compact = info.get("targets") if isinstance(info.get("targets"), dict) else None
-        if compact and "frames_kept" in compact:
-            exact = compact.get("exact_bytes")
-            versus = (f" = {info['bytes'] / exact:.0%} of the exact replay ({size_text(exact)})" if exact
-                      else " (the exact replay's size is not computed for bakes this large)")
-            click.echo(f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames, "
-                       f"{max(compact['targets'].values(), default=0)} targets"
-                       f" in {max(compact.get('regions', {}).values(), default=1)} region(s) per primitive at most"
-                       f"{', 16-bit' if compact['quantised'] else ''}; largest error "
-                       f"{compact['max_position_error']:.3g} of the diagonal (tolerance {compact['tolerance']:g}), "
-                       f"normals within {compact['max_normal_error_degrees']:.2f} degrees; "
-                       f"{size_text(info['bytes'])}{versus}", err=True)
+        compact = compact_line(info)
+        if compact:
+            click.echo(compact, err=True)
+
+
+def detail_lines(info: dict) -> list:
+    """What was baked, per clip and primitive (``-v``), from :func:`bake_file`'s report."""
+    lines = []
+    for label, job in info["bakes"]:
+        clip = job.clip
+        head = f"{label}: " if label else ""
+        what = "rest pose" if clip is None else f"animation {clip.index} ({clip.name!r})"
+        lines.append(f"{head}{what}, {len(job.times)} frames: {job.rule}")
+        for pr in job.prims:
+            i = pr.info
+            kind = f"skinned, {i['influences']} influences" if i["skinned"] else "rigid"
+            morph = f", {i['morph_targets']} morph targets" if i["morph_targets"] else ""
+            lines.append(f"  {pr.key}: {i['vertex_count']} vertices, {i['triangle_count']} triangles, {kind}{morph}, "
+                         f"normals {i['normals']}")
+    return lines
+
+
+def compact_line(info: dict) -> str | None:
+    """The compact replay's report (kept frames, targets, measured errors, size), if it is one."""
+    compact = info.get("targets") if isinstance(info.get("targets"), dict) else None
+    if not (compact and "frames_kept" in compact):
+        return None
+    exact = compact.get("exact_bytes")
+    versus = (f" = {info['bytes'] / exact:.0%} of the exact replay ({size_text(exact)})" if exact
+              else " (the exact replay's size is not computed for bakes this large)")
+    return (f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames, "
+            f"{max(compact['targets'].values(), default=0)} targets"
+            f" in {max(compact.get('regions', {}).values(), default=1)} region(s) per primitive at most"
+            f"{', 16-bit' if compact['quantised'] else ''}; largest error "
+            f"{compact['max_position_error']:.3g} of the diagonal (tolerance {compact['tolerance']:g}), "
+            f"normals within {compact['max_normal_error_degrees']:.2f} degrees; "
+            f"{size_text(info['bytes'])}{versus}")

@@ -6,39 +6,57 @@ import sys
 
 import click
 
-from . import main, show_warnings
-from .options import bake_kwargs, bake_options, size_text
+from ..errors import ParameterError
+from . import main, message, show_warnings
+from .options import bake_kwargs, bake_options, given, refuse_idle, size_text
 
 
 def _job(args):
-    """One file, in a worker process: returns (input, output, error or None, bytes, warnings)."""
+    """One file, in a worker process: returns (input, output, error or None, bytes, warnings,
+    report lines).  ``args``: (input, output, bake_file's options, the job's settings: strict,
+    depfile, verbose, quiet, progress)."""
     import warnings
 
     from ..errors import GltfbakeError, GltfWarning
-    from ..pipeline import bake_file
 
-    input, output, kwargs, strict, *in_worker = args
+    input, output, kwargs, job, *in_worker = args
     if in_worker:  # a pool worker: SIGTERM cleans up this job's outputs, then ends the process quietly
         from .signals import Terminated, default_signals, install
 
         install()
         try:
-            return _job((input, output, kwargs, strict))
+            return _job((input, output, kwargs, job))
         except KeyboardInterrupt as exc:
             os._exit(128 + (exc.signum if isinstance(exc, Terminated) else 2))
         finally:
             default_signals()
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("error" if strict else "always", GltfWarning)
+        warnings.simplefilter("error" if job["strict"] else "always", GltfWarning)
         try:
-            info = bake_file(input, output, make_parents=True, **kwargs)
-            return input, output, None, info["bytes"], [str(w.message) for w in caught]
+            size, lines = _bake(input, output, kwargs, job)
+            return input, output, None, size, [str(w.message) for w in caught], lines
         except (GltfbakeError, GltfWarning) as exc:
-            return input, output, str(exc), 0, [str(w.message) for w in caught]
+            return input, output, message(exc), 0, [str(w.message) for w in caught], []
         except MemoryError:
-            return input, output, f"{os.path.basename(input)}: out of memory", 0, []
+            return input, output, f"{input}: out of memory", 0, [], []
         except Exception as exc:  # noqa: BLE001 - one broken file must not stop the others
-            return input, output, f"{os.path.basename(input)}: internal error ({type(exc).__name__}: {exc})", 0, []
+            return input, output, f"{input}: internal error ({type(exc).__name__}: {exc})", 0, [], []
+
+
+def _bake(input, output, kwargs, job) -> tuple:
+    """(bytes written, the lines bake would report: -v's and the compact replay's)."""
+    from ..pipeline import bake_file
+    from .bake import compact_line, detail_lines
+    from .progress import Progress
+
+    bar = Progress(enabled=False if job["quiet"] else job["progress"], label=f"baking {input}")
+    try:
+        info = bake_file(input, output, depfile=job["depfile"], progress=bar, make_parents=True, **kwargs)
+    finally:
+        bar.close()
+    lines = [] if job["quiet"] else detail_lines(info) if job["verbose"] else []
+    compact = None if job["quiet"] else compact_line(info)
+    return info["bytes"], lines + ([compact] if compact else [])
 
 
 def _worker_start():
@@ -52,25 +70,26 @@ def _worker_start():
     die_with_parent()
 
 
-def _check_paths(inputs, outputs, fmt) -> None:
+def _check_paths(inputs, outputs, fmt, depfiles=None) -> None:
     """Refuse, before any bake, two jobs writing one file, or a job writing a file another reads
-    (compared by real path: links and ``./x`` versus ``x`` alike)."""
+    (compared by real path: links and ``./x`` versus ``x`` alike); ``depfiles``: each job's."""
     from ..files import inside
     from ..pipeline import planned_outputs
 
     seen: dict = {}
     reads = [(os.path.realpath(i), i) for i in inputs]
-    for i, o in zip(inputs, outputs):
-        for path, folder in planned_outputs(o, fmt):
+    for i, o, d in zip(inputs, outputs, depfiles or [None] * len(inputs)):
+        for path, folder in planned_outputs(o, fmt, d):
             real = os.path.realpath(path)
+            hint = "'--depfile'" if d is not None and path == os.fspath(d) else "'-o'"
             if real in seen and seen[real] != i:
                 raise click.BadParameter(f"{seen[real]} and {i} would both write {path}; add {{dir}} or {{name}} "
-                                         "to the pattern", param_hint="'-o'")
+                                         "to the pattern", param_hint=hint)
             seen[real] = i
             for r, name in reads:
                 if r == real or (folder and inside(r, real)):
                     raise click.BadParameter(f"the output {path} of {i} would overwrite the input {name}",
-                                             param_hint="'-o'")
+                                             param_hint=hint)
 
 
 def output_for(pattern: str, input: str) -> str:
@@ -92,8 +111,15 @@ def output_for(pattern: str, input: str) -> str:
                    "local cluster of N worker processes.  Inputs and outputs must be on a filesystem every worker "
                    "sees.  Needs gltfbake[dask].  [default: --jobs, no Dask]")
 @bake_options
+@click.option("--depfile", "depfile_pattern", default=None, metavar="PATTERN",
+              help="Also write a Make dependency file per job, named by a pattern like -o's (e.g. 'deps/{stem}.d'): "
+                   "its output depends on every file its bake read.")
+@click.option("--progress/--no-progress", default=None,
+              help="With --jobs 1, a progress line on stderr for each job's frames.  "
+                   "[default: on a terminal, for bakes over a second]")
+@click.option("-v", "--verbose", is_flag=True, help="Say what was baked, per job and primitive, on stderr.")
 @click.option("-q", "--quiet", is_flag=True, help="Print only the failures.")
-def batch(inputs, pattern, jobs, scheduler, quiet, **options):
+def batch(inputs, pattern, jobs, scheduler, depfile_pattern, progress, verbose, quiet, **options):
     """Bake every INPUT to the file named by the output pattern, each independently: a file
     that fails is reported and the others go on; the exit status is 1 if any failed.
 
@@ -103,19 +129,34 @@ def batch(inputs, pattern, jobs, scheduler, quiet, **options):
       gltfbake batch rigs/*.gltf -o 'replay/{stem}.glb' --fps 24
       gltfbake batch lib/*.glb -o '/shared/out/{stem}.npz' --scheduler tcp://farm:8786
       gltfbake batch lib/*.glb -o 'out/{stem}.npz' --scheduler local:4
+      gltfbake batch rigs/*.glb -o 'out/{stem}.glb' --depfile 'deps/{stem}.d'
     """
     show_warnings(quiet, options["strict"])
     kwargs = bake_kwargs(options)
     outputs = [output_for(pattern, i) for i in inputs]
+    try:
+        depfiles = [output_for(depfile_pattern, i) for i in inputs] if depfile_pattern else [None] * len(inputs)
+    except click.BadParameter as exc:
+        exc.param_hint = "'--depfile'"
+        raise
     from ..writers import infer_format
 
+    ctx = click.get_current_context()
+    refuse_idle(ctx, [infer_format(o, kwargs["write"].format) for o in outputs], kwargs)
+    if progress and "progress" in given(ctx) and (jobs > 1 or scheduler):
+        raise ParameterError("{progress} shows one job's frames at a time: with {jobs} above 1 or {scheduler}, "
+                             "the line each job prints as it ends is the progress", "progress")
     fmt = infer_format(outputs[0], kwargs["write"].format)
-    _check_paths(inputs, outputs, fmt)
-    tasks = [(os.path.abspath(i) if scheduler else i, os.path.abspath(o) if scheduler else o, kwargs,
-              options["strict"]) for i, o in zip(inputs, outputs)]
+    _check_paths(inputs, outputs, fmt, depfiles)
+    absolute = os.path.abspath if scheduler else (lambda p: p)
+    tasks = [(absolute(i), absolute(o), kwargs,
+              dict(strict=options["strict"], depfile=d and absolute(d), verbose=verbose, quiet=quiet,
+                   progress=progress if jobs == 1 and not scheduler else False))
+             for i, o, d in zip(inputs, outputs, depfiles)]
     from ..writers.atomic import shared_parents
 
-    with shared_parents(outputs):  # made once, so no job's rollback removes a folder another writes into
+    # made once, so no job's rollback removes a folder another writes into
+    with shared_parents(outputs + [d for d in depfiles if d]):
         _run(tasks, jobs, scheduler, quiet)
 
 
@@ -150,14 +191,14 @@ def _run(tasks, jobs, scheduler, quiet) -> None:
 def _lost(task, reason):
     """The result of a job the cluster could not finish."""
     input, output = task[0], task[1]
-    return input, output, f"{os.path.basename(input)}: {reason}", 0, []
+    return input, output, f"{input}: {reason}", 0, [], []
 
 
 def _report(results, quiet, count: int, where: bool = False):
     """Print each job's outcome as it arrives ([done/total]); ``where``: and which worker ran it."""
     failed = total = 0
     ran: dict = {}
-    for (_input, output, error, size, warned), worker in results:
+    for (_input, output, error, size, warned, lines), worker in results:
         total += 1
         ran[worker] = ran.get(worker, 0) + 1
         for w in warned if not quiet else []:
@@ -168,6 +209,8 @@ def _report(results, quiet, count: int, where: bool = False):
         elif not quiet:
             on = f" on {worker}" if where else ""
             click.echo(f"[{total}/{count}] wrote {output}: {size_text(size)}{on}", err=True)
+            for line in lines:
+                click.echo(line, err=True)
     if not quiet or failed:
         click.echo(f"{total - failed} of {total} baked" + (f", {failed} failed" if failed else ""), err=True)
     if where and not quiet:
