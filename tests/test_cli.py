@@ -51,8 +51,8 @@ def test_animation_by_name_index_and_none(tmp_path):
 def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
     out = tmp_path / "x.npz"
     r = run("bake", ARM, "-o", out, "-a", "jump")
-    assert r.returncode == 1
-    assert r.stderr.strip() == "error: arm2d.gltf: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
+    assert r.returncode == 2  # an option that does not fit the asset
+    assert r.stderr.strip() == f"error: {ARM}: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
     assert not out.exists() and os.listdir(tmp_path) == []
 
 
@@ -114,4 +114,4 @@ def test_info_text_and_json():
 
 def test_missing_input_is_a_clean_error(tmp_path):
     r = run("bake", tmp_path / "nope.glb", "-o", tmp_path / "x.npz")
-    assert r.returncode == 1 and r.stderr.startswith("error: nope.glb: cannot read input")
+    assert r.returncode == 1 and r.stderr.startswith(f"error: {tmp_path / 'nope.glb'}: cannot read input")

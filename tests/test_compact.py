@@ -103,8 +103,10 @@ def test_normals_are_fitted_and_their_error_reported(tmp_path):
 def test_without_tolerance_the_replay_is_the_exact_one(tmp_path):
     a, b = tmp_path / "a.glb", tmp_path / "b.glb"
     assert run("bake", ARM_GLB, "-o", a, "-q").returncode == 0
-    assert run("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto").returncode == 0
-    assert a.read_bytes() == b.read_bytes() and "compact" not in glb_json(a)["asset"]["extras"]["gltfbake"]
+    assert "compact" not in glb_json(a)["asset"]["extras"]["gltfbake"]
+    r = run("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto")  # a basis shapes compact replays only
+    assert r.returncode == 2 and r.stderr.startswith("error: --basis does nothing without --tolerance")
+    assert not b.exists()
     r = run("bake", ARM_GLB, "-o", tmp_path / "c.glb", "--tolerance", "1e-3", "--interpolation", "step")
     assert r.returncode == 2 and "linearly" in r.stderr
     assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "0").returncode == 2

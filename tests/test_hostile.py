@@ -552,6 +552,6 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     out = tmp_path / ("frames" if "obj" in extra else "out.glb")
     r = shared_run("bake", tmp_path / "far.glb", "-o", out, *extra)
     assert r.returncode == 1 and r.stdout == ""
-    assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
+    assert r.stderr.splitlines() == [f"error: {tmp_path / 'far.glb'}: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr
     assert not out.exists()

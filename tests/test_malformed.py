@@ -29,7 +29,8 @@ def bake(path, out, *args):
 def test_our_corpus(name, tmp_path):
     exp = EXPECTED[name]
     out = tmp_path / "out.npz"
-    r = bake(os.path.join(CORPUS, name), out)
+    path = os.path.join(CORPUS, name)  # errors name the input as given
+    r = bake(path, out)
     assert r.exit_code == exp["exit"], r.output
     errors = [line for line in r.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1, r.stderr
@@ -37,9 +38,9 @@ def test_our_corpus(name, tmp_path):
     assert noise == [], r.stderr  # e.g. numpy's RuntimeWarnings about the overflow being reported
     assert r.stdout == ""
     msg = errors[0]
-    assert msg.startswith(f"error: {name}: ")
+    assert msg.startswith(f"error: {path}: ")
     if exp["pointer"]:
-        assert msg.startswith(f"error: {name}: {exp['pointer']}: "), msg
+        assert msg.startswith(f"error: {path}: {exp['pointer']}: "), msg
     assert exp["contains"] in msg
     assert not out.exists() and os.listdir(tmp_path) == []
 
@@ -59,7 +60,7 @@ def test_weights_not_summing_to_one_warn_and_strict_refuses(tmp_path):
     assert r.exit_code == 0 and "weights that do not sum to 1; renormalised" in r.stderr
     r = bake(src, tmp_path / "b.npz", "--strict")
     assert r.exit_code == 1 and not (tmp_path / "b.npz").exists()
-    assert "error: half.glb: /meshes/0/primitives/0: " in r.stderr
+    assert f"error: {src}: /meshes/0/primitives/0: " in r.stderr
 
 
 def test_unknown_optional_extensions_are_ignored(tmp_path):
@@ -93,11 +94,12 @@ def test_validator_corpus(name, tmp_path):
         report = json.load(fh)
     pointers = {m.get("pointer") for m in report["issues"]["messages"] if m["severity"] == 0}
     out = tmp_path / "out.npz"
-    r = bake(os.path.join(folder, name), out)
+    path = os.path.join(folder, name)
+    r = bake(path, out)
     assert r.exit_code == 1 and not out.exists(), r.output
     (msg,) = [line for line in r.stderr.splitlines() if line.startswith("error: ")]
-    assert msg.startswith(f"error: {name}: ")
-    rest = msg[len(f"error: {name}: "):]
+    assert msg.startswith(f"error: {path}: ")
+    rest = msg[len(f"error: {path}: "):]
     if rest.startswith("/"):
         # the element we name is one the validator names (or inside one)
         ours = rest.split(": ")[0]

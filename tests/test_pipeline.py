@@ -115,7 +115,7 @@ def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
                         str(tmp_path / "out" / "{stem}.npz"), "--jobs", "2", "--fps", "5"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 1
-    assert "error: bad.gltf: /skins/0/inverseBindMatrices: accessor 5 has 2 matrices, skin has 3 joints" in r.stderr
+    assert f"error: {inputs[0]}: /skins/0/inverseBindMatrices: accessor 5 has 2 matrices, skin has 3 joints" in r.stderr
     assert "2 of 3 baked, 1 failed" in r.stderr
     assert sorted(os.listdir(tmp_path / "out")) == ["good1.npz", "good2.npz"]
     single = gltfbake.load(ARM_GLB).bake(fps=5)
@@ -132,16 +132,17 @@ def test_a_failing_batch_job_never_removes_a_folder_another_job_writes_into(tmp_
 
     bad = os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf")
     kwargs = bake_kwargs({**_cli_defaults(), "fps": 5.0})
+    job = dict(strict=False, depfile=None, verbose=False, quiet=True, progress=False)
     out = tmp_path / "out" / "deep"
     with shared_parents([str(out / "bad.npz"), str(out / "good.npz")]):
         assert out.is_dir()
-        _, _, error, _, _ = _job((bad, str(out / "bad.npz"), kwargs, False))
+        _, _, error, _, _, _ = _job((bad, str(out / "bad.npz"), kwargs, job))
         assert error and out.is_dir()  # the failed job's rollback kept the batch's folder
-        _, _, error, size, _ = _job((ARM_GLB, str(out / "good.npz"), kwargs, False))
+        _, _, error, size, _, _ = _job((ARM_GLB, str(out / "good.npz"), kwargs, job))
         assert error is None and size > 0
     assert os.listdir(out) == ["good.npz"]
     with shared_parents([str(tmp_path / "none" / "x.npz")]):
-        _job((bad, str(tmp_path / "none" / "x.npz"), kwargs, False))
+        _job((bad, str(tmp_path / "none" / "x.npz"), kwargs, job))
     assert not (tmp_path / "none").exists()  # nothing was written there: the batch leaves no empty folder
 
 
