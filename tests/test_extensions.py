@@ -171,7 +171,7 @@ def test_scene_option_bakes_another_scene(tmp_path):
         np.testing.assert_array_equal(d["node1_mesh1_prim0/positions"][0], TRI * 2 + [0, 0, 7])
         assert json.loads(d["manifest"].item())["scene"] == 1
     r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "x.npz", "--scene", 5)
-    assert r.returncode == 1 and "scene 5 does not exist" in r.stderr and "'other'" in r.stderr, r.stderr
+    assert r.returncode == 2 and "scene 5 does not exist" in r.stderr and "'other'" in r.stderr, r.stderr  # a usage error
     assert len(r.stderr.strip().splitlines()) == 1
 
 

@@ -393,7 +393,7 @@ def test_safe_names():
 def test_failed_bakes_leave_nothing_and_rebakes_replace(tmp_path):
     for fmt in ("obj", "pc2", "mdd"):  # refused after the folder would have been made
         r, _ = run("bake", ARM, "-o", tmp_path / fmt, "--format", fmt, "-a", "nosuch")
-        assert r.returncode == 1 and not (tmp_path / fmt).exists(), (fmt, r.stderr)
+        assert r.returncode == 2 and not (tmp_path / fmt).exists(), (fmt, r.stderr)  # the clip does not fit
     r, _ = run("bake", ARM, "-o", tmp_path / "new" / "pc", "--format", "pc2", "--times", "0,0.1,0.5")
     assert r.returncode == 2 and not (tmp_path / "new").exists()  # uneven: refused, the parent made for it gone
     r, _ = run("bake", ARM, "-o", tmp_path / "x.gltf", "--times", "0,1e39")
@@ -509,7 +509,7 @@ def test_compare_misuse(tmp_path):
     np.savez(tmp_path / "str.npz", times=np.array(["a", "b", "c"]))
     one_error_line(run("compare", tmp_path / "str.npz", good)[0], 1, "times")
     r, _ = run("compare", good, ARM, "-a", "default")  # a clip named "default" is asked for by name
-    one_error_line(r, 1, "no animation named 'default'")
+    one_error_line(r, 2, "no animation named 'default'")  # an option that does not fit the asset
     assert run("compare", good, ARM)[0].returncode == 0
 
 
