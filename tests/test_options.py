@@ -1,0 +1,223 @@
+"""The command line's options fit, or are refused with one line naming the option and why; the
+library names its parameters, the command line its flags; batch takes what bake takes."""
+import functools
+import json
+import os
+import shutil
+import struct
+
+import numpy as np
+import pytest
+
+from shared import ARM, ARM_GLB, TWIST, diag, invoke, read_gltf
+
+
+def one_line(r) -> str:
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]
+
+
+REFUSED = [  # (output, options, the option named, what the line says about it)
+    ("x.npz", ["--tolerance", "1e-3"], "--tolerance", "does nothing for npz output (it is for glb, gltf)"),
+    ("x.npz", ["--vat-width", "64"], "--vat-width", "does nothing for npz output (it is for vat)"),
+    ("x.npz", ["--interpolation", "linear"], "--interpolation", "does nothing for npz output"),  # given, if default
+    ("x.usda", ["--frame-start", "1"], "--frame-start", "does nothing for usd output (it is for obj, pc2)"),
+    ("mdd", ["--format", "mdd", "--frame-start", "1"], "--frame-start", "does nothing for mdd output"),
+    ("x.glb", ["--compress"], "--compress", "does nothing for glb output (it is for npz)"),
+    ("obj", ["--format", "obj", "--vat-encoding", "png16"], "--vat-encoding", "does nothing for obj output"),
+    ("x.glb", ["--basis", "4"], "--basis", "does nothing without --tolerance"),
+    ("x.npz", ["--keys", "--frames", "5"], "--frames", "does nothing with --keys"),
+    ("x.npz", ["--all-animations", "-a", "wave"], "--animation", "does nothing with --all-animations"),
+    ("x.npz", ["--times", "0,1", "--start", "0.5"], "--start", "does nothing with --times"),
+    ("x.npz", ["--times", "0,1", "--end", "0.5"], "--end", "does nothing with --times"),
+    ("x.npz", ["--times", "0,1", "--keys"], "--keys", "does nothing with --times"),
+    ("x.npz", ["--times", "0,1", "--cycle"], "--cycle", "does nothing with --times"),
+    ("x.npz", ["--times", "0,1", "--fps", "24"], "--fps", "does nothing with --times for npz output"),
+    ("x.glb", ["--frames", "5", "--fps", "10"], "--fps", "does nothing with --frames for glb output"),
+    ("x.npz", ["--keys", "--fps", "10"], "--fps", "does nothing with --keys for npz output"),
+    ("x.npz", ["-q", "-v"], "--verbose", "does nothing with --quiet"),
+    ("x.npz", ["-q", "--progress"], "--progress", "does nothing with --quiet"),
+]
+
+
+@pytest.mark.parametrize("output, options, flag, why", REFUSED, ids=[" ".join(c[1]) for c in REFUSED])
+def test_an_option_that_would_do_nothing_is_refused(tmp_path, output, options, flag, why):
+    r = invoke("bake", ARM, "-o", tmp_path / output, *options)
+    assert r.exit_code == 2, r.stderr
+    assert one_line(r) == f"error: {flag} {why}" or one_line(r).startswith(f"error: {flag} {why}"), r.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_fps_with_explicit_times_counts_the_frames_of_formats_that_count_them(tmp_path):
+    """PC2 numbers its samples at --fps whatever the times: --times 0,0.5,1 --fps 24 starts at
+    frame 0 and steps 12 frames (0.5 s x 24); USD counts its time codes at it.  For NPZ the same
+    --fps would do nothing, and is refused."""
+    from pxr import Usd
+
+    r = invoke("bake", ARM, "-o", tmp_path / "pc", "--format", "pc2", "--times", "0,0.5,1", "--fps", "24",
+               "--frame-start", "1")
+    assert r.exit_code == 0, r.stderr
+    (name,) = [n for n in os.listdir(tmp_path / "pc") if n.endswith(".pc2")]
+    data = (tmp_path / "pc" / name).read_bytes()
+    assert data[:12] == b"POINTCACHE2\0"
+    start, rate, samples = struct.unpack_from("<ffi", data, 20)
+    assert (start, rate, samples) == (1.0, 12.0, 3)
+    assert invoke("bake", ARM, "-o", tmp_path / "t.usda", "--times", "0,0.5,1", "--fps", "24").exit_code == 0
+    stage = Usd.Stage.Open(str(tmp_path / "t.usda"))
+    assert stage.GetTimeCodesPerSecond() == 24 and stage.GetEndTimeCode() == 24
+    r = invoke("bake", ARM, "-o", tmp_path / "t.npz", "--times", "0,0.5,1", "--fps", "24")
+    assert r.exit_code == 2 and one_line(r).startswith("error: --fps does nothing with --times for npz output")
+
+
+def test_a_fixed_basis_that_misses_the_tolerance_warns_with_the_error_three_js_plays(tmp_path):
+    from tools import three_bake
+
+    out, ref = tmp_path / "k1.glb", tmp_path / "ref.npz"
+    r = invoke("bake", ARM_GLB, "-o", out, "-a", "bend", "--tolerance", "1e-4", "--basis", "1")
+    assert r.exit_code == 0, r.stderr
+    (warning,) = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: ")]
+    head = "warning: a basis of 1 target replays within "
+    assert warning.startswith(head) and "more than the tolerance 0.0001" in warning, warning
+    warned = float(warning[len(head):].split()[0])
+    assert invoke("bake", ARM_GLB, "-o", ref, "-a", "bend", "-q").exit_code == 0
+    with np.load(ref) as d:
+        times, want = d["times"], d["node3_mesh0_prim0/positions"]
+    doc = read_gltf(out)[0]
+    (node,) = [i for i, n in enumerate(doc["nodes"]) if "mesh" in n]
+    played = three_bake(out, tmp_path / "three", times)[f"node{node}_mesh{doc['nodes'][node]['mesh']}_prim0"]
+    measured = float(np.linalg.norm(played - want, axis=-1).max()) / diag(want)  # the distance a vertex is off
+    assert measured > 1e-4 and warned == pytest.approx(measured, rel=0.02), (warned, measured)
+    r = invoke("bake", ARM_GLB, "-o", tmp_path / "auto.glb", "-a", "bend", "--tolerance", "1e-4")
+    assert r.exit_code == 0 and "warning" not in r.stderr, r.stderr
+
+
+def test_a_clip_or_scene_that_does_not_exist_is_a_usage_error(tmp_path):
+    r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "-a", "jump")
+    assert r.exit_code == 2 and one_line(r) == f"error: {ARM}: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
+    r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "-a", "7")
+    assert r.exit_code == 2 and "no animation named '7'" in one_line(r)
+    r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "--scene", "3")
+    assert r.exit_code == 2 and one_line(r) == f"error: {ARM}: scene 3 does not exist (1 scenes: 0)"
+    assert os.listdir(tmp_path) == []
+
+
+def test_batch_reports_a_job_whose_clip_does_not_exist_as_failed(tmp_path):
+    """Such a job fails like any other (the others go on) and the batch exits 1."""
+    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "out" / "{stem}.npz"), "-a", "bend")
+    assert r.exit_code == 1, r.stderr
+    assert f"error: {TWIST}: no animation named 'bend'; available: 0 ('twist')" in r.stderr.splitlines()
+    assert "1 of 2 baked, 1 failed" in r.stderr
+    assert os.listdir(tmp_path / "out") == ["arm2d.npz"]
+
+
+def test_errors_name_the_input_as_given_and_outputs_keep_its_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = invoke("bake", os.path.join("nonexist", "foo.glb"), "-o", "x.npz")
+    assert r.exit_code == 1 and one_line(r) == "error: nonexist/foo.glb: cannot read input: No such file or directory"
+    os.mkdir("in")
+    shutil.copy(ARM, "in/arm2d.gltf")
+    r = invoke("bake", "in/arm2d.gltf", "-o", "x.npz", "-a", "jump")
+    assert one_line(r).startswith("error: in/arm2d.gltf: no animation named 'jump'")
+    assert invoke("bake", "in/arm2d.gltf", "-o", "x.npz", "-q").exit_code == 0
+    with np.load("x.npz") as d:
+        assert json.loads(d["manifest"].item())["input"] == "arm2d.gltf"  # what outputs record is unchanged
+
+
+def test_the_library_names_parameters_and_the_command_line_flags(tmp_path):
+    import gltfbake
+    from gltfbake.cluster import parse_scheduler
+    from gltfbake.errors import ParameterError, UsageError
+    from gltfbake.times import TimeSpec
+
+    arm = gltfbake.load(ARM)
+    with pytest.raises(ParameterError) as e:
+        arm.bake(fps=-1)
+    assert str(e.value) == "fps must be a positive, finite number, not -1"
+    assert e.value.parameter == "fps" and isinstance(e.value, UsageError) and e.value.exit_code == 2
+    for call, parameter, text in [
+        (lambda: TimeSpec(frames=0).resolve(arm.clip("bend")), "frames", "frames must be between 1 and 10000000, not 0"),
+        (lambda: TimeSpec(start=0.8, end=0.2).resolve(arm.clip("bend")), "start", "start 0.8 is after end 0.2"),
+        (lambda: TimeSpec(times=[0.0, 1.0], cycle=True), "cycle", "cycle does nothing with times"),
+        (lambda: parse_scheduler("local:0", 1), "scheduler", "scheduler 'local:0': local:N needs a number"),
+        (lambda: arm.bake(animation="jump"), "animation", f"{ARM}: no animation named 'jump'"),
+    ]:
+        with pytest.raises(ParameterError) as e:
+            call()
+        assert e.value.parameter == parameter and str(e.value).startswith(text), str(e.value)
+    r = invoke("bake", ARM, "-o", tmp_path / "x.glb", "--tolerance", "1e-300")
+    assert r.exit_code == 2 and one_line(r) == ("error: no compact replay within 1e-300 of the diagonal was found; "
+                                                "raise --tolerance")
+    r = invoke("bake", ARM, "-o", tmp_path / "v", "--format", "vat", "--vat-width", "0")
+    assert r.exit_code == 2 and "--vat-width" in one_line(r)
+    r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "--start", "0.8", "--end", "0.2")
+    assert r.exit_code == 2 and one_line(r) == "error: --start 0.8 is after --end 0.2 (clip: 0 to 1 s)"
+
+
+def test_a_value_holding_braces_is_shown_as_it_is():
+    from gltfbake.errors import ParameterError
+
+    e = ParameterError("{scheduler} {value!r} is not an address", "scheduler", value="{fps}")
+    assert str(e) == "scheduler '{fps}' is not an address"
+    assert e.render({"scheduler": "--scheduler"}) == "--scheduler '{fps}' is not an address"
+
+
+# -- batch takes what bake takes ------------------------------------------------------------------
+
+def test_batch_writes_a_depfile_per_job_named_by_its_pattern(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(ARM, "arm2d.gltf")
+    shutil.copy(TWIST, "twist_bar.glb")
+    r = invoke("batch", "arm2d.gltf", "twist_bar.glb", "-o", "out/{stem}.npz", "--depfile", "deps/{stem}.d", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert sorted(os.listdir("deps")) == ["arm2d.d", "twist_bar.d"]
+    assert open("deps/arm2d.d").read() == "out/arm2d.npz: arm2d.gltf\n"
+    assert open("deps/twist_bar.d").read() == "out/twist_bar.npz: twist_bar.glb\n"
+    # two jobs writing one depfile are refused before anything is baked, naming --depfile
+    shutil.rmtree("out")
+    shutil.rmtree("deps")
+    r = invoke("batch", "arm2d.gltf", "twist_bar.glb", "-o", "out/{stem}.npz", "--depfile", "deps/all.d")
+    assert r.exit_code == 2, r.stderr
+    assert one_line(r).startswith("error: Invalid value for '--depfile': arm2d.gltf and twist_bar.glb would both "
+                                  "write deps/all.d")
+    assert sorted(os.listdir(".")) == ["arm2d.gltf", "twist_bar.glb"]
+    r = invoke("batch", "arm2d.gltf", "-o", "out/{stem}.npz", "--depfile", "{name}")  # the input itself
+    assert r.exit_code == 2 and "would overwrite the input arm2d.gltf" in one_line(r)
+
+
+def test_batch_reports_each_job_as_bake_does(tmp_path):
+    """-v's lines and the compact replay's line follow each job's own `wrote` line."""
+    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.glb"), "--tolerance", "1e-3", "-v")
+    assert r.exit_code == 0, r.stderr
+    lines = r.stderr.splitlines()
+    for k, stem in enumerate(("arm2d", "twist_bar"), 1):
+        out = tmp_path / f"{stem}.glb"
+        at = lines.index(f"[{k}/2] wrote {out}: {os.path.getsize(out) / 1000:.1f} KB")
+        compact = read_gltf(out)[0]["asset"]["extras"]["gltfbake"]["compact"]
+        prims = [ln for ln in lines[at + 1:at + 4] if ln.startswith("  node")]
+        assert len(prims) == 1 and " vertices, " in prims[0], lines
+        (line,) = [ln for ln in lines[at + 1:at + 4] if ln.startswith("compact replay: ")]
+        assert line.startswith(f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames")
+        assert f"largest error {compact['max_position_error']:.3g} of the diagonal (tolerance 0.001)" in line
+    assert lines[-1] == "2 of 2 baked"
+    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "q" / "{stem}.glb"), "--tolerance", "1e-3", "-q")
+    assert r.exit_code == 0 and r.stderr == ""
+
+
+def test_batch_shows_each_jobs_progress_with_one_job_at_a_time(tmp_path, monkeypatch):
+    from gltfbake.cli import progress
+
+    monkeypatch.setattr(progress, "Progress", functools.partial(progress.Progress, delay=0.0))  # no 1 s wait
+    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.npz"), "--progress")
+    assert r.exit_code == 0, r.stderr
+    assert f"\rbaking {ARM} [{'#' * 30}] 31/31 frames\n" in r.stderr
+    assert f"\rbaking {TWIST} [{'#' * 30}] 31/31 frames\n" in r.stderr
+    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "j" / "{stem}.npz"), "--progress", "--jobs", "2")
+    assert r.exit_code == 2 and one_line(r).startswith("error: --progress shows one job's frames at a time")
+    assert not (tmp_path / "j").exists()
+
+
+def test_batch_refuses_what_bake_refuses(tmp_path):
+    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.npz"), "--tolerance", "1e-3")
+    assert r.exit_code == 2 and one_line(r) == "error: --tolerance does nothing for npz output (it is for glb, gltf)"
+    assert os.listdir(tmp_path) == []
