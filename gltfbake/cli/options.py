@@ -56,9 +56,10 @@ BAKE_OPTIONS = [
                  help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
                       "subfolder per clip (also MDD)."),
     click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps,
-                 help="Sample at start + k/FPS up to the end, the last sample exactly at the end."),
+                 help="Sample at start + k/FPS up to the end, the last sample exactly at the end.  With --times, "
+                      "--frames or --keys: the rate PC2, USD and VAT count frames at (refused for other formats)."),
     click.option("--times", callback=_times, metavar="T0,T1,...",
-                 help="Explicit times in seconds, kept in the order given (overrides the options below)."),
+                 help="Explicit times in seconds, kept in the order given (the options below are then refused)."),
     click.option("--start", type=Finite(), default=None, help="First time, seconds (clamped to the clip).  [default: 0]"),
     click.option("--end", type=Finite(), default=None,
                  help="Last time, seconds (clamped to the clip).  [default: the clip's end]"),
