@@ -190,7 +190,11 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     data, spans, trees = _gather(bakes, normals, arrange)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     with one_blas_thread():
-        return _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, runner(bakes[0][1].threads))
+        best = _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, runner(bakes[0][1].threads))
+    if k_fixed is not None and best["max_error"] > tolerance:  # a fixed K is the caller's choice: kept, and said
+        warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best['max_error']:.3g} of "
+             f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
+    return best
 
 
 def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, run) -> dict:
@@ -279,9 +283,6 @@ def _plan(data, spans, trees, times, tolerance, basis, k_fixed, frame_shares, ru
     if best is None:  # cannot happen while a split keeps every frame exactly; say so if it does
         raise ParameterError("no compact replay within {value:g} of the diagonal was found; raise {tolerance}",
                              "tolerance", value=tolerance)
-    if k_fixed is not None and best["max_error"] > tolerance:  # a fixed K is the user's choice: kept, and said
-        warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best['max_error']:.3g} of "
-             f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
     return best
 
 

@@ -170,6 +170,17 @@ def _texcoord_sets(asset, geom) -> tuple[str, bool]:
     return f"TEXCOORD_{n}", "TEXCOORD_0" in used
 
 
+def _check_options(vat_width, vat_encoding) -> None:
+    """Before the bake: a bad value, or a missing extra, costs nothing."""
+    if vat_encoding not in ENCODINGS:
+        raise ParameterError("{vat_encoding} must be one of {known}, not {value!r}", "vat_encoding",
+                             known=", ".join(ENCODINGS), value=vat_encoding)
+    if vat_width is not None and not 1 <= vat_width <= 16384:
+        raise ParameterError("{vat_width} must be between 1 and 16384, not {value}", "vat_width", value=vat_width)
+    if vat_encoding != "png16":
+        _openexr()
+
+
 def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "float16",
               normals: bool = True) -> int:
     """Write the textures, ``mesh.glb`` and ``vat.json`` of ``bake`` into ``folder`` (the
@@ -178,13 +189,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
     from ..builder import GltfBuilder
     from .gltf import _Materials, _mesh
 
-    if vat_encoding not in ENCODINGS:
-        raise ParameterError("{vat_encoding} must be one of {known}, not {value!r}", "vat_encoding",
-                             known=", ".join(ENCODINGS), value=vat_encoding)
-    if vat_width is not None and not 1 <= vat_width <= 16384:
-        raise ParameterError("{vat_width} must be between 1 and 16384, not {value}", "vat_width", value=vat_width)
-    if vat_encoding != "png16":
-        _openexr()  # before the bake: a missing extra costs nothing
+    _check_options(vat_width, vat_encoding)
     frames = len(bake.times)
     baked = bake.result().primitives  # the whole bake, as the textures are written whole
     pos = {k: p.positions for k, p in baked.items()}
