@@ -73,7 +73,8 @@ def blender(tmp_path_factory):
                                               ("arm_mdd", "wave", 25, "MDD", "FRAME", 0),
                                               ("arm_mdd_time", "bend", 30, "MDD", "TIME", 0)):
         n = len(npz(name, arm, "-a", clip, "--fps", fps)["times"])
-        bake(arm, "-o", d / name, "--format", fmt.lower(), "-a", clip, "--fps", fps, "--frame-start", start)
+        first = ("--frame-start", start) if fmt == "PC2" else ()  # MDD stores times, not frame numbers
+        bake(arm, "-o", d / name, "--format", fmt.lower(), "-a", clip, "--fps", fps, *first)
         base = d / name / "arm2d_node3_mesh0_prim0"
         jobs[name] = {"kind": "cache", "rest": f"{base}.obj", "cache": f"{base}.{fmt.lower()}", "format": fmt,
                       "fps": fps, "frames": n, "time_mode": mode, "frame_start": start}
