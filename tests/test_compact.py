@@ -104,8 +104,10 @@ def test_normals_are_fitted_and_their_error_reported(tmp_path):
 def test_without_tolerance_the_replay_is_the_exact_one(tmp_path):
     a, b = tmp_path / "a.glb", tmp_path / "b.glb"
     assert run("bake", ARM_GLB, "-o", a, "-q").returncode == 0
-    assert run("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto").returncode == 0
-    assert a.read_bytes() == b.read_bytes() and "compact" not in glb_json(a)["asset"]["extras"]["gltfbake"]
+    assert "compact" not in glb_json(a)["asset"]["extras"]["gltfbake"]
+    r = run("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto")  # a basis shapes compact replays only
+    assert r.returncode == 2 and r.stderr.startswith("error: --basis does nothing without --tolerance")
+    assert not b.exists()
     r = run("bake", ARM_GLB, "-o", tmp_path / "c.glb", "--tolerance", "1e-3", "--interpolation", "step")
     assert r.returncode == 2 and "linearly" in r.stderr
     assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "0").returncode == 2
@@ -428,7 +430,8 @@ def test_the_writer_reports_what_the_file_holds_and_the_error_three_js_plays(tmp
 
     job = Bake(gltfbake.load(ARM_GLB), animation="bend")
     out = tmp_path / "k1.glb"
-    info = write(job, out, tolerance=1e-4, basis="1")
+    with pytest.warns(gltfbake.GltfWarning, match="a basis of 1 target replays within"):
+        info = write(job, out, tolerance=1e-4, basis="1")
     doc = glb_json(out)
     assert info.compact.to_json() == doc["asset"]["extras"]["gltfbake"]["compact"]
     assert info.files == [str(out)] and info.bytes == os.path.getsize(out) and info.accessors is None

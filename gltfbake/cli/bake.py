@@ -6,7 +6,7 @@ import os
 import click
 
 from . import main, show_warnings
-from .options import bake_kwargs, bake_options, size_text
+from .options import bake_kwargs, bake_options, refuse_idle, size_text
 
 
 @main.command()
@@ -36,25 +36,19 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
     """
     show_warnings(quiet, options["strict"])
     from ..pipeline import bake_file
+    from ..writers import infer_format
     from .progress import Progress
 
+    kwargs = bake_kwargs(options)
+    refuse_idle(click.get_current_context(), [infer_format(output, options["fmt"])], kwargs)
     bar = Progress(enabled=False if quiet else progress)
     try:
-        info = bake_file(input, output, depfile=depfile, progress=bar, **bake_kwargs(options))
+        info = bake_file(input, output, depfile=depfile, progress=bar, **kwargs)
     finally:
         bar.close()
     if verbose and not quiet:
-        for label, job in info.bakes:
-            clip = job.clip
-            head = f"{label}: " if label else ""
-            what = "rest pose" if clip is None else f"animation {clip.index} ({clip.name!r})"
-            click.echo(f"{head}{what}, {len(job.times)} frames: {job.rule}", err=True)
-            for pr in job.prims:
-                i = pr.info
-                kind = f"skinned, {i.influences} influences" if i.skinned else "rigid"
-                morph = f", {i.morph_targets} morph targets" if i.morph_targets else ""
-                click.echo(f"  {pr.key}: {i.vertex_count} vertices, {i.triangle_count} triangles, {kind}{morph}, "
-                           f"normals {i.normals}", err=True)
+        for line in detail_lines(info):
+            click.echo(line, err=True)
     if not quiet:
         files = info.files
         where = (files[0] if len(files) == 1 else f"{len(files)} files in {output}" if os.path.isdir(output)
@@ -62,16 +56,41 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         frames = info.frames  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info.bakes[0][1].prims)
         click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frames, {prims} primitive(s)", err=True)
-        compact = info.compact
-        if compact is not None:
-            exact = compact.exact_bytes
-            versus = (f" = {info.bytes / exact:.0%} of the exact replay ({size_text(exact)})" if exact
-                      else " (the exact replay's size is not computed for bakes this large)")
-            normals = ("" if compact.max_normal_error_degrees is None else
-                       f"normals within {compact.max_normal_error_degrees:.2f} degrees; ")
-            click.echo(f"compact replay: kept {compact.frames_kept} of {compact.frames_baked} frames, "
-                       f"{max(compact.targets.values(), default=0)} targets"
-                       f" in {max(compact.regions.values(), default=1)} region(s) per primitive at most"
-                       f"{', 16-bit' if compact.quantised else ''}; largest error "
-                       f"{compact.max_position_error:.3g} of the diagonal (tolerance {compact.tolerance:g}), "
-                       f"{normals}{size_text(info.bytes)}{versus}", err=True)
+        compact = compact_line(info)
+        if compact:
+            click.echo(compact, err=True)
+
+
+def detail_lines(info) -> list:
+    """What was baked, per clip and primitive (``-v``), from :func:`bake_file`'s report."""
+    lines = []
+    for label, job in info.bakes:
+        clip = job.clip
+        head = f"{label}: " if label else ""
+        what = "rest pose" if clip is None else f"animation {clip.index} ({clip.name!r})"
+        lines.append(f"{head}{what}, {len(job.times)} frames: {job.rule}")
+        for pr in job.prims:
+            i = pr.info
+            kind = f"skinned, {i.influences} influences" if i.skinned else "rigid"
+            morph = f", {i.morph_targets} morph targets" if i.morph_targets else ""
+            lines.append(f"  {pr.key}: {i.vertex_count} vertices, {i.triangle_count} triangles, {kind}{morph}, "
+                         f"normals {i.normals}")
+    return lines
+
+
+def compact_line(info) -> str | None:
+    """The compact replay's report (kept frames, targets, measured errors, size), if it is one."""
+    compact = info.compact
+    if compact is None:
+        return None
+    exact = compact.exact_bytes
+    versus = (f" = {info.bytes / exact:.0%} of the exact replay ({size_text(exact)})" if exact
+              else " (the exact replay's size is not computed for bakes this large)")
+    normals = ("" if compact.max_normal_error_degrees is None else
+               f"normals within {compact.max_normal_error_degrees:.2f} degrees; ")
+    return (f"compact replay: kept {compact.frames_kept} of {compact.frames_baked} frames, "
+            f"{max(compact.targets.values(), default=0)} targets"
+            f" in {max(compact.regions.values(), default=1)} region(s) per primitive at most"
+            f"{', 16-bit' if compact.quantised else ''}; largest error "
+            f"{compact.max_position_error:.3g} of the diagonal (tolerance {compact.tolerance:g}), "
+            f"{normals}{size_text(info.bytes)}{versus}")

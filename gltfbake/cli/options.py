@@ -56,9 +56,10 @@ BAKE_OPTIONS = [
                  help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
                       "subfolder per clip (also MDD)."),
     click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps,
-                 help="Sample at start + k/FPS up to the end, the last sample exactly at the end."),
+                 help="Sample at start + k/FPS up to the end, the last sample exactly at the end.  With --times, "
+                      "--frames or --keys: the rate PC2, USD and VAT count frames at (refused for other formats)."),
     click.option("--times", callback=_times, metavar="T0,T1,...",
-                 help="Explicit times in seconds, kept in the order given (overrides the options below)."),
+                 help="Explicit times in seconds, kept in the order given (the options below are then refused)."),
     click.option("--start", type=Finite(), default=None, help="First time, seconds (clamped to the clip).  [default: 0]"),
     click.option("--end", type=Finite(), default=None,
                  help="Last time, seconds (clamped to the clip).  [default: the clip's end]"),
@@ -131,6 +132,34 @@ def bake_kwargs(o: dict) -> dict:
                                    interpolation=o["interpolation"], frame_start=o["frame_start"],
                                    compress=o["compress"], tolerance=o["tolerance"], basis=_basis(o["basis"]),
                                    vat_width=o["vat_width"], vat_encoding=o["vat_encoding"]))
+
+
+def given(ctx) -> set:
+    """The parameters given on the command line (or by the environment), not left to their defaults."""
+    from click.core import ParameterSource
+
+    return {n for n in ctx.params if ctx.get_parameter_source(n) not in (ParameterSource.DEFAULT,
+                                                                         ParameterSource.DEFAULT_MAP, None)}
+
+
+def refuse_idle(ctx, formats, kwargs: dict) -> None:
+    """Refuse, before anything is read, an option given that would do nothing: with the output
+    ``formats``, with the other options given, or with ``-q``."""
+    from ..errors import ParameterError
+    from ..writers import check_frame_rate, check_options
+
+    names, o = given(ctx), ctx.params
+    if "animation" in names and o["all_animations"]:
+        raise ParameterError("{animation} does nothing with {all_animations}: every clip is baked", "animation")
+    kwargs["bake"].time_spec()  # refuses what explicit or key times would ignore
+    times_from = next((n for n in ("times", "frames", "keys") if n in names), None)
+    for fmt in sorted(set(formats)):
+        check_options(fmt, names)
+        check_frame_rate(fmt, "fps" in names, times_from)
+    if o.get("quiet"):
+        for name in ("verbose", "progress"):
+            if name in names and o[name]:
+                raise ParameterError("{%s} does nothing with {quiet}: it prints only errors" % name, name)
 
 
 def size_text(n: float) -> str:
