@@ -509,7 +509,7 @@ def test_compare_misuse(tmp_path):
     np.savez(tmp_path / "str.npz", times=np.array(["a", "b", "c"]))
     one_error_line(run("compare", tmp_path / "str.npz", good)[0], 1, "times")
     r, _ = run("compare", good, ARM, "-a", "default")  # a clip named "default" is asked for by name
-    one_error_line(r, 1, "no animation named 'default'")
+    one_error_line(r, 2, "no animation named 'default'")  # a clip that is not there: usage
     assert run("compare", good, ARM)[0].returncode == 0
 
 

@@ -1,12 +1,16 @@
 """``gltfbake compare``: how far apart two bakes are, for people or CI."""
 from __future__ import annotations
 
+import contextlib
+
 import click
 
 from ..errors import EXIT_COMPARE_MISMATCH
 from . import main, show_warnings
-from ..defaults import COMPARE_TOLERANCE, FIRST_CLIP
+from ..defaults import COMPARE_TOLERANCE, MAX_OUTPUT_GB
 from .options import Finite
+
+VIEWS = ("auto", "front", "side", "top")
 
 
 @main.command()
@@ -15,57 +19,78 @@ from .options import Finite
 @click.option("--tolerance", type=Finite(0), default=COMPARE_TOLERANCE,
               help="Largest position error allowed, relative to each primitive's bounding-box diagonal.")
 @click.option("-a", "--animation", default=None, show_default=False,
-              help="Clip of a glTF/GLB SECOND to evaluate.  [default: its first]")
+              help="The one clip to compare of a bake of several clips; the clip of a glTF/GLB SECOND to "
+                   "evaluate.  [default: every clip FIRST holds, each against the same clip of SECOND]")
+@click.option("--match", type=click.Choice(["index", "auto", "nearest"]), default="index",
+              help="Pair vertices by index; by where they are at the first frame and how they move (nearest: "
+                   "files whose vertices a compressor welded and reordered); or by index where the vertex counts "
+                   "agree, else by position (auto).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None,
               help="Also draw diff.png: the frame with the largest error, vertices coloured by their error, "
                    "beside the largest error per frame (needs gltfbake[preview]).")
+@click.option("--view", type=click.Choice(VIEWS), default="auto",
+              help="--plot's view: front, side, top, or the first of them that shows the worst vertex (auto).")
+@click.option("--max-output-gb", type=Finite(0, open_min=True), default=MAX_OUTPUT_GB,
+              help="Refuse NPZ members (as their headers declare them) and bakes larger than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing; the exit status says it all.")
-def compare(first, second, tolerance, animation, as_json, plot, quiet):
-    """Compare FIRST (an NPZ) with SECOND (an NPZ, or a glTF/GLB evaluated at FIRST's times):
-    per primitive, the largest and RMS position error relative to the bounding-box diagonal,
-    and where the worst one is.
+def compare(first, second, tolerance, animation, match, as_json, plot, view, max_output_gb, quiet):
+    """Compare FIRST (an NPZ, of one clip or several) with SECOND (an NPZ, or a glTF/GLB
+    evaluated at FIRST's times: the clip FIRST records, or a replay's animation of that name):
+    per clip and primitive, the largest and RMS position error relative to the bounding-box
+    diagonal, and where the worst one is.  A position that is not finite is a mismatch.
 
-    Exit status: 0 within the tolerance, 4 not within it (or not comparable), 1 unreadable input.
+    Exit status: 0 within the tolerance, 4 not within it (or not comparable), 1 unreadable input,
+    2 a clip that is not there.
 
     \b
     Examples:
       gltfbake compare golden.npz new.npz --tolerance 1e-5
       gltfbake compare fox.npz fox.glb --json
+      gltfbake compare all.npz fox.glb -a Walk
+      gltfbake compare fox.npz fox-gltfpack.glb --match auto
       gltfbake compare golden.npz new.npz --plot diff.png
     """
     show_warnings(quiet)
-    from ..compare import diff, format_report, load_any, load_npz, to_json
+    from ..compare import compare_files, format_report, to_json
+    from ..writers.atomic import transaction
 
     if plot is not None:
         from ..preview import _pil
 
         _pil()
-    ta, a = load_npz(first)
-    tb, b = load_any(second, times=ta, animation=FIRST_CLIP if animation is None else animation)
-    rep = diff(ta, a, tb, b)
-    if plot is not None:
-        _plot(first, second, (ta, a), b, plot)
-    if not quiet:
-        click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))
+    with contextlib.ExitStack() as stack:
+        if plot is not None:  # claimed first: a picture over an input is refused before any work
+            stack.enter_context(transaction(protect=_protected(first, second))).claim(plot)
+        rep, pairs = compare_files(first, second, animation, match, tolerance, max_output_gb)
+        if not quiet:
+            click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))
+        if plot is not None:
+            _plot(first, second, rep, pairs, plot, view, quiet)
     if not rep.ok(tolerance):
         raise SystemExit(EXIT_COMPARE_MISMATCH)
 
 
-def _plot(first: str, second: str, loaded, other: dict, plot: str) -> None:
-    """The error map of ``compare --plot``, never written over FIRST, SECOND or what SECOND reads."""
+def _protected(first: str, second: str) -> list:
+    """What ``--plot`` must never be written over: FIRST, SECOND and the files SECOND reads."""
     import os
-
-    from ..preview import Frames, error_map, errors_of
-    from ..writers.atomic import transaction
 
     protect = [os.path.realpath(first), os.path.realpath(second)]
     if not second.lower().endswith(".npz"):
         from ..document import load_document
 
         protect += load_document(second).referenced_files()
-    with transaction(protect=protect) as outputs:
-        outputs.claim(plot)
-        frames = Frames.from_npz(first, loaded)
-        rel, per_frame = errors_of(frames, other)
-        error_map(frames, rel, per_frame, plot, title=f"{first} vs {second}")
+    return protect
+
+
+def _plot(first: str, second: str, rep, pairs, plot: str, view: str, quiet: bool) -> None:
+    """The error map of ``compare --plot``; where nothing is comparable, a warning says why and
+    no picture is written (the report and the exit status are as without ``--plot``)."""
+    from ..compare import difference_picture, plottable
+
+    chosen = plottable(rep, pairs)
+    if isinstance(chosen, str):
+        if not quiet:
+            click.echo(f"warning: no picture ({chosen})", err=True)
+        return
+    difference_picture(*chosen, plot, view=view, title=f"{first} vs {second}")
