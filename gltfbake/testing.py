@@ -27,68 +27,83 @@ class GoldenMismatch(AssertionError):
 def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: float = _D.fps, rtol: float = GOLDEN_RTOL,
                         update: bool | None = None, **bake_options) -> None:
     """Bake ``asset`` (a path or a loaded :class:`gltfbake.Asset`) and compare its positions with
-    the NPZ ``golden`` within ``rtol`` of each primitive's bounding-box diagonal.
+    the NPZ ``golden`` within ``rtol`` of each primitive's bounding-box diagonal (a position
+    that is not finite on either side is a mismatch).
 
     With ``update`` (default: the ``--gltfbake-update-golden`` option, or GLTFBAKE_UPDATE_GOLDEN=1)
     the golden file is written instead.
     """
     import gltfbake
 
-    from .compare import diff, format_report, load_npz
+    from .compare import Clip, diff, format_report, read_npz
     from .errors import GltfError
 
     if update is None:
         update = _update_option or os.environ.get(UPDATE_ENV) == "1"
+    source = _where(asset) if not isinstance(asset, gltfbake.Asset) else asset.name
     if not isinstance(asset, gltfbake.Asset):
         asset = gltfbake.load(asset)
     result = asset.bake(animation=animation, times=times, fps=fps, **bake_options)
-    golden = os.fspath(golden)
+    given = os.fspath(golden)
+    golden = os.path.abspath(given)
     if update:
-        os.makedirs(os.path.dirname(os.path.abspath(golden)), exist_ok=True)
+        os.makedirs(os.path.dirname(golden), exist_ok=True)
         from .writers.npz import save
 
         save(result, golden)
         return
     if not os.path.exists(golden):
-        raise GoldenMismatch(f"golden file {golden} does not exist; run pytest --gltfbake-update-golden to create it")
+        raise GoldenMismatch(f"golden file {_where(given)} does not exist (the bake of {source} was to be compared "
+                             "with it); run pytest --gltfbake-update-golden to create it")
     try:
-        times_g, prims_g = load_npz(golden)
+        clips = read_npz(golden)
     except GltfError as exc:
-        raise GoldenMismatch(f"golden file {golden} cannot be read ({exc.message}); run pytest "
+        raise GoldenMismatch(f"golden file {_where(given)} cannot be read ({exc.message}); run pytest "
                              "--gltfbake-update-golden to rewrite it") from None
-    rep = diff(times_g, prims_g, result.times, {k: p.positions for k, p in result.primitives.items()})
+    ours = Clip(None, result.times, {k: p.positions for k, p in result.primitives.items()},
+                triangles={k: p.indices for k, p in result.primitives.items()})
+    rep = diff(clips[0].times, clips[0].positions, ours.times, ours.positions, tolerance=rtol)
     if not rep.ok(rtol):
         worst = rep.worst()
-        head = (f"bake of {asset.name} differs from {golden}" +
+        head = (f"bake of {source} differs from golden file {_where(given)}" +
                 (f": worst {worst.key}, frame {worst.frame} (t = {worst.time:.6g} s), vertex {worst.vertex}, "
-                 f"{worst.max_rel:.3g} of the diagonal (rtol {rtol:g})" if worst and not rep.problems else ""))
+                 f"{worst.max_rel:.3g} of the diagonal (rtol {rtol:g})"
+                 if worst and worst.max_rel is not None and not rep.problems else ""))
         raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") +
-                             _picture(golden, times_g, prims_g, result) +
+                             _picture(golden, rep, clips[0], ours) +
                              "\n(run pytest --gltfbake-update-golden to accept the new bake)")
 
 
-def _picture(golden: str, times, golden_prims: dict, result) -> str:
-    """A line naming the error map of ``result`` against ``golden`` (``compare --plot``'s picture),
-    written to GLTFBAKE_DIFF_DIR or the temporary folder, never over the golden file; or why
-    there is none."""
+def _where(path) -> str:
+    """``path`` as given, and where it resolved to when that differs (a relative path is read
+    from the working folder, which pytest does not fix)."""
+    path = os.fspath(path)
+    full = os.path.abspath(path)
+    return path if full == path else f"{path} (resolved to {full} from the working folder {os.getcwd()})"
+
+
+def _picture(golden: str, rep, golden_clip, ours) -> str:
+    """A line naming the error map of the bake against ``golden`` (``compare --plot``'s picture),
+    written to GLTFBAKE_DIFF_DIR (made if missing) or the temporary folder, never over the golden
+    file; or why there is none."""
     import tempfile
 
     from .errors import GltfbakeError
 
     try:
-        from .preview import Frames, error_map, errors_of
+        from .compare import difference_picture, plottable
         from .writers.atomic import transaction
 
-        bake = Frames.from_bake(result)
-        shared = [k for k in bake.positions if k in golden_prims]
-        frames = Frames(times, {k: golden_prims[k] for k in shared}, {k: bake.triangles[k] for k in shared})
-        rel, per_frame = errors_of(frames, bake.positions)
-        folder = os.environ.get("GLTFBAKE_DIFF_DIR") or tempfile.gettempdir()
+        chosen = plottable(rep, [(golden_clip, ours)])
+        if isinstance(chosen, str):
+            return f"\n(no picture: {chosen})"
+        folder = os.path.abspath(os.environ.get("GLTFBAKE_DIFF_DIR") or tempfile.gettempdir())
+        os.makedirs(folder, exist_ok=True)
         path = os.path.join(folder, f"gltfbake-diff-{os.path.splitext(os.path.basename(golden))[0]}.png")
         with transaction(protect=[os.path.realpath(golden)]):
-            error_map(frames, rel, per_frame, path, title=os.path.basename(golden))
+            difference_picture(*chosen, path, title=os.path.basename(golden))
         return f"\npicture of the difference: {path}"
-    except GltfbakeError as exc:  # no Pillow, nothing comparable to draw, an unwritable folder
+    except (GltfbakeError, OSError) as exc:  # no Pillow, an unwritable folder
         return f"\n(no picture: {exc})"
 
 
