@@ -54,6 +54,7 @@ class Report:
     primitives: list = field(default_factory=list)  # PrimDiff
     problems: list = field(default_factory=list)  # what cannot be compared (missing keys, shapes, times)
     pairing: dict = field(default_factory=dict)  # key -> the second's vertex for each of the first's (matched)
+    notes: list = field(default_factory=list)  # what was paired other than by its key
 
     @property
     def max_rel(self) -> float | None:
@@ -77,7 +78,7 @@ class Report:
 
     def as_dict(self, tolerance: float) -> dict:
         return {"ok": self.ok(tolerance), "tolerance": tolerance, "max_rel": self.max_rel,
-                "non_finite": self.non_finite, "problems": self.problems,
+                "non_finite": self.non_finite, "problems": self.problems, "notes": self.notes,
                 "primitives": [p.__dict__ for p in self.primitives]}
 
 
@@ -96,6 +97,7 @@ class Clip:
     animation: object = UNRECORDED
     triangles: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)  # space, skinning, scene as the manifest records them
+    info: dict = field(default_factory=dict)  # key -> {"node_name", "mesh_name", "primitive", ...} where known
 
     @property
     def name(self) -> str | None:
@@ -187,8 +189,10 @@ def _read_clip(d, label, prefix: str, record: dict, name: str) -> Clip:
     animation = record.get("animation", UNRECORDED) if isinstance(record, dict) else UNRECORDED
     if animation is not UNRECORDED and animation is not None and not isinstance(animation, dict):
         animation = UNRECORDED
-    settings = {k: record[k] for k in ("space", "skinning", "scene") if isinstance(record, dict) and k in record}
-    return Clip(label, times, prims, animation, tris, settings)
+    record = record if isinstance(record, dict) else {}
+    settings = {k: record[k] for k in ("space", "skinning", "scene") if k in record}
+    info = record.get("primitives") if isinstance(record.get("primitives"), dict) else {}
+    return Clip(label, times, prims, animation, tris, settings, {k: v for k, v in info.items() if isinstance(v, dict)})
 
 
 def read_npz(path, max_output_gb: float = MAX_OUTPUT_GB) -> list:
@@ -297,12 +301,12 @@ def source_clip(asset, clip: Clip, override, first: str, max_output_gb: float) -
     meshes name their source primitives)."""
     result = bake_positions(asset, source_animation(asset, clip, override, first), clip.times, clip.settings,
                             max_output_gb)
-    prims, tris = {}, {}
+    prims, tris, info = {}, {}, {}
     for key, bp in result.primitives.items():
         extras = asset.gltf.meshes[bp.mesh].extras or {}
         source = (extras.get("gltfbake") or {}).get("source") if isinstance(extras, dict) else None
-        prims[source or key], tris[source or key] = bp.positions, bp.indices
-    return Clip(clip.label, result.times, prims, clip.animation, tris)
+        prims[source or key], tris[source or key], info[source or key] = bp.positions, bp.indices, bp.info
+    return Clip(clip.label, result.times, prims, clip.animation, tris, info=info)
 
 
 def load_any(path, times=None, animation=FIRST_CLIP) -> tuple[np.ndarray, dict]:
@@ -361,8 +365,39 @@ def compare_files(first, second, animation=None, match: str = "index", tolerance
     rep = Report(problems=list(problems))
     for a, b in pairs:
         prefix = "" if a.label is None else f"{a.label}/"
+        if match != "index":
+            rep.notes += _pair_primitives(a, b, prefix)
         rep.extend(diff(a.times, a.positions, b.times, b.positions, match, tolerance, prefix))
     return rep, pairs
+
+
+def _pair_primitives(a: Clip, b: Clip, prefix: str) -> list:
+    """Give primitives of ``b`` whose key ``a`` lacks the key of ``a``'s primitive they are
+    (a file rewritten by gltfpack renumbers its nodes): by node name and primitive index, by
+    mesh name and primitive index where those are unique, else the one left on each side.
+    Returns a note per pair."""
+    notes = []
+    for field_name in ("node_name", "mesh_name", None):
+        only_a, only_b = sorted(set(a.positions) - set(b.positions)), sorted(set(b.positions) - set(a.positions))
+        if not only_a or not only_b:
+            break
+        if field_name is None:
+            pairs = [(only_a[0], only_b[0])] if len(only_a) == len(only_b) == 1 else []
+        else:
+            def name(clip, k, field_name=field_name):
+                i = clip.info.get(k) or {}
+                return (i.get(field_name), i.get("primitive")) if i.get(field_name) else None
+
+            na, nb = [name(a, k) for k in only_a], [name(b, k) for k in only_b]
+            pairs = [(ka, only_b[nb.index(x)]) for ka, x in zip(only_a, na)
+                     if x is not None and na.count(x) == 1 and nb.count(x) == 1]
+        for ka, kb in pairs:
+            b.positions[ka] = b.positions.pop(kb)
+            if kb in b.triangles:
+                b.triangles[ka] = b.triangles.pop(kb)
+            how = f"by its {field_name.replace('_', ' ')}" if field_name else "the one left on each side"
+            notes.append(f"{prefix}{ka}: paired with {kb} of the second ({how})")
+    return notes
 
 
 # -- the differences -------------------------------------------------------------------------------
@@ -559,7 +594,7 @@ def _prim_line(p: PrimDiff, tolerance: float) -> str:
 
 
 def format_report(rep: Report, tolerance: float, name_a="A", name_b="B") -> str:
-    lines = [_prim_line(p, tolerance) for p in rep.primitives]
+    lines = [f"note {m}" for m in rep.notes] + [_prim_line(p, tolerance) for p in rep.primitives]
     lines += [f"FAIL {m}" for m in rep.problems]
     if not rep.primitives:
         lines.append(f"{name_a} vs {name_b}: NOT comparable")

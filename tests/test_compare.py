@@ -339,3 +339,27 @@ def test_golden_mismatch_makes_its_picture_folder_and_names_the_paths(tmp_path, 
     with pytest.raises(GoldenMismatch) as info:
         assert_bake_matches(ARM_GLB, "nope/g.npz", animation="bend", fps=10)
     assert str(tmp_path / "nope" / "g.npz") in str(info.value) and ARM_GLB in str(info.value)
+
+
+def test_match_pairs_a_primitive_a_rewriter_renumbered(arm, tmp_path):
+    m = members(arm)
+    renamed = save(tmp_path / "renamed.npz", {"times": m["times"], "node0_mesh0_prim0/positions": m[f"{KEY}/positions"],
+                                              "node0_mesh0_prim0/indices": m[f"{KEY}/indices"]})
+    assert cli("compare", arm, renamed).exit_code == 4  # by key: nothing in common
+    r = cli("compare", arm, renamed, "--match", "auto")
+    assert r.exit_code == 0, r.stdout
+    assert f"note {KEY}: paired with node0_mesh0_prim0 of the second" in r.stdout
+
+
+def test_a_gltfpack_file_moves_like_its_source_within_its_quantisation(tmp_path):
+    from tools import compressed
+
+    src = compressed(ARM_GLB, "gltfpack-c", required=False)
+    if src is None:
+        pytest.skip("gltfpack (npm) is not installed")
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "a.npz", "-a", "bend", "-q").exit_code == 0
+    assert cli("compare", tmp_path / "a.npz", src).exit_code == 4  # renumbered nodes, reordered vertices
+    rep = strict_json(cli("compare", tmp_path / "a.npz", src, "--match", "nearest", "--json").stdout)
+    # gltfpack's 14-bit positions: half a step of the 3-unit extent is 9e-5 units, 2.3e-5 of the diagonal,
+    # the skinned result a few steps at most
+    assert rep["problems"] == [] and 1e-6 < rep["max_rel"] < 5e-4, rep
