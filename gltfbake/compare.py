@@ -130,7 +130,8 @@ def _check_members(zf, name: str, limit: int | None = None, wanted=None) -> None
             total += info.file_size
             if limit is not None and total > limit:
                 raise GltfError(f"its members declare more than {limit / 2**30:.3g} GiB uncompressed (at "
-                                f"{info.filename}); the limit is --max-output-gb", None, name)
+                                f"{info.filename}): over what --max-output-gb allows compare to hold (both bakes together)", None,
+                                name)
         with zf.open(info) as f:
             major, _ = np.lib.format.read_magic(f)
             read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
@@ -348,8 +349,9 @@ def compare_files(first, second, animation=None, match: str = "index", tolerance
     evaluate."""
     first, second = os.fspath(first), os.fspath(second)
     clips = read_npz(first, max_output_gb)
+    left = max_output_gb - sum(_held(c) for c in clips) / 2**30  # one limit for all that compare holds
     if second.lower().endswith(".npz"):
-        others = read_npz(second, max_output_gb)
+        others = read_npz(second, max(left, 1e-9))
         if animation is not None and clips[0].label is None and others[0].label is None:
             raise UsageError("-a/--animation selects a clip of a bake of several clips or of a glTF/GLB; "
                              f"{os.path.basename(first)} and {os.path.basename(second)} hold one clip each")
@@ -360,8 +362,10 @@ def compare_files(first, second, animation=None, match: str = "index", tolerance
         asset = load(second)
         if animation is not None and clips[0].label is not None:
             clips = [_select(clips, animation, os.path.basename(first))]
-        pairs = [(c, source_clip(asset, c, animation, os.path.basename(first), max_output_gb)) for c in clips]
-        problems = []
+        pairs, problems = [], []
+        for c in clips:
+            pairs.append((c, source_clip(asset, c, animation, os.path.basename(first), max(left, 1e-9))))
+            left -= _held(pairs[-1][1]) / 2**30
     rep = Report(problems=list(problems))
     for a, b in pairs:
         prefix = "" if a.label is None else f"{a.label}/"
@@ -369,6 +373,10 @@ def compare_files(first, second, animation=None, match: str = "index", tolerance
             rep.notes += _pair_primitives(a, b, prefix)
         rep.extend(diff(a.times, a.positions, b.times, b.positions, match, tolerance, prefix))
     return rep, pairs
+
+
+def _held(clip: Clip) -> int:
+    return sum(p.nbytes for p in clip.positions.values()) + sum(np.asarray(t).nbytes for t in clip.triangles.values())
 
 
 def _pair_primitives(a: Clip, b: Clip, prefix: str) -> list:

@@ -194,9 +194,9 @@ def test_plot_of_bakes_that_cannot_be_compared_reports_and_exits_4(arm, tmp_path
 
 def test_an_npz_zip_bomb_is_refused_before_it_is_read(arm, tmp_path):
     bomb = tmp_path / "bomb.npz"
-    frames, vertices = 10, 12_000_000  # 1.44 GB of float32 zeros, deflated to about 1.4 MB
+    frames, vertices = 10, 12_000_000  # 1.44 GB of float32 zeros, deflated (fast, level 1) to about 6 MB
     head = {"descr": "<f4", "fortran_order": False, "shape": (frames, vertices, 3)}
-    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         with zf.open("times.npy", "w") as f:
             np.lib.format.write_array(f, np.arange(frames, dtype=np.float64) / 10)
         with zf.open(f"{KEY}/positions.npy", "w", force_zip64=True) as f:
@@ -206,7 +206,7 @@ def test_an_npz_zip_bomb_is_refused_before_it_is_read(arm, tmp_path):
             while left:
                 f.write(zero[: min(left, len(zero))])
                 left -= min(left, len(zero))
-    assert bomb.stat().st_size < 5_000_000
+    assert bomb.stat().st_size < 8_000_000
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     r = run("compare", bomb, arm, "--max-output-gb", 1)
     peak = (resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss - before) / 1024
