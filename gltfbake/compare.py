@@ -689,28 +689,28 @@ def _drawable(pa, pb, order, diag: float) -> tuple:
 
 
 def visible_view(frames, rel: dict, per_frame: np.ndarray, size: int = 256) -> str:
-    """The first of front, side and top in which the worst vertex of the worst frame is drawn
-    (a triangle using it owns a pixel at or beside it), else front."""
+    """The view (front, side, top) whose drawing of the worst frame shows the largest error: the
+    first that shows at least 95% of it, else the one that shows the most (a vertex hidden
+    behind the mesh shows nothing)."""
     from .raster import VIEWS, Camera, rasterize
 
     f = int(np.argmax(per_frame))
-    key = max(rel, key=lambda k: float(rel[k][f].max(initial=0.0)))
-    v = int(np.argmax(rel[key][f]))
-    points = np.concatenate([frames.positions[k][f] for k in rel])
-    offsets = np.cumsum([0] + [frames.positions[k].shape[1] for k in rel])
-    tris = np.concatenate([frames.triangles[k] + o for k, o in zip(rel, offsets)])
-    first_tri = sum(len(frames.triangles[k]) for k in list(rel)[:list(rel).index(key)])
-    using = first_tri + np.flatnonzero((frames.triangles[key] == v).any(1))
-    target = offsets[list(rel).index(key)] + v
+    keys = list(rel)
+    top = max(float(rel[k][f].max(initial=0.0)) for k in keys) or 1.0
+    points = np.concatenate([frames.positions[k][f] for k in keys])
+    offsets = np.cumsum([0] + [frames.positions[k].shape[1] for k in keys])
+    tris = np.concatenate([frames.triangles[k] + o for k, o in zip(keys, offsets)])
+    shade = np.concatenate([rel[k][f] for k in keys]) / top * 255.0
+    corners = np.zeros((len(tris), 3, 3))
+    corners[:, :, 0] = shade[tris]  # the error, interpolated across each triangle as the picture colours it
+    shown = {}
     for view in VIEWS:
-        camera = Camera(frames.bounds(), size, size, view)
-        screen = camera.project(points)
-        _, owner = rasterize(screen, tris, np.zeros((len(tris), 3)), size, size)
-        x, y = int(screen[target, 0]), int(screen[target, 1])
-        near = owner[max(0, y - 1): y + 2, max(0, x - 1): x + 2]
-        if np.isin(near, using).any():
+        image, _ = rasterize(Camera(frames.bounds(), size, size, view).project(points), tris, corners, size, size,
+                             (0, 0, 0))
+        shown[view] = int(image[..., 0].max())
+        if shown[view] >= 0.95 * 255:
             return view
-    return "front"
+    return max(VIEWS, key=lambda v: shown[v])
 
 
 def difference_picture(a: Clip, b: Clip, keys: dict, path, view: str = "auto", title: str = "") -> str:

@@ -363,3 +363,20 @@ def test_a_gltfpack_file_moves_like_its_source_within_its_quantisation(tmp_path)
     # gltfpack's 14-bit positions: half a step of the 3-unit extent is 9e-5 units, 2.3e-5 of the diagonal,
     # the skinned result a few steps at most
     assert rep["problems"] == [] and 1e-6 < rep["max_rel"] < 5e-4, rep
+
+
+def test_plot_of_fox_shows_its_worst_vertex(tmp_path):
+    pytest.importorskip("PIL")
+    cv2 = pytest.importorskip("cv2")
+    from shared import asset_file
+
+    fox = asset_file("Fox")
+    assert cli("bake", fox, "-o", tmp_path / "lbs.npz", "-a", "Run", "-q").exit_code == 0
+    assert cli("bake", fox, "-o", tmp_path / "dqs.npz", "-a", "Run", "--skinning", "dqs", "-q").exit_code == 0
+    counts = {}
+    for view in ("front", "auto"):
+        out = tmp_path / f"{view}.png"
+        assert cli("compare", tmp_path / "lbs.npz", tmp_path / "dqs.npz", "--plot", out, "--view", view).exit_code == 4
+        body = cv2.imread(str(out), cv2.IMREAD_COLOR)[40:500, 10:470, ::-1].astype(int)
+        counts[view] = int(((body[..., 0] > 180) & (body[..., 1] > 180) & (body[..., 2] < 120)).sum())
+    assert counts["front"] == 0 and counts["auto"] > 0, counts  # hidden behind the body from the front

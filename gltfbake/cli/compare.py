@@ -30,7 +30,7 @@ VIEWS = ("auto", "front", "side", "top")
               help="Also draw diff.png: the frame with the largest error, vertices coloured by their error, "
                    "beside the largest error per frame (needs gltfbake[preview]).")
 @click.option("--view", type=click.Choice(VIEWS), default="auto",
-              help="--plot's view: front, side, top, or the first of them that shows the worst vertex (auto).")
+              help="--plot's view: front, side, top, or the first of them that shows the largest error (auto).")
 @click.option("--max-output-gb", type=Finite(0, open_min=True), default=MAX_OUTPUT_GB,
               help="Refuse NPZ members (as their headers declare them) and bakes larger than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing; the exit status says it all.")
