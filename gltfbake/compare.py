@@ -443,11 +443,33 @@ def diagonal(p) -> float:
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     step = max(1, (8 << 20) // max(1, p.shape[1] * 24))
     for s in range(0, len(p), step):
-        c = np.asarray(p[s:s + step], np.float64).reshape(-1, 3)
-        c = c[np.isfinite(c).all(1)]
-        if len(c):
-            lo, hi = np.minimum(lo, c.min(0)), np.maximum(hi, c.max(0))
+        c = p[s:s + step]
+        if not c.size:
+            continue
+        # per axis: a strided reduction over one component is many times faster than min(axis=(0, 1))
+        c_lo = np.array([c[..., i].min() for i in range(3)], np.float64)
+        c_hi = np.array([c[..., i].max() for i in range(3)], np.float64)
+        if not (np.isfinite(c_lo).all() and np.isfinite(c_hi).all()):  # (rare) leave the non-finite rows out
+            c = np.asarray(c, np.float64).reshape(-1, 3)
+            c = c[np.isfinite(c).all(1)]
+            if not len(c):
+                continue
+            c_lo, c_hi = c.min(0), c.max(0)
+        lo, hi = np.minimum(lo, c_lo), np.maximum(hi, c_hi)
     return float(np.linalg.norm(hi - lo)) if np.all(hi >= lo) else 0.0
+
+
+def _chunk_errors(ca, cb, paired):
+    """(distances [f, V] with -1 where not compared, the compared mask or None for all, the
+    finite masks of ``ca`` and ``cb`` or None when all are finite) of one chunk."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = ca - cb
+        sq = np.einsum("fvi,fvi->fv", d, d)
+    if paired is None and np.isfinite(sq).all():  # the usual case: one pass, no masks
+        return np.sqrt(sq), None, None, None
+    fa, fb = np.isfinite(ca).all(-1), np.isfinite(cb).all(-1)
+    good = fa & fb if paired is None else fa & fb & paired
+    return np.where(good, np.sqrt(np.where(good, sq, 0.0)), -1.0), good, fa, fb
 
 
 def _diff_one(key, times, pa, pb, order=None, diag=None) -> PrimDiff:
@@ -465,18 +487,19 @@ def _diff_one(key, times, pa, pb, order=None, diag=None) -> PrimDiff:
         ca = np.asarray(pa[s:s + step], np.float64)
         raw_b = np.asarray(pb[s:s + step], np.float64)
         cb = raw_b if order is None else raw_b[:, np.maximum(order, 0)]
-        fa, fb = np.isfinite(ca).all(-1), np.isfinite(cb).all(-1)
-        bad["first"] += int((~fa).sum())
-        bad["second"] += int((~(fb if order is None else np.isfinite(raw_b).all(-1))).sum())
-        good = fa & fb if paired is None else fa & fb & paired
-        if first_bad is None and not (fa & fb).all():
-            f, v = (int(i) for i in np.unravel_index(int(np.argmin(fa & fb)), fa.shape))
-            first_bad = {"frame": s + f, "vertex": v, "time": float(times[s + f]), "a": ca[f, v].tolist(),
-                         "b": cb[f, v].tolist()}
-        with np.errstate(invalid="ignore", over="ignore"):
-            err = np.where(good, np.linalg.norm(np.where(good[..., None], ca - cb, 0.0), axis=-1), -1.0)
-        total += float(np.sum(np.square(err[good])))
-        good_n += int(good.sum())
+        err, good, fa, fb = _chunk_errors(ca, cb, paired)
+        if good is None:
+            total += float(np.sum(np.square(err)))
+            good_n += err.size
+        else:
+            bad["first"] += int((~fa).sum())
+            bad["second"] += int((~(fb if order is None else np.isfinite(raw_b).all(-1))).sum())
+            if first_bad is None and not (fa & fb).all():
+                f, v = (int(i) for i in np.unravel_index(int(np.argmin(fa & fb)), fa.shape))
+                first_bad = {"frame": s + f, "vertex": v, "time": float(times[s + f]), "a": ca[f, v].tolist(),
+                             "b": cb[f, v].tolist()}
+            total += float(np.sum(np.square(err[good])))
+            good_n += int(good.sum())
         if err.size and err.max() > worst:
             worst = float(err.max())
             f, v = (int(i) for i in np.unravel_index(int(np.argmax(err)), err.shape))
