@@ -531,18 +531,22 @@ def _candidates(qa: np.ndarray, qb: np.ndarray, radius: float) -> tuple[np.ndarr
         return (c[:, 0] * n + c[:, 1]) * n + c[:, 2]
 
     order = np.argsort(key(cb), kind="stable")
-    sorted_keys = key(cb)[order]
+    cells, first, per_cell = np.unique(key(cb)[order], return_index=True, return_counts=True)
+    # A neighbouring cell's key is the point's key plus a constant, so the points sorted once by
+    # key stay sorted for every offset (sorted queries search many times faster).
+    by_key = np.argsort(key(ca), kind="stable")
+    sorted_a = key(ca)[by_key]
     ia_all, ib_all, count = [], [], 0
     for off in _OFFSETS:
-        k = key(ca + off)
-        start, stop = np.searchsorted(sorted_keys, k, "left"), np.searchsorted(sorted_keys, k, "right")
-        hits = stop - start
+        k = sorted_a + int((off[0] * n + off[1]) * n + off[2])
+        at = np.minimum(np.searchsorted(cells, k), len(cells) - 1)
+        hits = np.where(cells[at] == k, per_cell[at], 0)
         count += int(hits.sum())
         if count > MAX_PAIRS:
             raise UsageError(f"too many vertices lie within the tolerance of each other to pair them (over "
                              f"{MAX_PAIRS:,} pairs): use --match index or a smaller --tolerance")
-        ia = np.repeat(np.arange(len(qa)), hits)
-        ib = order[np.repeat(start - np.cumsum(hits) + hits, hits) + np.arange(int(hits.sum()))]
+        ia = np.repeat(by_key, hits)
+        ib = order[np.repeat(first[at] - np.cumsum(hits) + hits, hits) + np.arange(int(hits.sum()))]
         near = np.sum(np.square(qa[ia] - qb[ib]), axis=1) <= radius * radius
         ia_all.append(ia[near])
         ib_all.append(ib[near])
@@ -564,12 +568,13 @@ def match_vertices(pa, pb, radius: float) -> np.ndarray:
     ia, ib = _candidates(qa[oka], qb[okb], radius)
     ia, ib = oka[ia], okb[ib]
     frames = np.unique(np.round(np.linspace(0, len(pa) - 1, min(len(pa), TRAJECTORY_FRAMES))).astype(np.int64))
-    ta, tb = np.asarray(pa[frames], np.float64), np.asarray(pb[frames], np.float64)
+    # each vertex's trajectory as one row [V, S * 3]: the pairs gather whole rows
+    ta, tb = (np.asarray(p[frames], np.float64).transpose(1, 0, 2).reshape(p.shape[1], -1) for p in (pa, pb))
     cost = np.empty(len(ia))
     step = max(1, (8 << 20) // (len(frames) * 24))
     for s in range(0, len(ia), step):
         with np.errstate(invalid="ignore", over="ignore"):
-            d = np.sum(np.square(ta[:, ia[s:s + step]] - tb[:, ib[s:s + step]]), axis=(0, 2))
+            d = np.square(ta[ia[s:s + step]] - tb[ib[s:s + step]]).sum(axis=1)
         cost[s:s + step] = np.where(np.isfinite(d), d, np.inf)
     best = np.lexsort((ib, cost, ia))  # per vertex of pa the cheapest (ties: the lower vertex of pb)
     first = np.ones(len(best), bool)
