@@ -241,14 +241,15 @@ def _select(clips: list, wanted, file: str) -> Clip:
 # -- the other side: an NPZ, a source or a replay ------------------------------------------------
 
 def bake_positions(asset, animation, times, settings: dict, max_output_gb: float):
-    """The one place compare bakes: the command line's own entry (options -> Bake), at ``times``."""
+    """The one place compare bakes: the command line's own entry (options -> Bake), at ``times``
+    (None: the clip's fps grid), as ``settings`` (the manifest's space, skinning, scene) say."""
     from .bake import Bake
     from .options import BakeOptions
 
     skinning = "dqs" if str(settings.get("skinning", "")).startswith("dqs") else "lbs"
     space = settings.get("space") if settings.get("space") in ("world", "local") else "world"
     scene = settings.get("scene") if isinstance(settings.get("scene"), int) else None
-    opts = BakeOptions(animation=animation, times=tuple(float(t) for t in times), normals=False,
+    opts = BakeOptions(animation=animation, times=None if times is None else tuple(float(t) for t in times), normals=False,
                        max_output_gb=max_output_gb, skinning=skinning, space=space, scene=scene)
     return Bake(asset, opts.animation, **opts.bake_kwargs()).result()
 
@@ -273,7 +274,7 @@ def source_animation(asset, clip: Clip, override, first: str):
         if override is not None and clip.label is None:
             return asset.animation_index(override)
         if is_replay(asset):
-            if not anims and clip.name in (None, "bake"):
+            if not anims:  # a replay of one frame: its meshes hold that frame, at every time
                 return None
             if clip.name in names:
                 return names.index(clip.name)
@@ -318,8 +319,8 @@ def load_any(path, times=None, animation=FIRST_CLIP) -> tuple[np.ndarray, dict]:
     from .asset import load
 
     asset = load(path)
-    rec = UNRECORDED if animation is FIRST_CLIP else {"name": animation, "index": None}
-    clip = source_clip(asset, Clip(None, np.asarray(times), {}, rec), None, "", MAX_OUTPUT_GB)
+    override = None if animation is FIRST_CLIP else animation
+    clip = source_clip(asset, Clip(None, times, {}), override, "", MAX_OUTPUT_GB)
     return clip.times, clip.positions
 
 

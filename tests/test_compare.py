@@ -145,6 +145,13 @@ def test_the_clip_an_npz_records_is_the_one_compared(tmp_path):
     assert cli("bake", ARM_GLB, "-o", tmp_path / "bend.glb", "-a", "bend", "-q").exit_code == 0
     r = cli("compare", wave, tmp_path / "bend.glb")
     assert r.exit_code == 2 and "'wave'" in r.stderr and "'bend'" in r.stderr
+    # -a between two bakes of one clip each selects nothing: refused
+    r = cli("compare", wave, wave, "-a", "wave")
+    assert r.exit_code == 2 and "one clip each" in r.stderr
+    # a replay of one frame has no animation: its meshes are that frame
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "one.glb", "-a", "wave", "--times", "0.5", "-q").exit_code == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "one.npz", "-a", "wave", "--times", "0.5", "-q").exit_code == 0
+    assert cli("compare", tmp_path / "one.npz", tmp_path / "one.glb").exit_code == 0
 
 
 def test_the_walk_of_the_character_is_compared_with_its_walk(tmp_path):
