@@ -380,6 +380,12 @@ def _held(clip: Clip) -> int:
     return sum(p.nbytes for p in clip.positions.values()) + sum(np.asarray(t).nbytes for t in clip.triangles.values())
 
 
+def _info(clip: Clip, key: str, name: str):
+    """A field of a primitive's description: a manifest's dict, or the bake's own record."""
+    i = clip.info.get(key)
+    return i.get(name) if isinstance(i, dict) else getattr(i, name, None)
+
+
 def _pair_primitives(a: Clip, b: Clip, prefix: str) -> list:
     """Give primitives of ``b`` whose key ``a`` lacks the key of ``a``'s primitive they are
     (a file rewritten by gltfpack renumbers its nodes): by node name and primitive index, by
@@ -394,8 +400,8 @@ def _pair_primitives(a: Clip, b: Clip, prefix: str) -> list:
             pairs = [(only_a[0], only_b[0])] if len(only_a) == len(only_b) == 1 else []
         else:
             def name(clip, k, field_name=field_name):
-                i = clip.info.get(k) or {}
-                return (i.get(field_name), i.get("primitive")) if i.get(field_name) else None
+                value = _info(clip, k, field_name)
+                return (value, _info(clip, k, "primitive")) if value else None
 
             na, nb = [name(a, k) for k in only_a], [name(b, k) for k in only_b]
             pairs = [(ka, only_b[nb.index(x)]) for ka, x in zip(only_a, na)
