@@ -5,7 +5,6 @@ is read lazily and cached, so ``info`` on a large file reads no vertex data.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -13,7 +12,6 @@ import numpy as np
 
 from .accessors import Accessors
 from .defaults import FIRST_CLIP
-from .document import load_document
 from .errors import ParameterError
 
 
@@ -221,8 +219,3 @@ class Asset:
             self._skins[key] = skin_inputs(self.doc, self.accessors, skin, self.geometry(inst.mesh, primitive),
                                            inst.node, f"/meshes/{inst.mesh}/primitives/{primitive}")
         return self._skins[key]
-
-
-def load(path: str | os.PathLike, name: str | None = None) -> Asset:
-    """Read a .gltf or .glb file.  Raises :class:`gltfbake.GltfError` on invalid input."""
-    return Asset(load_document(path, name))

@@ -20,7 +20,7 @@ def info(input, as_json, quiet):
       gltfbake info Fox.glb --json | jq '.animations[].name'
     """
     show_warnings(quiet)
-    from ..asset import load
+    from ..api import load
     from ..info import format_text, summarize
 
     s = summarize(load(input))
