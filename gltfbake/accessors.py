@@ -65,6 +65,11 @@ class Accessors:
         values.setflags(write=False)
         self._cache[index] = values
 
+    def count(self, index: int, pointer: str = "") -> int:
+        """The elements accessor ``index`` holds: what was decoded for it (a Draco stream may
+        hold more than the accessor declares), else its declared count."""
+        return len(self._cache[index]) if index in self._cache else self.meta(index, pointer).count
+
     def floats(self, index: int, pointer: str = "") -> np.ndarray:
         acc = self.meta(index, pointer)
         arr = self.get(index, pointer)

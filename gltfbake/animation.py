@@ -17,8 +17,9 @@ INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 
 @dataclass
 class Sampler:
-    """Key times [n] (seconds, strictly increasing) and values [n, c]; CUBICSPLINE keeps its
-    in-tangents, values and out-tangents as ``values[n, 3, c]``."""
+    """Key times [n] (seconds; glTF says strictly increasing, :func:`locate` plays the files
+    that are not) and values [n, c]; CUBICSPLINE keeps its in-tangents, values and out-tangents
+    as ``values[n, 3, c]``."""
 
     times: np.ndarray
     values: np.ndarray
@@ -34,10 +35,8 @@ class Sampler:
         if n == 1:
             out = np.broadcast_to(vals[0], (len(t),) + vals.shape[1:]).copy()
             return normalize(out) if rotation else out
-        i = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, n - 2)
-        t0, t1 = keys[i], keys[i + 1]
-        dt = t1 - t0
-        u = np.clip((t - t0) / dt, 0.0, 1.0)
+        i, u = locate(keys, t)
+        dt = keys[i + 1] - keys[i]
         if self.interpolation == "STEP":
             out = np.where((u < 1.0)[:, None], vals[i], vals[i + 1])
         elif self.interpolation == "LINEAR":
@@ -57,6 +56,39 @@ class Sampler:
             out = (h00[:, None] * vals[i] + (h10 * dt)[:, None] * b_k
                    + h01[:, None] * vals[i + 1] + (h11 * dt)[:, None] * a_k1)
         return normalize(out) if rotation else out
+
+
+def locate(keys: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The key interval ``i`` [F] and the fraction ``u`` [F] of the way from key i to key i+1 at
+    each time, as three.js finds them: the interval with keys[i] <= t < keys[i+1], so among keys
+    at equal times the last one holds from that time on (the first is the value reached just
+    before it); where times go back, the first such interval in file order (three.js's search,
+    played forward); before the first key the first holds, past the rest the last."""
+    n = len(keys)
+    if np.all(keys[1:] >= keys[:-1]):
+        i = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, n - 2)
+        hold = t >= keys[i + 1]  # also where keys i and i+1 are equal (the last key's time)
+    else:
+        i, hold = _first_intervals(keys, t)
+    dt = keys[i + 1] - keys[i]
+    u = np.divide(t - keys[i], dt, out=np.zeros_like(t), where=dt > 0)
+    u = np.where(hold, 1.0, np.clip(u, 0.0, 1.0))
+    return i, u
+
+
+def _first_intervals(keys: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For keys whose times go back: the first i with keys[i] <= t < keys[i+1] (interval 0 at
+    its start before the first key; the last interval at its end where none holds t)."""
+    n, i, hold = len(keys), np.empty(len(t), np.intp), np.empty(len(t), bool)
+    step = max(1, 2**22 // n)  # a [times, keys] mask per block, whatever the clip's length
+    for a in range(0, len(t), step):
+        tt = t[a:a + step, None]
+        inside = (keys[:-1] <= tt) & (tt < keys[1:])
+        found = inside.any(axis=1)
+        before = tt[:, 0] < keys[0]
+        i[a:a + step] = np.where(found & ~before, np.argmax(inside, axis=1), np.where(before, 0, n - 2))
+        hold[a:a + step] = ~found & ~before
+    return i, hold
 
 
 @dataclass
@@ -158,11 +190,29 @@ def read_clip(doc, accessors, index: int) -> Clip:
             if nd.mesh == mesh and (n, "weights") not in seen:
                 seen[(n, "weights")] = ci
                 clip.channels.append(Channel(n, "weights", sampler, cptr, f"/meshes/{mesh}/weights"))
+    _warn_unordered(doc, cache, aptr)
     if clip.ignored:
         doc.warn(f"{len(clip.ignored)} {POINTER} channel(s) animate what a bake does not move "
                  f"({', '.join(sorted(set(clip.ignored))[:3])}{', ...' if len(set(clip.ignored)) > 3 else ''}); ignored",
                  aptr)
     return clip
+
+
+def _warn_unordered(doc, samplers: dict, aptr: str) -> None:
+    """One warning per clip for key times that do not strictly increase (glTF's MUST, which
+    exporters break and viewers play: :func:`locate` says how)."""
+    steps = {si: np.diff(samplers[si].times) for si in sorted(samplers)}
+    bad = [si for si, d in steps.items() if np.any(d <= 0)]
+    if not bad:
+        return
+    kinds = [w for w, on in (("equal", any(np.any(steps[si] == 0) for si in bad)),
+                             ("decreasing", any(np.any(steps[si] < 0) for si in bad))) if on]
+    si = bad[0]
+    k, times = int(np.argmax(steps[si] <= 0)), samplers[si].times
+    doc.warn(f"{len(bad)} sampler(s) have key times that do not strictly increase ({' and '.join(kinds)}; first "
+             f"{aptr}/samplers/{si}/input key {k + 1} at {times[k + 1]:.9g} s after {times[k]:.9g} s); played as "
+             "three.js plays them: the last of equal keys holds from their time on, and where times go back, "
+             "the first pair of keys around a time in file order", aptr)
 
 
 NODE_POINTER = re.compile(r"^/nodes/(\d+)/(translation|rotation|scale|weights)$")
@@ -231,10 +281,6 @@ def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:
     if times[0] < 0:
         raise doc.error(f"key times of accessor {s.input} must not be negative (first key {times[0]:.9g})",
                         sptr + "/input")
-    if len(times) > 1 and np.any(np.diff(times) <= 0):
-        k = int(np.argmax(np.diff(times) <= 0))
-        raise doc.error(f"key times of accessor {s.input} must strictly increase: key {k + 1} "
-                        f"({times[k + 1]:.9g}) follows {times[k]:.9g}", sptr + "/input")
     ometa = accessors.meta(s.output, sptr + "/output")
     if ometa.componentType != FLOAT and not (ometa.normalized and ometa.componentType in (BYTE, UNSIGNED_BYTE, SHORT,
                                                                                          UNSIGNED_SHORT)):

@@ -28,7 +28,9 @@ def _as_accessor(doc, accessors, index, values: np.ndarray, ptr: str) -> np.ndar
     values = np.asarray(values)
     if values.ndim == 1:
         values = values[:, None]
-    if values.shape != (acc.count, width):
+    # More rows than declared is what some exporters write (the Khronos Draco samples of
+    # CesiumMan, Monster...): viewers use the decoded count, and so does the bake (decode_primitive warns)
+    if values.shape[1:] != (width,) or values.shape[0] < acc.count:
         raise doc.error(f"Draco decoded {values.shape[0]} x {values.shape[1]} values, accessor {index} declares "
                         f"{acc.count} x {width}", ptr)
     if dtype.kind == "f":
@@ -69,7 +71,12 @@ def decode_primitive(doc, accessors, mesh: int, index: int, prim) -> None:
         attr = decoded.get_attribute_by_unique_id(uid) if isinstance(uid, int) else None
         if attr is None:
             raise doc.error(f"the Draco stream has no attribute with unique id {uid!r}", aptr)
-        accessors.provide(prim.attributes[sem], _as_accessor(doc, accessors, prim.attributes[sem], attr["data"], aptr))
+        values = _as_accessor(doc, accessors, prim.attributes[sem], attr["data"], aptr)
+        accessors.provide(prim.attributes[sem], values)
+        declared = accessors.meta(prim.attributes[sem], aptr).count
+        if sem == "POSITION" and len(values) > declared:
+            doc.warn(f"the Draco stream decodes to {len(values)} vertices, accessor {prim.attributes[sem]} declares "
+                     f"{declared}; the decoded count is used (as three.js does)", aptr)
     if prim.indices is not None:
         faces = np.asarray(decoded.faces).reshape(-1)
         accessors.provide(prim.indices, _as_accessor(doc, accessors, prim.indices, faces, ptr))

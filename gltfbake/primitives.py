@@ -123,11 +123,11 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
 
     pos_meta = accessors.meta(attrs["POSITION"], aptr + "/POSITION")
     _check_attr(doc, pos_meta, "POSITION", (("VEC3",), _QUANT), aptr + "/POSITION")
-    count = pos_meta.count
+    count = accessors.count(attrs["POSITION"], aptr + "/POSITION")
     for sem, acc in sorted(attrs.items()):
-        m = accessors.meta(acc, f"{aptr}/{sem}")
-        if m.count != count:
-            raise doc.error(f"{sem} has {m.count} elements, POSITION has {count}", f"{aptr}/{sem}")
+        m = accessors.count(acc, f"{aptr}/{sem}")
+        if m != count:
+            raise doc.error(f"{sem} has {m} elements, POSITION has {count}", f"{aptr}/{sem}")
     positions = accessors.floats(attrs["POSITION"], aptr + "/POSITION")
     if not np.all(np.isfinite(positions)):
         raise doc.error("POSITION has non-finite values", aptr + "/POSITION")

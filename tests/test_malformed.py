@@ -73,7 +73,7 @@ def test_unknown_optional_extensions_are_ignored(tmp_path):
 
 
 def test_input_is_never_modified(tmp_path):
-    src = os.path.join(CORPUS, "sampler_times_decreasing.gltf")
+    src = os.path.join(CORPUS, "sampler_times_nan.gltf")
     before = open(src, "rb").read()
     bake(src, tmp_path / "o.npz")
     assert open(src, "rb").read() == before

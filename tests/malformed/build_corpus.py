@@ -200,11 +200,6 @@ def _input(b, ch=0):
     return b.gltf["accessors"][b.gltf["animations"][0]["samplers"][ch]["input"]]
 
 
-@case("sampler_times_decreasing", "/animations/0/samplers/0/input", "strictly increase")
-def _(b):
-    b._times = [0.0, 0.6, 0.4]
-
-
 @case("sampler_times_nan", "/animations/0/samplers/0/input", "non-finite")
 def _(b):
     b._times = [0.0, float("nan"), 1.0]
