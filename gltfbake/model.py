@@ -44,6 +44,8 @@ class Accessor:
     byteOffset: int = 0
     normalized: bool = False
     sparse: Sparse | None = None
+    min: object = None  # as the file gives them (unchecked: only `info` reads them, and checks them)
+    max: object = None
 
     @classmethod
     def from_json(cls, d: dict) -> "Accessor":
@@ -55,7 +57,7 @@ class Accessor:
                             SparsePart(**{k: v for k, v in (sp.get("values") or {}).items()
                                           if k in ("bufferView", "byteOffset")}))
         return cls(d.get("componentType"), d.get("count"), d.get("type"), d.get("bufferView"),
-                   _get(d, "byteOffset", 0), bool(_get(d, "normalized", False)), sparse)
+                   _get(d, "byteOffset", 0), bool(_get(d, "normalized", False)), sparse, d.get("min"), d.get("max"))
 
 
 MESHOPT = ("KHR_meshopt_compression", "EXT_meshopt_compression")  # the same data; KHR adds a filter
