@@ -280,7 +280,7 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         try:
             import OpenEXR  # noqa: F401  (VAT's float16 textures: the [vat] extra)
 
-            b.res["end_to_end_vat"] = b.end_to_end("--format", "vat", suffix="")
+            b.res["end_to_end_vat"] = b.end_to_end("--format", "vat", "--vat-encoding", "float16", suffix="")
         except ImportError:
             pass
         try:

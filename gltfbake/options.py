@@ -53,4 +53,4 @@ class WriteOptions:
     tolerance: float | None = None  # glb / gltf: a compact replay within this of the diagonal
     basis: str = "auto"  # compact replays: auto (regions), global, frames or a number of targets
     vat_width: int | None = None  # vat: texels per row (None: the smallest power of two that fits, <= 8192)
-    vat_encoding: str = "float16"  # vat: float16 / float32 (OpenEXR) or png16
+    vat_encoding: str = "png16"  # vat: png16 (smaller and more precise than float16: README), float16 / float32 (EXR)

@@ -153,7 +153,7 @@ def test_float16_out_of_range_is_a_usage_error(tmp_path):
     b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(pts, target=ARRAY_BUFFER)}}]})
     b.node(root=True, mesh=0)
     b.save(tmp_path / "far.glb")
-    r = run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat")
+    r = run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat", "--vat-encoding", "float16")
     assert r.returncode == 2 and "float16" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "vat").exists()
     assert run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat",
@@ -169,9 +169,10 @@ def test_without_openexr_the_error_names_the_extra(tmp_path, monkeypatch):
 
     monkeypatch.setitem(sys.modules, "OpenEXR", None)
     with pytest.raises(UsageError, match=r"gltfbake\[vat\]"):
-        bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat"))
+        bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat", vat_encoding="float16"))
     assert not (tmp_path / "vat").exists()
-    bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat", vat_encoding="png16"))  # png16 needs none
+    bake_file(TWIST, tmp_path / "vat", write=WriteOptions(format="vat"))  # the default, png16, needs none
+    assert json.loads((tmp_path / "vat" / "vat.json").read_text())["encoding"] == "png16"
     assert (tmp_path / "vat" / "vat.json").is_file()
 
 
@@ -223,7 +224,7 @@ def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
     rig = tmp_path / "rig.glb"
     scalable_rig(vertices=60_000, joints=16, duration=20.0).save(rig)
     out = tmp_path / "vat"
-    assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
+    assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "float16").returncode == 0
     before = {n: (out / n).read_bytes() for n in outputs(out)}
     for _attempt in range(3):  # a loaded machine may finish first: then try again
         p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", str(rig), "-o", str(out), "--format", "vat"],
@@ -237,7 +238,7 @@ def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
         _, err = p.communicate(timeout=120)
         if p.returncode != 0:
             break
-        assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
+        assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "float16").returncode == 0
     assert p.returncode == 143 and err.strip().startswith("error: interrupted"), err
     assert {n: (out / n).read_bytes() for n in outputs(out)} == before  # the old output, untouched
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".gltfbake-")]

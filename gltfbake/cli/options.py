@@ -93,7 +93,7 @@ BAKE_OPTIONS = [
                  help="VAT output: texels per row.  [default: the smallest power of two that holds a frame's "
                       "vertices, at most 8192]"),
     click.option("--vat-encoding", type=click.Choice(["float16", "float32", "png16"]), default=WRITE.vat_encoding,
-                 help="VAT output: OpenEXR half or float positions, or 16-bit PNG remapped to the bounding box."),
+                 help="VAT output: 16-bit PNG remapped to the bounding box, or OpenEXR half or float positions."),
     click.option("--precision", type=click.Choice(["single", "double"]), default=BAKE.precision,
                  help="Skinning products in float32 (rounding like the float32 output's) or float64."),
     click.option("--max-output-gb", type=Finite(0, open_min=True), default=BAKE.max_output_gb,

@@ -170,7 +170,7 @@ def _texcoord_sets(asset, geom) -> tuple[str, bool]:
     return f"TEXCOORD_{n}", "TEXCOORD_0" in used
 
 
-def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "float16",
+def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "png16",
               normals: bool = True) -> int:
     """Write the textures, ``mesh.glb`` and ``vat.json`` of ``bake`` into ``folder`` (the
     transaction's temporary folder); returns the number of frames."""
