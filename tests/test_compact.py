@@ -417,3 +417,16 @@ def test_misuse_of_a_compact_replay_is_one_line_and_leaves_nothing(tmp_path):
         r = run("bake", src, "-o", full / "c.glb", "--tolerance", "1e-3")
         assert r.returncode == 3 and len(r.stderr.splitlines()) == 1, r.stderr
         assert os.listdir(full) == []
+
+
+def test_report_says_no_normals_for_an_asset_without_them(tmp_path):
+    from gltfbake.samples import arm2d
+    from shared import invoke
+
+    b = arm2d(segments=2)
+    del b.gltf["meshes"][0]["primitives"][0]["attributes"]["NORMAL"]
+    b.save(tmp_path / "flat.glb")
+    for src, said in ((tmp_path / "flat.glb", "of the diagonal (tolerance 0.001), no normals; "), (ARM_GLB, "normals within ")):
+        r = invoke("bake", src, "-o", tmp_path / "c.glb", "--tolerance", "1e-3")
+        line = next(x for x in r.stderr.splitlines() if x.startswith("compact replay: "))
+        assert said in line and ("degrees" in line) == (src == ARM_GLB), line

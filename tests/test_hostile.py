@@ -298,7 +298,7 @@ def test_termination_signals_clean_up_like_ctrl_c(tmp_path, sig, code):
             else:
                 old.write_bytes(b"keep me")
         assert p.returncode == code, err
-        assert "Traceback" not in err and err.strip().startswith("error: interrupted")
+        assert "Traceback" not in err and err.strip().startswith(f"error: interrupted ({signal.Signals(sig).name}); ")
         assert _temps(tmp_path) == []
     assert not out.exists()
     assert old.read_bytes() == b"keep me"

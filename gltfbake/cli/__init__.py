@@ -34,7 +34,8 @@ class Main(click.Group):
         except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the outputs are already cleaned up
             from .signals import exit_status
 
-            click.echo(f"error: interrupted ({exc or 'SIGINT'}); unfinished outputs were removed", err=True)
+            # str(), not the exception: Ctrl-C's KeyboardInterrupt() is truthy but prints as ""
+            click.echo(f"error: interrupted ({str(exc) or 'SIGINT'}); unfinished outputs were removed", err=True)
             ctx.exit(exit_status(exc))
         except click.UsageError as exc:  # one line, like every other error, and click's exit status 2
             hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""

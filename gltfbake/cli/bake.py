@@ -67,10 +67,12 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
             exact = compact.get("exact_bytes")
             versus = (f" = {info['bytes'] / exact:.0%} of the exact replay ({size_text(exact)})" if exact
                       else " (the exact replay's size is not computed for bakes this large)")
+            smooth = any(pr.info["normals"] == "from NORMAL" for _, job in info["bakes"] for pr in job.prims)
+            normals = f"normals within {compact['max_normal_error_degrees']:.2f} degrees" if smooth else "no normals"
             click.echo(f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames, "
                        f"{max(compact['targets'].values(), default=0)} targets"
                        f" in {max(compact.get('regions', {}).values(), default=1)} region(s) per primitive at most"
                        f"{', 16-bit' if compact['quantised'] else ''}; largest error "
                        f"{compact['max_position_error']:.3g} of the diagonal (tolerance {compact['tolerance']:g}), "
-                       f"normals within {compact['max_normal_error_degrees']:.2f} degrees; "
+                       f"{normals}; "
                        f"{size_text(info['bytes'])}{versus}", err=True)
