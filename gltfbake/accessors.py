@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_INT, UNSIGNED_SHORT
+from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_INT, UNSIGNED_SHORT, component_name
 
 COMPONENT_DTYPES: dict[int, np.dtype] = {
     BYTE: np.dtype("<i1"),
@@ -188,7 +188,8 @@ class Accessors:
             raise self.doc.error(f"sparse count {n!r} must be between 1 and the accessor count {acc.count}", sptr + "/count")
         idt = COMPONENT_DTYPES.get(sp.indices.componentType)
         if sp.indices.componentType not in (UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT):
-            raise self.doc.error(f"sparse indices componentType {sp.indices.componentType!r} must be 5121, 5123 or 5125",
+            raise self.doc.error(f"sparse indices componentType {component_name(sp.indices.componentType)} must be "
+                                 "UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT",
                                  sptr + "/indices/componentType")
         idx = self._read_view(sp.indices.bufferView, sp.indices.byteOffset or 0, n, idt, "SCALAR", sptr + "/indices")[:, 0]
         vals = self._read_view(sp.values.bufferView, sp.values.byteOffset or 0, n, dtype, acc.type, sptr + "/values")

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .model import POINTER
-from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_SHORT
+from .spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_SHORT, component_name
 from .transforms import normalize, slerp
 
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
@@ -273,7 +273,7 @@ def _read_sampler(doc, accessors, s, sptr: str) -> Sampler:
         raise doc.error("sampler needs both input and output", sptr)
     imeta = accessors.meta(s.input, sptr + "/input")
     if imeta.type != "SCALAR" or imeta.componentType != FLOAT:
-        raise doc.error(f"input accessor {s.input} must be SCALAR float, is {imeta.type} of {imeta.componentType}",
+        raise doc.error(f"input accessor {s.input} must be SCALAR float, is {imeta.type} of {component_name(imeta.componentType)}",
                         sptr + "/input")
     times = accessors.floats(s.input, sptr + "/input")[:, 0]
     if not np.all(np.isfinite(times)):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .accessors import COMPONENT_DTYPES, TYPE_SIZES
+from .spec import component_name
 
 
 def _dracopy(doc, ptr):
@@ -40,9 +41,9 @@ def _as_accessor(doc, accessors, index, values: np.ndarray, ptr: str) -> np.ndar
         return out
     info = np.iinfo(dtype)
     if values.dtype.kind == "f" and not np.array_equal(values, np.round(values)):
-        raise doc.error(f"Draco decoded fractional values for an integer accessor ({dtype})", ptr)
+        raise doc.error(f"Draco decoded fractional values for a {component_name(acc.componentType)} accessor", ptr)
     if values.size and (values.min() < info.min or values.max() > info.max):
-        raise doc.error(f"Draco decoded values outside {dtype}'s range", ptr)
+        raise doc.error(f"Draco decoded values outside {component_name(acc.componentType)}'s range", ptr)
     return values.astype(dtype)
 
 

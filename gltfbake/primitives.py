@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .spec import (BYTE, FLOAT, MODE_NAMES, SHORT, TRIANGLE_FAN, TRIANGLE_STRIP, TRIANGLES, UNSIGNED_BYTE,
-                   UNSIGNED_INT, UNSIGNED_SHORT)
+                   UNSIGNED_INT, UNSIGNED_SHORT, component_name)
 
 
 _SET = re.compile(r"^(JOINTS|WEIGHTS)_(\d+)$")
@@ -59,7 +59,7 @@ def _check_attr(doc, acc_meta, sem, allowed, ptr):
     ok = any(c == acc_meta.componentType and (norm is None or bool(acc_meta.normalized) == norm)
              for c, norm in comps)
     if not ok:
-        raise doc.error(f"{sem} cannot use componentType {acc_meta.componentType}"
+        raise doc.error(f"{sem} cannot use componentType {component_name(acc_meta.componentType)}"
                         f"{' (normalized)' if acc_meta.normalized else ''}", ptr)
 
 

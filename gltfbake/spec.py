@@ -8,6 +8,13 @@ CHUNK_BIN = 0x004E4942  # "BIN\0"
 
 # accessor.componentType
 BYTE, UNSIGNED_BYTE, SHORT, UNSIGNED_SHORT, UNSIGNED_INT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
+COMPONENT_NAMES = {BYTE: "BYTE", UNSIGNED_BYTE: "UNSIGNED_BYTE", SHORT: "SHORT", UNSIGNED_SHORT: "UNSIGNED_SHORT",
+                   UNSIGNED_INT: "UNSIGNED_INT", FLOAT: "FLOAT"}
+
+
+def component_name(c) -> str:
+    """``UNSIGNED_INT`` for 5125: messages name component types as the spec and exporters do."""
+    return COMPONENT_NAMES.get(c, repr(c)) if isinstance(c, int) else repr(c)
 
 # bufferView.target
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963

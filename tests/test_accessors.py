@@ -93,3 +93,13 @@ def test_gltf_with_external_bin_and_data_uri(tmp_path):
                for n in ("ext.gltf", "emb.gltf", "bin.glb")]
     np.testing.assert_array_equal(results[0], results[1])
     np.testing.assert_array_equal(results[0], results[2])
+
+
+def test_sparse_index_type_is_named_as_in_the_spec(tmp_path):
+    b = GltfBuilder()
+    i = b.sparse_accessor(4, [1, 3], [[9, 9, 9], [7, 7, 7]])
+    b.gltf["accessors"][i]["sparse"]["indices"]["componentType"] = 5126
+    a = _asset_with(b, tmp_path)
+    with pytest.raises(gltfbake.GltfError, match=r"sparse indices componentType FLOAT must be UNSIGNED_BYTE, "
+                                                  r"UNSIGNED_SHORT or UNSIGNED_INT$"):
+        a.accessors.get(i)

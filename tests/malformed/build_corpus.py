@@ -170,7 +170,7 @@ def _(b):
     a["type"] = "VEC2"
 
 
-@case("joints_float", "/meshes/0/primitives/0/attributes/JOINTS_0", "componentType")
+@case("joints_float", "/meshes/0/primitives/0/attributes/JOINTS_0", "cannot use componentType FLOAT")
 def _(b):
     b.gltf["accessors"][acc_of(b, "JOINTS_0")]["componentType"] = 5126
 
@@ -210,7 +210,7 @@ def _(b):
     b._times = [-1.0, 0.4, 1.0]
 
 
-@case("sampler_input_not_float", "/animations/0/samplers/0/input", "SCALAR float")
+@case("sampler_input_not_float", "/animations/0/samplers/0/input", "must be SCALAR float, is SCALAR of UNSIGNED_INT")
 def _(b):
     _input(b)["componentType"] = 5125
 
