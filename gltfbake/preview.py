@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import UsageError, warn
 from .raster import VIEWS, Camera, rasterize, shade
 
 BACKGROUND = (255, 255, 255)
@@ -127,13 +127,15 @@ def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, vi
     font = font_mod.load_default(size=12)
     bounds = frames.bounds()
     camera = Camera(bounds, cw, ch - LABEL, view)
-    cells = []
+    cells, covered = [], False
     for n, f in enumerate(chosen):
         x, y = (n % cols) * cw, (n // cols) * ch
-        pic, _ = render(frames, int(f), camera)
+        pic, cover = render(frames, int(f), camera)
+        covered = covered or bool(cover.any())
         sheet.paste(image_mod.fromarray(pic), (x, y + LABEL))
         draw.text((x + 3, y + 1), f"t = {frames.times[f]:.3f} s", fill=(40, 40, 40), font=font)
         cells.append((int(f), (x, y + LABEL, x + cw, y + ch)))
+    _warn_if_empty(covered, bounds, view)
     return sheet, cells, camera
 
 
@@ -144,15 +146,44 @@ def gif_frames(frames: Frames, size=(512, 512), view: str = "front") -> list:
     width, height = size
     camera = Camera(frames.bounds(), width, height - LABEL, view)
     font = font_mod.load_default(size=12)
-    out = []
+    out, covered = [], False
     for f in range(len(frames.times)):
-        pic, _ = render(frames, f, camera)
+        pic, cover = render(frames, f, camera)
+        covered = covered or bool(cover.any())
         im = image_mod.new("RGB", (width, height), BACKGROUND)
         im.paste(image_mod.fromarray(pic), (0, LABEL))
         draw_mod.Draw(im).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
                                fill=(40, 40, 40), font=font)
         out.append(im)
+    _warn_if_empty(covered, frames.bounds(), view)
     return out
+
+
+def _warn_if_empty(covered: bool, bounds: np.ndarray, view: str) -> None:
+    """A picture of no pixel is a bake seen edge on (a flat mesh from the side or top): say
+    which view shows it, rather than leave an empty picture to be taken for a failed bake."""
+    if covered:
+        return
+    extent = np.asarray(bounds[1], np.float64) - np.asarray(bounds[0], np.float64)
+    area = {v: abs(extent @ r) * abs(extent @ u) for v, (r, u, _) in VIEWS.items()}
+    best = max(area, key=area.get)
+    hint = f"; --view {best} shows it" if area[best] > 0 and best != view else ""
+    warn(f"the {view} view shows nothing: the bake is flat in it (seen edge on){hint}")
+
+
+def gif_delays(times) -> list:
+    """Each frame's GIF delay in centiseconds (GIF's unit), the last frame held as long as the
+    interval before it: rounded where each frame ends, not one by one, so that a 30 fps bake
+    alternates 3 and 4 cs and plays at its own speed (33 ms each would be stored as 3 cs, 10%
+    fast).  At least 2 cs each: browsers play shorter delays as 10 cs."""
+    t = np.asarray(times, np.float64)
+    last = t[-1] - t[-2] if len(t) > 1 else 0.1
+    ends = np.round(100.0 * (np.append(t[1:], t[-1] + last) - t[0])).astype(np.int64)
+    delays = np.diff(ends, prepend=0)
+    if np.any(delays < 2):
+        warn(f"frames {1 / float(np.min(np.diff(t))):.3g} per second apart play slower in a GIF, whose "
+             "frames last at least 2 cs (50 per second): bake fewer with --fps for true speed")
+    return [max(2, int(d)) for d in delays]
 
 
 def check_gif(frames: int) -> None:
@@ -173,11 +204,9 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
     if lower.endswith(".gif"):
         check_gif(len(frames.times))
         ims = gif_frames(frames, size or (512, 512), view)
-        durations = np.diff(frames.times) if len(frames.times) > 1 else np.array([0.1])
-        ms = [int(round(1000 * d)) for d in np.append(durations, durations[-1])]
         with atomic_file(path) as fh:
             ims[0].save(fh, format="GIF", save_all=True, append_images=ims[1:], loop=0,
-                        duration=[max(20, m) for m in ms], disposal=1, optimize=False)
+                        duration=[10 * c for c in gif_delays(frames.times)], disposal=1, optimize=False)
         return {"frames": len(ims), "size": ims[0].size}
     if not lower.endswith(".png"):
         raise UsageError(f"{path}: name the picture .png (a contact sheet) or .gif (every frame)")

@@ -204,7 +204,7 @@ def test_preview_full_disk_sigterm_and_a_second_run(tmp_path):
     from gltfbake.samples import scalable_rig
 
     with full_disk(tmp_path / "full") as full:
-        r = run("preview", ARM_GLB, "-o", full / "a.gif", "--fps", 60)
+        r = run("preview", ARM_GLB, "-o", full / "a.gif", "--fps", 50)
         assert r.returncode == 3 and r.stderr.strip() == f"error: cannot write {full / 'a.gif'}: No space left on device"
         assert os.listdir(full) == []
     out = tmp_path / "a.gif"
@@ -221,3 +221,46 @@ def test_preview_full_disk_sigterm_and_a_second_run(tmp_path):
     for size in ("120x90", "160x100"):  # a second run replaces the first
         assert run("preview", ARM_GLB, "-o", out, "--fps", 5, "--size", size).returncode == 0
     assert read(out).shape[:2] == (100, 160)
+
+
+@pytest.mark.parametrize("fps", [30, 24, 50])
+def test_gif_delays_add_up_to_the_baked_times(tmp_path, fps):
+    """GIF delays are whole centiseconds: read back (Pillow), the frames start within 5 ms of
+    their baked times and the clip lasts exactly its baked length."""
+    from PIL import Image
+
+    from shared import invoke
+
+    gif = tmp_path / "a.gif"
+    r = invoke("preview", ARM_GLB, "-o", gif, "-a", "wave", "--fps", fps, "--size", "64x48")
+    assert r.exit_code == 0, r.stderr
+    times = np.arange(0, 2 * fps + 1) / fps  # the wave clip lasts 2 s
+    with Image.open(gif) as im:
+        ms = []
+        for i in range(im.n_frames):
+            im.seek(i)
+            ms.append(im.info["duration"])
+    assert len(ms) == len(times)
+    starts = np.concatenate([[0], np.cumsum(ms[:-1])]) / 1000.0
+    np.testing.assert_allclose(starts, times, atol=0.005)
+    assert sum(ms[:-1]) == 2000 and set(ms) <= {int(1000 / fps) // 10 * 10, int(1000 / fps) // 10 * 10 + 10}
+    assert "warning" not in r.stderr
+
+
+def test_gif_faster_than_50_fps_warns(tmp_path):
+    from shared import invoke
+
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "a.gif", "-a", "wave", "--fps", 60, "--size", "64x48")
+    assert r.exit_code == 0 and "warning: frames 60 per second apart play slower in a GIF" in r.stderr
+
+
+def test_a_view_that_shows_nothing_warns_and_names_one_that_does(tmp_path):
+    from shared import invoke
+
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "top.gif", "-a", "wave", "--fps", 2, "--view", "top",
+               "--size", "64x48")
+    assert r.exit_code == 0 and "warning: the top view shows nothing" in r.stderr and "--view front" in r.stderr
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "side.png", "--view", "side", "--size", "128x96")
+    assert r.exit_code == 0 and "warning: the side view shows nothing" in r.stderr
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "front.png", "--size", "128x96")
+    assert r.exit_code == 0 and "warning" not in r.stderr
