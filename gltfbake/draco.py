@@ -79,5 +79,9 @@ def decode_primitive(doc, accessors, mesh: int, index: int, prim) -> None:
             doc.warn(f"the Draco stream decodes to {len(values)} vertices, accessor {prim.attributes[sem]} declares "
                      f"{declared}; the decoded count is used (as three.js does)", aptr)
     if prim.indices is not None:
-        faces = np.asarray(decoded.faces).reshape(-1)
-        accessors.provide(prim.indices, _as_accessor(doc, accessors, prim.indices, faces, ptr))
+        faces = _as_accessor(doc, accessors, prim.indices, np.asarray(decoded.faces).reshape(-1), ptr)
+        accessors.provide(prim.indices, faces)
+        declared = accessors.meta(prim.indices, ptr).count
+        if len(faces) > declared:
+            doc.warn(f"the Draco stream decodes to {len(faces)} indices, accessor {prim.indices} declares {declared}; "
+                     "the decoded count is used (as three.js does)", ptr)

@@ -78,7 +78,7 @@ def test_decreasing_key_times_report_the_first_offending_key(tmp_path):
     assert "2 sampler(s)" in warned[0]
 
 
-def _draco_file(path, decoded, declared_vertices):
+def _draco_file(path, decoded, declared_vertices, declared_indices=None):
     """A Draco-compressed triangle fan whose POSITION accessor declares ``declared_vertices``,
     on a node that moves (the stream's own vertices are what a viewer draws)."""
     import DracoPy
@@ -90,7 +90,7 @@ def _draco_file(path, decoded, declared_vertices):
     b.gltf["accessors"] += [
         {"componentType": 5126, "count": declared_vertices, "type": "VEC3",
          "min": points.min(0).tolist(), "max": points.max(0).tolist()},
-        {"componentType": 5125, "count": int(faces.size), "type": "SCALAR"}]
+        {"componentType": 5125, "count": declared_indices or int(faces.size), "type": "SCALAR"}]
     b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "extensions": {
         "KHR_draco_mesh_compression": {"bufferView": view, "attributes": {"POSITION": 0}}}}]})
     b.gltf["extensionsUsed"] = b.gltf["extensionsRequired"] = ["KHR_draco_mesh_compression"]
@@ -102,9 +102,7 @@ def _draco_file(path, decoded, declared_vertices):
 
 def test_draco_decoding_more_vertices_than_declared_bakes_them_as_threejs(tmp_path):
     DracoPy = pytest.importorskip("DracoPy")
-    ring = np.linspace(0, 2 * np.pi, 9)[:-1]
-    points = np.concatenate([[[0, 0, 0]], np.stack([np.cos(ring), np.sin(ring), np.zeros(8)], 1)]).astype(np.float32)
-    faces = np.array([[0, 1 + i, 1 + (i + 1) % 8] for i in range(8)], np.uint32)
+    points, faces = _fan()
     src, stream = _draco_file(tmp_path / "draco.glb", (points, faces), declared_vertices=7)
     decoded = DracoPy.decode(stream)
     stream_points = np.asarray(decoded.points, np.float32).reshape(-1, 3)
@@ -130,6 +128,23 @@ def test_draco_decoding_more_vertices_than_declared_bakes_them_as_threejs(tmp_pa
     assert r.exit_code == 1 and not (tmp_path / "s.npz").exists()
     assert "error: draco.glb: /meshes/0/primitives/0/extensions/KHR_draco_mesh_compression/attributes/POSITION: " \
            in r.stderr
+
+
+def _fan():
+    ring = np.linspace(0, 2 * np.pi, 9)[:-1]
+    points = np.concatenate([[[0, 0, 0]], np.stack([np.cos(ring), np.sin(ring), np.zeros(8)], 1)]).astype(np.float32)
+    return points, np.array([[0, 1 + i, 1 + (i + 1) % 8] for i in range(8)], np.uint32)
+
+
+def test_draco_decoding_more_indices_than_declared_bakes_every_triangle(tmp_path):
+    pytest.importorskip("DracoPy")
+    points, faces = _fan()
+    src, _ = _draco_file(tmp_path / "draco.glb", (points, faces), declared_vertices=9, declared_indices=21)
+    result, warned = _bake(src, [0.0])
+    assert warned == ["draco.glb: /meshes/0/primitives/0/extensions/KHR_draco_mesh_compression: the Draco stream "
+                      "decodes to 24 indices, accessor 1 declares 21; the decoded count is used (as three.js does)"]
+    (ours,) = result.primitives.values()
+    assert ours.indices.shape == (8, 3)
 
 
 def test_draco_decoding_fewer_vertices_than_declared_is_an_error(tmp_path):
