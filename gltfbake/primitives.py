@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .spec import (BYTE, FLOAT, MODE_NAMES, SHORT, TRIANGLE_FAN, TRIANGLE_STRIP, TRIANGLES, UNSIGNED_BYTE,
-                   UNSIGNED_INT, UNSIGNED_SHORT)
+                   UNSIGNED_INT, UNSIGNED_SHORT, component_name)
 
 
 _SET = re.compile(r"^(JOINTS|WEIGHTS)_(\d+)$")
@@ -59,7 +59,7 @@ def _check_attr(doc, acc_meta, sem, allowed, ptr):
     ok = any(c == acc_meta.componentType and (norm is None or bool(acc_meta.normalized) == norm)
              for c, norm in comps)
     if not ok:
-        raise doc.error(f"{sem} cannot use componentType {acc_meta.componentType}"
+        raise doc.error(f"{sem} cannot use componentType {component_name(acc_meta.componentType)}"
                         f"{' (normalized)' if acc_meta.normalized else ''}", ptr)
 
 
@@ -123,11 +123,11 @@ def read_geometry(doc, accessors, mesh_index: int, prim_index: int) -> Geometry 
 
     pos_meta = accessors.meta(attrs["POSITION"], aptr + "/POSITION")
     _check_attr(doc, pos_meta, "POSITION", (("VEC3",), _QUANT), aptr + "/POSITION")
-    count = pos_meta.count
+    count = accessors.count(attrs["POSITION"], aptr + "/POSITION")
     for sem, acc in sorted(attrs.items()):
-        m = accessors.meta(acc, f"{aptr}/{sem}")
-        if m.count != count:
-            raise doc.error(f"{sem} has {m.count} elements, POSITION has {count}", f"{aptr}/{sem}")
+        m = accessors.count(acc, f"{aptr}/{sem}")
+        if m != count:
+            raise doc.error(f"{sem} has {m} elements, POSITION has {count}", f"{aptr}/{sem}")
     positions = accessors.floats(attrs["POSITION"], aptr + "/POSITION")
     if not np.all(np.isfinite(positions)):
         raise doc.error("POSITION has non-finite values", aptr + "/POSITION")

@@ -459,3 +459,14 @@ def test_a_replay_without_normals_reports_no_normal_error(tmp_path):
     assert r.returncode == 0 and "compact replay: kept" in r.stderr and "degrees" not in r.stderr, r.stderr
     r = run("bake", ARM_GLB, "-o", tmp_path / "c.glb", "-a", "bend", "--tolerance", "1e-3")
     assert r.returncode == 0 and "normals within" in r.stderr, r.stderr
+def test_report_says_no_normals_for_an_asset_without_them(tmp_path):
+    from gltfbake.samples import arm2d
+    from shared import invoke
+
+    b = arm2d(segments=2)
+    del b.gltf["meshes"][0]["primitives"][0]["attributes"]["NORMAL"]
+    b.save(tmp_path / "flat.glb")
+    for src, said in ((tmp_path / "flat.glb", "of the diagonal (tolerance 0.001), no normals; "), (ARM_GLB, "normals within ")):
+        r = invoke("bake", src, "-o", tmp_path / "c.glb", "--tolerance", "1e-3")
+        line = next(x for x in r.stderr.splitlines() if x.startswith("compact replay: "))
+        assert said in line and ("degrees" in line) == (src == ARM_GLB), line

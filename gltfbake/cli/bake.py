@@ -86,7 +86,7 @@ def compact_line(info) -> str | None:
     exact = compact.exact_bytes
     versus = (f" = {info.bytes / exact:.0%} of the exact replay ({size_text(exact)})" if exact
               else " (the exact replay's size is not computed for bakes this large)")
-    normals = ("" if compact.max_normal_error_degrees is None else
+    normals = ("no normals; " if compact.max_normal_error_degrees is None else
                f"normals within {compact.max_normal_error_degrees:.2f} degrees; ")
     return (f"compact replay: kept {compact.frames_kept} of {compact.frames_baked} frames, "
             f"{max(compact.targets.values(), default=0)} targets"

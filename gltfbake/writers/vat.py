@@ -182,7 +182,7 @@ def _check_options(vat_width, vat_encoding) -> None:
         _openexr()
 
 
-def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "float16",
+def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "png16",
               normals: bool = True) -> int:
     """Write the textures, ``mesh.glb`` and ``vat.json`` of ``bake`` into ``folder`` (the
     transaction's temporary folder); returns the number of frames."""
