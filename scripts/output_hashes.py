@@ -36,7 +36,7 @@ FLAGS = {  # case -> (output name, flags)
     "usda": ("out.usda", []),
     "usdc": ("out.usdc", ["--all-animations"]),
     "vat-png16": ("out", ["--format", "vat", "--vat-encoding", "png16"]),
-    "vat-float16": ("out", ["--format", "vat"]),
+    "vat-float16": ("out", ["--format", "vat", "--vat-encoding", "float16"]),
 }
 
 
