@@ -3,14 +3,15 @@
 it writes PNG and GIF and has a font; matplotlib would cost seconds to import and draw a
 100,000-triangle frame much slower than a depth buffer does).
 
-Every frame of a picture uses one camera, framing the bounding box of the whole bake (all
-frames, all primitives), so motion shows as motion.
+Every frame of a picture uses one camera, framing the bounding box of the frames it draws (all
+of them, all primitives), so motion shows as motion; only the frames drawn are baked, and a GIF
+is written a frame at a time.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .errors import UsageError
+from .errors import GltfError, UsageError, warn
 from .raster import VIEWS, Camera, rasterize, shade
 
 BACKGROUND = (255, 255, 255)
@@ -31,47 +32,147 @@ def _pil():
 
 def parse_size(text: str) -> tuple[int, int]:
     w, sep, h = text.lower().partition("x")
-    if not (sep and w.isdigit() and h.isdigit() and 16 <= int(w) <= 8192 and 16 <= int(h) <= 8192):
+    if not (sep and w.isascii() and h.isascii() and w.isdigit() and h.isdigit()
+            and 16 <= int(w) <= 8192 and 16 <= int(h) <= 8192):
         raise UsageError(f"--size {text!r}: give WxH in pixels, each 16 to 8192 (e.g. 1024x768)")
     return int(w), int(h)
+
+
+def picture_kind(path) -> str:
+    """"gif" or "png" from ``path``'s extension; anything else is refused (before any baking)."""
+    lower = str(path).lower()
+    for kind in ("gif", "png"):
+        if lower.endswith("." + kind):
+            return kind
+    raise UsageError(f"{path}: name the picture .png (a contact sheet) or .gif (every frame)")
+
+
+def drawn(kind: str, count: int, frames: int) -> np.ndarray:
+    """The indices of the frames a picture draws: every one for a GIF, ``count`` evenly spaced
+    ones for a contact sheet."""
+    return np.arange(frames) if kind == "gif" else pick(count, frames)
+
+
+# What drawing and encoding one picture (a GIF frame, or a sheet) holds per pixel, measured:
+# the depth buffer (raster.PIXEL_BYTES), the RGB drawing, its label strip, Pillow's palette
+# image and the last frame's to find what changed.  Beyond it, one block of candidates
+# (raster.CANDIDATES: about 400 MB) and Pillow's encoder: the constant the README names.
+WORK_BYTES_PER_PIXEL = 48
+
+
+def picture_bytes(kind: str, size, frames: int) -> int:
+    """Bytes a picture of ``frames`` frames of ``size`` (w, h) costs: one being drawn, and the
+    file (a GIF frame is never more than its RGB pixels; a sheet is one picture)."""
+    w, h = size
+    return w * h * WORK_BYTES_PER_PIXEL + w * h * 3 * (frames if kind == "gif" else 1)
+
+
+def check_picture(kind: str, size, frames: int, baked_bytes: int, limit: int | None) -> None:
+    """Refuse, before anything is baked or drawn, a picture that with the ``baked_bytes`` of the
+    frames it draws would exceed ``limit`` bytes (None: no limit)."""
+    if kind == "gif":
+        check_gif(frames)
+    total = picture_bytes(kind, size, frames) + baked_bytes
+    if limit is not None and total > limit:
+        what = f"a GIF of {frames} frames" if kind == "gif" else "a contact sheet"
+        raise UsageError(f"{what} at {size[0]}x{size[1]} would hold {total / 2**30:.1f} GiB with its frames; the "
+                         f"limit is {limit / 2**30:.3g} GiB (--max-output-gb): draw fewer or smaller frames")
 
 
 class Frames:
     """What a picture draws: times [F], and per primitive positions [F, V, 3] and triangles [T, 3]."""
 
-    def __init__(self, times, positions: dict, triangles: dict):
+    def __init__(self, times, positions: dict, triangles: dict, name: str | None = None):
         self.times = np.asarray(times, np.float64)
-        self.positions, self.triangles = positions, triangles
+        self.positions, self.triangles, self.name = positions, triangles, name
         if not positions:
-            raise UsageError("nothing to draw: the bake has no primitives")
+            raise GltfError("nothing to draw: the bake has no primitives", None, name)
+        if not len(self.times):
+            raise GltfError("nothing to draw: the bake has no frames", None, name)
+
+    def subset(self, chosen) -> Frames:
+        """These frames at indices ``chosen`` only (the same object when that is all of them)."""
+        chosen = np.asarray(chosen, np.int64)
+        if len(chosen) == len(self.times):
+            return self
+        return Frames(self.times[chosen], {k: p[chosen] for k, p in self.positions.items()}, self.triangles,
+                      self.name)
 
     def bounds(self) -> np.ndarray:
-        """[2, 3]: min and max over every frame and primitive."""
-        lo = np.min([p.reshape(-1, 3).min(0) for p in self.positions.values()], axis=0)
-        hi = np.max([p.reshape(-1, 3).max(0) for p in self.positions.values()], axis=0)
+        """[2, 3]: min and max over every frame and primitive of the finite vertices (a vertex
+        with a NaN or an infinite coordinate is not drawn, so it does not frame the view)."""
+        lo, hi, bad = np.full(3, np.inf), np.full(3, -np.inf), 0
+        for p in self.positions.values():
+            step = max(1, (1 << 20) // max(1, p.shape[1]))  # a block of vertex-frames at a time
+            for s in range(0, len(p), step):
+                block = p[s:s + step].reshape(-1, 3)
+                finite = np.isfinite(block).all(axis=1)
+                bad += int(len(finite) - np.count_nonzero(finite))
+                lo = np.fmin(lo, np.where(finite[:, None], block, np.inf).min(0, initial=np.inf))
+                hi = np.fmax(hi, np.where(finite[:, None], block, -np.inf).max(0, initial=-np.inf))
+        if not np.all(lo <= hi):
+            raise GltfError("nothing to draw: no vertex is finite", None, self.name)
+        if bad:
+            warn(f"{bad} vertex-frame(s) have a NaN or an infinite coordinate: they frame nothing, and the "
+                 "triangles that use them are not drawn", None, self.name)
         return np.array([lo, hi], np.float64)
 
     @classmethod
     def from_npz(cls, path, loaded=None):
         """The frames of an NPZ bake; ``loaded``: its (times, {key: positions}) when the caller
         has read them already (only the triangles are read then)."""
+        import os
+
         from .compare import load_npz
 
+        name = os.path.basename(os.fspath(path))
         times, prims = load_npz(path) if loaded is None else loaded
         tris = {}
         with np.load(path, allow_pickle=False) as d:
             for key in prims:
                 if f"{key}/indices" not in d.files:
                     raise UsageError(f"{path}: {key} has no indices member: cannot draw it")
-                tris[key] = np.asarray(d[f"{key}/indices"], np.int64)
+                t = d[f"{key}/indices"]
+                if t.ndim != 2 or t.shape[1] != 3 or t.dtype.kind not in "iu":
+                    raise GltfError(f"'{key}/indices' must be integers [T, 3] (a triangle a row), is {t.dtype} "
+                                    f"{t.shape}", None, name)
+                tris[key] = t.astype(np.int64)
                 if tris[key].size and (tris[key].min() < 0 or tris[key].max() >= prims[key].shape[1]):
                     raise UsageError(f"{path}: {key}/indices name vertices it does not have")
-        return cls(times, prims, tris)
+        return cls(times, prims, tris, name)
 
     @classmethod
     def from_bake(cls, result):
         return cls(result.times, {k: p.positions for k, p in result.primitives.items()},
                    {k: np.asarray(p.indices, np.int64) for k, p in result.primitives.items()})
+
+    @classmethod
+    def from_job(cls, job, chosen) -> Frames:
+        """Frames ``chosen`` (sorted indices) of a :class:`gltfbake.bake.Bake`, and only those:
+        each is evaluated with the kernel group of frames that holds it, so its bytes are those
+        of the whole bake's frame."""
+        chosen = np.asarray(chosen, np.int64)
+        if len(chosen) == len(job.times):
+            return cls.from_bake(job.result())
+        g, total = job.group_frames, len(job.times)
+        groups = chosen // g * g
+        positions = {}
+        for start in np.unique(groups):
+            got = job.frames(int(start), min(total, int(start) + g))
+            at = np.flatnonzero(groups == start)
+            for key, (pos, _) in got.items():
+                if key not in positions:
+                    positions[key] = np.empty((len(chosen),) + pos.shape[1:], np.float32)
+                positions[key][at] = pos[chosen[at] - start]
+        return cls(job.times[chosen], positions, {pr.key: np.asarray(pr.geom.triangles, np.int64) for pr in job.prims})
+
+
+def frames_to_draw(job, kind: str, count: int, size, limit: int | None) -> Frames:
+    """The frames of ``job`` a picture of ``kind`` draws, checked against ``limit`` (the
+    picture and the baked frames together) before any of them is baked."""
+    chosen = drawn(kind, count, len(job.times))
+    check_picture(kind, size or DEFAULT_SIZES[kind], len(chosen), len(chosen) * job.frame_bytes, limit)
+    return Frames.from_job(job, chosen)
 
 
 def render(frames: Frames, f: int, camera: Camera, colours: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -137,22 +238,22 @@ def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, vi
     return sheet, cells, camera
 
 
-def gif_frames(frames: Frames, size=(512, 512), view: str = "front") -> list:
-    """Pillow images, one per baked time, each labelled with its time (so no two are the same
-    picture: GIF writers merge identical consecutive frames)."""
+def gif_frames(frames: Frames, size=(512, 512), view: str = "front"):
+    """Pillow images, one per baked time, made as they are asked for (a GIF is written a frame
+    at a time), each labelled with its time (so no two are the same picture: GIF writers merge
+    identical consecutive frames)."""
     image_mod, draw_mod, font_mod = _pil()
     width, height = size
     camera = Camera(frames.bounds(), width, height - LABEL, view)
     font = font_mod.load_default(size=12)
-    out = []
     for f in range(len(frames.times)):
         pic, _ = render(frames, f, camera)
         im = image_mod.new("RGB", (width, height), BACKGROUND)
         im.paste(image_mod.fromarray(pic), (0, LABEL))
+        del pic
         draw_mod.Draw(im).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
                                fill=(40, 40, 40), font=font)
-        out.append(im)
-    return out
+        yield im
 
 
 def check_gif(frames: int) -> None:
@@ -162,26 +263,91 @@ def check_gif(frames: int) -> None:
                          "--times or --start/--end")
 
 
-def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: str = "front") -> dict:
+MAX_DELAY_MS = 655350  # a GIF frame's delay is 16 bits of hundredths of a second
+
+
+def gif_delays(times: np.ndarray) -> list:
+    """Each frame's delay in milliseconds: until the next time (the last as long as the one
+    before it), at least 20 ms (what browsers honour) and at most the GIF's 655.35 s, with a
+    warning when a frame had to be shortened."""
+    durations = np.diff(times) if len(times) > 1 else np.array([0.1])
+    ms = np.rint(1000 * np.append(durations, durations[-1]))
+    if np.any(ms > MAX_DELAY_MS):
+        warn(f"{int(np.count_nonzero(ms > MAX_DELAY_MS))} GIF frame(s) last longer than a GIF can hold "
+             f"({MAX_DELAY_MS / 1000:g} s): they are shown for {MAX_DELAY_MS / 1000:g} s")
+    return [int(m) for m in np.clip(ms, 20, MAX_DELAY_MS)]
+
+
+def write_gif(fh, images, delays: list) -> None:
+    """Write the animated GIF of ``images`` (an iterable of RGB Pillow images) to ``fh`` a frame
+    at a time, holding only the frame before: the bytes Pillow's ``save_all`` writes (each
+    frame's own palette; after the first, only the box that changed), which holds them all."""
+    from PIL import GifImagePlugin, ImageChops
+
+    image_mod = _pil()[0]
+    info = {"loop": 0, "disposal": 1, "optimize": False}
+    pending = previous = None
+    for n, rgb in enumerate(images):
+        im = rgb.convert("P", palette=image_mod.Palette.ADAPTIVE)
+        del rgb
+        frame_info = {**info, "duration": delays[n]}
+        bbox = None
+        if previous is not None:
+            same = bytes(previous.palette.palette) == bytes(im.palette.palette)
+            a, b = (previous, im) if same else (previous.convert("RGB"), im.convert("RGB"))
+            bbox = ImageChops.subtract_modulo(b, a).getbbox(alpha_only=False)
+            del a, b
+            if not bbox:  # as Pillow does: an unchanged frame lengthens the one before
+                pending[2]["duration"] += frame_info["duration"]
+                continue
+        if pending is not None:
+            _write_gif_frame(fh, GifImagePlugin, *pending)
+        pending, previous = (im, bbox, frame_info), im
+    _write_gif_frame(fh, GifImagePlugin, *pending)
+    fh.write(b";")
+
+
+def _write_gif_frame(fh, gif, im, bbox, info) -> None:
+    if bbox is None:  # the first frame: the file's header and its palette
+        header, _ = gif.getheader(im, None, dict(info))
+        fh.write(b"".join(header))
+        offset = (0, 0)
+    else:
+        info = {**info, "include_color_table": True}
+        if bbox != (0, 0, *im.size):
+            im = im.crop(bbox)
+        offset = bbox[:2]
+    fh.write(b"".join(gif.getdata(im, offset, **info)))
+
+
+DEFAULT_SIZES = {"gif": (512, 512), "png": SHEET_SIZE}
+
+
+def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: str = "front",
+         limit: int | None = None) -> dict:
     """Write a contact sheet (``.png``) or an animated GIF of every frame (``.gif``) to ``path``
-    atomically; returns what was drawn."""
+    atomically; returns what was drawn.  ``limit``: refuse a picture that with the frames it
+    draws would exceed this many bytes (:func:`check_picture`), before drawing.  The camera
+    frames the frames drawn (every one for a GIF)."""
     from .writers.atomic import atomic_file
 
     if view not in VIEWS:
         raise UsageError(f"--view must be one of {', '.join(VIEWS)}, not {view!r}")
-    lower = str(path).lower()
-    if lower.endswith(".gif"):
-        check_gif(len(frames.times))
-        ims = gif_frames(frames, size or (512, 512), view)
-        durations = np.diff(frames.times) if len(frames.times) > 1 else np.array([0.1])
-        ms = [int(round(1000 * d)) for d in np.append(durations, durations[-1])]
+    kind = picture_kind(path)
+    size = size or DEFAULT_SIZES[kind]
+    chosen = drawn(kind, count, len(frames.times))
+    frames = frames.subset(chosen)
+    check_picture(kind, size, len(chosen), sum(p.nbytes for p in frames.positions.values()), limit)
+    if kind == "gif":
+        delays = gif_delays(frames.times)
         with atomic_file(path) as fh:
-            ims[0].save(fh, format="GIF", save_all=True, append_images=ims[1:], loop=0,
-                        duration=[max(20, m) for m in ms], disposal=1, optimize=False)
-        return {"frames": len(ims), "size": ims[0].size}
-    if not lower.endswith(".png"):
-        raise UsageError(f"{path}: name the picture .png (a contact sheet) or .gif (every frame)")
-    sheet, cells, _ = contact_sheet(frames, count, size or SHEET_SIZE, view)
+            if len(frames.times) == 1:  # (Pillow writes a lone frame otherwise: interlaced)
+                next(gif_frames(frames, size, view)).save(fh, format="GIF", save_all=True, loop=0,
+                                                          duration=delays, disposal=1, optimize=False)
+            else:
+                write_gif(fh, gif_frames(frames, size, view), delays)
+        return {"frames": len(frames.times), "size": size}
+    sheet, cells, _ = contact_sheet(frames, count, size, view)
     with atomic_file(path) as fh:
         sheet.save(fh, format="PNG")
     return {"frames": len(cells), "size": sheet.size}

@@ -16,7 +16,7 @@ VIEWS = {  # (right, up, towards the viewer) axes of each view, in glTF's Y-up w
     "side": (np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
     "top": (np.array([1.0, 0, 0]), np.array([0, 0, -1.0]), np.array([0, 1.0, 0])),
 }
-CANDIDATES = 1 << 22  # candidate pixels tested at once (about 100 MB of temporaries)
+CANDIDATES = 1 << 22  # candidate pixels tested at once (a block's temporaries: about 400 MB at most)
 
 
 class Camera:
@@ -59,7 +59,11 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
     of triangles [T, 3] over ``screen`` points [V, 3] (from :meth:`Camera.project`), nearest
     first, each filled with its colour ``colours`` [T, 3] (0-255), or, given per-corner colours
     [T, 3 corners, 3], with those interpolated across it (barycentric, as a GPU interpolates a
-    varying in an orthographic view)."""
+    varying in an orthographic view).
+
+    Memory: :data:`PIXEL_BYTES` per pixel (the depth buffer, the owners, the image; twice that
+    for per-corner colours) and the candidates of one block (:data:`CANDIDATES`), whatever the
+    mesh's depth complexity: every block is resolved into the depth buffer at once."""
     tri = np.asarray(triangles, np.int64)
     p = screen[tri]  # [T, 3 corners, 3]
     x0 = np.clip(np.ceil(p[:, :, 0].min(1) - 0.5), 0, width - 1).astype(np.int64)
@@ -69,8 +73,8 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
     area = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
     live = (x1 >= x0) & (y1 >= y0) & (area != 0) & np.all(np.isfinite(p.reshape(len(p), -1)), axis=1)
     span = np.maximum(x1 - x0 + 1, y1 - y0 + 1)
-    pix_all, depth_all, id_all, bary_all = [], [], [], []
     smooth = np.ndim(colours) == 3
+    buf = _Buffers(width * height, smooth)
     size = 1
     while True:
         group = np.flatnonzero(live & (span <= size) & (span > size // 2))
@@ -92,30 +96,54 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
                 ok &= (w0 >= 0) & (w1 >= 0) & (w2 >= 0)
                 z = w0 * q[:, 0, 2:3] + w1 * q[:, 1, 2:3] + w2 * q[:, 2, 2:3]
                 rows, cols = np.nonzero(ok)
-                pix_all.append(py[rows, cols] * width + px[rows, cols])
-                depth_all.append(z[rows, cols])
-                id_all.append(g[rows])
-                if smooth:
-                    bary_all.append(np.stack([w0[rows, cols], w1[rows, cols]], axis=1))
+                bary = np.stack([w0[rows, cols], w1[rows, cols]], axis=1) if smooth else None
+                buf.resolve(py[rows, cols] * width + px[rows, cols], z[rows, cols], g[rows], bary)
         if size >= max(width, height) or not np.any(live & (span > size)):
             break
         size *= 2
-    image = np.empty((height * width, 3), np.uint8)
-    image[:] = background
-    owner = np.full(height * width, -1, np.int64)
-    if pix_all:
-        pix, depth, ids = np.concatenate(pix_all), np.concatenate(depth_all), np.concatenate(id_all)
+    return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
+
+
+PIXEL_BYTES = 8 + 8 + 3  # per pixel: depth (float64), owner (int64), image (RGB)
+
+
+class _Buffers:
+    """The depth buffer of a picture: per pixel the nearest candidate so far (depth, then the
+    lower triangle on a tie: the order is total, so resolving block by block picks what
+    resolving every candidate at once would)."""
+
+    def __init__(self, pixels: int, smooth: bool):
+        self.depth = np.full(pixels, np.inf)
+        self.owner = np.full(pixels, -1, np.int64)
+        self.bary = np.zeros((pixels, 2)) if smooth else None
+
+    def resolve(self, pix, depth, ids, bary) -> None:
         order = np.lexsort((ids, depth, pix))  # per pixel, nearest first (ties: the lower triangle)
-        pix, ids = pix[order], ids[order]
+        pix, depth, ids = pix[order], depth[order], ids[order]
         first = np.ones(len(pix), bool)
         first[1:] = pix[1:] != pix[:-1]
-        owner[pix[first]] = ids[first]
+        pix, depth, ids = pix[first], depth[first], ids[first]
+        old_d, old_id = self.depth[pix], self.owner[pix]
+        win = (depth < old_d) | ((depth == old_d) & (ids < old_id))
+        pix = pix[win]
+        self.depth[pix], self.owner[pix] = depth[win], ids[win]
+        if bary is not None:
+            self.bary[pix] = bary[order][first][win]
+
+    def image(self, colours, background) -> np.ndarray:
+        """[pixels, 3] uint8, coloured a block of pixels at a time (the colours of every pixel
+        at once would be 24 bytes per pixel more)."""
+        image = np.empty((len(self.owner), 3), np.uint8)
+        image[:] = background
         col = np.asarray(colours, np.float64)
-        if smooth:
-            b = np.concatenate(bary_all)[order][first]
-            c = col[ids[first]]  # [P, 3 corners, 3]
-            shaded = b[:, :1] * c[:, 0] + b[:, 1:2] * c[:, 1] + (1 - b[:, :1] - b[:, 1:2]) * c[:, 2]
-        else:
-            shaded = col[ids[first]]
-        image[pix[first]] = np.clip(np.rint(shaded), 0, 255).astype(np.uint8)
-    return image.reshape(height, width, 3), owner.reshape(height, width)
+        for s in range(0, len(self.owner), CANDIDATES):
+            own = self.owner[s:s + CANDIDATES]
+            at = np.flatnonzero(own >= 0)
+            if self.bary is None:
+                shaded = col[own[at]]
+            else:
+                b = self.bary[s + at]
+                c = col[own[at]]  # [P, 3 corners, 3]
+                shaded = b[:, :1] * c[:, 0] + b[:, 1:2] * c[:, 1] + (1 - b[:, :1] - b[:, 1:2]) * c[:, 2]
+            image[s + at] = np.clip(np.rint(shaded), 0, 255).astype(np.uint8)
+        return image

@@ -213,7 +213,11 @@ def test_preview_full_disk_sigterm_and_a_second_run(tmp_path):
     scalable_rig(vertices=30_000, joints=8, duration=10.0).save(rig)  # hundreds of frames to draw
     p = subprocess.Popen([sys.executable, "-m", "gltfbake", "preview", str(rig), "-o", str(out)],
                          stderr=subprocess.PIPE, text=True)
-    time.sleep(3)
+    deadline = time.monotonic() + 120
+    # the GIF's hidden temporary appears once the bake is done and the frames are being written
+    while p.poll() is None and len(os.listdir(tmp_path)) == 3 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert p.poll() is None and len(os.listdir(tmp_path)) == 4, "the preview ended before it wrote a frame"
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143 and err.strip().startswith("error: interrupted"), err
@@ -221,3 +225,151 @@ def test_preview_full_disk_sigterm_and_a_second_run(tmp_path):
     for size in ("120x90", "160x100"):  # a second run replaces the first
         assert run("preview", ARM_GLB, "-o", out, "--fps", 5, "--size", size).returncode == 0
     assert read(out).shape[:2] == (100, 160)
+
+
+def limited(args, megabytes, timeout=120):
+    """``gltfbake ARGS`` in a child whose address space is capped at ``megabytes`` (RLIMIT_AS):
+    what it allocates past that fails there, not on the machine."""
+    import resource
+    import subprocess
+    import sys
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
+
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": ""})
+
+
+def test_a_gif_is_written_a_frame_at_a_time_as_pillow_would_write_it(tmp_path):
+    """501 frames of 256 x 256 (100 MB as RGB frames) in a 300 MB address space (the interpreter,
+    numpy and Pillow take about 200): every frame is there, and the file is byte for byte what
+    Pillow's own save_all writes holding every frame."""
+    from PIL import Image
+
+    out = tmp_path / "a.gif"
+    r = limited(["preview", ARM_GLB, "-o", out, "--size", "256x256", "--fps", 500, "-q"], 300)
+    assert r.returncode == 0, r.stderr
+    from gltfbake.preview import Frames, gif_delays, gif_frames
+
+    with Image.open(out) as im:
+        assert im.size == (256, 256) and im.n_frames == 501
+    frames = Frames.from_bake(gltfbake_load(ARM_GLB).bake(fps=500, normals=False))
+    ims = list(gif_frames(frames, (256, 256)))
+    with open(tmp_path / "pillow.gif", "wb") as fh:
+        ims[0].save(fh, format="GIF", save_all=True, append_images=ims[1:], loop=0, duration=gif_delays(frames.times),
+                    disposal=1, optimize=False)
+    assert out.read_bytes() == (tmp_path / "pillow.gif").read_bytes()
+
+
+def gltfbake_load(path):
+    import gltfbake
+
+    return gltfbake.load(path)
+
+
+def test_a_contact_sheet_bakes_only_the_frames_it_draws(tmp_path):
+    """A 30,000-vertex rig at 500 fps: 5,001 frames, 1.8 GB of positions; its sheet of 12 frames
+    is drawn in a 1 GB address space, the same picture as the sheet of a bake of those 12 times."""
+    from gltfbake.bake import Bake
+    from gltfbake.samples import scalable_rig
+
+    rig = tmp_path / "rig.glb"
+    scalable_rig(vertices=30_000, joints=8, duration=10.0).save(rig)
+    times = Bake(gltfbake_load(rig), fps=500, normals=False).times
+    assert len(times) == 5001
+    shown = times[np.unique(np.round(np.linspace(0, len(times) - 1, 12)).astype(int))]  # evenly spaced, ends included
+    r = limited(["preview", rig, "-o", tmp_path / "sheet.png", "--fps", 500, "-q"], 1000)
+    assert r.returncode == 0, r.stderr
+    assert run("bake", rig, "-o", tmp_path / "twelve.npz", "--times", ",".join(map(repr, shown.tolist()))).returncode == 0
+    assert run("preview", tmp_path / "twelve.npz", "-o", tmp_path / "twelve.png").returncode == 0
+    a, b = read(tmp_path / "sheet.png"), read(tmp_path / "twelve.png")
+    assert a.shape == (768, 1024, 3) and np.any(a != WHITE)
+    # the two bakes group their frames differently (last-bit differences can move an edge pixel)
+    assert np.mean(np.any(a != b, axis=-1)) < 1e-3
+
+
+def test_pictures_count_in_the_output_limit_and_bad_names_cost_nothing(tmp_path):
+    """A GIF of 101 frames at 8192 x 8192 is 20 GB of RGB: refused at once by the default 16 GiB
+    limit, as a sheet that size is with --max-output-gb 1; a .jpg is refused before the 1.8 GB
+    bake."""
+    from gltfbake.samples import scalable_rig
+
+    r = limited(["preview", ARM_GLB, "-o", tmp_path / "a.gif", "--size", "8192x8192", "--fps", 100], 600, timeout=60)
+    assert r.returncode == 2 and "--max-output-gb" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+    r = limited(["preview", ARM_GLB, "-o", tmp_path / "a.png", "--size", "8192x8192", "--max-output-gb", 1], 600,
+                timeout=60)
+    assert r.returncode == 2 and "--max-output-gb" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+    rig = tmp_path / "rig.glb"
+    scalable_rig(vertices=30_000, joints=8, duration=10.0).save(rig)
+    r = limited(["preview", rig, "-o", tmp_path / "x.jpg", "--fps", 500], 600, timeout=60)
+    assert r.returncode == 2 and ".png" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["rig.glb"]
+
+
+def small_npz(path, times, positions, indices):
+    np.savez(path, times=np.asarray(times, np.float64), **{"node0_mesh0_prim0/positions": positions,
+                                                           "node0_mesh0_prim0/indices": indices})
+
+
+@pytest.mark.parametrize("case", ["1-D indices", "0-D indices", "float indices", "no vertices", "no frames"])
+def test_npz_a_picture_cannot_be_drawn_from_is_one_line_exit_1(tmp_path, case):
+    from shared import invoke
+
+    quad = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]], np.float32)
+    tris = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    times, pos, idx = {
+        "1-D indices": ([0.0], quad, tris.ravel()),
+        "0-D indices": ([0.0], quad, np.array(0, np.uint32)),
+        "float indices": ([0.0], quad, tris.astype(np.float32)),
+        "no vertices": ([0.0], np.zeros((1, 0, 3), np.float32), np.zeros((0, 3), np.uint32)),
+        "no frames": (np.zeros(0), np.zeros((0, 4, 3), np.float32), tris),
+    }[case]
+    small_npz(tmp_path / "b.npz", times, pos, idx)
+    for out in ("b.png", "b.gif"):
+        r = invoke("preview", tmp_path / "b.npz", "-o", tmp_path / out)
+        assert r.exit_code == 1, (r.exit_code, r.stderr, r.exception)
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("error: b.npz: "), r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["b.npz"]
+
+
+def test_a_gif_frame_longer_than_a_gif_holds_is_shortened_with_a_warning(tmp_path):
+    from PIL import Image
+
+    from shared import invoke
+
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "a.gif", "--times", "0,700", "--size", "64x64")
+    assert r.exit_code == 0, (r.stderr, r.exception)
+    assert "655.35 s" in r.stderr and r.stderr.startswith("warning: ")
+    with Image.open(tmp_path / "a.gif") as im:  # a GIF delay is 16 bits of hundredths of a second
+        delays = []
+        for n in range(im.n_frames):
+            im.seek(n)
+            delays.append(im.info["duration"])
+    assert delays == [655350, 655350]
+
+
+def test_non_finite_vertices_are_left_out_of_the_framing_with_a_warning(tmp_path):
+    """A quad and a fifth vertex that is NaN, used by one more triangle: the picture is the
+    quad's alone, framed by its own box (checked against the documented rule, as above)."""
+    from shared import invoke
+
+    quad = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], np.float32)
+    tris = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    small_npz(tmp_path / "q.npz", [0.0], quad[None], tris)
+    nan = np.concatenate([quad, [[np.nan, 5, 0]]]).astype(np.float32)[None]
+    small_npz(tmp_path / "n.npz", [0.0], nan, np.concatenate([tris, [[0, 1, 4]]]).astype(np.uint32))
+    for name in ("q", "n"):
+        r = invoke("preview", tmp_path / f"{name}.npz", "-o", tmp_path / f"{name}.png", "--size", "300x200")
+        assert r.exit_code == 0, (r.stderr, r.exception)
+    assert "warning: n.npz: 1 vertex-frame(s) have a NaN" in r.stderr
+    img = read(tmp_path / "n.png")
+    assert np.array_equal(img, read(tmp_path / "q.png"))
+    px = frame_pixels((0, 0), (2, 1), 300, 200 - LABEL)
+    (x0, y1), (x1, y0) = px(0, 0), px(2, 1)
+    drawn = np.any(img[LABEL:] != WHITE, axis=-1)
+    assert drawn[int(y0) + 2:int(y1) - 2, int(x0) + 2:int(x1) - 2].all()
+    all_nan = np.full((1, 4, 3), np.nan, np.float32)
+    small_npz(tmp_path / "all.npz", [0.0], all_nan, tris)
+    r = invoke("preview", tmp_path / "all.npz", "-o", tmp_path / "all.png")
+    assert r.exit_code == 1 and r.stderr.strip() == "error: all.npz: nothing to draw: no vertex is finite"

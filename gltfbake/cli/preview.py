@@ -29,11 +29,14 @@ from .options import BAKE, Finite, _times
 @click.option("--start", type=Finite(), default=None, help="glTF/GLB INPUT: first time, seconds.")
 @click.option("--end", type=Finite(), default=None, help="glTF/GLB INPUT: last time, seconds.")
 @click.option("--scene", type=click.IntRange(min=0), default=None, help="glTF/GLB INPUT: the scene to bake.")
+@click.option("--max-output-gb", type=Finite(0, open_min=True), default=BAKE.max_output_gb, show_default=True,
+              help="Refuse pictures whose frames, baked and drawn, would be larger than this.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing on stderr but errors.")
-def preview(input, output, animation, count, size, view, fps, times, space, skinning, start, end, scene, quiet):
+def preview(input, output, animation, count, size, view, fps, times, space, skinning, start, end, scene,
+            max_output_gb, quiet):
     """Draw INPUT (a glTF/GLB, baked first, or an NPZ bake) as a contact sheet of evenly spaced
     frames labelled with their times, or as an animated GIF of every baked frame: flat-shaded,
-    one camera framing the whole bake's bounding box.  Needs gltfbake[preview] (Pillow).
+    one camera framing the bounding box of the frames drawn (only those are baked).  Needs gltfbake[preview] (Pillow).
 
     \b
     Examples:
@@ -41,15 +44,17 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
       gltfbake preview walk.npz -o walk.gif --size 320x240 --view side
     """
     show_warnings(quiet)
-    from ..preview import Frames, _pil, check_gif, parse_size, save
+    from ..preview import Frames, _pil, frames_to_draw, parse_size, picture_kind, save
     from ..writers.atomic import transaction
 
     _pil()  # before any baking: a missing extra costs nothing
+    kind = picture_kind(output)
     picture_size = None if size is None else parse_size(size)
+    limit = int(max_output_gb * 2**30)
     if input.lower().endswith(".npz"):
         with transaction(protect=[os.path.realpath(input)]) as outputs:
             outputs.claim(output)  # never over the input: refused before anything is read
-            info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view)
+            info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view, limit=limit)
     else:
         import gltfbake
 
@@ -60,13 +65,12 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
         asset = gltfbake.load(input)
         opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
                            times=None if times is None else tuple(times), start=start, end=end, space=space,
-                           skinning=skinning, normals=False, scene=scene)
+                           skinning=skinning, normals=False, scene=scene, max_output_gb=max_output_gb)
         with transaction(protect=asset.doc.referenced_files()) as outputs:
             outputs.claim(output)  # nor over a file the asset names (its buffers, its images)
             job = Bake(asset, opts.animation, **opts.bake_kwargs())  # the times, before any evaluation
-            if output.lower().endswith(".gif"):
-                check_gif(len(job.times))
-            info = save(Frames.from_bake(job.result()), output, count=count, size=picture_size, view=view)
+            frames = frames_to_draw(job, kind, count, picture_size, limit)  # only those, within the limit
+            info = save(frames, output, count=count, size=picture_size, view=view, limit=limit)
     if not quiet:
         what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
         click.echo(f"wrote {output}: {what}, {info['frames']} frame(s), {info['size'][0]}x{info['size'][1]}", err=True)
