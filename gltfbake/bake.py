@@ -220,6 +220,7 @@ class Bake:
         self.fps = times.fps if isinstance(times, TimeSpec) else fps
 
         self._check_size(max_output_bytes)
+        self.max_output_bytes = max_output_bytes  # writers that hold more than the bake count it too (VAT)
         found = []
         for inst in asset.instances(scene, instances):
             mesh = asset.gltf.meshes[inst.mesh]

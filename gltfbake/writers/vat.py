@@ -25,7 +25,8 @@ Errors, per component: float32 exact; float16 within ``|x| * 2**-11`` (its relat
 positions are absolute, so a primitive far from the origin loses precision: use png16 or
 float32 there); png16 within ``size / 131070`` per axis (a vector within diagonal / 65535);
 normals within 1 / 65535 per component (a few thousandths of a degree; measured and reported).
-Memory: the whole bake (the textures are written whole).
+Memory: the whole bake (the textures are written whole), and one primitive's textures twice
+over (:func:`texture_bytes`): counted in the bake's ``max_output_bytes`` before it is evaluated.
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ import numpy as np
 
 from ..errors import UsageError, warn
 from ..spec import ARRAY_BUFFER
-from .png import write_png
+from .png import ROWS_PER_BLOCK, write_png
 
 ENCODINGS = ("float16", "float32", "png16")
 MAX_WIDTH = 8192
@@ -158,6 +159,37 @@ def _write_images(images: list) -> None:
             f.result()
 
 
+TEXEL_BYTES = {"float16": 2, "float32": 4, "png16": 2}  # per channel of a position texture
+
+
+def texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> int:
+    """The most that writing ``bake``'s textures holds at once beyond the bake: one primitive's
+    textures (padded width x rows x 3 channels), and as many bytes again for their encoders
+    (each makes a byte-swapped or framed copy; a primitive's two textures are encoded together)."""
+    most = 0
+    frames = len(bake.times)
+    for pr in bake.prims:
+        lay = layout(pr.geom.vertex_count, frames, vat_width)
+        texels = lay["height"] * lay["width"] * 3
+        size = texels * TEXEL_BYTES[vat_encoding] + (texels * 2 if normals and bake.normals and not pr.flat else 0)
+        framing = 2 * 2 * ROWS_PER_BLOCK * (1 + lay["width"] * 3 * 4)  # a PNG block, framed and as bytes, per thread
+        most = max(most, 2 * size + framing)
+    return most
+
+
+def check_texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> None:
+    """Refuse, before the bake is evaluated, textures that with the bake would exceed the bake's
+    ``max_output_bytes`` (``--max-output-gb``)."""
+    limit = getattr(bake, "max_output_bytes", None)
+    if limit is None:
+        return
+    total = len(bake.times) * bake.frame_bytes + texture_bytes(bake, vat_width, vat_encoding, normals)
+    if total > limit:
+        raise UsageError(f"the VAT textures would hold {total / 2**30:.1f} GiB with the bake ({len(bake.times)} frames); "
+                         f"the limit is {limit / 2**30:.3g} GiB (--max-output-gb): fewer frames or a narrower "
+                         "--vat-width")
+
+
 def _texcoord_sets(asset, geom) -> tuple[str, bool]:
     """(the set the texel coordinates go in: TEXCOORD_1, or the first the source leaves free
     above it; whether the source has a TEXCOORD_0)."""
@@ -185,6 +217,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
     if vat_encoding != "png16":
         _openexr()  # before the bake: a missing extra costs nothing
     frames = len(bake.times)
+    check_texture_bytes(bake, vat_width, vat_encoding, normals)
     baked = bake.result().primitives  # the whole bake, as the textures are written whole
     pos = {k: p.positions for k, p in baked.items()}
     nrm = {k: p.normals for k, p in baked.items() if p.normals is not None}
