@@ -555,3 +555,25 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr
     assert not out.exists()
+
+
+def capped_run(args, megabytes, timeout=60):
+    """``gltfbake ARGS`` in a child whose address space is capped at ``megabytes`` (RLIMIT_AS)."""
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
+
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": ""})
+
+
+@pytest.mark.parametrize("pattern, words", [
+    ("o/{stem:>999999999}.npz", ["format spec", "9999"]),  # a 1 GB name, were it formatted
+    ("o/{stem:>{name}}.npz", ["format spec"]),  # a width taken from a file's name
+    ("o/{stem:>300}.npz", ["a file of 304 bytes", "255"]),
+    ("/".join(["o"] + ["{stem}"] * 1200) + ".npz", ["a path of", "4096"]),
+    ("o/{stem.upper.x}.npz", ["{stem}"]),
+])
+def test_batch_patterns_that_make_no_file_name_are_usage_errors(tmp_path, pattern, words):
+    r = capped_run(["batch", ARM, "-o", tmp_path / pattern], 600)
+    one_error_line(r, 2, "bad pattern", *words)
+    assert os.listdir(tmp_path) == []

@@ -73,12 +73,37 @@ def _check_paths(inputs, outputs, fmt) -> None:
                                              param_hint="'-o'")
 
 
+NAME_MAX, PATH_MAX = 255, 4096  # bytes of a file name and of a path (Linux's limits; most filesystems')
+WIDTH_MAX = 9999  # a field's width or precision: more is no file name
+
+
 def output_for(pattern: str, input: str) -> str:
+    """The output of ``input`` by ``pattern``: a field's format spec is checked before it is
+    formatted (a width of 10^9 would be a 1 GB string first), the name after (each part at most
+    NAME_MAX bytes, the whole at most PATH_MAX)."""
+    import re
+    import string
+
+    def bad(why):
+        return click.BadParameter(f"bad pattern {pattern!r}: {why}", param_hint="'-o'")
+
+    try:
+        fields = list(string.Formatter().parse(pattern))
+    except ValueError as exc:
+        raise bad(f"use {{stem}}, {{name}} or {{dir}} ({exc})") from None
+    for _, field, spec, _ in fields:
+        if field is not None and ("{" in (spec or "") or any(int(n) > WIDTH_MAX for n in re.findall("[0-9]+", spec or ""))):
+            raise bad(f"the format spec {spec!r} of {{{field}}} is not a width of at most {WIDTH_MAX}")
     stem = os.path.splitext(os.path.basename(input))[0]
     try:
-        return pattern.format(stem=stem, name=os.path.basename(input), dir=os.path.dirname(input) or ".")
-    except (KeyError, IndexError, ValueError) as exc:
-        raise click.BadParameter(f"bad pattern {pattern!r}: use {{stem}}, {{name}} or {{dir}} ({exc})") from None
+        out = pattern.format(stem=stem, name=os.path.basename(input), dir=os.path.dirname(input) or ".")
+    except (KeyError, IndexError, ValueError, AttributeError, TypeError) as exc:
+        raise bad(f"use {{stem}}, {{name}} or {{dir}} ({exc})") from None
+    longest = max((len(os.fsencode(part)) for part in out.split(os.sep)), default=0)
+    if longest > NAME_MAX or len(os.fsencode(out)) > PATH_MAX:
+        raise bad(f"for {input} it names {f'a file of {longest}' if longest > NAME_MAX else f'a path of {len(os.fsencode(out))}'} "
+                  f"bytes (at most {NAME_MAX} a name, {PATH_MAX} a path)")
+    return out
 
 
 @main.command()
