@@ -56,16 +56,20 @@ def test_a_bad_file_among_good_ones_is_reported_and_the_rest_are_baked(tmp_path)
     assert sorted(os.listdir(tmp_path / "out")) == ["asset0.glb", "asset1.glb", "asset2.glb"]
 
 
+SHORT = {"GLTFBAKE_SCHEDULER_TIMEOUT": "1"}  # seconds a peer has to accept and speak Dask
+
+
 def test_unreachable_scheduler_and_missing_jobs_combination_are_usage_errors(tmp_path):
-    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "tcp://127.0.0.1:9")
+    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "tcp://127.0.0.1:9", env=SHORT)
     assert r.returncode == 2 and "cannot reach the Dask scheduler" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:2", "--jobs", 2)
     assert r.returncode == 2
     r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:x")
     assert r.returncode == 2 and "local:N" in r.stderr
-    for bad in ("", "nan", "inf", "tcp://[::1", "a/b", "local:0", "local:-1", "local:99999"):
-        r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", bad)
+    for bad in ("", "nan", "inf", "tcp://[::1", "a/b", "local:0", "local:-1", "local:99999", "local:\u00b2",
+                "ucx://127.0.0.1:8786", "tls://127.0.0.1:8786", "inproc://x"):
+        r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", bad, env=SHORT)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
     r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--jobs", 99999)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
@@ -85,6 +89,19 @@ def _dask(*args, log):
     return subprocess.Popen([exe, *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
+def _wait_for_port(port, proc, seconds=60):
+    """Until something accepts connections on 127.0.0.1:``port`` (``proc`` still running)."""
+    import socket
+
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and proc.poll() is None:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"nothing listens on port {port} after {seconds} s")
+
+
 def test_killing_a_worker_midway_loses_nothing(tmp_path):
     """Six bakes of a rig that takes about a second each on two workers; one worker is killed
     (SIGKILL) once it has started a job.  Every job must still be baked, to the bytes --jobs 1
@@ -100,7 +117,7 @@ def test_killing_a_worker_midway_loses_nothing(tmp_path):
     port = _free_port()
     log = open(tmp_path / "dask.log", "w")
     procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard", log=log)]
-    time.sleep(2)
+    _wait_for_port(port, procs[0])
     address = f"tcp://127.0.0.1:{port}"
     for _ in range(2):
         procs.append(_dask("worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
@@ -157,9 +174,122 @@ def test_sigterm_stops_a_local_cluster_batch_and_leaves_nothing(tmp_path):
     deadline = time.time() + 120
     while time.time() < deadline and not (out.exists() and any(n.startswith(".gltfbake-") for n in os.listdir(out))):
         time.sleep(0.02)
+    family = descendants(p.pid)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 143, err
     assert len(err.strip().splitlines()) == 1 and err.startswith("error: interrupted"), err
-    time.sleep(5)  # a worker still running would commit its output by now
+    assert all_gone(family)  # no worker is left that could still commit an output
     assert not out.exists() or os.listdir(out) == [], os.listdir(out)
+
+
+def descendants(pid) -> set:
+    """The pids of ``pid``'s children, their children and so on (from /proc)."""
+    parents = {}
+    for name in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{name}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def all_gone(pids, seconds=60) -> bool:
+    """Whether every process of ``pids`` has ended (zombies count as ended) within ``seconds``."""
+    def running(pid):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    deadline = time.monotonic() + seconds
+    while any(running(p) for p in pids):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def test_sigterm_while_a_local_cluster_starts_is_one_line(tmp_path):
+    """SIGTERM as soon as the local cluster's first process exists (the cluster is starting):
+    exit 143, the one interrupted line (no Dask traceback from its exit hook), and every
+    process it started ends."""
+    p = subprocess.Popen([sys.executable, "-m", "gltfbake", "batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"),
+                          "--scheduler", "local:2"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not descendants(p.pid) and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    family = descendants(p.pid)
+    assert family, "the batch started no cluster process"
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143 and err.splitlines() == ["error: interrupted (SIGTERM); unfinished outputs were removed"], err
+    assert all_gone(family)
+    assert os.listdir(tmp_path) == []
+
+
+class Peer:
+    """A TCP server on 127.0.0.1 that is no Dask scheduler: it accepts, then says ``first`` (or
+    nothing) and keeps the connection open; stopped by the test."""
+
+    def __init__(self, first: bytes = b""):
+        import socket
+        import threading
+
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port, self.first, self.conns = self.sock.getsockname()[1], first, []
+        self.thread = threading.Thread(target=self.serve, daemon=True)
+        self.thread.start()
+
+    def serve(self):
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:  # closed by stop()
+                return
+            self.conns.append(conn)
+            if self.first:
+                conn.sendall(self.first)
+
+    def stop(self):
+        self.sock.close()
+        for c in self.conns:
+            c.close()
+        self.thread.join(timeout=10)
+
+
+@pytest.mark.parametrize("first, words", [
+    (b"", ["did not speak Dask within 1 s"]),  # a silent socket (an HTTP server waits for a request too)
+    (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n", ["not a Dask handshake"]),
+    ((6 << 30).to_bytes(8, "little"), ["6442450944 bytes", "not a Dask handshake"]),  # a 6 GiB frame
+    ((3).to_bytes(8, "little") + b"abc", ["not a Dask handshake"]),
+])
+def test_a_peer_that_does_not_speak_dask_is_refused_in_time_and_memory(tmp_path, first, words):
+    """Within the scheduler timeout (1 s here) and a 1 GB address space: exit 2, one line."""
+    import resource
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+    peer = Peer(first)
+    try:
+        start = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "gltfbake", "batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"),
+                            "--scheduler", f"tcp://127.0.0.1:{peer.port}"], capture_output=True, text=True,
+                           timeout=90, preexec_fn=cap, env={**os.environ, **SHORT})
+        took = time.monotonic() - start
+    finally:
+        peer.stop()
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert all(w in lines[0] for w in words), lines[0]
+    assert took < 60 and os.listdir(tmp_path) == []
