@@ -111,7 +111,9 @@ class Frames:
                 lo = np.fmin(lo, np.where(finite[:, None], block, np.inf).min(0, initial=np.inf))
                 hi = np.fmax(hi, np.where(finite[:, None], block, -np.inf).max(0, initial=-np.inf))
         if not np.all(lo <= hi):
-            raise GltfError("nothing to draw: no vertex is finite", None, self.name)
+            none = not any(p.shape[1] for p in self.positions.values())
+            raise GltfError(f"nothing to draw: {'the bake has no vertices' if none else 'no vertex is finite'}", None,
+                            self.name)
         if bad:
             warn(f"{bad} vertex-frame(s) have a NaN or an infinite coordinate: they frame nothing, and the "
                  "triangles that use them are not drawn", None, self.name)
@@ -360,8 +362,8 @@ _VIRIDIS = np.array([[68, 1, 84], [70, 50, 127], [54, 92, 141], [39, 127, 142], 
 
 
 def colormap(x: np.ndarray) -> np.ndarray:
-    """[..., 3] colours (0-255) of values ``x`` in [0, 1]."""
-    t = np.clip(np.asarray(x, np.float64), 0, 1) * (len(_VIRIDIS) - 1)
+    """[..., 3] colours (0-255) of values ``x`` in [0, 1] (NaN: the top colour, as bad as it gets)."""
+    t = np.clip(np.nan_to_num(np.asarray(x, np.float64), nan=1.0), 0, 1) * (len(_VIRIDIS) - 1)
     i = np.minimum(t.astype(np.int64), len(_VIRIDIS) - 2)
     u = (t - i)[..., None]
     return (1 - u) * _VIRIDIS[i] + u * _VIRIDIS[i + 1]

@@ -373,3 +373,18 @@ def test_non_finite_vertices_are_left_out_of_the_framing_with_a_warning(tmp_path
     small_npz(tmp_path / "all.npz", [0.0], all_nan, tris)
     r = invoke("preview", tmp_path / "all.npz", "-o", tmp_path / "all.png")
     assert r.exit_code == 1 and r.stderr.strip() == "error: all.npz: nothing to draw: no vertex is finite"
+
+
+def test_an_error_map_draws_a_nan_vertex_as_the_worst(tmp_path):
+    """B has a NaN where A has a vertex: the error map (drawn on A) colours it viridis' top."""
+    quad = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]], np.float32)
+    tris = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    small_npz(tmp_path / "a.npz", [0.0], quad, tris)
+    nan = quad.copy()
+    nan[0, 1] = np.nan
+    small_npz(tmp_path / "b.npz", [0.0], nan, tris)
+    r = run("compare", tmp_path / "a.npz", tmp_path / "b.npz", "--plot", tmp_path / "d.png")
+    assert r.returncode in (0, 4) and "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+    img = read(tmp_path / "d.png")[40:500, 10:470]  # the drawing (460 x 460 at (10, 40)), not the colour bar
+    yellowish = (img[..., 0] > 230) & (img[..., 1] > 210) & (img[..., 2] < 80)  # viridis' top: (253, 231, 37)
+    assert yellowish.sum() > 20
