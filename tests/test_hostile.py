@@ -75,6 +75,8 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     assert run("bake", src, "-o", tmp_path / "a.npz")[0].returncode == 0
     os.link(glb, tmp_path / "hard.glb")
     os.symlink(glb, tmp_path / "soft.glb")
+    os.symlink(glb, tmp_path / "soft.png")  # pictures' names (any other is refused before this check)
+    os.symlink(tmp_path / "a.npz", tmp_path / "npz.gif")
     before = snapshot(tmp_path)
     cases = [
         ("bake", glb, "-o", glb),                               # the input itself
@@ -86,9 +88,9 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
         ("bake", src, "-o", tmp_path / "skin.png", "--format", "glb"),                  # over its image
         ("bake", src, "-o", tmp_path, "--format", "obj"),       # a folder output holding the input
         ("bake", src, "-o", tmp_path, "--format", "vat"),       # the same, textures
-        ("preview", glb, "-o", tmp_path / "soft.glb"),          # a picture over (a link to) the input
+        ("preview", glb, "-o", tmp_path / "soft.png"),          # a picture over (a link to) the input
         ("preview", src, "-o", tmp_path / "skin.png"),          # a picture over the input's image
-        ("preview", tmp_path / "a.npz", "-o", tmp_path / "a.npz"),                      # over its NPZ
+        ("preview", tmp_path / "a.npz", "-o", tmp_path / "npz.gif"),                    # over its NPZ
         ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "a.npz"),             # a plot over A
         ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "skin.png"),          # over B's image
     ]
