@@ -75,6 +75,8 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     assert run("bake", src, "-o", tmp_path / "a.npz")[0].returncode == 0
     os.link(glb, tmp_path / "hard.glb")
     os.symlink(glb, tmp_path / "soft.glb")
+    os.symlink(glb, tmp_path / "soft.png")  # pictures' names (any other is refused before this check)
+    os.symlink(tmp_path / "a.npz", tmp_path / "npz.gif")
     before = snapshot(tmp_path)
     cases = [
         ("bake", glb, "-o", glb),                               # the input itself
@@ -86,9 +88,9 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
         ("bake", src, "-o", tmp_path / "skin.png", "--format", "glb"),                  # over its image
         ("bake", src, "-o", tmp_path, "--format", "obj"),       # a folder output holding the input
         ("bake", src, "-o", tmp_path, "--format", "vat"),       # the same, textures
-        ("preview", glb, "-o", tmp_path / "soft.glb"),          # a picture over (a link to) the input
+        ("preview", glb, "-o", tmp_path / "soft.png"),          # a picture over (a link to) the input
         ("preview", src, "-o", tmp_path / "skin.png"),          # a picture over the input's image
-        ("preview", tmp_path / "a.npz", "-o", tmp_path / "a.npz"),                      # over its NPZ
+        ("preview", tmp_path / "a.npz", "-o", tmp_path / "npz.gif"),                    # over its NPZ
         ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "a.npz"),             # a plot over A
         ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "skin.png"),          # over B's image
     ]
@@ -555,3 +557,25 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr
     assert not out.exists()
+
+
+def capped_run(args, megabytes, timeout=60):
+    """``gltfbake ARGS`` in a child whose address space is capped at ``megabytes`` (RLIMIT_AS)."""
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
+
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": ""})
+
+
+@pytest.mark.parametrize("pattern, words", [
+    ("o/{stem:>999999999}.npz", ["format spec", "9999"]),  # a 1 GB name, were it formatted
+    ("o/{stem:>{name}}.npz", ["format spec"]),  # a width taken from a file's name
+    ("o/{stem:>300}.npz", ["a file of 304 bytes", "255"]),
+    ("/".join(["o"] + ["{stem}"] * 1200) + ".npz", ["a path of", "4096"]),
+    ("o/{stem.upper.x}.npz", ["{stem}"]),
+])
+def test_batch_patterns_that_make_no_file_name_are_usage_errors(tmp_path, pattern, words):
+    r = capped_run(["batch", ARM, "-o", tmp_path / pattern], 600)
+    one_error_line(r, 2, "bad pattern", *words)
+    assert os.listdir(tmp_path) == []

@@ -56,9 +56,9 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
     from ..writers.atomic import transaction
 
     if plot is not None:
-        from ..preview import _pil
+        from ..preview import pillow
 
-        _pil()
+        pillow()
     with contextlib.ExitStack() as stack:
         if plot is not None:  # claimed first: a picture over an input is refused before any work
             stack.enter_context(transaction(protect=_protected(first, second))).claim(plot)

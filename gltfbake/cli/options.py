@@ -12,7 +12,7 @@ from ..options import BakeOptions, WriteOptions
 BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come from the library's own
 
 
-def _times(ctx, param, value):
+def times_option(ctx, param, value):
     if value is None:
         return None
     from ..times import parse_times
@@ -58,7 +58,7 @@ BAKE_OPTIONS = [
     click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps,
                  help="Sample at start + k/FPS up to the end, the last sample exactly at the end.  With --times, "
                       "--frames or --keys: the rate PC2, USD and VAT count frames at (refused for other formats)."),
-    click.option("--times", callback=_times, metavar="T0,T1,...",
+    click.option("--times", callback=times_option, metavar="T0,T1,...",
                  help="Explicit times in seconds, kept in the order given (the options below are then refused)."),
     click.option("--start", type=Finite(), default=None, help="First time, seconds (clamped to the clip).  [default: 0]"),
     click.option("--end", type=Finite(), default=None,

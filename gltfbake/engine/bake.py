@@ -80,7 +80,7 @@ class Bake(FrameSource):
         o = (options or BakeOptions()).replace(**overrides)
         self.options, self.asset, self.progress = o, asset, progress
         self.normals, self.space, self.skinning, self.scene, self.threads = o.normals, o.space, o.skinning, o.scene, o.threads
-        self.gpu_instances = o.instances
+        self.gpu_instances, self.max_output_bytes = o.instances, o.max_output_bytes  # (writers that hold more count it)
         self.dtype = np.float32 if o.precision == "single" else np.float64
         self._strategy = strategy(o.skinning)
         self._world_all: Any = None  # every frame's world matrices, once evaluated (see _world)

@@ -57,7 +57,7 @@ class BakeResult(FrameSource):
         if source is not None:  # what writers read besides the frames: the bake's own description
             self.prims = list(source.prims)
             for name in ("asset", "clip", "rule", "fps", "fps_grid", "space", "skinning", "normals",
-                         "group_frames", "frame_bytes", "frame_cost", "threads"):
+                         "group_frames", "frame_bytes", "frame_cost", "threads", "max_output_bytes"):
                 setattr(self, name, getattr(source, name))
 
     def __getitem__(self, key) -> BakedPrimitive:
