@@ -37,6 +37,7 @@ class Asset:
         self._clips: dict = {}
         self._skins: dict = {}
         self._instances: dict = {}
+        self.carried: dict = {}  # (mesh, primitive): the vertex sets writers copy (writers.source)
 
     # -- the document -------------------------------------------------------------------------
 

@@ -555,3 +555,90 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr
     assert not out.exists()
+
+
+# -- 9. what a writer copies from the input stays valid glTF ------------------------------------
+
+def _triangle_with_sets(sets: dict, scale=None):
+    """A moving triangle whose primitive has the vertex sets ``sets`` ({semantic: array})."""
+    from gltfbake.builder import GltfBuilder
+
+    b = GltfBuilder()
+    attrs = {"POSITION": b.accessor(np.array([[-1, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), target=34962)}
+    attrs.update({sem: b.accessor(np.asarray(a, np.float32), target=34962) for sem, a in sets.items()})
+    mesh = b.add("meshes", {"primitives": [{"attributes": attrs}]})
+    node = b.node(root=True, mesh=mesh, **({"scale": scale} if scale else {}))
+    b.clip("move", [(node, "translation", np.array([0.0, 1.0]), np.array([[0, 0, 0], [0, 1, 0]]), "LINEAR")])
+    return b
+
+
+def _uv_accessors(path) -> dict:
+    """{semantic: values} of the TEXCOORD_n of the first mesh of a written .glb (pygltflib)."""
+    import pygltflib
+
+    g = pygltflib.GLTF2().load(str(path))
+    blob = g.binary_blob()
+    out = {}
+    for sem, acc in g.meshes[0].primitives[0].attributes.__dict__.items():
+        if sem.startswith("TEXCOORD_") and acc is not None:
+            a, bv = g.accessors[acc], g.bufferViews[g.accessors[acc].bufferView]
+            start = bv.byteOffset + (a.byteOffset or 0)
+            out[sem] = (a.type, np.frombuffer(blob[start:start + a.count * 8], np.float32).reshape(-1, 2))
+    return out
+
+
+def test_vertex_sets_glTF_forbids_are_left_out_and_the_rest_renumbered_from_0(tmp_path):
+    from tools import validate
+
+    from shared import invoke
+
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 1.0]])
+    _triangle_with_sets({"TEXCOORD_0": np.zeros((3, 3)), "TEXCOORD_2": uv}).save(tmp_path / "vec3.glb")
+    _triangle_with_sets({"TEXCOORD_1": uv}).save(tmp_path / "gap.glb")
+    os.mkdir(tmp_path / "o")
+    written = []
+    for name in ("vec3", "gap"):
+        for fmt, out, flags in (("glb", f"{name}.glb", []), ("compact", f"{name}-c.glb", ["--tolerance", "1e-3"]),
+                                ("vat", f"{name}-vat", ["--format", "vat", "--vat-encoding", "png16"])):
+            r = invoke("bake", tmp_path / f"{name}.glb", "-o", tmp_path / "o" / out, *flags)
+            assert r.exit_code == 0, r.output
+            warned = [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")]
+            if name == "vec3":
+                assert len(warned) == 1 and "/meshes/0/primitives/0/attributes/TEXCOORD_0" in warned[0], r.stderr
+                assert "VEC3" in warned[0] and "not copied" in warned[0]
+            else:
+                assert warned == [], r.stderr
+            glb = tmp_path / "o" / out / "mesh.glb" if fmt == "vat" else tmp_path / "o" / out
+            sets = _uv_accessors(glb)
+            # the source's only valid set becomes TEXCOORD_0 (VAT's texel coordinates go in TEXCOORD_1)
+            assert sorted(sets) == (["TEXCOORD_0", "TEXCOORD_1"] if fmt == "vat" else ["TEXCOORD_0"]), sets
+            assert sets["TEXCOORD_0"][0] == "VEC2" and np.array_equal(sets["TEXCOORD_0"][1], uv)
+            if fmt == "vat":
+                assert json.loads((glb.parent / "vat.json").read_text())["primitives"][0]["texcoord"] == "TEXCOORD_1"
+            written.append(glb)
+    for report in validate(*written):
+        bad = [m for m in report["issues"]["messages"] if m["severity"] <= 1]
+        assert bad == [], (report["file"], bad)
+    r = invoke("bake", tmp_path / "vec3.glb", "-o", tmp_path / "strict.glb", "--strict")
+    assert r.exit_code == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert "/meshes/0/primitives/0/attributes/TEXCOORD_0" in r.stderr and not (tmp_path / "strict.glb").exists()
+    _triangle_with_sets({"TEXCOORD_0": np.zeros((4, 2))}).save(tmp_path / "count.glb")
+    r = invoke("bake", tmp_path / "count.glb", "-o", tmp_path / "count-out.glb")
+    assert r.exit_code == 1 and r.stderr.count("\n") == 1 and "TEXCOORD_0 has 4 elements, POSITION has 3" in r.stderr
+    assert not (tmp_path / "count-out.glb").exists()
+
+
+def test_a_bounding_box_float32_cannot_hold_is_refused_by_vat(tmp_path):
+    """Positions of +-3e38 are finite in float32, the box's width (6e38) is not: vat.json would
+    hold Infinity (not JSON) and shaders would decode NaN."""
+    from shared import invoke
+
+    _triangle_with_sets({}, scale=[3e38, 1, 1]).save(tmp_path / "wide.glb")
+    for enc in ("png16", "float32"):
+        r = invoke("bake", tmp_path / "wide.glb", "-o", tmp_path / enc, "--format", "vat", "--vat-encoding", enc,
+                   "--no-normals")
+        assert r.exit_code == 1, r.output
+        assert r.stderr.splitlines() == ["error: wide.glb: node0_mesh0_prim0: its bounding box (-3e+38..3e+38, "
+                                         "0..2, 0..0) is wider than float32 holds; vat.json's bounds.size cannot "
+                                         "be written"], r.stderr
+        assert not (tmp_path / enc).exists()

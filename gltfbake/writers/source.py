@@ -2,22 +2,75 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
 from ..document import read_uri
 from ..errors import GltfError
+from ..spec import BYTE, FLOAT, SHORT, UNSIGNED_BYTE, UNSIGNED_SHORT
 
 
 def extra_attributes(asset, mesh: int, primitive: int, prefixes=("TEXCOORD_", "COLOR_")) -> dict:
-    """{semantic: float32 array} for the source's TEXCOORD_n / COLOR_n (normalized ints decoded)."""
+    """{semantic: float32 array} for the source's TEXCOORD_n / COLOR_n (normalized ints decoded):
+    only the sets glTF allows, renumbered from 0 (see :func:`carried_sets`)."""
     out = {}
     attrs = asset.gltf.meshes[mesh].primitives[primitive].attributes
-    for sem in sorted(attrs):
+    for sem, src in carried_sets(asset, mesh, primitive).items():
         if sem.startswith(prefixes):
-            ptr = f"/meshes/{mesh}/primitives/{primitive}/attributes/{sem}"
-            out[sem] = asset.accessors.floats(attrs[sem], ptr).astype(np.float32)
+            ptr = f"/meshes/{mesh}/primitives/{primitive}/attributes/{src}"
+            out[sem] = asset.accessors.floats(attrs[src], ptr).astype(np.float32)
     return out
+
+
+_SET_NAME = re.compile(r"(TEXCOORD|COLOR)_(0|[1-9][0-9]*)\Z")  # ASCII digits, no leading zeros
+_SPEC_FORMATS = {(FLOAT, False), (UNSIGNED_BYTE, True), (UNSIGNED_SHORT, True)}
+# what KHR_mesh_quantization adds for TEXCOORD_n (not for COLOR_n)
+_QUANTISED = {(BYTE, True), (BYTE, False), (UNSIGNED_BYTE, False), (SHORT, True), (SHORT, False),
+              (UNSIGNED_SHORT, False)}
+
+
+def carried_sets(asset, mesh: int, primitive: int) -> dict:
+    """{semantic written: semantic in the source} of the TEXCOORD_n / COLOR_n sets a writer
+    copies.  A set whose name, type, component type or count glTF does not allow is left out with
+    a warning naming it (copied, it would make the output invalid); the rest are renumbered from
+    0 in their source order, as glTF wants each kind's sets continuous.  Checked once per
+    primitive (the writers ask several times)."""
+    key = (mesh, primitive)
+    if key in asset.carried:
+        return asset.carried[key]
+    attrs = asset.gltf.meshes[mesh].primitives[primitive].attributes
+    base = f"/meshes/{mesh}/primitives/{primitive}/attributes"
+    quantised = "KHR_mesh_quantization" in asset.gltf.extensionsUsed
+    sets: dict = {}
+    for sem in sorted(attrs):
+        if not sem.startswith(("TEXCOORD_", "COLOR_")):
+            continue
+        name = _SET_NAME.match(sem)
+        problem = (f"{sem} is not a set name glTF allows (TEXCOORD_n or COLOR_n)" if name is None
+                   else _set_problem(asset, attrs, sem, name.group(1), f"{base}/{sem}", quantised))
+        if problem:
+            asset.doc.warn(f"{problem}; not copied", f"{base}/{sem}")
+        else:
+            sets.setdefault(name.group(1), []).append((int(name.group(2)), sem))
+    out = {f"{kind}_{n}": src for kind in sorted(sets) for n, (_, src) in enumerate(sorted(sets[kind]))}
+    asset.carried[key] = out
+    return out
+
+
+def _set_problem(asset, attrs, sem: str, kind: str, ptr: str, quantised: bool) -> str | None:
+    acc = asset.accessors.meta(attrs[sem], ptr)
+    types = ("VEC2",) if kind == "TEXCOORD" else ("VEC3", "VEC4")
+    formats = _SPEC_FORMATS | (_QUANTISED if quantised and kind == "TEXCOORD" else set())
+    if acc.type not in types:
+        return f"{sem} is {acc.type}; glTF wants {' or '.join(types)}"
+    if (acc.componentType, bool(acc.normalized)) not in formats:
+        return (f"{sem} has componentType {acc.componentType}{' normalized' if acc.normalized else ''}, "
+                f"which glTF does not allow for {kind}_n")
+    count = asset.accessors.meta(attrs.get("POSITION"), f"{ptr.rsplit('/', 1)[0]}/POSITION").count
+    if acc.count != count:
+        return f"{sem} has {acc.count} elements, POSITION has {count}"
+    return None
 
 
 def texcoords_flipped(asset, mesh: int, primitive: int):

@@ -199,10 +199,15 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "f
                  "(fewer frames or a wider --vat-width)", None, bake.asset.doc.name)
         flat = p.reshape(-1, 3)
         lo = flat.min(0) if len(flat) else np.zeros(3, np.float32)
-        size = (flat.max(0) - lo) if len(flat) else np.zeros(3, np.float32)
+        with np.errstate(over="ignore"):  # an overflow is refused below, in one line
+            size = (flat.max(0) - lo) if len(flat) else np.zeros(3, np.float32)
         if vat_encoding == "float16" and len(flat) and float(np.abs(flat).max()) > HALF_MAX:
             raise UsageError(f"{pr.key}: positions reach {float(np.abs(flat).max()):.6g}, past float16's "
                              f"{HALF_MAX:g}; use --vat-encoding float32 or png16")
+        if not np.all(np.isfinite(size)):  # finite positions whose extent float32 cannot hold
+            span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo.tolist(), flat.max(0).tolist()))
+            raise bake.asset.doc.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
+                                       "vat.json's bounds.size cannot be written")
         lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
         dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
         image, err = encode_image(p, lay, dtype, functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64),
