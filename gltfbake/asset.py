@@ -16,7 +16,7 @@ from .accessors import Accessors
 from .document import load_document
 
 
-MAX_INSTANCES = 100_000  # GPU instances of one node baked one by one (each a primitive of its own), at most
+MAX_INSTANCES = 100_000  # GPU instances baked one by one (each a primitive of its own), at most, in all
 
 
 @dataclass(frozen=True)
@@ -134,6 +134,7 @@ class Asset:
             found.add(n)
             stack.extend(nodes[n].children or [])
         out: list[Instance] = []
+        copies = 0
         for n in sorted(found):
             m = nodes[n].mesh
             if m is None:
@@ -141,6 +142,11 @@ class Asset:
             if not isinstance(m, int) or not 0 <= m < len(meshes):
                 raise self.doc.error(f"mesh {m!r} does not exist ({len(meshes)} meshes)", f"/nodes/{n}/mesh")
             if gpu_instances and nodes[n].instancing is not None:
+                copies += self.declared_instances(n)
+                if copies > MAX_INSTANCES:  # counted before any is decoded: nodes may share one accessor
+                    raise self.doc.error(f"the scene's nodes have {copies} GPU instances up to here; gltfbake "
+                                         f"bakes at most {MAX_INSTANCES} (--no-instances bakes each node once)",
+                                         f"/nodes/{n}/extensions/EXT_mesh_gpu_instancing")
                 if nodes[n].skin is not None:
                     self.doc.warn("a skinned mesh with GPU instances: baked once, without them (where the "
                                   "instances go relative to the skeleton is not defined)",
@@ -150,6 +156,19 @@ class Asset:
                     continue
             out.append(Instance(n, m))
         return out
+
+    def declared_instances(self, node: int) -> int:
+        """How many copies of its mesh ``node`` bakes as: its GPU instances (the count its
+        EXT_mesh_gpu_instancing accessors declare, nothing decoded), 1 without them or when
+        skinned.  What is malformed is left for :meth:`instance_matrices` to name."""
+        nd = self.gltf.nodes[node]
+        attrs = nd.instancing.get("attributes") if isinstance(nd.instancing, dict) else None
+        if nd.instancing is None or nd.skin is not None or not isinstance(attrs, dict):
+            return 1
+        ptr = f"/nodes/{node}/extensions/EXT_mesh_gpu_instancing/attributes"
+        counts = [self.accessors.meta(attrs[sem], f"{ptr}/{sem}").count
+                  for sem in ("TRANSLATION", "ROTATION", "SCALE") if sem in attrs]
+        return max(counts, default=1)
 
     def instance_matrices(self, node: int) -> np.ndarray:
         """[I, 4, 4] float64: the instance transforms of EXT_mesh_gpu_instancing on ``node``

@@ -183,6 +183,9 @@ class PreparedPrimitive:
 WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this
 CHUNK_WORK = 64 << 20  # node and joint matrices of one chunk of frames, at most
 CHUNK_BYTES = 64 << 20  # what one chunk of a streaming writer holds, outputs included
+# What each baked primitive (each GPU instance is one) costs besides its vertices, measured: 15.6 KB
+# for a 3-vertex instance, and its node, joint and normal matrices per frame (float64 4x4)
+PRIMITIVE_BYTES, PRIMITIVE_FRAME_BYTES = 16 << 10, 3 * 128
 GROUP_BYTES = 64 << 20  # what one group of frames (the kernel's products, see Bake.group_frames) holds at most
 
 
@@ -253,24 +256,28 @@ class Bake:
 
     def _check_size(self, limit) -> None:
         """Refuse, from the sizes the accessors declare and before any vertex data is decoded,
-        a bake whose frames plus decoded geometry would exceed ``limit`` bytes."""
+        a bake whose frames plus decoded geometry would exceed ``limit`` bytes; each GPU instance
+        is a primitive of its own, with its frames and its fixed cost."""
         if limit is None:
             return
         asset = self.asset
         frames = len(self.times)
         total = 0
         decoded = {}
-        for inst in asset.instances(self.scene, self.gpu_instances):
+        for inst in asset.instances(self.scene, gpu_instances=False):
+            copies = asset.declared_instances(inst.node) if self.gpu_instances else 1
             for p in range(len(asset.gltf.meshes[inst.mesh].primitives or [])):
                 if (inst.mesh, p) not in decoded:
                     decoded[inst.mesh, p] = declared(asset.doc, asset.accessors, inst.mesh, p)
                 d = decoded[inst.mesh, p]
                 if d is not None:
-                    total += frames * 12 * (d.vertices + (max(d.vertices, d.triangles) if self.normals else 0))
-                    total += d.triangles * 12
+                    per_frame = 12 * (d.vertices + (max(d.vertices, d.triangles) if self.normals else 0))
+                    total += copies * (frames * (per_frame + PRIMITIVE_FRAME_BYTES) + d.triangles * 12
+                                       + PRIMITIVE_BYTES)
         total += sum(d.static_bytes() for d in decoded.values() if d is not None)
         if total > limit:
-            raise asset.doc.error(f"the bake would hold {total / 2**30:.1f} GiB ({frames} frames, with the decoded "
+            gib = f"{total / 2**30:.1f}" if total < 1 << 100 else f"about 10^{len(str(total >> 30)) - 1}"
+            raise asset.doc.error(f"the bake would hold {gib} GiB ({frames} frames, with the decoded "
                                   f"geometry); the limit is {limit / 2**30:.3g} GiB (--max-output-gb)")
 
     def _prepare(self, inst, p, geom):

@@ -252,6 +252,7 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
         raise GltfError(f"invalid JSON: {exc}", None, name) from None
     if not isinstance(raw, dict):
         raise GltfError("the JSON document is not an object", None, name)
+    _check_depth(raw, name)
     from .validate import check_schema
 
     check_schema(raw, name)
@@ -260,6 +261,34 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
     doc.buffers = [None] * len(gltf.buffers or [])
     _check_extensions(doc)
     return doc
+
+
+MAX_JSON_DEPTH = 100  # glTF's own structure is 8 deep; deeper is extras, and each reader recurses
+
+
+def _check_depth(raw: dict, name: str) -> None:
+    """Refuse a document nested deeper than :data:`MAX_JSON_DEPTH` (Python's JSON reader takes
+    about 1000 levels; copying and writing them recurse deeper), level by level in linear time."""
+    level, depth = [raw], 1
+    while level:
+        values = [x for v in level if type(v) is dict for x in v.values()]
+        values += [x for v in level if type(v) is list for x in v]
+        level, depth = [x for x in values if type(x) in (dict, list)], depth + 1
+        if level and depth > MAX_JSON_DEPTH:
+            raise GltfError(f"the JSON nests more than {MAX_JSON_DEPTH} levels deep", _deep_pointer(raw), name)
+
+
+def _deep_pointer(raw) -> str:
+    """The JSON pointer of the first container nested :data:`MAX_JSON_DEPTH` levels deep."""
+    stack = [(raw, "", 1)]
+    while stack:
+        v, ptr, depth = stack.pop()
+        if depth == MAX_JSON_DEPTH:
+            return ptr
+        items = v.items() if type(v) is dict else enumerate(v)
+        stack.extend((x, f"{ptr}/{str(k).replace('~', '~0').replace('/', '~1')}", depth + 1)
+                     for k, x in items if type(x) in (dict, list))
+    return ""
 
 
 def _check_extensions(doc: Document) -> None:

@@ -67,8 +67,7 @@ def summarize(asset) -> dict:
               **{k: v.compression.get(k) for k in ("mode", "filter", "count", "byteStride")
                  if isinstance(v.compression, dict)}}
              for i, v in enumerate(g.bufferViews or []) if v.compression_name]
-    instanced = [{"node": i, "name": n.name, "attributes": sorted((n.instancing or {}).get("attributes") or {})
-                  if isinstance(n.instancing, dict) else [],
+    instanced = [{"node": i, "name": n.name, "attributes": _instancing_attributes(n.instancing),
                   "instances": _instance_count(asset, i)}
                  for i, n in enumerate(nodes) if n.instancing is not None]
     return {
@@ -125,6 +124,11 @@ def format_text(s: dict) -> str:
     if s["extensions_used"]:
         out.append(f"extensions used: {', '.join(s['extensions_used'])}")
     return "\n".join(out)
+
+
+def _instancing_attributes(ext) -> list:
+    attrs = ext.get("attributes") if isinstance(ext, dict) else None
+    return sorted(attrs) if isinstance(attrs, dict) else []  # anything else: the bake says what is wrong
 
 
 def _instance_count(asset, node: int):

@@ -187,3 +187,50 @@ def test_too_many_instances_are_refused_before_they_are_baked(tmp_path):
     assert r.returncode == 1 and "--no-instances" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "m.npz").exists()
     assert run("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz", "--no-instances").returncode == 0
+
+
+def _nodes_sharing_instances(path, nodes: int, instances: int) -> None:
+    """``nodes`` root nodes whose EXT_mesh_gpu_instancing all name one accessor of ``instances``
+    zero translations (no buffer view: the file stays small whatever the count)."""
+    b = GltfBuilder()
+    b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(TRI, target=ARRAY_BUFFER)}}]})
+    b.gltf["accessors"].append({"componentType": 5126, "count": instances, "type": "VEC3"})
+    shared = len(b.gltf["accessors"]) - 1
+    for _ in range(nodes):
+        b.node(root=True, mesh=0, extensions={"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": shared}}})
+    b.save(path)
+
+
+def test_instances_are_counted_over_the_scene_and_in_the_size_limit(tmp_path):
+    """Each node stays under the per-node cap; their sum does not (or its fixed cost per
+    instance passes --max-output-gb): refused in a second from the declared counts, where the
+    whole bake took minutes.  The bound is the child's timeout."""
+    from gltfbake.asset import MAX_INSTANCES
+
+    _nodes_sharing_instances(tmp_path / "many.glb", 11, MAX_INSTANCES // 10)
+    assert os.path.getsize(tmp_path / "many.glb") < 2000
+    r = run("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz", "--frames", 1, timeout=60)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "/nodes/10/extensions/EXT_mesh_gpu_instancing" in r.stderr and "110000 GPU instances" in r.stderr
+    assert "--no-instances" in r.stderr
+    # 60,000 instances of a triangle, one frame: 4 MB of vertices, about 1 GB in all
+    _nodes_sharing_instances(tmp_path / "limit.glb", 10, 6000)
+    r = run("bake", tmp_path / "limit.glb", "-o", tmp_path / "m.npz", "--frames", 1, "--max-output-gb", 0.5,
+            timeout=60)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "GiB" in r.stderr and "--max-output-gb" in r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["limit.glb", "many.glb"]
+    r = run("bake", tmp_path / "many.glb", "-o", tmp_path / "one.npz", "--no-instances", timeout=60)
+    assert r.returncode == 0, r.stderr
+
+
+def test_info_of_instancing_without_an_attributes_object(tmp_path):
+    _nodes_sharing_instances(tmp_path / "a.glb", 1, 3)
+    doc, blob = read_gltf(tmp_path / "a.glb")
+    doc["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"] = {"attributes": 5}
+    write_gltf(tmp_path / "bad.glb", doc, blob)
+    r = run("info", tmp_path / "bad.glb", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["gpu_instancing"] == [{"node": 0, "name": None, "attributes": [], "instances": None}]
+    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz")
+    assert r.returncode == 1 and "/nodes/0/extensions/EXT_mesh_gpu_instancing" in r.stderr

@@ -106,3 +106,46 @@ def test_validator_corpus(name, tmp_path):
         # These files have no mesh: nothing would be written, and that is what we say.
         assert rest.startswith("nothing to bake"), msg
         assert not json.load(open(os.path.join(folder, name), encoding="utf-8")).get("meshes")
+
+
+def _triangle_doc():
+    from gltfbake.samples import arm2d
+
+    b = arm2d(segments=2)
+    return b.document(), bytes(b.binary)
+
+
+@pytest.mark.parametrize("levels, code", [(96, 0), (97, 1), (500, 1), (900, 1)])
+def test_json_nested_deeper_than_gltfbake_reads_is_one_line(tmp_path, levels, code):
+    """Material extras are copied whole into the replay: 500 levels overflowed the copy's
+    recursion; the limit (100 levels of the whole document) is checked on reading."""
+    from shared import write_gltf
+
+    doc, blob = _triangle_doc()
+    deep = {}
+    for _ in range(levels):
+        deep = {"a": deep}
+    doc["materials"] = [{"extras": deep}]  # document, materials, material, extras, then `levels` more
+    write_gltf(tmp_path / "deep.glb", doc, blob)
+    r = bake(tmp_path / "deep.glb", tmp_path / "o.glb")
+    assert r.exit_code == code, r.output
+    if code:
+        (line,) = r.stderr.splitlines()
+        assert line.startswith("error: deep.glb: /materials/0/extras/" + "a/" * 90), line
+        assert line.endswith(": the JSON nests more than 100 levels deep") and not (tmp_path / "o.glb").exists()
+    r = CliRunner().invoke(main, ["info", str(tmp_path / "deep.glb")])
+    assert r.exit_code == code, r.output
+
+
+def test_a_count_past_float_range_is_one_line(tmp_path):
+    """10^400 elements: the size check's message must not turn it into a float."""
+    from shared import write_gltf
+
+    doc, blob = _triangle_doc()
+    doc["accessors"].append({"componentType": 5125, "count": 10**400, "type": "SCALAR"})
+    doc["meshes"][0]["primitives"][0]["indices"] = len(doc["accessors"]) - 1
+    write_gltf(tmp_path / "huge.glb", doc, blob)
+    r = bake(tmp_path / "huge.glb", tmp_path / "o.npz")
+    assert r.exit_code == 1, r.output
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("error: huge.glb: the bake would hold about 10^") and "--max-output-gb" in line
