@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from . import dqs, kernel, skinning
+from . import dqs, kernel, meshopt, skinning
 from .asset import Asset
 from .defaults import FIRST_CLIP, MAX_OUTPUT_BYTES
 from .document import load_document
@@ -275,6 +275,7 @@ class Bake:
                     total += copies * (frames * (per_frame + PRIMITIVE_FRAME_BYTES) + d.triangles * 12
                                        + PRIMITIVE_BYTES)
         total += sum(d.static_bytes() for d in decoded.values() if d is not None)
+        total += meshopt.decoded_bytes(asset.gltf, [k for k, d in decoded.items() if d is not None])
         if total > limit:
             gib = f"{total / 2**30:.1f}" if total < 1 << 100 else f"about 10^{len(str(total >> 30)) - 1}"
             raise asset.doc.error(f"the bake would hold {gib} GiB ({frames} frames, with the decoded "

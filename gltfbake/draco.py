@@ -44,6 +44,17 @@ def _as_accessor(doc, accessors, index, values: np.ndarray, ptr: str) -> np.ndar
     return values.astype(dtype)
 
 
+def _check_header(doc, data, ptr: str) -> None:
+    """Refuse, from the stream's header and before decoding it, what is not a Draco triangle mesh:
+    a point cloud of a few hundred bytes can decode to hundreds of millions of points."""
+    head = bytes(data[:8])
+    if head[:5] != b"DRACO":
+        raise doc.error("the buffer view is not a Draco stream (no DRACO header)", ptr + "/bufferView")
+    if len(head) < 8 or head[7] != 1:  # the header's encoder type: 0 point cloud, 1 triangular mesh
+        kind = "a point cloud" if head[7:8] == b"\0" else f"encoder type {head[7:8].hex() or 'missing'}"
+        raise doc.error(f"the Draco stream is {kind}, not a triangle mesh (only triangle meshes are decoded)", ptr)
+
+
 def decode_primitive(doc, accessors, mesh: int, index: int, prim) -> None:
     """Decode the Draco data of ``/meshes/mesh/primitives/index`` into ``accessors``."""
     ptr = f"/meshes/{mesh}/primitives/{index}/extensions/KHR_draco_mesh_compression"
@@ -55,6 +66,7 @@ def decode_primitive(doc, accessors, mesh: int, index: int, prim) -> None:
         raise doc.error(f"bufferView must be an index, not {view!r}", ptr + "/bufferView")
     draco = _dracopy(doc, ptr)
     _, data = accessors.view_bytes(view, ptr + "/bufferView")
+    _check_header(doc, data, ptr)
     try:
         decoded = draco.decode(bytes(data))
     except Exception as exc:  # DracoPy raises its own types (FileTypeException, ValueError, ...)

@@ -71,7 +71,7 @@ def check(ext: dict, byte_length) -> str | None:
     return None
 
 
-def decode(ext: dict, source: memoryview) -> bytes | str:
+def decode(ext: dict, source: memoryview) -> np.ndarray | str:
     """The bufferView's bytes from its compressed ``source``; a string says why it failed."""
     lib = _lib()
     count, stride, mode = ext["count"], ext["byteStride"], ext["mode"]
@@ -87,4 +87,21 @@ def decode(ext: dict, source: memoryview) -> bytes | str:
     if flt != "NONE":
         {"OCTAHEDRAL": lib.meshopt_decodeFilterOct, "QUATERNION": lib.meshopt_decodeFilterQuat,
          "EXPONENTIAL": lib.meshopt_decodeFilterExp}[flt](out.ctypes.data, count, stride)
-    return out.tobytes()
+    return out  # (not a bytes copy: that doubled the peak)
+
+
+def decoded_bytes(gltf, primitives) -> int:
+    """Bytes the compressed buffer views that the accessors of ``primitives`` ((mesh, primitive)
+    pairs) read decode to, each view once: what a bake allocates for them before any check of
+    the accessors that read them (a 3-vertex accessor may name a view of gigabytes)."""
+    views = set()
+    for m, p in primitives:
+        prim = gltf.meshes[m].primitives[p]
+        accs = [*prim.attributes.values(), prim.indices, *(a for t in prim.targets for a in t.values())]
+        for a in accs:
+            if isinstance(a, int) and 0 <= a < len(gltf.accessors):
+                v = gltf.accessors[a].bufferView
+                if isinstance(v, int) and 0 <= v < len(gltf.bufferViews) and gltf.bufferViews[v].compression_name:
+                    views.add(v)
+    lengths = (gltf.bufferViews[v].byteLength for v in views)
+    return sum(n for n in lengths if isinstance(n, int) and not isinstance(n, bool) and n > 0)

@@ -200,3 +200,43 @@ def test_missing_decoder_names_the_extra(tmp_path, monkeypatch):
             gltfbake.load(compressed(asset_file("Fox"), "meshopt")).bake(animation=0, times=[0.0, 0.5])
     finally:
         meshopt._lib.cache_clear()
+
+
+def _draco_glb(path, stream: bytes) -> None:
+    """One primitive whose POSITION (3 vertices declared) comes from the Draco ``stream``."""
+    from gltfbake.builder import GltfBuilder
+
+    b = GltfBuilder()
+    view = b.view(stream)
+    b.gltf["accessors"].append({"componentType": 5126, "count": 3, "type": "VEC3"})
+    ext = {"KHR_draco_mesh_compression": {"bufferView": view, "attributes": {"POSITION": 0}}}
+    b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": 0}, "extensions": ext}]})
+    b.node(root=True, mesh=0)
+    b.gltf["extensionsUsed"] = b.gltf["extensionsRequired"] = ["KHR_draco_mesh_compression"]
+    b.save(path)
+
+
+def test_a_draco_point_cloud_is_refused_from_its_header(tmp_path, monkeypatch):
+    """Byte 7 of a Draco stream is its encoder type (0 point cloud, 1 triangular mesh): a point
+    cloud is refused before it is decoded (a few hundred bytes can decode to 10^8 points)."""
+    import DracoPy
+
+    from shared import invoke
+
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    cloud, mesh = DracoPy.encode(tri), DracoPy.encode(tri, faces=np.array([[0, 1, 2]]))
+    assert cloud[:5] == mesh[:5] == b"DRACO" and (cloud[7], mesh[7]) == (0, 1)
+    _draco_glb(tmp_path / "cloud.glb", cloud)
+    _draco_glb(tmp_path / "mesh.glb", mesh)
+    calls = []
+    real = DracoPy.decode
+    monkeypatch.setattr(DracoPy, "decode", lambda data: calls.append(len(data)) or real(data))
+    r = invoke("bake", tmp_path / "cloud.glb", "-o", tmp_path / "c.npz")
+    assert r.exit_code == 1 and calls == [], (r.output, calls)
+    assert r.stderr.splitlines() == ["error: cloud.glb: /meshes/0/primitives/0/extensions/KHR_draco_mesh_compression: "
+                                     "the Draco stream is a point cloud, not a triangle mesh (only triangle meshes "
+                                     "are decoded)"]
+    r = invoke("bake", tmp_path / "mesh.glb", "-o", tmp_path / "m.npz")
+    assert r.exit_code == 0 and calls == [len(mesh)], r.output
+    with np.load(tmp_path / "m.npz") as z:
+        np.testing.assert_allclose(np.sort(z["node0_mesh0_prim0/positions"][0], 0), np.sort(tri, 0), atol=1e-3)

@@ -642,3 +642,28 @@ def test_a_bounding_box_float32_cannot_hold_is_refused_by_vat(tmp_path):
                                          "0..2, 0..0) is wider than float32 holds; vat.json's bounds.size cannot "
                                          "be written"], r.stderr
         assert not (tmp_path / enc).exists()
+
+
+def test_a_compressed_view_is_counted_before_it_is_decoded(tmp_path):
+    """A 256 MiB meshopt ATTRIBUTES view of zeros (a 4 MiB stream: version-0 blocks of zeros
+    are their group headers, 1/64 of the data, then a 32-byte tail) read by a 3-vertex accessor:
+    refused by --max-output-gb 0.25 before decoding, where it was decoded (twice over) and baked."""
+    pytest.importorskip("meshoptimizer", reason='meshoptimizer is not installed (pip install "gltfbake[meshopt]")')
+    stride, count = 16, 16 << 20
+    stream = b"\xa0" + bytes(count * stride // 64 + 32)
+    (tmp_path / "zeros.bin").write_bytes(stream)
+    doc = _tiny_doc()
+    doc["buffers"].append({"byteLength": len(stream), "uri": "zeros.bin"})
+    doc["buffers"].append({"byteLength": count * stride, "extensions": {"EXT_meshopt_compression": {"fallback": True}}})
+    doc["bufferViews"].append({"buffer": 2, "byteLength": count * stride, "byteStride": stride, "extensions": {
+        "EXT_meshopt_compression": {"buffer": 1, "byteLength": len(stream), "count": count, "byteStride": stride,
+                                    "mode": "ATTRIBUTES"}}})
+    doc["accessors"][0]["bufferView"] = 1
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["EXT_meshopt_compression"]
+    (tmp_path / "view.gltf").write_text(json.dumps(doc))
+    r, peak = run("bake", tmp_path / "view.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 0.25)
+    one_error_line(r, 1, "GiB", "--max-output-gb")
+    assert peak < 200, peak
+    r, peak = run("bake", tmp_path / "view.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 0.5)
+    assert r.returncode == 0, r.stderr  # the view decodes (zeros), once: no copy of it
+    assert peak < 256 + 200, peak
