@@ -85,10 +85,18 @@ class Clip:
         no clip start, so this is also what exporters and viewers call its duration)."""
         return max((float(c.sampler.times[-1]) for c in self.channels), default=0.0)
 
-    def sampled(self, times: np.ndarray) -> "Samples":
-        """Every node channel (translation, rotation, scale) evaluated at ``times``."""
-        return Samples({(ch.node, ch.path): ch.sampler.evaluate(times, rotation=ch.path == "rotation")
-                        for ch in self.channels if ch.path != "weights"})
+    def sampled(self, times: np.ndarray, nodes=None) -> "Samples":
+        """Every node channel (translation, rotation, scale) evaluated at ``times``; with
+        ``nodes`` (a set), only theirs.  Channels that share a sampler share its evaluation."""
+        out, done = {}, {}
+        for ch in self.channels:
+            if ch.path == "weights" or (nodes is not None and ch.node not in nodes):
+                continue
+            key = (id(ch.sampler), ch.path == "rotation")
+            if key not in done:
+                done[key] = ch.sampler.evaluate(times, rotation=key[1])
+            out[ch.node, ch.path] = done[key]
+        return Samples(out)
 
     def key_times(self) -> np.ndarray:
         """The union of every channel's key times, sorted."""
@@ -120,7 +128,7 @@ def read_clip(doc, accessors, index: int) -> Clip:
     anim = anims[index]
     aptr = f"/animations/{index}"
     nodes = gltf.nodes or []
-    cache: dict[int, Sampler] = {}
+    cache: dict = {}  # sampler index: read; (index, path): shaped for a path
     clip = Clip(index=index, name=anim.name)
     seen: dict = {}
     mesh_channels: list = []
@@ -151,13 +159,7 @@ def read_clip(doc, accessors, index: int) -> Clip:
         seen[(node, path)] = ci
         clip.channels.append(Channel(node, path, _channel_sampler(doc, accessors, anim, ch, path, cache, aptr, cptr),
                                      cptr, target.pointer if target.path == "pointer" else None))
-    # /meshes/M/weights animates every instance of mesh M whose node has no weights of its own
-    for mesh, ci, cptr in mesh_channels:
-        sampler = _channel_sampler(doc, accessors, anim, anim.channels[ci], "weights", cache, aptr, cptr)
-        for n, nd in enumerate(nodes):
-            if nd.mesh == mesh and (n, "weights") not in seen:
-                seen[(n, "weights")] = ci
-                clip.channels.append(Channel(n, "weights", sampler, cptr, f"/meshes/{mesh}/weights"))
+    _mesh_weight_channels(doc, accessors, anim, clip, mesh_channels, seen, cache, aptr)
     if clip.ignored:
         doc.warn(f"{len(clip.ignored)} {POINTER} channel(s) animate what a bake does not move "
                  f"({', '.join(sorted(set(clip.ignored))[:3])}{', ...' if len(set(clip.ignored)) > 3 else ''}); ignored",
@@ -165,8 +167,31 @@ def read_clip(doc, accessors, index: int) -> Clip:
     return clip
 
 
-NODE_POINTER = re.compile(r"^/nodes/(\d+)/(translation|rotation|scale|weights)$")
-MESH_POINTER = re.compile(r"^/meshes/(\d+)/weights$")
+_INDEX = re.compile(r"(0|[1-9][0-9]*)\Z")  # RFC 6901: ASCII digits, no leading zeros (str.isdigit takes more)
+_ARRAYS = frozenset({"accessors", "animations", "buffers", "bufferViews", "cameras", "images", "materials",
+                     "meshes", "nodes", "samplers", "scenes", "skins", "textures"})
+# what KHR_animation_pointer may animate on a node or mesh; the rest of them is extensions
+_ANIMATABLE = {"nodes": ("translation", "rotation", "scale", "weights"), "meshes": ("weights",)}
+
+
+def _mesh_weight_channels(doc, accessors, anim, clip, mesh_channels, seen, cache, aptr) -> None:
+    """/meshes/M/weights animates every instance of mesh M whose node has no weights channel of
+    its own (the nodes of each mesh found in one pass over the nodes, not one per channel)."""
+    if not mesh_channels:
+        return
+    instances: dict = {}
+    for n, nd in enumerate(doc.gltf.nodes or []):
+        instances.setdefault(nd.mesh, []).append(n)
+    first: dict = {}
+    for mesh, ci, cptr in mesh_channels:
+        if mesh in first:
+            raise doc.error(f"channel {first[mesh]} already animates mesh {mesh} weights", cptr + "/target")
+        first[mesh] = ci
+        sampler = _channel_sampler(doc, accessors, anim, anim.channels[ci], "weights", cache, aptr, cptr)
+        for n in instances.get(mesh, ()):
+            if (n, "weights") not in seen:
+                seen[(n, "weights")] = ci
+                clip.channels.append(Channel(n, "weights", sampler, cptr, f"/meshes/{mesh}/weights"))
 
 
 def _pointer_target(doc, pointer, ptr: str):
@@ -174,15 +199,22 @@ def _pointer_target(doc, pointer, ptr: str):
     for any other property (materials, cameras, lights, ...)."""
     if not isinstance(pointer, str) or not pointer.startswith("/"):
         raise doc.error(f"must be a JSON pointer string, not {pointer!r:.60}", ptr)
-    for kind, pattern, count in (("nodes", NODE_POINTER, len(doc.gltf.nodes or [])),
-                                 ("meshes", MESH_POINTER, len(doc.gltf.meshes or []))):
-        m = pattern.match(pointer)
-        if m:
-            index = int(m.group(1))
-            if index >= count:
-                raise doc.error(f"{pointer} names {kind[:-1]} {index}, which does not exist ({count} {kind})", ptr)
-            return kind, index, m.group(2) if kind == "nodes" else "weights"
-    return None
+    tokens = pointer.split("/")
+    if len(tokens) < 3 or tokens[1] not in _ARRAYS:
+        return None
+    if not _INDEX.match(tokens[2]):
+        raise doc.error(f"{pointer!r:.80} indexes {tokens[1]} with {tokens[2]!r:.20}, not a JSON pointer index "
+                        "(ASCII digits without leading zeros)", ptr)
+    kind, index, rest = tokens[1], int(tokens[2]), "/".join(tokens[3:])
+    if kind not in _ANIMATABLE or rest.startswith("extensions/"):
+        return None
+    count = len(getattr(doc.gltf, kind) or [])
+    if index >= count:
+        raise doc.error(f"{pointer} names {kind[:-1]} {index}, which does not exist ({count} {kind})", ptr)
+    if rest not in _ANIMATABLE[kind]:
+        raise doc.error(f"{pointer!r:.80} names no property KHR_animation_pointer animates on a {kind[:-1]} "
+                        f"({', '.join(_ANIMATABLE[kind])} or its extensions)", ptr)
+    return kind, index, rest
 
 
 def _channel_sampler(doc, accessors, anim, ch, path: str, cache: dict, aptr: str, cptr: str) -> Sampler:
@@ -191,11 +223,17 @@ def _channel_sampler(doc, accessors, anim, ch, path: str, cache: dict, aptr: str
     si = ch.sampler
     if not isinstance(si, int) or not 0 <= si < len(samplers):
         raise doc.error(f"sampler {si!r} does not exist ({len(samplers)} samplers)", cptr + "/sampler")
+    if (si, path) in cache:  # shaped and checked for this path already (channels may share a sampler)
+        return cache[si, path]
     if si not in cache:
         cache[si] = _read_sampler(doc, accessors, samplers[si], f"{aptr}/samplers/{si}")
-    sampler = cache[si]
+    cache[si, path] = sampler = _shaped(doc, cache[si], path, f"{aptr}/samplers/{si}")
+    return sampler
+
+
+def _shaped(doc, sampler: Sampler, path: str, sptr: str) -> Sampler:
     if path == "weights":
-        sampler = _reshape_weights(doc, sampler, f"{aptr}/samplers/{si}")
+        sampler = _reshape_weights(doc, sampler, sptr)
     else:
         width = PATH_WIDTH[path]
         n = len(sampler.times)
@@ -203,7 +241,7 @@ def _channel_sampler(doc, accessors, anim, ch, path: str, cache: dict, aptr: str
         if sampler.values.shape != (n * per_key, width):
             raise doc.error(f"{path} needs {n * per_key} {width}-component outputs for {n} keys, "
                             f"sampler has {sampler.values.shape[0]} of {sampler.values.shape[1]}",
-                            f"{aptr}/samplers/{si}/output")
+                            f"{sptr}/output")
         if per_key == 3:
             sampler = Sampler(sampler.times, sampler.values.reshape(n, 3, width), sampler.interpolation)
         if path == "rotation":
@@ -211,7 +249,7 @@ def _channel_sampler(doc, accessors, anim, ch, path: str, cache: dict, aptr: str
             norms = np.linalg.norm(keys, axis=-1)
             if np.any(norms < 1e-6):
                 raise doc.error(f"rotation key {int(np.argmax(norms < 1e-6))} is a zero quaternion",
-                                f"{aptr}/samplers/{si}/output")
+                                f"{sptr}/output")
     return sampler
 
 

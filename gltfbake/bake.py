@@ -209,6 +209,7 @@ class Bake:
         self.progress = progress  # called with (frames done, frames in all) as chunks finish
         self._world_all: Any = None  # every frame's world matrices, once evaluated (see _world)
         self._samples_all: Any = None  # every frame's channel samples, once evaluated (see _channel_samples)
+        self._lineage: set | None = None  # the nodes whose channels the bake samples (see _channel_samples)
         self.dtype = np.float32 if precision == "single" else np.float64
         doc = asset.doc
         if animation is FIRST_CLIP:
@@ -429,20 +430,27 @@ class Bake:
         if not everything:
             return hier.world(self.times[start:stop], self._channel_samples(start, stop), self._needed)
         if self._world_all is None:
-            self._world_all = hier.world(self.times, self.clip, self._needed)
+            self._world_all = hier.world(self.times, self._channel_samples(0, len(self.times), cache=False),
+                                         self._needed)
         return self._world_all[start:stop]
 
-    def _channel_samples(self, start: int, stop: int):
-        """The clip's node channels at frames ``start:stop``: sliced from one evaluation over the
-        whole bake where that is small (it is per channel, so very many channels would otherwise
-        cost per chunk), else evaluated for these frames."""
+    def _channel_samples(self, start: int, stop: int, cache: bool = True):
+        """The channels of the bake's nodes and their ancestors (no other node's channel moves
+        what the bake reads) at frames ``start:stop``: sliced from one evaluation over the whole
+        bake where that is small (it is per channel, so very many channels would otherwise cost
+        per chunk), else evaluated for these frames."""
         if self.clip is None:
             return None
+        if self._lineage is None:
+            self._lineage = self.asset.hierarchy.lineage(self._needed)
+        if not cache:
+            return self.clip.sampled(self.times[start:stop], self._lineage)
         if self._samples_all is None:
-            width = sum(3 + (c.path == "rotation") for c in self.clip.channels if c.path != "weights")
+            width = sum(3 + (c.path == "rotation") for c in self.clip.channels
+                        if c.path != "weights" and c.node in self._lineage)
             if len(self.times) * width * 8 > WORLD_CACHE_BYTES:
-                return self.clip.sampled(self.times[start:stop])
-            self._samples_all = self.clip.sampled(self.times)
+                return self.clip.sampled(self.times[start:stop], self._lineage)
+            self._samples_all = self.clip.sampled(self.times, self._lineage)
         return self._samples_all.frames(start, stop)
 
     def chunk_frames(self, at_most: int | None = None) -> int:

@@ -14,6 +14,10 @@ def summarize(asset) -> dict:
         n = nodes[i] if isinstance(i, int) and 0 <= i < len(nodes) else None
         return None if n is None else n.name
 
+    instanced_by: dict = {}  # one pass over the nodes, not one per mesh
+    for i, n in enumerate(nodes):
+        if isinstance(n.mesh, int):
+            instanced_by.setdefault(n.mesh, []).append(i)
     meshes = []
     for mi, mesh in enumerate(g.meshes or []):
         prims = []
@@ -32,7 +36,7 @@ def summarize(asset) -> dict:
                 "compression": primitive_compression(g, mi, pi),
             })
         meshes.append({"index": mi, "name": mesh.name, "primitives": prims,
-                       "instanced_by": [i for i, n in enumerate(nodes) if n.mesh == mi]})
+                       "instanced_by": instanced_by.get(mi, [])})
     skins = []
     for si, skin in enumerate(g.skins or []):
         skins.append({

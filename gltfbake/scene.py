@@ -34,6 +34,17 @@ class Hierarchy:
                                        if ch.path != "weights"})
         return 128 * (len(self.parents) + 3 * evaluated)
 
+    def lineage(self, nodes) -> set:
+        """``nodes`` and every ancestor of theirs: the nodes whose channels their world matrices
+        depend on (each node visited once)."""
+        out: set = set()
+        parents = self.parents
+        for n in nodes:
+            while n >= 0 and n not in out:
+                out.add(int(n))
+                n = parents[n]
+        return out
+
     def world(self, times: np.ndarray, clip, needed) -> np.ndarray:
         """World matrices [F, N, 4, 4] at ``times``, exact for the ``needed`` nodes.
 

@@ -234,3 +234,84 @@ def test_info_of_instancing_without_an_attributes_object(tmp_path):
     assert json.loads(r.stdout)["gpu_instancing"] == [{"node": 0, "name": None, "attributes": [], "instances": None}]
     r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz")
     assert r.returncode == 1 and "/nodes/0/extensions/EXT_mesh_gpu_instancing" in r.stderr
+
+
+class _CountingList(list):
+    """A list that counts the elements its iterations hand out (a scan of all nodes counts N)."""
+
+    handed = 0
+
+    def __iter__(self):
+        for x in super().__iter__():
+            _CountingList.handed += 1
+            yield x
+
+
+def _meshes_weighted_by_pointers(path, n: int, duplicate: bool = False) -> None:
+    """``n`` nodes, each with its own one-target mesh, each mesh's weights animated by a
+    /meshes/M/weights pointer channel (all sharing one sampler)."""
+    b = GltfBuilder()
+    pos = b.accessor(TRI, target=ARRAY_BUFFER)
+    delta = b.accessor(np.array([[0, 0, 1]] * 3, np.float32), target=ARRAY_BUFFER)
+    t, w = b.accessor(np.array([0.0, 1.0], np.float32), minmax=True), b.accessor(np.array([0.0, 1.0], np.float32))
+    channels = []
+    for _ in range(n):
+        m = b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}, "targets": [{"POSITION": delta}]}],
+                             "weights": [0.0]})
+        b.node(root=True, mesh=m)
+        channels.append({"sampler": 0, "target": {"path": "pointer",
+                                                  "extensions": {POINTER: {"pointer": f"/meshes/{m}/weights"}}}})
+    if duplicate:
+        channels.append(dict(channels[0]))
+    b.gltf["animations"] = [{"samplers": [{"input": t, "output": w}], "channels": channels}]
+    b.gltf["extensionsUsed"] = [POINTER]
+    b.save(path)
+
+
+def test_mesh_weight_pointers_find_their_nodes_in_one_pass(tmp_path):
+    """3,000 pointer channels on 3,000 meshes: the nodes are scanned once (9 million node visits
+    before: one scan per channel), and every node still follows its mesh's weights."""
+    import gltfbake
+
+    n = 3000
+    _meshes_weighted_by_pointers(tmp_path / "w.glb", n)
+    asset = gltfbake.load(tmp_path / "w.glb")
+    asset.gltf.nodes = _CountingList(asset.gltf.nodes)
+    _CountingList.handed = 0
+    clip = asset.clip(0)
+    assert _CountingList.handed <= 2 * n, _CountingList.handed
+    assert sorted(ch.node for ch in clip.channels) == list(range(n))
+    assert {ch.path for ch in clip.channels} == {"weights"}
+    from gltfbake.info import summarize
+
+    fresh = gltfbake.load(tmp_path / "w.glb")  # info: each mesh's nodes and the clip, from one pass each
+    fresh.gltf.nodes = _CountingList(fresh.gltf.nodes)
+    _CountingList.handed = 0
+    assert summarize(fresh)["meshes"][n - 1]["instanced_by"] == [n - 1]
+    assert _CountingList.handed <= 4 * n, _CountingList.handed
+    _meshes_weighted_by_pointers(tmp_path / "three.glb", 3)
+    baked = gltfbake.load(tmp_path / "three.glb").bake(times=[0.0, 0.5, 1.0])
+    for key in ("node0_mesh0_prim0", "node2_mesh2_prim0"):
+        np.testing.assert_allclose(baked.primitives[key].positions[:, :, 2], [[0] * 3, [0.5] * 3, [1] * 3])
+
+
+def test_a_second_channel_on_the_same_mesh_weights_is_refused(tmp_path):
+    _meshes_weighted_by_pointers(tmp_path / "dup.glb", 2, duplicate=True)
+    r = run("bake", tmp_path / "dup.glb", "-o", tmp_path / "o.npz")
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "/animations/0/channels/2/target: channel 0 already animates mesh 0 weights" in r.stderr
+
+
+@pytest.mark.parametrize("pointer", ["/nodes/00/rotation", "/nodes/\u0660/rotation", "/nodes/0/rotation\n",
+                                     "/nodes/+0/rotation", "/meshes/01/weights", "/nodes/0/rotation/0"])
+def test_pointers_must_be_exact(tmp_path, pointer):
+    """RFC 6901 indexes are ASCII digits without leading zeros (str.isdigit and \\d take
+    Arabic-Indic digits; $ matches before a final newline): all of these animated node 0."""
+    doc, binary = read_gltf(ARM_GLB)
+    as_pointers(doc)
+    doc["animations"][0]["channels"][0]["target"]["extensions"][POINTER]["pointer"] = pointer
+    write_gltf(tmp_path / "bad.glb", doc, binary)
+    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "-a", 0)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert f"/animations/0/channels/0/target/extensions/{POINTER}/pointer: {pointer!r}" in r.stderr, r.stderr
+    assert not (tmp_path / "o.npz").exists()

@@ -667,3 +667,30 @@ def test_a_compressed_view_is_counted_before_it_is_decoded(tmp_path):
     r, peak = run("bake", tmp_path / "view.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 0.5)
     assert r.returncode == 0, r.stderr  # the view decodes (zeros), once: no copy of it
     assert peak < 256 + 200, peak
+
+
+def test_channels_of_nodes_a_bake_does_not_read_are_not_sampled(tmp_path, monkeypatch):
+    """20,000 root nodes, each turned by its own sampler, one of them holding the mesh: the
+    bake evaluates that node's channel once (it evaluated all 20,000, per chunk of frames
+    where their samples passed 64 MB: 10^5 channels took 117 s)."""
+    from gltfbake import animation
+    from gltfbake.builder import GltfBuilder
+
+    n = 20_000
+    b = GltfBuilder()
+    pos = b.accessor(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), target=34962)
+    b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]})
+    t = b.accessor(np.array([0.0, 1.0], np.float32), minmax=True)
+    q = b.accessor(np.array([[0, 0, 0, 1], [0, 0, np.sqrt(0.5), np.sqrt(0.5)]], np.float32))
+    for i in range(n):
+        b.node(root=True, **({"mesh": 0} if i == n // 2 else {}))
+    b.gltf["animations"] = [{"samplers": [{"input": t, "output": q}] * n,
+                             "channels": [{"sampler": i, "target": {"node": i, "path": "rotation"}} for i in range(n)]}]
+    b.save(tmp_path / "roots.glb")
+    calls = []
+    real = animation.Sampler.evaluate
+    monkeypatch.setattr(animation.Sampler, "evaluate", lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
+    baked = gltfbake.load(tmp_path / "roots.glb").bake(fps=30)
+    assert len(calls) == 1, len(calls)
+    p = baked.primitives[f"node{n // 2}_mesh0_prim0"].positions
+    np.testing.assert_allclose(p[-1], [[0, 0, 0], [0, 1, 0], [-1, 0, 0]], atol=1e-6)  # a quarter turn about z
