@@ -81,7 +81,8 @@ class Asset:
         names = [a.name for a in anims]
         if animation in names:
             return names.index(animation)
-        if isinstance(animation, str) and animation.isdigit() and int(animation) < len(anims):
+        if (isinstance(animation, str) and animation.isascii() and animation.isdigit() and len(animation) < 10
+                and int(animation) < len(anims)):  # (isdigit alone takes "²", which int() refuses)
             return int(animation)
         raise self.doc.error(f"no animation named {animation!r}; {self._clip_list()}")
 

@@ -694,3 +694,17 @@ def test_channels_of_nodes_a_bake_does_not_read_are_not_sampled(tmp_path, monkey
     assert len(calls) == 1, len(calls)
     p = baked.primitives[f"node{n // 2}_mesh0_prim0"].positions
     np.testing.assert_allclose(p[-1], [[0, 0, 0], [0, 1, 0], [-1, 0, 0]], atol=1e-6)  # a quarter turn about z
+
+
+@pytest.mark.parametrize("args, code", [(("--tolerance", "1e-3", "--basis", "\u00b2"), 2),
+                                        (("--tolerance", "1e-3", "--basis", "9" * 5000), 2),
+                                        (("-a", "\u00b2"), 1), (("-a", "9" * 5000), 1)])
+def test_numbers_that_only_str_isdigit_takes_are_one_line(tmp_path, args, code):
+    """"²".isdigit() is True and int() refuses it (as it does 5000 digits): exit 70 before."""
+    from shared import invoke
+
+    r = invoke("bake", ARM, "-o", tmp_path / "o.glb", *args)
+    assert r.exit_code == code, r.output
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("error: ") and ("--basis" in line if code == 2 else "no animation named" in line), line
+    assert os.listdir(tmp_path) == []

@@ -112,9 +112,9 @@ def bake_options(fn):
 def _basis(text: str):
     if text in ("auto", "global", "frames"):
         return text
-    if text.isdigit() and int(text) > 0:
+    if text.isascii() and text.isdigit() and len(text) < 10 and int(text) > 0:  # (isdigit alone takes "²")
         return int(text)
-    raise click.BadParameter(f"{text!r}: use auto, global, frames or a positive number of targets", param_hint="'--basis'")
+    raise click.BadParameter(f"{text!r:.40}: use auto, global, frames or a positive number of targets", param_hint="'--basis'")
 
 
 def bake_kwargs(o: dict) -> dict:
