@@ -49,7 +49,7 @@ def _check_header(doc, data, ptr: str) -> None:
     a point cloud of a few hundred bytes can decode to hundreds of millions of points."""
     head = bytes(data[:8])
     if head[:5] != b"DRACO":
-        raise doc.error("the buffer view is not a Draco stream (no DRACO header)", ptr + "/bufferView")
+        raise doc.error("the Draco stream cannot be decoded (its buffer view has no DRACO header)", ptr)
     if len(head) < 8 or head[7] != 1:  # the header's encoder type: 0 point cloud, 1 triangular mesh
         kind = "a point cloud" if head[7:8] == b"\0" else f"encoder type {head[7:8].hex() or 'missing'}"
         raise doc.error(f"the Draco stream is {kind}, not a triangle mesh (only triangle meshes are decoded)", ptr)
