@@ -15,7 +15,7 @@ from .defaults import FIRST_CLIP
 from .errors import ParameterError
 
 
-MAX_INSTANCES = 100_000  # GPU instances of one node baked one by one (each a primitive of its own), at most
+MAX_INSTANCES = 100_000  # GPU instances baked one by one (each a primitive of its own), at most, in all
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class Asset:
         self._clips: dict = {}
         self._skins: dict = {}
         self._instances: dict = {}
+        self.carried: dict = {}  # (mesh, primitive): the vertex sets writers copy (writers.source)
 
     # -- the document -------------------------------------------------------------------------
 
@@ -85,7 +86,8 @@ class Asset:
         names = [a.name for a in anims]
         if animation in names:
             return names.index(animation)
-        if isinstance(animation, str) and animation.isdigit() and int(animation) < len(anims):
+        if (isinstance(animation, str) and animation.isascii() and animation.isdigit() and len(animation) < 10
+                and int(animation) < len(anims)):  # (isdigit alone takes "²", which int() refuses)
             return int(animation)
         raise self._misfit("animation", f"no animation named {animation!r}; {self._clip_list()}")
 
@@ -142,6 +144,7 @@ class Asset:
             found.add(n)
             stack.extend(nodes[n].children or [])
         out: list[Instance] = []
+        copies = 0
         for n in sorted(found):
             m = nodes[n].mesh
             if m is None:
@@ -149,6 +152,11 @@ class Asset:
             if not isinstance(m, int) or not 0 <= m < len(meshes):
                 raise self.doc.error(f"mesh {m!r} does not exist ({len(meshes)} meshes)", f"/nodes/{n}/mesh")
             if gpu_instances and nodes[n].instancing is not None:
+                copies += self.declared_instances(n)
+                if copies > MAX_INSTANCES:  # counted before any is decoded: nodes may share one accessor
+                    raise self.doc.error(f"the scene's nodes have {copies} GPU instances up to here; gltfbake "
+                                         f"bakes at most {MAX_INSTANCES} (--no-instances bakes each node once)",
+                                         f"/nodes/{n}/extensions/EXT_mesh_gpu_instancing")
                 if nodes[n].skin is not None:
                     self.doc.warn("a skinned mesh with GPU instances: baked once, without them (where the "
                                   "instances go relative to the skeleton is not defined)",
@@ -158,6 +166,19 @@ class Asset:
                     continue
             out.append(Instance(n, m))
         return out
+
+    def declared_instances(self, node: int) -> int:
+        """How many copies of its mesh ``node`` bakes as: its GPU instances (the count its
+        EXT_mesh_gpu_instancing accessors declare, nothing decoded), 1 without them or when
+        skinned.  What is malformed is left for :meth:`instance_matrices` to name."""
+        nd = self.gltf.nodes[node]
+        attrs = nd.instancing.get("attributes") if isinstance(nd.instancing, dict) else None
+        if nd.instancing is None or nd.skin is not None or not isinstance(attrs, dict):
+            return 1
+        ptr = f"/nodes/{node}/extensions/EXT_mesh_gpu_instancing/attributes"
+        counts = [self.accessors.meta(attrs[sem], f"{ptr}/{sem}").count
+                  for sem in ("TRANSLATION", "ROTATION", "SCALE") if sem in attrs]
+        return max(counts, default=1)
 
     def instance_matrices(self, node: int) -> np.ndarray:
         """[I, 4, 4] float64: the instance transforms of EXT_mesh_gpu_instancing on ``node``

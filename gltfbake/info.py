@@ -19,13 +19,17 @@ def summarize(asset) -> dict:
         n = nodes[i] if isinstance(i, int) and 0 <= i < len(nodes) else None
         return None if n is None else n.name
 
+    instanced_by: dict = {}  # one pass over the nodes, not one per mesh
+    for i, n in enumerate(nodes):
+        if isinstance(n.mesh, int):
+            instanced_by.setdefault(n.mesh, []).append(i)
     meshes = []
     for mi, mesh in enumerate(g.meshes or []):
         prims = [_primitive(asset, mi, pi, prim) for pi, prim in enumerate(mesh.primitives)]
         meshes.append({"index": mi, "name": mesh.name, "primitives": prims,
                        "vertices": sum(p["vertices"] for p in prims),
                        "triangles": sum(p["triangles"] or 0 for p in prims),
-                       "instanced_by": [i for i, n in enumerate(nodes) if n.mesh == mi]})
+                       "instanced_by": instanced_by.get(mi, [])})
     skins = []
     for si, skin in enumerate(g.skins or []):
         skins.append({
@@ -41,8 +45,7 @@ def summarize(asset) -> dict:
               **{k: v.compression.get(k) for k in ("mode", "filter", "count", "byteStride")
                  if isinstance(v.compression, dict)}}
              for i, v in enumerate(g.bufferViews or []) if v.compression_name]
-    instanced = [{"node": i, "name": n.name, "attributes": sorted((n.instancing or {}).get("attributes") or {})
-                  if isinstance(n.instancing, dict) else [],
+    instanced = [{"node": i, "name": n.name, "attributes": _instancing_attributes(n.instancing),
                   "instances": _instance_count(asset, i)}
                  for i, n in enumerate(nodes) if n.instancing is not None]
     return {
@@ -260,6 +263,11 @@ def format_text(s: dict) -> str:
     if s["extensions_used"]:
         out.append(f"extensions used: {', '.join(s['extensions_used'])}")
     return "\n".join(out)
+
+
+def _instancing_attributes(ext) -> list:
+    attrs = ext.get("attributes") if isinstance(ext, dict) else None
+    return sorted(attrs) if isinstance(attrs, dict) else []  # anything else: the bake says what is wrong
 
 
 def _instance_count(asset, node: int):

@@ -395,7 +395,7 @@ def test_safe_names():
 def test_failed_bakes_leave_nothing_and_rebakes_replace(tmp_path):
     for fmt in ("obj", "pc2", "mdd"):  # refused after the folder would have been made
         r, _ = run("bake", ARM, "-o", tmp_path / fmt, "--format", fmt, "-a", "nosuch")
-        assert r.returncode == 1 and not (tmp_path / fmt).exists(), (fmt, r.stderr)
+        assert r.returncode == 2 and not (tmp_path / fmt).exists(), (fmt, r.stderr)  # a clip the asset lacks
     r, _ = run("bake", ARM, "-o", tmp_path / "new" / "pc", "--format", "pc2", "--times", "0,0.1,0.5")
     assert r.returncode == 2 and not (tmp_path / "new").exists()  # uneven: refused, the parent made for it gone
     r, _ = run("bake", ARM, "-o", tmp_path / "x.gltf", "--times", "0,1e39")
@@ -554,7 +554,7 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     out = tmp_path / ("frames" if "obj" in extra else "out.glb")
     r = shared_run("bake", tmp_path / "far.glb", "-o", out, *extra)
     assert r.returncode == 1 and r.stdout == ""
-    assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
+    assert r.stderr.splitlines() == [f"error: {tmp_path / 'far.glb'}: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr
     assert not out.exists()
 
@@ -578,4 +578,154 @@ def capped_run(args, megabytes, timeout=60):
 def test_batch_patterns_that_make_no_file_name_are_usage_errors(tmp_path, pattern, words):
     r = capped_run(["batch", ARM, "-o", tmp_path / pattern], 600)
     one_error_line(r, 2, "bad pattern", *words)
+# -- 9. what a writer copies from the input stays valid glTF ------------------------------------
+
+def _triangle_with_sets(sets: dict, scale=None):
+    """A moving triangle whose primitive has the vertex sets ``sets`` ({semantic: array})."""
+    from gltfbake.builder import GltfBuilder
+
+    b = GltfBuilder()
+    attrs = {"POSITION": b.accessor(np.array([[-1, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), target=34962)}
+    attrs.update({sem: b.accessor(np.asarray(a, np.float32), target=34962) for sem, a in sets.items()})
+    mesh = b.add("meshes", {"primitives": [{"attributes": attrs}]})
+    node = b.node(root=True, mesh=mesh, **({"scale": scale} if scale else {}))
+    b.clip("move", [(node, "translation", np.array([0.0, 1.0]), np.array([[0, 0, 0], [0, 1, 0]]), "LINEAR")])
+    return b
+
+
+def _uv_accessors(path) -> dict:
+    """{semantic: values} of the TEXCOORD_n of the first mesh of a written .glb (pygltflib)."""
+    import pygltflib
+
+    g = pygltflib.GLTF2().load(str(path))
+    blob = g.binary_blob()
+    out = {}
+    for sem, acc in g.meshes[0].primitives[0].attributes.__dict__.items():
+        if sem.startswith("TEXCOORD_") and acc is not None:
+            a, bv = g.accessors[acc], g.bufferViews[g.accessors[acc].bufferView]
+            start = bv.byteOffset + (a.byteOffset or 0)
+            out[sem] = (a.type, np.frombuffer(blob[start:start + a.count * 8], np.float32).reshape(-1, 2))
+    return out
+
+
+def test_vertex_sets_glTF_forbids_are_left_out_and_the_rest_renumbered_from_0(tmp_path):
+    from tools import validate
+
+    from shared import invoke
+
+    uv = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 1.0]])
+    _triangle_with_sets({"TEXCOORD_0": np.zeros((3, 3)), "TEXCOORD_2": uv}).save(tmp_path / "vec3.glb")
+    _triangle_with_sets({"TEXCOORD_1": uv}).save(tmp_path / "gap.glb")
+    os.mkdir(tmp_path / "o")
+    written = []
+    for name in ("vec3", "gap"):
+        for fmt, out, flags in (("glb", f"{name}.glb", []), ("compact", f"{name}-c.glb", ["--tolerance", "1e-3"]),
+                                ("vat", f"{name}-vat", ["--format", "vat", "--vat-encoding", "png16"])):
+            r = invoke("bake", tmp_path / f"{name}.glb", "-o", tmp_path / "o" / out, *flags)
+            assert r.exit_code == 0, r.output
+            warned = [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")]
+            if name == "vec3":
+                assert len(warned) == 1 and "/meshes/0/primitives/0/attributes/TEXCOORD_0" in warned[0], r.stderr
+                assert "VEC3" in warned[0] and "not copied" in warned[0]
+            else:
+                assert warned == [], r.stderr
+            glb = tmp_path / "o" / out / "mesh.glb" if fmt == "vat" else tmp_path / "o" / out
+            sets = _uv_accessors(glb)
+            # the source's only valid set becomes TEXCOORD_0 (VAT's texel coordinates go in TEXCOORD_1)
+            assert sorted(sets) == (["TEXCOORD_0", "TEXCOORD_1"] if fmt == "vat" else ["TEXCOORD_0"]), sets
+            assert sets["TEXCOORD_0"][0] == "VEC2" and np.array_equal(sets["TEXCOORD_0"][1], uv)
+            if fmt == "vat":
+                assert json.loads((glb.parent / "vat.json").read_text())["primitives"][0]["texcoord"] == "TEXCOORD_1"
+            written.append(glb)
+    for report in validate(*written):
+        bad = [m for m in report["issues"]["messages"] if m["severity"] <= 1]
+        assert bad == [], (report["file"], bad)
+    r = invoke("bake", tmp_path / "vec3.glb", "-o", tmp_path / "strict.glb", "--strict")
+    assert r.exit_code == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert "/meshes/0/primitives/0/attributes/TEXCOORD_0" in r.stderr and not (tmp_path / "strict.glb").exists()
+    _triangle_with_sets({"TEXCOORD_0": np.zeros((4, 2))}).save(tmp_path / "count.glb")
+    r = invoke("bake", tmp_path / "count.glb", "-o", tmp_path / "count-out.glb")
+    assert r.exit_code == 1 and r.stderr.count("\n") == 1 and "TEXCOORD_0 has 4 elements, POSITION has 3" in r.stderr
+    assert not (tmp_path / "count-out.glb").exists()
+
+
+def test_a_bounding_box_float32_cannot_hold_is_refused_by_vat(tmp_path):
+    """Positions of +-3e38 are finite in float32, the box's width (6e38) is not: vat.json would
+    hold Infinity (not JSON) and shaders would decode NaN."""
+    from shared import invoke
+
+    _triangle_with_sets({}, scale=[3e38, 1, 1]).save(tmp_path / "wide.glb")
+    for enc in ("png16", "float32"):
+        r = invoke("bake", tmp_path / "wide.glb", "-o", tmp_path / enc, "--format", "vat", "--vat-encoding", enc,
+                   "--no-normals")
+        assert r.exit_code == 1, r.output
+        assert r.stderr.splitlines() == [f"error: {tmp_path / 'wide.glb'}: node0_mesh0_prim0: its bounding box (-3e+38..3e+38, "
+                                         "0..2, 0..0) is wider than float32 holds; vat.json's bounds.size cannot "
+                                         "be written"], r.stderr
+        assert not (tmp_path / enc).exists()
+
+
+def test_a_compressed_view_is_counted_before_it_is_decoded(tmp_path):
+    """A 256 MiB meshopt ATTRIBUTES view of zeros (a 4 MiB stream: version-0 blocks of zeros
+    are their group headers, 1/64 of the data, then a 32-byte tail) read by a 3-vertex accessor:
+    refused by --max-output-gb 0.25 before decoding, where it was decoded (twice over) and baked."""
+    pytest.importorskip("meshoptimizer", reason='meshoptimizer is not installed (pip install "gltfbake[meshopt]")')
+    stride, count = 16, 16 << 20
+    stream = b"\xa0" + bytes(count * stride // 64 + 32)
+    (tmp_path / "zeros.bin").write_bytes(stream)
+    doc = _tiny_doc()
+    doc["buffers"].append({"byteLength": len(stream), "uri": "zeros.bin"})
+    doc["buffers"].append({"byteLength": count * stride, "extensions": {"EXT_meshopt_compression": {"fallback": True}}})
+    doc["bufferViews"].append({"buffer": 2, "byteLength": count * stride, "byteStride": stride, "extensions": {
+        "EXT_meshopt_compression": {"buffer": 1, "byteLength": len(stream), "count": count, "byteStride": stride,
+                                    "mode": "ATTRIBUTES"}}})
+    doc["accessors"][0]["bufferView"] = 1
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["EXT_meshopt_compression"]
+    (tmp_path / "view.gltf").write_text(json.dumps(doc))
+    r, peak = run("bake", tmp_path / "view.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 0.25)
+    one_error_line(r, 1, "GiB", "--max-output-gb")
+    assert peak < 200, peak
+    r, peak = run("bake", tmp_path / "view.gltf", "-o", tmp_path / "o.npz", "--max-output-gb", 0.5)
+    assert r.returncode == 0, r.stderr  # the view decodes (zeros), once: no copy of it
+    assert peak < 256 + 200, peak
+
+
+def test_channels_of_nodes_a_bake_does_not_read_are_not_sampled(tmp_path, monkeypatch):
+    """20,000 root nodes, each turned by its own sampler, one of them holding the mesh: the
+    bake evaluates that node's channel once (it evaluated all 20,000, per chunk of frames
+    where their samples passed 64 MB: 10^5 channels took 117 s)."""
+    from gltfbake import animation
+    from gltfbake.builder import GltfBuilder
+
+    n = 20_000
+    b = GltfBuilder()
+    pos = b.accessor(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), target=34962)
+    b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]})
+    t = b.accessor(np.array([0.0, 1.0], np.float32), minmax=True)
+    q = b.accessor(np.array([[0, 0, 0, 1], [0, 0, np.sqrt(0.5), np.sqrt(0.5)]], np.float32))
+    for i in range(n):
+        b.node(root=True, **({"mesh": 0} if i == n // 2 else {}))
+    b.gltf["animations"] = [{"samplers": [{"input": t, "output": q}] * n,
+                             "channels": [{"sampler": i, "target": {"node": i, "path": "rotation"}} for i in range(n)]}]
+    b.save(tmp_path / "roots.glb")
+    calls = []
+    real = animation.Sampler.evaluate
+    monkeypatch.setattr(animation.Sampler, "evaluate", lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
+    baked = gltfbake.bake(gltfbake.load(tmp_path / "roots.glb"), fps=30).result()
+    assert len(calls) == 1, len(calls)
+    p = baked.primitives[f"node{n // 2}_mesh0_prim0"].positions
+    np.testing.assert_allclose(p[-1], [[0, 0, 0], [0, 1, 0], [-1, 0, 0]], atol=1e-6)  # a quarter turn about z
+
+
+@pytest.mark.parametrize("args, code", [(("--tolerance", "1e-3", "--basis", "\u00b2"), 2),
+                                        (("--tolerance", "1e-3", "--basis", "9" * 5000), 2),
+                                        (("-a", "\u00b2"), 2), (("-a", "9" * 5000), 2)])
+def test_numbers_that_only_str_isdigit_takes_are_one_line(tmp_path, args, code):
+    """"²".isdigit() is True and int() refuses it (as it does 5000 digits): exit 70 before."""
+    from shared import invoke
+
+    r = invoke("bake", ARM, "-o", tmp_path / "o.glb", *args)
+    assert r.exit_code == code, r.output
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("error: ") and ("--basis" in line if "--basis" in args else "no animation named" in line), line
     assert os.listdir(tmp_path) == []

@@ -85,11 +85,12 @@ class Bake(FrameSource):
         self._strategy = strategy(o.skinning)
         self._world_all: Any = None  # every frame's world matrices, once evaluated (see _world)
         self._samples_all: Any = None  # every frame's channel samples, once evaluated (see _channel_samples)
+        self._lineage: set | None = None  # the nodes whose channels the bake samples (see _channel_samples)
         self.clip = clip = asset.clip(o.animation)
         self.times, self.rule, self.fps_grid = resolve_times(asset, clip, o)
         self.fps = o.fps
+        check_size(asset, o.scene, o.instances, len(self.times), o.normals, o.max_output_bytes)
         instances = asset.instances(o.scene, o.instances)
-        check_size(asset, instances, len(self.times), o.normals, o.max_output_bytes)
         found = [(inst, p, geom) for inst in instances for p in range(len(asset.gltf.meshes[inst.mesh].primitives or []))
                  for geom in [asset.geometry(inst.mesh, p)] if geom is not None]
         if not found:
@@ -196,20 +197,27 @@ class Bake(FrameSource):
         if not everything:
             return hier.world(self.times[start:stop], self._channel_samples(start, stop), self._needed)
         if self._world_all is None:
-            self._world_all = hier.world(self.times, self.clip, self._needed)
+            self._world_all = hier.world(self.times, self._channel_samples(0, len(self.times), cache=False),
+                                         self._needed)
         return self._world_all[start:stop]
 
-    def _channel_samples(self, start: int, stop: int):
-        """The clip's node channels at frames ``start:stop``: sliced from one evaluation over the
-        whole bake where that is small (it is per channel, so very many channels would otherwise
-        cost per chunk), else evaluated for these frames."""
+    def _channel_samples(self, start: int, stop: int, cache: bool = True):
+        """The channels of the bake's nodes and their ancestors (no other node's channel moves
+        what the bake reads) at frames ``start:stop``: sliced from one evaluation over the whole
+        bake where that is small (it is per channel, so very many channels would otherwise cost
+        per chunk), else evaluated for these frames."""
         if self.clip is None:
             return None
+        if self._lineage is None:
+            self._lineage = self.asset.hierarchy.lineage(self._needed)
+        if not cache:
+            return self.clip.sampled(self.times[start:stop], self._lineage)
         if self._samples_all is None:
-            width = sum(3 + (c.path == "rotation") for c in self.clip.channels if c.path != "weights")
+            width = sum(3 + (c.path == "rotation") for c in self.clip.channels
+                        if c.path != "weights" and c.node in self._lineage)
             if len(self.times) * width * 8 > WORLD_CACHE_BYTES:
-                return self.clip.sampled(self.times[start:stop])
-            self._samples_all = self.clip.sampled(self.times)
+                return self.clip.sampled(self.times[start:stop], self._lineage)
+            self._samples_all = self.clip.sampled(self.times, self._lineage)
         return self._samples_all.frames(start, stop)
 
     @property
