@@ -1,11 +1,6 @@
-import os
-import sys
-
 import pytest
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from gltfbake.builder import GltfBuilder  # noqa: E402
+from gltfbake.builder import GltfBuilder
 
 
 @pytest.fixture

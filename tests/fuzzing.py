@@ -19,13 +19,12 @@ import sys
 import time
 import warnings
 
+import numpy as np
+
+import gltfbake
+from gltfbake.errors import GltfbakeError
+
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-
-import numpy as np  # noqa: E402
-
-import gltfbake  # noqa: E402
-from gltfbake.errors import GltfbakeError  # noqa: E402
 
 SPECIALS = [None, True, False, 0, -1, 1, 2, 3, 4, 5, 6, 7, 255, 65535, 2**31, 2**32 + 1, 10**12, -(10**12), 0.5, -0.0,
             1e-300, 1e300, float("nan"), float("inf"), "", "x", "SCALAR", "VEC4", "MAT4", "LINEAR", "CUBICSPLINE",

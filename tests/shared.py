@@ -27,13 +27,43 @@ def run(*args, cwd=None, timeout=300, env=None):
                           cwd=cwd, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
 
 
-def invoke(*args):
-    """``gltfbake ARGS`` in this process (click's CliRunner: exit_code, stdout, stderr)."""
+def invoke(*args, env=None, cwd=None):
+    """``gltfbake ARGS`` in this process (click's CliRunner), as ``run`` would see it without the
+    cost of a new interpreter: exit_code (also as returncode), stdout and stderr apart.
+
+    ``env`` is laid over os.environ and ``cwd`` is the working directory, both for this call only.
+    Warnings are shown as a fresh process shows them (Python's default filters, printed on
+    stderr), not caught by pytest's filters; the filters, like the signal handlers (Main), are
+    restored afterwards.  An exception the command does not turn into an exit status is raised
+    here: a process would have printed a traceback, never a quiet exit 1."""
+    import warnings
+
     from click.testing import CliRunner
 
     from gltfbake.cli import main
 
-    return CliRunner().invoke(main, list(map(str, args)))
+    with contextlib.chdir(cwd or os.getcwd()), warnings.catch_warnings():
+        _fresh_warnings()
+        r = CliRunner().invoke(main, list(map(str, args)), env=env, prog_name="gltfbake")
+    if r.exception is not None and not isinstance(r.exception, SystemExit):
+        raise r.exception
+    r.returncode = r.exit_code
+    return r
+
+
+def _fresh_warnings():
+    """Python's own warnings filters and output (as with PYTHONWARNINGS empty), in place of pytest's."""
+    import warnings
+
+    warnings.resetwarnings()
+    for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
+        warnings.filterwarnings("ignore", category=category, append=True)
+    warnings.filterwarnings("default", category=DeprecationWarning, module="__main__")
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+    warnings.showwarning = show
 
 
 def diag(p) -> float:
@@ -148,13 +178,13 @@ def full_disk(folder, size: str = "64k"):
         subprocess.run(["umount", str(folder)], capture_output=True)
 
 
-def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=None) -> tuple[int, str]:
+def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=None, again=None) -> tuple[int, str]:
     """Run ``gltfbake ARGS`` in a child process and send it ``sig`` as soon as ``ready(stderr so
     far)`` is true (an observable state, never a fixed wait); returns (exit status, stderr).
 
     A run that ends before the signal lands (a fast machine) is tried again, up to ``attempts``
-    times; then the test is skipped with that reason.  ``ready`` is polled every 20 ms for at
-    most ``timeout`` seconds."""
+    times (``again()``, if given, first puts back what that run replaced); then the test is
+    skipped with that reason.  ``ready`` is polled every 20 ms for at most ``timeout`` seconds."""
     import subprocess
     import threading
     import time
@@ -180,4 +210,6 @@ def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=N
         reader.join(timeout)
         if signalled and p.returncode != 0:
             return p.returncode, seen.decode(errors="replace")
+        if again is not None:
+            again()
     pytest.skip(f"the command ended before the signal could land, {attempts} times: {' '.join(map(str, args))}")

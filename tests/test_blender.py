@@ -10,20 +10,19 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from shared import REPO, asset_file, diag, shared_dir
+from shared import invoke as cli
 
 SAMPLES = os.path.join(REPO, "samples")
 DUMP = os.path.join(REPO, "tests", "blender", "dump.py")
 
 
 def bake(*args):
-    r = subprocess.run([sys.executable, "-m", "gltfbake", "bake", *map(str, args), "-q"], capture_output=True,
-                       text=True)
+    r = cli("bake", *args, "-q")
     assert r.returncode == 0, r.stderr
 
 

@@ -5,7 +5,8 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, TWIST, asset_file, diag, full_disk, read_gltf, run, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, diag, full_disk, read_gltf, shared_dir
+from shared import invoke as cli
 from tools import three_bake, validate
 
 
@@ -38,8 +39,8 @@ def test_fox_all_clips_at_1e_4_is_a_quarter_of_the_exact_replay(tmp_path):
         pytest.skip("../shared (the third-party assets) is not beside this clone")
     fox = asset_file("Fox")
     exact, small = tmp_path / "exact.glb", tmp_path / "small.glb"
-    assert run("bake", fox, "-o", exact, "--all-animations", "-q").returncode == 0
-    r = run("bake", fox, "-o", small, "--all-animations", "--tolerance", "1e-4")
+    assert cli("bake", fox, "-o", exact, "--all-animations", "-q").returncode == 0
+    r = cli("bake", fox, "-o", small, "--all-animations", "--tolerance", "1e-4")
     assert r.returncode == 0, r.stderr
     assert "compact replay: kept" in r.stderr and "of the exact replay" in r.stderr
     assert os.path.getsize(small) <= 0.25 * os.path.getsize(exact), (os.path.getsize(small), os.path.getsize(exact))
@@ -50,7 +51,7 @@ def test_fox_all_clips_at_1e_4_is_a_quarter_of_the_exact_replay(tmp_path):
     assert extras["max_position_error"] <= 1e-4
     if extras["quantised"]:
         assert doc["extensionsRequired"] == ["KHR_mesh_quantization"] and "KHR_mesh_quantization" in doc["extensionsUsed"]
-    assert run("bake", fox, "-o", tmp_path / "ref.npz", "--all-animations", "-q").returncode == 0
+    assert cli("bake", fox, "-o", tmp_path / "ref.npz", "--all-animations", "-q").returncode == 0
     worst = check_playback(tmp_path, small, tmp_path / "ref.npz", 1e-4, ["Survey", "Walk", "Run"])
     assert worst > 0  # a compact replay is not the exact one: the comparison measured something
 
@@ -58,7 +59,7 @@ def test_fox_all_clips_at_1e_4_is_a_quarter_of_the_exact_replay(tmp_path):
 @pytest.mark.parametrize("basis", ["frames", "3", "auto"])
 def test_basis_modes_play_back_within_the_tolerance(tmp_path, basis):
     out = tmp_path / "a.glb"
-    r = run("bake", ARM_GLB, "-o", out, "-a", "bend", "--tolerance", "1e-2", "--basis", basis)
+    r = cli("bake", ARM_GLB, "-o", out, "-a", "bend", "--tolerance", "1e-2", "--basis", basis)
     assert r.returncode == 0, r.stderr
     (report,) = validate(out)
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
@@ -69,7 +70,7 @@ def test_basis_modes_play_back_within_the_tolerance(tmp_path, basis):
         assert targets == 3  # a fixed K is kept even where it misses the tolerance: it is then reported
     else:
         assert compact["max_position_error"] <= 1e-2
-        assert run("bake", ARM_GLB, "-o", tmp_path / "ref.npz", "-a", "bend", "-q").returncode == 0
+        assert cli("bake", ARM_GLB, "-o", tmp_path / "ref.npz", "-a", "bend", "-q").returncode == 0
         check_playback(tmp_path, out, tmp_path / "ref.npz", 1e-2, [None])
     if basis == "frames":
         assert targets == compact["frames_kept"] < compact["frames_baked"]  # the smooth bend needs few frames
@@ -85,7 +86,7 @@ def test_normals_are_fitted_and_their_error_reported(tmp_path):
     (key,) = ref.primitives
     for basis in ("frames", "auto"):
         out = tmp_path / f"{basis}.glb"
-        r = run("bake", TWIST, "-o", out, "--tolerance", "1e-2", "--basis", basis)
+        r = cli("bake", TWIST, "-o", out, "--tolerance", "1e-2", "--basis", basis)
         assert r.returncode == 0, r.stderr
         doc = glb_json(out)
         compact = doc["asset"]["extras"]["gltfbake"]["compact"]
@@ -102,24 +103,24 @@ def test_normals_are_fitted_and_their_error_reported(tmp_path):
 
 def test_without_tolerance_the_replay_is_the_exact_one(tmp_path):
     a, b = tmp_path / "a.glb", tmp_path / "b.glb"
-    assert run("bake", ARM_GLB, "-o", a, "-q").returncode == 0
-    assert run("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto").returncode == 0
+    assert cli("bake", ARM_GLB, "-o", a, "-q").returncode == 0
+    assert cli("bake", ARM_GLB, "-o", b, "-q", "--basis", "auto").returncode == 0
     assert a.read_bytes() == b.read_bytes() and "compact" not in glb_json(a)["asset"]["extras"]["gltfbake"]
-    r = run("bake", ARM_GLB, "-o", tmp_path / "c.glb", "--tolerance", "1e-3", "--interpolation", "step")
+    r = cli("bake", ARM_GLB, "-o", tmp_path / "c.glb", "--tolerance", "1e-3", "--interpolation", "step")
     assert r.returncode == 2 and "linearly" in r.stderr
-    assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "0").returncode == 2
-    assert run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-3", "--basis", "x").returncode == 2
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "0").returncode == 2
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-3", "--basis", "x").returncode == 2
 
 
 def test_a_tolerance_that_allows_everything_keeps_the_first_frame(tmp_path):
     out = tmp_path / "c.glb"
-    r = run("bake", ARM_GLB, "-o", out, "--tolerance", "1e300")
+    r = cli("bake", ARM_GLB, "-o", out, "--tolerance", "1e300")
     assert r.returncode == 0, r.stderr
     compact = glb_json(out)["asset"]["extras"]["gltfbake"]["compact"]
     assert compact["frames_kept"] == 2 and max(compact["targets"].values()) == 0
     (report,) = validate(out)
     assert report["issues"]["numErrors"] == 0
-    r = run("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-300")
+    r = cli("bake", ARM_GLB, "-o", tmp_path / "d.glb", "--tolerance", "1e-300")
     assert r.returncode == 2 and r.stderr.startswith("error: no compact replay") and not (tmp_path / "d.glb").exists()
 
 
@@ -133,14 +134,14 @@ def test_mixed_8_and_16_bit_targets_validate_and_play_back(tmp_path):
     rig = tmp_path / "rig.glb"
     scalable_rig(3000, 8, 4, 2.0).save(rig)
     out = tmp_path / "c.glb"
-    r = run("bake", rig, "-o", out, "--tolerance", "1e-3")
+    r = cli("bake", rig, "-o", out, "--tolerance", "1e-3")
     assert r.returncode == 0, r.stderr
     compact = glb_json(out)["asset"]["extras"]["gltfbake"]["compact"]
     assert compact["position_targets"].get("int8") and compact["position_targets"].get("int16"), compact
     assert set(compact["normal_targets"]) & {"int8", "int16"}, compact
     (report,) = validate(out)
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
-    assert run("bake", rig, "-o", tmp_path / "ref.npz", "-q").returncode == 0
+    assert cli("bake", rig, "-o", tmp_path / "ref.npz", "-q").returncode == 0
     check_playback(tmp_path, out, tmp_path / "ref.npz", 1e-3, [None])
     with np.load(tmp_path / "ref.npz") as d:
         times, (key,) = d["times"], [k[:-len("/normals")] for k in d.files if k.endswith("/normals")]
@@ -159,11 +160,11 @@ def test_regions_are_sparse_targets_smaller_than_one_basis_and_play_back(tmp_pat
 
     rig = tmp_path / "rig.glb"
     scalable_rig(4000, 16, 4, 2.0).save(rig)
-    assert run("bake", rig, "-o", tmp_path / "ref.npz", "-q").returncode == 0
+    assert cli("bake", rig, "-o", tmp_path / "ref.npz", "-q").returncode == 0
     sizes = {}
     for basis in ("auto", "global"):
         out = tmp_path / f"{basis}.glb"
-        r = run("bake", rig, "-o", out, "--tolerance", "1e-3", "--basis", basis)
+        r = cli("bake", rig, "-o", out, "--tolerance", "1e-3", "--basis", basis)
         assert r.returncode == 0, r.stderr
         sizes[basis] = os.path.getsize(out)
         (report,) = validate(out)
@@ -201,7 +202,7 @@ def test_compact_bytes_do_not_depend_on_the_thread_count(tmp_path):
     out = {}
     for threads in ("1", "2"):
         out[threads] = tmp_path / f"t{threads}.glb"
-        r = run("bake", rig, "-o", out[threads], "--tolerance", "1e-3", env={"GLTFBAKE_THREADS": threads})
+        r = cli("bake", rig, "-o", out[threads], "--tolerance", "1e-3", env={"GLTFBAKE_THREADS": threads})
         assert r.returncode == 0, r.stderr
     assert out["1"].read_bytes() == out["2"].read_bytes()
 
@@ -407,13 +408,13 @@ def test_misuse_of_a_compact_replay_is_one_line_and_leaves_nothing(tmp_path):
     src = tmp_path / "arm.glb"
     original = open(ARM_GLB, "rb").read()
     src.write_bytes(original)
-    r = run("bake", src, "-o", src, "--tolerance", "1e-3")
+    r = cli("bake", src, "-o", src, "--tolerance", "1e-3")
     assert r.returncode == 2 and len(r.stderr.splitlines()) == 1 and src.read_bytes() == original
     out = tmp_path / "c.glb"
-    assert run("bake", src, "-o", out, "--tolerance", "1e-3", "-q").returncode == 0
+    assert cli("bake", src, "-o", out, "--tolerance", "1e-3", "-q").returncode == 0
     first = out.read_bytes()
-    assert run("bake", src, "-o", out, "--tolerance", "1e-3", "-q").returncode == 0 and out.read_bytes() == first
+    assert cli("bake", src, "-o", out, "--tolerance", "1e-3", "-q").returncode == 0 and out.read_bytes() == first
     with full_disk(tmp_path / "full", "8k") as full:
-        r = run("bake", src, "-o", full / "c.glb", "--tolerance", "1e-3")
+        r = cli("bake", src, "-o", full / "c.glb", "--tolerance", "1e-3")
         assert r.returncode == 3 and len(r.stderr.splitlines()) == 1, r.stderr
         assert os.listdir(full) == []

@@ -14,7 +14,8 @@ import os
 import numpy as np
 import pytest
 
-from shared import asset_file, diag, read_gltf, require_shared, run, write_gltf
+from shared import asset_file, diag, read_gltf, require_shared, write_gltf
+from shared import invoke as cli
 from tools import compressed, decompressed
 
 pytest.importorskip("DracoPy", reason='DracoPy is not installed (pip install "gltfbake[draco]")')
@@ -82,7 +83,7 @@ def quantisation_bound(src_doc: dict, bits: dict, extent: float, d: float, influ
 
 def bake(path, clip, tmp, name):
     out = os.path.join(tmp, f"{name}.npz")
-    r = run("bake", path, "-o", out, "-a", clip, "--fps", FPS)
+    r = cli("bake", path, "-o", out, "-a", clip, "--fps", FPS)
     assert r.returncode == 0, r.stderr
     with np.load(out) as f:
         man = json.loads(f["manifest"].item())
@@ -158,7 +159,7 @@ def test_corrupt_compressed_streams_are_one_line_naming_the_element(tmp_path):
         data[start:start + ext["byteLength"]] = bytes([0xA5]) * ext["byteLength"]
         bad = tmp_path / f"bad_{variant}.glb"
         write_gltf(bad, doc, bytes(data))
-        r = run("bake", bad, "-o", tmp_path / "out.npz", "--frames", 2)
+        r = cli("bake", bad, "-o", tmp_path / "out.npz", "--frames", 2)
         assert r.returncode == 1, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and pointer in r.stderr, r.stderr
         assert not (tmp_path / "out.npz").exists()
@@ -177,9 +178,9 @@ def test_fallback_buffer_is_never_read(tmp_path):
     for b in fallback:
         b["uri"] = "no-such-file.bin"
     (tmp_path / "fox.gltf").write_text(json.dumps(doc))
-    r = run("bake", tmp_path / "fox.gltf", "-o", tmp_path / "out.npz", "--frames", 3)
+    r = cli("bake", tmp_path / "fox.gltf", "-o", tmp_path / "out.npz", "--frames", 3)
     assert r.returncode == 0, r.stderr
-    r = run("bake", tmp_path / "fox.gltf", "-o", tmp_path / "out.npz", "--frames", 3, "--depfile", tmp_path / "d")
+    r = cli("bake", tmp_path / "fox.gltf", "-o", tmp_path / "out.npz", "--frames", 3, "--depfile", tmp_path / "d")
     assert "no-such-file" not in (tmp_path / "d").read_text()
 
 

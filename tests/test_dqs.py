@@ -11,7 +11,8 @@ import gltfbake
 from gltfbake import Bake
 from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
-from shared import ARM_GLB, TWIST, asset_file, diag, run, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, diag, shared_dir
+from shared import invoke as cli
 
 pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install usd-core; the test extra has it)")
 from pxr import Gf, UsdSkel, Vt  # noqa: E402
@@ -215,13 +216,13 @@ def test_dqs_keeps_the_twisted_bars_radius_where_lbs_collapses_it(tmp_path):
 
 
 def test_the_command_line_records_the_method(tmp_path):
-    r = run("bake", TWIST, "-o", tmp_path / "d.npz", "--skinning", "dqs", "-q")
+    r = cli("bake", TWIST, "-o", tmp_path / "d.npz", "--skinning", "dqs", "-q")
     assert r.returncode == 0, r.stderr
     import json
 
     with np.load(tmp_path / "d.npz") as d:
         assert json.loads(d["manifest"].item())["skinning"].startswith("dqs")
-    r = run("bake", TWIST, "-o", tmp_path / "d.glb", "--skinning", "dqs", "-q")
+    r = cli("bake", TWIST, "-o", tmp_path / "d.glb", "--skinning", "dqs", "-q")
     from pygltflib import GLTF2
 
     assert GLTF2.load(str(tmp_path / "d.glb")).asset.extras["gltfbake"]["skinning"] == "dqs"

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from shared import ARM_GLB, asset_file, read_gltf, run, shared_dir, write_gltf
+from shared import ARM_GLB, asset_file, read_gltf, shared_dir, write_gltf
+from shared import invoke as cli
 
 from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
 
@@ -49,8 +50,8 @@ def test_pointer_channels_bake_byte_for_byte_like_the_core_paths(tmp_path, name,
     write_gltf(ptr / base, as_pointers(doc, mesh_weights), binary)
     clips = len(doc.get("animations", []))
     for clip in range(clips):
-        a = run("bake", orig / base, "-o", tmp_path / "a.npz", "-a", clip, "--fps", 10)
-        b = run("bake", ptr / base, "-o", tmp_path / "b.npz", "-a", clip, "--fps", 10)
+        a = cli("bake", orig / base, "-o", tmp_path / "a.npz", "-a", clip, "--fps", 10)
+        b = cli("bake", ptr / base, "-o", tmp_path / "b.npz", "-a", clip, "--fps", 10)
         assert a.returncode == 0 and b.returncode == 0, b.stderr
         assert b.stderr.replace("b.npz", "a.npz") == a.stderr  # no warning about the pointers
         assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes(), f"clip {clip}"
@@ -63,16 +64,16 @@ def test_pointers_to_other_properties_are_reported_and_ignored(tmp_path):
         POINTER: {"pointer": "/materials/0/pbrMetallicRoughness/roughnessFactor"}}}})
     doc["extensionsUsed"] = [POINTER]
     write_gltf(tmp_path / "m.glb", doc, binary)
-    r = run("bake", tmp_path / "m.glb", "-o", tmp_path / "m.npz", "-a", 0, "--fps", 10)
+    r = cli("bake", tmp_path / "m.glb", "-o", tmp_path / "m.npz", "-a", 0, "--fps", 10)
     assert r.returncode == 0, r.stderr
     warnings = [line for line in r.stderr.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1 and "/materials/0/pbrMetallicRoughness/roughnessFactor" in warnings[0], r.stderr
-    assert run("bake", ARM_GLB, "-o", tmp_path / "ref.npz", "-a", 0, "--fps", 10).returncode == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "ref.npz", "-a", 0, "--fps", 10).returncode == 0
     with np.load(tmp_path / "m.npz") as m, np.load(tmp_path / "ref.npz") as ref:
         for k in ref.files:
             if k != "manifest":
                 np.testing.assert_array_equal(m[k], ref[k])
-    info = run("info", tmp_path / "m.glb")
+    info = cli("info", tmp_path / "m.glb")
     assert "roughnessFactor" in info.stdout, info.stdout
 
 
@@ -82,7 +83,7 @@ def test_bad_pointers_are_one_line_errors(tmp_path, pointer, word):
     as_pointers(doc)
     doc["animations"][0]["channels"][0]["target"]["extensions"][POINTER]["pointer"] = pointer
     write_gltf(tmp_path / "bad.glb", doc, binary)
-    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "-a", 0)
+    r = cli("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "-a", 0)
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert f"/animations/0/channels/0/target/extensions/{POINTER}/pointer" in r.stderr and word in r.stderr
 
@@ -113,7 +114,7 @@ def instanced_asset(path, skinned=False):
 def test_each_gpu_instance_is_baked_in_its_node_frame(tmp_path):
     instanced_asset(tmp_path / "inst.glb")
     times = [0.0, 0.25, 1.0]
-    r = run("bake", tmp_path / "inst.glb", "-o", tmp_path / "inst.npz", "--times", ",".join(map(str, times)))
+    r = cli("bake", tmp_path / "inst.glb", "-o", tmp_path / "inst.npz", "--times", ",".join(map(str, times)))
     assert r.returncode == 0, r.stderr
     with np.load(tmp_path / "inst.npz") as d:
         man = json.loads(d["manifest"].item())
@@ -125,12 +126,12 @@ def test_each_gpu_instance_is_baked_in_its_node_frame(tmp_path):
                 local = INST_R[i].apply(TRI * INST_S[i]) + INST_T[i]
                 expected = node_r.apply(local) + NODE_T
                 np.testing.assert_allclose(d[f"node0_mesh0_prim0_inst{i}/positions"][f], expected, atol=2e-6)
-    r = run("bake", tmp_path / "inst.glb", "-o", tmp_path / "one.npz", "--times", "0.25", "--no-instances")
+    r = cli("bake", tmp_path / "inst.glb", "-o", tmp_path / "one.npz", "--times", "0.25", "--no-instances")
     assert r.returncode == 0, r.stderr
     with np.load(tmp_path / "one.npz") as d:
         np.testing.assert_allclose(d["node0_mesh0_prim0/positions"][0],
                                    Rotation.from_euler("y", 22.5, degrees=True).apply(TRI) + NODE_T, atol=2e-6)
-    r = run("bake", tmp_path / "inst.glb", "-o", tmp_path / "loc.npz", "--times", "0.25", "--space", "local")
+    r = cli("bake", tmp_path / "inst.glb", "-o", tmp_path / "loc.npz", "--times", "0.25", "--space", "local")
     with np.load(tmp_path / "loc.npz") as d:
         np.testing.assert_allclose(d["node0_mesh0_prim0_inst2/positions"][0], INST_R[2].apply(TRI * INST_S[2]) + INST_T[2],
                                    atol=2e-6)
@@ -142,7 +143,7 @@ def test_instance_attributes_are_checked(tmp_path):
     ext = doc["nodes"][0]["extensions"]["EXT_mesh_gpu_instancing"]
     doc["accessors"][ext["attributes"]["SCALE"]]["count"] = 2
     write_gltf(tmp_path / "bad.glb", doc, binary)
-    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "--frames", 2)
+    r = cli("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "--frames", 2)
     assert r.returncode == 1 and "/nodes/0/extensions/EXT_mesh_gpu_instancing/attributes/SCALE" in r.stderr, r.stderr
 
 
@@ -160,17 +161,17 @@ def two_scenes(path):
 
 def test_scene_option_bakes_another_scene(tmp_path):
     two_scenes(tmp_path / "s.glb")
-    r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "d.npz", "-a", "none")
+    r = cli("bake", tmp_path / "s.glb", "-o", tmp_path / "d.npz", "-a", "none")
     assert r.returncode == 0, r.stderr
     with np.load(tmp_path / "d.npz") as d:
         assert [k for k in d.files if k.endswith("/positions")] == ["node0_mesh0_prim0/positions"]
-    r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "s1.npz", "-a", "none", "--scene", 1)
+    r = cli("bake", tmp_path / "s.glb", "-o", tmp_path / "s1.npz", "-a", "none", "--scene", 1)
     assert r.returncode == 0, r.stderr
     with np.load(tmp_path / "s1.npz") as d:
         assert [k for k in d.files if k.endswith("/positions")] == ["node1_mesh1_prim0/positions"]
         np.testing.assert_array_equal(d["node1_mesh1_prim0/positions"][0], TRI * 2 + [0, 0, 7])
         assert json.loads(d["manifest"].item())["scene"] == 1
-    r = run("bake", tmp_path / "s.glb", "-o", tmp_path / "x.npz", "--scene", 5)
+    r = cli("bake", tmp_path / "s.glb", "-o", tmp_path / "x.npz", "--scene", 5)
     assert r.returncode == 1 and "scene 5 does not exist" in r.stderr and "'other'" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
@@ -183,7 +184,7 @@ def test_too_many_instances_are_refused_before_they_are_baked(tmp_path):
     ext = {"attributes": {"TRANSLATION": b.accessor(np.zeros((MAX_INSTANCES + 1, 3), np.float32))}}
     b.node(root=True, mesh=0, extensions={"EXT_mesh_gpu_instancing": ext})
     b.save(tmp_path / "many.glb")
-    r = run("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz")
+    r = cli("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz")
     assert r.returncode == 1 and "--no-instances" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "m.npz").exists()
-    assert run("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz", "--no-instances").returncode == 0
+    assert cli("bake", tmp_path / "many.glb", "-o", tmp_path / "m.npz", "--no-instances").returncode == 0

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from shared import ARM, asset_file, outputs, run, shared_dir
+from shared import ARM, asset_file, outputs, shared_dir
+from shared import invoke as cli
 
 TETRA = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
 TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.uint16)  # outward, counter-clockwise
@@ -56,7 +57,7 @@ def tetra_asset(path, spin=True, extra_vertex=False, colours=False, uv=False, na
 
 def test_flat_normals_are_per_face_in_npz_and_obj(tmp_path):
     src = tetra_asset(tmp_path / "t.glb")
-    assert run("bake", src, "-o", tmp_path / "t.npz", "--frames", 4).returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "t.npz", "--frames", 4).returncode == 0
     with np.load(tmp_path / "t.npz") as d:
         key = "node0_mesh0_prim0"
         assert f"{key}/normals" not in d.files
@@ -68,7 +69,7 @@ def test_flat_normals_are_per_face_in_npz_and_obj(tmp_path):
     np.testing.assert_allclose(fn, cross / np.linalg.norm(cross, axis=-1, keepdims=True), atol=1e-6)
     centre = pos.mean(axis=1, keepdims=True)
     assert np.all(np.einsum("fti,fti->ft", fn, tri.mean(axis=2) - centre) > 0)  # outward
-    r = run("bake", src, "-o", tmp_path / "o", "--format", "obj", "--frames", 4)
+    r = cli("bake", src, "-o", tmp_path / "o", "--format", "obj", "--frames", 4)
     assert r.returncode == 0, r.stderr
     v, _, vn, faces, _ = parse_obj(tmp_path / "o" / "t_0002.obj")
     assert len(v) == 4 and len(vn) == 4  # one vn per face
@@ -93,7 +94,7 @@ def test_obj_faces_index_only_lines_that_exist(tmp_path):
                                                             minmax=False)}
         b.node(root=True, mesh=b.add("meshes", {"primitives": [prim]}))
     b.save(tmp_path / "mix.glb")
-    assert run("bake", tmp_path / "mix.glb", "-o", tmp_path / "o", "--format", "obj").returncode == 0
+    assert cli("bake", tmp_path / "mix.glb", "-o", tmp_path / "o", "--format", "obj").returncode == 0
     v, vt, vn, faces, objects = parse_obj(tmp_path / "o" / "mix_0000.obj")
     assert len(objects) == 4 and len(vt) == 8 and len(v) == 16
     assert faces[:, :, 0].max() <= len(v) and faces[:, :, 1].max() <= len(vt) and faces[:, :, 2].max() <= len(vn)
@@ -110,7 +111,7 @@ def test_obj_vertex_colours_and_material_names(tmp_path):
     import trimesh
 
     src = tetra_asset(tmp_path / "c.glb", colours=True)
-    assert run("bake", src, "-o", tmp_path / "o", "--format", "obj", "-a", "none").returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "o", "--format", "obj", "-a", "none").returncode == 0
     mesh = trimesh.load(tmp_path / "o" / "c_0000.obj", process=False, maintain_order=True)
     rgba = np.linspace(0, 1, 16).reshape(4, 4)
     np.testing.assert_allclose(mesh.visual.vertex_colors[:, :3] / 255.0, rgba[:, :3], atol=1 / 255 + 1e-6)
@@ -120,7 +121,7 @@ def test_obj_vertex_colours_and_material_names(tmp_path):
         prim = {"attributes": {"POSITION": b.accessor(TETRA + [i, 0, 0], target=ARRAY_BUFFER)}, "material": i}
         b.node(root=True, mesh=b.add("meshes", {"primitives": [prim]}))
     b.save(tmp_path / "m.glb")
-    assert run("bake", tmp_path / "m.glb", "-o", tmp_path / "m", "--format", "obj").returncode == 0
+    assert cli("bake", tmp_path / "m.glb", "-o", tmp_path / "m", "--format", "obj").returncode == 0
     mtl = open(tmp_path / "m" / "m.mtl").read()
     assert [ln.split()[1] for ln in mtl.splitlines() if ln.startswith("newmtl")] == \
         ["Skin_Tone", "skin_tone_2", "_x", "material3"]
@@ -129,7 +130,7 @@ def test_obj_vertex_colours_and_material_names(tmp_path):
 def test_point_caches_come_with_a_rest_mesh_of_the_same_vertices(tmp_path):
     src = tetra_asset(tmp_path / "t.glb", extra_vertex=True, uv=True)  # vertex 4: no triangle uses it
     for fmt in ("pc2", "mdd"):
-        r = run("bake", src, "-o", tmp_path / fmt, "--format", fmt, "--fps", 10)
+        r = cli("bake", src, "-o", tmp_path / fmt, "--format", fmt, "--fps", 10)
         assert r.returncode == 0, r.stderr
         files = sorted(outputs(tmp_path / fmt), key=lambda f: f.endswith(fmt))
         assert files == ["t_node0_mesh0_prim0.obj", f"t_node0_mesh0_prim0.{fmt}"]
@@ -149,8 +150,8 @@ def test_pc2_keeps_an_end_sample_on_the_grid(tmp_path):
     if not shared_dir():
         pytest.skip("../shared is not beside this clone")
     src = asset_file("AnimatedMorphCube")
-    assert run("bake", src, "-o", tmp_path / "m.npz").returncode == 0
-    r = run("bake", src, "-o", tmp_path / "pc", "--format", "pc2")
+    assert cli("bake", src, "-o", tmp_path / "m.npz").returncode == 0
+    r = cli("bake", src, "-o", tmp_path / "pc", "--format", "pc2")
     assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
     with np.load(tmp_path / "m.npz") as d:
         n = len(d["times"])
@@ -162,7 +163,7 @@ def test_pc2_keeps_an_end_sample_on_the_grid(tmp_path):
 
 
 def test_the_summary_counts_frames_written(tmp_path):
-    r = run("bake", ARM, "-o", tmp_path / "pc", "--format", "pc2", "-a", "wave", "--fps", 4.4)
+    r = cli("bake", ARM, "-o", tmp_path / "pc", "--format", "pc2", "-a", "wave", "--fps", 4.4)
     assert r.returncode == 0 and "off the 4.4 fps grid" in r.stderr
     assert ", 9 frames," in r.stderr  # 10 baked, the off-grid end not written
 
@@ -170,7 +171,7 @@ def test_the_summary_counts_frames_written(tmp_path):
 def test_single_clip_replay_names_its_clip(tmp_path):
     from pygltflib import GLTF2
 
-    assert run("bake", ARM, "-o", tmp_path / "r.glb", "-a", "wave", "--fps", 5).returncode == 0
+    assert cli("bake", ARM, "-o", tmp_path / "r.glb", "-a", "wave", "--fps", 5).returncode == 0
     g = GLTF2.load(str(tmp_path / "r.glb"))
     assert g.asset.extras["gltfbake"]["clips"][0]["name"] == "wave" and g.animations[0].name == "wave"
 

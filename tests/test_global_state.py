@@ -7,6 +7,7 @@ import numpy as np
 
 import gltfbake
 from shared import ARM
+from shared import invoke as cli
 
 
 def test_the_cli_leaves_the_warning_machinery_as_it_found_it(tmp_path):
@@ -43,15 +44,43 @@ def test_two_bakes_on_two_threads_give_the_bytes_of_one(tmp_path):
 
 
 def test_bad_thread_count_in_the_environment_is_a_usage_error(tmp_path):
-    import subprocess
-    import sys
-
-    r = subprocess.run([sys.executable, "-m", "gltfbake", "bake", ARM, "-o", tmp_path / "a.npz"], capture_output=True,
-                       text=True, env={**os.environ, "GLTFBAKE_THREADS": "abc"})
+    r = cli("bake", ARM, "-o", tmp_path / "a.npz", env={"GLTFBAKE_THREADS": "abc"})
     assert r.returncode == 2 and r.stderr.startswith("error: GLTFBAKE_THREADS")
+    assert os.listdir(tmp_path) == []
 
 
-def test_the_pytest_plugin_does_not_set_environment_variables():
-    from gltfbake.testing import UPDATE_ENV
+def test_the_update_option_stays_inside_the_pytest_plugin(tmp_path, request):
+    """--gltfbake-update-golden reaches the plugin's own golden checks but is not put into the
+    environment, where it would leak into the child processes of the tests under it."""
+    from types import SimpleNamespace
 
-    assert UPDATE_ENV not in os.environ
+    from gltfbake import testing
+
+    before = dict(os.environ)
+    given = SimpleNamespace(getoption=lambda name, default=None: name == "--gltfbake-update-golden")
+    try:
+        testing.pytest_configure(given)
+        assert dict(os.environ) == before
+        testing.assert_bake_matches(ARM, tmp_path / "g.npz", times=[0, 1])  # written, not compared
+    finally:
+        testing.pytest_configure(request.config)  # this session's own option again
+    assert (tmp_path / "g.npz").exists()
+
+
+def test_a_command_in_this_process_leaves_signal_handlers_and_warning_filters_in_force(tmp_path):
+    """Most tests run the command in their own process (CliRunner): SIGTERM, SIGHUP and SIGINT
+    get their handlers back, and pytest's filters (GltfWarning is an error) hold again, while the
+    command's own warning still reached its stderr."""
+    import signal
+
+    import pytest
+
+    from gltfbake.errors import GltfWarning
+
+    sigs = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+    before = [signal.getsignal(s) for s in sigs]
+    r = cli("bake", ARM, "-o", tmp_path / "pc", "--format", "pc2", "-a", "wave", "--fps", 4.4)
+    assert r.returncode == 0 and "warning: " in r.stderr and "off the 4.4 fps grid" in r.stderr, r.stderr
+    assert [signal.getsignal(s) for s in sigs] == before
+    with pytest.raises(GltfWarning):
+        warnings.warn("still an error here", GltfWarning, stacklevel=1)

@@ -41,6 +41,7 @@ def test_missing_golden_says_how_to_make_it(tmp_path):
 
 def test_update_option_rewrites_golden_files(tmp_path):
     """The plugin's option, end to end, in a separate pytest run."""
+    # child processes: the option is the plugin's process-wide state, which must not reach this session
     test = tmp_path / "test_g.py"
     golden = tmp_path / "golden.npz"
     test.write_text(

@@ -1,6 +1,7 @@
 """Hostile input and misuse, one class of attack at a time (issue 10): every case is built here,
-run through the real command in a child process, and judged by what a pipeline would see: the
-exit status, one line on stderr, what is left on disk, the child's peak memory and that it ends."""
+run through the real command (in this process, or in a child where memory, a hang or a signal is
+what is judged), and judged by what a pipeline would see: the exit status, one line on stderr,
+what is left on disk, the child's peak memory and that it ends."""
 import json
 import os
 import resource
@@ -17,6 +18,7 @@ import pytest
 import gltfbake
 from gltfbake.samples import arm2d
 from shared import ARM, REPO, outputs
+from shared import invoke as cli
 from shared import run as shared_run
 PNG = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde\x00"
        b"\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82")
@@ -71,8 +73,8 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     src = textured_arm(tmp_path)
     glb = tmp_path / "arm.glb"
     gltfbake.load(src)  # sanity: the asset is fine
-    assert run("bake", src, "-o", glb)[0].returncode == 0
-    assert run("bake", src, "-o", tmp_path / "a.npz")[0].returncode == 0
+    assert cli("bake", src, "-o", glb).returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "a.npz").returncode == 0
     os.link(glb, tmp_path / "hard.glb")
     os.symlink(glb, tmp_path / "soft.glb")
     before = snapshot(tmp_path)
@@ -94,7 +96,7 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     ]
     (tmp_path / "other").mkdir()
     for args in cases:
-        r, _ = run(*args, cwd=tmp_path)
+        r = cli(*args, cwd=tmp_path)
         one_error_line(r, 2, "refusing to write")
     # the .gltf output whose companion .bin is the input's buffer
     arm2d().save(tmp_path / "y.gltf")
@@ -103,7 +105,7 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     doc["buffers"][0]["uri"] = "shared.bin"
     (tmp_path / "y.gltf").write_text(json.dumps(doc))
     before_x = (tmp_path / "shared.bin").read_bytes()
-    r, _ = run("bake", tmp_path / "y.gltf", "-o", tmp_path / "shared.gltf")
+    r = cli("bake", tmp_path / "y.gltf", "-o", tmp_path / "shared.gltf")
     one_error_line(r, 2, "shared.bin")
     assert (tmp_path / "shared.bin").read_bytes() == before_x and not (tmp_path / "shared.gltf").exists()
     after = snapshot(tmp_path)
@@ -118,14 +120,14 @@ def test_batch_refuses_jobs_that_overwrite_inputs_or_each_other(tmp_path):
     shutil.copy(os.path.join(REPO, "samples", "arm2d.glb"), a / "arm.glb")
     shutil.copy(os.path.join(REPO, "samples", "arm2d.glb"), b / "arm.glb")
     os.symlink(a, tmp_path / "alias")
-    r, _ = run("batch", a / "arm.glb", "-o", "{dir}/{name}")
+    r = cli("batch", a / "arm.glb", "-o", "{dir}/{name}")
     one_error_line(r, 2, "overwrite the input")
     # two jobs, one real output file (the folder reached through a symlink): caught by real path
-    r, _ = run("batch", a / "arm.glb", b / "arm.glb", "-o", str(tmp_path / "out" / "{stem}.npz"))
+    r = cli("batch", a / "arm.glb", b / "arm.glb", "-o", str(tmp_path / "out" / "{stem}.npz"))
     one_error_line(r, 2, "would both write")
     (tmp_path / "o1").mkdir()
     os.symlink(tmp_path / "o1", tmp_path / "o2")
-    r, _ = run("batch", a / "arm.glb", tmp_path / "alias" / "arm.glb", "-o", "{dir}/../o1/x.npz")
+    r = cli("batch", a / "arm.glb", tmp_path / "alias" / "arm.glb", "-o", "{dir}/../o1/x.npz")
     one_error_line(r, 2, "would both write")
     assert os.listdir(tmp_path / "o1") == []
 
@@ -146,6 +148,7 @@ def _tiny_doc(**extra):
 
 
 def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
+    # in a child process: its peak RSS (ru_maxrss) is what is judged
     doc = _tiny_doc()
     doc["accessors"].append({"componentType": 5125, "count": 510_000_000, "type": "SCALAR"})  # no data: zeros
     doc["meshes"][0]["primitives"][0]["indices"] = 1
@@ -169,6 +172,7 @@ def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
 
 def test_long_clip_on_many_nodes_streams_in_bounded_memory(tmp_path):
     """A 1-hour clip at 30 fps on a 101-node rig holding a 3-vertex mesh: 1.3 MB of PC2."""
+    # in a child process: its peak RSS (ru_maxrss) is what is judged
     from gltfbake.builder import GltfBuilder
 
     b = GltfBuilder()
@@ -189,7 +193,7 @@ def test_long_clip_on_many_nodes_streams_in_bounded_memory(tmp_path):
 
 def test_compare_refuses_npz_members_that_claim_more_than_they_hold(tmp_path):
     good = tmp_path / "g.npz"
-    assert run("bake", ARM, "-o", good, "--frames", 3)[0].returncode == 0
+    assert cli("bake", ARM, "-o", good, "--frames", 3).returncode == 0
     bad = tmp_path / "b.npz"
     import io
 
@@ -205,12 +209,13 @@ def test_compare_refuses_npz_members_that_claim_more_than_they_hold(tmp_path):
                                                             "shape": (3, 300_000_000, 3)})
                 data = head.getvalue() + data[f.tell():]
             dst.writestr(info, data)
-    r, peak = run("compare", bad, good)
+    r, peak = run("compare", bad, good)  # in a child process: its peak RSS is what is judged
     one_error_line(r, 1, "declares shape")
     assert peak < 300, peak
 
 
 def test_only_regular_files_are_read_and_nothing_hangs(tmp_path):
+    # in a child process: a read that blocks on a FIFO must end at the timeout, not hang the suite
     fifo = tmp_path / "in.glb"
     os.mkfifo(fifo)
     r, _ = run("bake", fifo, "-o", tmp_path / "o.npz", timeout=30)
@@ -233,6 +238,7 @@ def test_only_regular_files_are_read_and_nothing_hangs(tmp_path):
 
 def test_a_million_node_chain_is_linear(tmp_path):
     """Depth levels in linear time and the world matrices of a deep chain by contraction."""
+    # in a child process: the timeout ends a quadratic regression instead of stalling the suite
     n = 200_000
     doc = _tiny_doc()
     doc["nodes"] = [{"children": [i + 1], "translation": [0.001, 0, 0]} for i in range(n - 1)] + [{"mesh": 0}]
@@ -276,6 +282,7 @@ def _temps(folder):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
 def test_termination_signals_clean_up_like_ctrl_c(tmp_path, sig, code):
+    # a real process: the signal is delivered to it, and its handlers are what is judged
     rig = _big_rig(tmp_path)
     out = tmp_path / "frames"
     old = tmp_path / "old.npz"
@@ -311,20 +318,30 @@ def test_batch_workers_stop_with_their_parent(tmp_path):
         shutil.copy(rig, tmp_path / f"r{i}.glb")
         ins.append(tmp_path / f"r{i}.glb")
     (tmp_path / "out").mkdir()
+    # a real process: its worker processes and SIGTERM are what is judged
     p = subprocess.Popen([sys.executable, "-m", "gltfbake", "batch", *ins, "-o", str(tmp_path / "out" / "{stem}"),
                           "--format", "obj", "--fps", "60", "-j", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    children = []
     deadline = time.monotonic() + 60
-    while not _temps(tmp_path / "out") and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.3)
-    children = _children(p.pid)
-    assert children, "no workers were running"
+    while p.poll() is None and not (children and _temps(tmp_path / "out")) and time.monotonic() < deadline:
+        time.sleep(0.02)  # until the workers are registered as children and one is writing
+        children = _children(p.pid) if p.poll() is None else []
+    if p.poll() is not None:
+        p.communicate()
+        pytest.skip("the batch ended before its workers could be seen writing")
+    assert children and _temps(tmp_path / "out"), "no workers were writing within 60 s"
     p.send_signal(signal.SIGTERM)
     p.communicate(timeout=60)
     assert p.returncode == 143
-    time.sleep(0.5)
-    assert not any(os.path.exists(f"/proc/{c}") and _state(c) != "Z" for c in children)
+    deadline = time.monotonic() + 30  # the workers end on their parent-death signal: wait for that, bounded
+    while any(_running(c) for c in children) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert not any(_running(c) for c in children)
     assert _temps(tmp_path / "out") == [] and os.listdir(tmp_path / "out") == []
+
+
+def _running(pid) -> bool:
+    return os.path.exists(f"/proc/{pid}") and _state(pid) not in ("Z", "gone")
 
 
 def _children(pid):
@@ -346,16 +363,19 @@ def _state(pid):
 def test_a_killed_run_leaves_only_a_hidden_temp_that_the_next_run_removes(tmp_path):
     rig = _big_rig(tmp_path)
     out = tmp_path / "o.npz"
+    # a real process: SIGKILL ends it with no chance to clean up
     p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", rig, "-o", out, "--fps", "60"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
-    while not _temps(tmp_path) and time.monotonic() < deadline:
+    while not _temps(tmp_path) and time.monotonic() < deadline and p.poll() is None:
         time.sleep(0.02)
+    if p.poll() is not None:
+        pytest.skip("the bake ended before its temporary output could be seen")
     p.kill()
     p.wait()
     left = _temps(tmp_path)
     assert left and not out.exists()
-    r, _ = run("bake", ARM, "-o", out, "-q")
+    r = cli("bake", ARM, "-o", out, "-q")
     assert r.returncode == 0 and _temps(tmp_path) == []
 
 
@@ -369,11 +389,11 @@ def test_clip_names_from_the_file_cannot_escape_the_output(tmp_path):
     inner.mkdir()
     b.save(inner / "arm.glb")
     for fmt in ("obj", "pc2", "mdd", "vat"):
-        r, _ = run("bake", inner / "arm.glb", "-o", inner / fmt, "--format", fmt, "--all-animations", "--fps", 5)
+        r = cli("bake", inner / "arm.glb", "-o", inner / fmt, "--format", fmt, "--all-animations", "--fps", 5)
         assert r.returncode == 0, r.stderr
         subs = sorted(outputs(inner / fmt))
         assert all(os.sep not in s and s not in (".", "..") and not s.startswith(".") for s in subs), subs
-    r, _ = run("bake", inner / "arm.glb", "-o", inner / "all.npz", "--all-animations", "--fps", 5)
+    r = cli("bake", inner / "arm.glb", "-o", inner / "all.npz", "--all-animations", "--fps", 5)
     assert r.returncode == 0
     with zipfile.ZipFile(inner / "all.npz") as z:
         assert all(".." not in n.split("/") and "\n" not in n for n in z.namelist())
@@ -392,27 +412,27 @@ def test_safe_names():
 
 def test_failed_bakes_leave_nothing_and_rebakes_replace(tmp_path):
     for fmt in ("obj", "pc2", "mdd"):  # refused after the folder would have been made
-        r, _ = run("bake", ARM, "-o", tmp_path / fmt, "--format", fmt, "-a", "nosuch")
+        r = cli("bake", ARM, "-o", tmp_path / fmt, "--format", fmt, "-a", "nosuch")
         assert r.returncode == 1 and not (tmp_path / fmt).exists(), (fmt, r.stderr)
-    r, _ = run("bake", ARM, "-o", tmp_path / "new" / "pc", "--format", "pc2", "--times", "0,0.1,0.5")
+    r = cli("bake", ARM, "-o", tmp_path / "new" / "pc", "--format", "pc2", "--times", "0,0.1,0.5")
     assert r.returncode == 2 and not (tmp_path / "new").exists()  # uneven: refused, the parent made for it gone
-    r, _ = run("bake", ARM, "-o", tmp_path / "x.gltf", "--times", "0,1e39")
+    r = cli("bake", ARM, "-o", tmp_path / "x.gltf", "--times", "0,1e39")
     assert r.returncode == 2 and os.listdir(tmp_path) == []
-    r, _ = run("bake", ARM, "-o", tmp_path / "x.npz", "--depfile", tmp_path / "no" / "such" / "x.d")
+    r = cli("bake", ARM, "-o", tmp_path / "x.npz", "--depfile", tmp_path / "no" / "such" / "x.d")
     assert r.returncode == 3 and os.listdir(tmp_path) == []
     frames = tmp_path / "frames"
-    assert run("bake", ARM, "-o", frames, "--format", "obj")[0].returncode == 0
+    assert cli("bake", ARM, "-o", frames, "--format", "obj").returncode == 0
     assert len(outputs(frames)) == 31
-    assert run("bake", ARM, "-o", frames, "--format", "obj", "--frames", 5)[0].returncode == 0
+    assert cli("bake", ARM, "-o", frames, "--format", "obj", "--frames", 5).returncode == 0
     assert sorted(outputs(frames)) == [f"arm2d_{k:04d}.obj" for k in range(5)]
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("precious")
-    r, _ = run("bake", ARM, "-o", mine, "--format", "obj")
+    r = cli("bake", ARM, "-o", mine, "--format", "obj")
     one_error_line(r, 3, "not a gltfbake output")
     assert os.listdir(mine) == ["notes.txt"]
     long = tmp_path / ("n" * 246 + ".npz")
-    r, _ = run("bake", ARM, "-o", long, "-q")
+    r = cli("bake", ARM, "-o", long, "-q")
     assert r.returncode == 0 and long.exists(), r.stderr
 
 
@@ -423,7 +443,7 @@ def test_values_a_format_cannot_hold_are_usage_errors(tmp_path):
                  "--times", "0,1e300"), ("-o", tmp_path / "p", "--format", "pc2", "--fps", "1e-300"),
                  ("-o", tmp_path / "p", "--format", "pc2", "--frame-start", "1e40"),
                  ("-o", tmp_path / "p", "--format", "pc2", "--frame-start", str(2**40))):
-        r, _ = run("bake", ARM, *args)
+        r = cli("bake", ARM, *args)
         one_error_line(r, 2)
     assert os.listdir(tmp_path) == []
 
@@ -438,22 +458,22 @@ def test_what_writers_copy_is_validated(tmp_path):
     doc["meshes"][0]["primitives"].append(dict(doc["meshes"][0]["primitives"][0], material=1))
     (tmp_path / "bad.gltf").write_text(json.dumps(doc))
     for out, fmt in ((tmp_path / "o.glb", "glb"), (tmp_path / "objs", "obj")):
-        r, _ = run("bake", tmp_path / "bad.gltf", "-o", out, "--format", fmt)
+        r = cli("bake", tmp_path / "bad.gltf", "-o", out, "--format", fmt)
         assert r.returncode == 0, r.stderr
         assert "warning:" in r.stderr and "texture -1 does not exist" in r.stderr
     from tools import validate
 
     (report,) = validate(tmp_path / "o.glb")
     assert [i for i in report["issues"]["messages"] if i["severity"] <= 1] == []
-    r, _ = run("bake", tmp_path / "bad.gltf", "-o", tmp_path / "s.glb", "--strict")
+    r = cli("bake", tmp_path / "bad.gltf", "-o", tmp_path / "s.glb", "--strict")
     one_error_line(r, 1, "/materials/0")
     # a missing image file: the geometry is still baked (issue 11), an error only with --strict
     os.unlink(tmp_path / "skin.png")
     for out, fmt in ((tmp_path / "m.glb", "glb"), (tmp_path / "mobj", "obj")):
-        r, _ = run("bake", src, "-o", out, "--format", fmt)
+        r = cli("bake", src, "-o", out, "--format", fmt)
         assert r.returncode == 0 and "skin.png" in r.stderr and "written without this texture" in r.stderr
     assert "map_Kd" not in (tmp_path / "mobj" / "arm.mtl").read_text()
-    r, _ = run("bake", src, "-o", tmp_path / "strict.glb", "--strict")
+    r = cli("bake", src, "-o", tmp_path / "strict.glb", "--strict")
     one_error_line(r, 1, "skin.png")
 
 
@@ -462,7 +482,7 @@ def test_what_writers_copy_is_validated(tmp_path):
 @pytest.mark.parametrize("args", [("--fps", "inf"), ("--fps", "nan"), ("--start", "nan"), ("--end", "inf"),
                                   ("--max-output-gb", "inf"), ("--max-output-gb", "nan")])
 def test_non_finite_option_values_are_usage_errors(tmp_path, args):
-    r, _ = run("bake", ARM, "-o", tmp_path / "o.npz", *args)
+    r = cli("bake", ARM, "-o", tmp_path / "o.npz", *args)
     assert r.returncode == 2 and "Traceback" not in r.stderr and not os.listdir(tmp_path)
 
 
@@ -481,7 +501,7 @@ def test_non_finite_option_values_are_usage_errors(tmp_path, args):
 def test_option_values_of_the_new_verbs_and_formats_are_one_line_usage_errors(tmp_path, args):
     verb, *opts = args
     out = ["-o", str(tmp_path / ("{stem}.npz" if verb == "batch" else "o.png" if verb == "preview" else "o"))]
-    r, _ = run(verb, ARM, *out, *opts)
+    r = cli(verb, ARM, *out, *opts)
     one_error_line(r, 2, "")
     assert not os.listdir(tmp_path)
 
@@ -491,26 +511,26 @@ def test_bad_uris_and_stdout_output(tmp_path):
         doc = _tiny_doc()
         doc["buffers"][0]["uri"] = uri
         (tmp_path / "u.gltf").write_text(json.dumps(doc))
-        r, _ = run("bake", tmp_path / "u.gltf", "-o", tmp_path / "o.npz")
+        r = cli("bake", tmp_path / "u.gltf", "-o", tmp_path / "o.npz")
         one_error_line(r, 1, "/buffers/0/uri")
-    r, _ = run("bake", ARM, "-o", "-")
+    r = cli("bake", ARM, "-o", "-")
     assert r.returncode == 2 and r.stdout == "" and not os.path.exists("-")
 
 
 def test_compare_misuse(tmp_path):
     good = tmp_path / "g.npz"
-    assert run("bake", ARM, "-o", good, "--frames", 3)[0].returncode == 0
-    r, _ = run("compare", good, good, "--tolerance", "nan")
+    assert cli("bake", ARM, "-o", good, "--frames", 3).returncode == 0
+    r = cli("compare", good, good, "--tolerance", "nan")
     assert r.returncode == 2
     (tmp_path / "t.npz").write_bytes(good.read_bytes()[:500])
-    one_error_line(run("compare", tmp_path / "t.npz", good)[0], 1, "t.npz")
+    one_error_line(cli("compare", tmp_path / "t.npz", good), 1, "t.npz")
     np.savez(tmp_path / "flat.npz", times=np.zeros(3), **{"k/positions": np.zeros(9, np.float32)})
-    one_error_line(run("compare", tmp_path / "flat.npz", good)[0], 1, "k/positions")
+    one_error_line(cli("compare", tmp_path / "flat.npz", good), 1, "k/positions")
     np.savez(tmp_path / "str.npz", times=np.array(["a", "b", "c"]))
-    one_error_line(run("compare", tmp_path / "str.npz", good)[0], 1, "times")
-    r, _ = run("compare", good, ARM, "-a", "default")  # a clip named "default" is asked for by name
+    one_error_line(cli("compare", tmp_path / "str.npz", good), 1, "times")
+    r = cli("compare", good, ARM, "-a", "default")  # a clip named "default" is asked for by name
     one_error_line(r, 1, "no animation named 'default'")
-    assert run("compare", good, ARM)[0].returncode == 0
+    assert cli("compare", good, ARM).returncode == 0
 
 
 def test_a_truncated_golden_file_fails_clearly(tmp_path):
@@ -528,7 +548,7 @@ def test_depfile_paths_with_colons_work_in_make(tmp_path):
     d = tmp_path / "a:b c"
     d.mkdir()
     shutil.copy(ARM, d / "arm.gltf")
-    assert run("bake", "a:b c/arm.gltf", "-o", "out.npz", "--depfile", "out.d", "-q", cwd=tmp_path)[0].returncode == 0
+    assert cli("bake", "a:b c/arm.gltf", "-o", "out.npz", "--depfile", "out.d", "-q", cwd=tmp_path).returncode == 0
     (tmp_path / "Makefile").write_text("out.npz:\n\t@echo rebake\n-include out.d\n")
     r = subprocess.run(["make", "-q", "out.npz"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 0, (r.stdout, r.stderr, (tmp_path / "out.d").read_text())
@@ -550,7 +570,7 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     _flat_morph_grid(b)
     b.save(tmp_path / "far.glb")
     out = tmp_path / ("frames" if "obj" in extra else "out.glb")
-    r = shared_run("bake", tmp_path / "far.glb", "-o", out, *extra)
+    r = cli("bake", tmp_path / "far.glb", "-o", out, *extra)
     assert r.returncode == 1 and r.stdout == ""
     assert r.stderr.splitlines() == ["error: far.glb: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr

@@ -79,6 +79,7 @@ def test_verbose_says_what_was_baked(tmp_path):
 def test_progress_bar_on_a_terminal_and_not_otherwise(tmp_path):
     """A pseudo-terminal as stderr shows the bar (with the one-second delay taken away); a
     pipe, or --quiet, shows none."""
+    # real processes: a pseudo-terminal as the stderr of one is what is judged
     code = ("import sys, gltfbake.cli.progress as p\n"
             "p.Progress.__init__.__defaults__ = (None, 0.0, None, 'baking')\n"
             "from gltfbake.cli import main\n"
@@ -111,9 +112,7 @@ def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
     shutil.copy(os.path.join(REPO, "samples", "twist_bar.glb"), tmp_path / "good2.glb")
     shutil.copy(os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf"), tmp_path / "bad.gltf")
     inputs = [tmp_path / "bad.gltf", tmp_path / "good1.glb", tmp_path / "good2.glb"]
-    r = subprocess.run([sys.executable, "-m", "gltfbake", "batch", *map(str, inputs), "-o",
-                        str(tmp_path / "out" / "{stem}.npz"), "--jobs", "2", "--fps", "5"],
-                       capture_output=True, text=True, timeout=300)
+    r = cli("batch", *inputs, "-o", tmp_path / "out" / "{stem}.npz", "--jobs", "2", "--fps", "5")
     assert r.returncode == 1
     assert "error: bad.gltf: /skins/0/inverseBindMatrices: accessor 5 has 2 matrices, skin has 3 joints" in r.stderr
     assert "2 of 3 baked, 1 failed" in r.stderr

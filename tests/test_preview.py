@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from shared import ARM_GLB, full_disk, run
+from shared import invoke as cli
 
 pytest.importorskip("PIL", reason='Pillow is not installed (pip install "gltfbake[preview]")')
 cv2 = pytest.importorskip("cv2", reason="opencv-python-headless (the independent image reader) is not installed")
@@ -45,7 +46,7 @@ def quad_asset(path, lo=(0.0, 0.0), hi=(2.0, 1.0)):
 
 def test_contact_sheet_has_the_asked_size_and_covers_the_projected_box(tmp_path):
     quad_asset(tmp_path / "quad.glb")
-    r = run("preview", tmp_path / "quad.glb", "-o", tmp_path / "q.png", "--size", "300x200", "--frames", 1, "-a", "none")
+    r = cli("preview", tmp_path / "quad.glb", "-o", tmp_path / "q.png", "--size", "300x200", "--frames", 1, "-a", "none")
     assert r.returncode == 0, r.stderr
     img = read(tmp_path / "q.png")
     assert img.shape == (200, 300, 3)
@@ -70,10 +71,10 @@ def test_a_known_pose_has_its_silhouette_where_it_must_be(tmp_path):
     b.gltf["animations"] = []
     b.clip("right angle", [(1, "rotation", [0.0, 1.0], quat_axis_angle([0, 0, 1], [0, 90]), "LINEAR")])
     b.save(tmp_path / "arm.glb")
-    assert run("bake", tmp_path / "arm.glb", "-o", tmp_path / "arm.npz", "--times", "1").returncode == 0
+    assert cli("bake", tmp_path / "arm.glb", "-o", tmp_path / "arm.npz", "--times", "1").returncode == 0
     with np.load(tmp_path / "arm.npz") as d:
         p = d["node3_mesh0_prim0/positions"][0]
-    r = run("preview", tmp_path / "arm.npz", "-o", tmp_path / "arm.png", "--size", "400x416", "--frames", 1)
+    r = cli("preview", tmp_path / "arm.npz", "-o", tmp_path / "arm.png", "--size", "400x416", "--frames", 1)
     assert r.returncode == 0, r.stderr
     body = read(tmp_path / "arm.png")[LABEL:]
     drawn = np.any(body != WHITE, axis=-1)
@@ -104,9 +105,9 @@ def test_depth_order_holds_on_two_overlapping_quads(order):
 def test_gif_has_one_frame_per_baked_time(tmp_path):
     from PIL import Image
 
-    r = run("preview", ARM_GLB, "-o", tmp_path / "a.gif", "-a", "wave", "--fps", 5, "--size", "160x120")
+    r = cli("preview", ARM_GLB, "-o", tmp_path / "a.gif", "-a", "wave", "--fps", 5, "--size", "160x120")
     assert r.returncode == 0, r.stderr
-    assert run("bake", ARM_GLB, "-o", tmp_path / "a.npz", "-a", "wave", "--fps", 5).returncode == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "a.npz", "-a", "wave", "--fps", 5).returncode == 0
     with np.load(tmp_path / "a.npz") as d:
         frames = len(d["times"])
     cap = cv2.VideoCapture(str(tmp_path / "a.gif"))  # OpenCV's own GIF reader counts the frames
@@ -121,33 +122,33 @@ def test_gif_has_one_frame_per_baked_time(tmp_path):
 
 
 def test_preview_of_an_npz_equals_preview_of_its_source(tmp_path):
-    assert run("preview", ARM_GLB, "-o", tmp_path / "a.png", "-a", "bend", "--fps", 10).returncode == 0
-    assert run("bake", ARM_GLB, "-o", tmp_path / "a.npz", "-a", "bend", "--fps", 10).returncode == 0
-    assert run("preview", tmp_path / "a.npz", "-o", tmp_path / "b.png").returncode == 0
+    assert cli("preview", ARM_GLB, "-o", tmp_path / "a.png", "-a", "bend", "--fps", 10).returncode == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "a.npz", "-a", "bend", "--fps", 10).returncode == 0
+    assert cli("preview", tmp_path / "a.npz", "-o", tmp_path / "b.png").returncode == 0
     assert np.array_equal(read(tmp_path / "a.png"), read(tmp_path / "b.png"))
 
 
 def test_preview_refuses_to_overwrite_its_input_and_bad_sizes(tmp_path):
-    assert run("bake", ARM_GLB, "-o", tmp_path / "a.npz", "--fps", 5).returncode == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "a.npz", "--fps", 5).returncode == 0
     before = (tmp_path / "a.npz").read_bytes()
     os.symlink(tmp_path / "a.npz", tmp_path / "link.png")
-    r = run("preview", tmp_path / "a.npz", "-o", tmp_path / "link.png")
+    r = cli("preview", tmp_path / "a.npz", "-o", tmp_path / "link.png")
     assert r.returncode == 2 and "overwrite" in r.stderr
     assert (tmp_path / "a.npz").read_bytes() == before
     for size in ("0x10", "big", "100000x100"):
-        r = run("preview", tmp_path / "a.npz", "-o", tmp_path / "x.png", "--size", size)
+        r = cli("preview", tmp_path / "a.npz", "-o", tmp_path / "x.png", "--size", size)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    r = run("preview", tmp_path / "a.npz", "-o", tmp_path / "x.jpg")
+    r = cli("preview", tmp_path / "a.npz", "-o", tmp_path / "x.jpg")
     assert r.returncode == 2 and ".png" in r.stderr
-    r = run("preview", ARM_GLB, "-o", tmp_path / "x.gif", "-a", "wave", "--fps", 5000)  # 10,001 frames
+    r = cli("preview", ARM_GLB, "-o", tmp_path / "x.gif", "-a", "wave", "--fps", 5000)  # 10,001 frames
     assert r.returncode == 2 and "at most" in r.stderr and not (tmp_path / "x.gif").exists()
 
 
 def test_compare_plot_draws_the_worst_frame_and_the_error_curve(tmp_path):
     a, b = tmp_path / "lbs.npz", tmp_path / "dqs.npz"
-    assert run("bake", ARM_GLB, "-o", a, "-a", "bend", "--fps", 10).returncode == 0
-    assert run("bake", ARM_GLB, "-o", b, "-a", "bend", "--fps", 10, "--skinning", "dqs").returncode == 0
-    r = run("compare", a, b, "--plot", tmp_path / "diff.png")
+    assert cli("bake", ARM_GLB, "-o", a, "-a", "bend", "--fps", 10).returncode == 0
+    assert cli("bake", ARM_GLB, "-o", b, "-a", "bend", "--fps", 10, "--skinning", "dqs").returncode == 0
+    r = cli("compare", a, b, "--plot", tmp_path / "diff.png")
     assert r.returncode == 4  # the report's verdict is unchanged by the picture
     img = read(tmp_path / "diff.png")
     assert img.shape[0] > 200 and img.shape[1] > 400
@@ -179,7 +180,7 @@ def test_the_readme_contact_sheet_is_what_the_script_makes_now(tmp_path):
     spec.loader.exec_module(mod)
     args = list(mod.ARGS)
     args[args.index("-o") + 1] = str(tmp_path / "sheet.png")
-    assert run(*args).returncode == 0
+    assert cli(*args).returncode == 0
     assert np.array_equal(read(tmp_path / "sheet.png"), read(mod.OUT)), "run python samples/contact_sheet.py"
 
 

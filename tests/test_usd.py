@@ -2,13 +2,13 @@
 runs, and against the NPZ bake at every time code."""
 import json
 import os
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, run, shared_dir, signal_when
+from shared import ARM, ARM_GLB, TWIST, asset_file, full_disk, shared_dir, signal_when
+from shared import invoke as cli
 
 pxr = pytest.importorskip("pxr", reason='usd-core is not installed (pip install "gltfbake[usd]")')
 from pxr import Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
@@ -32,9 +32,9 @@ def validate(path):
 @pytest.mark.parametrize("ext", [".usda", ".usd"])
 def test_points_and_normals_at_every_time_code_equal_the_npz(tmp_path, name, src, opts, ext):
     out = tmp_path / f"{name}{ext}"
-    r = run("bake", src, "-o", out, *opts)
+    r = cli("bake", src, "-o", out, *opts)
     assert r.returncode == 0, r.stderr
-    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
     assert validate(out) == []
     stage = Usd.Stage.Open(str(out))
     fps = stage.GetTimeCodesPerSecond()
@@ -71,8 +71,8 @@ def test_uvs_materials_and_the_same_bytes(tmp_path):
     a, b = tmp_path / "a" / "c.usda", tmp_path / "b" / "c.usda"
     a.parent.mkdir()
     b.parent.mkdir()
-    assert run("bake", src, "-o", a, "--frames", 3).returncode == 0
-    assert run("bake", src, "-o", b, "--frames", 3).returncode == 0
+    assert cli("bake", src, "-o", a, "--frames", 3).returncode == 0
+    assert cli("bake", src, "-o", b, "--frames", 3).returncode == 0
     assert a.read_bytes() == b.read_bytes() and sorted(os.listdir(a.parent)) == ["c.usda", "c_texture0.png"]
     stage = Usd.Stage.Open(str(a))
     mesh = next(UsdGeom.Mesh(m) for m in stage.Traverse() if m.IsA(UsdGeom.Mesh))
@@ -92,23 +92,22 @@ def test_uvs_materials_and_the_same_bytes(tmp_path):
 
 
 def test_all_animations_write_one_file_per_clip(tmp_path):
-    r = run("bake", ARM, "-o", tmp_path / "arm.usda", "--all-animations", "--fps", 5)
+    r = cli("bake", ARM, "-o", tmp_path / "arm.usda", "--all-animations", "--fps", 5)
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["arm_bend.usda", "arm_wave.usda"]
     assert Usd.Stage.Open(str(tmp_path / "arm_wave.usda")).GetEndTimeCode() == pytest.approx(10.0)
 
 
 def test_uneven_times_land_on_fractional_time_codes(tmp_path):
-    assert run("bake", ARM, "-o", tmp_path / "u.usda", "--times", "0,0.1,0.55,1").returncode == 0
+    assert cli("bake", ARM, "-o", tmp_path / "u.usda", "--times", "0,0.1,0.55,1").returncode == 0
     stage = Usd.Stage.Open(str(tmp_path / "u.usda"))
     mesh = next(UsdGeom.Mesh(m) for m in stage.Traverse() if m.IsA(UsdGeom.Mesh))
     assert mesh.GetPointsAttr().GetTimeSamples() == pytest.approx([0, 3, 16.5, 30])
 
 
-def test_without_usd_core_the_error_names_the_extra(tmp_path):
-    code = ("import sys; sys.modules['pxr'] = None\nfrom gltfbake.cli import main\n"
-            f"main(['bake', {ARM!r}, '-o', {str(tmp_path / 'x.usda')!r}])")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+def test_without_usd_core_the_error_names_the_extra(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pxr", None)  # as if usd-core were not installed: its import fails
+    r = cli("bake", ARM, "-o", tmp_path / "x.usda")
     assert r.returncode == 2 and r.stderr.strip() == 'error: USD output needs usd-core: pip install "gltfbake[usd]"'
     assert os.listdir(tmp_path) == []
 
@@ -116,7 +115,7 @@ def test_without_usd_core_the_error_names_the_extra(tmp_path):
 def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path):
     with full_disk(tmp_path / "full") as full:
         for name in ("a.usd", "a.usda"):
-            r = run("bake", ARM, "-o", full / name, "--fps", 240)
+            r = cli("bake", ARM, "-o", full / name, "--fps", 240)
             assert r.returncode == 3, r.stderr
             assert r.stderr.strip() == f"error: cannot write {full / name}: No space left on device"
             assert os.listdir(full) == []
@@ -135,6 +134,7 @@ def test_sigterm_while_authoring_removes_everything(tmp_path):
     def authoring(err):  # the progress line says chunks are being authored and more are to come
         return any(int(d) < int(t) for d, t in re.findall(r"(\d+)/(\d+) frames", err))
 
+    # a real process (signal_when): SIGTERM is delivered to it
     code, err = signal_when(["bake", tmp_path / "rig.glb", "-o", out], authoring, signal.SIGTERM,
                             env={"GLTFBAKE_PROGRESS": "1"})
     assert code == 143, err

@@ -8,7 +8,8 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, TWIST, asset_file, full_disk, outputs, run, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, full_disk, outputs, shared_dir, signal_when
+from shared import invoke as cli
 from tools import validate
 
 os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")  # before cv2 is imported: its EXR reader is opt-in
@@ -56,9 +57,9 @@ def bound(encoding, p, entry):
 @pytest.mark.parametrize("encoding", ["float16", "float32", "png16"])
 def test_textures_give_the_npz_within_the_encoding_bound(tmp_path, name, src, opts, encoding):
     out = tmp_path / "vat"
-    r = run("bake", src, "-o", out, "--format", "vat", "--vat-encoding", encoding, *opts)
+    r = cli("bake", src, "-o", out, "--format", "vat", "--vat-encoding", encoding, *opts)
     assert r.returncode == 0, r.stderr
-    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
     meta = json.loads((out / "vat.json").read_text())
     assert meta["encoding"] == encoding and meta["frames"] == len(meta["times"])
     decoded = gltfbake.vat.decode(out)
@@ -96,9 +97,9 @@ def test_textures_give_the_npz_within_the_encoding_bound(tmp_path, name, src, op
 @pytest.mark.parametrize("name,src,opts", sources(), ids=[s[0] for s in sources()])
 def test_mesh_glb_is_valid_and_its_texcoord_addresses_each_vertex_texel(tmp_path, name, src, opts):
     out = tmp_path / "vat"
-    assert run("bake", src, "-o", out, "--format", "vat", "--vat-encoding", "png16", "--vat-width", 16,
+    assert cli("bake", src, "-o", out, "--format", "vat", "--vat-encoding", "png16", "--vat-width", 16,
                *opts).returncode == 0
-    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
     (report,) = validate(out / "mesh.glb")
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
     meta = json.loads((out / "vat.json").read_text())
@@ -125,7 +126,7 @@ def test_mesh_glb_is_valid_and_its_texcoord_addresses_each_vertex_texel(tmp_path
 def test_same_bake_same_bytes(tmp_path):
     for k in (1, 2):
         for enc in ("float16", "png16"):
-            assert run("bake", TWIST, "-o", tmp_path / f"{enc}{k}", "--format", "vat", "--vat-encoding", enc,
+            assert cli("bake", TWIST, "-o", tmp_path / f"{enc}{k}", "--format", "vat", "--vat-encoding", enc,
                        "--fps", 5).returncode == 0
     for enc in ("float16", "png16"):
         names = sorted(outputs(tmp_path / f"{enc}1"))
@@ -136,7 +137,7 @@ def test_same_bake_same_bytes(tmp_path):
 
 def test_all_animations_write_a_vat_per_clip(tmp_path):
     out = tmp_path / "vat"
-    r = run("bake", ARM_GLB, "-o", out, "--format", "vat", "--all-animations", "--fps", 6, "--vat-encoding", "png16")
+    r = cli("bake", ARM_GLB, "-o", out, "--format", "vat", "--all-animations", "--fps", 6, "--vat-encoding", "png16")
     assert r.returncode == 0, r.stderr
     clips = sorted(outputs(out))
     assert len(clips) >= 2
@@ -153,10 +154,10 @@ def test_float16_out_of_range_is_a_usage_error(tmp_path):
     b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(pts, target=ARRAY_BUFFER)}}]})
     b.node(root=True, mesh=0)
     b.save(tmp_path / "far.glb")
-    r = run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat")
+    r = cli("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat")
     assert r.returncode == 2 and "float16" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "vat").exists()
-    assert run("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat",
+    assert cli("bake", tmp_path / "far.glb", "-o", tmp_path / "vat", "--format", "vat",
                "--vat-encoding", "float32").returncode == 0
 
 
@@ -186,9 +187,9 @@ def test_three_js_vertex_shader_plays_the_npz(tmp_path, name, src, opts, encodin
 
     _npm_ci(NODE_DIR, "three")
     out = tmp_path / "vat"
-    assert run("bake", src, "-o", out, "--format", "vat", "--vat-encoding", encoding, "--vat-width", 512,
+    assert cli("bake", src, "-o", out, "--format", "vat", "--vat-encoding", encoding, "--vat-width", 512,
                *opts).returncode == 0
-    assert run("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
+    assert cli("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
     got = browser_result("/examples/vat/index.html?vat=/data/&readback=1",
                          {"/examples/vat/": os.path.join(REPO, "examples", "vat"), "/data/": str(out),
                           "/three/": os.path.join(NODE_DIR, "node_modules", "three")})
@@ -206,42 +207,37 @@ def test_a_full_disk_is_one_line_exit_3_and_leaves_nothing(tmp_path):
     with full_disk(tmp_path / "full") as full:
         for enc in ("float16", "float32", "png16"):
             out = full / f"v_{enc}"
-            r = run("bake", ARM_GLB, "-o", out, "--format", "vat", "--vat-encoding", enc, "--fps", 240)
+            r = cli("bake", ARM_GLB, "-o", out, "--format", "vat", "--vat-encoding", enc, "--fps", 240)
             assert r.returncode == 3, r.stderr
             assert r.stderr.strip() == f"error: cannot write {out}: No space left on device"
             assert os.listdir(full) == []
 
 
 def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
+    import re
     import signal
-    import subprocess
-    import sys
-    import time
 
     from gltfbake.samples import scalable_rig
 
     rig = tmp_path / "rig.glb"
     scalable_rig(vertices=60_000, joints=16, duration=20.0).save(rig)
     out = tmp_path / "vat"
-    assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
+
+    def old_output():
+        assert cli("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
+
+    def halfway(err):  # the progress line says frames are baked and more are to come
+        return any(int(d) < int(t) for d, t in re.findall(r"(\d+)/(\d+) frames", err))
+
+    old_output()
     before = {n: (out / n).read_bytes() for n in outputs(out)}
-    for _attempt in range(3):  # a loaded machine may finish first: then try again
-        p = subprocess.Popen([sys.executable, "-m", "gltfbake", "bake", str(rig), "-o", str(out), "--format", "vat"],
-                             stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 60
-        while p.poll() is None and time.monotonic() < deadline and \
-                not any(n.startswith(".gltfbake-") for n in os.listdir(tmp_path)):
-            time.sleep(0.02)
-        time.sleep(0.5)
-        p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=120)
-        if p.returncode != 0:
-            break
-        assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5).returncode == 0
-    assert p.returncode == 143 and err.strip().startswith("error: interrupted"), err
+    # a real process (signal_when): SIGTERM is delivered to it; a run that finishes first is retried
+    code, err = signal_when(["bake", rig, "-o", out, "--format", "vat", "--progress"], halfway, signal.SIGTERM,
+                            again=old_output)
+    assert code == 143 and err.splitlines()[-1].startswith("error: interrupted"), err
     assert {n: (out / n).read_bytes() for n in outputs(out)} == before  # the old output, untouched
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".gltfbake-")]
     # a second run replaces the folder whole: nothing of the first (its EXR) remains
-    assert run("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "png16").returncode == 0
+    assert cli("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "png16").returncode == 0
     assert sorted(outputs(out)) == ["mesh.glb", "node3_mesh0_prim0.normal.png", "node3_mesh0_prim0.position.png",
                                     "vat.json"]
