@@ -4,11 +4,11 @@ what is judged), and judged by what a pipeline would see: the exit status, one l
 what is left on disk, the child's peak memory and that it ends."""
 import json
 import os
-import resource
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import zipfile
 
@@ -19,17 +19,28 @@ import gltfbake
 from gltfbake.samples import arm2d
 from shared import ARM, REPO, outputs
 from shared import invoke as cli
-from shared import run as shared_run
 PNG = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde\x00"
        b"\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82")
 
 
+PEAK = ("import sys\nfrom gltfbake.bench import peak_rss_kb\nfrom gltfbake.cli import main\ntry:\n"
+        "    main(sys.argv[2:], prog_name='gltfbake')\nfinally:\n    open(sys.argv[1], 'w').write(str(peak_rss_kb()))\n")
+
+
 def run(*args, cwd=None, timeout=120):
-    """The command in a child; returns (CompletedProcess, the child's peak RSS in MB)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    r = shared_run(*args, cwd=cwd, timeout=timeout)
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return r, (peak if peak > before else 0) / 1024
+    """The command in a child; returns (CompletedProcess, the child's own peak RSS in MB).  The
+    child reports /proc's VmHWM, which starts again at exec: RUSAGE_CHILDREN's ru_maxrss carries
+    this (pytest) process's pages over the fork, and keeps the largest of all earlier children."""
+    fd, rss = tempfile.mkstemp(prefix="peak-")
+    os.close(fd)
+    try:
+        r = subprocess.run([sys.executable, "-c", PEAK, rss, *map(str, args)], capture_output=True, text=True,
+                           cwd=cwd, timeout=timeout, env={**os.environ, "PYTHONWARNINGS": ""})
+        with open(rss) as fh:
+            kb = fh.read()
+    finally:
+        os.unlink(rss)
+    return r, int(kb) / 1024 if kb else float("inf")  # no report: the child died before its end
 
 
 def one_error_line(r, code, *words):
@@ -148,7 +159,7 @@ def _tiny_doc(**extra):
 
 
 def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
-    # in a child process: its peak RSS (ru_maxrss) is what is judged
+    # in a child process: its peak RSS is what is judged
     doc = _tiny_doc()
     doc["accessors"].append({"componentType": 5125, "count": 510_000_000, "type": "SCALAR"})  # no data: zeros
     doc["meshes"][0]["primitives"][0]["indices"] = 1
@@ -172,7 +183,7 @@ def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
 
 def test_long_clip_on_many_nodes_streams_in_bounded_memory(tmp_path):
     """A 1-hour clip at 30 fps on a 101-node rig holding a 3-vertex mesh: 1.3 MB of PC2."""
-    # in a child process: its peak RSS (ru_maxrss) is what is judged
+    # in a child process: its peak RSS is what is judged
     from gltfbake.builder import GltfBuilder
 
     b = GltfBuilder()
