@@ -246,25 +246,32 @@ class Peer:
         import threading
 
         self.sock = socket.create_server(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)  # a closed socket does not wake a blocked accept(): poll a flag instead
         self.port, self.first, self.conns = self.sock.getsockname()[1], first, []
+        self.stopped = threading.Event()
         self.thread = threading.Thread(target=self.serve, daemon=True)
         self.thread.start()
 
     def serve(self):
-        while True:
+        import socket
+
+        while not self.stopped.is_set():
             try:
                 conn, _ = self.sock.accept()
-            except OSError:  # closed by stop()
+            except socket.timeout:
+                continue
+            except OSError:
                 return
             self.conns.append(conn)
             if self.first:
                 conn.sendall(self.first)
 
     def stop(self):
+        self.stopped.set()
+        self.thread.join(timeout=10)
         self.sock.close()
         for c in self.conns:
             c.close()
-        self.thread.join(timeout=10)
 
 
 @pytest.mark.parametrize("first, words", [
