@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
 
 import numpy as np
 
@@ -22,13 +23,29 @@ class MeshoptMissing(ImportError):
     pass
 
 
+def _library_file() -> str:
+    """The compiled meshoptimizer library the ``meshoptimizer`` package ships (found as a file
+    beside the package, not through its private loader module)."""
+    import glob
+    import importlib.machinery
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("meshoptimizer")
+    except (ImportError, ValueError):  # (ValueError: sys.modules holds None for it)
+        spec = None
+    folders = list(spec.submodule_search_locations or []) if spec is not None else []
+    for folder in folders:
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            found = sorted(glob.glob(os.path.join(folder, f"_meshoptimizer*{suffix}")))
+            if found:
+                return found[0]
+    raise MeshoptMissing('meshopt-compressed files need meshoptimizer: pip install "gltfbake[meshopt]"')
+
+
 @functools.lru_cache(maxsize=1)
 def _lib():
-    try:
-        import meshoptimizer._loader as loader
-    except ImportError:
-        raise MeshoptMissing('meshopt-compressed files need meshoptimizer: pip install "gltfbake[meshopt]"') from None
-    lib = ctypes.CDLL(loader.lib._name)  # a handle of our own: our argument types, not the wrapper's
+    lib = ctypes.CDLL(_library_file())  # a handle of our own: our argument types, not the wrapper's
     vp, sz, u8 = ctypes.c_void_p, ctypes.c_size_t, ctypes.POINTER(ctypes.c_ubyte)
     for name in ("meshopt_decodeVertexBuffer", "meshopt_decodeIndexBuffer", "meshopt_decodeIndexSequence"):
         fn = getattr(lib, name)

@@ -63,7 +63,7 @@ _SAMPLER_VALUES = {"magFilter": (9728, 9729), "minFilter": (9728, 9729, 9984, 99
                    "wrapS": (33071, 33648, 10497), "wrapT": (33071, 33648, 10497)}
 
 
-class _Materials:
+class Materials:
     """Copies source materials (and the textures, samplers and images they use) on first use.
     A texture reference that cannot be carried over (a bad index, a missing image file) is
     dropped from the material with a warning: the geometry is what a bake is for."""
@@ -206,7 +206,7 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     return base, targets, stats
 
 
-def _mesh(b: GltfBuilder, mats: _Materials, pr, base, targets, names, morph: bool | None = None,
+def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph: bool | None = None,
           attributes: dict | None = None) -> int:
     """The replay mesh of one primitive (base frame, targets, attributes carried over, and
     ``attributes``: {semantic: accessor} of the writer's own); returns the index of the root
@@ -267,11 +267,11 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
     first = bakes[0][1]
     asset = first.asset
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = _Materials(asset, b)
+    mats = Materials(asset, b)
     total = sum(len(bk.times) for _, bk in bakes)
     names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
     base, targets, stats = _targets(b, bakes, normals)
-    mesh_nodes = [_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
+    mesh_nodes = [replay_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
     if total > 1:
         _animations(b, bakes, mesh_nodes, total, interpolation)
     used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
@@ -316,7 +316,7 @@ def _region_targets(b: GltfBuilder, region: RegionTargets, vertices: int, target
     return quantised
 
 
-def _compact_meshes(b: GltfBuilder, mats: _Materials, prims, p: CompactPlan, basis) -> tuple[list, bool, dict]:
+def _compact_meshes(b: GltfBuilder, mats: Materials, prims, p: CompactPlan, basis) -> tuple[list, bool, dict]:
     """The compact replay's mesh of each primitive: (their root nodes, whether any target is
     quantised, {encoding: position targets})."""
     nodes, quantised = [], False
@@ -330,7 +330,7 @@ def _compact_meshes(b: GltfBuilder, mats: _Materials, prims, p: CompactPlan, bas
             prefix = f"region{ri:02d}/" if len(c.regions) > 1 else ""
             names += [prefix + (f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}")
                       for k in range(len(region.targets))]
-        nodes.append(_mesh(b, mats, pr, (c.base_positions, c.base_normals), targets, names, morph=bool(targets)))
+        nodes.append(replay_mesh(b, mats, pr, (c.base_positions, c.base_normals), targets, names, morph=bool(targets)))
     return nodes, quantised, dict(sorted(counts.items()))
 
 
@@ -365,7 +365,7 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
     asset = first.asset
     p = plan(bakes, tolerance, basis, normals)
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = _Materials(asset, b)
+    mats = Materials(asset, b)
     nodes, quantised, counts = _compact_meshes(b, mats, first.prims, p, basis)
     _compact_animations(b, bakes, nodes, p)
     used = set(mats.extensions & set(asset.gltf.extensionsUsed))

@@ -221,59 +221,23 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     from .. import __version__
     from ..builder import GltfBuilder
     from ..names import primitive_names
-    from .gltf import _Materials, _mesh
+    from .gltf import Materials, replay_mesh
 
     _check_options(vat_width, vat_encoding)
     frames = len(bake.times)
     check_texture_bytes(bake, vat_width, vat_encoding, normals)
     baked = bake.result().primitives  # the whole bake, as the textures are written whole
-    pos = {k: p.positions for k, p in baked.items()}
-    nrm = {k: p.normals for k, p in baked.items() if p.normals is not None}
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = _Materials(bake.asset, b)
+    mats = Materials(bake.asset, b)
     names = primitive_names(bake.prims)
     entries = []
     for pr in bake.prims:
-        p = pos[pr.key]
+        p, n = baked[pr.key].positions, baked[pr.key].normals if normals else None
         lay = layout(pr.geom.vertex_count, frames, vat_width)
         if lay["height"] > TALL:
             warn(f"{pr.key}: its textures are {lay['height']} rows tall; many engines take at most {TALL} "
                  "(fewer frames or more texels per row)", None, bake.asset.doc.label)
-        flat = p.reshape(-1, 3)
-        lo = flat.min(0) if len(flat) else np.zeros(3, np.float32)
-        with np.errstate(over="ignore"):  # an overflow is refused below, in one line
-            size = (flat.max(0) - lo) if len(flat) else np.zeros(3, np.float32)
-        if vat_encoding == "float16" and len(flat) and float(np.abs(flat).max()) > HALF_MAX:
-            raise ParameterError("{key}: positions reach {reach:.6g}, past float16's {most:g}; use {vat_encoding} "
-                                 "float32 or png16", "vat_encoding", key=pr.key, reach=float(np.abs(flat).max()),
-                                 most=HALF_MAX)
-        if not np.all(np.isfinite(size)):  # finite positions whose extent float32 cannot hold
-            span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo.tolist(), flat.max(0).tolist()))
-            raise bake.asset.doc.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
-                                       "vat.json's bounds.size cannot be written")
-        lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
-        dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
-        image, err = encode_image(p, lay, dtype, functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64),
-                                  _distance)
-        diag = float(np.linalg.norm(size64))
-        ext = "png" if vat_encoding == "png16" else "exr"
-        position_file = f"{names[pr.key]}.position.{ext}"
-        entry = {"key": pr.key, "name": names[pr.key], "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info.primitive,
-                 "vertices": int(pr.geom.vertex_count), **lay, "position_texture": position_file,
-                 "bounds": {"min": [float(x) for x in lo], "size": [float(x) for x in size]},
-                 "max_position_error": err, "max_position_error_of_diagonal": err / diag if diag > 0 else 0.0}
-        images = [(os.path.join(folder, position_file), image)]
-        n0 = None
-        if normals and pr.key in nrm:
-            nimage, entry["max_normal_error_degrees"] = encode_image(nrm[pr.key], lay, np.uint16, encode_normals,
-                                                                     _angle_degrees)
-            images.append((os.path.join(folder, f"{names[pr.key]}.normal.png"), nimage))
-            entry["normal_texture"] = f"{names[pr.key]}.normal.png"
-            n0 = nrm[pr.key][0]
-        else:
-            entry["normal_texture"] = None
-        _write_images(images)
-        del image, images
+        entry = _primitive_textures(bake, pr, names[pr.key], p, n, lay, vat_encoding, folder)
         texcoord, has_uv0 = _texcoord_sets(bake.asset, pr.geom)
         entry["texcoord"] = texcoord
         uv = b.accessor(texel_coords(pr.geom.vertex_count, lay), target=ARRAY_BUFFER, minmax=False)
@@ -281,8 +245,8 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
         # gets the texel coordinates there too, so that shaders find them in TEXCOORD_1 always
         extra = {texcoord: uv, **({"TEXCOORD_0": uv} if texcoord == "TEXCOORD_1" and not has_uv0
                                   else {})}
-        node = _mesh(b, mats, pr, (p[0], n0), [], [], morph=False, attributes=extra)
-        entry["glb_node"] = node
+        entry["glb_node"] = replay_mesh(b, mats, pr, (p[0], None if n is None else n[0]), [], [], morph=False,
+                                        attributes=extra)
         entries.append(entry)
     used = sorted(mats.extensions & set(bake.asset.gltf.extensionsUsed))
     if used:
@@ -290,17 +254,61 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": bake.asset.doc.name, "vat": "vat.json"}}
     with open(os.path.join(folder, "mesh.glb"), "wb") as fh:
         b.write_glb(fh)
-    doc = {"generator": f"gltfbake {__version__}", "input": bake.asset.doc.name, "frames": frames,
-           "fps": float(bake.fps), "times": [float(t) for t in bake.times], "times_rule": bake.rule,
-           "space": bake.space, "encoding": vat_encoding,
-           "position_encoding": {"float16": "OpenEXR half RGB, absolute positions",
-                                 "float32": "OpenEXR float RGB, absolute positions",
-                                 "png16": "16-bit PNG RGB, p = bounds.min + bounds.size * value / 65535"}[vat_encoding],
-           "normal_encoding": "16-bit PNG RGB, n = 2 * value / 65535 - 1 (normalise in the shader)",
-           "layout": "vertex v of frame f: column v % width, row f * rows_per_frame + v // width; row 0 is the "
-                     "image's top row (glTF/three.js v = (row + 0.5) / height)",
-           "mesh": "mesh.glb", "primitives": entries}
     with open(os.path.join(folder, "vat.json"), "w") as fh:
-        json.dump(doc, fh, indent=1)
+        json.dump(_vat_document(bake, vat_encoding, entries, __version__), fh, indent=1)
         fh.write("\n")
     return frames
+
+
+def _bounds(bake, pr, flat: np.ndarray, vat_encoding: str) -> tuple[np.ndarray, np.ndarray]:
+    """(min, size) float32 [3] of a primitive's positions over the bake, refused where the
+    encoding (float16) or float32 (the extent) cannot hold them."""
+    lo = flat.min(0) if len(flat) else np.zeros(3, np.float32)
+    with np.errstate(over="ignore"):  # an overflow is refused below, in one line
+        size = (flat.max(0) - lo) if len(flat) else np.zeros(3, np.float32)
+    if vat_encoding == "float16" and len(flat) and float(np.abs(flat).max()) > HALF_MAX:
+        raise ParameterError("{key}: positions reach {reach:.6g}, past float16's {most:g}; use {vat_encoding} "
+                             "float32 or png16", "vat_encoding", key=pr.key, reach=float(np.abs(flat).max()),
+                             most=HALF_MAX)
+    if not np.all(np.isfinite(size)):  # finite positions whose extent float32 cannot hold
+        span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo.tolist(), flat.max(0).tolist()))
+        raise bake.asset.doc.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
+                                   "vat.json's bounds.size cannot be written")
+    return lo, size
+
+
+def _primitive_textures(bake, pr, name: str, p, n, lay: dict, vat_encoding: str, folder: str) -> dict:
+    """Write one primitive's position (and normal) textures; returns its ``vat.json`` entry.
+    ``p``, ``n``: its positions and normals [F, V, 3] (``n`` None: no normal texture)."""
+    lo, size = _bounds(bake, pr, p.reshape(-1, 3), vat_encoding)
+    lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
+    dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
+    image, err = encode_image(p, lay, dtype, functools.partial(encode_positions, encoding=vat_encoding, lo=lo64,
+                                                               size=size64), _distance)
+    diag = float(np.linalg.norm(size64))
+    position_file = f"{name}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
+    entry = {"key": pr.key, "name": name, "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info.primitive,
+             "vertices": int(pr.geom.vertex_count), **lay, "position_texture": position_file,
+             "bounds": {"min": [float(x) for x in lo], "size": [float(x) for x in size]},
+             "max_position_error": err, "max_position_error_of_diagonal": err / diag if diag > 0 else 0.0}
+    images = [(os.path.join(folder, position_file), image)]
+    if n is not None:
+        nimage, entry["max_normal_error_degrees"] = encode_image(n, lay, np.uint16, encode_normals, _angle_degrees)
+        images.append((os.path.join(folder, f"{name}.normal.png"), nimage))
+    entry["normal_texture"] = None if n is None else f"{name}.normal.png"
+    _write_images(images)
+    return entry
+
+
+def _vat_document(bake, vat_encoding: str, entries: list, version: str) -> dict:
+    """``vat.json``: the frames, their times and how to decode each primitive's textures."""
+    return {"generator": f"gltfbake {version}", "input": bake.asset.doc.name, "frames": len(bake.times),
+            "fps": float(bake.fps), "times": [float(t) for t in bake.times], "times_rule": bake.rule,
+            "space": bake.space, "encoding": vat_encoding,
+            "position_encoding": {"float16": "OpenEXR half RGB, absolute positions",
+                                  "float32": "OpenEXR float RGB, absolute positions",
+                                  "png16": "16-bit PNG RGB, p = bounds.min + bounds.size * value / 65535"}[vat_encoding],
+            "normal_encoding": "16-bit PNG RGB, n = 2 * value / 65535 - 1 (normalise in the shader)",
+            "layout": "vertex v of frame f: column v % width, row f * rows_per_frame + v // width; row 0 is the "
+                      "image's top row (glTF/three.js v = (row + 0.5) / height)",
+            "mesh": "mesh.glb", "primitives": entries}
