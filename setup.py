@@ -4,5 +4,5 @@
 gltfbake.kernel uses its numpy path (the same output bytes, about a fifth slower)."""
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("gltfbake._interleave", ["gltfbake/_interleave.c"], optional=True,
+setup(ext_modules=[Extension("gltfbake.skin._interleave", ["gltfbake/skin/_interleave.c"], optional=True,
                              extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno"])])

@@ -7,8 +7,8 @@
     result = job.result()                                  # every frame in memory
     result["node3_mesh0_prim0"].positions                  # float32 [F, V, 3], world space
 
-See :mod:`gltfbake.api` for the three calls and :class:`gltfbake.options.BakeOptions` /
-:class:`gltfbake.options.WriteOptions` for every option.
+See :mod:`gltfbake.api` for the three calls and :class:`gltfbake.engine.options.BakeOptions` /
+:class:`gltfbake.engine.options.WriteOptions` for every option.
 """
 from __future__ import annotations
 
@@ -16,16 +16,16 @@ __version__ = "0.1.0"
 
 # tiny, no numpy: `gltfbake --help` starts fast
 from .errors import GltfbakeError, GltfError, GltfWarning, OutputError, UsageError  # noqa: E402
-from .options import BakeOptions, WriteOptions  # noqa: E402
+from .engine.options import BakeOptions, WriteOptions  # noqa: E402
 
 __all__ = ["load", "bake", "write", "save", "Asset", "Bake", "BakeResult", "BakedPrimitive", "BakeOptions",
            "WriteOptions", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "UsageError", "__version__"]
 
 _LAZY = {  # numpy loads on first use of these
     "load": ("gltfbake.api", "load"), "bake": ("gltfbake.api", "bake"), "write": ("gltfbake.api", "write"),
-    "Asset": ("gltfbake.asset", "Asset"), "Bake": ("gltfbake.engine.bake", "Bake"),
+    "Asset": ("gltfbake.engine.asset", "Asset"), "Bake": ("gltfbake.engine.bake", "Bake"),
     "BakeResult": ("gltfbake.engine.result", "BakeResult"), "BakedPrimitive": ("gltfbake.engine.result", "BakedPrimitive"),
-    "save": ("gltfbake.writers.npz", "save"),
+    "save": ("gltfbake.formats.npz", "save"),
 }
 
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import os
 
-from .asset import Asset
-from .document import load_document
+from .engine.asset import Asset
+from .gltf.document import load_document
 from .engine.bake import Bake
 from .engine.frames import FrameSource
-from .options import BakeOptions, WriteOptions
+from .engine.options import BakeOptions, WriteOptions
 
 
 def load(path: str | os.PathLike, name: str | None = None) -> Asset:
@@ -50,12 +50,12 @@ def bake(asset: Asset | str | os.PathLike, options: BakeOptions | None = None, *
     asset : Asset or path
         A loaded asset, or a file to :func:`load`.
     options : BakeOptions, optional
-        What to bake (see :class:`~gltfbake.options.BakeOptions` for every field and its default:
+        What to bake (see :class:`~gltfbake.engine.options.BakeOptions` for every field and its default:
         the first clip at 30 fps, world space, linear blend skinning, with normals).
     progress : callable, optional
         Called with (frames done, frames in all) as chunks are evaluated.
     **overrides
-        Fields of :class:`~gltfbake.options.BakeOptions` to change, e.g. ``animation="Walk"``,
+        Fields of :class:`~gltfbake.engine.options.BakeOptions` to change, e.g. ``animation="Walk"``,
         ``times=[0, 0.5, 1]``, ``skinning="dqs"``.
 
     Returns
@@ -79,21 +79,21 @@ def write(source: FrameSource, path: str | os.PathLike, format: str | None = Non
     path : str or os.PathLike
         A file (.npz, .glb, .gltf, .usd/.usda/.usdc) or a folder (obj, pc2, mdd, vat).
     format : str, optional
-        One of :data:`gltfbake.writers.FORMATS` (default: from the extension).
+        One of :data:`gltfbake.formats.FORMATS` (default: from the extension).
     options : WriteOptions, optional
         How to write it; ``overrides`` change single fields (``tolerance=1e-4``,
         ``vat_encoding="png16"``, ...).  An option the format does not take is refused.
 
     Returns
     -------
-    gltfbake.writers.WriteReport
+    gltfbake.formats.WriteReport
         The files written, their bytes and frames (and the compact replay's measurements).
 
     Raises
     ------
     gltfbake.OutputError
         The output cannot be written; nothing is left behind."""
-    from .writers import write_source
+    from .formats import write_source
 
     o = (options or WriteOptions()).replace(**({"format": format} if format else {}), **overrides)
     return write_source(source, path, o)

@@ -77,7 +77,7 @@ class _Benchmark:
     """One benchmark run: each stage a method, every result in ``res``."""
 
     def __init__(self, tmp, vertices, joints, influences, duration, fps, threads, repeat):
-        from gltfbake import kernel
+        from gltfbake.skin import kernel
         from gltfbake.samples import scalable_rig
 
         self.tmp, self.fps, self.threads, self.repeat = tmp, fps, threads, repeat
@@ -110,8 +110,8 @@ class _Benchmark:
 
     def load(self):
         import gltfbake
-        from gltfbake.skinning import skin_inputs
-        from gltfbake.times import fps_times
+        from gltfbake.skin.skinning import skin_inputs
+        from gltfbake.evaluate.times import fps_times
 
         def read():
             a = gltfbake.load(self.rig)
@@ -130,8 +130,8 @@ class _Benchmark:
 
     def skin_in_memory(self):
         """Into new [F, V, 3] arrays, as ``gltfbake.bake()`` returns them."""
-        from gltfbake import kernel, skinning
-        from gltfbake.transforms import normal_matrices
+        from gltfbake.skin import kernel, skinning
+        from gltfbake.evaluate.transforms import normal_matrices
 
         jn, ibm, jidx, w = self.skin
 
@@ -147,7 +147,7 @@ class _Benchmark:
 
     def skin_dqs(self, mats):
         """Dual-quaternion skinning (``--skinning dqs``) of the same frames, into new arrays."""
-        from gltfbake import dqs, kernel
+        from gltfbake.skin import dqs, kernel
 
         jn, ibm, jidx, w = self.skin
         plan = kernel.SkinPlan(jidx, w, self.geom.positions, self.geom.normals)
@@ -175,7 +175,7 @@ class _Benchmark:
 
     def write_npz(self, pos, nrm):
         from gltfbake import BakedPrimitive, BakeResult
-        from gltfbake.writers.npz import write_npz
+        from gltfbake.formats.npz import write_npz
 
         arrays = BakeResult(self.t, {"p": BakedPrimitive("p", 0, 0, 0, pos, nrm, self.geom.triangles)}, {})
         self.stage("write NPZ", lambda: write_npz(arrays, os.path.join(self.tmp, "out.npz")), self.vf)
@@ -200,7 +200,7 @@ class _Benchmark:
     def preview(self, pos):
         """One frame of the rig, its first 100,000 triangles, drawn at 512 x 512 (``gltfbake
         preview``'s rasteriser: projection, shading, depth buffer), median of the repeats."""
-        from gltfbake.raster import Camera, rasterize, shade
+        from gltfbake.render.raster import Camera, rasterize, shade
 
         tri = np.asarray(self.geom.triangles[:100_000], np.int64)
         frame = pos[len(pos) // 2].astype(np.float64)
@@ -321,7 +321,7 @@ def _batch(tmp, fps) -> dict:
         subprocess.run(cmd, check=True)
         out[name] = time.perf_counter() - t0
         shutil.rmtree(target)
-    code = ("import time; t = time.perf_counter(); from gltfbake.cluster import Cluster\n"
+    code = ("import time; t = time.perf_counter(); from gltfbake.cli.cluster import Cluster\n"
             "with Cluster('local:2', 2) as c: c.client.wait_for_workers(2)\nprint(time.perf_counter() - t)")
     out["dask_startup"] = float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                                                text=True).stdout.split()[-1])

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from .gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 
 
 def quat_axis_angle(axis, degrees) -> np.ndarray:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 
 from .defaults import GOLDEN_RTOL
-from .options import BakeOptions
+from .engine.options import BakeOptions
 
 _D = BakeOptions()  # the defaults
 
@@ -35,7 +35,7 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     """
     import gltfbake
 
-    from .compare import Clip, diff, format_report, read_npz
+    from .inspect.compare import Clip, diff, format_report, read_npz
     from .errors import GltfError
 
     if update is None:
@@ -48,7 +48,7 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     golden = os.path.abspath(given)
     if update:
         os.makedirs(os.path.dirname(golden), exist_ok=True)
-        from .writers.npz import save
+        from .formats.npz import save
 
         save(result, golden)
         return
@@ -91,8 +91,8 @@ def _picture(golden: str, rep, golden_clip, ours) -> str:
     from .errors import GltfbakeError
 
     try:
-        from .compare import difference_picture, plottable
-        from .writers.atomic import transaction
+        from .inspect.compare import difference_picture, plottable
+        from .io.atomic import transaction
 
         chosen = plottable(rep, [(golden_clip, ours)])
         if isinstance(chosen, str):

@@ -1,6 +1,6 @@
 import pytest
 
-from gltfbake.builder import GltfBuilder
+from gltfbake.gltf.builder import GltfBuilder
 
 
 @pytest.fixture

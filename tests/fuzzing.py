@@ -201,7 +201,7 @@ def run_case(path: str, times=(0.0, 0.37, 1.0), write_to: str | None = None) -> 
             res = gltfbake.bake(asset, times=list(times)).result()
             if write_to:
                 from gltfbake import Bake
-                from gltfbake.writers import write
+                from gltfbake.formats import write
 
                 for fmt in ("glb", "obj"):
                     write(Bake(asset, times=list(times)), os.path.join(write_to, f"out.{fmt}"), format=fmt)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
 
 
 def _asset_with(b, tmp_path, name="a.glb"):

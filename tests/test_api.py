@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.options import BakeOptions, WriteOptions
-from gltfbake.pipeline import bake_file
+from gltfbake.engine.options import BakeOptions, WriteOptions
+from gltfbake.cli.pipeline import bake_file
 
 from shared import ARM, read_gltf
 

@@ -67,7 +67,7 @@ def test_unwritable_output_exits_3_without_traceback(tmp_path):
 
 
 def test_a_write_failing_at_the_end_keeps_the_old_output(tmp_path, monkeypatch):
-    from gltfbake.writers import zipstore
+    from gltfbake.io import zipstore
 
     out = tmp_path / "x.npz"
     out.write_bytes(b"old")

@@ -224,7 +224,7 @@ def test_deltas_tiles_are_the_deltas_numpy_computes():
     """The passes read the deltas tile by tile from the bake, never stored whole: every tile,
     point lookup and the Gram matrix against the deltas built in one numpy expression, at kept
     frames that are not a contiguous run."""
-    from gltfbake.writers.svd import Deltas
+    from gltfbake.compact.svd import Deltas
 
     pos, nrm = _low_rank_motion(np.random.default_rng(3))
     kept, a, b, scale = [0, 3, 4, 9, 17, 39], 20, 270, 7.5
@@ -260,8 +260,8 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint, tiles, monkeypatch):
     smallest K whose residual is within the budget at every vertex of every frame, whatever
     the hint (too low, right, too high, none), with tiles of every frame (the singular vectors
     made inside the passes) or of 16 frames (made before each pass)."""
-    from gltfbake.writers import svd
-    from gltfbake.writers.svd import Deltas, Residuals
+    from gltfbake.compact import svd
+    from gltfbake.compact.svd import Deltas, Residuals
 
     if tiles == "blocks of frames":
         monkeypatch.setattr(svd, "FUSED_FRAMES", 0)
@@ -286,7 +286,7 @@ def _small_rig_and_its_plan(tmp_path):
     import gltfbake
     from gltfbake import Bake
     from gltfbake.samples import scalable_rig
-    from gltfbake.writers import compact
+    from gltfbake.compact import plan as compact
 
     scalable_rig(3000, 16, 4, 1.0).save(tmp_path / "rig.glb")
     asset = gltfbake.load(tmp_path / "rig.glb")
@@ -299,7 +299,7 @@ def test_one_candidate_is_built_as_it_is_searched_and_writes_what_kept_vectors_w
     (which takes them all) is not called.  Made to miss once, the general path builds the
     same file from kept vectors: the same targets, encodings and weights, byte for byte."""
     from gltfbake import Bake
-    from gltfbake.writers import compact
+    from gltfbake.compact import plan as compact
 
     general = []
     real_build, real_assemble = compact._build, compact._assemble
@@ -332,7 +332,7 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     the first build must miss, and the file must still be within D with the targets of the
     normal search."""
     from gltfbake import Bake
-    from gltfbake.writers import compact
+    from gltfbake.compact import plan as compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)
     builds = []
@@ -362,7 +362,7 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
     rounding, in degrees) is what only a measured search holds, so an unmeasured build over it
     is searched again too.  Here the first build is made to report normals off by 30 degrees."""
     from gltfbake import Bake
-    from gltfbake.writers import compact
+    from gltfbake.compact import plan as compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)
     searches, builds = [], []  # each search's verify flag; each build's bases, verified or not
@@ -385,7 +385,7 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
 
 
 def test_region_tree_cuts_at_medians_across_the_longest_side():
-    from gltfbake.writers import regions
+    from gltfbake.compact import regions
 
     rng = np.random.default_rng(1)
     pts = np.column_stack([rng.uniform(0, 10, 300), rng.uniform(0, 1, 300), np.zeros(300)])
@@ -427,7 +427,7 @@ def test_the_writer_reports_what_the_file_holds_and_the_error_three_js_plays(tmp
     tolerance, is the one three.js's playback of the file shows (what a caller warns on)."""
     import gltfbake
     from gltfbake import Bake
-    from gltfbake.writers import write
+    from gltfbake.formats import write
 
     job = Bake(gltfbake.load(ARM_GLB), animation="bend")
     out = tmp_path / "k1.glb"
@@ -451,7 +451,7 @@ def test_a_replay_without_normals_reports_no_normal_error(tmp_path):
     extras keep their 0) and the command line says nothing about normals."""
     import gltfbake
     from gltfbake import Bake
-    from gltfbake.writers import write
+    from gltfbake.formats import write
 
     info = write(Bake(gltfbake.load(ARM_GLB), animation="bend"), tmp_path / "a.glb", tolerance=1e-3, normals=False)
     assert info.compact.max_normal_error_degrees is None

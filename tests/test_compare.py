@@ -266,7 +266,7 @@ def test_match_reports_what_it_cannot_pair(arm, tmp_path):
 def test_match_vertices_agrees_with_a_kd_tree():
     from scipy.spatial import cKDTree
 
-    from gltfbake.compare import match_vertices
+    from gltfbake.inspect.compare import match_vertices
 
     rng = np.random.default_rng(7)
     b = rng.uniform(-1, 1, (4, 5000, 3))

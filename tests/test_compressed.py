@@ -188,7 +188,7 @@ def test_missing_decoder_names_the_extra(tmp_path, monkeypatch):
     import sys
 
     require_shared()
-    from gltfbake import meshopt
+    from gltfbake.gltf import meshopt
 
     monkeypatch.setitem(sys.modules, "DracoPy", None)
     with pytest.raises(gltfbake.GltfError, match=r"gltfbake\[draco\]"):
@@ -205,7 +205,7 @@ def test_missing_decoder_names_the_extra(tmp_path, monkeypatch):
 
 def _draco_glb(path, stream: bytes) -> None:
     """One primitive whose POSITION (3 vertices declared) comes from the Draco ``stream``."""
-    from gltfbake.builder import GltfBuilder
+    from gltfbake.gltf.builder import GltfBuilder
 
     b = GltfBuilder()
     view = b.view(stream)

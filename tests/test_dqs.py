@@ -9,7 +9,7 @@ import pytest
 
 import gltfbake
 from gltfbake import Bake
-from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
 from shared import ARM_GLB, TWIST, asset_file, diag, shared_dir
 from shared import invoke as cli
@@ -22,7 +22,7 @@ def usd_reference(bake: Bake, key: str):
     """Positions and normals [F, V, 3] that UsdSkel's dual-quaternion skinning gives for the bake's
     joint matrices (USD multiplies row vectors: a column-vector matrix M is passed as M^T, the
     normal matrix A^-T as A^-1)."""
-    from gltfbake import skinning
+    from gltfbake.skin import skinning
 
     asset = bake.asset
     pr = next(p for p in bake.prims if p.key == key)
@@ -159,7 +159,7 @@ def test_the_reference_quaternion_is_the_largest_influence(tmp_path, monkeypatch
     b.save(tmp_path / "pivot.glb")
     check(tmp_path / "pivot.glb", times=[0.0, 0.5, 1.0])
     # and the choice matters: with the first slot as the reference, UsdSkel disagrees
-    from gltfbake import dqs
+    from gltfbake.skin import dqs
 
     monkeypatch.setattr(dqs, "reference_slots", lambda w: np.zeros(len(w), np.intp))
     bake = Bake(gltfbake.load(tmp_path / "pivot.glb"), times=[1.0], skinning="dqs")
@@ -231,7 +231,7 @@ def test_the_command_line_records_the_method(tmp_path):
 
 @pytest.mark.parametrize("case", ["rest", "morphed-scaled"])
 def test_the_c_epilogue_writes_the_numpy_paths_bytes(tmp_path, monkeypatch, case):
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
 
     if kernel.NATIVE is None:
         pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")

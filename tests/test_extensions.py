@@ -12,7 +12,7 @@ from shared import ARM_GLB, asset_file, read_gltf, shared_dir, write_gltf
 from shared import invoke as cli
 from shared import run  # a child process: its timeout bounds bakes that once took minutes
 
-from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
 
 POINTER = "KHR_animation_pointer"
 
@@ -178,7 +178,7 @@ def test_scene_option_bakes_another_scene(tmp_path):
 
 
 def test_too_many_instances_are_refused_before_they_are_baked(tmp_path):
-    from gltfbake.asset import MAX_INSTANCES
+    from gltfbake.engine.asset import MAX_INSTANCES
 
     b = GltfBuilder()
     b.gltf["meshes"].append({"primitives": [{"attributes": {"POSITION": b.accessor(TRI, target=ARRAY_BUFFER)}}]})
@@ -207,7 +207,7 @@ def test_instances_are_counted_over_the_scene_and_in_the_size_limit(tmp_path):
     """Each node stays under the per-node cap; their sum does not (or its fixed cost per
     instance passes --max-output-gb): refused in a second from the declared counts, where the
     whole bake took minutes.  The bound is the child's timeout."""
-    from gltfbake.asset import MAX_INSTANCES
+    from gltfbake.engine.asset import MAX_INSTANCES
 
     _nodes_sharing_instances(tmp_path / "many.glb", 11, MAX_INSTANCES // 10)
     assert os.path.getsize(tmp_path / "many.glb") < 2000
@@ -284,7 +284,7 @@ def test_mesh_weight_pointers_find_their_nodes_in_one_pass(tmp_path):
     assert _CountingList.handed <= 2 * n, _CountingList.handed
     assert sorted(ch.node for ch in clip.channels) == list(range(n))
     assert {ch.path for ch in clip.channels} == {"weights"}
-    from gltfbake.info import summarize
+    from gltfbake.inspect.info import summarize
 
     fresh = gltfbake.load(tmp_path / "w.glb")  # info: each mesh's nodes and the clip, from one pass each
     fresh.gltf.nodes = _CountingList(fresh.gltf.nodes)

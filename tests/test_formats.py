@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from shared import ARM, asset_file, outputs, shared_dir
 from shared import invoke as cli
 

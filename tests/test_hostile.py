@@ -187,7 +187,7 @@ def test_absurd_declared_sizes_are_refused_before_allocating(tmp_path):
 def test_long_clip_on_many_nodes_streams_in_bounded_memory(tmp_path):
     """A 1-hour clip at 30 fps on a 101-node rig holding a 3-vertex mesh: 1.3 MB of PC2."""
     # in a child process: its peak RSS is what is judged
-    from gltfbake.builder import GltfBuilder
+    from gltfbake.gltf.builder import GltfBuilder
 
     b = GltfBuilder()
     pos = b.accessor(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32))
@@ -266,7 +266,7 @@ def test_a_million_node_chain_is_linear(tmp_path):
 
 def test_deep_world_matrices_equal_level_by_level(monkeypatch):
     """The contracted, pointer-jumping evaluation is the same maths as the level loop."""
-    from gltfbake import scene
+    from gltfbake.evaluate import scene
 
     asset = gltfbake.load(os.path.join(REPO, "samples", "arm2d.glb"))
     hier = asset.hierarchy
@@ -415,7 +415,7 @@ def test_clip_names_from_the_file_cannot_escape_the_output(tmp_path):
 
 
 def test_safe_names():
-    from gltfbake.names import safe_name, unique_names
+    from gltfbake.io.names import safe_name, unique_names
 
     assert safe_name("..", "x") == "x" and safe_name("a/b", "x") == "a_b" and safe_name("CON", "x") == "_CON"
     assert safe_name("\x00\x1f", "x") == "x" and len(safe_name("a" * 500, "x")) == 64
@@ -578,7 +578,7 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     normals of the overflowed triangles must not reach stderr."""
     from test_kernel import _flat_morph_grid
 
-    from gltfbake.builder import GltfBuilder
+    from gltfbake.gltf.builder import GltfBuilder
 
     b = GltfBuilder()
     _flat_morph_grid(b)
@@ -614,7 +614,7 @@ def test_batch_patterns_that_make_no_file_name_are_usage_errors(tmp_path, patter
 
 def _triangle_with_sets(sets: dict, scale=None):
     """A moving triangle whose primitive has the vertex sets ``sets`` ({semantic: array})."""
-    from gltfbake.builder import GltfBuilder
+    from gltfbake.gltf.builder import GltfBuilder
 
     b = GltfBuilder()
     attrs = {"POSITION": b.accessor(np.array([[-1, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), target=34962)}
@@ -726,8 +726,8 @@ def test_channels_of_nodes_a_bake_does_not_read_are_not_sampled(tmp_path, monkey
     """20,000 root nodes, each turned by its own sampler, one of them holding the mesh: the
     bake evaluates that node's channel once (it evaluated all 20,000, per chunk of frames
     where their samples passed 64 MB: 10^5 channels took 117 s)."""
-    from gltfbake import animation
-    from gltfbake.builder import GltfBuilder
+    from gltfbake.evaluate import animation
+    from gltfbake.gltf.builder import GltfBuilder
 
     n = 20_000
     b = GltfBuilder()

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from shared import invoke as cli
 from shared import require_shared
 

@@ -15,8 +15,8 @@ def rig(tmp_path_factory):
 
 
 def _naive(asset, times):
-    from gltfbake import skinning
-    from gltfbake.skinning import skin_inputs
+    from gltfbake.skin import skinning
+    from gltfbake.skin.skinning import skin_inputs
 
     geom = asset.geometry(0, 0)
     inst = asset.instances()[0]
@@ -57,9 +57,9 @@ def test_block_size_changes_at_most_the_rounding(rig):
     product's inner size, which on some CPUs (AMD Zen) moves where each term is summed: the
     output may differ in its last bits, never more.  So a bake's cut is fixed by its frames per
     product (kernel.block_for), the same for every writer."""
-    from gltfbake import kernel
-    from gltfbake.skinning import skin_inputs
-    from gltfbake.transforms import normal_matrices
+    from gltfbake.skin import kernel
+    from gltfbake.skin.skinning import skin_inputs
+    from gltfbake.evaluate.transforms import normal_matrices
 
     geom = rig.geometry(0, 0)
     _, _, jidx, w = skin_inputs(rig.doc, rig.accessors, 0, geom, rig.instances()[0].node, "")
@@ -93,7 +93,7 @@ def test_single_precision_keeps_its_digits_far_from_the_origin(tmp_path):
 
 
 def test_normal_matrices_are_the_inverse_transpose_and_zero_when_singular():
-    from gltfbake.transforms import normal_matrices
+    from gltfbake.evaluate.transforms import normal_matrices
 
     rng = np.random.default_rng(3)
     m = np.tile(np.eye(4), (5, 7, 1, 1))
@@ -110,7 +110,7 @@ def test_normal_matrices_are_the_inverse_transpose_and_zero_when_singular():
 
 
 def test_a_zero_normal_stays_zero_instead_of_nan():
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
 
     pts = np.zeros((4, 3))
     nrm = np.array([[0, 0, 1], [0, 0, 0], [1, 0, 0], [0, 0, 0]], float)
@@ -125,7 +125,7 @@ def test_a_zero_normal_stays_zero_instead_of_nan():
 
 
 def test_the_finite_check_flags_nan_and_huge_but_finite_output_still_bakes(tmp_path):
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
     from gltfbake.samples import arm2d
 
     pts = np.random.default_rng(0).random((50, 3))
@@ -145,8 +145,8 @@ def test_the_finite_check_flags_nan_and_huge_but_finite_output_still_bakes(tmp_p
 
 def _skin_both_ways(monkeypatch, plan, mats, coef, group=16):
     """(C epilogue, numpy epilogue) outputs of one kernel call."""
-    from gltfbake import kernel
-    from gltfbake.transforms import normal_matrices
+    from gltfbake.skin import kernel
+    from gltfbake.evaluate.transforms import normal_matrices
 
     outs = []
     for mode in ("native", "numpy"):
@@ -162,7 +162,7 @@ def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
     """The optional C epilogue (interleave, normalise) against the numpy path it replaces: same
     bytes, with morph targets, far from the origin (recentred products), zero normals, and
     fewer frames per product (wider blocks)."""
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
 
     if not kernel.native_epilogue(np.float32):
         pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
@@ -190,7 +190,7 @@ def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
 def test_the_c_epilogue_at_every_alignment(start, n, v):
     """Rows of an [F, V, 3] array start at every 4-byte offset mod 16 (odd V, odd starts): the
     streaming-store body, its scalar head and tail must all land where numpy puts them."""
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
 
     if kernel.NATIVE is None:
         pytest.skip("the optional C epilogue is not built here")
@@ -211,7 +211,7 @@ def test_the_c_epilogue_at_every_alignment(start, n, v):
 
 
 def test_the_c_epilogue_refuses_arrays_it_was_not_made_for():
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
 
     if kernel.NATIVE is None:
         pytest.skip("the optional C epilogue is not built here")
@@ -224,7 +224,7 @@ def test_the_c_epilogue_refuses_arrays_it_was_not_made_for():
 
 
 def test_the_c_epilogue_refuses_overlapping_or_misaligned_buffers():
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
 
     if kernel.NATIVE is None:
         pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
@@ -281,7 +281,7 @@ def _flat_morph_grid(b, n=6):
     """An n x n grid without NORMAL whose one morph target lifts vertex (i, j) by i * j,
     animated 0 -> 1; vertex 7 is far out at (1e15, 0, 0) and a STEP node scale of 1e30 at t = 1
     overflows float32 there only."""
-    from gltfbake.builder import ARRAY_BUFFER
+    from gltfbake.gltf.builder import ARRAY_BUFFER
 
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     pos = np.stack([i, j, 0 * i], -1).reshape(-1, 3).astype(float)
@@ -299,7 +299,7 @@ def _flat_morph_grid(b, n=6):
 
 def test_a_reordered_flat_morphed_bake_keeps_its_faces_and_names_the_files_vertex(build):
     from gltfbake import Bake
-    from gltfbake.builder import GltfBuilder
+    from gltfbake.gltf.builder import GltfBuilder
     from gltfbake.errors import GltfError
 
     b = GltfBuilder()

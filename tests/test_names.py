@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from shared import invoke, outputs
 from test_formats import TETRA, TETRA_FACES, parse_obj
 
@@ -96,7 +96,7 @@ def test_many_instances_of_one_name_are_named_in_linear_time():
     import time
     from types import SimpleNamespace
 
-    from gltfbake.names import primitive_names
+    from gltfbake.io.names import primitive_names
 
     prims = [SimpleNamespace(key=f"node0_mesh0_prim0_inst{i}", info=SimpleNamespace(node_name="crowd", mesh_name="man"))
              for i in range(100_000)]
@@ -132,7 +132,7 @@ def test_planned_clips_are_the_labels_the_bake_uses(tmp_path):
     """The batch's check reads only the JSON; its labels must be the bake's own (made safe and
     unique the same way), or the check would guard other names than those written."""
     import gltfbake
-    from gltfbake.pipeline import clip_labels, planned_clips
+    from gltfbake.cli.pipeline import clip_labels, planned_clips
     from gltfbake.samples import arm2d
 
     b = arm2d(segments=4)

@@ -126,9 +126,9 @@ def test_errors_name_the_input_as_given_and_outputs_keep_its_name(tmp_path, monk
 
 def test_the_library_names_parameters_and_the_command_line_flags(tmp_path):
     import gltfbake
-    from gltfbake.cluster import parse_scheduler
+    from gltfbake.cli.cluster import parse_scheduler
     from gltfbake.errors import ParameterError, UsageError
-    from gltfbake.times import TimeSpec
+    from gltfbake.evaluate.times import TimeSpec
 
     arm = gltfbake.load(ARM)
     with pytest.raises(ParameterError) as e:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.times import TimeSpec
+from gltfbake.evaluate.times import TimeSpec
 
 from shared import ARM, ARM_GLB, REPO  # noqa: F401
 from shared import invoke as cli
@@ -127,7 +127,7 @@ def test_a_failing_batch_job_never_removes_a_folder_another_job_writes_into(tmp_
     and the folders that end up empty (every job writing there failed) go when the batch ends."""
     from gltfbake.cli.batch import _job
     from gltfbake.cli.options import bake_kwargs
-    from gltfbake.writers.atomic import shared_parents
+    from gltfbake.io.atomic import shared_parents
 
     bad = os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf")
     kwargs = bake_kwargs({**_cli_defaults(), "fps": 5.0})

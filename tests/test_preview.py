@@ -13,8 +13,8 @@ from shared import invoke as cli
 pytest.importorskip("PIL", reason='Pillow is not installed (pip install "gltfbake[preview]")')
 cv2 = pytest.importorskip("cv2", reason="opencv-python-headless (the independent image reader) is not installed")
 
-from gltfbake.builder import ARRAY_BUFFER, GltfBuilder  # noqa: E402
-from gltfbake.raster import rasterize  # noqa: E402
+from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder  # noqa: E402
+from gltfbake.render.raster import rasterize  # noqa: E402
 from gltfbake.samples import arm2d, quat_axis_angle  # noqa: E402
 
 WHITE = np.array([255, 255, 255])
@@ -294,7 +294,7 @@ def test_a_gif_is_written_a_frame_at_a_time_as_pillow_would_write_it(tmp_path):
     out = tmp_path / "a.gif"
     r = limited(["preview", ARM_GLB, "-o", out, "--size", "256x256", "--fps", 500, "-q"], 300)
     assert r.returncode == 0, r.stderr
-    from gltfbake.preview import Frames, gif_delays, gif_frames
+    from gltfbake.render.preview import Frames, gif_delays, gif_frames
 
     with Image.open(out) as im:
         assert im.size == (256, 256) and im.n_frames == 501

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from gltfbake.primitives import triangles_from
+from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.skin.primitives import triangles_from
 
 
 def test_strip_alternates_winding_and_fan_pivots_on_the_first_vertex():

@@ -4,8 +4,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from gltfbake.animation import Sampler
-from gltfbake.transforms import normalize
+from gltfbake.evaluate.animation import Sampler
+from gltfbake.evaluate.transforms import normalize
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, width=32)
 
@@ -53,9 +53,9 @@ def test_slerp_stays_unit_and_hits_normalised_keys(kv):
 def test_blocked_kernel_equals_the_weighted_sum_of_joint_transforms(njoints, nverts, influences, seed):
     """Random joints, weights and block sizes: the kernel's result is sum_i w_i M_ji p, computed
     here vertex by vertex with einsum (no blocking, no expansion)."""
-    from gltfbake import kernel
+    from gltfbake.skin import kernel
     from gltfbake.samples import quat_axis_angle
-    from gltfbake.transforms import compose_trs
+    from gltfbake.evaluate.transforms import compose_trs
 
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-2, 2, (nverts, 3))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
 from shared import shared_dir
 from tools import three_bake_dir
@@ -31,7 +31,7 @@ def build_rig(path, seed=3):
                rotation=rest_q.tolist() if i == 0 else None)
     ibm = np.tile(np.eye(4), (nj, 1, 1))
     # world rest matrices: the root's rotation applies to everything below it
-    from gltfbake.transforms import quat_to_matrix3
+    from gltfbake.evaluate.transforms import quat_to_matrix3
 
     r0 = quat_to_matrix3(rest_q)
     for i in range(nj):

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from gltfbake.animation import Sampler
-from gltfbake.times import fps_times, parse_times
+from gltfbake.evaluate.animation import Sampler
+from gltfbake.evaluate.times import fps_times, parse_times
 
 KEYS = np.array([1.0, 2.0, 4.0])  # uneven spacing on purpose
 VALS = np.array([[0.0], [10.0], [30.0]])

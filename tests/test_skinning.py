@@ -4,7 +4,7 @@ import pytest
 
 import gltfbake
 
-from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
 
 Z = [0, 0, 1]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from shared import invoke as cli
 from tools import three_bake
 

@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation, Slerp
 
-from gltfbake.transforms import compose_trs, decompose, normal_matrices, quat_to_matrix3, slerp
+from gltfbake.evaluate.transforms import compose_trs, decompose, normal_matrices, quat_to_matrix3, slerp
 
 finite = st.floats(-1.0, 1.0, allow_nan=False, width=64)
 quats = arrays(np.float64, (8, 4), elements=finite).filter(lambda q: np.all(np.linalg.norm(q, axis=1) > 0.1))

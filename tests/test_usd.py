@@ -157,7 +157,7 @@ def _bound_colours(path):
 
 @pytest.mark.parametrize("names", [("Skin Tone", "Skin_Tone"), ("Skin", "Skin")])
 def test_materials_named_alike_stay_two_materials(tmp_path, names):
-    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
     from test_formats import TETRA
 
     b = GltfBuilder()
@@ -245,7 +245,7 @@ def test_depfile_names_each_clip_file_and_make_finds_them_up_to_date(tmp_path):
 def test_a_mesh_named_like_the_materials_scope_keeps_its_own_prim(tmp_path):
     """A node named "Materials": its mesh is /Bake/Materials, so the materials go elsewhere
     (under a mesh, a material would make a gprim with children)."""
-    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
     from test_formats import TETRA
 
     b = GltfBuilder()

@@ -1,5 +1,5 @@
 """Vertex animation textures (issue 17): the textures read by an independent decoder (OpenCV's
-own OpenEXR 2 and libpng, BGR order and all) and by gltfbake.vat.decode give the NPZ bake within
+own OpenEXR 2 and libpng, BGR order and all) and by gltfbake.inspect.vat.decode give the NPZ bake within
 each encoding's bound at every frame and vertex; mesh.glb is valid and its TEXCOORD_1 (read by
 pygltflib) addresses each vertex's texel."""
 import json
@@ -17,7 +17,7 @@ cv2 = pytest.importorskip("cv2", reason="opencv-python-headless (the independent
 pytest.importorskip("OpenEXR", reason='OpenEXR is not installed (pip install "gltfbake[vat]")')
 import pygltflib  # noqa: E402
 
-import gltfbake.vat  # noqa: E402
+import gltfbake.inspect.vat  # noqa: E402
 
 
 def sources():
@@ -62,7 +62,7 @@ def test_textures_give_the_npz_within_the_encoding_bound(tmp_path, name, src, op
     assert cli("bake", src, "-o", tmp_path / "ref.npz", *opts).returncode == 0
     meta = json.loads((out / "vat.json").read_text())
     assert meta["encoding"] == encoding and meta["frames"] == len(meta["times"])
-    decoded = gltfbake.vat.decode(out)
+    decoded = gltfbake.inspect.vat.decode(out)
     with np.load(tmp_path / "ref.npz") as d:
         np.testing.assert_array_equal(decoded["times"], d["times"])
         keys = [k[: -len("/positions")] for k in d.files if k.endswith("/positions")]
@@ -143,11 +143,11 @@ def test_all_animations_write_a_vat_per_clip(tmp_path):
     assert len(clips) >= 2
     for c in clips:
         assert (out / c / "vat.json").is_file() and (out / c / "mesh.glb").is_file()
-        assert gltfbake.vat.decode(out / c)["times"].size >= 2
+        assert gltfbake.inspect.vat.decode(out / c)["times"].size >= 2
 
 
 def test_float16_out_of_range_is_a_usage_error(tmp_path):
-    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
 
     b = GltfBuilder()
     pts = np.array([[1e5, 0, 0], [1e5 + 1, 0, 0], [1e5, 1, 0]], np.float32)
@@ -165,8 +165,8 @@ def test_without_openexr_the_error_names_the_extra(tmp_path, monkeypatch):
     import sys
 
     from gltfbake.errors import UsageError
-    from gltfbake.options import WriteOptions
-    from gltfbake.pipeline import bake_file
+    from gltfbake.engine.options import WriteOptions
+    from gltfbake.cli.pipeline import bake_file
 
     monkeypatch.setitem(sys.modules, "OpenEXR", None)
     with pytest.raises(UsageError, match=r"gltfbake\[vat\]"):

@@ -9,7 +9,7 @@ import pytest
 
 import gltfbake
 from gltfbake import Bake
-from gltfbake.writers import write
+from gltfbake.formats import write
 from shared import ARM, REPO, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
 from tools import three_bake, validate
 
@@ -89,7 +89,7 @@ def test_midway_between_frames_is_linear_or_held(tmp_path):
 
 
 def test_static_and_partly_moving_primitives_use_empty_and_sparse_targets(tmp_path):
-    from gltfbake.builder import ARRAY_BUFFER, GltfBuilder
+    from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
     from gltfbake.samples import quat_axis_angle
 
     b = GltfBuilder()
@@ -197,7 +197,7 @@ def test_same_input_same_bytes(tmp_path, fmt, name):
 
 
 def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
-    from gltfbake.writers import obj
+    from gltfbake.formats import obj
 
     calls = []
 
@@ -274,7 +274,7 @@ def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypat
     import zipfile
 
     from gltfbake.samples import scalable_rig
-    from gltfbake.writers import npz
+    from gltfbake.formats import npz
 
     scalable_rig(vertices=3000, joints=12, influences=4, duration=1.0, keys=6).save(tmp_path / "rig.glb")
     asset = gltfbake.load(tmp_path / "rig.glb")
@@ -290,7 +290,7 @@ def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypat
 
 
 def test_streamed_npz_of_several_clips_matches_the_in_memory_one(tmp_path):
-    from gltfbake.writers import npz
+    from gltfbake.formats import npz
 
     clips = lambda: [(label, Bake(gltfbake.load(ARM), animation=label, times=TIMES)) for label in ("bend", "wave")]
     npz.write_npz([(label, b.result()) for label, b in clips()], tmp_path / "mem.npz")

@@ -35,8 +35,8 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
       gltfbake bake Fox.glb -o all.npz --all-animations --depfile all.npz.d
     """
     show_warnings(quiet, options["strict"])
-    from ..pipeline import bake_file
-    from ..writers import infer_format
+    from .pipeline import bake_file
+    from ..formats import infer_format
     from .progress import Progress
 
     kwargs = bake_kwargs(options)

@@ -45,7 +45,7 @@ def _job(args):
 
 def _bake(input, output, kwargs, job) -> tuple:
     """(bytes written, the lines bake would report: -v's and the compact replay's)."""
-    from ..pipeline import bake_file
+    from .pipeline import bake_file
     from .bake import compact_line, detail_lines
     from .progress import Progress
 
@@ -75,8 +75,8 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     (compared by real path: links and ``./x`` versus ``x`` alike); ``depfiles``: each job's.
     Where a format writes a file per clip, each input's document is read (not its buffers) for
     its clips' names."""
-    from ..files import inside
-    from ..pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
+    from ..io.files import inside
+    from .pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
 
     seen: dict = {}
     reads = [(os.path.realpath(i), i) for i in inputs]
@@ -167,7 +167,7 @@ def batch(inputs, pattern, jobs, scheduler, depfile_pattern, progress, verbose, 
     except click.BadParameter as exc:
         exc.param_hint = "'--depfile'"
         raise
-    from ..writers import infer_format
+    from ..formats import infer_format
 
     ctx = click.get_current_context()
     refuse_idle(ctx, [infer_format(o, kwargs["write"].format) for o in outputs], kwargs)
@@ -181,7 +181,7 @@ def batch(inputs, pattern, jobs, scheduler, depfile_pattern, progress, verbose, 
               dict(strict=options["strict"], depfile=d and absolute(d), verbose=verbose, quiet=quiet,
                    progress=progress if jobs == 1 and not scheduler else False))
              for i, o, d in zip(inputs, outputs, depfiles)]
-    from ..writers.atomic import shared_parents
+    from ..io.atomic import shared_parents
 
     # made once, so no job's rollback removes a folder another writes into
     with shared_parents(outputs + [d for d in depfiles if d]):
@@ -192,7 +192,7 @@ def _run(tasks, jobs, scheduler, quiet) -> None:
     if scheduler is not None:
         if jobs != 1:
             raise click.UsageError("--jobs and --scheduler are two ways to run jobs: give one")
-        from ..cluster import Cluster
+        from .cluster import Cluster
 
         with Cluster(scheduler, len(tasks)) as cluster:
             _report(cluster.run(_job, tasks, _lost), quiet, len(tasks), where=True)

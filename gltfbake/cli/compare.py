@@ -52,11 +52,11 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
       gltfbake compare golden.npz new.npz --plot diff.png
     """
     show_warnings(quiet)
-    from ..compare import compare_files, format_report, to_json
-    from ..writers.atomic import transaction
+    from ..inspect.compare import compare_files, format_report, to_json
+    from ..io.atomic import transaction
 
     if plot is not None:
-        from ..preview import pillow
+        from ..render.preview import pillow
 
         pillow()
     with contextlib.ExitStack() as stack:
@@ -77,7 +77,7 @@ def _protected(first: str, second: str) -> list:
 
     protect = [os.path.realpath(first), os.path.realpath(second)]
     if not second.lower().endswith(".npz"):
-        from ..document import load_document
+        from ..gltf.document import load_document
 
         protect += load_document(second).referenced_files()
     return protect
@@ -86,7 +86,7 @@ def _protected(first: str, second: str) -> list:
 def _plot(first: str, second: str, rep, pairs, plot: str, view: str, quiet: bool) -> None:
     """The error map of ``compare --plot``; where nothing is comparable, a warning says why and
     no picture is written (the report and the exit status are as without ``--plot``)."""
-    from ..compare import difference_picture, plottable
+    from ..inspect.compare import difference_picture, plottable
 
     chosen = plottable(rep, pairs)
     if isinstance(chosen, str):

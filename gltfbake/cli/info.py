@@ -21,7 +21,7 @@ def info(input, as_json, quiet):
     """
     show_warnings(quiet)
     from ..api import load
-    from ..info import format_text, summarize
+    from ..inspect.info import format_text, summarize
 
     s = summarize(load(input))
     click.echo(json.dumps(s, indent=1, sort_keys=True) if as_json else format_text(s))

@@ -5,9 +5,9 @@ import functools
 
 import click
 
-from ..writers import FORMATS
+from ..formats import FORMATS
 
-from ..options import BakeOptions, WriteOptions
+from ..engine.options import BakeOptions, WriteOptions
 
 BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come from the library's own
 
@@ -15,7 +15,7 @@ BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come
 def times_option(ctx, param, value):
     if value is None:
         return None
-    from ..times import parse_times
+    from ..evaluate.times import parse_times
 
     try:
         return parse_times(value)
@@ -119,7 +119,7 @@ def _basis(text: str):
 
 
 def bake_kwargs(o: dict) -> dict:
-    """The :class:`BakeOptions` and :class:`WriteOptions` of :func:`gltfbake.pipeline.bake_file`
+    """The :class:`BakeOptions` and :class:`WriteOptions` of :func:`gltfbake.cli.pipeline.bake_file`
     from the parsed options."""
     animation = o["animation"]
     return dict(bake=BakeOptions(animation=BAKE.animation if animation is None else animation, fps=o["fps"],
@@ -146,7 +146,7 @@ def refuse_idle(ctx, formats, kwargs: dict) -> None:
     """Refuse, before anything is read, an option given that would do nothing: with the output
     ``formats``, with the other options given, or with ``-q``."""
     from ..errors import ParameterError
-    from ..writers import check_frame_rate, check_options
+    from ..formats import check_frame_rate, check_options
 
     names, o = given(ctx), ctx.params
     if "animation" in names and o["all_animations"]:

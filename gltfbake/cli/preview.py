@@ -44,8 +44,8 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
       gltfbake preview walk.npz -o walk.gif --size 320x240 --view side
     """
     show_warnings(quiet)
-    from ..preview import Frames, pillow, frames_to_draw, parse_size, picture_kind, save
-    from ..writers.atomic import transaction
+    from ..render.preview import Frames, pillow, frames_to_draw, parse_size, picture_kind, save
+    from ..io.atomic import transaction
 
     pillow()  # before any baking: a missing extra costs nothing
     kind = picture_kind(output)
@@ -58,7 +58,7 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
     else:
         from ..api import bake, load
         from ..defaults import FIRST_CLIP
-        from ..options import BakeOptions
+        from ..engine.options import BakeOptions
 
         asset = load(input)
         opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,

@@ -1,5 +1,5 @@
 """Termination signals end a bake the way Ctrl-C does: as an exception, so that every temporary
-output is removed on the way out (see :mod:`gltfbake.writers.atomic`) and an existing output is
+output is removed on the way out (see :mod:`gltfbake.io.atomic`) and an existing output is
 left untouched.
 
 SIGTERM and SIGHUP raise :class:`Terminated` (a KeyboardInterrupt) in the main thread; the

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import skinning
-from ..options import BakeOptions
+from ..skin import skinning
+from .options import BakeOptions
 from . import plan as plans
 from .budget import WORLD_CACHE_BYTES, Budget, check_size
 from .frames import FrameSource, normal_rows
@@ -70,7 +70,7 @@ class Bake(FrameSource):
     asset : gltfbake.Asset
         The loaded asset.
     options : BakeOptions, optional
-        What to bake (defaults: :class:`~gltfbake.options.BakeOptions`); ``overrides`` replace
+        What to bake (defaults: :class:`~gltfbake.engine.options.BakeOptions`); ``overrides`` replace
         single fields, e.g. ``Bake(asset, animation="Walk", fps=24)``.
     progress : callable, optional
         Called with (frames done, frames in all) as chunks finish.

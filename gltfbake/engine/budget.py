@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .. import kernel, meshopt
-from ..primitives import declared
+from ..skin import kernel
+from ..gltf import meshopt
+from ..skin.primitives import declared
 from .frames import normal_rows
 
 WORLD_CACHE_BYTES = 64 << 20  # all frames' world matrices are kept when they fit in this

@@ -7,7 +7,7 @@ already in memory); writers cannot tell them apart and do not need to.  What a w
 - ``times`` [F] float64 seconds; ``clip`` (None for the rest pose); ``rule`` (how the times were
   chosen, in words); ``fps`` and ``fps_grid`` (whether the times are that fps grid); ``space``,
   ``skinning``, ``normals``; ``manifest`` (a JSON-ready dict); ``asset`` for what is carried over
-  from the source (materials, images, texture coordinates), read through ``gltfbake.writers.source``;
+  from the source (materials, images, texture coordinates), read through ``gltfbake.gltf.source``;
 - ``prims``: one :class:`Primitive` per baked primitive instance (static data: key, indices,
   geometry, names, vertex order), in node order;
 - :meth:`FrameSource.chunks` (``(start, stop, {key: (positions, normals)})`` over the bake),
@@ -64,8 +64,8 @@ class Primitive:
     """One baked primitive instance, as writers see it.
 
     ``key`` is ``node{N}_mesh{M}_prim{P}`` (``_inst{I}`` for a GPU instance); ``inst`` the
-    :class:`~gltfbake.asset.Instance` (node, mesh, instance); ``geom`` its
-    :class:`~gltfbake.primitives.Geometry` in the vertex order of its frames (``vertex_count``,
+    :class:`~gltfbake.engine.asset.Instance` (node, mesh, instance); ``geom`` its
+    :class:`~gltfbake.skin.primitives.Geometry` in the vertex order of its frames (``vertex_count``,
     ``triangles`` [T, 3] uint32, rest ``positions`` [V, 3]); ``flat``: it has no NORMAL, so its
     normals are per face ([F, T, 3]); ``order``: vertex i of its frames is the file's vertex
     ``order[i]`` (None: the file's order)."""

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import kernel
-from ..primitives import primitive_compression
+from ..skin import kernel
+from ..skin.primitives import primitive_compression
 from .frames import Primitive, PrimitiveInfo, reorder_primitive
 
 
@@ -19,7 +19,7 @@ class Evaluation:
     """How one primitive instance is evaluated.
 
     ``joint_nodes`` [J] and ``ibm`` [J, 4, 4] for a skinned primitive (None for a rigid one,
-    which is one joint: its node); ``kernel`` the :class:`~gltfbake.kernel.SkinPlan` of its
+    which is one joint: its node); ``kernel`` the :class:`~gltfbake.skin.kernel.SkinPlan` of its
     vertices; ``rest_weights`` [K] its morph weights without animation and ``weights_channel``
     the clip's channel that animates them (morph targets only); ``instance_matrix`` [4, 4] its
     transform within its node (GPU instances only)."""

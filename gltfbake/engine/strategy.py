@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import dqs, kernel
-from ..transforms import normal_matrices
+from ..skin import dqs, kernel
+from ..evaluate.transforms import normal_matrices
 
 
 class LinearBlend:

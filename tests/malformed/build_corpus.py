@@ -16,7 +16,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 
 import numpy as np  # noqa: E402
 
-from gltfbake.builder import ARRAY_BUFFER  # noqa: E402
+from gltfbake.gltf.builder import ARRAY_BUFFER  # noqa: E402
 from gltfbake.samples import arm2d  # noqa: E402
 
 CASES = {}

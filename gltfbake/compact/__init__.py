@@ -1,0 +1,1 @@
+"""Compact replays: the plan and its measurement, regions, bases, target quantisation."""

@@ -1,0 +1,1 @@
+"""Evaluation over time: clips and samplers, which times, batched transforms, the node hierarchy."""

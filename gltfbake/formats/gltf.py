@@ -1,0 +1,449 @@
+"""glTF / GLB output that replays the bake with morph targets, in any viewer, with no skinning.
+
+Per baked primitive: one mesh at a root node with identity transform; base POSITION/NORMAL =
+the first frame; one morph target per frame holding the deltas from the base; one animation
+whose ``weights`` channels switch the targets one-hot at the baked times, LINEAR between
+consecutive frames (STEP with ``interpolation="step"``).  TEXCOORD_n, COLOR_n, indices and
+materials (with their textures and images, embedded) are carried over.  A target whose deltas
+are all exactly zero is an accessor with no data (zeros, by the spec); one with few moving
+vertices is sparse where that is smaller.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .. import __version__
+from ..gltf.builder import GltfBuilder
+from ..gltf.spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
+from . import CompactReport, TargetAccessors, WriteReport
+from ..io.atomic import atomic_file, pending_path
+from ..errors import GltfError, UsageError
+from ..gltf.source import MATERIAL_VALUES, extra_attributes, image_bytes, material_index, texture_image
+
+if TYPE_CHECKING:  # the compact planner is imported when a compact replay is asked for
+    from ..compact.plan import CompactPlan, RegionTargets
+
+
+def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
+    """The smallest exact encoding of one target's deltas [V, 3] float32."""
+    v = len(d)
+    moving = np.flatnonzero((d[:, 0] != 0) | (d[:, 1] != 0) | (d[:, 2] != 0))
+    if len(moving) == 0:
+        acc = {"componentType": FLOAT, "count": v, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]}
+        b.gltf["accessors"].append(acc)
+        return len(b.gltf["accessors"]) - 1, "empty"
+    if len(moving) * 16 < v * 12:  # index (4 bytes) + value (12) per moving vertex vs dense
+        return b.sparse_accessor(v, moving, d[moving]), "sparse"
+    return b.accessor(d, target=ARRAY_BUFFER), "dense"
+
+
+def _drop_invalid(asset, mat: dict, ptr: str) -> None:
+    """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
+    for path, ok in MATERIAL_VALUES.items():
+        *parents, key = path.split("/")
+        node: object = mat
+        for p in parents:
+            node = node.get(p) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key in node and not ok(node[key]):
+            asset.doc.warn(f"{key} {node[key]!r:.40} is not a valid glTF value; left out (its default applies)",
+                           f"{ptr}/{path}")
+            del node[key]
+    for path in ("pbrMetallicRoughness", "extensions", "extras"):
+        if path in mat and not isinstance(mat[path], dict):
+            asset.doc.warn(f"{path} must be an object; left out", f"{ptr}/{path}")
+            del mat[path]
+
+
+_SAMPLER_VALUES = {"magFilter": (9728, 9729), "minFilter": (9728, 9729, 9984, 9985, 9986, 9987),
+                   "wrapS": (33071, 33648, 10497), "wrapT": (33071, 33648, 10497)}
+
+
+class Materials:
+    """Copies source materials (and the textures, samplers and images they use) on first use.
+    A texture reference that cannot be carried over (a bad index, a missing image file) is
+    dropped from the material with a warning: the geometry is what a bake is for."""
+
+    def __init__(self, asset, b: GltfBuilder):
+        self.asset, self.b = asset, b
+        self.gltf = asset.gltf
+        self.map: dict = {}
+        self.tex: dict = {}
+        self.img: dict = {}
+        self.smp: dict = {}
+        self.extensions: set = set()
+
+    def material(self, index):
+        if index is None:
+            return None
+        if index not in self.map:
+            mat = copy.deepcopy(self.gltf.materials[index].json)
+            if mat is None:
+                self.asset.doc.warn("material is not an object; written as the default material",
+                                    f"/materials/{index}")
+                mat = {}
+            _drop_invalid(self.asset, mat, f"/materials/{index}")
+            self._remap_textures(mat, f"/materials/{index}")
+            self.map[index] = self.b.add("materials", mat)
+        return self.map[index]
+
+    def _remap_textures(self, node, ptr):
+        if isinstance(node, dict):
+            for k, v in list(node.items()):
+                if k == "extensions" and isinstance(v, dict):
+                    self.extensions.update(v)
+                if isinstance(v, dict) and k.endswith("Texture") and "index" in v:
+                    new = self.texture(v["index"], f"{ptr}/{k}/index")
+                    if new is None:
+                        del node[k]
+                        continue
+                    v["index"] = new
+                self._remap_textures(v, f"{ptr}/{k}")
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                self._remap_textures(v, f"{ptr}/{i}")
+
+    def texture(self, index, ptr):
+        """The output index of source texture ``index``, or None (warned) if it cannot be copied."""
+        key = index if isinstance(index, int) else repr(index)
+        if key not in self.tex:
+            self.tex[key] = self._copy_texture(index, ptr)
+        return self.tex[key]
+
+    def _copy_texture(self, index, ptr):
+        found = texture_image(self.asset, index, ptr)
+        if found is None:
+            return None
+        data, mime, source = found
+        src = copy.deepcopy(self.gltf.textures[index].json)
+        src["source"] = self.image(source, data, mime)
+        samplers = self.gltf.samplers
+        s = src.pop("sampler", None)
+        if isinstance(s, int) and 0 <= s < len(samplers) and samplers[s].json is not None:
+            if s not in self.smp:
+                self.smp[s] = self.b.add("samplers", self._sampler(s, samplers[s].json))
+            src["sampler"] = self.smp[s]
+        elif s is not None:
+            self.asset.doc.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
+                                f"/textures/{index}/sampler")
+        for name, ext in list((src.get("extensions") or {}).items()):
+            self.extensions.add(name)
+            if isinstance(ext, dict) and "source" in ext:
+                try:
+                    data, mime = image_bytes(self.asset, ext["source"])
+                except GltfError as exc:
+                    self.asset.doc.warn(f"{exc.message}; extension {name} dropped from the texture",
+                                        f"/textures/{index}/extensions/{name}/source")
+                    del src["extensions"][name]
+                    continue
+                ext["source"] = self.image(ext["source"], data, mime)
+        return self.b.add("textures", src)
+
+    def _sampler(self, index, sampler: dict) -> dict:
+        """A copy of a source sampler without the enum values glTF does not define (warned)."""
+        out = dict(sampler)
+        for key, allowed in _SAMPLER_VALUES.items():
+            if key in out and out[key] not in allowed:
+                self.asset.doc.warn(f"{key} {out[key]!r} is not a glTF value; left out (the viewer's default)",
+                                    f"/samplers/{index}/{key}")
+                del out[key]
+        return out
+
+    def image(self, index, data, mime):
+        if index not in self.img:
+            entry = {"bufferView": self.b.view(data), "mimeType": mime}
+            name = self.gltf.images[index].name
+            if name:
+                entry["name"] = name
+            self.img[index] = self.b.add("images", entry)
+        return self.img[index]
+
+
+def _clip_name(label, bake) -> str:
+    """The replay animation's name: the clip's label (several clips), else the clip's own name."""
+    clip = bake.clip
+    return label or (clip.name if clip is not None and clip.name else "bake" if clip is None else
+                     f"animation{clip.index}")
+
+
+def _check_times(bakes) -> None:
+    for _, bake in bakes:
+        with np.errstate(over="ignore"):
+            keys = np.asarray(bake.times, np.float32)
+        if not np.all(np.isfinite(keys)):
+            raise UsageError("glTF animation keys are float32; a time past 3.4e38 s does not fit")
+        if len(keys) > 1 and np.any(np.diff(keys) <= 0):
+            raise UsageError("glTF output needs increasing, distinct times (its animation keys, float32); "
+                             "sort --times")
+
+
+def _targets(b: GltfBuilder, bakes, normals: bool):
+    """Every frame of every clip as a morph target per primitive: ({key: (base positions, base
+    normals or None)}, {key: [target]}, {accessor kind: count} of the position targets).  Frames
+    are evaluated a chunk at a time; only their deltas are kept (in the buffer)."""
+    stats = {"empty": 0, "sparse": 0, "dense": 0}
+    base: dict = {}
+    targets: dict = {pr.key: [] for pr in bakes[0][1].prims}
+    for _, bake in bakes:
+        for s, e, frames in bake.chunks(bake.chunk_frames()):
+            for pr in bake.prims:
+                pos, nrm = frames[pr.key]
+                write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
+                if pr.key not in base:
+                    base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
+                p0, n0 = base[pr.key]
+                for k in range(e - s):
+                    acc, kind = _delta_accessor(b, pos[k] - p0)
+                    stats[kind] += 1
+                    target = {"POSITION": acc}
+                    if write_normals:
+                        target["NORMAL"] = _delta_accessor(b, nrm[k] - n0)[0]
+                    targets[pr.key].append(target)
+    return base, targets, stats
+
+
+def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph: bool | None = None,
+          attributes: dict | None = None) -> int:
+    """The replay mesh of one primitive (base frame, targets, attributes carried over, and
+    ``attributes``: {semantic: accessor} of the writer's own); returns the index of the root
+    node that holds it."""
+    asset = mats.asset
+    geom = pr.geom
+    p0, n0 = base
+    attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
+    if n0 is not None:
+        attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
+    for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
+        attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
+    attrs.update(attributes or {})
+    idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
+    prim = {"attributes": attrs, "mode": 4,
+            "indices": b.accessor(geom.triangles.reshape(-1).astype(idx_dtype), target=ELEMENT_ARRAY_BUFFER,
+                                  minmax=False)}
+    morph = len(names) > 1 if morph is None else morph
+    if morph:
+        prim["targets"] = targets
+    m = material_index(asset, geom.mesh, geom.primitive)
+    if m is not None:
+        prim["material"] = mats.material(m)
+    mesh = {"name": pr.info.mesh_name or pr.key, "primitives": [prim],
+            "extras": {"gltfbake": {"source": pr.key, "node": pr.inst.node, "mesh": pr.inst.mesh,
+                                    "primitive": pr.info.primitive}}}
+    if morph:
+        mesh["weights"] = [0.0] * len(names)
+        mesh["extras"]["targetNames"] = names
+    return b.node(root=True, name=pr.info.node_name or pr.key, mesh=b.add("meshes", mesh))
+
+
+def _animations(b: GltfBuilder, bakes, mesh_nodes, total: int, interpolation: str) -> None:
+    """One animation per clip, whose weights switch that clip's targets one-hot at its times."""
+    offset = 0
+    for label, bake in bakes:
+        f = len(bake.times)
+        onehot = np.zeros((f, total), np.float32)  # at this clip's k-th time exactly its k-th target shows
+        onehot[np.arange(f), offset + np.arange(f)] = 1.0
+        offset += f
+        sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
+                   "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
+        b.add("animations", {"name": _clip_name(label, bake), "samplers": [sampler],
+                             "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
+                                          for n in mesh_nodes]})
+
+
+def build_document(bakes, interpolation: str = "linear", normals: bool = True) -> tuple[GltfBuilder, TargetAccessors]:
+    """The builder holding the morph-target replay of ``bakes``: a Bake, or [(label, Bake)] of
+    one asset (``--all-animations``), whose frames all become targets of the same meshes and
+    whose clips each get an animation over their own targets; and how its position targets
+    are stored."""
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
+    if interpolation not in ("linear", "step"):
+        raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
+    _check_times(bakes)
+    first = bakes[0][1]
+    asset = first.asset
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = Materials(asset, b)
+    total = sum(len(bk.times) for _, bk in bakes)
+    names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
+    base, targets, stats = _targets(b, bakes, normals)
+    mesh_nodes = [replay_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
+    if total > 1:
+        _animations(b, bakes, mesh_nodes, total, interpolation)
+    used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
+    if used:
+        b.gltf["extensionsUsed"] = used
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
+                                              **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
+                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                                         "frames": len(bk.times)}
+                                                        for label, bk in bakes]}}
+    return b, TargetAccessors(**stats)
+
+
+def _region_targets(b: GltfBuilder, region: RegionTargets, vertices: int, targets: list, counts: dict) -> bool:
+    """Append one region's morph targets to ``targets``: dense accessors for a region of every
+    vertex, else sparse ones over the region's vertices (one index view shared by all of them);
+    True if any is quantised.  ``counts``: {encoding: position targets}, counted on."""
+    quantised = False
+    idx = region.indices
+    shared = b.sparse_indices(idx, vertices) if idx is not None and region.targets else None
+
+    def accessor(t, enc, minmax):
+        if shared is None:
+            return b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=minmax)
+        return b.sparse_accessor(vertices, shared, t, normalized=enc != "float")
+
+    for k, t in enumerate(region.targets):
+        enc = region.encodings[k]
+        quantised |= enc != "float"
+        counts[enc] = counts.get(enc, 0) + 1
+        target = {"POSITION": accessor(t, enc, True)}
+        if region.normal_targets is not None:
+            nt = region.normal_targets[k]
+            nenc = region.normal_encodings[k]
+            quantised |= nenc in ("int8", "int16")
+            if nt is None:  # deltas left out: an accessor with no data is zeros (the spec)
+                b.gltf["accessors"].append({"componentType": FLOAT, "count": int(vertices), "type": "VEC3"})
+                target["NORMAL"] = len(b.gltf["accessors"]) - 1
+            else:
+                target["NORMAL"] = accessor(nt, nenc, False)
+        targets.append(target)
+    return quantised
+
+
+def _compact_meshes(b: GltfBuilder, mats: Materials, prims, p: CompactPlan, basis) -> tuple[list, bool, dict]:
+    """The compact replay's mesh of each primitive: (their root nodes, whether any target is
+    quantised, {encoding: position targets})."""
+    nodes, quantised = [], False
+    counts: dict = {}
+    for pr in prims:
+        c = p.prims[pr.key]
+        targets: list = []
+        names: list = []
+        for ri, region in enumerate(c.regions):
+            quantised |= _region_targets(b, region, c.vertices, targets, counts)
+            prefix = f"region{ri:02d}/" if len(c.regions) > 1 else ""
+            names += [prefix + (f"basis{k:03d}" if basis != "frames" else f"kept{k:04d}")
+                      for k in range(len(region.targets))]
+        nodes.append(replay_mesh(b, mats, pr, (c.base_positions, c.base_normals), targets, names, morph=bool(targets)))
+    return nodes, quantised, dict(sorted(counts.items()))
+
+
+def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> None:
+    """One animation per clip: each primitive's weights at the clip's kept frames."""
+    prims = bakes[0][1].prims
+    for ci, (label, bake) in enumerate(bakes):
+        s, e = p.spans[ci]
+        ks = [i for i, k in enumerate(p.kept) if s <= k < e]
+        key_times = b.accessor(np.asarray(p.times[[p.kept[i] for i in ks]], np.float32), minmax=True)
+        samplers, channels = [], []
+        for n, pr in zip(nodes, prims):
+            w = p.prims[pr.key].weights
+            if w.shape[1] == 0:
+                continue
+            samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
+            channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
+        if samplers:
+            b.add("animations", {"name": _clip_name(label, bake), "samplers": samplers, "channels": channels})
+
+
+def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True
+                           ) -> tuple[GltfBuilder, CompactReport]:
+    """The compact replay of ``bakes`` within ``tolerance`` (see :mod:`.compact`): the builder and
+    a report of what it kept and measured (with the exact replay's size, built to measure it)."""
+    from ..compact.plan import plan
+
+    if not isinstance(bakes, list):
+        bakes = [(None, bakes)]
+    _check_times(bakes)
+    first = bakes[0][1]
+    asset = first.asset
+    p = plan(bakes, tolerance, basis, normals)
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = Materials(asset, b)
+    nodes, quantised, counts = _compact_meshes(b, mats, first.prims, p, basis)
+    _compact_animations(b, bakes, nodes, p)
+    used = set(mats.extensions & set(asset.gltf.extensionsUsed))
+    if quantised:
+        used.add("KHR_mesh_quantization")
+        b.gltf["extensionsRequired"] = ["KHR_mesh_quantization"]
+    if used:
+        b.gltf["extensionsUsed"] = sorted(used)
+    report = CompactReport(
+        tolerance=tolerance, basis=basis, frames_baked=int(len(p.times)), frames_kept=len(p.kept),
+        targets={pr.key: p.prims[pr.key].targets for pr in first.prims},
+        regions={pr.key: len(p.prims[pr.key].regions) for pr in first.prims}, quantised=quantised,
+        position_targets=counts, normal_targets=_normal_counts(p, first.prims), max_position_error=p.max_error,
+        max_normal_error_degrees=p.max_normal_error if p.normals else None,
+        exact_bytes=_exact_size(bakes, "linear", normals))
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
+                                              "frames": int(len(p.times)), "compact": report.to_json(),
+                                              **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
+                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                                         "frames": len(bk.times)} for label, bk in bakes]}}
+    return b, report
+
+
+def _normal_counts(p: CompactPlan, prims) -> dict:
+    out: dict = {}
+    for pr in prims:
+        for region in p.prims[pr.key].regions:
+            for n in region.normal_encodings:
+                out[n] = out.get(n, 0) + 1
+    return dict(sorted(out.items()))
+
+
+EXACT_SIZE_LIMIT = 20_000_000  # vertex-frames up to which the exact replay is built to report its size
+
+
+def _exact_size(bakes, interpolation, normals) -> int | None:
+    """The exact replay's size in bytes (built in memory, not written), or None past the limit."""
+    items = bakes if isinstance(bakes, list) else [(None, bakes)]
+    work = sum(len(bk.times) * sum(pr.geom.vertex_count for pr in bk.prims) for _, bk in items)
+    if work > EXACT_SIZE_LIMIT:
+        return None
+    b, _ = build_document(bakes, interpolation, normals)
+    return len(b.glb_bytes())
+
+
+def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True, tolerance: float | None = None,
+              basis="auto") -> WriteReport:
+    """The replay as one binary .glb."""
+    return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals, tolerance=tolerance,
+                      basis=basis)
+
+
+def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True,
+               tolerance: float | None = None, basis="auto") -> WriteReport:
+    """The replay as a .gltf with its .bin beside it (``binary``: as one .glb); with
+    ``tolerance``, the compact replay (:func:`build_compact_document`)."""
+    compact, accessors = None, None
+    if tolerance is None:
+        b, accessors = build_document(bakes, interpolation, normals)
+    else:
+        if interpolation != "linear":
+            raise UsageError("a compact replay (--tolerance) interpolates linearly between its kept frames; "
+                             "drop --interpolation step")
+        b, compact = build_compact_document(bakes, tolerance, basis, normals)
+    total_frames = sum(len(bk.times) for _, bk in (bakes if isinstance(bakes, list) else [(None, bakes)]))
+    path = os.fspath(path)
+    if binary:
+        with atomic_file(path) as fh:
+            b.write_glb(fh)
+        files = [path]
+    else:
+        bin_name = os.path.splitext(os.path.basename(path))[0] + ".bin"
+        bin_path = os.path.join(os.path.dirname(os.path.abspath(path)), bin_name)
+        with atomic_file(bin_path) as fh:
+            b.write_binary(fh)
+        with atomic_file(path, "w") as fh:
+            json.dump(b.document(bin_name), fh, indent=1, sort_keys=True)
+            fh.write("\n")
+        files = [path, bin_path]
+    return WriteReport(files, sum(os.path.getsize(pending_path(p)) for p in files), total_frames, compact=compact,
+                       accessors=accessors)

@@ -1,0 +1,1 @@
+"""Looking at files: info, compare, the VAT reader."""

@@ -1,0 +1,1 @@
+"""Output plumbing: atomic transactions, regular files, safe names, zip streaming, PNG."""
