@@ -26,6 +26,14 @@ class _FirstClip:
 FIRST_CLIP = _FirstClip()
 FPS = 30.0
 MAX_OUTPUT_GB = 16.0
-MAX_OUTPUT_BYTES = int(MAX_OUTPUT_GB * 2**30)  # refused unless raised: a corrupt input, not real work
+
+
+def gib_bytes(gib: float) -> int:
+    """``gib`` GiB in bytes; a limit past 2**63 bytes (``--max-output-gb 1e300``) is that: no
+    machine holds more, and a float that large has no int of its own to round to (inf)."""
+    return int(min(float(gib), 2.0**33) * 2**30)
+
+
+MAX_OUTPUT_BYTES = gib_bytes(MAX_OUTPUT_GB)  # refused unless raised: a corrupt input, not real work
 COMPARE_TOLERANCE = 1e-4  # gltfbake compare: largest error allowed, relative to the diagonal
 GOLDEN_RTOL = 1e-5  # the pytest plugin's default

@@ -221,3 +221,16 @@ def test_batch_refuses_what_bake_refuses(tmp_path):
     r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.npz"), "--tolerance", "1e-3")
     assert r.exit_code == 2 and one_line(r) == "error: --tolerance does nothing for npz output (it is for glb, gltf)"
     assert os.listdir(tmp_path) == []
+
+
+def test_a_limit_past_any_machine_is_no_limit(tmp_path):
+    """--max-output-gb 1e300 is 1e300 GiB: a float times 2**30 with no int to round to (it was
+    exit 70); a limit past 2**63 bytes holds every bake there can be."""
+    from gltfbake import BakeOptions
+
+    assert BakeOptions(max_output_gb=1e300).max_output_bytes == 2**63
+    r = invoke("bake", ARM, "-o", tmp_path / "a.npz", "--max-output-gb", "1e300")
+    assert r.exit_code == 0, r.stderr
+    assert invoke("compare", tmp_path / "a.npz", ARM, "--max-output-gb", "1e300").exit_code == 0
+    r = invoke("preview", tmp_path / "a.npz", "-o", tmp_path / "a.png", "--max-output-gb", "1e300")
+    assert r.exit_code == 0, r.stderr

@@ -436,3 +436,25 @@ def test_an_error_map_draws_a_nan_vertex_as_the_worst(tmp_path):
     img = read(tmp_path / "d.png")[40:500, 10:470]  # the drawing (460 x 460 at (10, 40)), not the colour bar
     yellowish = (img[..., 0] > 230) & (img[..., 1] > 210) & (img[..., 2] < 80)  # viridis' top: (253, 231, 37)
     assert yellowish.sum() > 20
+
+
+def test_long_previews_say_how_far_they_are(tmp_path, monkeypatch):
+    """Drawing reports each frame (and the baking of a sheet's frames each group), so a long
+    preview shows a progress line; --progress forces it off a terminal."""
+    from gltfbake.cli import progress
+    from gltfbake.render.preview import Frames, save
+    from shared import invoke
+
+    import gltfbake
+
+    frames = Frames.from_bake(gltfbake.bake(ARM_GLB, animation="bend", fps=10, normals=False).result())
+    calls = []
+    save(frames, str(tmp_path / "a.gif"), size=(48, 40), progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(k, 11) for k in range(1, 12)]
+    real = progress.Progress.__init__
+    monkeypatch.setattr(progress.Progress, "__init__", lambda self, *a, **k: real(self, *a, **{**k, "delay": 0.0}))
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "b.png", "--size", "200x150", "--progress")
+    assert r.exit_code == 0, r.stderr
+    assert "baking [" in r.stderr and "12/12 frames" in r.stderr and "drawing [" in r.stderr
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "c.png", "--size", "200x150", "--no-progress")
+    assert r.exit_code == 0 and "[" not in r.stderr

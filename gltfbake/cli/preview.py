@@ -5,6 +5,7 @@ import os
 
 import click
 
+from ..defaults import gib_bytes
 from . import main, show_warnings
 from .options import BAKE, Finite, times_option
 
@@ -24,16 +25,20 @@ from .options import BAKE, Finite, times_option
 @click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps, show_default=True,
               help="glTF/GLB INPUT: bake at this rate (as `gltfbake bake`).")
 @click.option("--times", callback=times_option, metavar="T0,T1,...", help="glTF/GLB INPUT: bake at these times.")
-@click.option("--space", type=click.Choice(["world", "local"]), default=BAKE.space, show_default=True)
-@click.option("--skinning", type=click.Choice(["lbs", "dqs"]), default=BAKE.skinning, show_default=True)
+@click.option("--space", type=click.Choice(["world", "local"]), default=BAKE.space, show_default=True,
+              help="glTF/GLB INPUT: world (scene space) or local (each primitive in its node's frame).")
+@click.option("--skinning", type=click.Choice(["lbs", "dqs"]), default=BAKE.skinning, show_default=True,
+              help="glTF/GLB INPUT: linear blend (glTF's) or dual-quaternion skinning (UsdSkel's).")
 @click.option("--start", type=Finite(), default=None, help="glTF/GLB INPUT: first time, seconds.")
 @click.option("--end", type=Finite(), default=None, help="glTF/GLB INPUT: last time, seconds.")
 @click.option("--scene", type=click.IntRange(min=0), default=None, help="glTF/GLB INPUT: the scene to bake.")
 @click.option("--max-output-gb", type=Finite(0, open_min=True), default=BAKE.max_output_gb, show_default=True,
               help="Refuse pictures whose frames, baked and drawn, would be larger than this.")
+@click.option("--progress/--no-progress", default=None,
+              help="Progress line on stderr while a glTF/GLB INPUT is baked.  [default: on a terminal, after a second]")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing on stderr but errors.")
 def preview(input, output, animation, count, size, view, fps, times, space, skinning, start, end, scene,
-            max_output_gb, quiet):
+            max_output_gb, progress, quiet):
     """Draw INPUT (a glTF/GLB, baked first, or an NPZ bake) as a contact sheet of evenly spaced
     frames labelled with their times, or as an animated GIF of every baked frame: flat-shaded,
     one camera framing the bounding box of the frames drawn (only those are baked).  Needs gltfbake[preview] (Pillow).
@@ -44,17 +49,23 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
       gltfbake preview walk.npz -o walk.gif --size 320x240 --view side
     """
     show_warnings(quiet)
+    from .progress import Progress
     from ..render.preview import Frames, pillow, frames_to_draw, parse_size, picture_kind, save
     from ..io.atomic import transaction
 
     pillow()  # before any baking: a missing extra costs nothing
     kind = picture_kind(output)
     picture_size = None if size is None else parse_size(size)
-    limit = int(max_output_gb * 2**30)
+    limit = gib_bytes(max_output_gb)
     if input.lower().endswith(".npz"):
-        with transaction(protect=[os.path.realpath(input)]) as outputs:
-            outputs.claim(output)  # never over the input: refused before anything is read
-            info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view, limit=limit)
+        drawing = Progress(enabled=False if quiet else progress, label="drawing")
+        try:
+            with transaction(protect=[os.path.realpath(input)]) as outputs:
+                outputs.claim(output)  # never over the input: refused before anything is read
+                info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view, limit=limit,
+                            progress=drawing)
+        finally:
+            drawing.close()
     else:
         from ..api import bake, load
         from ..defaults import FIRST_CLIP
@@ -64,11 +75,18 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
         opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
                            times=None if times is None else tuple(times), start=start, end=end, space=space,
                            skinning=skinning, normals=False, scene=scene, max_output_gb=max_output_gb)
-        with transaction(protect=asset.doc.referenced_files()) as outputs:
-            outputs.claim(output)  # nor over a file the asset names (its buffers, its images)
-            job = bake(asset, opts)  # the times, before any evaluation
-            frames = frames_to_draw(job, kind, count, picture_size, limit)  # only those, within the limit
-            info = save(frames, output, count=count, size=picture_size, view=view, limit=limit)
+        baking = Progress(enabled=False if quiet else progress)
+        try:
+            with transaction(protect=asset.doc.referenced_files()) as outputs:
+                outputs.claim(output)  # nor over a file the asset names (its buffers, its images)
+                job = bake(asset, opts, progress=baking)  # the times, before any evaluation
+                frames = frames_to_draw(job, kind, count, picture_size, limit)  # only those, within the limit
+                baking.close()
+                drawing = Progress(enabled=False if quiet else progress, label="drawing")
+                info = save(frames, output, count=count, size=picture_size, view=view, limit=limit, progress=drawing)
+                drawing.close()
+        finally:
+            baking.close()
     if not quiet:
         what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
         click.echo(f"wrote {output}: {what}, {info['frames']} frame(s), {info['size'][0]}x{info['size'][1]}", err=True)

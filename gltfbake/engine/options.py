@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from ..defaults import FIRST_CLIP, FPS, MAX_OUTPUT_GB
+from ..defaults import FIRST_CLIP, FPS, MAX_OUTPUT_GB, gib_bytes
 from ..errors import UsageError
 
 
@@ -76,7 +76,7 @@ class BakeOptions:
 
     @property
     def max_output_bytes(self) -> int | None:
-        return None if self.max_output_gb is None else int(self.max_output_gb * 2**30)
+        return None if self.max_output_gb is None else gib_bytes(self.max_output_gb)
 
     def time_spec(self):
         from ..evaluate.times import TimeSpec

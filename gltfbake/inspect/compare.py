@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..defaults import COMPARE_TOLERANCE, FIRST_CLIP, MAX_OUTPUT_GB
+from ..defaults import COMPARE_TOLERANCE, FIRST_CLIP, MAX_OUTPUT_GB, gib_bytes
 from ..errors import GltfError, UsageError
 
 MATCHES = ("index", "auto", "nearest")
@@ -208,7 +208,7 @@ def read_npz(path, max_output_gb: float = MAX_OUTPUT_GB) -> list:
     try:
         os.close(open_regular(path))
         with zipfile.ZipFile(path) as zf:
-            _check_members(zf, name, int(max_output_gb * 2**30), _read_member)
+            _check_members(zf, name, gib_bytes(max_output_gb), _read_member)
         with np.load(path, allow_pickle=False) as d:
             manifest = _manifest(d)
             records = manifest.get("manifests") if isinstance(manifest.get("manifests"), dict) else {}

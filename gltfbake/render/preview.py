@@ -166,6 +166,8 @@ class Frames:
                 if key not in positions:
                     positions[key] = np.empty((len(chosen),) + pos.shape[1:], np.float32)
                 positions[key][at] = pos[chosen[at] - start]
+            if job.progress:
+                job.progress(int(at[-1]) + 1, len(chosen))
         return cls(job.times[chosen], positions, {pr.key: np.asarray(pr.geom.triangles, np.int64) for pr in job.prims})
 
 
@@ -215,7 +217,7 @@ def grid(n: int, width: int, height: int) -> tuple[int, int]:
     return best
 
 
-def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, view: str = "front"):
+def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, view: str = "front", progress=None):
     """A Pillow image of ``count`` evenly spaced frames in a grid, each labelled with its time;
     returns (image, [(frame index, (x0, y0, x1, y1) of its drawing area)])."""
     image_mod, draw_mod, font_mod = pillow()
@@ -238,11 +240,13 @@ def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, vi
         sheet.paste(image_mod.fromarray(pic), (x, y + LABEL))
         draw.text((x + 3, y + 1), f"t = {frames.times[f]:.3f} s", fill=(40, 40, 40), font=font)
         cells.append((int(f), (x, y + LABEL, x + cw, y + ch)))
+        if progress:
+            progress(n + 1, len(chosen))
     _warn_if_empty(covered, bounds, view)
     return sheet, cells, camera
 
 
-def gif_frames(frames: Frames, size=(512, 512), view: str = "front"):
+def gif_frames(frames: Frames, size=(512, 512), view: str = "front", progress=None):
     """Pillow images, one per baked time, made as they are asked for (a GIF is written a frame
     at a time), each labelled with its time (so no two are the same picture: GIF writers merge
     identical consecutive frames)."""
@@ -259,6 +263,8 @@ def gif_frames(frames: Frames, size=(512, 512), view: str = "front"):
         del pic
         draw_mod.Draw(im).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
                                fill=(40, 40, 40), font=font)
+        if progress:
+            progress(f + 1, len(frames.times))
         yield im
     _warn_if_empty(covered, frames.bounds(), view)
 
@@ -350,10 +356,11 @@ DEFAULT_SIZES = {"gif": (512, 512), "png": SHEET_SIZE}
 
 
 def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: str = "front",
-         limit: int | None = None) -> dict:
+         limit: int | None = None, progress=None) -> dict:
     """Write a contact sheet (``.png``) or an animated GIF of every frame (``.gif``) to ``path``
     atomically; returns what was drawn.  ``limit``: refuse a picture that with the frames it
-    draws would exceed this many bytes (:func:`check_picture`), before drawing.  The camera
+    draws would exceed this many bytes (:func:`check_picture`), before drawing; ``progress``:
+    called with (frames drawn, frames to draw).  The camera
     frames the frames drawn (every one for a GIF)."""
     from ..io.atomic import atomic_file
 
@@ -368,12 +375,12 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
         delays = gif_delays(frames.times)
         with atomic_file(path) as fh:
             if len(frames.times) == 1:  # (Pillow writes a lone frame otherwise: interlaced)
-                list(gif_frames(frames, size, view))[0].save(fh, format="GIF", save_all=True, loop=0,
+                list(gif_frames(frames, size, view, progress))[0].save(fh, format="GIF", save_all=True, loop=0,
                                                           duration=delays, disposal=1, optimize=False)
             else:
-                write_gif(fh, gif_frames(frames, size, view), delays)
+                write_gif(fh, gif_frames(frames, size, view, progress), delays)
         return {"frames": len(frames.times), "size": size}
-    sheet, cells, _ = contact_sheet(frames, count, size, view)
+    sheet, cells, _ = contact_sheet(frames, count, size, view, progress)
     with atomic_file(path) as fh:
         sheet.save(fh, format="PNG")
     return {"frames": len(cells), "size": sheet.size}
