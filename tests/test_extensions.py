@@ -80,13 +80,19 @@ def test_pointers_to_other_properties_are_reported_and_ignored(tmp_path):
 
 @pytest.mark.parametrize("pointer,word", [("/nodes/99/rotation", "does not exist"), (7, "JSON pointer")])
 def test_bad_pointers_are_one_line_errors(tmp_path, pointer, word):
+    r = _bake_with_pointer(tmp_path, pointer)
+    assert f"/animations/0/channels/0/target/extensions/{POINTER}/pointer" in r.stderr and word in r.stderr
+
+
+def _bake_with_pointer(tmp_path, pointer):
+    """The arm baked with its first channel's target as ``pointer``: one error line, exit 1."""
     doc, binary = read_gltf(ARM_GLB)
     as_pointers(doc)
     doc["animations"][0]["channels"][0]["target"]["extensions"][POINTER]["pointer"] = pointer
     write_gltf(tmp_path / "bad.glb", doc, binary)
     r = cli("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "-a", 0)
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    assert f"/animations/0/channels/0/target/extensions/{POINTER}/pointer" in r.stderr and word in r.stderr
+    return r
 
 
 # -- EXT_mesh_gpu_instancing ---------------------------------------------------------------------
@@ -309,11 +315,6 @@ def test_a_second_channel_on_the_same_mesh_weights_is_refused(tmp_path):
 def test_pointers_must_be_exact(tmp_path, pointer):
     """RFC 6901 indexes are ASCII digits without leading zeros (str.isdigit and \\d take
     Arabic-Indic digits; $ matches before a final newline): all of these animated node 0."""
-    doc, binary = read_gltf(ARM_GLB)
-    as_pointers(doc)
-    doc["animations"][0]["channels"][0]["target"]["extensions"][POINTER]["pointer"] = pointer
-    write_gltf(tmp_path / "bad.glb", doc, binary)
-    r = run("bake", tmp_path / "bad.glb", "-o", tmp_path / "o.npz", "-a", 0)
-    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = _bake_with_pointer(tmp_path, pointer)
     assert f"/animations/0/channels/0/target/extensions/{POINTER}/pointer: {pointer!r}" in r.stderr, r.stderr
     assert not (tmp_path / "o.npz").exists()
