@@ -35,7 +35,8 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     """
     import gltfbake
 
-    from .inspect.compare import Clip, diff, format_report, read_npz
+    from .formats.npz_reader import Clip, read_npz
+    from .inspect.compare import diff, format_report
     from .errors import GltfError
 
     if update is None:

@@ -19,7 +19,8 @@ LAYERS = [
     {"gltfbake.engine"},
     {"gltfbake.formats"},
     {"gltfbake.api", "gltfbake"},  # load, bake, write: the library's entry, and the package's exports
-    {"gltfbake.inspect", "gltfbake.render"},  # clients of the bake path: info, compare, pictures
+    {"gltfbake.render"},  # pictures of bakes
+    {"gltfbake.inspect"},  # info, compare (which draws its error maps with render), the VAT reader
     {"gltfbake.testing"},  # the pytest plugin
     {"gltfbake.cli", "gltfbake.__main__"},
     {"gltfbake.bench", "gltfbake.samples"},  # beside the flow: they use every layer, nothing uses them

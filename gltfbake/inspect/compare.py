@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..defaults import COMPARE_TOLERANCE, FIRST_CLIP, MAX_OUTPUT_GB, gib_bytes
+from ..defaults import COMPARE_TOLERANCE, FIRST_CLIP, MAX_OUTPUT_GB
 from ..errors import GltfError, UsageError
+from ..formats.npz_reader import UNRECORDED, Clip, check_members, load_npz, read_npz, select_clip  # noqa: F401
 
 MATCHES = ("index", "auto", "nearest")
-UNRECORDED = object()  # an NPZ whose manifest does not say which clip it holds
 TRAJECTORY_FRAMES = 32  # frames that tell apart vertices that start at one place
 MAX_PAIRS = 20_000_000  # candidate vertex pairs within the tolerance of each other, at most
 
@@ -83,160 +83,6 @@ class Report:
 
 
 # -- reading NPZ bakes -----------------------------------------------------------------------------
-
-@dataclass
-class Clip:
-    """One clip of a bake as compare reads it: ``label`` is its member prefix in an NPZ of several
-    clips (None for one clip); ``animation`` the manifest's record of the clip (``{"index",
-    "name", ...}``, None for the rest pose, :data:`UNRECORDED`); ``triangles`` {key: [T, 3]}
-    where the NPZ has them."""
-
-    label: str | None
-    times: np.ndarray
-    positions: dict
-    animation: object = UNRECORDED
-    triangles: dict = field(default_factory=dict)
-    settings: dict = field(default_factory=dict)  # space, skinning, scene as the manifest records them
-    info: dict = field(default_factory=dict)  # key -> {"node_name", "mesh_name", "primitive", ...} where known
-
-    @property
-    def name(self) -> str | None:
-        """The clip's name as a replay or an NPZ of several clips calls it."""
-        if self.label is not None:
-            return self.label
-        rec = self.animation
-        if rec is UNRECORDED:
-            return None
-        if rec is None:
-            return "bake"
-        return rec.get("name") or f"animation{rec.get('index')}"
-
-
-def _check_members(zf, name: str, limit: int | None = None, wanted=None) -> None:
-    """Refuse, before any array is read, a member whose .npy header claims more data than the
-    archive holds for it (a hostile or truncated file must not make numpy allocate its claim),
-    and members to be read (``wanted(filename)``) that together declare more than ``limit``
-    bytes uncompressed (a zip bomb's deflate ratio stays within what deflate can hold)."""
-    import zipfile
-
-    total = 0
-    for info in zf.infolist():
-        if not info.filename.endswith(".npy"):
-            continue
-        if info.compress_type == zipfile.ZIP_DEFLATED and info.file_size > 1100 * max(info.compress_size, 1):
-            raise GltfError(f"member {info.filename} claims {info.file_size} bytes from {info.compress_size}, more "
-                            "than deflate can hold", None, name)
-        if wanted is None or wanted(info.filename):
-            total += info.file_size
-            if limit is not None and total > limit:
-                raise GltfError(f"its members declare more than {limit / 2**30:.3g} GiB uncompressed (at "
-                                f"{info.filename}): over what --max-output-gb allows compare to hold (both bakes together)", None,
-                                name)
-        with zf.open(info) as f:
-            major, _ = np.lib.format.read_magic(f)
-            read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
-            shape, _, dtype = read(f)
-            head = f.tell()
-        if dtype.hasobject:
-            raise GltfError(f"member {info.filename} holds Python objects", None, name)
-        need = int(np.prod(shape, dtype=object)) * dtype.itemsize
-        if head + need != info.file_size:
-            raise GltfError(f"member {info.filename} declares shape {shape} ({need} bytes), it holds "
-                            f"{info.file_size - head}", None, name)
-
-
-def _read_member(name: str) -> bool:
-    """The members compare reads (normals are not)."""
-    return name.endswith(("times.npy", "/positions.npy", "/indices.npy")) or name == "manifest.npy"
-
-
-def _manifest(d) -> dict:
-    try:
-        raw = d["manifest"] if "manifest" in d.files else None
-        m = json.loads(str(raw.reshape(-1)[0])) if raw is not None and raw.dtype.kind == "U" and raw.size == 1 else {}
-    except (ValueError, TypeError, IndexError):
-        return {}
-    return m if isinstance(m, dict) else {}
-
-
-def _clip_prefixes(d, manifest: dict, name: str) -> list:
-    """(label, member prefix) of each clip in file order: one clip, or the manifest's clips."""
-    if "times" in d.files:
-        return [(None, "")]
-    labels = manifest.get("clips")
-    if isinstance(labels, list) and labels and all(isinstance(x, str) and f"{x}/times" in d.files for x in labels):
-        return [(x, f"{x}/") for x in labels]
-    raise GltfError("not a gltfbake NPZ (no 'times' member, and no clips in its manifest)", None, name)
-
-
-def _read_clip(d, label, prefix: str, record: dict, name: str) -> Clip:
-    times = d[prefix + "times"]
-    if times.ndim != 1 or times.dtype.kind != "f" or not np.all(np.isfinite(times)):
-        raise GltfError(f"'{prefix}times' must be a 1-D array of finite floats, is {times.dtype} {times.shape}",
-                        None, name)
-    prims, tris = {}, {}
-    for f in d.files:
-        if f.startswith(prefix) and f.endswith("/positions"):
-            key = f[len(prefix): -len("/positions")]
-            if label is not None and "/" in key:
-                continue  # another clip's member
-            p = d[f]
-            if p.ndim != 3 or p.shape[2] != 3 or p.dtype.kind != "f" or len(p) != len(times):
-                raise GltfError(f"'{f}' must be floats [{len(times)}, V, 3] (one row per time), is "
-                                f"{p.dtype} {p.shape}", None, name)
-            prims[key] = p
-            if f"{prefix}{key}/indices" in d.files:
-                tris[key] = d[f"{prefix}{key}/indices"]
-    animation = record.get("animation", UNRECORDED) if isinstance(record, dict) else UNRECORDED
-    if animation is not UNRECORDED and animation is not None and not isinstance(animation, dict):
-        animation = UNRECORDED
-    record = record if isinstance(record, dict) else {}
-    settings = {k: record[k] for k in ("space", "skinning", "scene") if k in record}
-    info = record.get("primitives") if isinstance(record.get("primitives"), dict) else {}
-    return Clip(label, times, prims, animation, tris, settings, {k: v for k, v in info.items() if isinstance(v, dict)})
-
-
-def read_npz(path, max_output_gb: float = MAX_OUTPUT_GB) -> list:
-    """Every :class:`Clip` of a gltfbake NPZ (one, or each of an ``--all-animations`` bake),
-    checked: times 1-D finite floats, positions float arrays [F, V, 3] with F = len(times); the
-    members read declare at most ``max_output_gb`` GiB (refused before any is read)."""
-    import zipfile
-
-    from ..io.files import open_regular
-
-    name = os.path.basename(os.fspath(path))
-    try:
-        os.close(open_regular(path))
-        with zipfile.ZipFile(path) as zf:
-            _check_members(zf, name, gib_bytes(max_output_gb), _read_member)
-        with np.load(path, allow_pickle=False) as d:
-            manifest = _manifest(d)
-            records = manifest.get("manifests") if isinstance(manifest.get("manifests"), dict) else {}
-            return [_read_clip(d, label, prefix, manifest if label is None else records.get(label, {}), name)
-                    for label, prefix in _clip_prefixes(d, manifest, name)]
-    except GltfError:
-        raise
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, NotImplementedError) as exc:
-        raise GltfError(f"cannot read NPZ: {getattr(exc, 'strerror', None) or exc}", None, name) from None
-
-
-def load_npz(path, clip: str | None = None) -> tuple[np.ndarray, dict]:
-    """(times, {key: positions}) of one clip of a gltfbake NPZ: its only clip, or of an NPZ of
-    several the one labelled ``clip`` (default: the first), whose keys are then the member
-    prefixes (``{clip}/{key}``, as the NPZ names its members)."""
-    clips = read_npz(path)
-    if clips[0].label is None:
-        return clips[0].times, clips[0].positions
-    chosen = _select(clips, clip, os.path.basename(os.fspath(path))) if clip is not None else clips[0]
-    return chosen.times, {f"{chosen.label}/{k}": p for k, p in chosen.positions.items()}
-
-
-def _select(clips: list, wanted, file: str) -> Clip:
-    for c in clips:
-        if c.name == str(wanted):
-            return c
-    raise UsageError(f"{file} has no clip {wanted!r}; its clips: {', '.join(repr(c.name) for c in clips)}")
-
 
 # -- the other side: an NPZ, a source or a replay ------------------------------------------------
 
@@ -327,13 +173,13 @@ def load_any(path, times=None, animation=FIRST_CLIP) -> tuple[np.ndarray, dict]:
 def pair_clips(first: list, second: list, animation, names=("the first", "the second")) -> tuple:
     """([(clip of the first, clip of the second)], problems) for two NPZs: one clip against the
     same clip of the other, all clips when both hold several (one side's clips are a problem)."""
-    a = [_select(first, animation, names[0])] if animation is not None and first[0].label is not None else first
-    b = [_select(second, animation, names[1])] if animation is not None and second[0].label is not None else second
+    a = [select_clip(first, animation, names[0])] if animation is not None and first[0].label is not None else first
+    b = [select_clip(second, animation, names[1])] if animation is not None and second[0].label is not None else second
     if len(a) == 1 and len(b) == 1:
         return [(a[0], b[0])], []
     if len(a) == 1 or len(b) == 1:
         one, many, swap = (a[0], b, False) if len(a) == 1 else (b[0], a, True)
-        other = _select(many, one.name, names[0] if swap else names[1])
+        other = select_clip(many, one.name, names[0] if swap else names[1])
         return [(other, one) if swap else (one, other)], []
     by_name = {c.name: c for c in b}
     pairs = [(c, by_name[c.name]) for c in a if c.name in by_name]
@@ -362,7 +208,7 @@ def compare_files(first, second, animation=None, match: str = "index", tolerance
 
         asset = load(second)
         if animation is not None and clips[0].label is not None:
-            clips = [_select(clips, animation, os.path.basename(first))]
+            clips = [select_clip(clips, animation, os.path.basename(first))]
         pairs, problems = [], []
         for c in clips:
             pairs.append((c, source_clip(asset, c, animation, os.path.basename(first), max(left, 1e-9))))

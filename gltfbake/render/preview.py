@@ -125,7 +125,7 @@ class Frames:
         has read them already (only the triangles are read then)."""
         import os
 
-        from ..inspect.compare import load_npz
+        from ..formats.npz_reader import load_npz
 
         name = os.path.basename(os.fspath(path))
         times, prims = load_npz(path) if loaded is None else loaded
