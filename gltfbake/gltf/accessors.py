@@ -102,7 +102,7 @@ class Accessors:
 
     def view_bytes(self, view_index, pointer):
         views = self.doc.gltf.bufferViews or []
-        if not isinstance(view_index, int) or not 0 <= view_index < len(views):
+        if not isinstance(view_index, int) or isinstance(view_index, bool) or not 0 <= view_index < len(views):
             raise self.doc.error(f"bufferView {view_index!r} does not exist ({len(views)} buffer views)", pointer)
         view = views[view_index]
         vptr = f"/bufferViews/{view_index}"

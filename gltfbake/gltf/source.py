@@ -101,25 +101,14 @@ def image_bytes(asset, index) -> tuple[bytes, str]:
     if img.json is None:
         raise doc.error("image must be an object", ptr)
     if img.get("bufferView") is not None:
-        data = _view_bytes(doc, img.get("bufferView"), ptr + "/bufferView")
+        # the accessors' own reading of a view: one set of checks and messages, meshopt decoded
+        data = bytes(asset.accessors.view_bytes(img.get("bufferView"), ptr + "/bufferView")[1])
     elif img.get("uri") is not None:
         data = read_uri(doc, img.get("uri"), ptr + "/uri")
     else:
         raise doc.error("image has neither uri nor bufferView", ptr)
     mime = img.get("mimeType")
     return data, mime if isinstance(mime, str) and mime else sniff_mime(data)
-
-
-def _view_bytes(doc, view, pointer: str) -> bytes:
-    views = doc.gltf.bufferViews
-    if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < len(views):
-        raise doc.error(f"bufferView {view!r} does not exist ({len(views)} buffer views)", pointer)
-    bv = views[view]
-    data = doc.buffer_checked(bv.buffer, f"/bufferViews/{view}/buffer")
-    off, length = bv.byteOffset, bv.byteLength
-    if not (isinstance(length, int) and off >= 0 and length > 0 and off + length <= len(data)):
-        raise doc.error(f"bytes {off!r}..+{length!r} are not inside buffer {bv.buffer}", f"/bufferViews/{view}")
-    return bytes(data[off:off + length])
 
 
 def texture_image(asset, texture, pointer: str):
