@@ -1,5 +1,5 @@
 """gltfbake's outputs opened in Blender as a user opens them, frame by frame, and Blender's own
-evaluation of the source assets (issue 11).  Blender runs once, headless, over every case
+evaluation of the source assets.  Blender runs once, headless, over every case
 (tests/blender/dump.py reads, this file judges); where Blender is not installed these tests are
 skipped with the reason (.ci/run installs Debian's ``blender``).
 

@@ -1,4 +1,4 @@
-"""Compact morph-target replays (issue 14): smaller files that three.js plays back within the
+"""Compact morph-target replays: smaller files that three.js plays back within the
 asked tolerance of the full bake at every baked time, clean for the Khronos glTF-Validator."""
 import dataclasses
 import os

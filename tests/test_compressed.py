@@ -1,4 +1,4 @@
-"""Draco- and meshopt-compressed inputs (issue 15), made from the shared assets by the tools users
+"""Draco- and meshopt-compressed inputs, made from the shared assets by the tools users
 run (glTF-Transform's ``draco`` and ``meshopt``, gltfpack ``-c``/``-cc``, default settings):
 
 1. the bake of each compressed file equals the bake of the same file decoded by glTF-Transform

@@ -1,4 +1,4 @@
-"""``gltfbake batch --scheduler`` (issue 18) on real Dask clusters on 127.0.0.1: a local cluster
+"""``gltfbake batch --scheduler`` on real Dask clusters on 127.0.0.1: a local cluster
 started by gltfbake, and a scheduler with two worker processes started here (the ``dask`` CLI),
 one of which is killed while it bakes."""
 import os

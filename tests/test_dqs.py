@@ -1,4 +1,4 @@
-"""Dual-quaternion skinning (issue 13) against Pixar's implementation: UsdSkel.SkinPoints and
+"""Dual-quaternion skinning against Pixar's implementation: UsdSkel.SkinPoints and
 UsdSkel.SkinNormals with the dualQuaternion method, fed the same joint matrices and influences,
 on the samples, the shared assets and rigs built here (joint scale keys, shear, three influence
 sets, a pivot that matters, a reflection); and the lecture's point, the candy wrapper, measured."""

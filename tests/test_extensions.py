@@ -1,4 +1,4 @@
-"""KHR_animation_pointer, EXT_mesh_gpu_instancing and --scene (issue 15), against the core-path
+"""KHR_animation_pointer, EXT_mesh_gpu_instancing and --scene, against the core-path
 bakes of the same assets and hand-computed transforms (scipy's Rotation)."""
 import json
 import os

@@ -1,4 +1,4 @@
-"""What the formats hold where users open them (issue 11), checked against hand-computed
+"""What the formats hold where users open them, checked against hand-computed
 expectations and other readers: per-face flat normals, faces that index only existing lines,
 vertex colours, material names, point caches with a matching rest mesh, and frame counts."""
 import json

@@ -1,4 +1,4 @@
-"""Hostile input and misuse, one class of attack at a time (issue 10): every case is built here,
+"""Hostile input and misuse, one class of attack at a time: every case is built here,
 run through the real command (in this process, or in a child where memory, a hang or a signal is
 what is judged), and judged by what a pipeline would see: the exit status, one line on stderr,
 what is left on disk, the child's peak memory and that it ends."""
@@ -481,7 +481,7 @@ def test_what_writers_copy_is_validated(tmp_path):
     assert [i for i in report["issues"]["messages"] if i["severity"] <= 1] == []
     r = cli("bake", tmp_path / "bad.gltf", "-o", tmp_path / "s.glb", "--strict")
     one_error_line(r, 1, "/materials/0")
-    # a missing image file: the geometry is still baked (issue 11), an error only with --strict
+    # a missing image file: the geometry is still baked, an error only with --strict
     os.unlink(tmp_path / "skin.png")
     for out, fmt in ((tmp_path / "m.glb", "glb"), (tmp_path / "mobj", "obj")):
         r = cli("bake", src, "-o", out, "--format", fmt)

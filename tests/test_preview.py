@@ -1,4 +1,4 @@
-"""Preview pictures and error maps (issue 18), checked by content: read back with OpenCV (not the
+"""Preview pictures and error maps, checked by content: read back with OpenCV (not the
 Pillow that wrote them), the framing computed here from the documented rule (an orthographic
 view of the whole bake's bounding box, 6% margin, centred)."""
 import json

@@ -1,4 +1,4 @@
-"""USD output (issue 16), read back by usd-core itself (pxr), checked by the validators usdchecker
+"""USD output, read back by usd-core itself (pxr), checked by the validators usdchecker
 runs, and against the NPZ bake at every time code."""
 import json
 import os

@@ -1,4 +1,4 @@
-"""Vertex animation textures (issue 17): the textures read by an independent decoder (OpenCV's
+"""Vertex animation textures: the textures read by an independent decoder (OpenCV's
 own OpenEXR 2 and libpng, BGR order and all) and by gltfbake.inspect.vat.decode give the NPZ bake within
 each encoding's bound at every frame and vertex; mesh.glb is valid and its TEXCOORD_1 (read by
 pygltflib) addresses each vertex's texel."""
