@@ -19,8 +19,79 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any, Mapping, Required, TypedDict
 
 import numpy as np
+
+
+class Rig(TypedDict, total=False):
+    """The generated rig (``vertices`` and ``frames`` are known once it is loaded)."""
+    vertices: int | None
+    joints: int
+    influences: int
+    duration: float
+    fps: float
+    file_mb: float
+    frames: int
+
+
+class Stage(TypedDict, total=False):
+    """One timed stage; the repeated ones add their runs and the best of them."""
+    seconds: Required[float]
+    mvf_per_s: Required[float | None]
+    peak_rss_mb: Required[float]
+    runs: list[float]
+    best_seconds: float
+    best_mvf_per_s: float
+    frames_per_chunk: int
+
+
+class EndToEnd(TypedDict):
+    """One ``gltfbake bake`` in a child process."""
+    command: str
+    seconds: float
+    mvf_per_s: float
+    peak_rss_mb: float
+    output_mb: float
+    peak_rss_over_output: float
+
+
+class CompactAgainstExact(TypedDict):
+    runs: int
+    exact_seconds: list[float]
+    compact_seconds: list[float]
+    ratio_of_best: float
+    ratio_of_medians: float
+
+
+class Preview(TypedDict):
+    triangles: int
+    size: str
+    seconds: float
+    best_seconds: float
+
+
+class Results(TypedDict, total=False):
+    """What :func:`run` measures (``--json`` prints it); the optional stages only where their
+    extra is installed or asked for."""
+    rig: Required[Rig]
+    threads: Required[int]
+    epilogue: Required[str]
+    stages: Required[dict[str, Stage]]
+    output_mb: float
+    write_bandwidth: dict[str, float]
+    skin_fraction_of_limit: dict[str, float]
+    naive: dict[str, float]
+    preview: Preview
+    end_to_end: EndToEnd
+    end_to_end_positions_only: EndToEnd
+    end_to_end_glb: EndToEnd
+    end_to_end_compact: EndToEnd
+    end_to_end_usd: EndToEnd
+    end_to_end_vat: EndToEnd
+    compact_against_exact: CompactAgainstExact
+    batch: dict[str, Any]
+    three: dict[str, Any]
 
 
 def peak_rss_kb() -> int:
@@ -83,7 +154,7 @@ class _Benchmark:
         self.tmp, self.fps, self.threads, self.repeat = tmp, fps, threads, repeat
         self.rig = os.path.join(tmp, "rig.glb")
         scalable_rig(vertices, joints, influences, duration).save(self.rig)
-        self.res = {"rig": {"vertices": None, "joints": joints, "influences": influences, "duration": duration,
+        self.res: Results = {"rig": {"vertices": None, "joints": joints, "influences": influences, "duration": duration,
                             "fps": fps, "file_mb": os.path.getsize(self.rig) / 1e6},
                     "threads": threads or kernel.default_threads(),
                     "epilogue": "C" if kernel.native_epilogue(np.float32) else "numpy", "stages": {}}
@@ -98,14 +169,16 @@ class _Benchmark:
     def repeated(self, name, fn):
         """``fn`` timed ``repeat`` times: median and best (a shared machine's speed drifts from
         run to run).  Returns the last run's value."""
-        runs, out = [], None
+        runs: list[float] = []
+        out = None
         for _ in range(max(1, self.repeat)):
             out = None  # the previous run's arrays are freed first
             out = self.stage(name, fn, self.vf)
             runs.append(self.res["stages"][name]["seconds"])
         med = float(np.median(runs))
-        self.res["stages"][name].update(seconds=med, mvf_per_s=self.vf / med / 1e6, runs=runs,
-                                        best_seconds=min(runs), best_mvf_per_s=self.vf / min(runs) / 1e6)
+        stage = self.res["stages"][name]
+        stage["seconds"], stage["mvf_per_s"], stage["runs"] = med, self.vf / med / 1e6, runs
+        stage["best_seconds"], stage["best_mvf_per_s"] = min(runs), self.vf / min(runs) / 1e6
         return out
 
     def load(self):
@@ -214,7 +287,7 @@ class _Benchmark:
         self.res["preview"] = {"triangles": int(len(tri)), "size": "512x512", "seconds": float(np.median(times)),
                                "best_seconds": float(min(times))}
 
-    def end_to_end(self, *extra, suffix: str = ".npz") -> dict:
+    def end_to_end(self, *extra, suffix: str = ".npz") -> EndToEnd:
         """``gltfbake bake`` in a child process, which reports its own peak RSS (RUSAGE_CHILDREN
         would include this process's pages inherited at fork)."""
         rss_file = os.path.join(self.tmp, "rss")
@@ -255,7 +328,7 @@ class _Benchmark:
 
 
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
-        threads=None, repeat=3) -> dict:
+        threads=None, repeat=3) -> Results:
     """Every stage on a generated rig; returns the figures as a dict (see :func:`format_table`)."""
     tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
     try:
@@ -344,7 +417,7 @@ def _three(folder, rig, fps, tmp, e2e, vf):
             "gltfbake_end_to_end_speedup_vs_three_eval": eval_s / e2e if eval_s else None}
 
 
-def format_table(r: dict) -> str:
+def format_table(r: Mapping[str, Any]) -> str:
     rig = r["rig"]
     lines = [f"rig: {rig['vertices']} vertices, {rig['joints']} joints, {rig['influences']} influences, "
              f"{rig['frames']} frames ({rig['duration']:g} s at {rig['fps']:g} fps); output {r['output_mb']:.0f} MB; "
@@ -418,7 +491,7 @@ def main(argv=None) -> int:
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 
-def refresh_markdown(path: str, r: dict, command: str) -> None:
+def refresh_markdown(path: str, r: Mapping[str, Any], command: str) -> None:
     """Replace what stands between the bench markers in ``path`` with this run's table."""
     with open(path, encoding="utf-8") as fh:
         text = fh.read()

@@ -9,6 +9,8 @@ is written a frame at a time.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..errors import GltfError, UsageError, warn
@@ -276,7 +278,7 @@ def _warn_if_empty(covered: bool, bounds: np.ndarray, view: str) -> None:
         return
     extent = np.asarray(bounds[1], np.float64) - np.asarray(bounds[0], np.float64)
     area = {v: abs(extent @ r) * abs(extent @ u) for v, (r, u, _) in VIEWS.items()}
-    best = max(area, key=area.get)
+    best = max(area, key=area.__getitem__)
     hint = f"; --view {best} shows it" if area[best] > 0 and best != view else ""
     warn(f"the {view} view shows nothing: the bake is flat in it (seen edge on){hint}")
 
@@ -318,7 +320,8 @@ def write_gif(fh, images, delays: list) -> None:
 
     image_mod = pillow()[0]
     info = {"loop": 0, "disposal": 1, "optimize": False}
-    pending = previous = None
+    pending: tuple[Any, tuple[int, int, int, int] | None, dict[str, Any]] | None = None
+    previous = None
     for n, rgb in enumerate(images):
         im = rgb.convert("P", palette=image_mod.Palette.ADAPTIVE)
         del rgb
@@ -330,11 +333,13 @@ def write_gif(fh, images, delays: list) -> None:
             bbox = ImageChops.subtract_modulo(b, a).getbbox(alpha_only=False)
             del a, b
             if not bbox:  # as Pillow does: an unchanged frame lengthens the one before
+                assert pending is not None  # set with ``previous``, on the first frame
                 pending[2]["duration"] += frame_info["duration"]
                 continue
         if pending is not None:
             _write_gif_frame(fh, GifImagePlugin, *pending)
         pending, previous = (im, bbox, frame_info), im
+    assert pending is not None  # the caller draws a lone frame itself: here there are several
     _write_gif_frame(fh, GifImagePlugin, *pending)
     fh.write(b";")
 
@@ -392,7 +397,7 @@ _VIRIDIS = np.array([[68, 1, 84], [70, 50, 127], [54, 92, 141], [39, 127, 142], 
                      [159, 218, 58], [253, 231, 37]], np.float64)
 
 
-def colormap(x: np.ndarray) -> np.ndarray:
+def colormap(x: np.ndarray | float) -> np.ndarray:
     """[..., 3] colours (0-255) of values ``x`` in [0, 1] (NaN: the top colour, as bad as it gets)."""
     t = np.clip(np.nan_to_num(np.asarray(x, np.float64), nan=1.0), 0, 1) * (len(_VIRIDIS) - 1)
     i = np.minimum(t.astype(np.int64), len(_VIRIDIS) - 2)
