@@ -41,6 +41,7 @@ class Clip:
             return None
         if rec is None:
             return "bake"
+        assert isinstance(rec, dict)  # read_clip keeps a dict, None or UNRECORDED
         return rec.get("name") or f"animation{rec.get('index')}"
 
 
@@ -124,7 +125,9 @@ def read_clip(d, label, prefix: str, record: dict, name: str) -> Clip:
         animation = UNRECORDED
     record = record if isinstance(record, dict) else {}
     settings = {k: record[k] for k in ("space", "skinning", "scene") if k in record}
-    info = record.get("primitives") if isinstance(record.get("primitives"), dict) else {}
+    info = record.get("primitives")
+    if not isinstance(info, dict):
+        info = {}
     return Clip(label, times, prims, animation, tris, settings, {k: v for k, v in info.items() if isinstance(v, dict)})
 
 
@@ -143,7 +146,9 @@ def read_npz(path, max_output_gb: float = MAX_OUTPUT_GB) -> list:
             check_members(zf, name, gib_bytes(max_output_gb), read_member)
         with np.load(path, allow_pickle=False) as d:
             manifest = read_manifest(d)
-            records = manifest.get("manifests") if isinstance(manifest.get("manifests"), dict) else {}
+            records = manifest.get("manifests")
+            if not isinstance(records, dict):
+                records = {}
             return [read_clip(d, label, prefix, manifest if label is None else records.get(label, {}), name)
                     for label, prefix in clip_prefixes(d, manifest, name)]
     except GltfError:

@@ -93,7 +93,7 @@ def bake_positions(asset, animation, times, settings: dict, max_output_gb: float
     from ..engine.options import BakeOptions
 
     skinning = "dqs" if str(settings.get("skinning", "")).startswith("dqs") else "lbs"
-    space = settings.get("space") if settings.get("space") in ("world", "local") else "world"
+    space = settings["space"] if settings.get("space") in ("world", "local") else "world"
     scene = settings.get("scene") if isinstance(settings.get("scene"), int) else None
     opts = BakeOptions(animation=animation, times=None if times is None else tuple(float(t) for t in times), normals=False,
                        max_output_gb=max_output_gb, skinning=skinning, space=space, scene=scene)
@@ -133,6 +133,7 @@ def source_animation(asset, clip: Clip, override, first: str):
             return asset.animation_index(clip.label) if clip.label is not None else FIRST_CLIP
         if rec is None:
             return None
+        assert isinstance(rec, dict)  # read_clip keeps a dict, None or UNRECORDED
         index, name = rec.get("index"), rec.get("name")
         if isinstance(index, int) and 0 <= index < len(anims) and names[index] == name:
             return index
@@ -140,6 +141,7 @@ def source_animation(asset, clip: Clip, override, first: str):
             return names.index(name)
     except GltfError as exc:
         raise UsageError(str(exc)) from None
+    assert isinstance(rec, dict)  # every other way out of the try returned or raised
     raise UsageError(f"{first} holds clip {clip.name!r} (animation {rec.get('index')}); {asset.name} has no such "
                      f"clip; {_clip_list(asset)}")
 
@@ -454,6 +456,7 @@ def _diff_matched(key, times, pa, pb, tolerance) -> tuple:
     p = _diff_one(key, times, pa, pb, forward, diag)
     back = _diff_one(key, times, pb, pa, backward, diag)
     if back.max_rel is not None and (p.max_rel is None or back.max_rel > p.max_rel):
+        assert back.vertex_b is not None  # paired by ``backward`` and there are vertices (max_rel is set)
         p.max_rel, p.frame, p.time = back.max_rel, back.frame, back.time
         p.vertex, p.vertex_b, p.a, p.b = back.vertex_b, back.vertex, back.b, back.a
     if back.rms_rel is not None and (p.rms_rel is None or back.rms_rel > p.rms_rel):
@@ -472,6 +475,7 @@ def _prim_line(p: PrimDiff, tolerance: float) -> str:
     bad = {k: n for k, n in p.non_finite.items() if n}
     if bad:
         fb = p.first_non_finite
+        assert fb is not None  # _diff_one records the first position it counts as not finite
         text += ("not finite: " + " and ".join(f"{n} position{'s' * (n > 1)} of the {k}" for k, n in bad.items()) +
                  " (first at frame "
                  f"{fb['frame']} (t = {fb['time']:.6g} s), vertex {fb['vertex']}: {_v(fb['a'])} vs {_v(fb['b'])}); ")
@@ -525,7 +529,7 @@ def _badness(p: PrimDiff) -> tuple:
     return (sum(p.non_finite.values()) > 0, -1.0 if p.max_rel is None else p.max_rel)
 
 
-def plottable(rep: Report, pairs: list):
+def plottable(rep: Report, pairs: list) -> tuple[Clip, Clip, dict] | str:
     """(clip of the first, clip of the second, {key: pairing or None}) to draw, the clip
     holding the worst primitive; or a sentence saying why there is nothing to draw."""
     if not rep.primitives:
@@ -558,7 +562,8 @@ def _drawable(pa, pb, order, diag: float) -> tuple:
     centre of the finite ones."""
     a = np.asarray(pa, np.float64)
     b = np.asarray(pb if order is None else np.asarray(pb)[:, np.maximum(order, 0)], np.float64)
-    fa, fb = np.isfinite(a).all(-1), np.isfinite(b).all(-1)
+    # [F, V] arrays (asarray: numpy's stubs allow .all() a scalar, which it is only without an axis)
+    fa, fb = np.asarray(np.isfinite(a).all(-1)), np.asarray(np.isfinite(b).all(-1))
     with np.errstate(invalid="ignore", over="ignore"):
         rel = np.linalg.norm(np.where((fa & fb)[..., None], a - b, 0.0), axis=-1) / (diag if diag > 0 else 1.0)
     ok = fa & fb & (True if order is None else (order >= 0)[None, :])
