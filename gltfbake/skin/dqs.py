@@ -136,9 +136,10 @@ def _blend_group(group, q, d, points, normals, out_pos, out_nrm, frames):
         np.matmul(table[:, f0:f0 + frames], weights, out=blend[:, f0:f0 + frames])
     p = points(idx)  # [3, F or 1, n] float32
     n = normals(idx) if out_nrm is not None else None
-    if kernel.native_epilogue(np.float32) and hasattr(kernel.NATIVE, "dqs_apply"):  # the same bytes, in one pass
-        kernel.NATIVE.dqs_apply(blend, np.ascontiguousarray(p), None if n is None else np.ascontiguousarray(n),
-                                np.ascontiguousarray(idx, np.intp), out_pos, out_nrm)
+    native = kernel.NATIVE  # (None unless built; native_epilogue is False then)
+    if native is not None and kernel.native_epilogue(np.float32) and hasattr(native, "dqs_apply"):  # the same bytes
+        native.dqs_apply(blend, np.ascontiguousarray(p), None if n is None else np.ascontiguousarray(n),
+                         np.ascontiguousarray(idx, np.intp), out_pos, out_nrm)
         return
     new_p, new_n = _apply(blend, p, n)
     out_pos[:, idx] = np.moveaxis(new_p, 0, -1)
@@ -169,6 +170,7 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
             return np.moveaxis(before_p[:, idx], -1, 0)
 
         def normals(idx):
+            assert before_n is not None  # _blend_group asks for normals only with out_nrm
             return np.moveaxis(before_n[:, idx], -1, 0)
     else:
         rest_p = plan.points[:, :3].astype(np.float32)
@@ -178,6 +180,7 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
             return rest_p[idx].T[:, None, :]
 
         def normals(idx):
+            assert rest_n is not None, "out_nrm needs a plan with normals"  # (asked for only with out_nrm)
             return rest_n[idx].T[:, None, :]
 
     groups = _groups(plan).groups

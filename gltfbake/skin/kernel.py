@@ -24,14 +24,15 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
 try:  # the optional C epilogue (setup.py): one pass where numpy needs three to seven
     from . import _interleave
+    NATIVE: ModuleType | None = _interleave  # the C epilogue module, or None (tests call it directly)
 except ImportError:  # not built (no C compiler at install time): numpy, with the same bytes
-    _interleave = None
-NATIVE = _interleave  # the C epilogue module, or None (tests call it directly)
+    NATIVE = None  # (and _interleave is not defined: it is used only where NATIVE is set)
 
 BLOCK_VERTICES = 1024  # vertices per task: a [3 x 128, 1024] float32 product stays inside a 2 MB L2
 BLOCK_FRAMES = 128  # frames a task's product may hold (see BENCHMARKS.md for the sizes compared)
@@ -40,7 +41,7 @@ GROUP_FRAMES = 24  # frames per product, by default (see skin_frames; BENCHMARKS
 
 def native_epilogue(dtype) -> bool:
     """Whether the C epilogue runs: built, float32, and not turned off (GLTFBAKE_KERNEL=numpy)."""
-    return (_interleave is not None and np.dtype(dtype) == np.float32
+    return (NATIVE is not None and np.dtype(dtype) == np.float32
             and os.environ.get("GLTFBAKE_KERNEL", "").lower() != "numpy")
 
 
@@ -379,7 +380,10 @@ class _Chunk:
             frames = slice(f0, f1)
             # Targets weighted somewhere in this span, expanded like the rest pose (homogeneous 0:
             # a delta turns with the joints but is not translated).
-            active = [k for k in range(self.plan.targets) if np.any(self.coef[frames, k])]
+            active = []
+            if self.plan.targets:
+                assert self.coef is not None, "coef must be given for a plan with morph targets"
+                active = [k for k in range(self.plan.targets) if np.any(self.coef[frames, k])]
             finite = self._positions(b, si, frames, active)
             if self.normal_rows is not None:
                 finite = self._normals(b, si, frames, active) and finite
@@ -392,6 +396,7 @@ class _Chunk:
         rows = table.take(b.joints, axis=0).reshape(-1, 3 * count).T
         out = rows @ rest
         for k, x in deltas:
+            assert self.coef is not None  # deltas are of the active targets, which coef weights
             out += np.tile(self.coef[frames, k], 3)[:, None] * (rows @ x)
         return out.reshape(3, count, b.stop - b.start)
 
@@ -423,6 +428,7 @@ class _Chunk:
         _, rest = plan.expanded(b)
         deltas = ([(k, b.expand(plan.morph_normals[k][b.start:b.stop], dt)) for k in active]
                   if plan.morph_normals is not None else [])
+        assert self.normal_rows is not None  # task skins normals only where there are rows
         n = self._product(self.normal_rows[si], b, frames, rest, deltas)
         dest = self.out_nrm[frames, b.start:b.stop]
         if self.native:
