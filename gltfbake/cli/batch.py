@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
 
 import click
 
@@ -198,6 +199,7 @@ def _run(tasks, jobs, scheduler, quiet) -> None:
             _report(cluster.run(_job, tasks, _lost), quiet, len(tasks), where=True)
         return
     pool = None
+    results: Iterator[tuple]
     if jobs == 1:
         results = map(_job, tasks)
     else:

@@ -196,7 +196,7 @@ def _mesh(stage, prim_path: str, bake, pr, normals: bool):
     return mesh
 
 
-def _texture_file(bake, tex: int, m: int, output: str, textures: dict):
+def _texture_file(bake, tex: object, m: int, output: str, textures: dict):
     """The file name (beside ``output``) of texture ``tex``'s image, copied there once for every
     clip's file; None where it cannot be carried over (warned once)."""
     if tex not in textures:

@@ -34,7 +34,7 @@ class Accessors:
     def __init__(self, doc):
         self.doc = doc
         self._cache: dict[int, np.ndarray] = {}
-        self._decoded: dict[int, bytes] = {}  # meshopt-compressed buffer views, decoded once
+        self._decoded: dict[int, np.ndarray] = {}  # meshopt-compressed buffer views, decoded once
 
     def meta(self, index, pointer: str):
         accs = self.doc.gltf.accessors or []
@@ -110,7 +110,7 @@ class Accessors:
         if not isinstance(length, int) or length < 1:
             raise self.doc.error(f"byteLength must be a positive integer, not {length!r}", vptr + "/byteLength")
         if view.compression is not None:
-            return view, memoryview(self._decompressed(view_index, view, vptr))
+            return view, self._decompressed(view_index, view, vptr).data  # (a memoryview of the array)
         data = self.doc.buffer_checked(view.buffer, vptr + "/buffer")
         off = view.byteOffset or 0
         if off < 0 or off + length > len(data):
@@ -119,8 +119,8 @@ class Accessors:
             )
         return view, memoryview(data)[off : off + length]
 
-    def _decompressed(self, index: int, view, vptr: str) -> bytes:
-        """The bytes of a meshopt-compressed buffer view (its own buffer is a fallback, never read)."""
+    def _decompressed(self, index: int, view, vptr: str) -> np.ndarray:
+        """The bytes (uint8) of a meshopt-compressed buffer view (its own buffer is a fallback, never read)."""
         if index in self._decoded:
             return self._decoded[index]
         from . import meshopt

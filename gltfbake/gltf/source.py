@@ -52,6 +52,7 @@ def carried_sets(asset, mesh: int, primitive: int) -> dict:
         if problem:
             asset.doc.warn(f"{problem}; not copied", f"{base}/{sem}")
         else:
+            assert name is not None  # (a name that does not match is a problem, warned above)
             sets.setdefault(name.group(1), []).append((int(name.group(2)), sem))
     out = {f"{kind}_{n}": src for kind in sorted(sets) for n, (_, src) in enumerate(sorted(sets[kind]))}
     asset.carried[key] = out

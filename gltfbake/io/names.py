@@ -61,7 +61,9 @@ def unique_names(names, fallbacks) -> list:
 def _unique(bases) -> list:
     """``bases`` made unique case-insensitively, later repeats getting ``_2``, ``_3``, ...; the
     next suffix of each base is remembered, so many repeats (instances) cost linear time."""
-    out, seen, tried = [], set(), {}
+    out: list[str] = []
+    seen: set[str] = set()
+    tried: dict[str, int] = {}  # lower-cased base -> the last suffix given it
     for base in bases:
         cand, n = base, tried.get(base.lower(), 1)
         while cand.lower() in seen:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import struct
 import zlib
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 CHUNK = 32 << 20
 _DOS_DATE = (0 << 9) | (1 << 5) | 1  # 1980-01-01
@@ -37,7 +37,7 @@ class Member:
     def __init__(self, zw: "StoredZipWriter", bname: bytes, offset: int, data: int, size: int):
         self.zw, self.bname, self.offset, self.data, self.size = zw, bname, offset, data, size
         self.written = 0
-        self._crc = None  # future of the CRC so far
+        self._crc: Future[int] | None = None  # future of the CRC so far
 
     def append(self, buf) -> None:
         mv = memoryview(buf).cast("B")

@@ -128,6 +128,7 @@ class _Buffers:
         pix = pix[win]
         self.depth[pix], self.owner[pix] = depth[win], ids[win]
         if bary is not None:
+            assert self.bary is not None  # only a smooth buffer is given them, and it holds them
             self.bary[pix] = bary[order][first][win]
 
     def image(self, colours, background) -> np.ndarray:

@@ -189,7 +189,7 @@ def _read_targets(doc, accessors, prim, geom, ptr, mesh):
 
 
 def _read_influences(doc, accessors, attrs, geom, aptr):
-    sets = {}
+    sets: dict[int, dict[str, int]] = {}  # set n -> {"JOINTS"/"WEIGHTS": accessor}
     for sem in attrs:
         m = _SET.match(sem)
         if m:
