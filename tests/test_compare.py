@@ -387,3 +387,24 @@ def test_plot_of_fox_shows_its_worst_vertex(tmp_path):
         body = cv2.imread(str(out), cv2.IMREAD_COLOR)[40:500, 10:470, ::-1].astype(int)
         counts[view] = int(((body[..., 0] > 180) & (body[..., 1] > 180) & (body[..., 2] < 120)).sum())
     assert counts["front"] == 0 and counts["auto"] > 0, counts  # hidden behind the body from the front
+
+
+def test_compare_plot_reads_the_source_once(tmp_path, monkeypatch):
+    """The picture's guard (never over a file the source reads) and the comparison share one load."""
+    pytest.importorskip("PIL")
+    from gltfbake import api
+    from gltfbake.gltf import document
+
+    cli("bake", ARM_GLB, "-o", tmp_path / "a.npz", "--fps", 5)
+    calls = []
+    real = document.load_document
+
+    def counted(*a, **k):
+        calls.append(a)
+        return real(*a, **k)
+
+    monkeypatch.setattr(api, "load_document", counted)  # (gltfbake.load's own name for it)
+    monkeypatch.setattr(document, "load_document", counted)
+    r = cli("compare", tmp_path / "a.npz", ARM_GLB, "--plot", tmp_path / "d.png")
+    assert r.exit_code == 0, r.stderr
+    assert len(calls) == 1 and (tmp_path / "d.png").is_file()

@@ -60,9 +60,14 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
 
         pillow()
     with contextlib.ExitStack() as stack:
+        asset = None
         if plot is not None:  # claimed first: a picture over an input is refused before any work
-            stack.enter_context(transaction(protect=_protected(first, second))).claim(plot)
-        rep, pairs = compare_files(first, second, animation, match, tolerance, max_output_gb)
+            if not second.lower().endswith(".npz"):
+                from ..api import load
+
+                asset = load(second)  # (once: the comparison evaluates this asset)
+            stack.enter_context(transaction(protect=_protected(first, second, asset))).claim(plot)
+        rep, pairs = compare_files(first, second, animation, match, tolerance, max_output_gb, asset=asset)
         if not quiet:
             click.echo(to_json(rep, tolerance) if as_json else format_report(rep, tolerance, first, second))
         if plot is not None:
@@ -71,16 +76,13 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
         raise SystemExit(EXIT_COMPARE_MISMATCH)
 
 
-def _protected(first: str, second: str) -> list:
-    """What ``--plot`` must never be written over: FIRST, SECOND and the files SECOND reads."""
+def _protected(first: str, second: str, asset) -> list:
+    """What ``--plot`` must never be written over: FIRST, SECOND and the files SECOND (``asset``,
+    where it is a glTF/GLB) reads."""
     import os
 
     protect = [os.path.realpath(first), os.path.realpath(second)]
-    if not second.lower().endswith(".npz"):
-        from ..gltf.document import load_document
-
-        protect += load_document(second).referenced_files()
-    return protect
+    return protect + (asset.doc.referenced_files() if asset is not None else [])
 
 
 def _plot(first: str, second: str, rep, pairs, plot: str, view: str, quiet: bool) -> None:

@@ -191,9 +191,10 @@ def pair_clips(first: list, second: list, animation, names=("the first", "the se
 
 
 def compare_files(first, second, animation=None, match: str = "index", tolerance: float = COMPARE_TOLERANCE,
-                  max_output_gb: float = MAX_OUTPUT_GB) -> tuple:
+                  max_output_gb: float = MAX_OUTPUT_GB, asset=None) -> tuple:
     """(:class:`Report`, [(clip of ``first``, clip of ``second``)]) of the NPZ ``first`` against
-    ``second`` (an NPZ, or a glTF/GLB evaluated at each clip's times, loaded once); ``animation``
+    ``second`` (an NPZ, or a glTF/GLB evaluated at each clip's times, loaded once: ``asset``
+    where the caller has loaded it already); ``animation``
     (``-a``): the one clip to compare of a side holding several, the clip of a source to
     evaluate."""
     first, second = os.fspath(first), os.fspath(second)
@@ -208,7 +209,7 @@ def compare_files(first, second, animation=None, match: str = "index", tolerance
     else:
         from ..api import load
 
-        asset = load(second)
+        asset = asset if asset is not None else load(second)
         if animation is not None and clips[0].label is not None:
             clips = [select_clip(clips, animation, os.path.basename(first))]
         pairs, problems = [], []
