@@ -202,7 +202,7 @@ class _Benchmark:
         self.skin = skin_inputs(self.asset.doc, self.asset.accessors, 0, self.geom, inst.node, "")
 
     def skin_in_memory(self):
-        """Into new [F, V, 3] arrays, as ``gltfbake.bake()`` returns them."""
+        """Into new [F, V, 3] arrays, as ``gltfbake.bake(...).result()`` returns them."""
         from gltfbake.skin import kernel, skinning
         from gltfbake.evaluate.transforms import normal_matrices
 
