@@ -213,3 +213,16 @@ def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=N
         if again is not None:
             again()
     pytest.skip(f"the command ended before the signal could land, {attempts} times: {' '.join(map(str, args))}")
+
+
+def run_capped(args, megabytes: int, timeout: float = 120, env=None):
+    """``gltfbake ARGS`` in a child process whose address space is capped at ``megabytes``
+    (RLIMIT_AS): what it allocates past that fails there, not on the machine (CompletedProcess, text)."""
+    import resource
+    import subprocess
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
+
+    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})

@@ -282,17 +282,13 @@ class Peer:
 ])
 def test_a_peer_that_does_not_speak_dask_is_refused_in_time_and_memory(tmp_path, first, words):
     """Within the scheduler timeout (1 s here) and a 1 GB address space: exit 2, one line."""
-    import resource
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+    from shared import run_capped
 
     peer = Peer(first)
     try:
         start = time.monotonic()
-        r = subprocess.run([sys.executable, "-m", "gltfbake", "batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"),
-                            "--scheduler", f"tcp://127.0.0.1:{peer.port}"], capture_output=True, text=True,
-                           timeout=90, preexec_fn=cap, env={**os.environ, **SHORT})
+        r = run_capped(["batch", ARM_GLB, "-o", tmp_path / "{stem}.npz", "--scheduler", f"tcp://127.0.0.1:{peer.port}"],
+                       1024, timeout=90, env=SHORT)
         took = time.monotonic() - start
     finally:
         peer.stop()

@@ -4,7 +4,6 @@ what is judged), and judged by what a pipeline would see: the exit status, one l
 what is left on disk, the child's peak memory and that it ends."""
 import json
 import os
-import resource
 import shutil
 import signal
 import subprocess
@@ -19,6 +18,7 @@ import pytest
 import gltfbake
 from gltfbake.samples import arm2d
 from shared import ARM, REPO, outputs
+from shared import run_capped as capped_run
 from shared import invoke as cli
 PNG = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde\x00"
        b"\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND\xaeB`\x82")
@@ -589,15 +589,6 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     assert r.stderr.splitlines() == [f"error: {tmp_path / 'far.glb'}: node0_mesh0_prim0: positions are not finite at t = 1 s, vertex 7 "
                                      "(transforms or morph weights overflow float32)"], r.stderr
     assert not out.exists()
-
-
-def capped_run(args, megabytes, timeout=60):
-    """``gltfbake ARGS`` in a child whose address space is capped at ``megabytes`` (RLIMIT_AS)."""
-    def cap():
-        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
-
-    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": ""})
 
 
 @pytest.mark.parametrize("pattern, words", [

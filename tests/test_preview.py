@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from shared import ARM_GLB, full_disk, run
+from shared import run_capped as limited
 from shared import invoke as cli
 
 pytest.importorskip("PIL", reason='Pillow is not installed (pip install "gltfbake[preview]")')
@@ -269,20 +270,6 @@ def test_a_view_that_shows_nothing_warns_and_names_one_that_does(tmp_path):
     assert r.exit_code == 0 and "warning: the side view shows nothing" in r.stderr
     r = invoke("preview", ARM_GLB, "-o", tmp_path / "front.png", "--size", "128x96")
     assert r.exit_code == 0 and "warning" not in r.stderr
-
-
-def limited(args, megabytes, timeout=120):
-    """``gltfbake ARGS`` in a child whose address space is capped at ``megabytes`` (RLIMIT_AS):
-    what it allocates past that fails there, not on the machine."""
-    import resource
-    import subprocess
-    import sys
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
-
-    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": ""})
 
 
 def test_a_gif_is_written_a_frame_at_a_time_as_pillow_would_write_it(tmp_path):

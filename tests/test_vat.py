@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from shared import ARM_GLB, TWIST, asset_file, full_disk, outputs, shared_dir, signal_when
+from shared import run_capped as capped
 from shared import invoke as cli
 from tools import validate
 
@@ -241,19 +242,6 @@ def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
     # a second run replaces the folder whole: nothing of the first (its EXR) remains
     assert cli("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "png16").returncode == 0
     assert sorted(outputs(out)) == ["arm_mesh_arm.normal.png", "arm_mesh_arm.position.png", "mesh.glb", "vat.json"]
-
-
-def capped(args, megabytes, timeout=120):
-    """``gltfbake ARGS`` in a child whose address space is capped at ``megabytes`` (RLIMIT_AS)."""
-    import resource
-    import subprocess
-    import sys
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_AS, (megabytes << 20, megabytes << 20))
-
-    return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": ""})
 
 
 def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
