@@ -39,19 +39,20 @@ def layer_of(module: str) -> int:
 
 
 def modules():
+    """(path, dotted module name, parsed tree) of every module of the package."""
     for folder, _, names in os.walk(ROOT):
         for n in names:
             if n.endswith(".py"):
                 path = os.path.join(folder, n)
                 rel = os.path.relpath(path, os.path.dirname(ROOT))[:-3].replace(os.sep, ".")
-                yield path, rel[: -len(".__init__")] if rel.endswith(".__init__") else rel
+                with open(path, encoding="utf-8") as fh:
+                    tree = ast.parse(fh.read())
+                yield path, rel[: -len(".__init__")] if rel.endswith(".__init__") else rel, tree
 
 
-def imports(path: str, module: str):
+def imports(path: str, module: str, tree):
     """(line, imported module) for every import in the file, wherever it stands."""
     package = module if path.endswith("__init__.py") else module.rsplit(".", 1)[0]
-    with open(path, encoding="utf-8") as fh:
-        tree = ast.parse(fh.read())
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for a in node.names:
@@ -69,9 +70,9 @@ def imports(path: str, module: str):
 
 def test_every_import_points_down_the_layers():
     upward = []
-    for path, module in modules():
+    for path, module, tree in modules():
         mine = layer_of(module)
-        for line, target in imports(path, module):
+        for line, target in imports(path, module, tree):
             if target == "gltfbake" and module != "gltfbake":
                 continue  # the package itself: only its version and error classes are light enough to import
             if layer_of(target) > mine:
@@ -81,9 +82,7 @@ def test_every_import_points_down_the_layers():
 
 def test_no_module_imports_another_modules_private_name():
     private = []
-    for path, _ in modules():
-        with open(path, encoding="utf-8") as fh:
-            tree = ast.parse(fh.read())
+    for path, _, tree in modules():
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
                 for a in node.names:
@@ -94,9 +93,7 @@ def test_no_module_imports_another_modules_private_name():
 
 def test_no_function_is_longer_than_sixty_lines():
     long = []
-    for path, _ in modules():
-        with open(path, encoding="utf-8") as fh:
-            tree = ast.parse(fh.read())
+    for path, _, tree in modules():
         for node in ast.walk(tree):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 60:
                 long.append(f"{os.path.relpath(path, ROOT)}:{node.lineno} {node.name}: {node.end_lineno - node.lineno + 1} lines")
