@@ -445,3 +445,6 @@ def test_long_previews_say_how_far_they_are(tmp_path, monkeypatch):
     assert "baking [" in r.stderr and "12/12 frames" in r.stderr and "drawing [" in r.stderr
     r = invoke("preview", ARM_GLB, "-o", tmp_path / "c.png", "--size", "200x150", "--no-progress")
     assert r.exit_code == 0 and "[" not in r.stderr
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "d.png", "--progress", "-q")  # as bake refuses it
+    assert r.exit_code == 2 and r.stderr.startswith("error: --progress does nothing with --quiet")
+    assert not (tmp_path / "d.png").exists()

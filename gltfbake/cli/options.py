@@ -5,6 +5,7 @@ import functools
 
 import click
 
+from ..errors import ParameterError
 from ..formats import FORMATS
 
 from ..engine.options import BakeOptions, WriteOptions
@@ -145,7 +146,6 @@ def given(ctx) -> set:
 def refuse_idle(ctx, formats, kwargs: dict) -> None:
     """Refuse, before anything is read, an option given that would do nothing: with the output
     ``formats``, with the other options given, or with ``-q``."""
-    from ..errors import ParameterError
     from ..formats import check_frame_rate, check_options
 
     names, o = given(ctx), ctx.params
@@ -156,9 +156,15 @@ def refuse_idle(ctx, formats, kwargs: dict) -> None:
     for fmt in sorted(set(formats)):
         check_options(fmt, names)
         check_frame_rate(fmt, "fps" in names, times_from)
+    refuse_with_quiet(ctx)
+
+
+def refuse_with_quiet(ctx) -> None:
+    """``-v`` or ``--progress`` given with ``-q``: each would print what ``-q`` keeps quiet."""
+    names, o = given(ctx), ctx.params
     if o.get("quiet"):
         for name in ("verbose", "progress"):
-            if name in names and o[name]:
+            if name in names and o.get(name):
                 raise ParameterError("{%s} does nothing with {quiet}: it prints only errors" % name, name)
 
 

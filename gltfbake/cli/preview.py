@@ -7,7 +7,7 @@ import click
 
 from ..defaults import gib_bytes
 from . import main, show_warnings
-from .options import BAKE, Finite, times_option
+from .options import BAKE, Finite, refuse_with_quiet, times_option
 
 
 @main.command()
@@ -49,6 +49,7 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
       gltfbake preview walk.npz -o walk.gif --size 320x240 --view side
     """
     show_warnings(quiet)
+    refuse_with_quiet(click.get_current_context())
     from .progress import Progress
     from ..render.preview import Frames, pillow, frames_to_draw, parse_size, picture_kind, save
     from ..io.atomic import transaction
@@ -57,36 +58,31 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
     kind = picture_kind(output)
     picture_size = None if size is None else parse_size(size)
     limit = gib_bytes(max_output_gb)
-    if input.lower().endswith(".npz"):
-        drawing = Progress(enabled=False if quiet else progress, label="drawing")
-        try:
+    baking, drawing = (Progress(enabled=False if quiet else progress, label=label) for label in ("baking", "drawing"))
+    try:
+        if input.lower().endswith(".npz"):
             with transaction(protect=[os.path.realpath(input)]) as outputs:
                 outputs.claim(output)  # never over the input: refused before anything is read
-                info = save(Frames.from_npz(input), output, count=count, size=picture_size, view=view, limit=limit,
-                            progress=drawing)
-        finally:
-            drawing.close()
-    else:
-        from ..api import bake, load
-        from ..defaults import FIRST_CLIP
-        from ..engine.options import BakeOptions
+                frames = Frames.from_npz(input)
+                info = save(frames, output, count=count, size=picture_size, view=view, limit=limit, progress=drawing)
+        else:
+            from ..api import bake, load
+            from ..defaults import FIRST_CLIP
+            from ..engine.options import BakeOptions
 
-        asset = load(input)
-        opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
-                           times=None if times is None else tuple(times), start=start, end=end, space=space,
-                           skinning=skinning, normals=False, scene=scene, max_output_gb=max_output_gb)
-        baking = Progress(enabled=False if quiet else progress)
-        try:
+            asset = load(input)
+            opts = BakeOptions(animation=FIRST_CLIP if animation is None else animation, fps=fps,
+                               times=None if times is None else tuple(times), start=start, end=end, space=space,
+                               skinning=skinning, normals=False, scene=scene, max_output_gb=max_output_gb)
             with transaction(protect=asset.doc.referenced_files()) as outputs:
                 outputs.claim(output)  # nor over a file the asset names (its buffers, its images)
                 job = bake(asset, opts, progress=baking)  # the times, before any evaluation
                 frames = frames_to_draw(job, kind, count, picture_size, limit)  # only those, within the limit
                 baking.close()
-                drawing = Progress(enabled=False if quiet else progress, label="drawing")
                 info = save(frames, output, count=count, size=picture_size, view=view, limit=limit, progress=drawing)
-                drawing.close()
-        finally:
-            baking.close()
+    finally:
+        baking.close()
+        drawing.close()
     if not quiet:
         what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
         click.echo(f"wrote {output}: {what}, {info['frames']} frame(s), {info['size'][0]}x{info['size'][1]}", err=True)
