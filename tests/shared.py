@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import sys
 
 import pytest
@@ -184,14 +185,17 @@ def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=N
 
     A run that ends before the signal lands (a fast machine) is tried again, up to ``attempts``
     times (``again()``, if given, first puts back what that run replaced); then the test is
-    skipped with that reason.  ``ready`` is polled every 20 ms for at most ``timeout`` seconds."""
+    skipped with that reason.  ``ready`` is polled every 20 ms for at most ``timeout`` seconds.
+    A child still running a minute after the signal has hung: it is made to print every thread's
+    stack (faulthandler, on SIGABRT) and the test fails with that, so a hang says where it is."""
     import subprocess
     import threading
     import time
 
     for _ in range(attempts):
         p = subprocess.Popen([sys.executable, "-m", "gltfbake", *map(str, args)], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
+                             stderr=subprocess.PIPE,
+                             env={**os.environ, "PYTHONWARNINGS": "", "PYTHONFAULTHANDLER": "1", **(env or {})})
         seen = bytearray()
 
         def read(stream=p.stderr, seen=seen):
@@ -206,7 +210,13 @@ def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=N
         signalled = p.poll() is None
         if signalled:
             p.send_signal(sig)
-        p.wait(timeout=timeout)
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGABRT)
+            p.wait(timeout=30)
+            reader.join(10)
+            pytest.fail(f"still running 60 s after {sig!r}; its threads:\n{seen.decode(errors='replace')[-6000:]}")
         reader.join(timeout)
         if signalled and p.returncode != 0:
             return p.returncode, seen.decode(errors="replace")

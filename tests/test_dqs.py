@@ -234,7 +234,7 @@ def test_the_c_epilogue_writes_the_numpy_paths_bytes(tmp_path, monkeypatch, case
     from gltfbake.skin import kernel
 
     if kernel.NATIVE is None:
-        pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
+        pytest.skip("the optional C epilogue (gltfbake/skin/_interleave.c) is not built here")
     if case == "rest":
         path = TWIST
     else:

@@ -164,8 +164,8 @@ def test_the_c_epilogue_writes_the_bytes_numpy_writes(monkeypatch):
     fewer frames per product (wider blocks)."""
     from gltfbake.skin import kernel
 
-    if not kernel.native_epilogue(np.float32):
-        pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
+    if kernel.NATIVE is None:  # not GLTFBAKE_KERNEL: the test sets it both ways itself
+        pytest.skip("the optional C epilogue (gltfbake/skin/_interleave.c) is not built here")
     rng = np.random.default_rng(11)
     v, j, k, f = 5000, 9, 2, 40
     joints = rng.integers(0, j, (v, 4))
@@ -227,7 +227,7 @@ def test_the_c_epilogue_refuses_overlapping_or_misaligned_buffers():
     from gltfbake.skin import kernel
 
     if kernel.NATIVE is None:
-        pytest.skip("the optional C epilogue (gltfbake/_interleave.c) is not built here")
+        pytest.skip("the optional C epilogue (gltfbake/skin/_interleave.c) is not built here")
     src = np.zeros((3, 2, 4), np.float32)
     shared = np.zeros(64, np.float32)
     with pytest.raises(ValueError, match="do not overlap"):
@@ -317,3 +317,39 @@ def test_a_reordered_flat_morphed_bake_keeps_its_faces_and_names_the_files_verte
     for b_ in (bake, moved):
         with pytest.raises(GltfError, match=r"positions are not finite at t = 1 s, vertex 7 "):
             b_.frames(3, 4)
+
+
+def test_a_signal_while_the_pool_starts_does_not_hang_the_exit():
+    """SIGTERM arriving while the kept pool starts its first worker (the signal is sent from
+    inside Thread.start, once the thread runs: the timing is exact, not raced).  Raised there, the interrupt leaves
+    that worker unknown to concurrent.futures' exit hook, and the interpreter would wait for it
+    forever; the kernel shuts the interrupted pool down, which wakes every worker, and the
+    process exits.  A real
+    child process: the point is its exit."""
+    import subprocess
+    import sys
+
+    script = """
+import os, signal, sys, threading
+from gltfbake.skin import kernel
+
+def interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+signal.signal(signal.SIGTERM, interrupt)
+start = threading.Thread.start
+
+def start_then_signal(self):
+    start(self)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+threading.Thread.start = start_then_signal
+try:
+    kernel.map_tasks(abs, [-1, -2, -3, -4], threads=2)
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+threading.Thread.start = start
+sys.exit(143)
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert (r.returncode, r.stdout) == (143, "interrupted\n"), r.stderr

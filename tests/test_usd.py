@@ -123,21 +123,19 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path):
 
 
 def test_sigterm_while_authoring_removes_everything(tmp_path):
-    import re
     import signal
 
     from gltfbake.samples import scalable_rig
 
-    scalable_rig(vertices=60_000, joints=16, duration=30.0).save(tmp_path / "rig.glb")  # seconds of authoring
+    scalable_rig(vertices=20_000, joints=16, duration=10.0).save(tmp_path / "rig.glb")
     out = tmp_path / "rig.usd"
     out.write_bytes(b"old")
 
-    def authoring(err):  # the progress line says chunks are being authored and more are to come
-        return any(int(d) < int(t) for d, t in re.findall(r"(\d+)/(\d+) frames", err))
+    def authoring(err):  # its temporary file exists beside the output: the stage is being written
+        return any(n.startswith(".gltfbake-") for n in os.listdir(tmp_path))
 
     # a real process (signal_when): SIGTERM is delivered to it
-    code, err = signal_when(["bake", tmp_path / "rig.glb", "-o", out], authoring, signal.SIGTERM,
-                            env={"GLTFBAKE_PROGRESS": "1"})
+    code, err = signal_when(["bake", tmp_path / "rig.glb", "-o", out], authoring, signal.SIGTERM)
     assert code == 143, err
     assert "error: interrupted" in err and "Traceback" not in err
     assert out.read_bytes() == b"old" and sorted(os.listdir(tmp_path)) == ["rig.glb", "rig.usd"]

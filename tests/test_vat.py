@@ -216,26 +216,24 @@ def test_a_full_disk_is_one_line_exit_3_and_leaves_nothing(tmp_path):
 
 
 def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
-    import re
     import signal
 
     from gltfbake.samples import scalable_rig
 
     rig = tmp_path / "rig.glb"
-    scalable_rig(vertices=60_000, joints=16, duration=20.0).save(rig)
+    scalable_rig(vertices=30_000, joints=16, duration=20.0).save(rig)
     out = tmp_path / "vat"
 
     def old_output():
         assert cli("bake", ARM_GLB, "-o", out, "--format", "vat", "--fps", 5, "--vat-encoding", "float16").returncode == 0
 
-    def halfway(err):  # the progress line says frames are baked and more are to come
-        return any(int(d) < int(t) for d, t in re.findall(r"(\d+)/(\d+) frames", err))
+    def underway(err):  # its temporary folder exists beside the output: the bake has begun, nothing is in place
+        return any(n.startswith(".gltfbake-") for n in os.listdir(tmp_path))
 
     old_output()
     before = {n: (out / n).read_bytes() for n in outputs(out)}
     # a real process (signal_when): SIGTERM is delivered to it; a run that finishes first is retried
-    code, err = signal_when(["bake", rig, "-o", out, "--format", "vat", "--progress"], halfway, signal.SIGTERM,
-                            again=old_output)
+    code, err = signal_when(["bake", rig, "-o", out, "--format", "vat"], underway, signal.SIGTERM, again=old_output)
     assert code == 143 and err.splitlines()[-1].startswith("error: interrupted"), err
     assert {n: (out / n).read_bytes() for n in outputs(out)} == before  # the old output, untouched
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".gltfbake-")]

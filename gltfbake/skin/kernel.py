@@ -96,7 +96,29 @@ def map_tasks(fn, tasks, threads: int | None = None) -> list:
     with _one_blas_thread:
         if threads <= 1 or len(tasks) <= 1:
             return [fn(t) for t in tasks]
-        return list(_pool(threads).map(functools.partial(_in_worker, fn), tasks))
+        pool = _pool(threads)
+        futures = []
+        try:
+            for t in tasks:
+                futures.append(pool.submit(_in_worker, fn, t))
+            return [f.result() for f in futures]
+        except KeyboardInterrupt:
+            _drop(pool)
+            raise
+        finally:  # failed or interrupted: this call's tasks not yet started never will be
+            for f in futures:
+                f.cancel()
+
+
+def _drop(pool: ThreadPoolExecutor) -> None:
+    """Shut down a kept pool whose call was interrupted (the next call makes another).  An
+    interrupt (Ctrl-C, SIGTERM) raised while a submit starts a worker leaves that worker unknown
+    to concurrent.futures' exit hook, and the interpreter would wait for it forever on its way
+    out; shutting down wakes every worker, known or not, once the queue's tasks are done."""
+    with _pools_lock:
+        for k in [k for k, p in _pools.items() if p is pool]:
+            del _pools[k]
+    pool.shutdown(wait=False)
 
 
 _thread = threading.local()  # this thread's own BLAS limit, where BLAS keeps one per thread
