@@ -14,6 +14,7 @@ import contextlib
 import os
 
 from ..errors import ParameterError, UsageError
+from . import signals
 
 ALLOWED_FAILURES = 3  # workers that may die running one job before it is reported as failed
 MAX_WORKERS = 1024  # local:N beyond this is a typo, not a machine (the same cap as --jobs)
@@ -174,8 +175,11 @@ class Cluster:
                          "distributed.comm.timeouts.connect": f"{timeout}s"})
         try:
             if kind == "local":
-                self.cluster = self._local(distributed, value)
-                self.client = distributed.Client(self.cluster)
+                # not cut short by a signal: a half-started cluster's processes cannot be found to
+                # stop, and they print tracebacks as they die; once it runs, they can be killed
+                with signals.deferred():
+                    self.cluster = self._local(distributed, value)
+                    self.client = distributed.Client(self.cluster)
             else:
                 check_scheduler(value, timeout)
                 self.client = distributed.Client(value, timeout=f"{timeout}s")
@@ -183,6 +187,10 @@ class Cluster:
             self.close()
             raise ParameterError("{scheduler}: cannot reach the Dask scheduler at {value}: {exc}", "scheduler",
                                  value=value, exc=exc) from None
+        except KeyboardInterrupt:  # a signal that arrived while it started
+            self._stop_local_workers([])
+            self.close()
+            raise
         except ValueError as exc:  # a peer that is no Dask scheduler, or Dask's own parse of the address
             self.close()
             raise ParameterError("{scheduler} {value!r}: no Dask scheduler there: {exc}", "scheduler",
@@ -190,18 +198,11 @@ class Cluster:
 
     @staticmethod
     def _local(distributed, workers: int):
-        import atexit
-
-        try:
-            return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                            dashboard_address=None, silence_logs=50,
-                                            # its HTTP server (health checks) on a free port: Dask's
-                                            # default, 8787, warns when another cluster has it
-                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
-        except KeyboardInterrupt:  # a signal cut the start short: Dask's exit hook would close the
-            # half-started cluster and print the traceback of its assertion that it had started
-            atexit.unregister(distributed.deploy.spec.close_clusters)
-            raise
+        return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                        dashboard_address=None, silence_logs=50,
+                                        # its HTTP server (health checks) on a free port: Dask's
+                                        # default, 8787, warns when another cluster has it
+                                        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
 
     def run(self, job, tasks, lost):
         """Yield ``(job(task), worker address)`` for every task as it finishes; a task whose
