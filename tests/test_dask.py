@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from shared import ARM_GLB, TWIST, run
+from shared import ARM_GLB, TWIST, invoke, run
 
 pytest.importorskip("distributed", reason='Dask is not installed (pip install "gltfbake[dask]")')
 
@@ -60,18 +60,24 @@ SHORT = {"GLTFBAKE_SCHEDULER_TIMEOUT": "1"}  # seconds a peer has to accept and 
 
 
 def test_unreachable_scheduler_and_missing_jobs_combination_are_usage_errors(tmp_path):
-    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "tcp://127.0.0.1:9", env=SHORT)
+    """In this process (invoke): only exit statuses and messages are judged.  The Dask settings a
+    batch makes are put back after it."""
+    import dask
+
+    before = dask.config.get("distributed.comm.timeouts.connect")
+    r = invoke("batch", ARM_GLB, "-o", tmp_path / "{stem}.npz", "--scheduler", "tcp://127.0.0.1:9", env=SHORT)
     assert r.returncode == 2 and "cannot reach the Dask scheduler" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
-    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:2", "--jobs", 2)
+    assert dask.config.get("distributed.comm.timeouts.connect") == before
+    r = invoke("batch", ARM_GLB, "-o", tmp_path / "{stem}.npz", "--scheduler", "local:2", "--jobs", 2)
     assert r.returncode == 2
-    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", "local:x")
+    r = invoke("batch", ARM_GLB, "-o", tmp_path / "{stem}.npz", "--scheduler", "local:x")
     assert r.returncode == 2 and "local:N" in r.stderr
     for bad in ("", "nan", "inf", "tcp://[::1", "a/b", "local:0", "local:-1", "local:99999", "local:\u00b2",
                 "ucx://127.0.0.1:8786", "tls://127.0.0.1:8786", "inproc://x"):
-        r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--scheduler", bad, env=SHORT)
+        r = invoke("batch", ARM_GLB, "-o", tmp_path / "{stem}.npz", "--scheduler", bad, env=SHORT)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
-    r = run("batch", ARM_GLB, "-o", str(tmp_path / "{stem}.npz"), "--jobs", 99999)
+    r = invoke("batch", ARM_GLB, "-o", tmp_path / "{stem}.npz", "--jobs", 99999)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert os.listdir(tmp_path) == []
 

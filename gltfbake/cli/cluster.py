@@ -165,14 +165,15 @@ class Cluster:
     def __init__(self, scheduler: str, jobs: int):
         distributed = _distributed()
         kind, value = parse_scheduler(scheduler, jobs)
-        self.cluster = None
+        self.cluster, self._config = None, None
         import dask
 
         # one job per worker process at a time, as --jobs runs them; a worker killed once more
         # than ALLOWED_FAILURES times per job makes the job fail instead of looping
         timeout = connect_timeout()
-        dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES - 1,
-                         "distributed.comm.timeouts.connect": f"{timeout}s"})
+        # in force while the cluster is, then put back (a batch run inside a host process)
+        self._config = dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES - 1,
+                                        "distributed.comm.timeouts.connect": f"{timeout}s"})
         try:
             if kind == "local":
                 # not cut short by a signal: a half-started cluster's processes cannot be found to
@@ -258,6 +259,9 @@ class Cluster:
                     thing.close()
                 except Exception:  # noqa: BLE001 - closing after an error must not hide it
                     pass
+        config, self._config = self._config, None
+        if config is not None:
+            config.__exit__(None, None, None)
 
     def __enter__(self):
         return self
