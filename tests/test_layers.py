@@ -98,3 +98,21 @@ def test_no_function_is_longer_than_sixty_lines():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 60:
                 long.append(f"{os.path.relpath(path, ROOT)}:{node.lineno} {node.name}: {node.end_lineno - node.lineno + 1} lines")
     assert not long, "\n".join(long)
+
+
+def test_writers_see_the_input_only_through_its_view():
+    """A format reads the source file only through a bake's ``input`` (gltfbake.gltf.source.Input):
+    never the asset, the document, its accessors or the parsed glTF, which is how a writer once
+    re-read images with other checks than the reader's."""
+    reach = []
+    reading = ("gltfbake.gltf.document", "gltfbake.gltf.accessors", "gltfbake.gltf.model", "gltfbake.engine.asset")
+    for path, module, tree in modules():
+        if not module.startswith("gltfbake.formats"):
+            continue
+        for line, target in imports(path, module, tree):
+            if target.startswith(reading):
+                reach.append(f"{os.path.relpath(path, ROOT)}:{line} imports {target}")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr in ("asset", "doc", "accessors"):
+                reach.append(f"{os.path.relpath(path, ROOT)}:{node.lineno} reads .{node.attr}")
+    assert not reach, "\n".join(reach)

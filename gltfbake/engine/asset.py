@@ -11,6 +11,7 @@ from functools import cached_property
 import numpy as np
 
 from ..gltf.accessors import Accessors
+from ..gltf.source import Input
 from ..defaults import FIRST_CLIP
 from ..errors import ParameterError
 
@@ -36,7 +37,7 @@ class Asset:
         self._clips: dict = {}
         self._skins: dict = {}
         self._instances: dict = {}
-        self.carried: dict = {}  # (mesh, primitive): the vertex sets writers copy (writers.source)
+        self.input = Input(doc, self.accessors)  # what writers read of the file
 
     # -- the document -------------------------------------------------------------------------
 

@@ -79,6 +79,7 @@ class Bake(FrameSource):
     def __init__(self, asset, options: BakeOptions | None = None, *, progress=None, **overrides):
         o = (options or BakeOptions()).replace(**overrides)
         self.options, self.asset, self.progress = o, asset, progress
+        self.input = asset.input
         self.normals, self.space, self.skinning, self.scene, self.threads = o.normals, o.space, o.skinning, o.scene, o.threads
         self.gpu_instances, self.max_output_bytes = o.instances, o.max_output_bytes  # (writers that hold more count it)
         self.dtype = np.float32 if o.precision == "single" else np.float64

@@ -6,8 +6,9 @@ already in memory); writers cannot tell them apart and do not need to.  What a w
 
 - ``times`` [F] float64 seconds; ``clip`` (None for the rest pose); ``rule`` (how the times were
   chosen, in words); ``fps`` and ``fps_grid`` (whether the times are that fps grid); ``space``,
-  ``skinning``, ``normals``; ``manifest`` (a JSON-ready dict); ``asset`` for what is carried over
-  from the source (materials, images, texture coordinates), read through ``gltfbake.gltf.source``;
+  ``skinning``, ``normals``; ``manifest`` (a JSON-ready dict); ``input`` (a :class:`gltfbake.gltf.source.Input`) for what is
+  carried over from the source file (its name, materials, images, texture coordinates), the only
+  way a writer sees the input;
 - ``prims``: one :class:`Primitive` per baked primitive instance (static data: key, indices,
   geometry, names, vertex order), in node order;
 - :meth:`FrameSource.chunks` (``(start, stop, {key: (positions, normals)})`` over the bake),
@@ -21,9 +22,12 @@ only through the calls above.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..gltf.source import Input
 
 CHUNK_BYTES = 64 << 20  # what one chunk of a streaming writer holds, outputs included
 
@@ -91,11 +95,13 @@ def normal_rows(geom) -> int:
 class FrameSource:
     """The frames of a bake, walked in chunks; subclasses say how one span is made (:meth:`frames`).
 
-    Subclasses set ``times``, ``prims``, ``normals``, ``group_frames``, ``frame_cost`` and
-    ``progress`` (called with (frames done, frames in all) as spans are handed on, or None)."""
+    Subclasses set ``times``, ``prims``, ``input`` (what writers read of the source file),
+    ``normals``, ``group_frames``, ``frame_cost`` and ``progress`` (called with (frames done,
+    frames in all) as spans are handed on, or None)."""
 
     times: np.ndarray
     prims: list
+    input: Input
     normals: bool
     group_frames: int
     frame_cost: int

@@ -56,7 +56,7 @@ class BakeResult(FrameSource):
         self._source = source
         if source is not None:  # what writers read besides the frames: the bake's own description
             self.prims = list(source.prims)
-            for name in ("asset", "clip", "rule", "fps", "fps_grid", "space", "skinning", "normals",
+            for name in ("asset", "input", "clip", "rule", "fps", "fps_grid", "space", "skinning", "normals",
                          "group_frames", "frame_bytes", "frame_cost", "threads", "max_output_bytes"):
                 setattr(self, name, getattr(source, name))
 

@@ -10,7 +10,6 @@ vertices is sparse where that is smaller.
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
 from typing import TYPE_CHECKING
@@ -23,7 +22,7 @@ from ..gltf.spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
 from . import CompactReport, TargetAccessors, WriteReport
 from ..io.atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
-from ..gltf.source import MATERIAL_VALUES, extra_attributes, image_bytes, material_index, texture_image
+from ..gltf.source import MATERIAL_VALUES, Input
 
 if TYPE_CHECKING:  # the compact planner is imported when a compact replay is asked for
     from ..compact.plan import CompactPlan, RegionTargets
@@ -42,7 +41,7 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     return b.accessor(d, target=ARRAY_BUFFER), "dense"
 
 
-def _drop_invalid(asset, mat: dict, ptr: str) -> None:
+def _drop_invalid(source: Input, mat: dict, ptr: str) -> None:
     """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
     for path, ok in MATERIAL_VALUES.items():
         *parents, key = path.split("/")
@@ -50,12 +49,12 @@ def _drop_invalid(asset, mat: dict, ptr: str) -> None:
         for p in parents:
             node = node.get(p) if isinstance(node, dict) else None
         if isinstance(node, dict) and key in node and not ok(node[key]):
-            asset.doc.warn(f"{key} {node[key]!r:.40} is not a valid glTF value; left out (its default applies)",
-                           f"{ptr}/{path}")
+            source.warn(f"{key} {node[key]!r:.40} is not a valid glTF value; left out (its default applies)",
+                        f"{ptr}/{path}")
             del node[key]
     for path in ("pbrMetallicRoughness", "extensions", "extras"):
         if path in mat and not isinstance(mat[path], dict):
-            asset.doc.warn(f"{path} must be an object; left out", f"{ptr}/{path}")
+            source.warn(f"{path} must be an object; left out", f"{ptr}/{path}")
             del mat[path]
 
 
@@ -68,9 +67,8 @@ class Materials:
     A texture reference that cannot be carried over (a bad index, a missing image file) is
     dropped from the material with a warning: the geometry is what a bake is for."""
 
-    def __init__(self, asset, b: GltfBuilder):
-        self.asset, self.b = asset, b
-        self.gltf = asset.gltf
+    def __init__(self, source: Input, b: GltfBuilder):
+        self.source, self.b = source, b
         self.map: dict = {}
         self.tex: dict = {}
         self.img: dict = {}
@@ -81,12 +79,11 @@ class Materials:
         if index is None:
             return None
         if index not in self.map:
-            mat = copy.deepcopy(self.gltf.materials[index].json)
+            mat = self.source.material_json(index)
             if mat is None:
-                self.asset.doc.warn("material is not an object; written as the default material",
-                                    f"/materials/{index}")
+                self.source.warn("material is not an object; written as the default material", f"/materials/{index}")
                 mat = {}
-            _drop_invalid(self.asset, mat, f"/materials/{index}")
+            _drop_invalid(self.source, mat, f"/materials/{index}")
             self._remap_textures(mat, f"/materials/{index}")
             self.map[index] = self.b.add("materials", mat)
         return self.map[index]
@@ -115,29 +112,29 @@ class Materials:
         return self.tex[key]
 
     def _copy_texture(self, index, ptr):
-        found = texture_image(self.asset, index, ptr)
+        found = self.source.texture_image(index, ptr)
         if found is None:
             return None
         data, mime, source = found
-        src = copy.deepcopy(self.gltf.textures[index].json)
+        src = self.source.texture_json(index)
         src["source"] = self.image(source, data, mime)
-        samplers = self.gltf.samplers
         s = src.pop("sampler", None)
-        if isinstance(s, int) and 0 <= s < len(samplers) and samplers[s].json is not None:
+        sampler = self.source.sampler_json(s)
+        if sampler is not None:
             if s not in self.smp:
-                self.smp[s] = self.b.add("samplers", self._sampler(s, samplers[s].json))
+                self.smp[s] = self.b.add("samplers", self._sampler(s, sampler))
             src["sampler"] = self.smp[s]
         elif s is not None:
-            self.asset.doc.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
-                                f"/textures/{index}/sampler")
+            self.source.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
+                             f"/textures/{index}/sampler")
         for name, ext in list((src.get("extensions") or {}).items()):
             self.extensions.add(name)
             if isinstance(ext, dict) and "source" in ext:
                 try:
-                    data, mime = image_bytes(self.asset, ext["source"])
+                    data, mime = self.source.image_bytes(ext["source"])
                 except GltfError as exc:
-                    self.asset.doc.warn(f"{exc.message}; extension {name} dropped from the texture",
-                                        f"/textures/{index}/extensions/{name}/source")
+                    self.source.warn(f"{exc.message}; extension {name} dropped from the texture",
+                                     f"/textures/{index}/extensions/{name}/source")
                     del src["extensions"][name]
                     continue
                 ext["source"] = self.image(ext["source"], data, mime)
@@ -148,15 +145,15 @@ class Materials:
         out = dict(sampler)
         for key, allowed in _SAMPLER_VALUES.items():
             if key in out and out[key] not in allowed:
-                self.asset.doc.warn(f"{key} {out[key]!r} is not a glTF value; left out (the viewer's default)",
-                                    f"/samplers/{index}/{key}")
+                self.source.warn(f"{key} {out[key]!r} is not a glTF value; left out (the viewer's default)",
+                                 f"/samplers/{index}/{key}")
                 del out[key]
         return out
 
     def image(self, index, data, mime):
         if index not in self.img:
             entry = {"bufferView": self.b.view(data), "mimeType": mime}
-            name = self.gltf.images[index].name
+            name = self.source.image_name(index)
             if name:
                 entry["name"] = name
             self.img[index] = self.b.add("images", entry)
@@ -211,13 +208,13 @@ def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph
     """The replay mesh of one primitive (base frame, targets, attributes carried over, and
     ``attributes``: {semantic: accessor} of the writer's own); returns the index of the root
     node that holds it."""
-    asset = mats.asset
+    source = mats.source
     geom = pr.geom
     p0, n0 = base
     attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
     if n0 is not None:
         attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
-    for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
+    for sem, arr in source.attributes(geom.mesh, geom.primitive).items():
         attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
     attrs.update(attributes or {})
     idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
@@ -227,7 +224,7 @@ def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph
     morph = len(names) > 1 if morph is None else morph
     if morph:
         prim["targets"] = targets
-    m = material_index(asset, geom.mesh, geom.primitive)
+    m = source.material_index(geom.mesh, geom.primitive)
     if m is not None:
         prim["material"] = mats.material(m)
     mesh = {"name": pr.info.mesh_name or pr.key, "primitives": [prim],
@@ -265,19 +262,19 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
         raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
     _check_times(bakes)
     first = bakes[0][1]
-    asset = first.asset
+    source = first.input
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = Materials(asset, b)
+    mats = Materials(source, b)
     total = sum(len(bk.times) for _, bk in bakes)
     names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
     base, targets, stats = _targets(b, bakes, normals)
     mesh_nodes = [replay_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
     if total > 1:
         _animations(b, bakes, mesh_nodes, total, interpolation)
-    used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
+    used = sorted(mats.extensions & source.extensions_used)
     if used:
         b.gltf["extensionsUsed"] = used
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": source.name, "space": first.space, "frames": total,
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
                                               "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)}
@@ -362,13 +359,13 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
         bakes = [(None, bakes)]
     _check_times(bakes)
     first = bakes[0][1]
-    asset = first.asset
+    source = first.input
     p = plan(bakes, tolerance, basis, normals)
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = Materials(asset, b)
+    mats = Materials(source, b)
     nodes, quantised, counts = _compact_meshes(b, mats, first.prims, p, basis)
     _compact_animations(b, bakes, nodes, p)
-    used = set(mats.extensions & set(asset.gltf.extensionsUsed))
+    used = set(mats.extensions & source.extensions_used)
     if quantised:
         used.add("KHR_mesh_quantization")
         b.gltf["extensionsRequired"] = ["KHR_mesh_quantization"]
@@ -381,7 +378,7 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
         position_targets=counts, normal_targets=_normal_counts(p, first.prims), max_position_error=p.max_error,
         max_normal_error_degrees=p.max_normal_error if p.normals else None,
         exact_bytes=_exact_size(bakes, "linear", normals))
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": source.name, "space": first.space,
                                               "frames": int(len(p.times)), "compact": report.to_json(),
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
                                               "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,

@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from ..io.names import primitive_names, unique_names
-from ..gltf.source import MIME_EXT, base_color, extra_attributes, material_index, texcoords_flipped, texture_image
+from ..gltf.source import MIME_EXT, Input
 
 
 def vertex_lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = "") -> str:
@@ -25,19 +25,19 @@ def vertex_lines(prefix: str, arr: np.ndarray, fmt: str = "%.9g", tail: str = ""
     return (row * len(arr)) % tuple(arr.ravel().tolist())
 
 
-def material_names(asset, used) -> dict:
+def material_names(source: Input, used) -> dict:
     """{material index: its glTF name made safe for MTL (no spaces) and unique, else material{i}}."""
-    names = [asset.gltf.materials[m].name for m in used]
+    names = [source.material_name(m) for m in used]
     return dict(zip(used, unique_names(names, [f"material{m}" for m in used])))
 
 
-def _mtl(asset, folder, stem, names: dict) -> str:
-    out = [f"# gltfbake: materials of {asset.doc.name}\n"]
+def _mtl(source: Input, folder, stem, names: dict) -> str:
+    out = [f"# gltfbake: materials of {source.name}\n"]
     for m, name in names.items():
-        (r, g, b_, a), tex = base_color(asset, m)
+        (r, g, b_, a), tex = source.base_color(m)
         out.append(f"\nnewmtl {name}\nKd {r:.6g} {g:.6g} {b_:.6g}\nd {a:.6g}\n")
-        found = None if tex is None else texture_image(asset, tex,
-                                                        f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
+        found = None if tex is None else source.texture_image(
+            tex, f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
         if found is not None:
             data, mime, _ = found
             image = f"{stem}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
@@ -64,19 +64,19 @@ def face_lines(tri: np.ndarray, v0: int, vt0: int | None, vn0: int | None, per_f
 
 def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: str | None = None) -> int:
     """Write every frame into ``folder``; returns the number of frames written."""
-    asset = bake.asset
-    stem = stem or os.path.splitext(asset.doc.name)[0]
-    material = {pr.key: material_index(asset, pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
+    source = bake.input
+    stem = stem or os.path.splitext(source.name)[0]
+    material = {pr.key: source.material_index(pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
     used = list(dict.fromkeys(m for m in material.values() if m is not None))
-    names = material_names(asset, used)
+    names = material_names(source, used)
     objects = primitive_names(bake.prims)
     prims = []
     v0 = vt0 = vn0 = 0
     has_n = normals and bake.normals
     for pr in bake.prims:
         g = pr.geom
-        uv = texcoords_flipped(asset, g.mesh, g.primitive)
-        colour = extra_attributes(asset, g.mesh, g.primitive, ("COLOR_0",)).get("COLOR_0")
+        uv = source.texcoords_flipped(g.mesh, g.primitive)
+        colour = source.attributes(g.mesh, g.primitive, ("COLOR_0",)).get("COLOR_0")
         m = material[pr.key]
         tri = g.triangles.astype(np.int64)
         faces = face_lines(tri, v0, vt0 if uv is not None else None, vn0 if has_n else None, pr.flat)
@@ -90,12 +90,12 @@ def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: st
     mtllib = ""
     if used:
         with open(os.path.join(folder, f"{stem}.mtl"), "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(_mtl(asset, folder, stem, names))
+            fh.write(_mtl(source, folder, stem, names))
         mtllib = f"mtllib {stem}.mtl\n"
     for s, e, frames in bake.chunks(bake.chunk_frames()):
         for k in range(s, e):
             name = f"{stem}_{frame_start + k:04d}.obj"
-            parts = [f"# gltfbake {asset.doc.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
+            parts = [f"# gltfbake {source.name} frame {frame_start + k} t={bake.times[k]:.9g}\n", mtllib]
             for key, head, vt, faces, rgb in prims:
                 pos, nrm = frames[key]
                 p = pos[k - s].astype(np.float64)

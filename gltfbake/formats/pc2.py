@@ -38,7 +38,7 @@ def uniform_frames(bake) -> int:
         return len(t)
     if bake.fps_grid and even[:-1].all():
         warn(f"PC2 needs evenly spaced samples: the clip's end sample at {t[-1]:.9g} s is off the {bake.fps:g} fps "
-             "grid and is not written", None, bake.asset.doc.label)
+             "grid and is not written", None, bake.input.label)
         return len(t) - 1
     raise UsageError("PC2 needs evenly spaced times; these are not (use --fps, or evenly spaced --times)")
 

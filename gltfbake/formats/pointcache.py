@@ -20,18 +20,17 @@ def rest_mesh(bake, pr, name: str, first_frame: np.ndarray, used) -> str:
     """An OBJ of ``pr`` at the cache's first frame with exactly the cache's vertices, in its
     order: import it (File > Import > Wavefront), add a Mesh Cache modifier with the cache."""
     from .obj import face_lines, vertex_lines
-    from ..gltf.source import texcoords_flipped
 
     g = pr.geom
     tri = g.triangles.astype(np.int64)
     pos = first_frame.astype(np.float64)
-    uv = texcoords_flipped(bake.asset, g.mesh, g.primitive)
+    uv = bake.input.texcoords_flipped(g.mesh, g.primitive)
     if used is not None:
         tri = np.searchsorted(used, tri)
         pos = pos[used]
         uv = None if uv is None else uv[used]
     vt = "" if uv is None else vertex_lines("vt", uv.astype(np.float64))
-    return (f"# gltfbake rest mesh of {pr.key} ({bake.asset.doc.name}), frame 0 of its point cache\n"
+    return (f"# gltfbake rest mesh of {pr.key} ({bake.input.name}), frame 0 of its point cache\n"
             f"o {name}\n" + vertex_lines("v", pos) + vt + face_lines(tri, 0, 0 if uv is not None else None, None, False))
 
 
@@ -42,7 +41,7 @@ def write_point_caches(bake, folder, ext: str, header, dtype: str, frames: int |
     ``<stem>_<name>.obj``, ``name`` by :func:`gltfbake.io.names.primitive_names`.  Returns the
     number of frames written."""
     n = len(bake.times) if frames is None else frames
-    stem = stem or os.path.splitext(bake.asset.doc.name)[0]
+    stem = stem or os.path.splitext(bake.input.name)[0]
     names = primitive_names(bake.prims)
     handles: dict = {}
     used: dict = {}

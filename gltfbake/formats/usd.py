@@ -34,7 +34,7 @@ from ..errors import UsageError
 from ..io.names import identifiers, primitive_names
 from . import WriteReport
 from ..io.atomic import atomic_file, atomic_path
-from ..gltf.source import MIME_EXT, base_color, material_index, texcoords_flipped, texture_image
+from ..gltf.source import MIME_EXT
 
 EXTENSIONS = (".usd", ".usda", ".usdc")
 
@@ -110,16 +110,16 @@ def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> l
     stage.SetEndTimeCode(float(codes.max()))
     root = UsdGeom.Xform.Define(stage, "/Bake")
     stage.SetDefaultPrim(root.GetPrim())
-    root.GetPrim().SetCustomDataByKey("gltfbake", {"input": bake.asset.doc.name, "times_rule": bake.rule,
+    root.GetPrim().SetCustomDataByKey("gltfbake", {"input": bake.input.name, "times_rule": bake.rule,
                                                    "space": bake.space, "skinning": bake.skinning})
     names = primitive_names(bake.prims)
-    index = {pr.key: material_index(bake.asset, pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
+    index = {pr.key: bake.input.material_index(pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}
     used = list(dict.fromkeys(m for m in index.values() if m is not None))
     # unique as the MTL writer makes them: two materials never share one prim (and one colour)
     # the scope's name is one no mesh has (a node named "Materials" would be the materials' parent)
     taken = {n.lower() for n in names.values()}
     scope = next(c for c in ("Materials", *(f"Materials_{i}" for i in range(2, len(taken) + 3))) if c.lower() not in taken)
-    mat_names = dict(zip(used, identifiers([bake.asset.gltf.materials[m].name for m in used],
+    mat_names = dict(zip(used, identifiers([bake.input.material_name(m) for m in used],
                                            [f"material{m}" for m in used])))
     materials: dict = {}
     meshes: dict = {}
@@ -130,7 +130,7 @@ def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> l
             if m not in materials:  # defined where first bound: the prims' order in the file
                 materials[m] = _material(stage, bake, m, f"/Bake/{scope}/{mat_names[m]}", output, textures)
             UsdShade.MaterialBindingAPI.Apply(meshes[pr.key].GetPrim()).Bind(materials[m])
-            rgb = base_color(bake.asset, m)[0][:3]
+            rgb = bake.input.base_color(m)[0][:3]
             meshes[pr.key].CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*rgb)]))
     _author_points(bake, meshes, codes, normals)
     with atomic_path(path) as tmp:
@@ -188,7 +188,7 @@ def _mesh(stage, prim_path: str, bake, pr, normals: bool):
     if normals and bake.normals:
         mesh.CreateNormalsAttr()
         mesh.SetNormalsInterpolation(UsdGeom.Tokens.uniform if pr.flat else UsdGeom.Tokens.vertex)
-    uv = texcoords_flipped(bake.asset, pr.geom.mesh, pr.geom.primitive)
+    uv = bake.input.texcoords_flipped(pr.geom.mesh, pr.geom.primitive)
     if uv is not None:
         st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray,
                                                      UsdGeom.Tokens.vertex)
@@ -200,7 +200,7 @@ def _texture_file(bake, tex: object, m: int, output: str, textures: dict):
     """The file name (beside ``output``) of texture ``tex``'s image, copied there once for every
     clip's file; None where it cannot be carried over (warned once)."""
     if tex not in textures:
-        found = texture_image(bake.asset, tex, f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
+        found = bake.input.texture_image(tex, f"/materials/{m}/pbrMetallicRoughness/baseColorTexture/index")
         textures[tex] = None
         if found is not None:
             data, mime, _ = found
@@ -219,7 +219,7 @@ def _material(stage, bake, m: int, where: str, output: str, textures: dict):
     mat = UsdShade.Material.Define(stage, where)
     shader = UsdShade.Shader.Define(stage, f"{where}/Surface")
     shader.CreateIdAttr("UsdPreviewSurface")
-    (r, g, b, a), tex = base_color(bake.asset, m)
+    (r, g, b, a), tex = bake.input.base_color(m)
     shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(r, g, b))
     shader.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(a))
     mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")

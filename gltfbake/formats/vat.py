@@ -191,12 +191,10 @@ def check_texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals:
                              total=total / 2**30, frames=len(bake.times), limit=limit / 2**30)
 
 
-def _texcoord_sets(asset, geom) -> tuple[str, bool]:
+def _texcoord_sets(source, geom) -> tuple[str, bool]:
     """(the set the texel coordinates go in: TEXCOORD_1, or the first the source leaves free
     above it; whether the source has a TEXCOORD_0)."""
-    from ..gltf.source import extra_attributes
-
-    used = set(extra_attributes(asset, geom.mesh, geom.primitive, prefixes=("TEXCOORD_",)))
+    used = set(source.attributes(geom.mesh, geom.primitive, prefixes=("TEXCOORD_",)))
     n = 1
     while f"TEXCOORD_{n}" in used:
         n += 1
@@ -228,7 +226,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     check_texture_bytes(bake, vat_width, vat_encoding, normals)
     baked = bake.result().primitives  # the whole bake, as the textures are written whole
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = Materials(bake.asset, b)
+    mats = Materials(bake.input, b)
     names = primitive_names(bake.prims)
     entries = []
     for pr in bake.prims:
@@ -236,9 +234,9 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
         lay = layout(pr.geom.vertex_count, frames, vat_width)
         if lay["height"] > TALL:
             warn(f"{pr.key}: its textures are {lay['height']} rows tall; many engines take at most {TALL} "
-                 "(fewer frames or more texels per row)", None, bake.asset.doc.label)
+                 "(fewer frames or more texels per row)", None, bake.input.label)
         entry = _primitive_textures(bake, pr, names[pr.key], p, n, lay, vat_encoding, folder)
-        texcoord, has_uv0 = _texcoord_sets(bake.asset, pr.geom)
+        texcoord, has_uv0 = _texcoord_sets(bake.input, pr.geom)
         entry["texcoord"] = texcoord
         uv = b.accessor(texel_coords(pr.geom.vertex_count, lay), target=ARRAY_BUFFER, minmax=False)
         # glTF wants TEXCOORD_n contiguous from 0: without a TEXCOORD_0 of its own the primitive
@@ -248,10 +246,10 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
         entry["glb_node"] = replay_mesh(b, mats, pr, (p[0], None if n is None else n[0]), [], [], morph=False,
                                         attributes=extra)
         entries.append(entry)
-    used = sorted(mats.extensions & set(bake.asset.gltf.extensionsUsed))
+    used = sorted(mats.extensions & bake.input.extensions_used)
     if used:
         b.gltf["extensionsUsed"] = used
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": bake.asset.doc.name, "vat": "vat.json"}}
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": bake.input.name, "vat": "vat.json"}}
     with open(os.path.join(folder, "mesh.glb"), "wb") as fh:
         b.write_glb(fh)
     with open(os.path.join(folder, "vat.json"), "w") as fh:
@@ -272,7 +270,7 @@ def _bounds(bake, pr, flat: np.ndarray, vat_encoding: str) -> tuple[np.ndarray, 
                              most=HALF_MAX)
     if not np.all(np.isfinite(size)):  # finite positions whose extent float32 cannot hold
         span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo.tolist(), flat.max(0).tolist()))
-        raise bake.asset.doc.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
+        raise bake.input.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
                                    "vat.json's bounds.size cannot be written")
     return lo, size
 
@@ -302,7 +300,7 @@ def _primitive_textures(bake, pr, name: str, p, n, lay: dict, vat_encoding: str,
 
 def _vat_document(bake, vat_encoding: str, entries: list, version: str) -> dict:
     """``vat.json``: the frames, their times and how to decode each primitive's textures."""
-    return {"generator": f"gltfbake {version}", "input": bake.asset.doc.name, "frames": len(bake.times),
+    return {"generator": f"gltfbake {version}", "input": bake.input.name, "frames": len(bake.times),
             "fps": float(bake.fps), "times": [float(t) for t in bake.times], "times_rule": bake.rule,
             "space": bake.space, "encoding": vat_encoding,
             "position_encoding": {"float16": "OpenEXR half RGB, absolute positions",
