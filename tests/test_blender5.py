@@ -10,7 +10,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from shared import ARM, REPO, TWIST, asset_file, diag
+from shared import ARM, REPO, TWIST, asset_file, diag, require_shared, shared_dir
 from shared import invoke as cli
 
 DUMP = os.path.join(REPO, "tests", "blender", "dump5.py")
@@ -29,30 +29,47 @@ def bpy_python():
     return path
 
 
-def blender_positions(python, kind, path, out, frames) -> np.ndarray:
-    """The one mesh's world-space vertices [frames, V, 3] as Blender evaluates them (a real
-    process: Blender as a module, in its own environment)."""
-    r = subprocess.run([python, DUMP, kind, str(path), str(out), str(frames)], capture_output=True, text=True,
-                       timeout=600)
+CASES = {"arm": (ARM, "bend"), "twist": (TWIST, "twist"), "fox": (None, "Walk")}
+FILES = (("usd", "b.usda"), ("usd", "b.usdc"), ("gltf", "b.glb"))
+
+
+@pytest.fixture(scope="module")
+def played(tmp_path_factory, bpy_python):
+    """{case: (NPZ positions [F, V, 3], {file: Blender's positions})}: every case baked to NPZ,
+    USD (text and crate) and the replay, then all of them opened in one Blender process (a real
+    process: Blender as a module, in its own environment; it starts once, not nine times)."""
+    jobs, refs = [], {}
+    for name, (src, clip) in CASES.items():
+        if src is None and shared_dir() is None:
+            continue  # its test says why it is skipped
+        src = src or asset_file("Fox")
+        folder = tmp_path_factory.mktemp(name)
+        for out in ("b.npz", "b.usda", "b.usdc", "b.glb"):  # 24 fps: each baked time is a Blender frame
+            r = cli("bake", src, "-o", folder / out, "-a", clip, "--fps", 24, "-q")
+            assert r.exit_code == 0, r.stderr
+        with np.load(folder / "b.npz") as d:
+            (key,) = [f for f in d.files if f.endswith("/positions")]
+            refs[name] = (folder, d[key])
+        for kind, file in FILES:
+            jobs += [kind, str(folder / file), str(folder / f"{file}.npz"), str(len(refs[name][1]))]
+    r = subprocess.run([bpy_python, DUMP, *jobs], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]
-    with np.load(out) as d:
+    return {name: (ref, {file: _read(folder / f"{file}.npz") for _, file in FILES}) for name, (folder, ref) in refs.items()}
+
+
+def _read(path) -> np.ndarray:
+    with np.load(path) as d:
         (mesh,) = [n for n in d.files if n != "fps"]
         assert float(d["fps"]) == 24.0
         return d[mesh]
 
 
-@pytest.mark.parametrize("name", ["arm", "twist", "fox"])
-def test_usd_and_the_replay_play_in_blender_5_as_the_npz(tmp_path, bpy_python, name):
-    src, clip = {"arm": (ARM, "bend"), "twist": (TWIST, "twist")}.get(name) or (None, "Walk")
-    src = src or asset_file("Fox")
-    for out in ("b.npz", "b.usda", "b.usdc", "b.glb"):  # 24 fps: each baked time is a Blender frame
-        r = cli("bake", src, "-o", tmp_path / out, "-a", clip, "--fps", 24, "-q")
-        assert r.exit_code == 0, r.stderr
-    with np.load(tmp_path / "b.npz") as d:
-        (key,) = [f for f in d.files if f.endswith("/positions")]
-        ref = d[key]
-    for kind, file in (("usd", "b.usda"), ("usd", "b.usdc"), ("gltf", "b.glb")):
-        got = blender_positions(bpy_python, kind, tmp_path / file, tmp_path / f"{file}.npz", len(ref))
-        assert got.shape == ref.shape, (file, got.shape, ref.shape)
-        err = float(np.abs(got - ref).max()) / diag(ref)
+@pytest.mark.parametrize("name", list(CASES))
+def test_usd_and_the_replay_play_in_blender_5_as_the_npz(played, name):
+    if name not in played:
+        require_shared()
+    ref, got = played[name]
+    for file, positions in got.items():
+        assert positions.shape == ref.shape, (file, positions.shape, ref.shape)
+        err = float(np.abs(positions - ref).max()) / diag(ref)
         assert err < 1e-6, (file, err)  # float32 round trips: measured 2e-8 to 2e-7

@@ -1,7 +1,8 @@
 """Run by tests/test_blender5.py in a Python that has the ``bpy`` wheel (Blender 5 as a module):
 import a file with Blender's own importer (``usd``: ``wm.usd_import``; ``gltf``: its current glTF
 importer) and write every mesh's evaluated world-space vertices at frames 0..N-1 to an NPZ, in
-glTF's axes (Blender is Z up: glTF (x, y, z) is Blender (x, -z, y))."""
+glTF's axes (Blender is Z up: glTF (x, y, z) is Blender (x, -z, y)).  Arguments: one or more
+jobs of four (kind, path, out, frames), each from factory settings, so that Blender starts once."""
 import sys
 
 import bpy
@@ -36,4 +37,5 @@ def main(kind: str, path: str, out: str, frames: int) -> None:
 
 if __name__ == "__main__":
     args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    main(args[0], args[1], args[2], int(args[3]))
+    for i in range(0, len(args), 4):
+        main(args[i], args[i + 1], args[i + 2], int(args[i + 3]))
