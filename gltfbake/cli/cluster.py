@@ -14,7 +14,7 @@ import contextlib
 import os
 
 from ..errors import ParameterError, UsageError
-from . import signals
+from ..io import critical
 
 ALLOWED_FAILURES = 3  # workers that may die running one job before it is reported as failed
 MAX_WORKERS = 1024  # local:N beyond this is a typo, not a machine (the same cap as --jobs)
@@ -178,7 +178,7 @@ class Cluster:
             if kind == "local":
                 # not cut short by a signal: a half-started cluster's processes cannot be found to
                 # stop, and they print tracebacks as they die; once it runs, they can be killed
-                with signals.deferred():
+                with critical.section():
                     self.cluster = self._local(distributed, value)
                     self.client = distributed.Client(self.cluster)
             else:

@@ -14,6 +14,8 @@ import contextlib
 import signal
 import threading
 
+from ..io import critical
+
 SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None)
 
 
@@ -34,14 +36,8 @@ def _ignore_further() -> None:
         signal.signal(s, signal.SIG_IGN)
 
 
-_deferring = 0  # depth of deferred() blocks (signal handlers run in the main thread only)
-_pending: int | None = None  # the signal that arrived within them
-
-
 def _raise(signum, frame):
-    global _pending
-    if _deferring:
-        _pending = signum
+    if critical.holding(signum):  # raised again as the section ends (gltfbake.io.critical)
         return
     _ignore_further()
     raise _exception(signum)
@@ -52,23 +48,6 @@ _interrupt = _raise  # Ctrl-C: a plain KeyboardInterrupt (see _exception)
 
 def _exception(signum: int) -> KeyboardInterrupt:
     return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
-
-
-@contextlib.contextmanager
-def deferred():
-    """Within this block a termination signal (or Ctrl-C) waits: it is raised as the block ends,
-    whatever the block did.  For steps that must not be cut in the middle because what they leave
-    half-made cannot be cleaned up (a local Dask cluster starting its worker processes)."""
-    global _deferring, _pending
-    _deferring += 1
-    try:
-        yield
-    finally:
-        _deferring -= 1
-        if not _deferring and _pending is not None:
-            signum, _pending = _pending, None
-            _ignore_further()
-            raise _exception(signum)
 
 
 @contextlib.contextmanager

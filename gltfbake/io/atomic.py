@@ -31,6 +31,7 @@ import shutil
 import tempfile
 
 from ..errors import OutputError, UsageError
+from . import critical
 from .files import inside, same_file
 
 MARKER = ".gltfbake"  # in every folder output: it may be replaced by the next bake
@@ -165,12 +166,13 @@ class Outputs:
     def _pending_file(self, path: str, suffix: str) -> tuple[int, str]:
         """A new temporary file beside ``path`` (pid-stamped, so a later run can tell a killed
         run's leftovers), registered to be renamed over ``path`` at :meth:`commit`."""
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix,
-                                       dir=os.path.dirname(os.path.abspath(path)))
-        except OSError as exc:
-            raise _oserror(path, exc) from None
-        self.pending.append((tmp, path, False))
+        with critical.section():  # created and recorded together: an interrupt finds it to remove
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix,
+                                           dir=os.path.dirname(os.path.abspath(path)))
+            except OSError as exc:
+                raise _oserror(path, exc) from None
+            self.pending.append((tmp, path, False))
         return fd, tmp
 
     def _temp_name(self, path: str, suffix: str) -> str:
@@ -210,12 +212,13 @@ class Outputs:
         whole at :meth:`commit`; yields the temporary folder's path."""
         path = self.claim(path, folder=True)
         self.make_parents(path)
-        try:
-            tmp = tempfile.mkdtemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=".tmp",
-                                   dir=os.path.dirname(os.path.abspath(path)))
-        except OSError as exc:
-            raise _oserror(path, exc) from None
-        self.pending.append((tmp, path, True))
+        with critical.section():
+            try:
+                tmp = tempfile.mkdtemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=".tmp",
+                                       dir=os.path.dirname(os.path.abspath(path)))
+            except OSError as exc:
+                raise _oserror(path, exc) from None
+            self.pending.append((tmp, path, True))
         try:
             os.chmod(tmp, 0o777 & ~_umask())
             with open(os.path.join(tmp, MARKER), "w", encoding="utf-8", newline="\n") as fh:
@@ -230,14 +233,17 @@ class Outputs:
         try:
             while self.pending:
                 tmp, final, is_folder = self.pending[0]
-                if is_folder and os.path.isdir(final) and not os.path.islink(final):
-                    old = self._temp_name(final, ".old")
-                    os.rename(final, old)
-                    os.rename(tmp, final)
+                with critical.section():  # the old folder is never left aside with the new one unplaced
+                    if is_folder and os.path.isdir(final) and not os.path.islink(final):
+                        old = self._temp_name(final, ".old")
+                        os.rename(final, old)
+                        os.rename(tmp, final)
+                    else:
+                        os.replace(tmp, final)
+                        old = None
+                    self.pending.pop(0)
+                if old is not None:
                     shutil.rmtree(old, ignore_errors=True)
-                else:
-                    os.replace(tmp, final)
-                self.pending.pop(0)
         except OSError as exc:
             raise _oserror(self.pending[0][1], exc) from None
         self.created = []
