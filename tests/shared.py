@@ -11,6 +11,7 @@ import os
 import signal
 import sys
 
+import numpy as np
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -236,3 +237,60 @@ def run_capped(args, megabytes: int, timeout: float = 120, env=None):
 
     return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
+
+
+# -- small assets and readers several test files use ------------------------------------------------
+
+TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]  # uneven times inside the arm's clips (bend is 0 to 1 s)
+TETRA = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.uint16)  # outward, counter-clockwise
+
+
+def one_line(r) -> str:
+    """The one ``error: `` line a refused command printed on stderr (asserts there is only that)."""
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]
+
+
+def parse_obj(path):
+    """A minimal OBJ reader of our own lines: v (with optional colours), vt, vn, and f corners."""
+    v, vt, vn, faces, objects = [], [], [], [], []
+    for line in open(path):
+        head, _, rest = line.partition(" ")
+        if head == "v":
+            v.append([float(x) for x in rest.split()])
+        elif head == "vt":
+            vt.append([float(x) for x in rest.split()])
+        elif head == "vn":
+            vn.append([float(x) for x in rest.split()])
+        elif head == "o":
+            objects.append(rest.strip())
+        elif head == "f":
+            faces.append([[int(x) if x else 0 for x in c.split("/")] + [0] * (3 - len(c.split("/")))
+                          for c in rest.split()])
+    return v, vt, vn, np.array(faces), objects
+
+
+def tetra_asset(path, spin=True, extra_vertex=False, colours=False, uv=False, name="tetra"):
+    """A tetrahedron (TETRA, TETRA_FACES) saved at ``path``, spun 90 degrees about (1, 1, 0) over 1 s."""
+    from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+
+    b = GltfBuilder()
+    pos = TETRA if not extra_vertex else np.vstack([TETRA, [[5, 5, 5]]]).astype(np.float32)
+    attrs = {"POSITION": b.accessor(pos, target=ARRAY_BUFFER)}
+    if colours:
+        attrs["COLOR_0"] = b.accessor(np.linspace(0, 1, len(pos) * 4).reshape(-1, 4).astype(np.float32),
+                                      target=ARRAY_BUFFER, minmax=False)
+    if uv:
+        attrs["TEXCOORD_0"] = b.accessor(pos[:, :2].copy(), target=ARRAY_BUFFER, minmax=False)
+    prim = {"attributes": attrs, "indices": b.accessor(TETRA_FACES.reshape(-1), target=ELEMENT_ARRAY_BUFFER,
+                                                        minmax=False)}
+    m = b.add("meshes", {"name": name, "primitives": [prim]})
+    node = b.node(root=True, mesh=m, name=name)
+    if spin:
+        from gltfbake.samples import quat_axis_angle
+
+        b.clip("spin", [(node, "rotation", [0.0, 1.0], quat_axis_angle([1, 1, 0], [0, 90]), "LINEAR")])
+    b.save(path)
+    return path

@@ -43,7 +43,7 @@ def blender(tmp_path_factory):
     if exe is None:
         pytest.skip("Blender is not installed (Debian: apt-get install blender python3-numpy; .ci/run does it)")
     d = tmp_path_factory.mktemp("blender")
-    from test_formats import tetra_asset
+    from shared import tetra_asset
 
     arm = os.path.join(SAMPLES, "arm2d.glb")
     tetra = tetra_asset(d / "tetra.glb")

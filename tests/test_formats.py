@@ -9,51 +9,8 @@ import numpy as np
 import pytest
 
 from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from shared import ARM, asset_file, outputs, shared_dir
+from shared import ARM, TETRA, TETRA_FACES, asset_file, outputs, parse_obj, shared_dir, tetra_asset
 from shared import invoke as cli
-
-TETRA = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
-TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.uint16)  # outward, counter-clockwise
-
-
-def parse_obj(path):
-    """A minimal OBJ reader of our own lines: v (with optional colours), vt, vn, and f corners."""
-    v, vt, vn, faces, objects = [], [], [], [], []
-    for line in open(path):
-        head, _, rest = line.partition(" ")
-        if head == "v":
-            v.append([float(x) for x in rest.split()])
-        elif head == "vt":
-            vt.append([float(x) for x in rest.split()])
-        elif head == "vn":
-            vn.append([float(x) for x in rest.split()])
-        elif head == "o":
-            objects.append(rest.strip())
-        elif head == "f":
-            faces.append([[int(x) if x else 0 for x in c.split("/")] + [0] * (3 - len(c.split("/")))
-                          for c in rest.split()])
-    return v, vt, vn, np.array(faces), objects
-
-
-def tetra_asset(path, spin=True, extra_vertex=False, colours=False, uv=False, name="tetra"):
-    b = GltfBuilder()
-    pos = TETRA if not extra_vertex else np.vstack([TETRA, [[5, 5, 5]]]).astype(np.float32)
-    attrs = {"POSITION": b.accessor(pos, target=ARRAY_BUFFER)}
-    if colours:
-        attrs["COLOR_0"] = b.accessor(np.linspace(0, 1, len(pos) * 4).reshape(-1, 4).astype(np.float32),
-                                      target=ARRAY_BUFFER, minmax=False)
-    if uv:
-        attrs["TEXCOORD_0"] = b.accessor(pos[:, :2].copy(), target=ARRAY_BUFFER, minmax=False)
-    prim = {"attributes": attrs, "indices": b.accessor(TETRA_FACES.reshape(-1), target=ELEMENT_ARRAY_BUFFER,
-                                                        minmax=False)}
-    m = b.add("meshes", {"name": name, "primitives": [prim]})
-    node = b.node(root=True, mesh=m, name=name)
-    if spin:
-        from gltfbake.samples import quat_axis_angle
-
-        b.clip("spin", [(node, "rotation", [0.0, 1.0], quat_axis_angle([1, 1, 0], [0, 90]), "LINEAR")])
-    b.save(path)
-    return path
 
 
 def test_flat_normals_are_per_face_in_npz_and_obj(tmp_path):
@@ -221,3 +178,4 @@ def test_a_gltf_depfile_names_the_bin_it_wrote_too(tmp_path):
     earlier = os.path.getmtime(tmp_path / "arm.bin") - 10
     os.utime(tmp_path / "out.bin", (earlier, earlier))  # only the depfile says out.bin depends on arm.bin
     assert subprocess.run(["make", "-q", "out.bin"], cwd=tmp_path).returncode == 1
+

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from shared import invoke, outputs
-from test_formats import TETRA, TETRA_FACES, parse_obj
+from shared import TETRA, TETRA_FACES, invoke, outputs, parse_obj
 
 # (node name, mesh name) of each node; "body" has two primitives
 NODES = [("Hero Body", "body"), ("hero body", "body"), (None, "prop"), ("CON", None), (None, None)]

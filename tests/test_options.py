@@ -9,13 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, TWIST, diag, invoke, read_gltf
-
-
-def one_line(r) -> str:
-    lines = r.stderr.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    return lines[0]
+from shared import ARM, ARM_GLB, TWIST, diag, invoke, one_line, read_gltf
 
 
 REFUSED = [  # (output, options, the option named, what the line says about it)
@@ -234,3 +228,4 @@ def test_a_limit_past_any_machine_is_no_limit(tmp_path):
     assert invoke("compare", tmp_path / "a.npz", ARM, "--max-output-gb", "1e300").exit_code == 0
     r = invoke("preview", tmp_path / "a.npz", "-o", tmp_path / "a.png", "--max-output-gb", "1e300")
     assert r.exit_code == 0, r.stderr
+

@@ -156,7 +156,7 @@ def _bound_colours(path):
 @pytest.mark.parametrize("names", [("Skin Tone", "Skin_Tone"), ("Skin", "Skin")])
 def test_materials_named_alike_stay_two_materials(tmp_path, names):
     from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
-    from test_formats import TETRA
+    from shared import TETRA
 
     b = GltfBuilder()
     colours = [(1.0, 0.0, 0.0), (0.0, 0.0, 1.0)]
@@ -244,7 +244,7 @@ def test_a_mesh_named_like_the_materials_scope_keeps_its_own_prim(tmp_path):
     """A node named "Materials": its mesh is /Bake/Materials, so the materials go elsewhere
     (under a mesh, a material would make a gprim with children)."""
     from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
-    from test_formats import TETRA
+    from shared import TETRA
 
     b = GltfBuilder()
     b.add("materials", {"name": "paint", "pbrMetallicRoughness": {"baseColorFactor": [0.0, 1.0, 0.0, 1.0]}})

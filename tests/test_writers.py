@@ -10,12 +10,8 @@ import pytest
 import gltfbake
 from gltfbake import Bake
 from gltfbake.formats import write
-from shared import ARM, REPO, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
+from shared import ARM, REPO, TIMES, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
 from tools import three_bake, validate
-
-TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]
-
-
 
 
 def _sources():
@@ -317,3 +313,4 @@ def test_a_failure_midway_through_a_streamed_npz_leaves_nothing(tmp_path, monkey
     with pytest.raises(RuntimeError):
         write(job, tmp_path / "out.npz")
     assert os.listdir(tmp_path) == []
+
