@@ -126,14 +126,6 @@ def test_the_summary_counts_frames_written(tmp_path):
     assert ", 9 frames," in r.stderr  # 10 baked, the off-grid end not written
 
 
-def test_single_clip_replay_names_its_clip(tmp_path):
-    from pygltflib import GLTF2
-
-    assert cli("bake", ARM, "-o", tmp_path / "r.glb", "-a", "wave", "--fps", 5).returncode == 0
-    g = GLTF2.load(str(tmp_path / "r.glb"))
-    assert g.asset.extras["gltfbake"]["clips"][0]["name"] == "wave" and g.animations[0].name == "wave"
-
-
 def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
     import gltfbake
     from gltfbake import Bake

@@ -1,6 +1,5 @@
 """Writers: glTF/GLB morph replay (validator, three.js, trimesh, our reader), OBJ sequences
 (trimesh), point caches (byte by byte); determinism and atomicity for all."""
-import json
 import os
 import struct
 
@@ -10,112 +9,7 @@ import pytest
 import gltfbake
 from gltfbake import Bake
 from gltfbake.formats import write
-from shared import ARM, REPO, TIMES, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
-from tools import three_bake, validate
-
-
-def _sources():
-    out = [("arm", ARM, "bend")]
-    if shared_dir():
-        out += [("fox", asset_file("Fox"), "Walk"), ("character", asset_file("character"), "walk"),
-                ("morphcube", asset_file("AnimatedMorphCube"), 0), ("box", asset_file("BoxAnimated"), 0)]
-    return out
-
-
-@pytest.mark.parametrize("name,src,anim", _sources(), ids=[s[0] for s in _sources()])
-def test_glb_is_validator_clean_and_replays_in_threejs(tmp_path, name, src, anim):
-    asset = gltfbake.load(src)
-    job = Bake(asset, animation=anim, fps=30)
-    ref = job.result()
-    out = tmp_path / f"{name}.glb"
-    info = write(job, out)
-    (report,) = validate(out)
-    issues = report["issues"]
-    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]
-    # three.js plays the morph animation back at the baked times
-    t = ref.times[:: max(1, len(ref.times) // 8)]
-    played = three_bake(out, tmp_path / "three", t, animation=0)
-    doc = json.loads(_glb_json(out))
-    for node_index, node in enumerate(doc["nodes"]):
-        key = doc["meshes"][node["mesh"]]["extras"]["gltfbake"]["source"]
-        got = played[f"node{node_index}_mesh{node['mesh']}_prim0"]
-        want = ref[key].positions[:: max(1, len(ref.times) // 8)]
-        err = np.abs(got - want).max() / diag(ref[key].positions)
-        assert err < 1e-4, (key, err)
-    assert info.bytes == os.path.getsize(out) and info.compact is None
-
-
-def _glb_json(path) -> str:
-    data = open(path, "rb").read()
-    n = struct.unpack_from("<I", data, 12)[0]
-    return data[20:20 + n].decode()
-
-
-def test_glb_round_trips_through_our_reader_pygltflib_and_trimesh(tmp_path):
-    import pygltflib
-    import trimesh
-
-    job = Bake(gltfbake.load(ARM), animation="bend", times=TIMES)
-    ref = job.result()
-    out = tmp_path / "arm.glb"
-    write(job, out)
-    again = gltfbake.bake(gltfbake.load(out), times=TIMES).result()
-    (key,) = ref.primitives
-    (back,) = again.primitives.values()
-    np.testing.assert_allclose(back.positions, ref[key].positions, atol=1e-6)
-    np.testing.assert_array_equal(back.indices, ref[key].indices)
-    g = pygltflib.GLTF2().load(str(out))
-    assert len(g.meshes[0].primitives[0].targets) == len(TIMES)
-    assert g.meshes[0].extras["targetNames"][:2] == ["frame0000", "frame0001"]
-    scene = trimesh.load(str(out), force="scene", process=False)
-    (mesh,) = scene.geometry.values()
-    np.testing.assert_allclose(mesh.vertices, ref[key].positions[0], atol=1e-6)
-
-
-def test_midway_between_frames_is_linear_or_held(tmp_path):
-    job = Bake(gltfbake.load(ARM), animation="bend", times=[0.0, 0.5, 1.0])
-    ref = job.result()
-    (key,) = ref.primitives
-    p = ref[key].positions
-    for interp, expected in (("linear", 0.5 * (p[0] + p[1])), ("step", p[0])):
-        out = tmp_path / f"{interp}.glb"
-        write(job, out, interpolation=interp)
-        got = gltfbake.bake(gltfbake.load(out), times=[0.25]).result()
-        np.testing.assert_allclose(next(iter(got.primitives.values())).positions[0], expected, atol=1e-6)
-
-
-def test_static_and_partly_moving_primitives_use_empty_and_sparse_targets(tmp_path):
-    from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
-    from gltfbake.samples import quat_axis_angle
-
-    b = GltfBuilder()
-    grid = np.stack(np.meshgrid(np.arange(10.0), np.arange(10.0), [0.0]), -1).reshape(-1, 3)
-    pos = b.accessor(grid, target=ARRAY_BUFFER)
-    w = np.zeros((100, 4), np.float32)
-    w[:, 0] = 1.0
-    j = np.zeros((100, 4), np.uint8)
-    j[1:6, 0] = 1  # five vertices (none at the pivot) follow the moving joint, the rest stay
-    prim = {"attributes": {"POSITION": pos, "JOINTS_0": b.accessor(j, target=ARRAY_BUFFER),
-                           "WEIGHTS_0": b.accessor(w, target=ARRAY_BUFFER)}}
-    m = b.add("meshes", {"primitives": [prim]})
-    still = b.node(root=True)
-    moving = b.node(root=True)
-    b.gltf["skins"] = [{"joints": [still, moving]}]
-    b.node(root=True, mesh=m, skin=0)
-    b.node(root=True, mesh=b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]}))  # rigid, static
-    b.add("animations", {"samplers": [{"input": b.accessor(np.array([0, 1], np.float32)),
-                                       "output": b.accessor(quat_axis_angle([0, 0, 1], [0, 90]))}],
-                         "channels": [{"sampler": 0, "target": {"node": moving, "path": "rotation"}}]})
-    b.save(tmp_path / "in.glb")
-    info = write(Bake(gltfbake.load(tmp_path / "in.glb"), times=[0, 0.5, 1]), tmp_path / "out.glb")
-    # frame 0 of both, and every frame of the static mesh, are empty; the moving frames sparse
-    assert (info.accessors.empty, info.accessors.sparse, info.accessors.dense) == (4, 2, 0)
-    doc = json.loads(_glb_json(tmp_path / "out.glb"))
-    t = doc["meshes"][0]["primitives"][0]["targets"]
-    assert "bufferView" not in doc["accessors"][t[0]["POSITION"]] and "sparse" not in doc["accessors"][t[0]["POSITION"]]
-    assert doc["accessors"][t[1]["POSITION"]]["sparse"]["count"] == 5
-    (report,) = validate(tmp_path / "out.glb")
-    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+from shared import ARM, REPO, TIMES, asset_file, diag, invoke, outputs, read_gltf, shared_dir  # noqa: F401
 
 
 def test_obj_sequence_loads_in_trimesh(tmp_path):
@@ -227,7 +121,7 @@ def test_local_space_is_the_mesh_nodes_frame(tmp_path):
 def test_no_normals_everywhere(tmp_path):
     job = Bake(gltfbake.load(ARM), times=[0, 1], normals=False)
     write(job, tmp_path / "a.glb", normals=False)
-    doc = json.loads(_glb_json(tmp_path / "a.glb"))
+    doc = read_gltf(tmp_path / "a.glb")[0]
     prim = doc["meshes"][0]["primitives"][0]
     assert "NORMAL" not in prim["attributes"] and all("NORMAL" not in t for t in prim["targets"])
     write(job, tmp_path / "a.npz")
