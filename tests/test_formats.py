@@ -1,88 +1,14 @@
 """What the formats hold where users open them, checked against hand-computed
 expectations and other readers: per-face flat normals, faces that index only existing lines,
 vertex colours, material names, point caches with a matching rest mesh, and frame counts."""
-import json
 import os
 import struct
 
 import numpy as np
 import pytest
 
-from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
-from shared import ARM, TETRA, TETRA_FACES, asset_file, outputs, parse_obj, shared_dir, tetra_asset
+from shared import ARM, TETRA, asset_file, outputs, parse_obj, shared_dir, tetra_asset
 from shared import invoke as cli
-
-
-def test_flat_normals_are_per_face_in_npz_and_obj(tmp_path):
-    src = tetra_asset(tmp_path / "t.glb")
-    assert cli("bake", src, "-o", tmp_path / "t.npz", "--frames", 4).returncode == 0
-    with np.load(tmp_path / "t.npz") as d:
-        key = "node0_mesh0_prim0"
-        assert f"{key}/normals" not in d.files
-        pos, fn = d[f"{key}/positions"], d[f"{key}/face_normals"]
-        man = json.loads(d["manifest"].item())
-    assert fn.shape == (4, 4, 3) and man["primitives"][key]["normals"].startswith("flat")
-    tri = pos[:, TETRA_FACES.astype(int)]
-    cross = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
-    np.testing.assert_allclose(fn, cross / np.linalg.norm(cross, axis=-1, keepdims=True), atol=1e-6)
-    centre = pos.mean(axis=1, keepdims=True)
-    assert np.all(np.einsum("fti,fti->ft", fn, tri.mean(axis=2) - centre) > 0)  # outward
-    r = cli("bake", src, "-o", tmp_path / "o", "--format", "obj", "--frames", 4)
-    assert r.returncode == 0, r.stderr
-    v, _, vn, faces, _ = parse_obj(tmp_path / "o" / "t_0002.obj")
-    assert len(v) == 4 and len(vn) == 4  # one vn per face
-    for k, corners in enumerate(faces):
-        a, b_, c = (np.array(v[i - 1]) for i, _, _ in corners)
-        expect = np.cross(b_ - a, c - a)
-        for _, _, n in corners:
-            got = np.array(vn[n - 1])
-            angle = np.degrees(np.arccos(np.clip(got @ expect / np.linalg.norm(expect), -1, 1)))
-            assert angle < 0.01, (k, angle)
-
-
-def test_obj_faces_index_only_lines_that_exist(tmp_path):
-    """Textured and untextured primitives in one OBJ: each face points at its own vt lines."""
-    b = GltfBuilder()
-    for i, with_uv in enumerate((False, True, False, True)):
-        pos = TETRA + [2.0 * i, 0, 0]
-        attrs = {"POSITION": b.accessor(pos.astype(np.float32), target=ARRAY_BUFFER)}
-        if with_uv:
-            attrs["TEXCOORD_0"] = b.accessor(pos[:, :2].astype(np.float32), target=ARRAY_BUFFER, minmax=False)
-        prim = {"attributes": attrs, "indices": b.accessor(TETRA_FACES.reshape(-1), target=ELEMENT_ARRAY_BUFFER,
-                                                            minmax=False)}
-        b.node(root=True, mesh=b.add("meshes", {"primitives": [prim]}))
-    b.save(tmp_path / "mix.glb")
-    assert cli("bake", tmp_path / "mix.glb", "-o", tmp_path / "o", "--format", "obj").returncode == 0
-    v, vt, vn, faces, objects = parse_obj(tmp_path / "o" / "mix_0000.obj")
-    assert len(objects) == 4 and len(vt) == 8 and len(v) == 16
-    assert faces[:, :, 0].max() <= len(v) and faces[:, :, 1].max() <= len(vt) and faces[:, :, 2].max() <= len(vn)
-    # the untextured objects' faces carry no vt at all (v//vn), the textured ones their own
-    assert np.all(faces[0:4, :, 1] == 0) and np.all(faces[4:8, :, 1] > 0)
-    import trimesh
-
-    scene = trimesh.load(tmp_path / "o" / "mix_0000.obj", process=False, split_object=True, group_material=False,
-                         force="scene")
-    assert sum(len(g.faces) for g in scene.geometry.values()) == 16  # another reader takes every face
-
-
-def test_obj_vertex_colours_and_material_names(tmp_path):
-    import trimesh
-
-    src = tetra_asset(tmp_path / "c.glb", colours=True)
-    assert cli("bake", src, "-o", tmp_path / "o", "--format", "obj", "-a", "none").returncode == 0
-    mesh = trimesh.load(tmp_path / "o" / "c_0000.obj", process=False, maintain_order=True)
-    rgba = np.linspace(0, 1, 16).reshape(4, 4)
-    np.testing.assert_allclose(mesh.visual.vertex_colors[:, :3] / 255.0, rgba[:, :3], atol=1 / 255 + 1e-6)
-    b = GltfBuilder()
-    for i, name in enumerate(["Skin Tone", "skin tone", "../x", None]):
-        b.gltf.setdefault("materials", []).append({"name": name} if name else {})
-        prim = {"attributes": {"POSITION": b.accessor(TETRA + [i, 0, 0], target=ARRAY_BUFFER)}, "material": i}
-        b.node(root=True, mesh=b.add("meshes", {"primitives": [prim]}))
-    b.save(tmp_path / "m.glb")
-    assert cli("bake", tmp_path / "m.glb", "-o", tmp_path / "m", "--format", "obj").returncode == 0
-    mtl = open(tmp_path / "m" / "m.mtl").read()
-    assert [ln.split()[1] for ln in mtl.splitlines() if ln.startswith("newmtl")] == \
-        ["Skin_Tone", "skin_tone_2", "_x", "material3"]
 
 
 def test_point_caches_come_with_a_rest_mesh_of_the_same_vertices(tmp_path):

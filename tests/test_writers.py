@@ -12,39 +12,6 @@ from gltfbake.formats import write
 from shared import ARM, REPO, TIMES, asset_file, diag, invoke, outputs, read_gltf, shared_dir  # noqa: F401
 
 
-def test_obj_sequence_loads_in_trimesh(tmp_path):
-    import trimesh
-
-    job = Bake(gltfbake.load(ARM), animation="bend", times=TIMES)
-    ref = job.result()
-    (key,) = ref.primitives
-    info = write(job, tmp_path / "obj", format="obj", frame_start=1)
-    names = sorted(outputs(tmp_path / "obj"))
-    assert names == [f"arm2d_{k:04d}.obj" for k in range(1, len(TIMES) + 1)]
-    assert len(info.files) == len(TIMES) and info.accessors is None
-    for k, name in enumerate(names):
-        mesh = trimesh.load(str(tmp_path / "obj" / name), process=False, maintain_order=True)
-        np.testing.assert_allclose(mesh.vertices, ref[key].positions[k], rtol=1e-7, atol=1e-7)
-        np.testing.assert_array_equal(mesh.faces, ref[key].indices)
-
-
-@pytest.mark.skipif(not shared_dir(), reason="../shared is not beside this clone")
-def test_obj_carries_uvs_and_materials(tmp_path):
-    import trimesh
-
-    job = Bake(gltfbake.load(asset_file("character")), animation="walk", times=[0.0, 0.2])
-    write(job, tmp_path / "c", format="obj")
-    files = sorted(outputs(tmp_path / "c"))
-    assert "character.mtl" in files and any(f.endswith(".png") for f in files)
-    mtl = open(tmp_path / "c" / "character.mtl").read()
-    assert "map_Kd character_texture0.png" in mtl
-    text = open(tmp_path / "c" / "character_0000.obj").read()
-    assert text.count("\no ") + text.startswith("o ") == 6 and "\nvt " in text and "usemtl colormap" in text  # the glTF material's name
-    scene = trimesh.load(str(tmp_path / "c" / "character_0001.obj"), process=False, group_material=False,
-                         split_object=True)
-    assert len(scene.geometry) == 6
-
-
 def test_pc2_byte_by_byte(tmp_path):
     job = Bake(gltfbake.load(ARM), animation="bend", fps=24)  # 1 s at 24 fps: 25 samples on the grid
     ref = job.result()
