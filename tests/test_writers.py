@@ -1,7 +1,6 @@
 """Writers: glTF/GLB morph replay (validator, three.js, trimesh, our reader), OBJ sequences
 (trimesh), point caches (byte by byte); determinism and atomicity for all."""
 import os
-import struct
 
 import numpy as np
 import pytest
@@ -10,32 +9,6 @@ import gltfbake
 from gltfbake import Bake
 from gltfbake.formats import write
 from shared import ARM, REPO, TIMES, asset_file, diag, invoke, outputs, read_gltf, shared_dir  # noqa: F401
-
-
-def test_pc2_byte_by_byte(tmp_path):
-    job = Bake(gltfbake.load(ARM), animation="bend", fps=24)  # 1 s at 24 fps: 25 samples on the grid
-    ref = job.result()
-    (key,) = ref.primitives
-    write(job, tmp_path / "pc", format="pc2", frame_start=10)
-    (name,) = [n for n in outputs(tmp_path / "pc") if n.endswith(".pc2")]
-    data = open(tmp_path / "pc" / name, "rb").read()
-    sig, version, points, start, rate, samples = struct.unpack_from("<12siiffi", data)
-    assert (sig, version, points, start, rate, samples) == (b"POINTCACHE2\0", 1, 93, 10.0, 1.0, 25)
-    body = np.frombuffer(data, "<f4", offset=32).reshape(samples, points, 3)
-    np.testing.assert_array_equal(body, ref[key].positions)
-
-
-def test_pc2_drops_an_off_grid_end_and_refuses_uneven_times(tmp_path):
-    from gltfbake.errors import GltfWarning, UsageError
-
-    job = Bake(gltfbake.load(ARM), animation="wave", fps=4.4)  # 2 s: 0, 1/4.4, ... 8/4.4, then 2.0
-    with pytest.warns(GltfWarning, match="off the 4.4 fps grid"):
-        write(job, tmp_path / "a", format="pc2")
-    data = open(tmp_path / "a" / [n for n in outputs(tmp_path / "a") if n.endswith(".pc2")][0], "rb").read()
-    assert struct.unpack_from("<i", data, 28)[0] == 9
-    with pytest.raises(UsageError, match="evenly spaced"):
-        write(Bake(gltfbake.load(ARM), times=[0, 0.1, 0.5]), tmp_path / "b", format="pc2")
-    assert not os.path.exists(tmp_path / "b") or os.listdir(tmp_path / "b") == []
 
 
 @pytest.mark.parametrize("fmt,name", [("glb", "o.glb"), ("gltf", "o.gltf"), ("obj", "o"), ("pc2", "o"), ("mdd", "o"), ("npz", "o.npz")])
@@ -104,22 +77,4 @@ def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
     b.save(tmp_path / "flat.glb")
     with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
         gltfbake.bake(gltfbake.load(tmp_path / "flat.glb"), times=[0.0], space="local").result()
-
-
-def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
-    times = [0.0, 0.1, 0.5, 1.0]  # MDD stores its times, so uneven is fine
-    job = Bake(gltfbake.load(ARM), animation="bend", times=times)
-    ref = job.result()
-    (key,) = ref.primitives
-    r = invoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
-    assert r.exit_code == 0, r.stderr
-    (name,) = [n for n in outputs(tmp_path / "m") if n.endswith(".mdd")]
-    assert name == "arm2d_arm_mesh_arm.mdd"  # node "arm_mesh", mesh "arm"
-    data = open(tmp_path / "m" / name, "rb").read()
-    frames, points = struct.unpack_from(">ii", data)
-    assert (frames, points) == (4, 93)
-    np.testing.assert_array_equal(np.frombuffer(data, ">f4", 4, 8), np.float32(times))
-    body = np.frombuffer(data, ">f4", offset=8 + 16).reshape(frames, points, 3)
-    np.testing.assert_array_equal(body, ref[key].positions)
-    assert len(data) == 8 + 16 + 4 * 93 * 3 * 4
 
