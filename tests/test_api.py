@@ -1,4 +1,5 @@
-"""The library's three calls (load, bake, write), their options objects, and the one default clip."""
+"""The library's three calls (load, bake, write), their options objects, the one default clip, and a
+result's frames as trimesh meshes."""
 import json
 import os
 
@@ -9,7 +10,7 @@ import gltfbake
 from gltfbake.engine.options import BakeOptions, WriteOptions
 from gltfbake.cli.pipeline import bake_file
 
-from shared import ARM, read_gltf
+from shared import ARM, read_gltf, tetra_asset
 
 # every format, by output name and format (compact: a glb with a tolerance)
 OUTPUTS = [("a.npz", None, {}), ("a.glb", None, {}), ("a.gltf", None, {"interpolation": "step"}),
@@ -85,3 +86,17 @@ def test_the_exact_replay_names_its_meshes_after_the_source(tmp_path):
     gltfbake.write(gltfbake.bake(ARM, animation="bend", times=[0, 1]), tmp_path / "b.glb")
     doc, _ = read_gltf(tmp_path / "b.glb")
     assert doc["meshes"][0]["extras"]["gltfbake"]["source"] == "node3_mesh0_prim0"
+
+
+def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
+    """The tetrahedron is rigid under its spin: volume 1/6 and area (3 + sqrt 3) / 2 every frame."""
+    import gltfbake
+
+    res = gltfbake.bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), fps=4).result()
+    prim = res["node0_mesh0_prim0"]
+    for f in range(len(res.times)):
+        mesh = prim.to_trimesh(f)
+        np.testing.assert_array_equal(mesh.vertices, prim.positions[f])
+        assert mesh.is_watertight and mesh.volume == pytest.approx(1 / 6, rel=1e-6)
+        assert mesh.area == pytest.approx((3 + np.sqrt(3)) / 2, rel=1e-6)
+    assert list(res.scene(2).geometry) == ["node0_mesh0_prim0"]

@@ -3,34 +3,8 @@ expectations and other readers: per-face flat normals, faces that index only exi
 vertex colours, material names, point caches with a matching rest mesh, and frame counts."""
 import os
 
-import numpy as np
 import pytest
 
-from shared import tetra_asset
-
-
-def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
-    import gltfbake
-    from gltfbake import Bake
-
-    job = Bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), times=[0.0, 0.5])
-    pos, fn = job.frames(0, 2)["node0_mesh0_prim0"]
-    assert pos.shape == (2, 4, 3) and fn.shape == (2, 4, 3)  # 4 vertices, 4 faces
-    np.testing.assert_allclose(np.linalg.norm(fn, axis=-1), 1, atol=1e-6)
-
-
-def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
-    """The tetrahedron is rigid under its spin: volume 1/6 and area (3 + sqrt 3) / 2 every frame."""
-    import gltfbake
-
-    res = gltfbake.bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), fps=4).result()
-    prim = res["node0_mesh0_prim0"]
-    for f in range(len(res.times)):
-        mesh = prim.to_trimesh(f)
-        np.testing.assert_array_equal(mesh.vertices, prim.positions[f])
-        assert mesh.is_watertight and mesh.volume == pytest.approx(1 / 6, rel=1e-6)
-        assert mesh.area == pytest.approx((3 + np.sqrt(3)) / 2, rel=1e-6)
-    assert list(res.scene(2).geometry) == ["node0_mesh0_prim0"]
 
 
 @pytest.mark.skipif(__import__("shutil").which("make") is None, reason="GNU make is not installed")

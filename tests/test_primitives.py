@@ -1,10 +1,12 @@
-"""Primitive topology: strips and fans to triangles, skipped modes, flat normals."""
+"""Primitive topology: strips and fans to triangles, skipped modes, flat normals (per face, also in
+the frames a Bake hands out without output buffers)."""
 import numpy as np
 import pytest
 
 import gltfbake
 from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from gltfbake.skin.primitives import triangles_from
+from shared import tetra_asset
 
 
 def test_strip_alternates_winding_and_fan_pivots_on_the_first_vertex():
@@ -51,3 +53,13 @@ def test_a_partial_triangle_is_dropped_with_a_warning(tmp_path):
     with pytest.warns(gltfbake.GltfWarning, match="4 indices are not a whole number of triangles"):
         res = gltfbake.bake(_asset(tmp_path, 4, indices=[0, 1, 2, 3]), animation=None).result()
     np.testing.assert_array_equal(res["node0_mesh0_prim0"].indices, [[0, 1, 2]])
+
+
+def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
+    import gltfbake
+    from gltfbake import Bake
+
+    job = Bake(gltfbake.load(tetra_asset(tmp_path / "t.glb")), times=[0.0, 0.5])
+    pos, fn = job.frames(0, 2)["node0_mesh0_prim0"]
+    assert pos.shape == (2, 4, 3) and fn.shape == (2, 4, 3)  # 4 vertices, 4 faces
+    np.testing.assert_allclose(np.linalg.norm(fn, axis=-1), 1, atol=1e-6)

@@ -1,4 +1,5 @@
-"""Skinning, morphing and placement against positions computed by hand."""
+"""Skinning, morphing and placement (world space, or the mesh node's local space) against positions
+computed by hand."""
 import numpy as np
 import pytest
 
@@ -215,3 +216,28 @@ def test_cubicspline_morph_weights(build):
     p = gltfbake.bake(build(b), times=[1.0, 2.0]).result()["node0_mesh0_prim0"].positions
     # zero tangents: h01(0.5) = 0.5 at mid-interval
     np.testing.assert_allclose(p[:, 0], [[0.5, 0.25, 0], [1.0, 0.5, 0]], atol=1e-7)
+
+
+def test_local_space_is_the_mesh_nodes_frame(tmp_path):
+    from gltfbake.samples import arm2d
+
+    b = arm2d(segments=2)
+    b.gltf["nodes"][3]["translation"] = [10.0, 0.0, 0.0]  # the skinned mesh's node (ignored in world space)
+    b.save(tmp_path / "moved.glb")
+    asset = gltfbake.load(tmp_path / "moved.glb")
+    world = gltfbake.bake(asset, times=[0.6]).result()
+    local = gltfbake.bake(asset, times=[0.6], space="local").result()
+    (k,) = world.primitives
+    np.testing.assert_allclose(local[k].positions, world[k].positions - [10, 0, 0], atol=1e-5)
+    np.testing.assert_allclose(local[k].normals, world[k].normals, atol=1e-6)
+    assert local.manifest["space"] == "local"
+
+
+def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
+    from gltfbake.samples import arm2d
+
+    b = arm2d(segments=2)
+    b.gltf["nodes"][3]["scale"] = [0.0, 1.0, 1.0]
+    b.save(tmp_path / "flat.glb")
+    with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
+        gltfbake.bake(gltfbake.load(tmp_path / "flat.glb"), times=[0.0], space="local").result()

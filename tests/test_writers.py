@@ -43,21 +43,6 @@ def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
     assert not os.path.exists(tmp_path / "out")  # not even an empty folder
 
 
-def test_local_space_is_the_mesh_nodes_frame(tmp_path):
-    from gltfbake.samples import arm2d
-
-    b = arm2d(segments=2)
-    b.gltf["nodes"][3]["translation"] = [10.0, 0.0, 0.0]  # the skinned mesh's node (ignored in world space)
-    b.save(tmp_path / "moved.glb")
-    asset = gltfbake.load(tmp_path / "moved.glb")
-    world = gltfbake.bake(asset, times=[0.6]).result()
-    local = gltfbake.bake(asset, times=[0.6], space="local").result()
-    (k,) = world.primitives
-    np.testing.assert_allclose(local[k].positions, world[k].positions - [10, 0, 0], atol=1e-5)
-    np.testing.assert_allclose(local[k].normals, world[k].normals, atol=1e-6)
-    assert local.manifest["space"] == "local"
-
-
 def test_no_normals_everywhere(tmp_path):
     job = Bake(gltfbake.load(ARM), times=[0, 1], normals=False)
     write(job, tmp_path / "a.glb", normals=False)
@@ -67,14 +52,4 @@ def test_no_normals_everywhere(tmp_path):
     write(job, tmp_path / "a.npz")
     with np.load(tmp_path / "a.npz") as d:
         assert not any(f.endswith("normals") for f in d.files)
-
-
-def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
-    from gltfbake.samples import arm2d
-
-    b = arm2d(segments=2)
-    b.gltf["nodes"][3]["scale"] = [0.0, 1.0, 1.0]
-    b.save(tmp_path / "flat.glb")
-    with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
-        gltfbake.bake(gltfbake.load(tmp_path / "flat.glb"), times=[0.0], space="local").result()
 
