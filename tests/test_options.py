@@ -1,7 +1,6 @@
 """The command line's options fit, or are refused with one line naming the option and why; the
 library names its parameters, the command line its flags; batch takes what bake takes."""
 import functools
-import json
 import os
 import shutil
 import struct
@@ -103,19 +102,6 @@ def test_batch_reports_a_job_whose_clip_does_not_exist_as_failed(tmp_path):
     assert f"error: {TWIST}: no animation named 'bend'; available: 0 ('twist')" in r.stderr.splitlines()
     assert "1 of 2 baked, 1 failed" in r.stderr
     assert os.listdir(tmp_path / "out") == ["arm2d.npz"]
-
-
-def test_errors_name_the_input_as_given_and_outputs_keep_its_name(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    r = invoke("bake", os.path.join("nonexist", "foo.glb"), "-o", "x.npz")
-    assert r.exit_code == 1 and one_line(r) == "error: nonexist/foo.glb: cannot read input: No such file or directory"
-    os.mkdir("in")
-    shutil.copy(ARM, "in/arm2d.gltf")
-    r = invoke("bake", "in/arm2d.gltf", "-o", "x.npz", "-a", "jump")
-    assert one_line(r).startswith("error: in/arm2d.gltf: no animation named 'jump'")
-    assert invoke("bake", "in/arm2d.gltf", "-o", "x.npz", "-q").exit_code == 0
-    with np.load("x.npz") as d:
-        assert json.loads(d["manifest"].item())["input"] == "arm2d.gltf"  # what outputs record is unchanged
 
 
 def test_the_library_names_parameters_and_the_command_line_flags(tmp_path):

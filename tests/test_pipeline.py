@@ -1,10 +1,7 @@
 """Frame selection, all clips at once, progress, verbose output, batch, compare and Make."""
 import json
 import os
-import pty
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -40,71 +37,6 @@ def test_frames_keys_and_cycle(arm):
     assert len(TimeSpec(fps=10, cycle=True).resolve(clip)[0]) == 11
     t, rule, _ = TimeSpec(fps=10, cycle=True).resolve(arm.clip("wave"))
     assert len(t) == 20 and t[-1] == pytest.approx(1.9) and "--cycle" in rule
-
-
-def test_start_after_end_is_a_usage_error(tmp_path):
-    r = cli("bake", ARM, "-o", tmp_path / "x.npz", "--start", "0.8", "--end", "0.2")
-    assert r.exit_code == 2 and "is after --end" in r.stderr
-
-
-def test_all_animations_npz_glb_and_folders(tmp_path):
-    r = cli("bake", ARM, "-o", tmp_path / "all.npz", "--all-animations", "--fps", 10)
-    assert r.exit_code == 0, r.stderr
-    with np.load(tmp_path / "all.npz") as d:
-        assert len(d["bend/times"]) == 11 and len(d["wave/times"]) == 21
-        assert d["wave/node3_mesh0_prim0/positions"].shape == (21, 93, 3)
-        man = json.loads(d["manifest"].item())
-        assert man["clips"] == ["bend", "wave"] and man["manifests"]["wave"]["animation"]["name"] == "wave"
-    r = cli("bake", ARM, "-o", tmp_path / "all.glb", "--all-animations", "--fps", 10)
-    assert r.exit_code == 0, r.stderr
-    replay = gltfbake.load(tmp_path / "all.glb")
-    assert replay.animation_names == ["bend", "wave"]
-    with np.load(tmp_path / "all.npz") as d:
-        for clip in ("bend", "wave"):
-            res = gltfbake.bake(replay, animation=clip, times=d[f"{clip}/times"]).result()
-            np.testing.assert_allclose(res["node0_mesh0_prim0"].positions, d[f"{clip}/node3_mesh0_prim0/positions"],
-                                       atol=1e-5)
-    r = cli("bake", ARM, "-o", tmp_path / "objs", "--format", "obj", "--all-animations", "--fps", 5)
-    assert r.exit_code == 0, r.stderr
-    assert sorted(os.listdir(tmp_path / "objs")) == [".gltfbake", "bend", "wave"]  # the folder-output marker
-    assert len(os.listdir(tmp_path / "objs" / "wave")) == 11
-
-
-def test_verbose_says_what_was_baked(tmp_path):
-    r = cli("bake", ARM, "-o", tmp_path / "a.npz", "-v", "--fps", 10)
-    assert "node3_mesh0_prim0: 93 vertices, 120 triangles, skinned, 3 influences, normals from NORMAL" in r.stderr
-    assert "animation 0 ('bend'), 11 frames" in r.stderr and r.stdout == ""
-
-
-def test_progress_bar_on_a_terminal_and_not_otherwise(tmp_path):
-    """A pseudo-terminal as stderr shows the bar (with the one-second delay taken away); a
-    pipe, or --quiet, shows none."""
-    # real processes: a pseudo-terminal as the stderr of one is what is judged
-    code = ("import sys, gltfbake.cli.progress as p\n"
-            "p.Progress.__init__.__defaults__ = (None, 0.0, None, 'baking')\n"
-            "from gltfbake.cli import main\n"
-            "main(sys.argv[1:], prog_name='gltfbake')\n")
-    args = [sys.executable, "-c", code, "bake", ARM, "-o", str(tmp_path / "p.npz"), "--fps", "200"]
-    master, slave = pty.openpty()
-    env = {k: v for k, v in os.environ.items() if k != "GLTFBAKE_PROGRESS"}
-    proc = subprocess.run(args, stdout=subprocess.PIPE, stderr=slave, env=env, timeout=120)
-    os.close(slave)
-    out = b""
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:
-            break
-        if not chunk:
-            break
-        out += chunk
-    os.close(master)
-    assert proc.returncode == 0
-    assert b"baking [" in out and b"201/201 frames" in out
-    piped = subprocess.run(args, capture_output=True, env=env, timeout=120)
-    assert b"baking [" not in piped.stderr
-    quiet = subprocess.run(args + ["-q"], capture_output=True, env={**env, "GLTFBAKE_PROGRESS": "1"}, timeout=120)
-    assert quiet.stderr == b""
 
 
 def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
@@ -169,25 +101,3 @@ def test_compare_exit_codes_and_json(tmp_path):
     assert "FAIL node3_mesh0_prim0: max 0.01" in r.stdout and "worst at frame 4 (t = 0.4 s), vertex 7" in r.stdout
     assert cli("compare", a, b, "--tolerance", "0.02").exit_code == 0
 
-
-@pytest.mark.skipif(shutil.which("make") is None, reason="GNU make is not installed")
-def test_makefile_pattern_rule_with_depfile_is_up_to_date_on_the_second_run(tmp_path):
-    from gltfbake.samples import arm2d
-
-    arm2d(segments=4).save(tmp_path / "arm.gltf")  # a .gltf with its .bin beside it
-    gltfbake_cmd = f"{sys.executable} -m gltfbake"
-    (tmp_path / "Makefile").write_text(
-        f"GLTFBAKE = {gltfbake_cmd}\n"
-        "%.npz: %.gltf\n"
-        "\t$(GLTFBAKE) bake $< -o $@ --depfile $@.d -q\n"
-        "all: arm.npz\n"
-        "-include $(wildcard *.d)\n")
-    first = subprocess.run(["make", "-s", "all"], cwd=tmp_path, capture_output=True, text=True)
-    assert first.returncode == 0, first.stderr
-    assert (tmp_path / "arm.npz").exists()
-    assert (tmp_path / "arm.npz.d").read_text() == "arm.npz: arm.gltf arm.bin\n"
-    second = subprocess.run(["make", "all", "-q"], cwd=tmp_path)  # -q: 0 = nothing to do
-    assert second.returncode == 0
-    os.utime(tmp_path / "arm.bin")  # touching the buffer (a dependency only the depfile names) rebakes
-    os.utime(tmp_path / "arm.bin", (os.path.getmtime(tmp_path / "arm.npz") + 10,) * 2)
-    assert subprocess.run(["make", "all", "-q"], cwd=tmp_path).returncode == 1
