@@ -1,14 +1,14 @@
-"""The command line's options fit, or are refused with one line naming the option and why; the
-library names its parameters, the command line its flags; batch takes what bake takes."""
-import functools
+"""The command line's options fit, or are refused with one line naming the option and why (an
+option that would do nothing, a clip or scene that does not exist); --fps counts the frames of
+formats that count them; the library names its parameters, the command line its flags; a size
+limit past any machine is no limit.  (batch's own options are tests/test_batch_command.py.)"""
 import os
-import shutil
 import struct
 
 import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, TWIST, diag, invoke, one_line, read_gltf
+from shared import ARM, ARM_GLB, diag, invoke, one_line, read_gltf
 
 
 REFUSED = [  # (output, options, the option named, what the line says about it)
@@ -95,15 +95,6 @@ def test_a_clip_or_scene_that_does_not_exist_is_a_usage_error(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
-def test_batch_reports_a_job_whose_clip_does_not_exist_as_failed(tmp_path):
-    """Such a job fails like any other (the others go on) and the batch exits 1."""
-    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "out" / "{stem}.npz"), "-a", "bend")
-    assert r.exit_code == 1, r.stderr
-    assert f"error: {TWIST}: no animation named 'bend'; available: 0 ('twist')" in r.stderr.splitlines()
-    assert "1 of 2 baked, 1 failed" in r.stderr
-    assert os.listdir(tmp_path / "out") == ["arm2d.npz"]
-
-
 def test_the_library_names_parameters_and_the_command_line_flags(tmp_path):
     import gltfbake
     from gltfbake.cli.cluster import parse_scheduler
@@ -142,67 +133,6 @@ def test_a_value_holding_braces_is_shown_as_it_is():
     assert e.render({"scheduler": "--scheduler"}) == "--scheduler '{fps}' is not an address"
 
 
-# -- batch takes what bake takes ------------------------------------------------------------------
-
-def test_batch_writes_a_depfile_per_job_named_by_its_pattern(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    shutil.copy(ARM, "arm2d.gltf")
-    shutil.copy(TWIST, "twist_bar.glb")
-    r = invoke("batch", "arm2d.gltf", "twist_bar.glb", "-o", "out/{stem}.npz", "--depfile", "deps/{stem}.d", "-q")
-    assert r.exit_code == 0, r.stderr
-    assert sorted(os.listdir("deps")) == ["arm2d.d", "twist_bar.d"]
-    assert open("deps/arm2d.d").read() == "out/arm2d.npz: arm2d.gltf\n"
-    assert open("deps/twist_bar.d").read() == "out/twist_bar.npz: twist_bar.glb\n"
-    # two jobs writing one depfile are refused before anything is baked, naming --depfile
-    shutil.rmtree("out")
-    shutil.rmtree("deps")
-    r = invoke("batch", "arm2d.gltf", "twist_bar.glb", "-o", "out/{stem}.npz", "--depfile", "deps/all.d")
-    assert r.exit_code == 2, r.stderr
-    assert one_line(r).startswith("error: Invalid value for '--depfile': arm2d.gltf and twist_bar.glb would both "
-                                  "write deps/all.d")
-    assert sorted(os.listdir(".")) == ["arm2d.gltf", "twist_bar.glb"]
-    r = invoke("batch", "arm2d.gltf", "-o", "out/{stem}.npz", "--depfile", "{name}")  # the input itself
-    assert r.exit_code == 2 and "would overwrite the input arm2d.gltf" in one_line(r)
-
-
-def test_batch_reports_each_job_as_bake_does(tmp_path):
-    """-v's lines and the compact replay's line follow each job's own `wrote` line."""
-    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.glb"), "--tolerance", "1e-3", "-v")
-    assert r.exit_code == 0, r.stderr
-    lines = r.stderr.splitlines()
-    for k, stem in enumerate(("arm2d", "twist_bar"), 1):
-        out = tmp_path / f"{stem}.glb"
-        at = lines.index(f"[{k}/2] wrote {out}: {os.path.getsize(out) / 1000:.1f} KB")
-        compact = read_gltf(out)[0]["asset"]["extras"]["gltfbake"]["compact"]
-        prims = [ln for ln in lines[at + 1:at + 4] if ln.startswith("  node")]
-        assert len(prims) == 1 and " vertices, " in prims[0], lines
-        (line,) = [ln for ln in lines[at + 1:at + 4] if ln.startswith("compact replay: ")]
-        assert line.startswith(f"compact replay: kept {compact['frames_kept']} of {compact['frames_baked']} frames")
-        assert f"largest error {compact['max_position_error']:.3g} of the diagonal (tolerance 0.001)" in line
-    assert lines[-1] == "2 of 2 baked"
-    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "q" / "{stem}.glb"), "--tolerance", "1e-3", "-q")
-    assert r.exit_code == 0 and r.stderr == ""
-
-
-def test_batch_shows_each_jobs_progress_with_one_job_at_a_time(tmp_path, monkeypatch):
-    from gltfbake.cli import progress
-
-    monkeypatch.setattr(progress, "Progress", functools.partial(progress.Progress, delay=0.0))  # no 1 s wait
-    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.npz"), "--progress")
-    assert r.exit_code == 0, r.stderr
-    assert f"\rbaking {ARM} [{'#' * 30}] 31/31 frames\n" in r.stderr
-    assert f"\rbaking {TWIST} [{'#' * 30}] 31/31 frames\n" in r.stderr
-    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "j" / "{stem}.npz"), "--progress", "--jobs", "2")
-    assert r.exit_code == 2 and one_line(r).startswith("error: --progress shows one job's frames at a time")
-    assert not (tmp_path / "j").exists()
-
-
-def test_batch_refuses_what_bake_refuses(tmp_path):
-    r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.npz"), "--tolerance", "1e-3")
-    assert r.exit_code == 2 and one_line(r) == "error: --tolerance does nothing for npz output (it is for glb, gltf)"
-    assert os.listdir(tmp_path) == []
-
-
 def test_a_limit_past_any_machine_is_no_limit(tmp_path):
     """--max-output-gb 1e300 is 1e300 GiB: a float times 2**30 with no int to round to (it was
     exit 70); a limit past 2**63 bytes holds every bake there can be."""
@@ -214,4 +144,3 @@ def test_a_limit_past_any_machine_is_no_limit(tmp_path):
     assert invoke("compare", tmp_path / "a.npz", ARM, "--max-output-gb", "1e300").exit_code == 0
     r = invoke("preview", tmp_path / "a.npz", "-o", tmp_path / "a.png", "--max-output-gb", "1e300")
     assert r.exit_code == 0, r.stderr
-

@@ -1,7 +1,5 @@
 """Frame selection, all clips at once, progress, verbose output, batch, compare and Make."""
 import json
-import os
-import shutil
 
 import numpy as np
 import pytest
@@ -37,52 +35,6 @@ def test_frames_keys_and_cycle(arm):
     assert len(TimeSpec(fps=10, cycle=True).resolve(clip)[0]) == 11
     t, rule, _ = TimeSpec(fps=10, cycle=True).resolve(arm.clip("wave"))
     assert len(t) == 20 and t[-1] == pytest.approx(1.9) and "--cycle" in rule
-
-
-def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
-    shutil.copy(ARM_GLB, tmp_path / "good1.glb")
-    shutil.copy(os.path.join(REPO, "samples", "twist_bar.glb"), tmp_path / "good2.glb")
-    shutil.copy(os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf"), tmp_path / "bad.gltf")
-    inputs = [tmp_path / "bad.gltf", tmp_path / "good1.glb", tmp_path / "good2.glb"]
-    r = cli("batch", *inputs, "-o", tmp_path / "out" / "{stem}.npz", "--jobs", "2", "--fps", "5")
-    assert r.returncode == 1
-    assert f"error: {inputs[0]}: /skins/0/inverseBindMatrices: accessor 5 has 2 matrices, skin has 3 joints" in r.stderr
-    assert "2 of 3 baked, 1 failed" in r.stderr
-    assert sorted(os.listdir(tmp_path / "out")) == ["good1.npz", "good2.npz"]
-    single = gltfbake.bake(gltfbake.load(ARM_GLB), fps=5).result()
-    with np.load(tmp_path / "out" / "good1.npz") as d:
-        np.testing.assert_array_equal(d["node3_mesh0_prim0/positions"], single["node3_mesh0_prim0"].positions)
-
-
-def test_a_failing_batch_job_never_removes_a_folder_another_job_writes_into(tmp_path):
-    """The batch makes the output folders once: a job's rollback leaves them to the jobs beside it,
-    and the folders that end up empty (every job writing there failed) go when the batch ends."""
-    from gltfbake.cli.batch import _job
-    from gltfbake.cli.options import bake_kwargs
-    from gltfbake.io.atomic import shared_parents
-
-    bad = os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf")
-    kwargs = bake_kwargs({**_cli_defaults(), "fps": 5.0})
-    job = dict(strict=False, depfile=None, verbose=False, quiet=True, progress=False)
-    out = tmp_path / "out" / "deep"
-    with shared_parents([str(out / "bad.npz"), str(out / "good.npz")]):
-        assert out.is_dir()
-        _, _, error, _, _, _ = _job((bad, str(out / "bad.npz"), kwargs, job))
-        assert error and out.is_dir()  # the failed job's rollback kept the batch's folder
-        _, _, error, size, _, _ = _job((ARM_GLB, str(out / "good.npz"), kwargs, job))
-        assert error is None and size > 0
-    assert os.listdir(out) == ["good.npz"]
-    with shared_parents([str(tmp_path / "none" / "x.npz")]):
-        _job((bad, str(tmp_path / "none" / "x.npz"), kwargs, job))
-    assert not (tmp_path / "none").exists()  # nothing was written there: the batch leaves no empty folder
-
-
-def _cli_defaults() -> dict:
-    """The parsed options of ``gltfbake batch`` with nothing given."""
-    from gltfbake.cli import main
-
-    ctx = main.commands["batch"].make_context("batch", ["x.glb", "-o", "{stem}.npz"])
-    return dict(ctx.params)
 
 
 def test_compare_exit_codes_and_json(tmp_path):
