@@ -1,12 +1,13 @@
 """Compact morph-target replays: smaller files that three.js plays back within the
-asked tolerance of the full bake at every baked time, clean for the Khronos glTF-Validator."""
+asked tolerance of the full bake at every baked time, clean for the Khronos glTF-Validator; a fixed
+--basis that misses the tolerance warns with the error three.js plays."""
 import dataclasses
 import os
 
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, TWIST, asset_file, diag, full_disk, read_gltf, shared_dir
+from shared import ARM_GLB, TWIST, asset_file, diag, full_disk, invoke, read_gltf, shared_dir
 from shared import invoke as cli
 from tools import three_bake, validate
 
@@ -473,3 +474,25 @@ def test_report_says_no_normals_for_an_asset_without_them(tmp_path):
         r = invoke("bake", src, "-o", tmp_path / "c.glb", "--tolerance", "1e-3")
         line = next(x for x in r.stderr.splitlines() if x.startswith("compact replay: "))
         assert said in line and ("degrees" in line) == (src == ARM_GLB), line
+
+
+def test_a_fixed_basis_that_misses_the_tolerance_warns_with_the_error_three_js_plays(tmp_path):
+    from tools import three_bake
+
+    out, ref = tmp_path / "k1.glb", tmp_path / "ref.npz"
+    r = invoke("bake", ARM_GLB, "-o", out, "-a", "bend", "--tolerance", "1e-4", "--basis", "1")
+    assert r.exit_code == 0, r.stderr
+    (warning,) = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: ")]
+    head = "warning: a basis of 1 target replays within "
+    assert warning.startswith(head) and "more than the tolerance 0.0001" in warning, warning
+    warned = float(warning[len(head):].split()[0])
+    assert invoke("bake", ARM_GLB, "-o", ref, "-a", "bend", "-q").exit_code == 0
+    with np.load(ref) as d:
+        times, want = d["times"], d["node3_mesh0_prim0/positions"]
+    doc = read_gltf(out)[0]
+    (node,) = [i for i, n in enumerate(doc["nodes"]) if "mesh" in n]
+    played = three_bake(out, tmp_path / "three", times)[f"node{node}_mesh{doc['nodes'][node]['mesh']}_prim0"]
+    measured = float(np.linalg.norm(played - want, axis=-1).max()) / diag(want)  # the distance a vertex is off
+    assert measured > 1e-4 and warned == pytest.approx(measured, rel=0.02), (warned, measured)
+    r = invoke("bake", ARM_GLB, "-o", tmp_path / "auto.glb", "-a", "bend", "--tolerance", "1e-4")
+    assert r.exit_code == 0 and "warning" not in r.stderr, r.stderr

@@ -1,7 +1,8 @@
-"""``gltfbake compare`` and the golden-file plugin: every NPZ gltfbake writes is read, each clip is
-compared with the same clip of the other side, a position that is not finite is a mismatch,
-vertices welded and reordered by a compressor are paired by where they are and how they move,
-and the reports and pictures say what they measured."""
+"""``gltfbake compare`` and the golden-file plugin: exit 0 within the tolerance and 4 past it, with a
+--json report; every NPZ gltfbake writes is read, each clip is compared with the same clip of the
+other side, a position that is not finite is a mismatch, vertices welded and reordered by a
+compressor are paired by where they are and how they move, and the reports and pictures say what
+they measured."""
 import json
 import os
 import resource
@@ -10,7 +11,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, diag, run
+from shared import ARM, ARM_GLB, diag, run
 from shared import invoke as cli
 
 KEY = "node3_mesh0_prim0"  # the arm sample's one primitive
@@ -408,3 +409,20 @@ def test_compare_plot_reads_the_source_once(tmp_path, monkeypatch):
     r = cli("compare", tmp_path / "a.npz", ARM_GLB, "--plot", tmp_path / "d.png")
     assert r.exit_code == 0, r.stderr
     assert len(calls) == 1 and (tmp_path / "d.png").is_file()
+
+
+def test_compare_exit_codes_and_json(tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    cli("bake", ARM, "-o", a, "--fps", 10)
+    cli("bake", ARM, "-o", tmp_path / "a.glb", "--fps", 10)
+    r = cli("compare", a, tmp_path / "a.glb", "--json")
+    rep = json.loads(r.stdout)
+    assert r.exit_code == 0 and rep["ok"] and rep["max_rel"] < 1e-6
+    with np.load(a) as d:
+        m = {k: d[k] for k in d.files}
+    m["node3_mesh0_prim0/positions"][4, 7] += [0.04, 0.0, 0.0]
+    np.savez(b, **m)
+    r = cli("compare", a, b)
+    assert r.exit_code == 4
+    assert "FAIL node3_mesh0_prim0: max 0.01" in r.stdout and "worst at frame 4 (t = 0.4 s), vertex 7" in r.stdout
+    assert cli("compare", a, b, "--tolerance", "0.02").exit_code == 0

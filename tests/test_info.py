@@ -1,6 +1,7 @@
 """``gltfbake info`` says how big things are (as glTF-Transform's ``inspect`` does): vertex and
 triangle counts, keys and channels per clip, the scene's bounding box at rest and bytes by kind,
-from the declarations, checked against pygltflib's and trimesh's reading and hand-computed values."""
+from the declarations, checked against pygltflib's and trimesh's reading and hand-computed values;
+as text and as --json."""
 import json
 import os
 
@@ -9,7 +10,7 @@ import pytest
 
 from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from shared import invoke as cli
-from shared import require_shared
+from shared import ARM, require_shared
 
 
 def _info(path):
@@ -107,3 +108,14 @@ def test_counts_and_declared_bounds_need_no_vertex_data(tmp_path):
     s = _info(path)
     assert s["meshes"][0]["triangles"] == 5
     assert s["bounds"] == {"min": [0.0, -5.0, -2.0], "max": [12.0, 4.0, 0.0]}
+
+
+def test_info_text_and_json():
+    r = cli("info", ARM)
+    assert r.returncode == 0 and "skin 0 'arm': 3 joints" in r.stdout and "STEP" in r.stdout
+    r = cli("info", ARM, "--json")
+    s = json.loads(r.stdout)
+    assert [a["name"] for a in s["animations"]] == ["bend", "wave"]
+    ch = s["animations"][0]["channels"][0]
+    assert ch == {"node": 1, "node_name": "elbow", "path": "rotation", "interpolation": "LINEAR", "keys": 3,
+                  "first": 0.0, "last": 1.0, "pointer": None}

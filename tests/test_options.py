@@ -5,10 +5,9 @@ limit past any machine is no limit.  (batch's own options are tests/test_batch_c
 import os
 import struct
 
-import numpy as np
 import pytest
 
-from shared import ARM, ARM_GLB, diag, invoke, one_line, read_gltf
+from shared import ARM, invoke, one_line
 
 
 REFUSED = [  # (output, options, the option named, what the line says about it)
@@ -61,28 +60,6 @@ def test_fps_with_explicit_times_counts_the_frames_of_formats_that_count_them(tm
     assert stage.GetTimeCodesPerSecond() == 24 and stage.GetEndTimeCode() == 24
     r = invoke("bake", ARM, "-o", tmp_path / "t.npz", "--times", "0,0.5,1", "--fps", "24")
     assert r.exit_code == 2 and one_line(r).startswith("error: --fps does nothing with --times for npz output")
-
-
-def test_a_fixed_basis_that_misses_the_tolerance_warns_with_the_error_three_js_plays(tmp_path):
-    from tools import three_bake
-
-    out, ref = tmp_path / "k1.glb", tmp_path / "ref.npz"
-    r = invoke("bake", ARM_GLB, "-o", out, "-a", "bend", "--tolerance", "1e-4", "--basis", "1")
-    assert r.exit_code == 0, r.stderr
-    (warning,) = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: ")]
-    head = "warning: a basis of 1 target replays within "
-    assert warning.startswith(head) and "more than the tolerance 0.0001" in warning, warning
-    warned = float(warning[len(head):].split()[0])
-    assert invoke("bake", ARM_GLB, "-o", ref, "-a", "bend", "-q").exit_code == 0
-    with np.load(ref) as d:
-        times, want = d["times"], d["node3_mesh0_prim0/positions"]
-    doc = read_gltf(out)[0]
-    (node,) = [i for i, n in enumerate(doc["nodes"]) if "mesh" in n]
-    played = three_bake(out, tmp_path / "three", times)[f"node{node}_mesh{doc['nodes'][node]['mesh']}_prim0"]
-    measured = float(np.linalg.norm(played - want, axis=-1).max()) / diag(want)  # the distance a vertex is off
-    assert measured > 1e-4 and warned == pytest.approx(measured, rel=0.02), (warned, measured)
-    r = invoke("bake", ARM_GLB, "-o", tmp_path / "auto.glb", "-a", "bend", "--tolerance", "1e-4")
-    assert r.exit_code == 0 and "warning" not in r.stderr, r.stderr
 
 
 def test_a_clip_or_scene_that_does_not_exist_is_a_usage_error(tmp_path):
@@ -144,3 +121,4 @@ def test_a_limit_past_any_machine_is_no_limit(tmp_path):
     assert invoke("compare", tmp_path / "a.npz", ARM, "--max-output-gb", "1e300").exit_code == 0
     r = invoke("preview", tmp_path / "a.npz", "-o", tmp_path / "a.png", "--max-output-gb", "1e300")
     assert r.exit_code == 0, r.stderr
+

@@ -1,9 +1,12 @@
-"""Animation samplers against values worked out by hand (glTF 2.0 Appendix C)."""
+"""Animation samplers against values worked out by hand (glTF 2.0 Appendix C), and the times a bake
+samples: the --fps grid, --frames, --keys, --cycle, --start and --end, and parsed --times."""
 import numpy as np
 import pytest
 
+import gltfbake
 from gltfbake.evaluate.animation import Sampler
-from gltfbake.evaluate.times import fps_times, parse_times
+from gltfbake.evaluate.times import TimeSpec, fps_times, parse_times
+from shared import ARM
 
 KEYS = np.array([1.0, 2.0, 4.0])  # uneven spacing on purpose
 VALS = np.array([[0.0], [10.0], [30.0]])
@@ -83,3 +86,29 @@ def test_parse_times_keeps_order_and_refuses_bad_values():
     for bad in ("-1", "x", "nan", ""):
         with pytest.raises(ValueError):
             parse_times(bad)
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return gltfbake.load(ARM)
+
+
+def test_start_end_are_clamped_and_end_exactly(arm):
+    clip = arm.clip("bend")  # 0 .. 1 s
+    t, rule, _ = TimeSpec(fps=10, start=0.25, end=5.0).resolve(clip)
+    np.testing.assert_allclose(t, [0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95, 1.0])
+    assert t[-1] == 1.0
+    t, _, _ = TimeSpec(fps=10, start=-3, end=0.2).resolve(clip)
+    np.testing.assert_allclose(t, [0.0, 0.1, 0.2])
+
+
+def test_frames_keys_and_cycle(arm):
+    clip = arm.clip("bend")
+    t, _, _ = TimeSpec(frames=5).resolve(clip)
+    np.testing.assert_allclose(t, [0, 0.25, 0.5, 0.75, 1.0])
+    t, _, _ = TimeSpec(keys=True).resolve(clip)  # elbow 0, 0.4, 1; shoulder 0, 1; wrist 0, 0.5
+    np.testing.assert_allclose(t, [0.0, 0.4, 0.5, 1.0], atol=1e-7)
+    # bend does not loop: --cycle keeps its last sample; wave returns to its first pose
+    assert len(TimeSpec(fps=10, cycle=True).resolve(clip)[0]) == 11
+    t, rule, _ = TimeSpec(fps=10, cycle=True).resolve(arm.clip("wave"))
+    assert len(t) == 20 and t[-1] == pytest.approx(1.9) and "--cycle" in rule
