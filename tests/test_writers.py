@@ -1,5 +1,7 @@
-"""Writers: glTF/GLB morph replay (validator, three.js, trimesh, our reader), OBJ sequences
-(trimesh), point caches (byte by byte); determinism and atomicity for all."""
+"""What every writer does alike (gltfbake.formats.write): the same bake gives the same bytes in each
+format, a folder output that fails midway leaves no folder, and a bake without normals writes none.
+Each format's own tests: test_npz, test_replay, test_compact, test_obj, test_pointcache, test_usd,
+test_vat."""
 import os
 
 import numpy as np
@@ -8,7 +10,7 @@ import pytest
 import gltfbake
 from gltfbake import Bake
 from gltfbake.formats import write
-from shared import ARM, REPO, TIMES, asset_file, diag, invoke, outputs, read_gltf, shared_dir  # noqa: F401
+from shared import ARM, TIMES, read_gltf
 
 
 @pytest.mark.parametrize("fmt,name", [("glb", "o.glb"), ("gltf", "o.gltf"), ("obj", "o"), ("pc2", "o"), ("mdd", "o"), ("npz", "o.npz")])
