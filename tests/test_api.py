@@ -10,7 +10,7 @@ import gltfbake
 from gltfbake.engine.options import BakeOptions, WriteOptions
 from gltfbake.cli.pipeline import bake_file
 
-from shared import ARM, read_gltf, tetra_asset
+from shared import ARM, tetra_asset
 
 # every format, by output name and format (compact: a glb with a tolerance)
 OUTPUTS = [("a.npz", None, {}), ("a.glb", None, {}), ("a.gltf", None, {"interpolation": "step"}),
@@ -82,12 +82,6 @@ def test_options_name_what_is_wrong():
         gltfbake.write(gltfbake.bake(asset), "x.glb", tolerence=1e-3)
 
 
-def test_the_exact_replay_names_its_meshes_after_the_source(tmp_path):
-    gltfbake.write(gltfbake.bake(ARM, animation="bend", times=[0, 1]), tmp_path / "b.glb")
-    doc, _ = read_gltf(tmp_path / "b.glb")
-    assert doc["meshes"][0]["extras"]["gltfbake"]["source"] == "node3_mesh0_prim0"
-
-
 def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
     """The tetrahedron is rigid under its spin: volume 1/6 and area (3 + sqrt 3) / 2 every frame."""
     import gltfbake
@@ -100,3 +94,4 @@ def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
         assert mesh.is_watertight and mesh.volume == pytest.approx(1 / 6, rel=1e-6)
         assert mesh.area == pytest.approx((3 + np.sqrt(3)) / 2, rel=1e-6)
     assert list(res.scene(2).geometry) == ["node0_mesh0_prim0"]
+

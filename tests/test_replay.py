@@ -1,7 +1,8 @@
 """The exact morph-target replay (GLB and glTF output): clean for the Khronos glTF-Validator and
 played back by three.js at the baked times, read back equally by our reader, pygltflib and
 trimesh, linear or held between frames as asked, empty and sparse targets where vertices do not
-move, and a single clip's replay named after its clip.  (The compact replay is tests/test_compact.py.)"""
+move, meshes named after the primitives they replay and a single clip's replay after its clip.
+(The compact replay is tests/test_compact.py.)"""
 import os
 
 import numpy as np
@@ -119,3 +120,9 @@ def test_single_clip_replay_names_its_clip(tmp_path):
     assert cli("bake", ARM, "-o", tmp_path / "r.glb", "-a", "wave", "--fps", 5).returncode == 0
     g = GLTF2.load(str(tmp_path / "r.glb"))
     assert g.asset.extras["gltfbake"]["clips"][0]["name"] == "wave" and g.animations[0].name == "wave"
+
+
+def test_the_exact_replay_names_its_meshes_after_the_source(tmp_path):
+    gltfbake.write(gltfbake.bake(ARM, animation="bend", times=[0, 1]), tmp_path / "b.glb")
+    doc, _ = read_gltf(tmp_path / "b.glb")
+    assert doc["meshes"][0]["extras"]["gltfbake"]["source"] == "node3_mesh0_prim0"
