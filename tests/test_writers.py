@@ -1,8 +1,8 @@
-"""Writers: glTF/GLB morph replay (validator, three.js, trimesh, our reader), OBJ sequences
-(trimesh), point caches (byte by byte); determinism and atomicity for all."""
-import json
+"""What every writer does alike (gltfbake.formats.write): the same bake gives the same bytes in each
+format, a folder output that fails midway leaves no folder, and a bake without normals writes none.
+Each format's own tests: test_npz, test_replay, test_compact, test_obj, test_pointcache, test_usd,
+test_vat."""
 import os
-import struct
 
 import numpy as np
 import pytest
@@ -10,175 +10,7 @@ import pytest
 import gltfbake
 from gltfbake import Bake
 from gltfbake.formats import write
-from shared import ARM, REPO, asset_file, diag, invoke, outputs, shared_dir  # noqa: F401
-from tools import three_bake, validate
-
-TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]
-
-
-
-
-def _sources():
-    out = [("arm", ARM, "bend")]
-    if shared_dir():
-        out += [("fox", asset_file("Fox"), "Walk"), ("character", asset_file("character"), "walk"),
-                ("morphcube", asset_file("AnimatedMorphCube"), 0), ("box", asset_file("BoxAnimated"), 0)]
-    return out
-
-
-@pytest.mark.parametrize("name,src,anim", _sources(), ids=[s[0] for s in _sources()])
-def test_glb_is_validator_clean_and_replays_in_threejs(tmp_path, name, src, anim):
-    asset = gltfbake.load(src)
-    job = Bake(asset, animation=anim, fps=30)
-    ref = job.result()
-    out = tmp_path / f"{name}.glb"
-    info = write(job, out)
-    (report,) = validate(out)
-    issues = report["issues"]
-    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]
-    # three.js plays the morph animation back at the baked times
-    t = ref.times[:: max(1, len(ref.times) // 8)]
-    played = three_bake(out, tmp_path / "three", t, animation=0)
-    doc = json.loads(_glb_json(out))
-    for node_index, node in enumerate(doc["nodes"]):
-        key = doc["meshes"][node["mesh"]]["extras"]["gltfbake"]["source"]
-        got = played[f"node{node_index}_mesh{node['mesh']}_prim0"]
-        want = ref[key].positions[:: max(1, len(ref.times) // 8)]
-        err = np.abs(got - want).max() / diag(ref[key].positions)
-        assert err < 1e-4, (key, err)
-    assert info.bytes == os.path.getsize(out) and info.compact is None
-
-
-def _glb_json(path) -> str:
-    data = open(path, "rb").read()
-    n = struct.unpack_from("<I", data, 12)[0]
-    return data[20:20 + n].decode()
-
-
-def test_glb_round_trips_through_our_reader_pygltflib_and_trimesh(tmp_path):
-    import pygltflib
-    import trimesh
-
-    job = Bake(gltfbake.load(ARM), animation="bend", times=TIMES)
-    ref = job.result()
-    out = tmp_path / "arm.glb"
-    write(job, out)
-    again = gltfbake.bake(gltfbake.load(out), times=TIMES).result()
-    (key,) = ref.primitives
-    (back,) = again.primitives.values()
-    np.testing.assert_allclose(back.positions, ref[key].positions, atol=1e-6)
-    np.testing.assert_array_equal(back.indices, ref[key].indices)
-    g = pygltflib.GLTF2().load(str(out))
-    assert len(g.meshes[0].primitives[0].targets) == len(TIMES)
-    assert g.meshes[0].extras["targetNames"][:2] == ["frame0000", "frame0001"]
-    scene = trimesh.load(str(out), force="scene", process=False)
-    (mesh,) = scene.geometry.values()
-    np.testing.assert_allclose(mesh.vertices, ref[key].positions[0], atol=1e-6)
-
-
-def test_midway_between_frames_is_linear_or_held(tmp_path):
-    job = Bake(gltfbake.load(ARM), animation="bend", times=[0.0, 0.5, 1.0])
-    ref = job.result()
-    (key,) = ref.primitives
-    p = ref[key].positions
-    for interp, expected in (("linear", 0.5 * (p[0] + p[1])), ("step", p[0])):
-        out = tmp_path / f"{interp}.glb"
-        write(job, out, interpolation=interp)
-        got = gltfbake.bake(gltfbake.load(out), times=[0.25]).result()
-        np.testing.assert_allclose(next(iter(got.primitives.values())).positions[0], expected, atol=1e-6)
-
-
-def test_static_and_partly_moving_primitives_use_empty_and_sparse_targets(tmp_path):
-    from gltfbake.gltf.builder import ARRAY_BUFFER, GltfBuilder
-    from gltfbake.samples import quat_axis_angle
-
-    b = GltfBuilder()
-    grid = np.stack(np.meshgrid(np.arange(10.0), np.arange(10.0), [0.0]), -1).reshape(-1, 3)
-    pos = b.accessor(grid, target=ARRAY_BUFFER)
-    w = np.zeros((100, 4), np.float32)
-    w[:, 0] = 1.0
-    j = np.zeros((100, 4), np.uint8)
-    j[1:6, 0] = 1  # five vertices (none at the pivot) follow the moving joint, the rest stay
-    prim = {"attributes": {"POSITION": pos, "JOINTS_0": b.accessor(j, target=ARRAY_BUFFER),
-                           "WEIGHTS_0": b.accessor(w, target=ARRAY_BUFFER)}}
-    m = b.add("meshes", {"primitives": [prim]})
-    still = b.node(root=True)
-    moving = b.node(root=True)
-    b.gltf["skins"] = [{"joints": [still, moving]}]
-    b.node(root=True, mesh=m, skin=0)
-    b.node(root=True, mesh=b.add("meshes", {"primitives": [{"attributes": {"POSITION": pos}}]}))  # rigid, static
-    b.add("animations", {"samplers": [{"input": b.accessor(np.array([0, 1], np.float32)),
-                                       "output": b.accessor(quat_axis_angle([0, 0, 1], [0, 90]))}],
-                         "channels": [{"sampler": 0, "target": {"node": moving, "path": "rotation"}}]})
-    b.save(tmp_path / "in.glb")
-    info = write(Bake(gltfbake.load(tmp_path / "in.glb"), times=[0, 0.5, 1]), tmp_path / "out.glb")
-    # frame 0 of both, and every frame of the static mesh, are empty; the moving frames sparse
-    assert (info.accessors.empty, info.accessors.sparse, info.accessors.dense) == (4, 2, 0)
-    doc = json.loads(_glb_json(tmp_path / "out.glb"))
-    t = doc["meshes"][0]["primitives"][0]["targets"]
-    assert "bufferView" not in doc["accessors"][t[0]["POSITION"]] and "sparse" not in doc["accessors"][t[0]["POSITION"]]
-    assert doc["accessors"][t[1]["POSITION"]]["sparse"]["count"] == 5
-    (report,) = validate(tmp_path / "out.glb")
-    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
-
-
-def test_obj_sequence_loads_in_trimesh(tmp_path):
-    import trimesh
-
-    job = Bake(gltfbake.load(ARM), animation="bend", times=TIMES)
-    ref = job.result()
-    (key,) = ref.primitives
-    info = write(job, tmp_path / "obj", format="obj", frame_start=1)
-    names = sorted(outputs(tmp_path / "obj"))
-    assert names == [f"arm2d_{k:04d}.obj" for k in range(1, len(TIMES) + 1)]
-    assert len(info.files) == len(TIMES) and info.accessors is None
-    for k, name in enumerate(names):
-        mesh = trimesh.load(str(tmp_path / "obj" / name), process=False, maintain_order=True)
-        np.testing.assert_allclose(mesh.vertices, ref[key].positions[k], rtol=1e-7, atol=1e-7)
-        np.testing.assert_array_equal(mesh.faces, ref[key].indices)
-
-
-@pytest.mark.skipif(not shared_dir(), reason="../shared is not beside this clone")
-def test_obj_carries_uvs_and_materials(tmp_path):
-    import trimesh
-
-    job = Bake(gltfbake.load(asset_file("character")), animation="walk", times=[0.0, 0.2])
-    write(job, tmp_path / "c", format="obj")
-    files = sorted(outputs(tmp_path / "c"))
-    assert "character.mtl" in files and any(f.endswith(".png") for f in files)
-    mtl = open(tmp_path / "c" / "character.mtl").read()
-    assert "map_Kd character_texture0.png" in mtl
-    text = open(tmp_path / "c" / "character_0000.obj").read()
-    assert text.count("\no ") + text.startswith("o ") == 6 and "\nvt " in text and "usemtl colormap" in text  # the glTF material's name
-    scene = trimesh.load(str(tmp_path / "c" / "character_0001.obj"), process=False, group_material=False,
-                         split_object=True)
-    assert len(scene.geometry) == 6
-
-
-def test_pc2_byte_by_byte(tmp_path):
-    job = Bake(gltfbake.load(ARM), animation="bend", fps=24)  # 1 s at 24 fps: 25 samples on the grid
-    ref = job.result()
-    (key,) = ref.primitives
-    write(job, tmp_path / "pc", format="pc2", frame_start=10)
-    (name,) = [n for n in outputs(tmp_path / "pc") if n.endswith(".pc2")]
-    data = open(tmp_path / "pc" / name, "rb").read()
-    sig, version, points, start, rate, samples = struct.unpack_from("<12siiffi", data)
-    assert (sig, version, points, start, rate, samples) == (b"POINTCACHE2\0", 1, 93, 10.0, 1.0, 25)
-    body = np.frombuffer(data, "<f4", offset=32).reshape(samples, points, 3)
-    np.testing.assert_array_equal(body, ref[key].positions)
-
-
-def test_pc2_drops_an_off_grid_end_and_refuses_uneven_times(tmp_path):
-    from gltfbake.errors import GltfWarning, UsageError
-
-    job = Bake(gltfbake.load(ARM), animation="wave", fps=4.4)  # 2 s: 0, 1/4.4, ... 8/4.4, then 2.0
-    with pytest.warns(GltfWarning, match="off the 4.4 fps grid"):
-        write(job, tmp_path / "a", format="pc2")
-    data = open(tmp_path / "a" / [n for n in outputs(tmp_path / "a") if n.endswith(".pc2")][0], "rb").read()
-    assert struct.unpack_from("<i", data, 28)[0] == 9
-    with pytest.raises(UsageError, match="evenly spaced"):
-        write(Bake(gltfbake.load(ARM), times=[0, 0.1, 0.5]), tmp_path / "b", format="pc2")
-    assert not os.path.exists(tmp_path / "b") or os.listdir(tmp_path / "b") == []
+from shared import ARM, TIMES, read_gltf
 
 
 @pytest.mark.parametrize("fmt,name", [("glb", "o.glb"), ("gltf", "o.gltf"), ("obj", "o"), ("pc2", "o"), ("mdd", "o"), ("npz", "o.npz")])
@@ -213,107 +45,13 @@ def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
     assert not os.path.exists(tmp_path / "out")  # not even an empty folder
 
 
-def test_local_space_is_the_mesh_nodes_frame(tmp_path):
-    from gltfbake.samples import arm2d
-
-    b = arm2d(segments=2)
-    b.gltf["nodes"][3]["translation"] = [10.0, 0.0, 0.0]  # the skinned mesh's node (ignored in world space)
-    b.save(tmp_path / "moved.glb")
-    asset = gltfbake.load(tmp_path / "moved.glb")
-    world = gltfbake.bake(asset, times=[0.6]).result()
-    local = gltfbake.bake(asset, times=[0.6], space="local").result()
-    (k,) = world.primitives
-    np.testing.assert_allclose(local[k].positions, world[k].positions - [10, 0, 0], atol=1e-5)
-    np.testing.assert_allclose(local[k].normals, world[k].normals, atol=1e-6)
-    assert local.manifest["space"] == "local"
-
-
 def test_no_normals_everywhere(tmp_path):
     job = Bake(gltfbake.load(ARM), times=[0, 1], normals=False)
     write(job, tmp_path / "a.glb", normals=False)
-    doc = json.loads(_glb_json(tmp_path / "a.glb"))
+    doc = read_gltf(tmp_path / "a.glb")[0]
     prim = doc["meshes"][0]["primitives"][0]
     assert "NORMAL" not in prim["attributes"] and all("NORMAL" not in t for t in prim["targets"])
     write(job, tmp_path / "a.npz")
     with np.load(tmp_path / "a.npz") as d:
         assert not any(f.endswith("normals") for f in d.files)
 
-
-def test_local_space_of_a_collapsed_node_is_an_error_not_a_crash(tmp_path):
-    from gltfbake.samples import arm2d
-
-    b = arm2d(segments=2)
-    b.gltf["nodes"][3]["scale"] = [0.0, 1.0, 1.0]
-    b.save(tmp_path / "flat.glb")
-    with pytest.raises(gltfbake.GltfError, match="/nodes/3: node 3's world matrix is singular"):
-        gltfbake.bake(gltfbake.load(tmp_path / "flat.glb"), times=[0.0], space="local").result()
-
-
-def test_mdd_byte_by_byte_with_uneven_times(tmp_path):
-    times = [0.0, 0.1, 0.5, 1.0]  # MDD stores its times, so uneven is fine
-    job = Bake(gltfbake.load(ARM), animation="bend", times=times)
-    ref = job.result()
-    (key,) = ref.primitives
-    r = invoke("bake", ARM, "-o", tmp_path / "m", "--format", "mdd", "--times", "0,0.1,0.5,1")
-    assert r.exit_code == 0, r.stderr
-    (name,) = [n for n in outputs(tmp_path / "m") if n.endswith(".mdd")]
-    assert name == "arm2d_arm_mesh_arm.mdd"  # node "arm_mesh", mesh "arm"
-    data = open(tmp_path / "m" / name, "rb").read()
-    frames, points = struct.unpack_from(">ii", data)
-    assert (frames, points) == (4, 93)
-    np.testing.assert_array_equal(np.frombuffer(data, ">f4", 4, 8), np.float32(times))
-    body = np.frombuffer(data, ">f4", offset=8 + 16).reshape(frames, points, 3)
-    np.testing.assert_array_equal(body, ref[key].positions)
-    assert len(data) == 8 + 16 + 4 * 93 * 3 * 4
-
-
-@pytest.mark.parametrize("normals", [True, False])
-def test_streamed_npz_is_byte_identical_to_the_in_memory_one(tmp_path, monkeypatch, normals):
-    """A Bake is written chunk by chunk (two buffer sets, one written while the other is
-    filled); the file must be the one the whole-array writer makes, and a valid ZIP."""
-    import zipfile
-
-    from gltfbake.samples import scalable_rig
-    from gltfbake.formats import npz
-
-    scalable_rig(vertices=3000, joints=12, influences=4, duration=1.0, keys=6).save(tmp_path / "rig.glb")
-    asset = gltfbake.load(tmp_path / "rig.glb")
-    times = np.linspace(0, 1, 31)
-    npz.write_npz(Bake(asset, times=times, normals=normals).result(), tmp_path / "mem.npz", normals=normals)
-    monkeypatch.setattr("gltfbake.engine.frames.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of one group (24 frames), the last short
-    npz.write_npz(Bake(asset, times=times, normals=normals), tmp_path / "str.npz", normals=normals)
-    assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
-    assert zipfile.ZipFile(tmp_path / "str.npz").testzip() is None  # every CRC checks out
-    with np.load(tmp_path / "str.npz") as z:
-        assert ("node12_mesh0_prim0/normals" in z.files) == normals
-        assert z["node12_mesh0_prim0/positions"].shape == (31, asset.geometry(0, 0).vertex_count, 3)
-
-
-def test_streamed_npz_of_several_clips_matches_the_in_memory_one(tmp_path):
-    from gltfbake.formats import npz
-
-    clips = lambda: [(label, Bake(gltfbake.load(ARM), animation=label, times=TIMES)) for label in ("bend", "wave")]
-    npz.write_npz([(label, b.result()) for label, b in clips()], tmp_path / "mem.npz")
-    npz.write_npz(clips(), tmp_path / "str.npz")
-    assert (tmp_path / "mem.npz").read_bytes() == (tmp_path / "str.npz").read_bytes()
-    with np.load(tmp_path / "str.npz") as z:
-        assert {"bend/times", "wave/times", "bend/node3_mesh0_prim0/positions"} <= set(z.files)
-        assert json.loads(z["manifest"].item())["clips"] == ["bend", "wave"]
-
-
-def test_a_failure_midway_through_a_streamed_npz_leaves_nothing(tmp_path, monkeypatch):
-    job = Bake(gltfbake.load(ARM), animation="bend", times=np.linspace(0, 1, 40))
-    real = job.frames
-    calls = []
-
-    def frames(s, e, **kw):
-        calls.append(s)
-        if len(calls) == 2:
-            raise RuntimeError("disk on fire")
-        return real(s, e, **kw)
-
-    monkeypatch.setattr(job, "frames", frames)
-    monkeypatch.setattr("gltfbake.engine.frames.CHUNK_BYTES", 1)  # one frame per chunk
-    with pytest.raises(RuntimeError):
-        write(job, tmp_path / "out.npz")
-    assert os.listdir(tmp_path) == []
