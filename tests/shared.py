@@ -7,6 +7,7 @@ Set GLTFBAKE_SHARED to point elsewhere.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import signal
 import sys
@@ -89,13 +90,24 @@ def require_shared() -> str:
     return path
 
 
+@functools.cache
+def reader(folder: str):
+    """The ``read_ref.py`` module that ships in ``folder`` (the references', the baker's), imported
+    from its file: nothing is added to sys.path."""
+    import importlib.util
+
+    path = os.path.join(folder, "read_ref.py")
+    spec = importlib.util.spec_from_file_location(f"read_ref_{abs(hash(path))}", path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def read_ref(case: str) -> dict:
     """A three.js reference bake, e.g. ``read_ref("Fox/anim0")``, via shared/reference/read_ref.py."""
     ref = os.path.join(require_shared(), "reference")
-    if ref not in sys.path:
-        sys.path.insert(0, ref)
-    import read_ref as rr  # noqa: E402  (the reader that ships with the references)
-
+    rr = reader(ref)
     return rr.read_ref(os.path.join(ref, case)), rr.read_manifest(os.path.join(ref, case))
 
 

@@ -10,7 +10,7 @@ import pytest
 import gltfbake
 from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 from gltfbake.samples import quat_axis_angle
-from shared import shared_dir
+from shared import reader, shared_dir
 from tools import three_bake_dir
 
 
@@ -106,15 +106,14 @@ def test_complex_rig_matches_threejs(tmp_path, clip):
     res = gltfbake.bake(asset, animation=clip, fps=30).result()
     assert len(res.primitives) == 4  # two skinned primitives, the prop at two nodes
     import subprocess
-    import sys
 
     folder = three_bake_dir()
     out = tmp_path / "three"
     index = asset.animation_names.index(clip)
     subprocess.run(["node", os.path.join(folder, "bake.mjs"), str(src), "--fps", "30", "--animation", str(index),
                     "--all-influences", "--no-normals", "--quiet", "--out", str(out)], check=True, capture_output=True)
-    sys.path.insert(0, folder)
-    from read_ref import read_manifest, read_ref
+    rr = reader(folder)
+    read_manifest, read_ref = rr.read_manifest, rr.read_ref
 
     ref = read_ref(str(out))
     assert set(ref) == set(res.primitives)

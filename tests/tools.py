@@ -11,7 +11,7 @@ import subprocess
 
 import pytest
 
-from shared import REPO, require_shared
+from shared import REPO, reader, require_shared
 
 NODE_DIR = os.path.join(REPO, "tests", "node")
 CACHE = os.path.join(REPO, ".cache")
@@ -52,29 +52,20 @@ def three_bake_dir() -> str:
 
 def three_bake(path, out_dir, times, animation=0, normals=False) -> dict:
     """Positions three.js computes for ``path`` at ``times``: {key: [F, V, 3]}."""
-    import sys
-
     folder = three_bake_dir()
     cmd = ["node", os.path.join(folder, "bake.mjs"), str(path), "--times", ",".join(repr(float(t)) for t in times),
            "--animation", str(animation), "--out", str(out_dir), "--quiet"]
     if not normals:
         cmd.append("--no-normals")
     subprocess.run(cmd, check=True, capture_output=True, timeout=600)
-    sys.path.insert(0, folder)
-    from read_ref import read_ref
-
-    return {k: v["positions"] for k, v in read_ref(str(out_dir)).items()}
+    return {k: v["positions"] for k, v in reader(folder).read_ref(str(out_dir)).items()}
 
 
 def three_bake_normals(path, out_dir, times, animation=0) -> dict:
     """Normals three.js computes for ``path`` at ``times`` (its morph and skinning path): {key: [F, V, 3]}."""
-    import sys
-
     three_bake(path, out_dir, times, animation=animation, normals=True)
-    sys.path.insert(0, three_bake_dir())
-    from read_ref import read_ref
-
-    return {k: v["normals"] for k, v in read_ref(str(out_dir)).items() if v.get("normals") is not None}
+    return {k: v["normals"] for k, v in reader(three_bake_dir()).read_ref(str(out_dir)).items()
+            if v.get("normals") is not None}
 
 
 CHROMIUM_FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu-sandbox", "--use-angle=swiftshader",
