@@ -56,9 +56,9 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         frames = info.frames  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info.bakes[0][1].prims)
         click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frames, {prims} primitive(s)", err=True)
-        compact = compact_line(info)
-        if compact:
-            click.echo(compact, err=True)
+        replay = replay_line(info)
+        if replay:
+            click.echo(replay, err=True)
 
 
 def detail_lines(info) -> list:
@@ -76,6 +76,27 @@ def detail_lines(info) -> list:
             lines.append(f"  {pr.key}: {i.vertex_count} vertices, {i.triangle_count} triangles, {kind}{morph}, "
                          f"normals {i.normals}")
     return lines
+
+
+def replay_line(info) -> str | None:
+    """The compact or skinned replay's report, if the output is one."""
+    return compact_line(info) if info.compact is not None else skin_line(info)
+
+
+def skin_line(info) -> str | None:
+    """The skinned replay's report (skins, joints, measured errors, size, fit time), if it is one."""
+    skin = info.skin
+    if skin is None:
+        return None
+    exact = skin.exact_bytes
+    versus = (f" = {info.bytes / exact:.0%} of the exact morph replay ({size_text(exact)})" if exact
+              else " (the exact replay's size is not computed for bakes this large)")
+    normals = ("no normals; " if skin.max_normal_error_degrees is None else
+               f"normals within {skin.max_normal_error_degrees:.2f} degrees; ")
+    bound = "" if skin.tolerance is None else f" (tolerance {skin.tolerance:g})"
+    return (f"skinned replay: {skin.skins} skin(s), {max(skin.joints.values(), default=0)} joints at most, 4 influences; "
+            f"largest error {skin.max_position_error:.3g} of the diagonal{bound}, RMS {skin.rms_position_error:.3g}; "
+            f"{normals}fitted in {skin.fit_seconds:.2f} s; {size_text(info.bytes)}{versus}")
 
 
 def compact_line(info) -> str | None:

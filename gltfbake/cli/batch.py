@@ -45,9 +45,9 @@ def _job(args):
 
 
 def _bake(input, output, kwargs, job) -> tuple:
-    """(bytes written, the lines bake would report: -v's and the compact replay's)."""
+    """(bytes written, the lines bake would report: -v's and the compact or skinned replay's)."""
     from .pipeline import bake_file
-    from .bake import compact_line, detail_lines
+    from .bake import detail_lines, replay_line
     from .progress import Progress
 
     bar = Progress(enabled=False if job["quiet"] else job["progress"], label=f"baking {input}")
@@ -56,7 +56,7 @@ def _bake(input, output, kwargs, job) -> tuple:
     finally:
         bar.close()
     lines = [] if job["quiet"] else detail_lines(info) if job["verbose"] else []
-    compact = None if job["quiet"] else compact_line(info)
+    compact = None if job["quiet"] else replay_line(info)
     return info.bytes, lines + ([compact] if compact else [])
 
 

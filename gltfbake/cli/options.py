@@ -85,12 +85,17 @@ BAKE_OPTIONS = [
     click.option("--compress", is_flag=True, help="NPZ output: deflate the members (smaller, slower)."),
     click.option("--tolerance", type=Finite(0, open_min=True), default=WRITE.tolerance,
                  help="glTF output: a compact replay within this fraction of each primitive's bounding-box "
-                      "diagonal at every baked time (fewer frames, a shared basis, 16-bit targets).  "
+                      "diagonal at every baked time (fewer frames, a shared basis, 16-bit targets); with "
+                      "--replay skin, the largest error the skin fit may have (else refused).  "
                       "[default: the exact replay]"),
     click.option("--basis", default=WRITE.basis, metavar="auto|global|frames|K",
                  help="Compact replays: the smallest file, each region of a mesh with its own basis (auto); "
                       "one basis per primitive, the fewest targets (global); one target per kept frame (frames); "
                       "or one basis of K targets."),
+    click.option("--replay", type=click.Choice(["morph", "skin"]), default=WRITE.replay,
+                 help="glTF output: morph targets (exact, or compact with --tolerance), or a skin of at most 4 "
+                      "influences per vertex on the source's joints, its weights fitted to every baked frame "
+                      "(the error measured and reported)."),
     click.option("--vat-width", type=click.IntRange(1, 16384), default=WRITE.vat_width,
                  help="VAT output: texels per row.  [default: the smallest power of two that holds a frame's "
                       "vertices, at most 8192]"),
@@ -132,6 +137,7 @@ def bake_kwargs(o: dict) -> dict:
                 write=WriteOptions(format=o["fmt"], all_animations=o["all_animations"],
                                    interpolation=o["interpolation"], frame_start=o["frame_start"],
                                    compress=o["compress"], tolerance=o["tolerance"], basis=_basis(o["basis"]),
+                                   replay=o["replay"],
                                    vat_width=o["vat_width"], vat_encoding=o["vat_encoding"]))
 
 
@@ -154,7 +160,7 @@ def refuse_idle(ctx, formats, kwargs: dict) -> None:
     kwargs["bake"].time_spec()  # refuses what explicit or key times would ignore
     times_from = next((n for n in ("times", "frames", "keys") if n in names), None)
     for fmt in sorted(set(formats)):
-        check_options(fmt, names)
+        check_options(fmt, names, o["replay"])
         check_frame_rate(fmt, "fps" in names, times_from)
     refuse_with_quiet(ctx)
 

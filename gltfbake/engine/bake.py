@@ -17,7 +17,7 @@ from ..skin import skinning
 from .options import BakeOptions
 from . import plan as plans
 from .budget import WORLD_CACHE_BYTES, Budget, check_size
-from .frames import FrameSource, normal_rows
+from .frames import FrameSource, Skeleton, normal_rows
 from .result import BakedPrimitive, BakeResult
 from .strategy import mirrored, strategy
 
@@ -58,6 +58,27 @@ def resolve_times(asset, clip, options: BakeOptions) -> tuple:
         if options.times is not None:
             raise
         raise asset.doc.error(str(exc), None if clip is None else f"/animations/{clip.index}") from None
+
+
+def _skeleton(asset, pr, plan, space: str) -> Skeleton:
+    """A primitive's :class:`Skeleton` (see :meth:`Bake.skeletons`)."""
+    k = plan.kernel
+    rest = np.array(k.points[:, :3], np.float64)
+    normals = None if k.normals is None else np.array(k.normals, np.float64)
+    if plan.rest_weights is not None and k.morph_points is not None:
+        rest += np.tensordot(plan.rest_weights, k.morph_points, axes=1)
+        if normals is not None and k.morph_normals is not None:
+            normals = skinning.normalise_rows(normals + np.tensordot(plan.rest_weights, k.morph_normals, axes=1))
+    inst = pr.inst
+    if plan.skinned:
+        nodes = np.asarray(plan.joint_nodes, np.intp)
+        group: tuple = ("skin", pr.info.skin) + ((inst.node, inst.instance) if space == "local" else ())
+        ibm = np.asarray(plan.ibm, np.float64)
+    else:
+        nodes, group, ibm = np.array([inst.node], np.intp), ("node", inst.node, inst.instance), np.eye(4)[None]
+    names = tuple(asset.gltf.nodes[int(n)].name or f"node{int(n)}" for n in nodes)
+    return Skeleton(group, nodes, names, ibm, np.asarray(k.joints, np.intp), np.asarray(k.weights, np.float64), rest,
+                    normals)
 
 
 class Bake(FrameSource):
@@ -175,6 +196,30 @@ class Bake(FrameSource):
                 _check_finite(self.asset.doc, pr.key, t, None, nrm)
         elif self.normals and pr.flat:  # face normals of finite (huge) positions can still overflow
             _check_finite(self.asset.doc, pr.key, t, None, nrm)
+
+    def skeletons(self) -> dict:
+        """{key: :class:`~gltfbake.engine.frames.Skeleton`}: what moves each primitive."""
+        return {pr.key: _skeleton(self.asset, pr, plan, self.space) for pr, plan in zip(self.prims, self._plans)}
+
+    def joint_worlds(self, start: int = 0, stop: int | None = None) -> dict:
+        """{key: [f, J, 4, 4] float64}: the joints' transforms in the bake's space at frames
+        ``start:stop`` (the bake's joint matrices are these times the inverse binds)."""
+        stop = len(self.times) if stop is None else stop
+        t = self.times[start:stop]
+        world = self._world(start, stop)
+        out = {}
+        for pr, plan in zip(self.prims, self._plans):
+            node_world = world[:, pr.inst.node]
+            if plan.instance_matrix is not None:
+                node_world = node_world @ plan.instance_matrix
+            if plan.skinned:
+                mats = world[:, plan.joint_nodes]
+                if self.space == "local":
+                    mats = _inverse(self.asset.doc, node_world, pr.inst.node, t)[:, None] @ mats
+            else:
+                mats = self._joint_matrices(pr, plan, world, node_world, t)
+            out[pr.key] = np.array(mats, np.float64)
+        return out
 
     def reordered(self, orders: dict) -> Bake:
         """This bake with the vertices of the primitives ``orders`` names ({key: vertex order

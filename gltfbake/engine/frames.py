@@ -13,7 +13,10 @@ already in memory); writers cannot tell them apart and do not need to.  What a w
 - :meth:`FrameSource.chunks` (``(start, stop, {key: (positions, normals)})`` over the bake),
   :meth:`FrameSource.frames` (one span into caller-owned buffers),
   :meth:`FrameSource.reordered` (the same frames in another vertex order, for the compact replay)
-  and ``result()`` (every frame in memory, for formats written whole).
+  and ``result()`` (every frame in memory, for formats written whole);
+- :meth:`FrameSource.skeletons` and :meth:`FrameSource.joint_worlds` (what moves each
+  primitive: its joints, their inverse binds and influences, and the joints' transforms at any
+  span of frames), for the skinned replay.
 
 The NPZ writer writes a result's arrays as they are (no copy); every other writer reads frames
 only through the calls above.
@@ -82,6 +85,29 @@ class Primitive:
         return self.geom.primitive
 
 
+@dataclass(frozen=True)
+class Skeleton:
+    """What moves one baked primitive, as the bake skins it (a rigid primitive is one joint,
+    its node, with weight 1 and an identity inverse bind).
+
+    ``group``: primitives with equal groups have the same joint transforms at every frame (the
+    same skin in world space), so a replay can share their joints; ``joint_nodes`` [J] the
+    source's joint nodes and ``names`` theirs; ``inverse_binds`` [J, 4, 4] float64;
+    ``joints``/``weights`` [V, I] the influences (slots into ``joint_nodes``, weights summing
+    to one); ``rest`` [V, 3] float64 the positions the joints move (the bind pose with the
+    rest morph weights), ``rest_normals`` [V, 3] likewise (None without normals, or for a
+    flat primitive)."""
+
+    group: tuple
+    joint_nodes: np.ndarray
+    names: tuple
+    inverse_binds: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    rest: np.ndarray
+    rest_normals: np.ndarray | None
+
+
 def normal_rows(geom) -> int:
     """Rows of a primitive's normals per frame: one per vertex, or one per triangle where the
     primitive has no NORMAL (flat normals cannot be shared by vertices)."""
@@ -114,6 +140,16 @@ class FrameSource:
     def reordered(self, orders: dict) -> FrameSource:
         """The same frames with the vertices of the primitives ``orders`` names ({key: vertex
         order [V]}) in that order (triangles renumbered to match)."""
+        raise NotImplementedError
+
+    def skeletons(self) -> dict:
+        """{key: :class:`Skeleton`} of every primitive, in the vertex order of its frames."""
+        raise NotImplementedError
+
+    def joint_worlds(self, start: int = 0, stop: int | None = None) -> dict:
+        """{key: [f, J, 4, 4] float64}: each joint's transform in the bake's space (world, or
+        the primitive's node's for ``space="local"``) at frames ``start:stop``; a joint matrix
+        of the bake is this times the joint's inverse bind."""
         raise NotImplementedError
 
     def chunk_frames(self, at_most: int | None = None) -> int:

@@ -96,8 +96,12 @@ class WriteOptions:
     compress: bool = False  # npz
     tolerance: float | None = None  # glb / gltf: a compact replay within this of the diagonal
     basis: str = "auto"  # compact replays: auto (regions), global, frames or a number of targets
+    replay: str = "morph"  # glb / gltf: "morph" (targets: exact, or compact with tolerance) or "skin" (4 influences)
     vat_width: int | None = None  # vat: texels per row (None: the smallest power of two that fits, <= 8192)
     vat_encoding: str = "png16"  # vat: png16 (smaller and more precise than float16: README), float16 / float32 (EXR)
+
+    def __post_init__(self):
+        _choice("replay", self.replay, ("morph", "skin"))
 
     def replace(self, **overrides) -> WriteOptions:
         """A copy with ``overrides`` (field names) changed."""

@@ -93,6 +93,20 @@ class BakeResult(FrameSource):
             out[pr.key] = (pos, nrm)
         return out
 
+    def _bake(self):
+        if self._source is None or any(a is not b for a, b in zip(self.prims, self._source.prims)):
+            raise TypeError("this BakeResult's primitives are not its bake's (made by gltfbake.bake(...).result(), "
+                            "not reordered): a skinned replay needs the bake's skeletons")
+        return self._source
+
+    def skeletons(self) -> dict:
+        """The bake's skeletons (:meth:`~gltfbake.engine.bake.Bake.skeletons`)."""
+        return self._bake().skeletons()
+
+    def joint_worlds(self, start: int = 0, stop: int | None = None) -> dict:
+        """The bake's joint transforms (:meth:`~gltfbake.engine.bake.Bake.joint_worlds`)."""
+        return self._bake().joint_worlds(start, stop)
+
     def result(self) -> BakeResult:
         """Itself: every frame is already in memory."""
         return self

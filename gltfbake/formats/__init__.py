@@ -100,6 +100,57 @@ class CompactReport:
                 "max_normal_error_degrees": self.max_normal_error_degrees or 0.0, "exact_bytes": self.exact_bytes}
 
 
+@dataclass(frozen=True)
+class SkinReport:
+    """What a skinned glTF replay (``replay="skin"``) fitted and measured; :meth:`to_json` is
+    the ``asset.extras.gltfbake.skin`` object of the file.
+
+    Attributes
+    ----------
+    fit : str
+        "refit": the source's joints kept, each vertex's (at most four) weights solved.
+    tolerance : float or None
+        The bound asked for (a fraction of each primitive's bounding-box diagonal), if any.
+    skins : int
+        Skins written (primitives moved by the same joints share one).
+    joints : dict of str to int
+        Joints of each primitive's skin, per primitive key.
+    max_position_error : float
+        Largest position error over every baked frame and vertex, relative to the primitive's
+        diagonal, as glTF's skinning plays the file's own (float32) keys, binds and weights.
+    rms_position_error : float
+        The root mean square of the same distances over every primitive, frame and vertex,
+        relative to the diagonal (the largest primitive's ratio).
+    max_normal_error_degrees : float or None
+        Largest angle between the skinned normals (inverse-transpose rule) and the bake's;
+        None when no primitive has normals.
+    errors : dict of str to float
+        Each primitive's largest position error, relative to its diagonal.
+    exact_bytes : int or None
+        The exact morph replay's size, or None for bakes past the size up to which it is computed.
+    fit_seconds : float
+        Time spent fitting and measuring (not writing).
+    """
+
+    fit: str
+    tolerance: float | None
+    skins: int
+    joints: dict
+    max_position_error: float
+    rms_position_error: float
+    max_normal_error_degrees: float | None
+    errors: dict
+    exact_bytes: int | None
+    fit_seconds: float
+
+    def to_json(self) -> dict:
+        """The report as the file's extras hold it (a normal error of 0 without normals)."""
+        return {"fit": self.fit, "tolerance": self.tolerance, "skins": self.skins, "joints": dict(self.joints),
+                "max_position_error": self.max_position_error, "rms_position_error": self.rms_position_error,
+                "max_normal_error_degrees": self.max_normal_error_degrees or 0.0, "errors": dict(self.errors),
+                "exact_bytes": self.exact_bytes, "fit_seconds": self.fit_seconds}
+
+
 @dataclass
 class WriteReport:
     """What a writer wrote.
@@ -117,6 +168,8 @@ class WriteReport:
         A compact glTF replay's report; None for every other output.
     accessors : TargetAccessors or None
         The exact glTF replay's position targets by accessor kind; None for other outputs.
+    skin : SkinReport or None
+        A skinned glTF replay's report; None for every other output.
     bakes : list of (str or None, Bake)
         The (clip label, bake) pairs written, set by :func:`gltfbake.cli.pipeline.bake_file`
         (empty from the writers themselves).
@@ -127,6 +180,7 @@ class WriteReport:
     frames: int
     compact: CompactReport | None = None
     accessors: TargetAccessors | None = None
+    skin: SkinReport | None = None
     bakes: list = field(default_factory=list)
 
 
@@ -144,8 +198,8 @@ class Writer:
 
 WRITERS = {
     "npz": Writer(False, ("compress", "normals"), "npz", "write_npz"),
-    "glb": Writer(False, ("interpolation", "normals", "tolerance", "basis"), "gltf", "write_glb"),
-    "gltf": Writer(False, ("interpolation", "normals", "tolerance", "basis"), "gltf", "write_gltf"),
+    "glb": Writer(False, ("interpolation", "normals", "tolerance", "basis", "replay"), "gltf", "write_glb"),
+    "gltf": Writer(False, ("interpolation", "normals", "tolerance", "basis", "replay"), "gltf", "write_gltf"),
     "obj": Writer(True, ("frame_start", "normals"), "obj", "write_obj"),
     "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2", frame_rate=True),
     "mdd": Writer(True, (), "mdd", "write_mdd"),
@@ -159,9 +213,10 @@ FOLDER_FORMATS = tuple(f for f, w in WRITERS.items() if w.folder)  # replaced wh
 FORMAT_OPTIONS = tuple(sorted({o for w in WRITERS.values() for o in w.options} - {"normals"}))
 
 
-def check_options(fmt: str, given) -> None:
+def check_options(fmt: str, given, replay: str = "morph") -> None:
     """Refuse, naming it, a format option among ``given`` (the parameters a caller set) that
-    ``fmt`` does not take, or that does nothing without another: it would be ignored."""
+    ``fmt`` does not take, or that does nothing without another (or with ``replay``, the
+    replay asked for): it would be ignored."""
     for name in sorted(given):
         if name in FORMAT_OPTIONS and name not in WRITERS[fmt].options:
             takers = ", ".join(f for f, w in WRITERS.items() if name in w.options)
@@ -169,6 +224,8 @@ def check_options(fmt: str, given) -> None:
                                  fmt=fmt, takers=takers)
     if "basis" in given and "tolerance" not in given:
         raise ParameterError("{basis} does nothing without {tolerance}: it shapes compact replays", "basis")
+    if "basis" in given and replay == "skin":
+        raise ParameterError("{basis} does nothing with {replay} skin: it shapes compact morph replays", "basis")
 
 
 def check_frame_rate(fmt: str, fps_given: bool, times_from: str | None) -> None:

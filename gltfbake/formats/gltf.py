@@ -163,14 +163,14 @@ class Materials:
         return self.img[index]
 
 
-def _clip_name(label, bake) -> str:
+def clip_name(label, bake) -> str:
     """The replay animation's name: the clip's label (several clips), else the clip's own name."""
     clip = bake.clip
     return label or (clip.name if clip is not None and clip.name else "bake" if clip is None else
                      f"animation{clip.index}")
 
 
-def _check_times(bakes) -> None:
+def check_times(bakes) -> None:
     for _, bake in bakes:
         with np.errstate(over="ignore"):
             keys = np.asarray(bake.times, np.float32)
@@ -249,7 +249,7 @@ def _animations(b: GltfBuilder, bakes, mesh_nodes, total: int, interpolation: st
         offset += f
         sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
                    "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
-        b.add("animations", {"name": _clip_name(label, bake), "samplers": [sampler],
+        b.add("animations", {"name": clip_name(label, bake), "samplers": [sampler],
                              "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
                                           for n in mesh_nodes]})
 
@@ -263,7 +263,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
         bakes = [(None, bakes)]
     if interpolation not in ("linear", "step"):
         raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
-    _check_times(bakes)
+    check_times(bakes)
     first = bakes[0][1]
     asset = first.asset
     b = GltfBuilder(generator=f"gltfbake {__version__}")
@@ -279,7 +279,7 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
         b.gltf["extensionsUsed"] = used
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
-                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                              "clips": [{"name": clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)}
                                                         for label, bk in bakes]}}
     return b, TargetAccessors(**stats)
@@ -349,7 +349,7 @@ def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> N
             samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
         if samplers:
-            b.add("animations", {"name": _clip_name(label, bake), "samplers": samplers, "channels": channels})
+            b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 
 
 def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True
@@ -360,7 +360,7 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
 
     if not isinstance(bakes, list):
         bakes = [(None, bakes)]
-    _check_times(bakes)
+    check_times(bakes)
     first = bakes[0][1]
     asset = first.asset
     p = plan(bakes, tolerance, basis, normals)
@@ -380,11 +380,11 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
         regions={pr.key: len(p.prims[pr.key].regions) for pr in first.prims}, quantised=quantised,
         position_targets=counts, normal_targets=_normal_counts(p, first.prims), max_position_error=p.max_error,
         max_normal_error_degrees=p.max_normal_error if p.normals else None,
-        exact_bytes=_exact_size(bakes, "linear", normals))
+        exact_bytes=exact_size(bakes, "linear", normals))
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
                                               "frames": int(len(p.times)), "compact": report.to_json(),
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
-                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                              "clips": [{"name": clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)} for label, bk in bakes]}}
     return b, report
 
@@ -401,7 +401,7 @@ def _normal_counts(p: CompactPlan, prims) -> dict:
 EXACT_SIZE_LIMIT = 20_000_000  # vertex-frames up to which the exact replay is built to report its size
 
 
-def _exact_size(bakes, interpolation, normals) -> int | None:
+def exact_size(bakes, interpolation, normals) -> int | None:
     """The exact replay's size in bytes (built in memory, not written), or None past the limit."""
     items = bakes if isinstance(bakes, list) else [(None, bakes)]
     work = sum(len(bk.times) * sum(pr.geom.vertex_count for pr in bk.prims) for _, bk in items)
@@ -412,18 +412,26 @@ def _exact_size(bakes, interpolation, normals) -> int | None:
 
 
 def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True, tolerance: float | None = None,
-              basis="auto") -> WriteReport:
+              basis="auto", replay: str = "morph") -> WriteReport:
     """The replay as one binary .glb."""
     return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals, tolerance=tolerance,
-                      basis=basis)
+                      basis=basis, replay=replay)
 
 
 def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True,
-               tolerance: float | None = None, basis="auto") -> WriteReport:
+               tolerance: float | None = None, basis="auto", replay: str = "morph") -> WriteReport:
     """The replay as a .gltf with its .bin beside it (``binary``: as one .glb); with
-    ``tolerance``, the compact replay (:func:`build_compact_document`)."""
-    compact, accessors = None, None
-    if tolerance is None:
+    ``tolerance``, the compact replay (:func:`build_compact_document`); with ``replay="skin"``,
+    the skinned replay (:func:`gltfbake.formats.skin.build_skin_document`, within ``tolerance``
+    if given)."""
+    compact, accessors, skin = None, None, None
+    if replay not in ("morph", "skin"):
+        raise UsageError(f"replay must be 'morph' or 'skin', not {replay!r}")
+    if replay == "skin":
+        from .skin import build_skin_document
+
+        b, skin = build_skin_document(bakes, tolerance, interpolation, normals)
+    elif tolerance is None:
         b, accessors = build_document(bakes, interpolation, normals)
     else:
         if interpolation != "linear":
@@ -446,4 +454,4 @@ def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear",
             fh.write("\n")
         files = [path, bin_path]
     return WriteReport(files, sum(os.path.getsize(pending_path(p)) for p in files), total_frames, compact=compact,
-                       accessors=accessors)
+                       accessors=accessors, skin=skin)

@@ -1,0 +1,194 @@
+"""glTF / GLB output that replays the bake as a standard skin (``replay="skin"``): at most four
+influences per vertex, which every engine's linear blend skinning plays.
+
+Per group of primitives moved by the same joints (one source skin in world space; a rigid
+primitive is one joint, its node): a root node holding one node per source joint, whose TRS is
+animated at the baked times (one animation per clip; LINEAR, or STEP), and one skin over them
+with the source's inverse bind matrices.  Per primitive: one mesh at a root node with that skin,
+POSITION/NORMAL the rest pose, JOINTS_0 (unsigned byte, or short past 256 joints) and WEIGHTS_0
+(float, summing to one), and the attributes, indices and materials the morph replay carries over.
+The weights are solved by :mod:`gltfbake.compact.skinfit` against the joint matrices the file's
+own float32 keys make, and the error is measured the same way at every baked frame and vertex.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import __version__
+from ..compact import skinfit
+from ..errors import ParameterError, UsageError
+from ..gltf.builder import GltfBuilder
+from ..gltf.spec import ARRAY_BUFFER
+from . import SkinReport
+from .gltf import Materials, check_times, clip_name, exact_size, replay_mesh
+
+
+def _clips(bakes) -> list:
+    return bakes if isinstance(bakes, list) else [(None, bakes)]
+
+
+def _tracks(bakes, skeletons: dict, groups: dict) -> dict:
+    """{group: (translations [F, J, 3], rotations [F, J, 4], scales [F, J, 3]) float32} of every
+    clip's frames one after the other: each joint's transform in the bake's space as TRS."""
+    out = {}
+    for g, keys in groups.items():
+        parts = []
+        for _, bake in bakes:
+            step = max(1, bake.chunk_frames())
+            for s in range(0, len(bake.times), step):
+                parts.append(bake.joint_worlds(s, min(len(bake.times), s + step))[keys[0]])
+        t, q, sc = skinfit.trs(np.concatenate(parts))
+        out[g] = (t, skinfit.continuous(q).astype(np.float32), sc)
+    return out
+
+
+def _passes(bakes, each) -> None:
+    """Call ``each(offset, primitive, joint slice, frames)`` for every chunk of every clip's frames."""
+    offset = 0
+    for _, bake in bakes:
+        for s, e, frames in bake.chunks(bake.chunk_frames()):
+            for pr in bake.prims:
+                each(offset, pr, slice(offset + s, offset + e), frames[pr.key])
+        offset += len(bake.times)
+
+
+def fit(bakes, skeletons: dict, groups: dict, play: dict) -> tuple[dict, dict]:
+    """({key: (joints [V, 4], weights [V, 4])}, {key: :class:`~gltfbake.compact.skinfit.Measure`}):
+    the weights solved over every baked frame, then measured at every frame and vertex."""
+    group_of = {k: g for g, keys in groups.items() for k in keys}
+    eqs = {}
+    for key, sk in skeletons.items():
+        cand, valid = skinfit.candidates(sk.joints, sk.weights)
+        eqs[key] = skinfit.NormalEquations(_stored(sk.rest), cand, valid)
+    _passes(bakes, lambda off, pr, sl, fr: eqs[pr.key].add(play[group_of[pr.key]][sl], fr[0]))
+    fits, measures = {}, {}
+    for key, sk in skeletons.items():
+        joints, weights = eqs[key].solve()
+        fits[key] = (joints, weights)
+        normals = None if sk.rest_normals is None else _stored(sk.rest_normals)
+        measures[key] = skinfit.Measure(_stored(sk.rest), normals, joints, skinfit.stored_weights(weights))
+    eqs.clear()  # (the Gram matrices are the fit's largest arrays)
+
+    def measure(off, pr, sl, fr):
+        measures[pr.key].add(play[group_of[pr.key]][sl], fr[0], None if pr.flat else fr[1])
+
+    _passes(bakes, measure)
+    return fits, measures
+
+
+def _stored(a: np.ndarray) -> np.ndarray:
+    """``a`` as the file stores it (float32), in float64."""
+    return np.asarray(a, np.float32).astype(np.float64)
+
+
+def _skeleton_nodes(b: GltfBuilder, sk, track) -> tuple[int, list]:
+    """(root node, joint nodes) of one group: its joints under one root, at their first pose."""
+    t, q, s = (a[0] for a in track)
+    joints = [b.node(name=sk.names[j], translation=t[j].tolist(), rotation=q[j].tolist(), scale=s[j].tolist())
+              for j in range(len(sk.joint_nodes))]
+    root = b.node(root=True, name="skeleton", children=joints)
+    return root, joints
+
+
+def _animations(b: GltfBuilder, bakes, groups: dict, tracks: dict, nodes: dict, interpolation: str) -> None:
+    """One animation per clip: each joint's translation, rotation and scale at the clip's times
+    (a channel whose every key in every clip is the node's own value is left out)."""
+    offset = 0
+    for label, bake in bakes:
+        f = len(bake.times)
+        times = None
+        samplers, channels = [], []
+        for g in groups:
+            for path, values in zip(("translation", "rotation", "scale"), tracks[g]):
+                moving = np.any(values != values[:1], axis=(0, 2))
+                for j in np.flatnonzero(moving):
+                    if times is None:
+                        times = b.accessor(np.asarray(bake.times, np.float32), minmax=True)
+                    samplers.append({"input": times, "output": b.accessor(np.ascontiguousarray(values[offset:offset + f, j])),
+                                     "interpolation": interpolation.upper()})
+                    channels.append({"sampler": len(samplers) - 1, "target": {"node": nodes[g][j], "path": path}})
+        offset += f
+        if samplers:
+            b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
+
+
+def _report(skeletons, groups, measures, tolerance, exact, seconds) -> SkinReport:
+    errors = {k: m.max_error for k, m in measures.items()}
+    angles = [m.max_angle for m in measures.values() if m.nrm is not None]
+    rms = max((m.rms_error for m in measures.values()), default=0.0)
+    return SkinReport(fit="refit", tolerance=tolerance, skins=len(groups),
+                      joints={k: len(sk.joint_nodes) for k, sk in skeletons.items()},
+                      max_position_error=max(errors.values(), default=0.0), rms_position_error=rms,
+                      max_normal_error_degrees=max(angles) if angles else None, errors=errors, exact_bytes=exact,
+                      fit_seconds=seconds)
+
+
+def check_tolerance(tolerance) -> None:
+    if tolerance is not None and not (isinstance(tolerance, (int, float)) and np.isfinite(tolerance) and tolerance > 0):
+        raise ParameterError("{tolerance} must be a positive fraction of the diagonal, not {value}", "tolerance",
+                             value=tolerance)
+
+
+def build_skin_document(bakes, tolerance: float | None = None, interpolation: str = "linear",
+                        normals: bool = True) -> tuple[GltfBuilder, SkinReport]:
+    """The skinned replay of ``bakes`` (a Bake, or [(label, Bake)] of one asset): the builder and
+    the fit's report.  With ``tolerance``, a fit whose measured error is larger is refused."""
+    bakes = _clips(bakes)
+    if interpolation not in ("linear", "step"):
+        raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
+    check_tolerance(tolerance)
+    check_times(bakes)
+    start = time.perf_counter()
+    first = bakes[0][1]
+    skeletons = first.skeletons()
+    groups: dict = {}
+    for key, sk in skeletons.items():
+        groups.setdefault(sk.group, []).append(key)
+    tracks = _tracks(bakes, skeletons, groups)
+    play = {}
+    for g, keys in groups.items():
+        t, q, s = tracks[g]
+        play[g] = skinfit.playback_matrices(t, q, s, skeletons[keys[0]].inverse_binds)
+    fits, measures = fit(bakes, skeletons, groups, play)
+    seconds = time.perf_counter() - start
+    worst = max(m.max_error for m in measures.values())
+    if tolerance is not None and worst > tolerance:
+        raise ParameterError("the skinned replay on the source's joints reaches {reached:.3g} of the diagonal at "
+                             "worst, more than {tolerance} {value:g}: raise it, or drop it to write the best fit "
+                             "with its error reported", "tolerance", reached=worst, value=tolerance)
+    report = _report(skeletons, groups, measures, tolerance, exact_size(bakes, interpolation, normals), seconds)
+    return _document(bakes, skeletons, groups, tracks, fits, interpolation, report), report
+
+
+def _document(bakes, skeletons, groups, tracks, fits, interpolation, report) -> GltfBuilder:
+    first = bakes[0][1]
+    asset = first.asset
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = Materials(asset, b)
+    skins, nodes = {}, {}
+    for g, keys in groups.items():
+        sk = skeletons[keys[0]]
+        root, nodes[g] = _skeleton_nodes(b, sk, tracks[g])
+        skins[g] = b.add("skins", {"joints": nodes[g], "skeleton": root,
+                                   "inverseBindMatrices": b.accessor(np.asarray(sk.inverse_binds, np.float32))})
+    for pr in first.prims:
+        sk = skeletons[pr.key]
+        joints, weights = fits[pr.key]
+        jtype = np.uint8 if len(sk.joint_nodes) <= 256 else np.uint16
+        attrs = {"JOINTS_0": b.accessor(joints.astype(jtype), type="VEC4", target=ARRAY_BUFFER, minmax=False),
+                 "WEIGHTS_0": b.accessor(skinfit.stored_weights(weights), target=ARRAY_BUFFER, minmax=False)}
+        base = (np.asarray(sk.rest, np.float32), None if sk.rest_normals is None else np.asarray(sk.rest_normals, np.float32))
+        node = replay_mesh(b, mats, pr, base, [], [], morph=False, attributes=attrs)
+        b.gltf["nodes"][node]["skin"] = skins[sk.group]
+    _animations(b, bakes, groups, tracks, nodes, interpolation)
+    used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
+    if used:
+        b.gltf["extensionsUsed"] = used
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
+                                              "frames": sum(len(bk.times) for _, bk in bakes), "skin": report.to_json(),
+                                              **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
+                                              "clips": [{"name": clip_name(label, bk), "times_rule": bk.rule,
+                                                         "frames": len(bk.times)} for label, bk in bakes]}}
+    return b
