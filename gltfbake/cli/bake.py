@@ -94,7 +94,8 @@ def skin_line(info) -> str | None:
     normals = ("no normals; " if skin.max_normal_error_degrees is None else
                f"normals within {skin.max_normal_error_degrees:.2f} degrees; ")
     bound = "" if skin.tolerance is None else f" (tolerance {skin.tolerance:g})"
-    return (f"skinned replay: {skin.skins} skin(s), {max(skin.joints.values(), default=0)} joints at most, 4 influences; "
+    return (f"skinned replay: {skin.skins} skin(s), {max(skin.joints.values(), default=0)} joint(s) at most, "
+            f"at most 4 influences per vertex; "
             f"largest error {skin.max_position_error:.3g} of the diagonal{bound}, RMS {skin.rms_position_error:.3g}; "
             f"{normals}fitted in {skin.fit_seconds:.2f} s; {size_text(info.bytes)}{versus}")
 
