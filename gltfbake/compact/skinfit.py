@@ -32,7 +32,7 @@ import numpy as np
 
 MAX_INFLUENCES = 4  # what every engine's linear blend skinning takes
 MAX_CANDIDATES = 8  # source influences a vertex's weights are chosen among (the largest)
-DESIGN_ELEMENTS = 1 << 22  # float64 elements of one block's design matrices [f, v, C, 3, 4]
+BLOCK_VERTICES = 2048  # vertices per block of the normal equations (fewer joints per block)
 SOLVE_ELEMENTS = 1 << 21  # float64 elements of one block's KKT systems [v, supports, k + 1, k + 1]
 
 
@@ -138,34 +138,52 @@ def candidates(joints: np.ndarray, weights: np.ndarray, limit: int = MAX_CANDIDA
 
 
 class NormalEquations:
-    """The least-squares problem of every vertex's weights, summed over frames: Gram matrices
-    ``gram`` [V, C, C] of the candidates' motions, ``rhs`` [V, C] their products with the baked
-    positions and ``sq`` [V] the positions' squared norms (all float64)."""
+    """The least-squares problem of every vertex's weights, summed over frames.
+
+    A candidate's motion of vertex v is ``M_j(f) r`` (r: the homogeneous rest position), so the
+    Gram matrix of a vertex's candidates is ``r^T Q_jk r`` with ``Q = sum_f M_j^T M_k``, and their
+    products with the positions ``r . (sum_f M_j^T p(f))``.  Vertices are taken in blocks, each
+    over the joints its candidates name: per chunk of frames and block, two matrix products
+    (BLAS) accumulate the block's Q and the products with the positions; the Gram matrices are
+    made once, at :meth:`solve`."""
 
     def __init__(self, rest: np.ndarray, cand: np.ndarray, valid: np.ndarray):
         v, c = cand.shape
         self.rest_h = np.concatenate([np.asarray(rest, np.float64), np.ones((v, 1))], 1)
         self.cand, self.valid = cand, valid
-        self.gram, self.rhs, self.sq = np.zeros((v, c, c)), np.zeros((v, c)), np.zeros(v)
+        self.rhs, self.sq = np.zeros((v, c)), np.zeros(v)
+        self.blocks = []  # (start, stop, joints used, candidates as indices into them, Q [4U, 4U])
+        for s in range(0, v, BLOCK_VERTICES):
+            e = min(v, s + BLOCK_VERTICES)
+            used, local = np.unique(cand[s:e], return_inverse=True)
+            self.blocks.append((s, e, used, local.reshape(e - s, c), np.zeros((4 * len(used), 4 * len(used)))))
 
     def add(self, mats: np.ndarray, positions: np.ndarray) -> None:
         """Add frames: joint matrices [f, J, 4, 4] and the baked positions [f, V, 3] there."""
-        f, (v, c) = len(mats), self.cand.shape
-        rows = np.ascontiguousarray(mats[:, :, :3, :], np.float64)
-        step = max(1, DESIGN_ELEMENTS // max(1, f * c * 12))
-        for s in range(0, v, step):
-            e = min(v, s + step)
-            a = np.einsum("fvcij,vj->fvci", rows[:, self.cand[s:e]], self.rest_h[s:e])  # [f, v, C, 3]
-            a = a.transpose(1, 2, 0, 3).reshape(e - s, c, f * 3)
-            p = np.asarray(positions[:, s:e], np.float64).transpose(1, 0, 2).reshape(e - s, f * 3)
-            self.gram[s:e] += a @ a.transpose(0, 2, 1)
-            self.rhs[s:e] += (a @ p[:, :, None])[..., 0]
-            self.sq[s:e] += np.einsum("vi,vi->v", p, p)
+        f = len(mats)
+        rows = np.asarray(mats[:, :, :3, :], np.float64).transpose(0, 2, 1, 3)  # [f, 3, J, 4]
+        for s, e, used, local, q in self.blocks:
+            r = rows[:, :, used].reshape(3 * f, 4 * len(used))  # [(f, i), (j, k)]
+            q += r.T @ r
+            p = np.asarray(positions[:, s:e], np.float64).transpose(0, 2, 1).reshape(3 * f, e - s)  # [(f, i), v]
+            mp = (r.T @ p).reshape(len(used), 4, e - s)  # [j, k, v]
+            self.rhs[s:e] += np.einsum("vck,vk->vc", mp[local, :, np.arange(e - s)[:, None]], self.rest_h[s:e])
+            self.sq[s:e] += np.einsum("iv,iv->v", p, p)
+
+    def gram(self) -> np.ndarray:
+        """[V, C, C]: each vertex's Gram matrix of its candidates' motions over the frames added."""
+        v, c = self.cand.shape
+        out = np.zeros((v, c, c))
+        for s, e, used, local, q in self.blocks:
+            qv = q.reshape(len(used), 4, len(used), 4)[local[:, :, None], :, local[:, None, :], :]  # [v, C, C, 4, 4]
+            h = self.rest_h[s:e]
+            out[s:e] = np.einsum("vcdl,vl->vcd", np.einsum("vcdkl,vk->vcdl", qv, h), h)
+        return out
 
     def solve(self, influences: int = MAX_INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
         """(joints [V, influences] intp, weights [V, influences] float64): each vertex's best
         weights over every support of at most ``influences`` of its candidates, largest first."""
-        return solve_weights(self.gram, self.rhs, self.sq, self.cand, self.valid, influences)
+        return solve_weights(self.gram(), self.rhs, self.sq, self.cand, self.valid, influences)
 
 
 def _small_solve(h: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -257,51 +275,47 @@ def stored_weights(weights: np.ndarray) -> np.ndarray:
 class Measure:
     """The fit's error at every baked frame and vertex of one primitive: the largest and the
     RMS distance (relative to the diagonal of the baked positions' bounding box) and the
-    largest angle between its normals and the bake's (degrees)."""
+    largest angle between its normals and the bake's (degrees).  The fitted skin's frames are
+    skinned by the bake's own kernel (float64 products, normals by the inverse transpose)."""
 
-    def __init__(self, rest, rest_normals, joints, weights):
-        self.rest_h = np.concatenate([np.asarray(rest, np.float64), np.ones((len(rest), 1))], 1)
+    def __init__(self, rest, rest_normals, joints, weights, threads=None):
+        from ..skin import kernel
+
         self.nrm = None if rest_normals is None else np.asarray(rest_normals, np.float64)
-        self.joints, self.weights = joints, np.asarray(weights, np.float64)
+        self.plan = kernel.SkinPlan(joints, np.asarray(weights, np.float64), np.asarray(rest, np.float64), self.nrm,
+                                    dtype=np.float64)
+        self.threads = threads
         self.max_dist, self.sum_sq, self.count, self.max_angle = 0.0, 0.0, 0, 0.0
         self.lo, self.hi = np.full(3, np.inf), np.full(3, -np.inf)
 
-    def blend(self, mats: np.ndarray, s: int, e: int, points: np.ndarray) -> np.ndarray:
-        """``sum_k w_k mats[j_k] @ point`` [f, e - s, 3] of vertices ``s:e`` (``points`` [e - s, n],
-        ``mats`` [f, J, 3, n]), an influence at a time."""
-        out = np.zeros((len(mats), e - s, 3))
-        for k in range(self.joints.shape[1]):  # the (at most four) influence slots
-            out += np.einsum("fvij,vj,v->fvi", mats[:, self.joints[s:e, k]], points, self.weights[s:e, k])
-        return out
-
     def add(self, mats: np.ndarray, positions: np.ndarray, normals: np.ndarray | None) -> None:
         """Measure frames: joint matrices [f, J, 4, 4], the bake's positions and normals there."""
-        f, v = len(mats), len(self.rest_h)
-        rows = np.ascontiguousarray(mats[:, :, :3, :], np.float64)
-        inv_t, nrm = None, self.nrm
-        if normals is not None and nrm is not None:
-            with np.errstate(all="ignore"):
-                inv_t = np.swapaxes(np.linalg.pinv(mats[:, :, :3, :3]), -1, -2)
-        step = max(1, DESIGN_ELEMENTS // max(1, f * self.joints.shape[1] * 16))
-        for s in range(0, v, step):
-            e = min(v, s + step)
-            got = self.blend(rows, s, e, self.rest_h[s:e])
-            want = np.asarray(positions[:, s:e], np.float64)
-            self.lo = np.minimum(self.lo, want.reshape(-1, 3).min(axis=0, initial=np.inf))
-            self.hi = np.maximum(self.hi, want.reshape(-1, 3).max(axis=0, initial=-np.inf))
-            d2 = np.einsum("fvi,fvi->fv", got - want, got - want)
-            self.max_dist = max(self.max_dist, float(np.sqrt(d2.max(initial=0.0))))
-            self.sum_sq += float(d2.sum())
-            self.count += d2.size
-            if inv_t is not None and nrm is not None and normals is not None:
-                n = self.blend(inv_t, s, e, nrm[s:e])
-                n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
-                ref = np.asarray(normals[:, s:e], np.float64)
-                cos = np.einsum("fvi,fvi->fv", n, ref) / np.maximum(np.linalg.norm(ref, axis=-1), 1e-300)
-                live = np.linalg.norm(ref, axis=-1) > 0
-                if live.any():
-                    worst = float(np.degrees(np.arccos(np.clip(cos[live].min(), -1.0, 1.0))))
-                    self.max_angle = max(self.max_angle, worst)
+        from ..evaluate.transforms import normal_matrices
+        from ..skin import kernel
+
+        f, v = len(mats), self.plan.vertex_count
+        smooth = normals is not None and self.nrm is not None
+        got = np.empty((f, v, 3), np.float32)
+        got_n = np.empty((f, v, 3), np.float32) if smooth else None
+        with np.errstate(all="ignore"):
+            kernel.skin_frames(self.plan, mats, normal_matrices(mats) if smooth else None, None, got, got_n,
+                               threads=self.threads)
+        flat = np.asarray(positions, np.float32).reshape(f, -1)  # frames first: fast reductions
+        self.lo = np.minimum(self.lo, flat.min(axis=0).reshape(-1, 3).min(axis=0, initial=np.inf))
+        self.hi = np.maximum(self.hi, flat.max(axis=0).reshape(-1, 3).max(axis=0, initial=-np.inf))
+        d = got.astype(np.float64)
+        d -= positions
+        d2 = np.einsum("fvi,fvi->fv", d, d)
+        self.max_dist = max(self.max_dist, float(np.sqrt(d2.max(initial=0.0))))
+        self.sum_sq += float(d2.sum())
+        self.count += d2.size
+        if got_n is not None and normals is not None:
+            ref = np.asarray(normals, np.float64)
+            length = np.sqrt(np.einsum("fvi,fvi->fv", ref, ref) * np.einsum("fvi,fvi->fv", got_n, got_n, dtype=np.float64))
+            live = length > 0
+            if live.any():
+                cos = np.einsum("fvi,fvi->fv", got_n, ref)[live] / length[live]
+                self.max_angle = max(self.max_angle, float(np.degrees(np.arccos(np.clip(cos.min(), -1.0, 1.0)))))
 
     @property
     def diagonal(self) -> float:

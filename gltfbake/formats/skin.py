@@ -68,7 +68,8 @@ def fit(bakes, skeletons: dict, groups: dict, play: dict) -> tuple[dict, dict]:
         joints, weights = eqs[key].solve()
         fits[key] = (joints, weights)
         normals = None if sk.rest_normals is None else _stored(sk.rest_normals)
-        measures[key] = skinfit.Measure(_stored(sk.rest), normals, joints, skinfit.stored_weights(weights))
+        measures[key] = skinfit.Measure(_stored(sk.rest), normals, joints, skinfit.stored_weights(weights),
+                                        threads=bakes[0][1].threads)
     eqs.clear()  # (the Gram matrices are the fit's largest arrays)
 
     def measure(off, pr, sl, fr):
