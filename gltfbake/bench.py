@@ -87,9 +87,11 @@ class Results(TypedDict, total=False):
     end_to_end_positions_only: EndToEnd
     end_to_end_glb: EndToEnd
     end_to_end_compact: EndToEnd
+    end_to_end_skin: EndToEnd
     end_to_end_usd: EndToEnd
     end_to_end_vat: EndToEnd
     compact_against_exact: CompactAgainstExact
+    skin_against_exact: dict[str, Any]
     batch: dict[str, Any]
     three: dict[str, Any]
 
@@ -312,19 +314,24 @@ class _Benchmark:
                 "peak_rss_over_output": child_rss / (size / 2**20)}
 
     def compact_against_exact(self) -> None:
-        """The exact GLB replay and the compact one (``--tolerance 1e-3``), run in turn
-        ``repeat`` times: their ratio from the best of each (one run of each drifts too much on a
-        shared machine to compare)."""
-        exact, compact = [], []
+        """The exact GLB replay, the compact one (``--tolerance 1e-3``) and the skinned one
+        (``--replay skin``), run in turn ``repeat`` times: their ratios from the best of each (one
+        run of each drifts too much on a shared machine to compare)."""
+        exact, compact, skin = [], [], []
         for _ in range(max(1, self.repeat)):
             exact.append(self.end_to_end(suffix=".glb"))
             compact.append(self.end_to_end("--tolerance", "1e-3", suffix=".glb"))
+            skin.append(self.end_to_end("--replay", "skin", suffix=".glb"))
         best_e, best_c = (min(runs, key=lambda e: e["seconds"]) for runs in (exact, compact))
         self.res["end_to_end_glb"], self.res["end_to_end_compact"] = best_e, best_c
         te, tc = [e["seconds"] for e in exact], [e["seconds"] for e in compact]
         self.res["compact_against_exact"] = {
             "runs": len(exact), "exact_seconds": te, "compact_seconds": tc, "ratio_of_best": min(tc) / min(te),
             "ratio_of_medians": float(np.median(tc) / np.median(te))}
+        ts = [e["seconds"] for e in skin]
+        self.res["end_to_end_skin"] = min(skin, key=lambda e: e["seconds"])
+        self.res["skin_against_exact"] = {"runs": len(skin), "skin_seconds": ts, "ratio_of_best": min(ts) / min(te),
+                                          "ratio_of_medians": float(np.median(ts) / np.median(te))}
 
 
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
@@ -438,7 +445,8 @@ def format_table(r: Mapping[str, Any]) -> str:
     n = r["naive"]
     lines.append(f"naive per-frame, per-joint loop: {n['mvf_per_s']:.2f} M vf/s (timed on {n['frames_timed']} frames); "
                  f"kernel speed-up {n['speedup']:.0f}x")
-    extra = [r[k] for k in ("end_to_end_glb", "end_to_end_compact", "end_to_end_usd", "end_to_end_vat") if k in r]
+    extra = [r[k] for k in ("end_to_end_glb", "end_to_end_compact", "end_to_end_skin", "end_to_end_usd",
+                            "end_to_end_vat") if k in r]
     for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")
@@ -448,6 +456,11 @@ def format_table(r: Mapping[str, Any]) -> str:
                      f"{c['ratio_of_best']:.2f}x from the best, {c['ratio_of_medians']:.2f}x from the medians "
                      f"(exact {', '.join(f'{x:.2f}' for x in c['exact_seconds'])} s; "
                      f"compact {', '.join(f'{x:.2f}' for x in c['compact_seconds'])} s)")
+    if "skin_against_exact" in r:
+        k = r["skin_against_exact"]
+        lines.append(f"skinned replay against the exact one, {k['runs']} runs of each in turn (best above): "
+                     f"{k['ratio_of_best']:.2f}x from the best, {k['ratio_of_medians']:.2f}x from the medians "
+                     f"(skin {', '.join(f'{x:.2f}' for x in k['skin_seconds'])} s)")
     if "preview" in r:
         pv = r["preview"]
         lines.append(f"preview: one frame of {pv['triangles']} triangles at {pv['size']} in {pv['seconds']:.3f} s "

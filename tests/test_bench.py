@@ -19,5 +19,6 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     for stage in STAGES:
         assert any(line.startswith(stage) for line in lines), stage
     for figure in ("naive per-frame, per-joint loop", "end to end `gltfbake bake rig.glb", "compact replay against",
+                   "skinned replay against", "--replay skin",
                    "write bandwidth", "preview: one frame"):
         assert figure in text, figure
