@@ -341,3 +341,70 @@ def test_the_api_takes_the_replay_and_refuses_what_is_not_one(tmp_path):
         gltfbake.write(job, tmp_path / "x.glb", replay="skin", tolerance=float("inf"))
     assert not (tmp_path / "x.glb").exists()
     clean(tmp_path / "arm.glb")
+
+
+def test_a_decomposition_replays_morph_targets_with_new_bones(tmp_path):
+    """AnimatedMorphCube (morph targets only: its 24 vertices are 8 corners of 3) on 8 bones:
+    exact, as the independent player plays it, and clean for the validator."""
+    if not shared_dir():
+        pytest.skip("../shared (the third-party assets) is not beside this clone")
+    cube = asset_file("AnimatedMorphCube")
+    out = tmp_path / "cube.glb"
+    r = cli("bake", cube, "-o", out, "--replay", "skin", "--bones", "8", "--tolerance", "1e-5")
+    assert r.returncode == 0, r.stderr
+    skin = replay_extras(out)["skin"]
+    assert skin["fit"] == "decomposition" and skin["bones"] == 8 and skin["joints"] == {"node0_mesh0_prim0": 8}
+    assert cli("bake", cube, "-o", tmp_path / "ref.npz", "-q").returncode == 0
+    _, played = play(out)
+    with np.load(tmp_path / "ref.npz") as d:
+        assert error(played["node0_mesh0_prim0"], d["node0_mesh0_prim0/positions"]) < 1e-6
+    clean(out)
+
+
+def test_more_bones_fit_a_dqs_bake_better_than_its_own_joints(tmp_path):
+    """twist_bar's DQS bake: the refit on its two joints cannot leave the chord (0.07 of the
+    diagonal); 4 and 16 new bones do better and better, each as measured by the player here."""
+    from shared import TWIST
+
+    assert cli("bake", TWIST, "-o", tmp_path / "ref.npz", "--skinning", "dqs", "-q").returncode == 0
+    errors = {}
+    for bones in (None, 4, 16):
+        out = tmp_path / f"b{bones}.glb"
+        extra = [] if bones is None else ["--bones", str(bones)]
+        assert cli("bake", TWIST, "-o", out, "--skinning", "dqs", "--replay", "skin", "-q", *extra).returncode == 0
+        _, played = play(out)
+        with np.load(tmp_path / "ref.npz") as d:
+            errors[bones] = max(error(p, d[f"{k}/positions"]) for k, p in played.items())
+        reported = replay_extras(out)["skin"]["max_position_error"]
+        assert abs(errors[bones] - reported) <= 1e-6 + 1e-3 * reported, (bones, errors[bones], reported)
+        clean(out)
+    assert errors[16] < errors[4] < errors[None] and errors[16] < 0.1 * errors[None], errors
+
+
+@pytest.mark.parametrize("args,named", [
+    (["--bones", "4"], "--bones"),
+    (["--replay", "skin", "--bones", "0"], "--bones"),
+    (["--replay", "skin", "--bones", "5000"], "--bones"),
+    (["--replay", "skin", "--bones", "-3"], "--bones"),
+])
+def test_bones_misuse_is_one_line_and_exit_2(tmp_path, args, named):
+    r = cli("bake", ARM, "-o", tmp_path / "a.glb", *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0], r.stderr
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_api_refuses_bones_that_are_not_a_count(tmp_path):
+    import gltfbake
+    from gltfbake.errors import ParameterError, UsageError
+
+    job = gltfbake.bake(gltfbake.load(ARM), frames=1)  # one frame: a decomposition still fits it
+    report = gltfbake.write(job, tmp_path / "one.glb", replay="skin", bones=3)
+    assert report.skin is not None and report.skin.bones == 3 and report.skin.max_position_error < 1e-6
+    for bad in (0, 1025, True, 2.5):
+        with pytest.raises(ParameterError):
+            gltfbake.write(job, tmp_path / "x.glb", replay="skin", bones=bad)
+    with pytest.raises(UsageError):
+        gltfbake.write(job, tmp_path / "x.glb", bones=3)
+    assert not (tmp_path / "x.glb").exists()

@@ -96,6 +96,10 @@ BAKE_OPTIONS = [
                  help="glTF output: morph targets (exact, or compact with --tolerance), or a skin of at most 4 "
                       "influences per vertex on the source's joints, its weights fitted to every baked frame "
                       "(the error measured and reported)."),
+    click.option("--bones", type=click.IntRange(1, 1024), default=WRITE.bones,
+                 help="Skinned replays: fit this many new rigid bones per primitive (skinning decomposition) "
+                      "instead of refitting the source's joints: for morph targets, node animation, DQS.  "
+                      "[default: the source's joints]"),
     click.option("--vat-width", type=click.IntRange(1, 16384), default=WRITE.vat_width,
                  help="VAT output: texels per row.  [default: the smallest power of two that holds a frame's "
                       "vertices, at most 8192]"),
@@ -137,7 +141,7 @@ def bake_kwargs(o: dict) -> dict:
                 write=WriteOptions(format=o["fmt"], all_animations=o["all_animations"],
                                    interpolation=o["interpolation"], frame_start=o["frame_start"],
                                    compress=o["compress"], tolerance=o["tolerance"], basis=_basis(o["basis"]),
-                                   replay=o["replay"],
+                                   replay=o["replay"], bones=o["bones"],
                                    vat_width=o["vat_width"], vat_encoding=o["vat_encoding"]))
 
 

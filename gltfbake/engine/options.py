@@ -97,6 +97,7 @@ class WriteOptions:
     tolerance: float | None = None  # glb / gltf: a compact replay within this of the diagonal
     basis: str = "auto"  # compact replays: auto (regions), global, frames or a number of targets
     replay: str = "morph"  # glb / gltf: "morph" (targets: exact, or compact with tolerance) or "skin" (4 influences)
+    bones: int | None = None  # skinned replays: decompose into this many new bones per primitive (None: the source's joints)
     vat_width: int | None = None  # vat: texels per row (None: the smallest power of two that fits, <= 8192)
     vat_encoding: str = "png16"  # vat: png16 (smaller and more precise than float16: README), float16 / float32 (EXR)
 

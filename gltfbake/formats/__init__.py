@@ -108,7 +108,10 @@ class SkinReport:
     Attributes
     ----------
     fit : str
-        "refit": the source's joints kept, each vertex's (at most four) weights solved.
+        "refit": the source's joints kept, each vertex's (at most four) weights solved;
+        "decomposition": new rigid bones and their weights fitted to the bake.
+    bones : int or None
+        The bones per primitive asked for (a decomposition), or None (a refit).
     tolerance : float or None
         The bound asked for (a fraction of each primitive's bounding-box diagonal), if any.
     skins : int
@@ -133,6 +136,7 @@ class SkinReport:
     """
 
     fit: str
+    bones: int | None
     tolerance: float | None
     skins: int
     joints: dict
@@ -145,7 +149,7 @@ class SkinReport:
 
     def to_json(self) -> dict:
         """The report as the file's extras hold it (a normal error of 0 without normals)."""
-        return {"fit": self.fit, "tolerance": self.tolerance, "skins": self.skins, "joints": dict(self.joints),
+        return {"fit": self.fit, "bones": self.bones, "tolerance": self.tolerance, "skins": self.skins, "joints": dict(self.joints),
                 "max_position_error": self.max_position_error, "rms_position_error": self.rms_position_error,
                 "max_normal_error_degrees": self.max_normal_error_degrees or 0.0, "errors": dict(self.errors),
                 "exact_bytes": self.exact_bytes, "fit_seconds": self.fit_seconds}
@@ -198,8 +202,10 @@ class Writer:
 
 WRITERS = {
     "npz": Writer(False, ("compress", "normals"), "npz", "write_npz"),
-    "glb": Writer(False, ("interpolation", "normals", "tolerance", "basis", "replay"), "gltf", "write_glb"),
-    "gltf": Writer(False, ("interpolation", "normals", "tolerance", "basis", "replay"), "gltf", "write_gltf"),
+    "glb": Writer(False, ("interpolation", "normals", "tolerance", "basis", "replay", "bones"), "gltf",
+                  "write_glb"),
+    "gltf": Writer(False, ("interpolation", "normals", "tolerance", "basis", "replay", "bones"), "gltf",
+                   "write_gltf"),
     "obj": Writer(True, ("frame_start", "normals"), "obj", "write_obj"),
     "pc2": Writer(True, ("frame_start",), "pc2", "write_pc2", frame_rate=True),
     "mdd": Writer(True, (), "mdd", "write_mdd"),
@@ -224,6 +230,9 @@ def check_options(fmt: str, given, replay: str = "morph") -> None:
                                  fmt=fmt, takers=takers)
     if "basis" in given and "tolerance" not in given:
         raise ParameterError("{basis} does nothing without {tolerance}: it shapes compact replays", "basis")
+    if "bones" in given and replay != "skin":
+        raise ParameterError("{bones} does nothing without {replay} skin: it is the skin decomposition's bone count",
+                             "bones")
     if "basis" in given and replay == "skin":
         raise ParameterError("{basis} does nothing with {replay} skin: it shapes compact morph replays", "basis")
 

@@ -412,25 +412,28 @@ def exact_size(bakes, interpolation, normals) -> int | None:
 
 
 def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True, tolerance: float | None = None,
-              basis="auto", replay: str = "morph") -> WriteReport:
+              basis="auto", replay: str = "morph", bones: int | None = None) -> WriteReport:
     """The replay as one binary .glb."""
     return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals, tolerance=tolerance,
-                      basis=basis, replay=replay)
+                      basis=basis, replay=replay, bones=bones)
 
 
 def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True,
-               tolerance: float | None = None, basis="auto", replay: str = "morph") -> WriteReport:
+               tolerance: float | None = None, basis="auto", replay: str = "morph", bones: int | None = None
+               ) -> WriteReport:
     """The replay as a .gltf with its .bin beside it (``binary``: as one .glb); with
     ``tolerance``, the compact replay (:func:`build_compact_document`); with ``replay="skin"``,
-    the skinned replay (:func:`gltfbake.formats.skin.build_skin_document`, within ``tolerance``
-    if given)."""
+    the skinned replay (:func:`gltfbake.formats.skin.build_skin_document`: on the source's joints,
+    or on ``bones`` new bones per primitive; within ``tolerance`` if given)."""
     compact, accessors, skin = None, None, None
     if replay not in ("morph", "skin"):
         raise UsageError(f"replay must be 'morph' or 'skin', not {replay!r}")
+    if bones is not None and replay != "skin":
+        raise UsageError("bones does nothing without replay='skin': it is the skin decomposition's bone count")
     if replay == "skin":
         from .skin import build_skin_document
 
-        b, skin = build_skin_document(bakes, tolerance, interpolation, normals)
+        b, skin = build_skin_document(bakes, tolerance, interpolation, normals, bones)
     elif tolerance is None:
         b, accessors = build_document(bakes, interpolation, normals)
     else:

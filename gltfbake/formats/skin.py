@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import __version__
 from ..compact import skinfit
+from ..engine.frames import Skeleton
 from ..errors import ParameterError, UsageError
 from ..gltf.builder import GltfBuilder
 from ..gltf.spec import ARRAY_BUFFER
@@ -42,6 +43,57 @@ def _tracks(bakes, skeletons: dict, groups: dict) -> dict:
         t, q, sc = skinfit.trs(np.concatenate(parts))
         out[g] = (t, skinfit.continuous(q).astype(np.float32), sc)
     return out
+
+
+MAX_BONES = 1024  # a decomposition's bones per primitive at most (JOINTS_0 as unsigned short)
+
+
+def check_bones(bones) -> None:
+    if bones is not None and not (isinstance(bones, (int, np.integer)) and not isinstance(bones, bool)
+                                  and 1 <= bones <= MAX_BONES):
+        raise ParameterError("{bones} must be a whole number of bones from 1 to {most}, not {value!r}", "bones",
+                             most=MAX_BONES, value=bones)
+
+
+def _gathered(bakes) -> dict:
+    """{key: (positions [F, V, 3] float32, normals or None)} of every clip's frames one after
+    the other (normals of the primitives with vertex normals)."""
+    total = sum(len(bk.times) for _, bk in bakes)
+    first = bakes[0][1]
+    out = {pr.key: (np.empty((total, pr.geom.vertex_count, 3), np.float32),
+                    np.empty((total, pr.geom.vertex_count, 3), np.float32) if first.normals and not pr.flat else None)
+           for pr in first.prims}
+
+    def keep(off, pr, sl, fr):
+        pos, nrm = out[pr.key]
+        pos[sl] = fr[0]
+        if nrm is not None:
+            nrm[sl] = fr[1]
+
+    _passes(bakes, keep)
+    return out
+
+
+def _decomposed(bakes, bones: int) -> tuple[dict, dict, dict]:
+    """(skeletons, groups, tracks) of N new rigid bones per primitive (:mod:`gltfbake.compact.ssdr`):
+    each primitive its own skin, the bones' transforms its joints' and the bones that alone move
+    each vertex best its candidates (ranked)."""
+    from ..compact import ssdr
+
+    positions = _gathered(bakes)
+    skeletons, groups, tracks = {}, {}, {}
+    for key, source in bakes[0][1].skeletons().items():
+        pos, nrm = positions.pop(key)
+        d = ssdr.decompose(pos, source.rest, bones, normals=nrm, rest_normals=source.rest_normals)
+        b, c = d.transforms.shape[1], d.candidates.shape[1]
+        group = ("bones", key)
+        skeletons[key] = Skeleton(group, np.arange(b), tuple(f"bone{i}" for i in range(b)), np.tile(np.eye(4), (b, 1, 1)),
+                                  d.candidates, np.tile(np.arange(c, 0, -1, dtype=np.float64), (len(d.candidates), 1)),
+                                  source.rest, source.rest_normals)
+        groups[group] = [key]
+        t, q, sc = skinfit.trs(d.transforms)
+        tracks[group] = (t, skinfit.continuous(q).astype(np.float32), sc)
+    return skeletons, groups, tracks
 
 
 def _passes(bakes, each) -> None:
@@ -115,11 +167,12 @@ def _animations(b: GltfBuilder, bakes, groups: dict, tracks: dict, nodes: dict, 
             b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 
 
-def _report(skeletons, groups, measures, tolerance, exact, seconds) -> SkinReport:
+def _report(skeletons, groups, measures, tolerance, exact, seconds, bones) -> SkinReport:
     errors = {k: m.max_error for k, m in measures.items()}
     angles = [m.max_angle for m in measures.values() if m.nrm is not None]
     rms = max((m.rms_error for m in measures.values()), default=0.0)
-    return SkinReport(fit="refit", tolerance=tolerance, skins=len(groups),
+    return SkinReport(fit="refit" if bones is None else "decomposition", bones=bones, tolerance=tolerance,
+                      skins=len(groups),
                       joints={k: len(sk.joint_nodes) for k, sk in skeletons.items()},
                       max_position_error=max(errors.values(), default=0.0), rms_position_error=rms,
                       max_normal_error_degrees=max(angles) if angles else None, errors=errors, exact_bytes=exact,
@@ -133,21 +186,25 @@ def check_tolerance(tolerance) -> None:
 
 
 def build_skin_document(bakes, tolerance: float | None = None, interpolation: str = "linear",
-                        normals: bool = True) -> tuple[GltfBuilder, SkinReport]:
+                        normals: bool = True, bones: int | None = None) -> tuple[GltfBuilder, SkinReport]:
     """The skinned replay of ``bakes`` (a Bake, or [(label, Bake)] of one asset): the builder and
-    the fit's report.  With ``tolerance``, a fit whose measured error is larger is refused."""
+    the fit's report.  On the source's joints, or (``bones``) on that many new bones per
+    primitive; with ``tolerance``, a fit whose measured error is larger is refused."""
     bakes = _clips(bakes)
     if interpolation not in ("linear", "step"):
         raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
     check_tolerance(tolerance)
+    check_bones(bones)
     check_times(bakes)
     start = time.perf_counter()
-    first = bakes[0][1]
-    skeletons = first.skeletons()
-    groups: dict = {}
-    for key, sk in skeletons.items():
-        groups.setdefault(sk.group, []).append(key)
-    tracks = _tracks(bakes, skeletons, groups)
+    if bones is None:
+        skeletons = bakes[0][1].skeletons()
+        groups: dict = {}
+        for key, sk in skeletons.items():
+            groups.setdefault(sk.group, []).append(key)
+        tracks = _tracks(bakes, skeletons, groups)
+    else:
+        skeletons, groups, tracks = _decomposed(bakes, bones)
     play = {}
     for g, keys in groups.items():
         t, q, s = tracks[g]
@@ -156,10 +213,12 @@ def build_skin_document(bakes, tolerance: float | None = None, interpolation: st
     seconds = time.perf_counter() - start
     worst = max(m.max_error for m in measures.values())
     if tolerance is not None and worst > tolerance:
-        raise ParameterError("the skinned replay on the source's joints reaches {reached:.3g} of the diagonal at "
-                             "worst, more than {tolerance} {value:g}: raise it, or drop it to write the best fit "
-                             "with its error reported", "tolerance", reached=worst, value=tolerance)
-    report = _report(skeletons, groups, measures, tolerance, exact_size(bakes, interpolation, normals), seconds)
+        on = "the source's joints" if bones is None else f"{bones} bone{'s' if bones != 1 else ''}"
+        raise ParameterError("the skinned replay on {on} reaches {reached:.3g} of the diagonal at worst, more than "
+                             "{tolerance} {value:g}: raise it%s, or drop it to write the best fit with its error "
+                             "reported" % (", or more {bones}" if bones is not None else ""), "tolerance",
+                             on=on, reached=worst, value=tolerance)
+    report = _report(skeletons, groups, measures, tolerance, exact_size(bakes, interpolation, normals), seconds, bones)
     return _document(bakes, skeletons, groups, tracks, fits, interpolation, report), report
 
 
