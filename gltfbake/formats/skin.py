@@ -33,14 +33,16 @@ def _clips(bakes) -> list:
 def _tracks(bakes, skeletons: dict, groups: dict) -> dict:
     """{group: (translations [F, J, 3], rotations [F, J, 4], scales [F, J, 3]) float32} of every
     clip's frames one after the other: each joint's transform in the bake's space as TRS."""
+    parts: dict = {g: [] for g in groups}
+    for _, bake in bakes:
+        step = max(1, bake.chunk_frames())
+        for s in range(0, len(bake.times), step):  # one evaluation of the chunk for every group
+            worlds = bake.joint_worlds(s, min(len(bake.times), s + step))
+            for g, keys in groups.items():
+                parts[g].append(worlds[keys[0]])
     out = {}
-    for g, keys in groups.items():
-        parts = []
-        for _, bake in bakes:
-            step = max(1, bake.chunk_frames())
-            for s in range(0, len(bake.times), step):
-                parts.append(bake.joint_worlds(s, min(len(bake.times), s + step))[keys[0]])
-        t, q, sc = skinfit.trs(np.concatenate(parts))
+    for g, got in parts.items():
+        t, q, sc = skinfit.trs(np.concatenate(got))
         out[g] = (t, skinfit.continuous(q).astype(np.float32), sc)
     return out
 
