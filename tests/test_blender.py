@@ -83,6 +83,15 @@ def blender(tmp_path_factory):
         t = npz(name, src, *opts)["times"]
         bake(src, "-o", d / f"{name}.glb", *opts)
         jobs[name] = {"kind": "gltf", "file": str(d / f"{name}.glb"), "fps": fps, "frames": (t * fps).tolist()}
+    # the skinned replays (--replay skin: the refit, and a decomposition of a DQS bake) played by
+    # Blender's armature at the baked times
+    for name, src, clip, opts in (("arm_skin", arm, "bend", ("-a", "bend")),
+                                  ("twist_skin_bones", os.path.join(SAMPLES, "twist_bar.glb"), "twist",
+                                   ("--skinning", "dqs", "--bones", "8"))):
+        t = npz(name, src, "--fps", 24, *[o for o in opts if o not in ("--bones", "8")])["times"]
+        bake(src, "-o", d / f"{name}.glb", "--fps", 24, "--replay", "skin", *opts)
+        jobs[name] = {"kind": "gltf", "file": str(d / f"{name}.glb"), "fps": 24, "frames": (t * 24).tolist(),
+                      "action": clip, "slerp": True}
     # Blender's own evaluation of the sources: on a 24 fps grid (rotations slerped, see dump.py),
     # and at the keys only for CUBICSPLINE, whose tangents Blender's importer does not keep
     grid, keys = ("--fps", 24), ("--keys",)
@@ -203,6 +212,17 @@ def _one_mesh_error(blender, case) -> float:
 @pytest.mark.parametrize("case", ["arm_replay", "twist_replay"])
 def test_replay_shape_keys_at_the_baked_times(blender, case):
     assert _one_mesh_error(blender, case) < 1e-6
+
+
+@pytest.mark.parametrize("case", ["arm_skin", "twist_skin_bones"])
+def test_skinned_replay_plays_in_blender_within_its_reported_error(blender, case):
+    """Blender's importer builds an armature of the replay's joints and plays its action: the
+    bake within the error the file reports (the refit: float rounding; 8 new bones on a DQS bake)."""
+    from shared import read_gltf
+
+    _, _, d = blender
+    reported = read_gltf(d / f"{case}.glb")[0]["asset"]["extras"]["gltfbake"]["skin"]["max_position_error"]
+    assert _one_mesh_error(blender, case) <= reported + 2e-6, reported
 
 
 @pytest.mark.parametrize("case", ["arm_bend", "arm_wave", "twist", "fox_Survey", "fox_Walk", "fox_Run",
