@@ -80,11 +80,14 @@ def trs(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def continuous(q: np.ndarray) -> np.ndarray:
     """Quaternion keys [F, ..., 4] with each sign chosen nearest the previous key's (the same
-    rotations: linear interpolation between keys then turns the short way)."""
+    rotations: linear interpolation between keys then turns the short way).  Key f is flipped
+    when an odd number of the steps up to it turn more than half a turn: a running product of
+    the steps' signs."""
     q = np.array(q)
-    for f in range(1, len(q)):  # over frames, each a whole array: not per vertex or joint
-        flip = np.einsum("...i,...i->...", q[f], q[f - 1]) < 0
-        q[f][flip] *= -1
+    if len(q) < 2:
+        return q
+    step = np.where(np.einsum("f...i,f...i->f...", q[1:], q[:-1]) < 0, -1.0, 1.0)
+    q[1:] *= np.cumprod(step, axis=0)[..., None].astype(q.dtype)
     return q
 
 

@@ -123,19 +123,28 @@ def _initial_bones(positions: np.ndarray, rest: np.ndarray, bones: int, seed: in
     return mats
 
 
-def _single_bone_errors(mats: np.ndarray, positions: np.ndarray, rest_h: np.ndarray) -> np.ndarray:
-    """[V, B]: each bone's squared error moving each vertex alone, by Q = sum_f M^T M."""
+def _candidates(mats: np.ndarray, positions: np.ndarray, rest_h: np.ndarray) -> np.ndarray:
+    """[V, C]: the bones that alone move each vertex best (least squared error over the frames,
+    ``r^T Q_b r - 2 r . (M_b^T p) + |p|^2`` with ``Q_b = sum_f M_b^T M_b``), a block of vertices at
+    a time (the errors are [block, B])."""
     f, b = mats.shape[:2]
     r = mats[:, :, :3, :].transpose(0, 2, 1, 3).reshape(3 * f, 4 * b)
-    p = np.asarray(positions, np.float64).transpose(0, 2, 1).reshape(3 * f, -1)
     q = np.einsum("xbk,xbl->bkl", r.reshape(3 * f, b, 4), r.reshape(3 * f, b, 4))
-    quad = np.einsum("vk,bkl,vl->vb", rest_h, q, rest_h)
-    cross = np.einsum("bkv,vk->vb", (r.T @ p).reshape(b, 4, -1), rest_h)
-    return quad - 2 * cross + (p * p).sum(0)[:, None]
+    c = min(CANDIDATES, b)
+    out = np.empty((len(rest_h), c), np.intp)
+    step = max(1, (1 << 22) // max(1, 3 * f + 4 * b))
+    for s in range(0, len(rest_h), step):  # blocks of vertices
+        e = min(len(rest_h), s + step)
+        p = np.asarray(positions[:, s:e], np.float64).transpose(0, 2, 1).reshape(3 * f, e - s)
+        h = rest_h[s:e]
+        err = (np.einsum("vk,bkl,vl->vb", h, q, h) - 2 * np.einsum("bkv,vk->vb", (r.T @ p).reshape(b, 4, -1), h)
+               + (p * p).sum(0)[:, None])
+        out[s:e] = np.argsort(err, axis=1, kind="stable")[:, :c]
+    return out
 
 
 def _weights(mats, positions, rest, rest_h):
-    cand = np.argsort(_single_bone_errors(mats, positions, rest_h), axis=1, kind="stable")[:, :min(CANDIDATES, mats.shape[1])]
+    cand = _candidates(mats, positions, rest_h)
     eqs = skinfit.NormalEquations(rest, cand, np.ones(cand.shape, bool))
     eqs.add(mats, positions)
     joints, weights = eqs.solve()
