@@ -408,3 +408,10 @@ def test_the_api_refuses_bones_that_are_not_a_count(tmp_path):
     with pytest.raises(UsageError):
         gltfbake.write(job, tmp_path / "x.glb", bones=3)
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_compare_takes_a_skinned_replay_as_any_gltf(rig4):
+    """``gltfbake compare`` bakes the replay (a skinned glTF like any other) against the NPZ."""
+    _, ref, out, _ = rig4
+    r = cli("compare", ref, out, "--tolerance", "1e-6")
+    assert r.returncode == 0, r.stdout + r.stderr
