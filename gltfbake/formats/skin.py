@@ -9,6 +9,10 @@ POSITION/NORMAL the rest pose, JOINTS_0 (unsigned byte, or short past 256 joints
 (float, summing to one), and the attributes, indices and materials the morph replay carries over.
 The weights are solved by :mod:`gltfbake.compact.skinfit` against the joint matrices the file's
 own float32 keys make, and the error is measured the same way at every baked frame and vertex.
+
+With ``bones`` N, the joints are N new rigid bones per primitive instead (each primitive its own
+skin, identity inverse binds), fitted to the baked frames by :mod:`gltfbake.compact.ssdr`; their
+weights are then solved and measured as above.
 """
 from __future__ import annotations
 
