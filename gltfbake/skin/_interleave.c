@@ -184,101 +184,171 @@ static PyObject *put_unit(PyObject *self, PyObject *args) { return interleave(ar
  * each frame f and vertex k of a group, normalise the blended dual quaternion blend[:, f, k],
  * make its dual part orthogonal to its real part, and apply it to points[:, f or 0, k] (and the
  * unit normal), writing out_pos[f, idx[k]].  Every operation in the order the numpy path does
- * them, without contraction: the same float32 bytes. */
+ * them, without contraction: the same float32 bytes.
+ *
+ * A frame's vertices are worked DQ_RUN at a time into contiguous scratch rows, a loop of
+ * independent lanes the compiler vectorises (IEEE add, multiply, divide and square root give
+ * the same bits four or eight lanes wide as one), then scattered to their rows of the output. */
+#define DQ_RUN 256
+
+typedef struct {
+    const float *b[8]; /* the blend's eight planes at this frame and run */
+    const float *p[3], *n[3]; /* the points' (and normals') three planes */
+} dq_in;
+
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define DQ_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define DQ_CLONES
+#endif
+
+/* One run of n <= DQ_RUN vertices: positions into o[0..2], unit normals into o[3..5] (when
+ * the run has normals). */
+DQ_CLONES static void dq_run(const dq_in *in, Py_ssize_t n, int has_n, float (*restrict o)[DQ_RUN]) {
+    const float *restrict B0 = in->b[0], *restrict B1 = in->b[1], *restrict B2 = in->b[2], *restrict B3 = in->b[3];
+    const float *restrict B4 = in->b[4], *restrict B5 = in->b[5], *restrict B6 = in->b[6], *restrict B7 = in->b[7];
+    const float *restrict PX = in->p[0], *restrict PY = in->p[1], *restrict PZ = in->p[2];
+    float *restrict ox = o[0], *restrict oy = o[1], *restrict oz = o[2];
+    float *restrict qx = o[6], *restrict qy = o[7], *restrict qz = o[8], *restrict qw = o[9];
+    for (Py_ssize_t i = 0; i < n; i++) {
+        float x = B0[i], y = B1[i], z = B2[i], w = B3[i];
+        float dx = B4[i], dy = B5[i], dz = B6[i], dw = B7[i];
+        const float inv = 1.0f / sqrtf(((x * x + y * y) + z * z) + w * w);
+        x *= inv, y *= inv, z *= inv, w *= inv, dx *= inv, dy *= inv, dz *= inv, dw *= inv;
+        const float dot = ((x * dx + y * dy) + z * dz) + w * dw;
+        dx -= dot * x, dy -= dot * y, dz -= dot * z, dw -= dot * w;
+        const float tx = (w * dx - dw * x) + (y * dz - z * dy);
+        const float ty = (w * dy - dw * y) + (z * dx - x * dz);
+        const float tz = (w * dz - dw * z) + (x * dy - y * dx);
+        const float px = PX[i], py = PY[i], pz = PZ[i];
+        const float cx = y * pz - z * py, cy = z * px - x * pz, cz = x * py - y * px;
+        float rx = px + 2.0f * (w * cx + (y * cz - z * cy));
+        float ry = py + 2.0f * (w * cy + (z * cx - x * cz));
+        float rz = pz + 2.0f * (w * cz + (x * cy - y * cx));
+        ox[i] = rx + 2.0f * tx, oy[i] = ry + 2.0f * ty, oz[i] = rz + 2.0f * tz;
+        qx[i] = x, qy[i] = y, qz[i] = z, qw[i] = w; /* the normalised rotation, for the normals */
+    }
+    if (!has_n) return;
+    const float *restrict NX = in->n[0], *restrict NY = in->n[1], *restrict NZ = in->n[2];
+    float *restrict mx_ = o[3], *restrict my_ = o[4], *restrict mz_ = o[5];
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const float x = qx[i], y = qy[i], z = qz[i], w = qw[i];
+        const float nx = NX[i], ny = NY[i], nz = NZ[i];
+        const float cx = y * nz - z * ny, cy = z * nx - x * nz, cz = x * ny - y * nx;
+        const float mx = nx + 2.0f * (w * cx + (y * cz - z * cy));
+        const float my = ny + 2.0f * (w * cy + (z * cx - x * cz));
+        const float mz = nz + 2.0f * (w * cz + (x * cy - y * cx));
+        const float l = sqrtf((mx * mx + my * my) + mz * mz);
+        const float len = l + (float)(l == 0.0f); /* a zero normal divides by 1 (l + 0 is l itself) */
+        mx_[i] = mx / len, my_[i] = my / len, mz_[i] = mz / len;
+    }
+}
+
+/* Scatter a run's three rows to out[f, idx[k], :]; the common case (idx consecutive, a C-ordered
+ * output) is the kernel's interleaving store. */
+static void dq_scatter(char *frame, Py_ssize_t s1, Py_ssize_t s2, const Py_ssize_t *idx, const float *x,
+                       const float *y, const float *z, Py_ssize_t n) {
+    if (n > 0 && idx[n - 1] - idx[0] == n - 1) { /* idx is increasing: a consecutive run */
+        store_row(frame + idx[0] * s1, s1, s2, x, y, z, n);
+        return;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        char *row = frame + idx[i] * s1;
+        *(float *)row = x[i];
+        *(float *)(row + s2) = y[i];
+        *(float *)(row + 2 * s2) = z[i];
+    }
+}
+
+static void release_all(Py_buffer **bufs, int count) {
+    for (int i = 0; i < count; i++) PyBuffer_Release(bufs[i]);
+}
+
+static int dq_shapes_ok(const Py_buffer *b, const Py_buffer *p, const Py_buffer *n, const Py_buffer *ix,
+                        const Py_buffer *pos, const Py_buffer *nrm) {
+    const Py_ssize_t F = b->ndim == 3 ? b->shape[1] : 0, K = b->ndim == 3 ? b->shape[2] : 0;
+    int ok = is_float32(b) && is_float32(p) && is_float32(pos) && b->ndim == 3 && b->shape[0] == 8
+             && p->ndim == 3 && p->shape[0] == 3 && (p->shape[1] == F || p->shape[1] == 1) && p->shape[2] == K
+             && ix->ndim == 1 && ix->shape[0] == K && ix->itemsize == (Py_ssize_t)sizeof(Py_ssize_t)
+             && pos->ndim == 3 && pos->shape[0] == F && pos->shape[2] == 3 && aligned_apart(b, pos)
+             && aligned_apart(p, pos);
+    if (ok && n != NULL)
+        ok = is_float32(n) && is_float32(nrm) && n->ndim == 3 && n->shape[0] == 3 && n->shape[2] == K
+             && (n->shape[1] == F || n->shape[1] == 1) && nrm->ndim == 3 && nrm->shape[0] == F && nrm->shape[2] == 3
+             && aligned_apart(n, nrm) && aligned_apart(b, nrm) && aligned_apart(p, nrm);
+    const Py_ssize_t *idx = (const Py_ssize_t *)ix->buf;
+    for (Py_ssize_t k = 0; ok && k < K; k++) {
+        if (idx[k] < 0 || idx[k] >= pos->shape[1] || (n != NULL && idx[k] >= nrm->shape[1])) ok = 0;
+        if (k && idx[k] <= idx[k - 1]) ok = 0; /* increasing (the runs' test for consecutive relies on it) */
+    }
+    return ok;
+}
+
 static PyObject *dqs_apply(PyObject *self, PyObject *args) {
     PyObject *ob, *op, *on, *oi, *opos, *onrm;
     if (!PyArg_ParseTuple(args, "OOOOOO", &ob, &op, &on, &oi, &opos, &onrm)) return NULL;
     Py_buffer b, p, n, ix, pos, nrm;
-    int has_n = on != Py_None && onrm != Py_None;
-    if (PyObject_GetBuffer(ob, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    if (PyObject_GetBuffer(op, &p, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { PyBuffer_Release(&b); return NULL; }
-    if (PyObject_GetBuffer(oi, &ix, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&b); PyBuffer_Release(&p); return NULL;
-    }
-    if (PyObject_GetBuffer(opos, &pos, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
-        PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); return NULL;
-    }
-    if (has_n) {
-        if (PyObject_GetBuffer(on, &n, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
-            PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos); return NULL;
+    Py_buffer *held[6];
+    int count = 0;
+    const int has_n = on != Py_None && onrm != Py_None;
+    struct { PyObject *o; Py_buffer *buf; int flags; } want[6] = {
+        {ob, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {op, &p, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT},
+        {oi, &ix, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {opos, &pos, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE},
+        {on, &n, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {onrm, &nrm, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE}};
+    for (int i = 0; i < (has_n ? 6 : 4); i++) {
+        if (PyObject_GetBuffer(want[i].o, want[i].buf, want[i].flags) < 0) {
+            release_all(held, count);
+            return NULL;
         }
-        if (PyObject_GetBuffer(onrm, &nrm, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
-            PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos);
-            PyBuffer_Release(&n); return NULL;
-        }
+        held[count++] = want[i].buf;
     }
-    Py_ssize_t F = b.ndim == 3 ? b.shape[1] : 0, K = b.ndim == 3 ? b.shape[2] : 0;
-    int ok = is_float32(&b) && is_float32(&p) && is_float32(&pos) && b.ndim == 3 && b.shape[0] == 8
-             && p.ndim == 3 && p.shape[0] == 3 && (p.shape[1] == F || p.shape[1] == 1) && p.shape[2] == K
-             && ix.ndim == 1 && ix.shape[0] == K && ix.itemsize == (Py_ssize_t)sizeof(Py_ssize_t)
-             && pos.ndim == 3 && pos.shape[0] == F && pos.shape[2] == 3 && aligned_apart(&b, &pos)
-             && aligned_apart(&p, &pos);
-    if (ok && has_n)
-        ok = is_float32(&n) && is_float32(&nrm) && n.ndim == 3 && n.shape[0] == 3 && n.shape[2] == K
-             && (n.shape[1] == F || n.shape[1] == 1) && nrm.ndim == 3 && nrm.shape[0] == F && nrm.shape[2] == 3
-             && aligned_apart(&n, &nrm) && aligned_apart(&b, &nrm);
-    const Py_ssize_t *idx = (const Py_ssize_t *)ix.buf;
-    for (Py_ssize_t k = 0; ok && k < K; k++)
-        if (idx[k] < 0 || idx[k] >= pos.shape[1] || (has_n && idx[k] >= nrm.shape[1])) ok = 0;
-    if (!ok) {
-        PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos);
-        if (has_n) { PyBuffer_Release(&n); PyBuffer_Release(&nrm); }
+    if (!dq_shapes_ok(&b, &p, has_n ? &n : NULL, &ix, &pos, has_n ? &nrm : NULL)) {
+        release_all(held, count);
         PyErr_SetString(PyExc_ValueError, "dqs_apply: expected float32 blend [8, F, n], points [3, F|1, n], "
-                        "intp idx [n] in range, out [F, V, 3], aligned and apart");
+                        "intp idx [n] increasing and in range, out [F, V, 3], aligned and apart");
         return NULL;
     }
+    const Py_ssize_t F = b.shape[1], K = b.shape[2];
+    int finite = 1;
     Py_BEGIN_ALLOW_THREADS
     const float *B = (const float *)b.buf, *P = (const float *)p.buf, *N = has_n ? (const float *)n.buf : NULL;
     const Py_ssize_t plane = F * K, pp = p.shape[1] * K, np_ = has_n ? n.shape[1] * K : 0;
+    const Py_ssize_t *idx = (const Py_ssize_t *)ix.buf;
+    float o[10][DQ_RUN];
+    dq_in in;
     for (Py_ssize_t f = 0; f < F; f++) {
-        for (Py_ssize_t k = 0; k < K; k++) {
-            const Py_ssize_t e = f * K + k;
-            float x = B[e], y = B[plane + e], z = B[2 * plane + e], w = B[3 * plane + e];
-            float dx = B[4 * plane + e], dy = B[5 * plane + e], dz = B[6 * plane + e], dw = B[7 * plane + e];
-            const float inv = 1.0f / sqrtf(((x * x + y * y) + z * z) + w * w);
-            x *= inv, y *= inv, z *= inv, w *= inv, dx *= inv, dy *= inv, dz *= inv, dw *= inv;
-            const float dot = ((x * dx + y * dy) + z * dz) + w * dw;
-            dx -= dot * x, dy -= dot * y, dz -= dot * z, dw -= dot * w;
-            const float tx = (w * dx - dw * x) + (y * dz - z * dy);
-            const float ty = (w * dy - dw * y) + (z * dx - x * dz);
-            const float tz = (w * dz - dw * z) + (x * dy - y * dx);
-            const Py_ssize_t pe = (p.shape[1] == 1 ? 0 : f * K) + k;
-            const float px = P[pe], py = P[pp + pe], pz = P[2 * pp + pe];
-            float cx = y * pz - z * py, cy = z * px - x * pz, cz = x * py - y * px;
-            float ox = px + 2.0f * (w * cx + (y * cz - z * cy));
-            float oy = py + 2.0f * (w * cy + (z * cx - x * cz));
-            float oz = pz + 2.0f * (w * cz + (x * cy - y * cx));
-            ox += 2.0f * tx, oy += 2.0f * ty, oz += 2.0f * tz;
-            char *row = (char *)pos.buf + f * pos.strides[0] + idx[k] * pos.strides[1];
-            *(float *)row = ox;
-            *(float *)(row + pos.strides[2]) = oy;
-            *(float *)(row + 2 * pos.strides[2]) = oz;
+        for (Py_ssize_t k0 = 0; k0 < K; k0 += DQ_RUN) {
+            const Py_ssize_t m = K - k0 < DQ_RUN ? K - k0 : DQ_RUN;
+            for (int c = 0; c < 8; c++) in.b[c] = B + c * plane + f * K + k0;
+            const Py_ssize_t pe = (p.shape[1] == 1 ? 0 : f * K) + k0;
+            for (int c = 0; c < 3; c++) in.p[c] = P + c * pp + pe;
             if (has_n) {
-                const Py_ssize_t ne = (n.shape[1] == 1 ? 0 : f * K) + k;
-                const float nx = N[ne], ny = N[np_ + ne], nz = N[2 * np_ + ne];
-                cx = y * nz - z * ny, cy = z * nx - x * nz, cz = x * ny - y * nx;
-                const float mx = nx + 2.0f * (w * cx + (y * cz - z * cy));
-                const float my = ny + 2.0f * (w * cy + (z * cx - x * cz));
-                const float mz = nz + 2.0f * (w * cz + (x * cy - y * cx));
-                float len = sqrtf((mx * mx + my * my) + mz * mz);
-                if (len == 0.0f) len = 1.0f;
-                char *nrow = (char *)nrm.buf + f * nrm.strides[0] + idx[k] * nrm.strides[1];
-                *(float *)nrow = mx / len;
-                *(float *)(nrow + nrm.strides[2]) = my / len;
-                *(float *)(nrow + 2 * nrm.strides[2]) = mz / len;
+                const Py_ssize_t ne = (n.shape[1] == 1 ? 0 : f * K) + k0;
+                for (int c = 0; c < 3; c++) in.n[c] = N + c * np_ + ne;
+            }
+            dq_run(&in, m, has_n, o);
+            finite &= all_finite(o[0], m) & all_finite(o[1], m) & all_finite(o[2], m);
+            dq_scatter((char *)pos.buf + f * pos.strides[0], pos.strides[1], pos.strides[2], idx + k0, o[0], o[1],
+                       o[2], m);
+            if (has_n) {
+                finite &= all_finite(o[3], m) & all_finite(o[4], m) & all_finite(o[5], m);
+                dq_scatter((char *)nrm.buf + f * nrm.strides[0], nrm.strides[1], nrm.strides[2], idx + k0, o[3],
+                           o[4], o[5], m);
             }
         }
     }
+#ifdef __SSE2__
+    _mm_sfence(); /* store_row's streaming stores are weakly ordered: done before another thread looks */
+#endif
     Py_END_ALLOW_THREADS
-    PyBuffer_Release(&b); PyBuffer_Release(&p); PyBuffer_Release(&ix); PyBuffer_Release(&pos);
-    if (has_n) { PyBuffer_Release(&n); PyBuffer_Release(&nrm); }
-    Py_RETURN_NONE;
+    release_all(held, count);
+    return PyBool_FromLong(finite);
 }
 
 static PyMethodDef methods[] = {
     {"dqs_apply", dqs_apply, METH_VARARGS,
      "dqs_apply(blend [8, F, n], points [3, F|1, n], normals or None, idx [n] intp, out_pos [F, V, 3], "
-     "out_nrm or None): dual-quaternion skinning's epilogue (see gltfbake/dqs.py)"},
+     "out_nrm or None): dual-quaternion skinning's epilogue (see gltfbake/dqs.py); True if what it wrote is all finite"},
     {"put", put, METH_VARARGS,
      "put(src [3, F, V] float32, dst [F, V, 3] float32): dst[f, v, r] = src[r, f, v]; True if src is all finite"},
     {"put_unit", put_unit, METH_VARARGS,

@@ -86,7 +86,8 @@ class _Groups:
                 dense = np.zeros((len(idx), len(used)))
                 np.add.at(dense, (np.repeat(np.arange(len(idx)), joints.shape[1]), inverse.ravel()),
                           weights[idx].ravel())
-                self.groups.append((int(pivot[idx[0]]), idx, used, dense))
+                # [U, n] float32 in Fortran order, as the product takes it (BLAS reads it transposed)
+                self.groups.append((int(pivot[idx[0]]), idx, used, dense.T.astype(np.float32)))
 
 
 def _groups(plan) -> _Groups:
@@ -123,28 +124,57 @@ def _apply(b: np.ndarray, p: np.ndarray, n: np.ndarray | None):
     return out, m
 
 
-def _blend_group(group, q, d, points, normals, out_pos, out_nrm, frames):
-    """Blend, normalise and apply the dual quaternions of one group over a chunk of frames, a
-    product per ``frames`` of them (as the kernel's: see :func:`kernel.skin_frames`)."""
-    ref, idx, used, dense = group
-    qu, du = q[:, used], d[:, used]  # [F, U, 4]
-    sign = np.where(np.sum(qu * q[:, ref:ref + 1], -1) < 0, -1.0, 1.0)[..., None]
+def _blend_group(group, q, d, points, normals, out_pos, out_nrm, frames: slice) -> bool:
+    """Blend, normalise and apply the dual quaternions of one group over one span of frames (at
+    most the ``group`` frames of :func:`skin_frames`: one product, as the kernel's, see
+    :func:`kernel.skin_frames`), so that the blend is still in cache when it is applied.  False
+    if what it wrote may hold a non-finite value."""
+    ref, idx, used, weights = group
+    qu, du = q[frames, used], d[frames, used]  # [fc, U, 4]
+    sign = np.where(np.sum(qu * q[frames, ref:ref + 1], -1) < 0, -1.0, 1.0)[..., None]
     table = np.ascontiguousarray(np.concatenate([qu * sign, du * sign], -1).transpose(2, 0, 1), np.float32)
-    weights = dense.T.astype(np.float32)
-    blend = np.empty(table.shape[:2] + (weights.shape[1],), np.float32)  # [8, F, U] @ [U, n] -> [8, F, n]
-    for f0 in range(0, table.shape[1], frames):
-        np.matmul(table[:, f0:f0 + frames], weights, out=blend[:, f0:f0 + frames])
-    p = points(idx)  # [3, F or 1, n] float32
-    n = normals(idx) if out_nrm is not None else None
+    blend = np.matmul(table, weights)  # [8, fc, U] @ [U, n] -> [8, fc, n]
+    p = points(idx, frames)  # [3, fc or 1, n] float32
+    n = normals(idx, frames) if out_nrm is not None else None
+    pos = out_pos[frames]
+    nrm = None if out_nrm is None else out_nrm[frames]
     native = kernel.NATIVE  # (None unless built; native_epilogue is False then)
-    if native is not None and kernel.native_epilogue(np.float32) and hasattr(native, "dqs_apply"):  # the same bytes
-        native.dqs_apply(blend, np.ascontiguousarray(p), None if n is None else np.ascontiguousarray(n),
-                         np.ascontiguousarray(idx, np.intp), out_pos, out_nrm)
-        return
+    if native is not None and kernel.native_epilogue(np.float32):  # the same bytes, in one pass
+        return native.dqs_apply(blend, np.ascontiguousarray(p), None if n is None else np.ascontiguousarray(n),
+                                np.ascontiguousarray(idx, np.intp), pos, nrm)
     new_p, new_n = _apply(blend, p, n)
-    out_pos[:, idx] = np.moveaxis(new_p, 0, -1)
-    if new_n is not None:
-        out_nrm[:, idx] = np.moveaxis(new_n, 0, -1)
+    pos[:, idx] = np.moveaxis(new_p, 0, -1)
+    finite = bool(np.isfinite(new_p).all())
+    if nrm is not None and new_n is not None:
+        nrm[:, idx] = np.moveaxis(new_n, 0, -1)
+        finite = finite and bool(np.isfinite(new_n).all())
+    return finite
+
+
+def _inputs(plan, out_pos, out_nrm, skinned_first: bool):
+    """(points, normals): each a function of (vertex indices, frames) giving the group's input
+    [3, frames or 1, n] float32.  After a first linear pass (scale parts, morphs) those are the
+    output's own cells, which the group's task reads before it overwrites them (tasks own
+    disjoint vertices and frames, so none reads what another wrote)."""
+    if skinned_first:
+        def points(idx, frames):
+            return np.moveaxis(out_pos[frames, idx], -1, 0)
+
+        def normals(idx, frames):
+            return np.moveaxis(out_nrm[frames, idx], -1, 0)
+
+        return points, normals
+    rest_p = plan.points[:, :3].astype(np.float32)
+    rest_n = None if plan.normals is None else plan.normals.astype(np.float32)
+
+    def rest_points(idx, frames):
+        return rest_p[idx].T[:, None, :]
+
+    def rest_normals(idx, frames):
+        assert rest_n is not None, "out_nrm needs a plan with normals"  # (asked for only with out_nrm)
+        return rest_n[idx].T[:, None, :]
+
+    return rest_points, rest_normals
 
 
 def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
@@ -163,34 +193,19 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
                                     (sn if scaled else np.broadcast_to(np.eye(3), sn.shape))
                                     if out_nrm is not None else None, coef, out_pos, out_nrm,
                                     threads=threads, group=group)
-        before_p = out_pos.copy()
-        before_n = None if out_nrm is None else out_nrm.copy()
+    points, normals = _inputs(plan, out_pos, out_nrm, scaled or bool(plan.targets))
+    group = max(1, int(group))
+    spans = [slice(f0, min(len(mats), f0 + group)) for f0 in range(0, len(mats), group)]
+    tasks = [(g, span) for span in spans for g in _groups(plan).groups]
 
-        def points(idx):
-            return np.moveaxis(before_p[:, idx], -1, 0)
-
-        def normals(idx):
-            assert before_n is not None  # _blend_group asks for normals only with out_nrm
-            return np.moveaxis(before_n[:, idx], -1, 0)
-    else:
-        rest_p = plan.points[:, :3].astype(np.float32)
-        rest_n = None if plan.normals is None else plan.normals.astype(np.float32)
-
-        def points(idx):
-            return rest_p[idx].T[:, None, :]
-
-        def normals(idx):
-            assert rest_n is not None, "out_nrm needs a plan with normals"  # (asked for only with out_nrm)
-            return rest_n[idx].T[:, None, :]
-
-    groups = _groups(plan).groups
-
-    def task(vertices):
+    def task(t):
         with np.errstate(over="ignore", invalid="ignore"):
-            _blend_group(vertices, q, d, points, normals, out_pos, out_nrm, group)
+            return _blend_group(t[0], q, d, points, normals, out_pos, out_nrm, t[1])
 
-    kernel.map_tasks(task, groups, threads)  # (which holds BLAS at one thread)
-    finite = finite and bool(np.isfinite(out_pos).all()) and (out_nrm is None or bool(np.isfinite(out_nrm).all()))
+    threads = kernel.default_threads() if threads is None else threads
+    if len(tasks) * plan.vertex_count < 1 << 16:
+        threads = 1  # tiny: the pool costs more than it saves
+    finite = all(kernel.map_tasks(task, tasks, threads)) and finite  # (map_tasks holds BLAS at one thread)
     fallback = 0
     if reflect.any():
         fallback = _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group)
