@@ -26,7 +26,7 @@ class DualQuaternion:
     joint: the two agree), as do the vertices of a joint whose matrix reflects."""
 
     name = "dqs"
-    extra_frame_cost = 1  # the scaled, morphed frames are kept beside the output
+    extra_frame_cost = 1  # a reflection's linear fallback is skinned beside the output
 
     def skin(self, bake, pr, plan, mats, coef, pos, nrm) -> bool:
         if not plan.skinned:

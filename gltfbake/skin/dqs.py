@@ -22,11 +22,17 @@ matrix with a reflection (negative determinant) has no rotation: the vertices th
 influences at such a frame get linear blend skinning there instead, with one warning per
 primitive.
 
-Vectorised over frames and vertices (blocks of vertices on the kernel's thread pool); the scale
-parts go through the linear-blend kernel itself (:func:`gltfbake.skin.kernel.skin_frames`) with the
-matrices S (and P^-1 for normals).
+Vectorised over frames and vertices: vertices grouped by reference joint, each group's blend
+over a span of frames one matrix product, and each (group, span) a task on the kernel's thread
+pool, whose epilogue (the optional C file, else numpy with the same bytes) applies the blend while
+it is still in cache.  The scale parts go through the linear-blend kernel itself
+(:func:`gltfbake.skin.kernel.skin_frames`) with the matrices S (and P^-1 for normals), into the
+output, which the tasks then read and overwrite cell by cell.
 """
 from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -68,17 +74,33 @@ def reference_slots(weights: np.ndarray) -> np.ndarray:
     return np.argmax(weights, axis=1)
 
 
+@dataclass
+class _Group:
+    """Vertices ``idx`` (increasing) sharing reference joint ``ref``; ``used`` the joints they
+    name, ``weights`` [U, n] float32 in Fortran order (as the product takes it: BLAS reads it
+    transposed), ``column`` where ``used`` starts in :class:`_Groups`' concatenated columns."""
+    ref: int
+    idx: np.ndarray
+    used: np.ndarray
+    weights: np.ndarray
+    column: int
+    rest: tuple | None = None  # (points, normals or None) [3, 1, n] float32, made on first use
+
+
 class _Groups:
     """The plan's vertices grouped by reference joint, in runs of at most :data:`BLOCK`: within a
     group every joint's hemisphere flip is the same for all its vertices (it depends only on the
-    joint, the reference joint and the frame), so the blend of a whole group over a chunk of
-    frames is one matrix product, [n, U] weights @ [U, frames x 8] signed dual quaternions."""
+    joint, the reference joint and the frame), so the blend of a whole group over a span of
+    frames is one matrix product, [8, frames, U] signed dual quaternions @ [U, n] weights.  The
+    groups' joints side by side are ``columns`` (and each one's reference joint ``refs``), so that
+    one call signs every group's table at once."""
 
     def __init__(self, joints: np.ndarray, weights: np.ndarray):
         pivot = np.take_along_axis(joints, reference_slots(weights)[:, None], 1)[:, 0]
         order = np.argsort(pivot, kind="stable")
-        self.groups = []
+        self.groups: list[_Group] = []
         bounds = np.flatnonzero(np.diff(pivot[order])) + 1
+        column = 0
         for run in np.split(order, bounds):
             for s in range(0, len(run), BLOCK):
                 idx = np.sort(run[s:s + BLOCK])
@@ -86,14 +108,45 @@ class _Groups:
                 dense = np.zeros((len(idx), len(used)))
                 np.add.at(dense, (np.repeat(np.arange(len(idx)), joints.shape[1]), inverse.ravel()),
                           weights[idx].ravel())
-                # [U, n] float32 in Fortran order, as the product takes it (BLAS reads it transposed)
-                self.groups.append((int(pivot[idx[0]]), idx, used, dense.T.astype(np.float32)))
+                self.groups.append(_Group(int(pivot[idx[0]]), np.ascontiguousarray(idx, np.intp), used,
+                                          dense.T.astype(np.float32), column))
+                column += len(used)
+        self.columns = np.concatenate([g.used for g in self.groups]) if self.groups else np.zeros(0, np.intp)
+        self.refs = np.concatenate([np.full(len(g.used), g.ref) for g in self.groups]) if self.groups else \
+            np.zeros(0, np.intp)
+
+    def table(self, q: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """[8, F, columns] float32: each group's joints' dual quaternions flipped onto the
+        hemisphere of its reference joint's, frame by frame."""
+        qu, du = q[:, self.columns], d[:, self.columns]  # [F, C, 4]
+        sign = np.where(np.sum(qu * q[:, self.refs], -1) < 0, -1.0, 1.0)[..., None]
+        return np.ascontiguousarray(np.concatenate([qu * sign, du * sign], -1).transpose(2, 0, 1), np.float32)
+
+    def rest(self, g: _Group, points: np.ndarray, normals: np.ndarray | None) -> tuple:
+        """Group ``g``'s rest points (and normals), [3, 1, n] float32, kept for the next call."""
+        if g.rest is None:  # two threads may race to make it: same values, harmless
+            g.rest = (np.ascontiguousarray(points[g.idx].T[:, None, :], np.float32),
+                      None if normals is None else np.ascontiguousarray(normals[g.idx].T[:, None, :], np.float32))
+        return g.rest
 
 
 def _groups(plan) -> _Groups:
     if "dqs" not in plan.cache:
         plan.cache["dqs"] = _Groups(plan.joints, np.asarray(plan.weights, np.float64))
     return plan.cache["dqs"]
+
+
+_scratch = threading.local()  # each worker thread's blend buffer, reused from task to task
+
+
+def _blend_buffer(shape) -> np.ndarray:
+    """A C-contiguous float32 array of ``shape`` from this thread's kept buffer (a fresh one per
+    task would come from new pages, which the kernel zeroes first: a tenth of the time)."""
+    size = int(np.prod(shape))
+    buf = getattr(_scratch, "blend", None)
+    if buf is None or buf.size < size:
+        buf = _scratch.blend = np.empty(max(size, 8 * kernel.GROUP_FRAMES * BLOCK), np.float32)
+    return buf[:size].reshape(shape)
 
 
 def _apply(b: np.ndarray, p: np.ndarray, n: np.ndarray | None):
@@ -124,57 +177,53 @@ def _apply(b: np.ndarray, p: np.ndarray, n: np.ndarray | None):
     return out, m
 
 
-def _blend_group(group, q, d, points, normals, out_pos, out_nrm, frames: slice) -> bool:
-    """Blend, normalise and apply the dual quaternions of one group over one span of frames (at
-    most the ``group`` frames of :func:`skin_frames`: one product, as the kernel's, see
-    :func:`kernel.skin_frames`), so that the blend is still in cache when it is applied.  False
-    if what it wrote may hold a non-finite value."""
-    ref, idx, used, weights = group
-    qu, du = q[frames, used], d[frames, used]  # [fc, U, 4]
-    sign = np.where(np.sum(qu * q[frames, ref:ref + 1], -1) < 0, -1.0, 1.0)[..., None]
-    table = np.ascontiguousarray(np.concatenate([qu * sign, du * sign], -1).transpose(2, 0, 1), np.float32)
-    blend = np.matmul(table, weights)  # [8, fc, U] @ [U, n] -> [8, fc, n]
-    p = points(idx, frames)  # [3, fc or 1, n] float32
-    n = normals(idx, frames) if out_nrm is not None else None
-    pos = out_pos[frames]
-    nrm = None if out_nrm is None else out_nrm[frames]
-    native = kernel.NATIVE  # (None unless built; native_epilogue is False then)
-    if native is not None and kernel.native_epilogue(np.float32):  # the same bytes, in one pass
-        return native.dqs_apply(blend, np.ascontiguousarray(p), None if n is None else np.ascontiguousarray(n),
-                                np.ascontiguousarray(idx, np.intp), pos, nrm)
-    new_p, new_n = _apply(blend, p, n)
-    pos[:, idx] = np.moveaxis(new_p, 0, -1)
-    finite = bool(np.isfinite(new_p).all())
-    if nrm is not None and new_n is not None:
-        nrm[:, idx] = np.moveaxis(new_n, 0, -1)
-        finite = finite and bool(np.isfinite(new_n).all())
-    return finite
+class _Call:
+    """One call of :func:`skin_frames`, prepared: the signed table of every group's joints and
+    where each group's inputs come from; :meth:`task` blends and applies one group over one span
+    of frames."""
 
+    def __init__(self, plan, q, d, out_pos, out_nrm, skinned_first: bool):
+        self.groups = _groups(plan)
+        self.table = self.groups.table(q, d)
+        self.out_pos, self.out_nrm, self.skinned_first = out_pos, out_nrm, skinned_first
+        self.rest_p, self.rest_n = plan.points[:, :3], plan.normals
+        self.native = kernel.native_epilogue(np.float32)
 
-def _inputs(plan, out_pos, out_nrm, skinned_first: bool):
-    """(points, normals): each a function of (vertex indices, frames) giving the group's input
-    [3, frames or 1, n] float32.  After a first linear pass (scale parts, morphs) those are the
-    output's own cells, which the group's task reads before it overwrites them (tasks own
-    disjoint vertices and frames, so none reads what another wrote)."""
-    if skinned_first:
-        def points(idx, frames):
-            return np.moveaxis(out_pos[frames, idx], -1, 0)
+    def inputs(self, g: _Group, frames: slice):
+        """Group ``g``'s points and normals (None without out_nrm), [3, frames or 1, n] float32.
+        After a first linear pass (scale parts, morphs) those are the output's own cells, which
+        the task reads before it overwrites them (tasks own disjoint vertices and frames, so none
+        reads what another wrote)."""
+        if not self.skinned_first:
+            p, n = self.groups.rest(g, self.rest_p, self.rest_n)
+            return p, (n if self.out_nrm is not None else None)
+        p = np.ascontiguousarray(np.moveaxis(self.out_pos[frames, g.idx], -1, 0))
+        n = None if self.out_nrm is None else np.ascontiguousarray(np.moveaxis(self.out_nrm[frames, g.idx], -1, 0))
+        return p, n
 
-        def normals(idx, frames):
-            return np.moveaxis(out_nrm[frames, idx], -1, 0)
-
-        return points, normals
-    rest_p = plan.points[:, :3].astype(np.float32)
-    rest_n = None if plan.normals is None else plan.normals.astype(np.float32)
-
-    def rest_points(idx, frames):
-        return rest_p[idx].T[:, None, :]
-
-    def rest_normals(idx, frames):
-        assert rest_n is not None, "out_nrm needs a plan with normals"  # (asked for only with out_nrm)
-        return rest_n[idx].T[:, None, :]
-
-    return rest_points, rest_normals
+    def task(self, task) -> bool:
+        """Blend, normalise and apply group ``g``'s dual quaternions over one span of frames (at
+        most the ``group`` frames of :func:`skin_frames`: one product, as the kernel's, see
+        :func:`kernel.skin_frames`), so that the blend is still in cache when it is applied.
+        False if what it wrote may hold a non-finite value."""
+        g, frames = task
+        with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
+            a = self.table[:, frames, g.column:g.column + len(g.used)]  # [8, fc, U], rows strided: BLAS takes them
+            blend = _blend_buffer((8, a.shape[1], len(g.idx)))
+            np.matmul(a, g.weights, out=blend)  # [8, fc, U] @ [U, n] -> [8, fc, n]
+            p, n = self.inputs(g, frames)
+            pos = self.out_pos[frames]
+            nrm = None if self.out_nrm is None else self.out_nrm[frames]
+            if self.native:  # the same bytes, in one pass
+                assert kernel.NATIVE is not None  # (native_epilogue says it is built)
+                return kernel.NATIVE.dqs_apply(blend, p, n, g.idx, pos, nrm)
+            new_p, new_n = _apply(blend, p, n)
+            pos[:, g.idx] = np.moveaxis(new_p, 0, -1)
+            finite = bool(np.isfinite(new_p).all())
+            if nrm is not None and new_n is not None:
+                nrm[:, g.idx] = np.moveaxis(new_n, 0, -1)
+                finite = finite and bool(np.isfinite(new_n).all())
+            return finite
 
 
 def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
@@ -193,19 +242,14 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
                                     (sn if scaled else np.broadcast_to(np.eye(3), sn.shape))
                                     if out_nrm is not None else None, coef, out_pos, out_nrm,
                                     threads=threads, group=group)
-    points, normals = _inputs(plan, out_pos, out_nrm, scaled or bool(plan.targets))
+    call = _Call(plan, q, d, out_pos, out_nrm, scaled or bool(plan.targets))
     group = max(1, int(group))
     spans = [slice(f0, min(len(mats), f0 + group)) for f0 in range(0, len(mats), group)]
-    tasks = [(g, span) for span in spans for g in _groups(plan).groups]
-
-    def task(t):
-        with np.errstate(over="ignore", invalid="ignore"):
-            return _blend_group(t[0], q, d, points, normals, out_pos, out_nrm, t[1])
-
+    tasks = [(g, span) for span in spans for g in call.groups.groups]
     threads = kernel.default_threads() if threads is None else threads
     if len(tasks) * plan.vertex_count < 1 << 16:
         threads = 1  # tiny: the pool costs more than it saves
-    finite = all(kernel.map_tasks(task, tasks, threads)) and finite  # (map_tasks holds BLAS at one thread)
+    finite = all(kernel.map_tasks(call.task, tasks, threads)) and finite  # (map_tasks holds BLAS at one thread)
     fallback = 0
     if reflect.any():
         fallback = _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group)
