@@ -448,3 +448,46 @@ def test_long_previews_say_how_far_they_are(tmp_path, monkeypatch):
     r = invoke("preview", ARM_GLB, "-o", tmp_path / "d.png", "--progress", "-q")  # as bake refuses it
     assert r.exit_code == 2 and r.stderr.startswith("error: --progress does nothing with --quiet")
     assert not (tmp_path / "d.png").exists()
+
+
+def _brute_force(screen, tri, width, height):
+    """Every pixel centre against every triangle, one at a time: inside (edges included, either
+    winding) by the signs of the three edge functions, the nearest depth winning, then the lower
+    triangle; the owner per pixel (-1: none)."""
+    owner = np.full((height, width), -1)
+    depth = np.full((height, width), np.inf)
+    ys, xs = np.mgrid[0:height, 0:width] + 0.5
+    for t, (a, b, c) in enumerate(screen[tri]):
+        area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        if area == 0:
+            continue
+        w0 = ((b[0] - xs) * (c[1] - ys) - (b[1] - ys) * (c[0] - xs)) / area
+        w1 = ((c[0] - xs) * (a[1] - ys) - (c[1] - ys) * (a[0] - xs)) / area
+        w2 = 1 - w0 - w1
+        z = w0 * a[2] + w1 * b[2] + w2 * c[2]
+        win = (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (z < depth)
+        owner[win], depth[win] = t, z[win]
+    return owner
+
+
+@pytest.mark.parametrize("kernel", ["native", "numpy"])
+def test_the_rasteriser_draws_what_testing_every_pixel_draws(monkeypatch, kernel):
+    """Large, small, sliver and off-picture triangles, ties in depth on shared edges: the owner
+    of every pixel is the brute-force owner, with the C loop and with the numpy path."""
+    from gltfbake.skin import kernel as k
+
+    if kernel == "native" and not hasattr(k.NATIVE, "raster"):
+        pytest.skip("the optional C module (gltfbake/skin/_interleave.c) is not built here")
+    if kernel == "numpy":
+        monkeypatch.setenv("GLTFBAKE_KERNEL", "numpy")
+    rng = np.random.default_rng(5)
+    w, h, n = 64, 48, 120
+    big = np.column_stack([rng.uniform(-10, w + 10, (n, 2)).reshape(-1, 2)[:n], rng.normal(size=n)])
+    pts = np.concatenate([big, np.column_stack([rng.integers(0, w, n) + 0.5, rng.integers(0, h, n) + 0.5,
+                                                 rng.integers(0, 2, n).astype(float)])])
+    tri = rng.integers(0, len(pts), (300, 3))
+    sliver = np.array([[0, 1, 2]]) + len(pts)
+    pts = np.concatenate([pts, [[3.0, 5.0, 0.0], [60.0, 5.0 + 1e-9, 0.0], [3.0, 5.0 + 2e-9, 0.0]]])
+    tri = np.concatenate([tri, sliver])
+    image, owner = rasterize(pts, tri, rng.uniform(0, 255, (len(tri), 3)), w, h)
+    np.testing.assert_array_equal(owner, _brute_force(pts, tri, w, h))

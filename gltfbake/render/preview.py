@@ -248,23 +248,63 @@ def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, vi
     return sheet, cells, camera
 
 
+def _ordered(fn, items, threads: int):
+    """``fn(item)`` for each of ``items`` in order, on ``threads`` worker threads with a few
+    items ahead at most (so memory stays that of a few frames); the pool stops with the caller's
+    iteration."""
+    if threads <= 1:
+        yield from map(fn, items)
+        return
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-preview")
+    try:
+        ahead: deque = deque()
+        for item in items:
+            ahead.append(pool.submit(fn, item))
+            if len(ahead) > 2 * threads:
+                yield ahead.popleft().result()
+        while ahead:
+            yield ahead.popleft().result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _threads() -> int:
+    """The kernel's thread count, or one under an address-space limit (RLIMIT_AS): each thread
+    reserves a stack and a malloc arena, tens of MB of address space that a tight limit has
+    not got (Pillow's quantiser then fails to allocate)."""
+    from ..skin.kernel import default_threads
+
+    try:
+        import resource
+
+        if resource.getrlimit(resource.RLIMIT_AS)[0] != resource.RLIM_INFINITY:
+            return 1
+    except (ImportError, AttributeError, ValueError, OSError):  # (no RLIMIT_AS on this system)
+        pass
+    return default_threads()
+
+
 def gif_frames(frames: Frames, size=(512, 512), view: str = "front", progress=None):
     """Pillow images, one per baked time, made as they are asked for (a GIF is written a frame
     at a time), each labelled with its time (so no two are the same picture: GIF writers merge
-    identical consecutive frames)."""
+    identical consecutive frames).  The frames are drawn a few ahead on the kernel's thread
+    count (each frame's pixels are its own: the same pictures in any order)."""
     image_mod, draw_mod, font_mod = pillow()
     width, height = size
     camera = Camera(frames.bounds(), width, height - LABEL, view)
     font = font_mod.load_default(size=12)
     covered = False
-    for f in range(len(frames.times)):
-        pic, cover = render(frames, f, camera)
+    drawn_frames = _ordered(lambda f: render(frames, f, camera), range(len(frames.times)), _threads())
+    for f, (pic, cover) in enumerate(drawn_frames):
         covered = covered or bool(cover.any())
         im = image_mod.new("RGB", (width, height), BACKGROUND)
         im.paste(image_mod.fromarray(pic), (0, LABEL))
         del pic
         draw_mod.Draw(im).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
-                               fill=(40, 40, 40), font=font)
+                               fill=(40, 40, 40), font=font)  # (here, not in the workers: one font object)
         if progress:
             progress(f + 1, len(frames.times))
         yield im
@@ -314,17 +354,20 @@ def check_gif(frames: int) -> None:
 
 def write_gif(fh, images, delays: list) -> None:
     """Write the animated GIF of ``images`` (an iterable of RGB Pillow images) to ``fh`` a frame
-    at a time, holding only the frame before: the bytes Pillow's ``save_all`` writes (each
-    frame's own palette; after the first, only the box that changed), which holds them all."""
+    at a time, holding only the frame before (and the few being quantised on the kernel's thread
+    count): the bytes Pillow's ``save_all`` writes (each frame's own palette; after the first,
+    only the box that changed), which holds them all."""
     from PIL import GifImagePlugin, ImageChops
 
     image_mod = pillow()[0]
+
+    def paletted(rgb):  # (Pillow lets go of the GIL while it quantises: the threads share the work)
+        return rgb.convert("P", palette=image_mod.Palette.ADAPTIVE)
+
     info = {"loop": 0, "disposal": 1, "optimize": False}
     pending: tuple[Any, tuple[int, int, int, int] | None, dict[str, Any]] | None = None
     previous = None
-    for n, rgb in enumerate(images):
-        im = rgb.convert("P", palette=image_mod.Palette.ADAPTIVE)
-        del rgb
+    for n, im in enumerate(_ordered(paletted, images, _threads())):
         frame_info = {**info, "duration": delays[n]}
         bbox = None
         if previous is not None:

@@ -16,6 +16,16 @@ VIEWS = {  # (right, up, towards the viewer) axes of each view, in glTF's Y-up w
     "side": (np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
     "top": (np.array([1.0, 0, 0]), np.array([0, 0, -1.0]), np.array([0, 1.0, 0])),
 }
+def _native():
+    """The C loop of :mod:`gltfbake.skin.kernel`'s optional module, where it is built and has it
+    (GLTFBAKE_KERNEL=numpy turns it off, as for the skinning epilogue): None otherwise."""
+    from ..skin import kernel
+
+    if kernel.native_epilogue(np.float32) and hasattr(kernel.NATIVE, "raster"):
+        return kernel.NATIVE
+    return None
+
+
 CANDIDATES = 1 << 22  # candidate pixels tested at once (a block's temporaries: about 400 MB at most)
 
 
@@ -65,45 +75,92 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
     for per-corner colours) and the candidates of one block (:data:`CANDIDATES`), whatever the
     mesh's depth complexity: every block is resolved into the depth buffer at once."""
     tri = np.asarray(triangles, np.int64)
-    p = screen[tri]  # [T, 3 corners, 3]
-    x0 = np.clip(np.ceil(p[:, :, 0].min(1) - 0.5), 0, width - 1).astype(np.int64)
-    x1 = np.clip(np.floor(p[:, :, 0].max(1) - 0.5), -1, width - 1).astype(np.int64)
-    y0 = np.clip(np.ceil(p[:, :, 1].min(1) - 0.5), 0, height - 1).astype(np.int64)
-    y1 = np.clip(np.floor(p[:, :, 1].max(1) - 0.5), -1, height - 1).astype(np.int64)
-    area = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
-    live = (x1 >= x0) & (y1 >= y0) & (area != 0) & np.all(np.isfinite(p.reshape(len(p), -1)), axis=1)
-    span = np.maximum(x1 - x0 + 1, y1 - y0 + 1)
-    smooth = np.ndim(colours) == 3
-    buf = _Buffers(width * height, smooth)
-    size = 1
-    while True:
-        group = np.flatnonzero(live & (span <= size) & (span > size // 2))
-        if len(group):
-            per = max(1, CANDIDATES // (size * size))
-            oy, ox = np.divmod(np.arange(size * size), size)
-            for s in range(0, len(group), per):
-                g = group[s:s + per]
-                px = x0[g][:, None] + ox[None, :]
-                py = y0[g][:, None] + oy[None, :]
-                ok = (px <= x1[g][:, None]) & (py <= y1[g][:, None])
-                cx, cy = px + 0.5, py + 0.5
-                q = p[g]
-                inv = 1.0 / area[g][:, None]
-                # barycentric weights from the edge functions, positive inside for either winding
-                w0 = ((q[:, 1, 0:1] - cx) * (q[:, 2, 1:2] - cy) - (q[:, 1, 1:2] - cy) * (q[:, 2, 0:1] - cx)) * inv
-                w1 = ((q[:, 2, 0:1] - cx) * (q[:, 0, 1:2] - cy) - (q[:, 2, 1:2] - cy) * (q[:, 0, 0:1] - cx)) * inv
-                w2 = 1.0 - w0 - w1
-                ok &= (w0 >= 0) & (w1 >= 0) & (w2 >= 0)
-                z = w0 * q[:, 0, 2:3] + w1 * q[:, 1, 2:3] + w2 * q[:, 2, 2:3]
-                rows, cols = np.nonzero(ok)
-                bary = np.stack([w0[rows, cols], w1[rows, cols]], axis=1) if smooth else None
-                buf.resolve(py[rows, cols] * width + px[rows, cols], z[rows, cols], g[rows], bary)
-        if size >= max(width, height) or not np.any(live & (span > size)):
-            break
-        size *= 2
+    q = np.ascontiguousarray(np.asarray(screen, np.float64)[tri].transpose(1, 2, 0))  # [3 corners, 3 axes, T]
+    (ax, ay, _), (bx, by, _), (cx, cy, _) = q
+    x0 = np.clip(np.ceil(np.minimum(np.minimum(ax, bx), cx) - 0.5), 0, width - 1).astype(np.int64)
+    x1 = np.clip(np.floor(np.maximum(np.maximum(ax, bx), cx) - 0.5), -1, width - 1).astype(np.int64)
+    y0 = np.clip(np.ceil(np.minimum(np.minimum(ay, by), cy) - 0.5), 0, height - 1).astype(np.int64)
+    y1 = np.clip(np.floor(np.maximum(np.maximum(ay, by), cy) - 0.5), -1, height - 1).astype(np.int64)
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    finite = np.isfinite(q).all(axis=(0, 1))
+    live = np.flatnonzero((x1 >= x0) & (y1 >= y0) & (area != 0) & finite)
+    buf = _Buffers(width * height, np.ndim(colours) == 3)
+    native = _native()
+    if native is not None:  # the same pixels, every box's pixels tested in one pass
+        box = np.stack([x0[live], x1[live], y0[live], y1[live]])
+        native.raster(np.ascontiguousarray(q[:, :, live]), 1.0 / area[live], box, live, width, buf.depth, buf.owner,
+                      buf.bary)
+        return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
+    # blocks of triangles whose bounding boxes hold at most CANDIDATES pixels between them (one
+    # triangle's box is at most the picture)
+    boxes = np.cumsum((x1[live] - x0[live] + 1) * (y1[live] - y0[live] + 1))
+    start = 0
+    while start < len(live):
+        stop = max(start + 1, int(np.searchsorted(boxes, (boxes[start - 1] if start else 0) + CANDIDATES, "right")))
+        g = live[start:stop]
+        _draw(buf, q[:, :, g], g, x0[g], x1[g], y0[g], y1[g], 1.0 / area[g], width)
+        start = stop
     return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
 
 
+# A row's candidate pixels reach MARGIN pixels beyond where its edges cross it, so that rounding
+# cannot drop a pixel the inside test would pass; an edge too near horizontal for that bound
+# (rise below EDGE_RISE * extent**2 pixels) bounds no row, and every pixel of the box is tried.
+MARGIN = 1.0 / 16
+EDGE_RISE = 1e-10
+
+
+def _row_spans(q, x0, x1, y0, y1, sign):
+    """The candidate pixels of triangles ``q`` [3 corners, 3 axes, T] row by row: (triangle of
+    each row, its y, first x, last x) over every row of each box.  A superset of the pixels whose
+    centres the inside test passes: each edge bounds a row on the side it faces, by where it
+    crosses the row's centre line, widened by MARGIN."""
+    rows = y1 - y0 + 1
+    owner = np.repeat(np.arange(len(x0)), rows)
+    py = y0[owner] + (np.arange(len(owner)) - np.repeat(np.cumsum(rows) - rows, rows))
+    cy = py + 0.5
+    lo = np.full(len(owner), -np.inf)
+    hi = np.full(len(owner), np.inf)
+    xs, ys = q[:, 0], q[:, 1]
+    extent = np.maximum(xs.max(0) - xs.min(0), ys.max(0) - ys.min(0)) + 1.0
+    for a, b in ((1, 2), (2, 0), (0, 1)):  # the edges of w0, w1 and w2 = 1 - w0 - w1
+        ax, ay, bx, by = xs[a], ys[a], xs[b], ys[b]
+        rise = ay - by  # the edge function of (a, b) at (cx, cy) is rise * (cx - where it crosses)
+        usable = np.abs(rise) >= EDGE_RISE * extent * extent / MARGIN
+        slope = np.where(usable, (bx - ax) / np.where(usable, by - ay, 1.0), 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            cross = ax[owner] + (cy - ay[owner]) * slope[owner]
+        facing = (sign * np.where(usable, rise, 0.0))[owner]  # > 0: inside is cx >= cross; < 0: cx <= cross
+        np.fmax(lo, np.where(facing > 0, cross, -np.inf), out=lo)  # (fmax: a NaN bounds nothing)
+        np.fmin(hi, np.where(facing < 0, cross, np.inf), out=hi)
+    right = (x1[owner] + 1).astype(np.float64)
+    first = np.maximum(x0[owner], np.ceil(np.clip(lo - MARGIN - 0.5, -1.0, right)).astype(np.int64))
+    last = np.minimum(x1[owner], np.floor(np.clip(hi + MARGIN - 0.5, -1.0, right)).astype(np.int64))
+    return owner, py, first, last
+
+
+def _draw(buf, q, ids, x0, x1, y0, y1, inv, width) -> None:
+    """Test the candidate pixels of triangles ``q`` [3 corners, 3 axes, T] (ids ``ids``) and
+    resolve those inside into ``buf``: barycentric weights from the edge functions, positive
+    inside for either winding (the arithmetic of one pixel whatever the rest: the same bits)."""
+    owner, py, first, last = _row_spans(q, x0, x1, y0, y1, np.sign(inv))
+    count = np.maximum(last - first + 1, 0)
+    row = np.repeat(np.arange(len(owner)), count)
+    px = first[row] + (np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count))
+    t = owner[row]
+    cx, cy = px + 0.5, py[row] + 0.5
+    (ax, ay, az), (bx, by, bz), (qx, qy, qz) = (np.take(q[k], t, axis=1) for k in range(3))
+    w0 = ((bx - cx) * (qy - cy) - (by - cy) * (qx - cx)) * inv[t]
+    w1 = ((qx - cx) * (ay - cy) - (qy - cy) * (ax - cx)) * inv[t]
+    w2 = 1.0 - w0 - w1
+    ok = np.flatnonzero((w0 >= 0) & (w1 >= 0) & (w2 >= 0))
+    w0, w1, w2 = w0[ok], w1[ok], w2[ok]
+    z = w0 * az[ok] + w1 * bz[ok] + w2 * qz[ok]
+    bary = np.stack([w0, w1], axis=1) if buf.bary is not None else None
+    buf.resolve(py[row[ok]] * width + px[ok], z, ids[t[ok]], bary)
+
+
+_NO_OWNER = np.iinfo(np.int64).max
 PIXEL_BYTES = 8 + 8 + 3  # per pixel: depth (float64), owner (int64), image (RGB)
 
 
@@ -118,33 +175,38 @@ class _Buffers:
         self.bary = np.zeros((pixels, 2)) if smooth else None
 
     def resolve(self, pix, depth, ids, bary) -> None:
-        order = np.lexsort((ids, depth, pix))  # per pixel, nearest first (ties: the lower triangle)
-        pix, depth, ids = pix[order], depth[order], ids[order]
-        first = np.ones(len(pix), bool)
-        first[1:] = pix[1:] != pix[:-1]
-        pix, depth, ids = pix[first], depth[first], ids[first]
-        old_d, old_id = self.depth[pix], self.owner[pix]
-        win = (depth < old_d) | ((depth == old_d) & (ids < old_id))
-        pix = pix[win]
-        self.depth[pix], self.owner[pix] = depth[win], ids[win]
+        """Merge candidates (pixel, depth, triangle, barycentrics) into the buffer: per pixel the
+        nearest depth wins, then the lower triangle (a NaN depth never wins, nor does an infinite
+        one).  A pass per step over the candidates, no sort: the depths' minimum per pixel, the
+        owners reset where it fell, then the lowest triangle at that depth."""
+        before = self.depth[pix]
+        np.fmin.at(self.depth, pix, depth)  # (fmin: a NaN candidate leaves the pixel as it was)
+        after = self.depth[pix]
+        self.owner[pix[after < before]] = _NO_OWNER  # (a candidate at the new depth takes each of them)
+        at = np.flatnonzero(depth == after)  # candidates at their pixel's nearest depth so far
+        np.minimum.at(self.owner, pix[at], ids[at])
         if bary is not None:
             assert self.bary is not None  # only a smooth buffer is given them, and it holds them
-            self.bary[pix] = bary[order][first][win]
+            won = at[ids[at] == self.owner[pix[at]]]
+            self.bary[pix[won]] = bary[won]
 
     def image(self, colours, background) -> np.ndarray:
-        """[pixels, 3] uint8, coloured a block of pixels at a time (the colours of every pixel
-        at once would be 24 bytes per pixel more)."""
+        """[pixels, 3] uint8: flat colours rounded per triangle, interpolated ones a block of
+        pixels at a time (the colours of every pixel at once would be 24 bytes per pixel more)."""
+        col = np.asarray(colours, np.float64)
+        if self.bary is None:  # flat: each triangle's colour rounded once, then looked up per pixel
+            lut = np.empty((len(col) + 1, 3), np.uint8)
+            lut[0] = background  # (owner -1: no triangle)
+            with np.errstate(invalid="ignore"):
+                lut[1:] = np.clip(np.rint(col), 0, 255).astype(np.uint8)
+            return np.take(lut, self.owner + 1, axis=0)
         image = np.empty((len(self.owner), 3), np.uint8)
         image[:] = background
-        col = np.asarray(colours, np.float64)
         for s in range(0, len(self.owner), CANDIDATES):
             own = self.owner[s:s + CANDIDATES]
             at = np.flatnonzero(own >= 0)
-            if self.bary is None:
-                shaded = col[own[at]]
-            else:
-                b = self.bary[s + at]
-                c = col[own[at]]  # [P, 3 corners, 3]
-                shaded = b[:, :1] * c[:, 0] + b[:, 1:2] * c[:, 1] + (1 - b[:, :1] - b[:, 1:2]) * c[:, 2]
+            b = self.bary[s + at]
+            c = col[own[at]]  # [P, 3 corners, 3]
+            shaded = b[:, :1] * c[:, 0] + b[:, 1:2] * c[:, 1] + (1 - b[:, :1] - b[:, 1:2]) * c[:, 2]
             image[s + at] = np.clip(np.rint(shaded), 0, 255).astype(np.uint8)
         return image

@@ -345,10 +345,94 @@ static PyObject *dqs_apply(PyObject *self, PyObject *args) {
     return PyBool_FromLong(finite);
 }
 
+/* The preview rasteriser's inner loop (gltfbake/render/raster.py, _draw and _Buffers.resolve):
+ * triangles in increasing order, every pixel of each one's box tested with the numpy path's
+ * arithmetic (float64, the same operations in the same order, no contraction), a pixel taken
+ * where the depth is strictly nearer: the nearest triangle wins, the lower one on a tie, a NaN
+ * or infinite depth never.  q: [3 corners, 3 axes, T] float64; inv [T]: 1 / twice the signed
+ * area; box [4, T] int64 (x0, x1, y0, y1, inside the picture); ids [T] int64 increasing;
+ * depth [P] float64, owner [P] int64 and bary [P, 2] float64 (or None) the buffers, P = width
+ * x height. */
+static PyObject *raster(PyObject *self, PyObject *args) {
+    PyObject *oq, *oi, *ob, *oid, *od, *oo, *oy;
+    Py_ssize_t width;
+    if (!PyArg_ParseTuple(args, "OOOOnOOO", &oq, &oi, &ob, &oid, &width, &od, &oo, &oy)) return NULL;
+    Py_buffer q, inv, box, ids, depth, owner, bary;
+    Py_buffer *held[7];
+    int count = 0;
+    const int has_b = oy != Py_None;
+    struct { PyObject *o; Py_buffer *buf; int flags; } want[7] = {
+        {oq, &q, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {oi, &inv, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT},
+        {ob, &box, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {oid, &ids, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT},
+        {od, &depth, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE},
+        {oo, &owner, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE},
+        {oy, &bary, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE}};
+    for (int i = 0; i < (has_b ? 7 : 6); i++) {
+        if (PyObject_GetBuffer(want[i].o, want[i].buf, want[i].flags) < 0) {
+            release_all(held, count);
+            return NULL;
+        }
+        held[count++] = want[i].buf;
+    }
+    const Py_ssize_t T = q.ndim == 3 ? q.shape[2] : -1, P = depth.ndim == 1 ? depth.shape[0] : -1;
+    int ok = T >= 0 && q.shape[0] == 3 && q.shape[1] == 3 && q.itemsize == 8 && inv.ndim == 1 && inv.shape[0] == T
+             && inv.itemsize == 8 && box.ndim == 2 && box.shape[0] == 4 && box.shape[1] == T && box.itemsize == 8
+             && ids.ndim == 1 && ids.shape[0] == T && ids.itemsize == 8 && P >= 0 && depth.itemsize == 8
+             && owner.ndim == 1 && owner.shape[0] == P && owner.itemsize == 8 && width > 0 && P % width == 0
+             && (!has_b || (bary.ndim == 2 && bary.shape[0] == P && bary.shape[1] == 2 && bary.itemsize == 8));
+    ok = ok && q.format && strcmp(q.format, "d") == 0 && inv.format && strcmp(inv.format, "d") == 0
+         && depth.format && strcmp(depth.format, "d") == 0 && (!has_b || (bary.format && strcmp(bary.format, "d") == 0));
+    const int64_t *B = (const int64_t *)box.buf, *I = (const int64_t *)ids.buf;
+    const Py_ssize_t height = ok ? P / width : 0;
+    for (Py_ssize_t t = 0; ok && t < T; t++) {
+        if (B[t] < 0 || B[T + t] >= width || B[2 * T + t] < 0 || B[3 * T + t] >= height) ok = 0;
+        if (t && I[t] <= I[t - 1]) ok = 0;
+    }
+    if (!ok) {
+        release_all(held, count);
+        PyErr_SetString(PyExc_ValueError, "raster: expected float64 q [3, 3, T], inv [T], int64 box [4, T] inside "
+                        "the picture, int64 ids [T] increasing, depth/owner [P] (and bary [P, 2])");
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    const double *Q = (const double *)q.buf, *V = (const double *)inv.buf;
+    double *D = (double *)depth.buf, *Y = has_b ? (double *)bary.buf : NULL;
+    int64_t *O = (int64_t *)owner.buf;
+    for (Py_ssize_t t = 0; t < T; t++) {
+        const double ax = Q[t], ay = Q[T + t], az = Q[2 * T + t];
+        const double bx = Q[3 * T + t], by = Q[4 * T + t], bz = Q[5 * T + t];
+        const double cx_ = Q[6 * T + t], cy_ = Q[7 * T + t], cz = Q[8 * T + t];
+        const double iv = V[t];
+        for (int64_t py = B[2 * T + t]; py <= B[3 * T + t]; py++) {
+            const double cy = (double)py + 0.5;
+            for (int64_t px = B[t]; px <= B[T + t]; px++) {
+                const double cx = (double)px + 0.5;
+                const double w0 = ((bx - cx) * (cy_ - cy) - (by - cy) * (cx_ - cx)) * iv;
+                const double w1 = ((cx_ - cx) * (ay - cy) - (cy_ - cy) * (ax - cx)) * iv;
+                const double w2 = 1.0 - w0 - w1;
+                if (!(w0 >= 0 && w1 >= 0 && w2 >= 0)) continue;
+                const double z = w0 * az + w1 * bz + w2 * cz;
+                const Py_ssize_t k = py * width + px;
+                if (z < D[k]) {
+                    D[k] = z;
+                    O[k] = I[t];
+                    if (Y) Y[2 * k] = w0, Y[2 * k + 1] = w1;
+                }
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release_all(held, count);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"dqs_apply", dqs_apply, METH_VARARGS,
      "dqs_apply(blend [8, F, n], points [3, F|1, n], normals or None, idx [n] intp, out_pos [F, V, 3], "
      "out_nrm or None): dual-quaternion skinning's epilogue (see gltfbake/dqs.py); True if what it wrote is all finite"},
+    {"raster", raster, METH_VARARGS,
+     "raster(q [3, 3, T], inv [T], box [4, T], ids [T], width, depth [P], owner [P], bary [P, 2] or None): "
+     "the preview rasteriser's depth-buffered loop (see gltfbake/render/raster.py)"},
     {"put", put, METH_VARARGS,
      "put(src [3, F, V] float32, dst [F, V, 3] float32): dst[f, v, r] = src[r, f, v]; True if src is all finite"},
     {"put_unit", put_unit, METH_VARARGS,
