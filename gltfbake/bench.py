@@ -71,6 +71,14 @@ class Preview(TypedDict):
     best_seconds: float
 
 
+class PreviewGif(TypedDict):
+    asset: str
+    frames: int
+    size: str
+    seconds: list[float]
+    best_seconds: float
+
+
 class Results(TypedDict, total=False):
     """What :func:`run` measures (``--json`` prints it); the optional stages only where their
     extra is installed or asked for."""
@@ -83,6 +91,7 @@ class Results(TypedDict, total=False):
     skin_fraction_of_limit: dict[str, float]
     naive: dict[str, float]
     preview: Preview
+    preview_gif: PreviewGif
     end_to_end: EndToEnd
     end_to_end_positions_only: EndToEnd
     end_to_end_glb: EndToEnd
@@ -287,6 +296,36 @@ class _Benchmark:
         self.res["preview"] = {"triangles": int(len(tri)), "size": "512x512", "seconds": float(np.median(times)),
                                "best_seconds": float(min(times))}
 
+    def preview_gif(self) -> None:
+        """``gltfbake preview ASSET -o out.gif`` in a child process, ``repeat`` times (start-up,
+        bake, drawing, quantising and writing every frame): Fox (the Khronos sample, 104 frames
+        at 30 fps, 576 triangles) from the shared assets beside the repository where they are,
+        else the bundled arm2d sample at 104 frames."""
+        repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        shared = os.environ.get("GLTFBAKE_SHARED") or os.path.join(os.path.dirname(repo), "shared")
+        fox = os.path.join(shared, "assets", "Fox", "Fox.glb")
+        if os.path.isfile(fox):
+            asset, extra = fox, []
+        else:
+            from gltfbake.samples import arm2d
+
+            asset = os.path.join(self.tmp, "arm2d.glb")
+            arm2d().save(asset)
+            extra = ["--fps", "103"]  # (its 1 s clip: 104 frames)
+        out = os.path.join(self.tmp, "preview.gif")
+        runs = []
+        for _ in range(max(1, self.repeat)):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "gltfbake", "preview", asset, "-o", out, "-q", *extra], check=True)
+            runs.append(time.perf_counter() - t0)
+        from PIL import Image
+
+        with Image.open(out) as im:
+            frames, size = int(getattr(im, "n_frames", 1)), f"{im.size[0]}x{im.size[1]}"
+        os.unlink(out)
+        self.res["preview_gif"] = {"asset": os.path.basename(asset), "frames": frames, "size": size, "seconds": runs,
+                                   "best_seconds": min(runs)}
+
     def end_to_end(self, *extra, suffix: str = ".npz") -> EndToEnd:
         """``gltfbake bake`` in a child process, which reports its own peak RSS (RUSAGE_CHILDREN
         would include this process's pages inherited at fork)."""
@@ -340,6 +379,12 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
         b.write_npz(pos, nrm)
         b.preview(pos)
         del pos, nrm
+        try:
+            import PIL  # noqa: F401  (pictures: the [preview] extra)
+
+            b.preview_gif()
+        except ImportError:
+            pass
         b.naive(mats, naive_frames)
         b.res["end_to_end"] = b.end_to_end()
         b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
@@ -430,6 +475,12 @@ def format_table(r: Mapping[str, Any]) -> str:
             chunk = f"; {s['frames_per_chunk']} frames per chunk" if "frames_per_chunk" in s else ""
             lines.append(f"  (median of {len(s['runs'])} runs; best {s['best_seconds']:.3f} s = {s['best_mvf_per_s']:.1f} "
                          f"M vertex-frames/s{chunk})")
+    st = r["stages"]
+    if "skin dual quaternions" in st and "skin positions+normals" in st:
+        lbs, dq = st["skin positions+normals"], st["skin dual quaternions"]
+        best = f", {dq['best_mvf_per_s'] / lbs['best_mvf_per_s']:.0%} from the best" if "best_mvf_per_s" in dq else ""
+        lines.append(f"dual quaternions at {dq['mvf_per_s'] / lbs['mvf_per_s']:.0%} of linear blend skinning's "
+                     f"vertex-frames per second (medians{best})")
     bw = r["write_bandwidth"]
     fr = r["skin_fraction_of_limit"]
     lines.append(f"write bandwidth: {bw['fresh_gb_per_s']:.2f} GB/s fresh pages ({bw['limit_mvf_per_s_fresh']:.0f} M vf/s at "
@@ -452,6 +503,11 @@ def format_table(r: Mapping[str, Any]) -> str:
         pv = r["preview"]
         lines.append(f"preview: one frame of {pv['triangles']} triangles at {pv['size']} in {pv['seconds']:.3f} s "
                      f"(median; best {pv['best_seconds']:.3f} s)")
+    if "preview_gif" in r:
+        g = r["preview_gif"]
+        lines.append(f"preview GIF `gltfbake preview {g['asset']} -o out.gif`: {g['frames']} frames at {g['size']} in "
+                     f"{float(np.median(g['seconds'])):.2f} s (median of {len(g['seconds'])}; best "
+                     f"{g['best_seconds']:.2f} s), start-up included")
     if "batch" in r:
         bt = r["batch"]
         v, j, _, d = bt["rig"]
