@@ -88,8 +88,8 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
     native = _native()
     if native is not None:  # the same pixels, every box's pixels tested in one pass
         box = np.stack([x0[live], x1[live], y0[live], y1[live]])
-        native.raster(np.ascontiguousarray(q[:, :, live]), 1.0 / area[live], box, live, width, buf.depth, buf.owner,
-                      buf.bary)
+        native.raster(np.ascontiguousarray(q[:, :, live]), 1.0 / area[live], box, live.astype(np.int64), width,
+                      buf.depth, buf.owner, buf.bary)
         return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
     # blocks of triangles whose bounding boxes hold at most CANDIDATES pixels between them (one
     # triangle's box is at most the picture)

@@ -196,7 +196,7 @@ typedef struct {
     const float *p[3], *n[3]; /* the points' (and normals') three planes */
 } dq_in;
 
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__)
 #define DQ_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define DQ_CLONES
