@@ -216,7 +216,10 @@ class _Call:
             nrm = None if self.out_nrm is None else self.out_nrm[frames]
             if self.native:  # the same bytes, in one pass
                 assert kernel.NATIVE is not None  # (native_epilogue says it is built)
-                return kernel.NATIVE.dqs_apply(blend, p, n, g.idx, pos, nrm)
+                finite = kernel.NATIVE.dqs_apply(blend, p, n, g.idx, pos, nrm)
+                if finite is None:  # a module built before it said (same bytes): look at what it wrote
+                    finite = bool(np.isfinite(pos[:, g.idx]).all()) and (nrm is None or bool(np.isfinite(nrm[:, g.idx]).all()))
+                return finite
             new_p, new_n = _apply(blend, p, n)
             pos[:, g.idx] = np.moveaxis(new_p, 0, -1)
             finite = bool(np.isfinite(new_p).all())
