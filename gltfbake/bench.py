@@ -501,6 +501,14 @@ def format_table(r: Mapping[str, Any]) -> str:
     for e in [r["end_to_end"], r["end_to_end_positions_only"], *extra]:
         lines.append(f"end to end `{e['command']}`: {e['seconds']:.2f} s, {e['mvf_per_s']:.1f} M vf/s, peak RSS "
                      f"{e['peak_rss_mb']:.0f} MB = {e['peak_rss_over_output']:.2f}x the output ({e['output_mb']:.0f} MB)")
+    lines += _comparison_lines(r)
+    return "\n".join(lines)
+
+
+def _comparison_lines(r: Mapping[str, Any]) -> list:
+    """The table's lines that set gltfbake beside something else: replays against the exact one,
+    previews, batches, three.js."""
+    lines: list = []
     if "compact_against_exact" in r:
         c = r["compact_against_exact"]
         lines.append(f"compact replay against the exact one, {c['runs']} runs of each in turn (best above): "
@@ -533,7 +541,7 @@ def format_table(r: Mapping[str, Any]) -> str:
                      f"gltfbake end to end (positions only, like three) is "
                      f"{t['gltfbake_end_to_end_speedup_vs_three_wall']:.1f}x faster than its wall "
                      f"time, {t['gltfbake_end_to_end_speedup_vs_three_eval'] or 0:.1f}x than its evaluation alone")
-    return "\n".join(lines)
+    return lines
 
 
 def main(argv=None) -> int:
