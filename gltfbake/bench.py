@@ -92,6 +92,8 @@ class Results(TypedDict, total=False):
     compact_against_exact: CompactAgainstExact
     batch: dict[str, Any]
     three: dict[str, Any]
+    many_primitives: dict[str, Any]
+    brainstem: dict[str, Any]
 
 
 def peak_rss_kb() -> int:
@@ -328,8 +330,10 @@ class _Benchmark:
 
 
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
-        threads=None, repeat=3) -> Results:
-    """Every stage on a generated rig; returns the figures as a dict (see :func:`format_table`)."""
+        threads=None, repeat=3, many: Mapping[str, Any] | None = None, many_repeat=1) -> Results:
+    """Every stage on a generated rig; returns the figures as a dict (see :func:`format_table`).
+    ``many``: the :func:`gltfbake.samples.many_primitives` arguments of the format rows
+    (:data:`MANY_PRIMITIVES`; an empty dict skips them)."""
     tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
     try:
         b = _Benchmark(tmp, vertices, joints, influences, duration, fps, threads, repeat)
@@ -362,6 +366,12 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
             b.res["batch"] = _batch(tmp, fps)
         except ImportError:
             pass
+        many = MANY_PRIMITIVES if many is None else many
+        if many:
+            b.res["many_primitives"] = many_primitive_rows(tmp, fps, many_repeat, many)
+            if brainstem_path():
+                b.res["brainstem"] = {"asset": os.path.basename(brainstem_path() or ""),
+                                      "rows": format_rows(tmp, brainstem_path() or "", fps, many_repeat)}
         if three:
             b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
         return b.res
@@ -417,6 +427,127 @@ def _three(folder, rig, fps, tmp, e2e, vf):
             "gltfbake_end_to_end_speedup_vs_three_eval": eval_s / e2e if eval_s else None}
 
 
+MANY_PRIMITIVES: dict[str, Any] = {"primitives": 60, "joints": 60, "vertices": (100, 2000), "duration": 33.3}  # 1,000 frames at 30 fps
+# (row name, output name, flags): every binary format's end-to-end bake beside the NPZ bake of the same asset
+FORMAT_ROWS = [("npz", "out.npz", []), ("glb", "out.glb", []), ("glb compact", "out.glb", ["--tolerance", "1e-4"]),
+               ("pc2", "out", ["--format", "pc2"]), ("mdd", "out", ["--format", "mdd"]), ("usdc", "out.usdc", []),
+               ("vat", "out", ["--format", "vat"])]
+
+
+def bake_child(tmp: str, source: str, out_name: str, extra, fps: float) -> dict:
+    """One ``gltfbake bake`` of ``source`` in a child process: wall seconds, the child's own peak
+    RSS and the output's size (a folder's: all it holds), the output removed after."""
+    rss_file = os.path.join(tmp, "rss-rows")
+    code = ("import sys\nfrom gltfbake.bench import peak_rss_kb\nfrom gltfbake.cli import main\n"
+            "try:\n    main(sys.argv[2:], prog_name='gltfbake')\nexcept SystemExit as e:\n    code = e.code\n"
+            "open(sys.argv[1], 'w').write(str(peak_rss_kb()))\nsys.exit(code)\n")
+    out = os.path.join(tmp, "rows-" + out_name)
+    cmd = [sys.executable, "-c", code, rss_file, "bake", source, "-o", out, "--fps", str(fps), "-q", *extra]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    seconds = time.perf_counter() - t0
+    if os.path.isdir(out):
+        size = sum(os.path.getsize(os.path.join(r, n)) for r, _, names in os.walk(out) for n in names)
+        shutil.rmtree(out)
+    else:
+        size = os.path.getsize(out)
+        os.unlink(out)
+    with open(rss_file, encoding="utf-8") as fh:
+        rss = int(fh.read()) / 1024.0
+    return {"seconds": seconds, "peak_rss_mb": rss, "output_mb": size / 1e6, "peak_rss_over_output": rss / (size / 2**20)}
+
+
+def format_rows(tmp: str, source: str, fps: float, repeat: int = 1, rows=None) -> dict:
+    """Every row of ``rows`` (default :data:`FORMAT_ROWS`) on ``source``, all of them in turn
+    ``repeat`` times (so that each format and the NPZ bake see the same drift of the machine);
+    the best run of each, its ratio to the NPZ bake's best, and the compact replay's to the exact."""
+    rows = rows or FORMAT_ROWS
+    runs: dict[str, list] = {}
+    for _ in range(max(1, repeat)):
+        for name, out, extra in rows:
+            runs.setdefault(name, []).append(bake_child(tmp, source, out, extra, fps))
+    best = {name: min(r, key=lambda e: e["seconds"]) for name, r in runs.items()}
+    for name, out, extra in rows:
+        e = best[name]
+        e["command"], e["runs"] = " ".join(["-o", out, *extra]), [x["seconds"] for x in runs[name]]
+        e["over_npz"] = e["seconds"] / best["npz"]["seconds"] if "npz" in best else None
+    if "glb" in best and "glb compact" in best:
+        best["glb compact"]["over_exact"] = best["glb compact"]["seconds"] / best["glb"]["seconds"]
+        best["glb compact"]["rss_over_exact"] = best["glb compact"]["peak_rss_mb"] / best["glb"]["peak_rss_mb"]
+    return best
+
+
+def many_primitive_rows(tmp: str, fps: float, repeat: int = 1, size: Mapping[str, Any] = MANY_PRIMITIVES) -> dict:
+    """:data:`FORMAT_ROWS` on :func:`gltfbake.samples.many_primitives` (60 primitives of 100 to
+    2,000 vertices, one 60-joint skin, 1,000 frames): where per-primitive costs show."""
+    import gltfbake
+    from gltfbake.evaluate.times import fps_times
+    from gltfbake.samples import many_primitives
+
+    path = os.path.join(tmp, "many.glb")
+    many_primitives(**size).save(path)
+    asset = gltfbake.load(path)
+    vertices = sum(asset.geometry(i.mesh, p).vertex_count for i in asset.instances()
+                   for p in range(len(asset.gltf.meshes[i.mesh].primitives or [])))
+    prims = sum(len(asset.gltf.meshes[i.mesh].primitives or []) for i in asset.instances())
+    return {"asset": {**size, "primitives": prims, "total_vertices": vertices,
+                      "frames": len(fps_times(asset.clip(0).end, fps))},
+            "rows": format_rows(tmp, path, fps, repeat)}
+
+
+def brainstem_path() -> str | None:
+    """Khronos's BrainStem among the shared assets (../shared/assets/BrainStem/), if it is there."""
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shared",
+                        "assets", "BrainStem")
+    if os.path.isdir(root):
+        for name in sorted(os.listdir(root)):
+            if name.endswith((".glb", ".gltf")):
+                return os.path.join(root, name)
+    return None
+
+
+def format_rows_table(title: str, rows: Mapping[str, Any]) -> list:
+    lines = [title, f"  {'format':<13}{'flags':<28}{'seconds':>9}{'x NPZ':>7}{'peak RSS MB':>13}{'output MB':>11}"
+             f"{'RSS/out':>9}"]
+    for name, e in rows.items():
+        ratio = f"{e['over_npz']:.2f}" if e.get("over_npz") is not None else "-"
+        lines.append(f"  {name:<13}{e['command']:<28}{e['seconds']:>9.2f}{ratio:>7}{e['peak_rss_mb']:>13.0f}"
+                     f"{e['output_mb']:>11.0f}{e['peak_rss_over_output']:>9.2f}")
+    if "glb compact" in rows and "over_exact" in rows["glb compact"]:
+        c = rows["glb compact"]
+        lines.append(f"  compact replay / exact replay: {c['over_exact']:.2f}x the time, {c['rss_over_exact']:.2f}x "
+                     "the peak RSS")
+    return lines
+
+
+
+def only_many_primitives(fps: float, repeat: int = 1) -> dict:
+    """The many-primitive rows (and BrainStem's, if shared) alone, in a temporary folder."""
+    tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
+    try:
+        out = {"many_primitives": many_primitive_rows(tmp, fps, repeat)}
+        if brainstem_path():
+            out["brainstem"] = {"asset": os.path.basename(brainstem_path() or ""),
+                                "rows": format_rows(tmp, brainstem_path() or "", fps, repeat)}
+        return out
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def many_table(r: Mapping[str, Any], fps: float) -> list:
+    """The lines of the many-primitive rows and BrainStem's, where ``r`` has them."""
+    lines = []
+    if "many_primitives" in r:
+        a = r["many_primitives"]["asset"]
+        lines += format_rows_table(
+            f"many primitives (samples.many_primitives): {a['primitives']} primitives of {a['vertices'][0]} to "
+            f"{a['vertices'][1]} vertices ({a['total_vertices']} in all), one {a['joints']}-joint skin, {a['frames']} "
+            f"frames; `gltfbake bake many.glb --fps {fps:g}` and:", r["many_primitives"]["rows"])
+    if "brainstem" in r:
+        lines += format_rows_table(f"{r['brainstem']['asset']} (shared assets):", r["brainstem"]["rows"])
+    return lines
+
+
 def format_table(r: Mapping[str, Any]) -> str:
     rig = r["rig"]
     lines = [f"rig: {rig['vertices']} vertices, {rig['joints']} joints, {rig['influences']} influences, "
@@ -458,6 +589,7 @@ def format_table(r: Mapping[str, Any]) -> str:
         lines.append(f"batch of {bt['copies']} copies of a {v}-vertex, {j}-joint, {d:g} s rig: --jobs 2 {bt['jobs']:.2f} s, "
                      f"--scheduler local:2 {bt['dask']:.2f} s (its cluster starts in {bt['dask_startup']:.2f} s); "
                      f"the cluster costs {bt['cost_per_job'] * 1000:+.0f} ms per job beyond its start-up")
+    lines += many_table(r, rig["fps"])
     if "three" in r:
         t = r["three"]
         lines.append(f"three.js `{t['command']}`: {t['wall_seconds']:.2f} s wall, {t['eval_seconds']:.2f} s evaluating; "
@@ -478,10 +610,20 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="times the skinning kernel is run (median and best)")
     ap.add_argument("--three", metavar="DIR", help="three-bake folder with node_modules installed")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-many-primitives", dest="many", action="store_const", const={}, default=None,
+                    help="skip the many-primitive asset's format rows (and BrainStem's, if shared)")
+    ap.add_argument("--many-repeat", type=int, default=1, help="times each format row is run (best taken)")
+    ap.add_argument("--only-many-primitives", action="store_true",
+                    help="only the many-primitive asset's rows (and BrainStem's): the rig is skipped")
     ap.add_argument("--markdown", metavar="FILE",
                     help="also write the table into FILE (BENCHMARKS.md) between its bench markers")
     a = ap.parse_args(argv)
-    r = run(a.vertices, a.joints, a.influences, a.duration, a.fps, a.three, threads=a.threads, repeat=a.repeat)
+    if a.only_many_primitives:
+        rows = only_many_primitives(a.fps, a.many_repeat)
+        print(json.dumps(rows, indent=1) if a.json else "\n".join(many_table(rows, a.fps)))
+        return 0
+    r = run(a.vertices, a.joints, a.influences, a.duration, a.fps, a.three, threads=a.threads, repeat=a.repeat,
+            many=a.many, many_repeat=a.many_repeat)
     print(json.dumps(r, indent=1) if a.json else format_table(r))
     if a.markdown:
         refresh_markdown(a.markdown, r, " ".join(["python -m gltfbake.bench", *(argv if argv is not None else sys.argv[1:])]))

@@ -176,3 +176,77 @@ def scalable_rig(vertices: int = 100_000, joints: int = 64, influences: int = 4,
     channels.append((0, "translation", t, rng.uniform(-0.5, 0.5, (keys, 3)), "LINEAR"))
     b.clip("bench", channels)
     return b
+
+
+def _joint_tree(b: GltfBuilder, rng, joints: int, spread: float) -> np.ndarray:
+    """``joints`` nodes in a binary tree (node i is joint i), random offsets; their bind-pose
+    world positions [J, 3]."""
+    parents = [-1] + [(i - 1) // 2 for i in range(1, joints)]
+    offsets = rng.uniform(-spread, spread, (joints, 3))
+    offsets[0] = 0.0
+    world = np.zeros((joints, 3))
+    for i in range(1, joints):
+        world[i] = world[parents[i]] + offsets[i]
+    children = [[c for c in range(joints) if parents[c] == i] for i in range(joints)]
+    for i in range(joints):
+        b.node(root=(i == 0), name=f"joint{i}", translation=offsets[i].tolist(), children=children[i] or None)
+    return world
+
+
+def _patch(rng, vertices: int, centre) -> tuple:
+    """A curved grid patch of about ``vertices`` vertices around ``centre``: positions, normals
+    (of the flat grid: good enough for a benchmark) and triangles."""
+    nx = max(1, int(round(math.sqrt(vertices))) - 1)
+    ny = max(1, -(-vertices // (nx + 1)) - 1)
+    u, v = np.meshgrid(np.linspace(-1.0, 1.0, nx + 1), np.linspace(-1.0, 1.0, ny + 1), indexing="xy")
+    size = rng.uniform(0.1, 0.4)
+    pos = np.stack([u.ravel() * size, v.ravel() * size, 0.05 * np.sin(3 * u.ravel()) * np.cos(2 * v.ravel())], -1)
+    pos += centre
+    nrm = np.tile([0.0, 0.0, 1.0], (len(pos), 1))
+    return pos, nrm, _grid_triangles(nx, ny)
+
+
+def _skin_attributes(b: GltfBuilder, rng, pos, world) -> dict:
+    """JOINTS_0/WEIGHTS_0 of 4 influences: the nearest joint the most, three near ones beside."""
+    d = np.linalg.norm(pos[:, None, :] - world[None, :, :], axis=-1)
+    near = np.argsort(d, axis=1)[:, :4].astype(np.uint16)
+    w = rng.uniform(0.1, 1.0, (len(pos), 4))
+    w[:, 0] += 2.0
+    w = (w / w.sum(1, keepdims=True)).astype(np.float32)
+    return {"JOINTS_0": b.accessor(near, target=ARRAY_BUFFER), "WEIGHTS_0": b.accessor(w, target=ARRAY_BUFFER)}
+
+
+def many_primitives(primitives: int = 60, joints: int = 60, vertices: tuple = (100, 2000), duration: float = 33.3,
+                    per_mesh: int = 2, keys: int = 40, seed: int = 0) -> GltfBuilder:
+    """A many-primitive benchmark character, shaped like real assets (Khronos's BrainStem: 59
+    primitives, 1,048 frames): ``primitives`` primitives whose vertex counts are spread
+    log-uniformly over ``vertices`` (min, max), each a curved patch with normals around a random
+    joint, ``per_mesh`` to a mesh, every mesh node bound to one skin of ``joints`` joints in a
+    binary tree (4 influences: the nearest joints); one clip of ``duration`` seconds whose every
+    joint has ``keys`` rotation keys at random, non-uniform times (and root translation keys).
+    Deterministic for a given ``seed``."""
+    rng = np.random.default_rng(seed)
+    b = GltfBuilder()
+    world = _joint_tree(b, rng, joints, 0.3)
+    counts = np.exp(rng.uniform(np.log(vertices[0]), np.log(vertices[1]), primitives)).astype(int)
+    ibm = np.tile(np.eye(4), (joints, 1, 1))
+    ibm[:, :3, 3] = -world
+    skin = b.add("skins", {"joints": list(range(joints)), "inverseBindMatrices": b.accessor(ibm, type="MAT4")})
+    prims = []
+    for n in counts:
+        pos, nrm, tri = _patch(rng, int(n), world[rng.integers(joints)])
+        attrs = {"POSITION": b.accessor(pos, target=ARRAY_BUFFER), "NORMAL": b.accessor(nrm, target=ARRAY_BUFFER),
+                 **_skin_attributes(b, rng, pos, world)}
+        idx = tri.reshape(-1).astype(np.uint16 if len(pos) < 65536 else np.uint32)
+        prims.append({"attributes": attrs, "indices": b.accessor(idx, target=ELEMENT_ARRAY_BUFFER, minmax=False)})
+    for m in range(0, primitives, per_mesh):
+        mesh = b.add("meshes", {"name": f"part{m // per_mesh}", "primitives": prims[m:m + per_mesh]})
+        b.node(root=True, name=f"part{m // per_mesh}_mesh", mesh=mesh, skin=skin)
+    channels = []
+    for i in range(joints):
+        t = np.concatenate([[0.0], np.sort(rng.uniform(0, duration, keys - 2)), [duration]])
+        channels.append((i, "rotation", t, quat_axis_angle(rng.normal(size=3), rng.uniform(-40, 40, keys)), "LINEAR"))
+    t = np.linspace(0, duration, keys) ** 1.5 / duration ** 0.5
+    channels.append((0, "translation", t, rng.uniform(-0.5, 0.5, (keys, 3)), "LINEAR"))
+    b.clip("bench", channels)
+    return b

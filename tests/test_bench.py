@@ -9,7 +9,8 @@ STAGES = ("load", "hierarchy", "skin positions+normals", "skin dual quaternions"
 def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     # without its batch section, which starts three Dask clusters (test_dask.py runs batches on one)
     monkeypatch.setitem(sys.modules, "distributed", None)
-    r = bench.run(vertices=2_500, joints=8, duration=1.0, fps=10, naive_frames=2, repeat=1)
+    tiny = {"primitives": 5, "joints": 6, "vertices": (30, 90), "duration": 1.0}  # the format rows' asset, small
+    r = bench.run(vertices=2_500, joints=8, duration=1.0, fps=10, naive_frames=2, repeat=1, many=tiny)
     assert r["rig"]["frames"] == 11 and r["rig"]["vertices"] == 2_500
     assert set(r["stages"]) == set(STAGES)
     assert r["stages"]["skin streamed chunks"]["frames_per_chunk"] >= 1
@@ -19,5 +20,10 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     for stage in STAGES:
         assert any(line.startswith(stage) for line in lines), stage
     for figure in ("naive per-frame, per-joint loop", "end to end `gltfbake bake rig.glb", "compact replay against",
-                   "write bandwidth", "preview: one frame"):
+                   "write bandwidth", "preview: one frame", "many primitives (samples.many_primitives): 5 primitives",
+                   "compact replay / exact replay"):
         assert figure in text, figure
+    rows = r["many_primitives"]["rows"]
+    assert list(rows) == [name for name, _, _ in bench.FORMAT_ROWS]
+    assert r["many_primitives"]["asset"]["frames"] == 11
+    assert rows["npz"]["over_npz"] == 1.0 and all(e["output_mb"] > 0 and e["peak_rss_mb"] > 0 for e in rows.values())
