@@ -19,7 +19,7 @@ from . import plan as plans
 from .budget import WORLD_CACHE_BYTES, Budget, check_size
 from .frames import FrameSource, normal_rows
 from .result import BakedPrimitive, BakeResult
-from .strategy import mirrored, strategy
+from .strategy import Job, mirrored, strategy
 
 
 def _inverse(doc, m, node, times):
@@ -99,9 +99,14 @@ class Bake(FrameSource):
         prepared = [plans.prepare(asset, inst, p, geom, clip, o.normals, self.dtype) for inst, p, geom in found]
         self.prims = [pr for pr, _ in prepared]
         self._plans = [plan for _, plan in prepared]
+        self._skin_keys: dict = {}
+        self._joint_keys = [self._joint_key(pr, plan) for pr, plan in zip(self.prims, self._plans)]
         joint_sets = [plan.joint_nodes for plan in self._plans if plan.joint_nodes is not None]
         self._needed = sorted({pr.inst.node for pr in self.prims} | {int(j) for js in joint_sets for j in js})
-        joints = sum(len(js) for js in joint_sets) + len(self.prims)
+        # joint matrices are made once per joint key (primitives of one skin share them)
+        per_key = {key: 1 if plan.joint_nodes is None else len(plan.joint_nodes)
+                   for key, plan in zip(self._joint_keys, self._plans)}
+        joints = sum(per_key.values()) + len(self.prims)
         self.budget = Budget.of(asset, clip, [g for _, _, g in found], joints, self._needed, o.normals,
                                 self._strategy.extra_frame_cost)
         self.frame_bytes, self.frame_cost = self.budget.frame_bytes, self.budget.frame_cost
@@ -129,17 +134,32 @@ class Bake(FrameSource):
         stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
         world = self._world(start, stop)
-        result = {}
-        for pr, plan in zip(self.prims, self._plans):
+        jobs: list = []
+        shared: dict = {}  # joint matrices by joint key, made once per span
+        for pr, plan, key in zip(self.prims, self._plans, self._joint_keys):
             if into is not None:
                 pos = into[pr.key][0][:len(t)]
                 nrm = into[pr.key][1][:len(t)] if self.normals else None
             else:
                 pos = np.empty((len(t), pr.geom.vertex_count, 3), np.float32)
                 nrm = np.empty((len(t), normal_rows(pr.geom), 3), np.float32) if self.normals else None
-            self._primitive_frames(pr, plan, world, t, pos, nrm)
-            result[pr.key] = (pos, nrm)
+            jobs.append(self._job(pr, plan, key, world, t, shared, pos, nrm))
+        finite = self._strategy.skin_all(self, [job for job, _, _ in jobs])
+        result = {}
+        for (job, node_world, nrm), ok in zip(jobs, finite):
+            self._finish(job, node_world, t, nrm, ok)
+            result[job.pr.key] = (job.pos, nrm)
         return result
+
+    def _joint_key(self, pr, plan) -> tuple:
+        """Primitives with equal keys are moved by the same joint matrices: one skin's joints and
+        inverse binds (in world space), or one node (and GPU instance) for rigid ones and for
+        skins in local space, which each node's inverse moves."""
+        own = (pr.inst.node, pr.inst.instance)
+        if not plan.skinned:
+            return ("rigid", *own)
+        skin = (plan.joint_nodes.tobytes(), np.ascontiguousarray(plan.ibm).tobytes())
+        return ("skin", self._skin_keys.setdefault(skin, len(self._skin_keys)), *(own if self.space == "local" else ()))
 
     def _joint_matrices(self, pr, plan, world, node_world, t) -> np.ndarray:
         """[f, J, 4, 4]: what moves each of the primitive's joints (its node, for a rigid one)."""
@@ -153,18 +173,24 @@ class Bake(FrameSource):
             return np.broadcast_to(local, (len(t), 1, 4, 4))
         return node_world[:, None]
 
-    def _primitive_frames(self, pr, plan, world, t, pos, nrm) -> None:
-        """Skin one primitive's frames at ``t`` into ``pos`` and ``nrm``, checking what overflows."""
+    def _job(self, pr, plan, key, world, t, shared, pos, nrm) -> tuple:
+        """(the strategy's :class:`~gltfbake.engine.strategy.Job` for one primitive's frames at
+        ``t``, its node's world matrices, its normals buffer)."""
         node_world = world[:, pr.inst.node]
         if plan.instance_matrix is not None:  # an instance sits in its node's frame
             node_world = node_world @ plan.instance_matrix
-        mats = self._joint_matrices(pr, plan, world, node_world, t)
-        smooth = self.normals and not pr.flat
+        if key not in shared:
+            shared[key] = self._joint_matrices(pr, plan, world, node_world, t)
         coef = None
         if plan.rest_weights is not None:  # animated weights replace the rest ones
             coef = (plan.weights_channel.sampler.evaluate(t) if plan.weights_channel is not None
                     else np.broadcast_to(plan.rest_weights, (len(t), len(plan.rest_weights))))
-        finite = self._strategy.skin(self, pr, plan, mats, coef, pos, nrm if smooth else None)
+        smooth = self.normals and not pr.flat
+        return Job(pr, plan, shared[key], key, coef, pos, nrm if smooth else None), node_world, nrm
+
+    def _finish(self, job, node_world, t, nrm, finite: bool) -> None:
+        """After the kernel: a flat primitive's face normals, and the check of what overflowed."""
+        pr, plan, pos = job.pr, job.plan, job.pos
         if nrm is not None and pr.flat:
             skinning.fill_face_normals(pos, pr.geom.triangles, nrm)
             if not plan.skinned and self.space == "world":

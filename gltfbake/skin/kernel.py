@@ -328,22 +328,46 @@ def skin_frames(plan: SkinPlan, mats: np.ndarray, normal_mats, coef, out_pos, ou
     by the product's shape and a row's place in it (on some CPUs), so it is the products, not
     the calls, that fix the bytes: calls that start at multiples of ``group`` frames write the
     bytes of one call over all of them."""
+    table = JointTable(mats, normal_mats if out_nrm is not None and plan.has_normals else None, plan.dtype, group)
+    return skin_batch([(plan, table, coef, out_pos, out_nrm)], threads)[0]
+
+
+def skin_batch(jobs, threads=None) -> list:
+    """:func:`skin_frames` of several primitives at once: ``jobs`` is [(plan, :class:`JointTable`,
+    coef, out_pos, out_nrm)], primitives skinned by the same joint matrices sharing one table.
+    Every job's tasks go to the pool together, so that many small primitives (each too small
+    for the pool alone) still fill the threads; each task's products are those of
+    :func:`skin_frames`, so the bytes are the same.  Returns each job's finiteness flag."""
     # The caller reports inf/NaN output in one line (which primitive, which frame); numpy's
     # overflow warnings on the way would only be noise on stderr.
     with np.errstate(over="ignore", invalid="ignore"):
-        group = max(1, min(int(group), BLOCK_FRAMES))
-        blocks = plan.blocks_for(plan.block or block_for(group))
-        return _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads, group)
+        chunks, tasks, work = [], [], 0
+        for i, (plan, table, coef, out_pos, out_nrm) in enumerate(jobs):
+            blocks = plan.blocks_for(plan.block or block_for(table.group))
+            chunks.append(_Chunk(plan, table, coef, out_pos, out_nrm))
+            tasks += [(i, b, si) for si in range(len(table.spans)) for b in blocks]
+            work += len(table.spans) * len(blocks) * plan.vertex_count
+        threads = default_threads() if threads is None else threads  # (a bad GLTFBAKE_THREADS is refused even here)
+        if work < 1 << 16:
+            threads = 1  # tiny: the pool costs more than it saves
+        # One BLAS thread per product, whatever the thread count (map_tasks holds it): BLAS on
+        # several threads splits a product, and on some CPUs how it is split changes the bytes.
+        done = map_tasks(lambda t: chunks[t[0]].task((t[1], t[2])), tasks, threads)
+        finite = [True] * len(jobs)
+        for (i, _, _), ok in zip(tasks, done):
+            finite[i] = finite[i] and ok
+        return finite
 
 
-class _Chunk:
-    """One call of :func:`skin_frames`, prepared: the joints' rows per span of frames and the
-    recentring; :meth:`task` skins one block of vertices over one span."""
+class JointTable:
+    """The joint half of one kernel call, shared by every primitive skinned by the same joint
+    matrices ``mats`` [F, J, 4, 4] (and ``normal_mats`` [F, J, 3, 3], or None: no normals): the
+    joints' rows per span of ``group`` frames and the recentring."""
 
-    def __init__(self, plan, mats, normal_mats, coef, out_pos, out_nrm, group):
+    def __init__(self, mats, normal_mats, dtype, group: int = GROUP_FRAMES):
         f_total = len(mats)
-        dt = self.dtype = plan.dtype
-        self.plan, self.out_pos, self.out_nrm = plan, out_pos, out_nrm
+        dt = self.dtype = np.dtype(dtype)
+        self.group = group = max(1, min(int(group), BLOCK_FRAMES))
         # Products run relative to a per-frame centre (the mean joint translation), added back at
         # the end: an asset far from the origin then loses no float32 digits in the sums.  Exact
         # because every vertex's weights sum to 1 (they are normalised before).  Only frames
@@ -366,8 +390,21 @@ class _Chunk:
         self.rows = [_joint_rows(shifted[f0:f1], dt) for f0, f1 in self.spans]  # from [fc, J, 3, 4]
         self.centre = np.ascontiguousarray(centre.T, dtype=dt)  # [3, F]
         self.normal_rows = None
-        if out_nrm is not None and plan.has_normals:
+        if normal_mats is not None:
             self.normal_rows = [_joint_rows(np.asarray(normal_mats[f0:f1]), dt) for f0, f1 in self.spans]
+
+
+class _Chunk:
+    """One primitive's part of a kernel call, prepared: its :class:`JointTable` and morph
+    weights; :meth:`task` skins one block of vertices over one span."""
+
+    def __init__(self, plan, table: JointTable, coef, out_pos, out_nrm):
+        assert table.dtype == plan.dtype, "a joint table is made in its plans' dtype"
+        dt = self.dtype = plan.dtype
+        self.plan, self.out_pos, self.out_nrm = plan, out_pos, out_nrm
+        self.far, self.spans, self.rows, self.centre = table.far, table.spans, table.rows, table.centre
+        self.normal_rows = table.normal_rows if out_nrm is not None and plan.has_normals else None
+        assert self.normal_rows is not None or out_nrm is None or not plan.has_normals, "normals need the table's rows"
         self.coef = None if coef is None else np.asarray(coef, dtype=dt)
         self.tiny = np.finfo(dt).tiny
         self.native = native_epilogue(dt)
@@ -442,14 +479,3 @@ class _Chunk:
         for r in range(3):  # normalised on the way out: no separate scaling pass
             np.divide(n[r], length, out=dest[:, :, r])
         return _all_finite(n)  # n / length is finite where n is
-
-
-def _skin_frames(plan, blocks, mats, normal_mats, coef, out_pos, out_nrm, threads, group) -> bool:
-    chunk = _Chunk(plan, mats, normal_mats, coef, out_pos, out_nrm, group)
-    tasks = [(b, si) for si in range(len(chunk.spans)) for b in blocks]
-    threads = default_threads() if threads is None else threads  # (a bad GLTFBAKE_THREADS is refused even here)
-    if len(tasks) * plan.vertex_count < 1 << 16:
-        threads = 1  # tiny: the pool costs more than it saves
-    # One BLAS thread per product, whatever the thread count (map_tasks holds it): BLAS on
-    # several threads splits a product, and on some CPUs how it is split changes the bytes.
-    return all(map_tasks(chunk.task, tasks, threads))
