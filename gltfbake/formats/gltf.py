@@ -42,6 +42,44 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     return b.accessor(d, target=ARRAY_BUFFER), "dense"
 
 
+class _Deltas:
+    """A chunk's targets ``d`` [f, V, 3] float32 made into accessors one by one (:meth:`accessor`
+    of frame k is :func:`_delta_accessor` of ``d[k]``), with the per-frame work done for the
+    whole chunk at once (which vertices move, the bounds): a many-primitive replay writes an
+    accessor per primitive and frame.  The same accessors and bytes; a frame with a -0.0 in it
+    takes the one-target path (which of two equal zeros a reduction returns may depend on its
+    order)."""
+
+    def __init__(self, d: np.ndarray):
+        self.d = d
+        nonzero = d != 0
+        self.moving = nonzero[:, :, 0] | nonzero[:, :, 1] | nonzero[:, :, 2]
+        self.counts = self.moving.sum(axis=1).tolist()
+        self.odd = np.any(~nonzero & np.signbit(d), axis=(1, 2)).tolist()  # a -0.0
+        # over every vertex: the zeros a sparse accessor leaves out count, as they do for it
+        self.lo, self.hi = d.min(axis=1).tolist(), d.max(axis=1).tolist()
+
+    def accessor(self, b: GltfBuilder, k: int) -> tuple[int, str]:
+        d, v, n = self.d, self.d.shape[1], self.counts[k]
+        if self.odd[k]:
+            return _delta_accessor(b, d[k])
+        if n == 0:
+            acc = {"componentType": FLOAT, "count": v, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.0, 0.0, 0.0]}
+            b.gltf["accessors"].append(acc)
+            return len(b.gltf["accessors"]) - 1, "empty"
+        if n * 16 < v * 12:
+            idx = np.flatnonzero(self.moving[k])
+            return b.sparse_accessor(v, idx, d[k, idx], bounds=(self.lo[k], self.hi[k])), "sparse"
+        return b.accessor(d[k], target=ARRAY_BUFFER, bounds=(self.lo[k], self.hi[k])), "dense"
+
+
+def _interleaved(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> list:
+    """[((position accessor, kind), normal accessor or None)] of a chunk's targets, made in the
+    order of one target after the other."""
+    p, n = _Deltas(pos), None if nrm is None else _Deltas(nrm)
+    return [(p.accessor(b, k), None if n is None else n.accessor(b, k)[0]) for k in range(len(pos))]
+
+
 def _drop_invalid(asset, mat: dict, ptr: str) -> None:
     """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
     for path, ok in MATERIAL_VALUES.items():
@@ -196,12 +234,13 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
                 if pr.key not in base:
                     base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
                 p0, n0 = base[pr.key]
-                for k in range(e - s):
-                    acc, kind = _delta_accessor(b, pos[k] - p0)
+                # both halves' accessors, made in the order of one target after the other
+                made = _interleaved(b, pos[:e - s] - p0, nrm[:e - s] - n0 if write_normals else None)
+                for (acc, kind), normal in made:
                     stats[kind] += 1
                     target = {"POSITION": acc}
-                    if write_normals:
-                        target["NORMAL"] = _delta_accessor(b, nrm[k] - n0)[0]
+                    if normal is not None:
+                        target["NORMAL"] = normal
                     targets[pr.key].append(target)
     return base, targets, stats
 

@@ -70,8 +70,9 @@ class GltfBuilder:
         return len(self.gltf["bufferViews"]) - 1
 
     def accessor(self, array, type: str | None = None, normalized: bool = False, target: int | None = None,
-                 minmax: bool | None = None, dtype=None) -> int:
-        """Append ``array`` ([count] or [count, width]; MAT4 as [count, 4, 4] row-major)."""
+                 minmax: bool | None = None, dtype=None, bounds: tuple | None = None) -> int:
+        """Append ``array`` ([count] or [count, width]; MAT4 as [count, 4, 4] row-major).
+        ``bounds``: its (min, max) lists where the caller has them (:func:`column_bounds`'s)."""
         a = np.asarray(array)
         if dtype is not None:
             a = a.astype(dtype)
@@ -98,7 +99,7 @@ class GltfBuilder:
         if normalized:
             acc["normalized"] = True
         if minmax if minmax is not None else (target == ARRAY_BUFFER or type == "SCALAR" and comp == FLOAT):
-            acc["min"], acc["max"] = column_bounds(a)
+            acc["min"], acc["max"] = column_bounds(a) if bounds is None else bounds
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
 
@@ -109,11 +110,12 @@ class GltfBuilder:
         return self.view(np.asarray(indices).astype(dtype.newbyteorder("<")).tobytes()), _DTYPE_COMPONENT[dtype]
 
     def sparse_accessor(self, count: int, indices, values, base: int | None = None, type: str | None = None,
-                        normalized: bool = False) -> int:
+                        normalized: bool = False, bounds: tuple | None = None) -> int:
         """A sparse accessor of ``count`` elements: ``values`` at ``indices`` over zeros (or
         over buffer view ``base``).  ``indices``: an array (stored as UNSIGNED_INT) or a
         (view, componentType) from :meth:`sparse_indices`; 8- and 16-bit integer ``values`` keep their type
-        (``normalized`` for KHR_mesh_quantization)."""
+        (``normalized`` for KHR_mesh_quantization).  ``bounds``: the accessor's (min, max) lists
+        (the zeros it does not list included) where the caller has them."""
         if isinstance(indices, tuple):
             view, comp_i = indices
             n = len(values)
@@ -129,7 +131,9 @@ class GltfBuilder:
                           "values": {"bufferView": self.view(np.ascontiguousarray(vals, vals.dtype.newbyteorder("<")))}}}
         if normalized:
             acc["normalized"] = True
-        if base is None:
+        if base is None and bounds is not None:
+            acc["min"], acc["max"] = bounds
+        elif base is None:
             lo, hi = column_bounds(vals)
             if n < count:  # the elements not listed are zeros
                 zero = 0 if vals.dtype.kind in "iu" else 0.0
@@ -166,9 +170,10 @@ class GltfBuilder:
         return len(self.gltf[kind]) - 1
 
     def document(self, uri: str | None = None) -> dict:
-        doc = json.loads(json.dumps(self.gltf))
-        for key in [k for k, v in doc.items() if isinstance(v, list) and not v]:
-            del doc[key]  # the spec wants no empty arrays
+        """The JSON document: a shallow copy of :attr:`gltf` (its parts are shared, not copied:
+        a replay's document holds an accessor per frame, and a deep copy cost as much as
+        encoding it) without empty arrays, with the buffer."""
+        doc = {k: v for k, v in self.gltf.items() if not (isinstance(v, list) and not v)}  # the spec wants none
         if self._size:
             buf: dict[str, Any] = {"byteLength": self._size}
             if uri is not None:
