@@ -139,19 +139,38 @@ def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> l
 
 
 def _author_points(bake, meshes: dict, codes, normals: bool) -> None:
-    """Points, extents and normals as time samples, a chunk of frames at a time."""
-    _, _, Usd, UsdGeom, _, Vt = _pxr()
+    """Points, extents and normals as time samples, a chunk of frames at a time, written into
+    the root layer in one change block per chunk (through the stage each sample cost a change
+    notice: a many-primitive bake sets three samples per primitive and frame)."""
+    _, Sdf, _, UsdGeom, _, Vt = _pxr()
+    if not meshes:
+        return
+    layer = next(iter(meshes.values())).GetPrim().GetStage().GetRootLayer()
+    paths = {key: (m.GetPointsAttr().GetPath(), m.GetExtentAttr().GetPath(), m.GetNormalsAttr().GetPath())
+             for key, m in meshes.items()}
     for s, e, chunk in bake.chunks(bake.chunk_frames()):
-        for pr in bake.prims:
-            pos, nrm = chunk[pr.key]
-            mesh = meshes[pr.key]
-            for k in range(e - s):
-                code = Usd.TimeCode(float(codes[s + k]))
-                pts = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pos[k]))
-                mesh.GetPointsAttr().Set(pts, code)
-                mesh.GetExtentAttr().Set(UsdGeom.Mesh.ComputeExtent(pts), code)
-                if normals and nrm is not None:
-                    mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(nrm[k])), code)
+        with Sdf.ChangeBlock():
+            for pr in bake.prims:
+                pos, nrm = chunk[pr.key]
+                points, extent, normal = paths[pr.key]
+                bounds = _extents(pos[:e - s])
+                for k in range(e - s):
+                    code = float(codes[s + k])
+                    pts = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pos[k]))
+                    layer.SetTimeSample(points, code, pts)
+                    layer.SetTimeSample(extent, code, UsdGeom.Mesh.ComputeExtent(pts) if bounds[k] is None
+                                        else Vt.Vec3fArray.FromNumpy(bounds[k]))
+                    if normals and nrm is not None:
+                        layer.SetTimeSample(normal, code, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(nrm[k])))
+
+
+def _extents(pos: np.ndarray) -> list:
+    """Each frame's [min, max] [2, 3] of ``pos`` [f, V, 3] (UsdGeom's ComputeExtent's values),
+    for the whole chunk at once; None for a frame with a -0.0 (which of two equal zeros a
+    reduction keeps depends on its order: ComputeExtent's is then asked)."""
+    both = np.stack([pos.min(axis=1), pos.max(axis=1)], axis=1)
+    odd = np.any((pos == 0) & np.signbit(pos), axis=(1, 2)).tolist()
+    return [None if odd[k] else both[k] for k in range(len(pos))]
 
 
 def _export(stage, tmp: str, path: str) -> None:
