@@ -52,12 +52,17 @@ class _Deltas:
 
     def __init__(self, d: np.ndarray):
         self.d = d
+        f = len(d)
         nonzero = d != 0
         self.moving = nonzero[:, :, 0] | nonzero[:, :, 1] | nonzero[:, :, 2]
         self.counts = self.moving.sum(axis=1).tolist()
-        self.odd = np.any(~nonzero & np.signbit(d), axis=(1, 2)).tolist()  # a -0.0
+        v = d.shape[1]
+        self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
+        flat = nonzero.reshape(f, -1)  # (reductions along a contiguous last axis: numpy's others are slow)
+        self.odd = np.any(~flat & np.signbit(d.reshape(f, -1)), axis=1).tolist()  # a -0.0
         # over every vertex: the zeros a sparse accessor leaves out count, as they do for it
-        self.lo, self.hi = d.min(axis=1).tolist(), d.max(axis=1).tolist()
+        cols = np.ascontiguousarray(d.transpose(0, 2, 1))
+        self.lo, self.hi = cols.min(axis=2).tolist(), cols.max(axis=2).tolist()
 
     def accessor(self, b: GltfBuilder, k: int) -> tuple[int, str]:
         d, v, n = self.d, self.d.shape[1], self.counts[k]
@@ -70,7 +75,13 @@ class _Deltas:
         if n * 16 < v * 12:
             idx = np.flatnonzero(self.moving[k])
             return b.sparse_accessor(v, idx, d[k, idx], bounds=(self.lo[k], self.hi[k])), "sparse"
-        return b.accessor(d[k], target=ARRAY_BUFFER, bounds=(self.lo[k], self.hi[k])), "dense"
+        # dense: the frame's rows as they are (the builder's own: no one writes into them after);
+        # a chunk with sparse frames copies its dense ones, so that it is not kept whole for them
+        data = d[k] if self.all_dense else d[k].copy()
+        acc = {"bufferView": b.view(data, ARRAY_BUFFER), "componentType": FLOAT, "count": v, "type": "VEC3",
+               "min": self.lo[k], "max": self.hi[k]}
+        b.gltf["accessors"].append(acc)
+        return len(b.gltf["accessors"]) - 1, "dense"
 
 
 def _interleaved(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> list:

@@ -168,8 +168,11 @@ def _extents(pos: np.ndarray) -> list:
     """Each frame's [min, max] [2, 3] of ``pos`` [f, V, 3] (UsdGeom's ComputeExtent's values),
     for the whole chunk at once; None for a frame with a -0.0 (which of two equal zeros a
     reduction keeps depends on its order: ComputeExtent's is then asked)."""
-    both = np.stack([pos.min(axis=1), pos.max(axis=1)], axis=1)
-    odd = np.any((pos == 0) & np.signbit(pos), axis=(1, 2)).tolist()
+    f = len(pos)
+    cols = np.ascontiguousarray(pos.transpose(0, 2, 1))  # (numpy reduces a contiguous last axis fastest)
+    both = np.stack([cols.min(axis=2), cols.max(axis=2)], axis=1)
+    flat = pos.reshape(f, -1)
+    odd = np.any((flat == 0) & np.signbit(flat), axis=1).tolist()
     return [None if odd[k] else both[k] for k in range(len(pos))]
 
 
