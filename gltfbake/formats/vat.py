@@ -160,22 +160,24 @@ def _write_images(images: list) -> None:
             f.result()
 
 
+PRIMITIVES_AT_ONCE = 2  # primitives whose textures are encoded and written at once (on two threads)
 TEXEL_BYTES = {"float16": 2, "float32": 4, "png16": 2}  # per channel of a position texture
 
 
 def texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> int:
-    """The most that writing ``bake``'s textures holds at once beyond the bake: one primitive's
-    textures (padded width x rows x 3 channels), and as many bytes again for their encoders
-    (each makes a byte-swapped or framed copy; a primitive's two textures are encoded together)."""
-    most = 0
+    """The most that writing ``bake``'s textures holds at once beyond the bake: the textures of
+    the two largest primitives (two are encoded at once, see :func:`write_vat`; padded width x
+    rows x 3 channels), and as many bytes again for their encoders (each makes a byte-swapped or
+    framed copy; a primitive's two textures are encoded together)."""
     frames = len(bake.times)
+    each = []
     for pr in bake.prims:
         lay = layout(pr.geom.vertex_count, frames, vat_width)
         texels = lay["height"] * lay["width"] * 3
         size = texels * TEXEL_BYTES[vat_encoding] + (texels * 2 if normals and bake.normals and not pr.flat else 0)
         framing = 2 * 2 * ROWS_PER_BLOCK * (1 + lay["width"] * 3 * 4)  # a PNG block, framed and as bytes, per thread
-        most = max(most, 2 * size + framing)
-    return most
+        each.append(2 * size + framing)
+    return sum(sorted(each)[-PRIMITIVES_AT_ONCE:])
 
 
 def check_texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> None:
@@ -230,14 +232,29 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     b = GltfBuilder(generator=f"gltfbake {__version__}")
     mats = Materials(bake.asset, b)
     names = primitive_names(bake.prims)
-    entries = []
+    lays = {pr.key: layout(pr.geom.vertex_count, frames, vat_width) for pr in bake.prims}
     for pr in bake.prims:
-        p, n = baked[pr.key].positions, baked[pr.key].normals if normals else None
-        lay = layout(pr.geom.vertex_count, frames, vat_width)
-        if lay["height"] > TALL:
-            warn(f"{pr.key}: its textures are {lay['height']} rows tall; many engines take at most {TALL} "
+        if lays[pr.key]["height"] > TALL:
+            warn(f"{pr.key}: its textures are {lays[pr.key]['height']} rows tall; many engines take at most {TALL} "
                  "(fewer frames or more texels per row)", None, bake.asset.doc.label)
-        entry = _primitive_textures(bake, pr, names[pr.key], p, n, lay, vat_encoding, folder)
+
+    def textures(pr) -> dict:
+        p, n = baked[pr.key].positions, baked[pr.key].normals if normals else None
+        return _primitive_textures(bake, pr, names[pr.key], p, n, lays[pr.key], vat_encoding, folder)
+
+    # primitives two at a time: one's encoding (numpy, which lets go of the GIL) beside the
+    # other's deflate, where many small primitives each had encoded, then compressed, alone
+    if len(bake.prims) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(PRIMITIVES_AT_ONCE) as pool:
+            made = list(pool.map(textures, bake.prims))
+    else:
+        made = [textures(pr) for pr in bake.prims]
+    entries = []
+    for pr, entry in zip(bake.prims, made):
+        p, n = baked[pr.key].positions, baked[pr.key].normals if normals else None
+        lay = lays[pr.key]
         texcoord, has_uv0 = _texcoord_sets(bake.asset, pr.geom)
         entry["texcoord"] = texcoord
         uv = b.accessor(texel_coords(pr.geom.vertex_count, lay), target=ARRAY_BUFFER, minmax=False)
@@ -254,9 +271,9 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     b.gltf["asset"]["extras"] = {"gltfbake": {"input": bake.asset.doc.name, "vat": "vat.json"}}
     with open(os.path.join(folder, "mesh.glb"), "wb") as fh:
         b.write_glb(fh)
-    with open(os.path.join(folder, "vat.json"), "w") as fh:
-        json.dump(_vat_document(bake, vat_encoding, entries, __version__), fh, indent=1)
-        fh.write("\n")
+    with open(os.path.join(folder, "vat.json"), "w") as text:
+        json.dump(_vat_document(bake, vat_encoding, entries, __version__), text, indent=1)
+        text.write("\n")
     return frames
 
 
