@@ -66,7 +66,7 @@ import numpy as np
 
 from ..gltf.builder import sparse_index_type
 from ..errors import ParameterError, warn
-from ..skin.kernel import default_threads, one_blas_thread
+from ..skin.kernel import one_blas_thread
 from . import regions
 from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_bytes
 from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
@@ -334,9 +334,7 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     data, spans, trees = _gather(bakes, normals, arrange)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     with one_blas_thread():
-        threads = bakes[0][1].threads
-        threads = default_threads() if threads is None else threads
-        best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(threads), threads).best(frame_shares)
+        best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(bakes[0][1].threads)).best(frame_shares)
     if k_fixed is not None and best.max_error > tolerance:  # a fixed K is the caller's choice: kept, and said
         warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best.max_error:.3g} of "
              f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
@@ -349,8 +347,8 @@ class _Search:
     region ``trees`` ({key: (order, root)}), and the runner and scratch buffers every pass
     shares."""
 
-    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run, threads: int = 1):
-        self.data, self.spans, self.trees, self.times, self.threads = data, spans, trees, times, threads
+    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run):
+        self.data, self.spans, self.trees, self.times = data, spans, trees, times
         self.tolerance, self.basis, self.k_fixed, self.run = tolerance, basis, k_fixed, run
         self.diag = _diagonals(data)
         self.scratch = Scratch()
@@ -406,26 +404,12 @@ class _Search:
 
     def all_bases(self, kept, f2: float, verify: bool, build=None) -> dict:
         """{key: :func:`_bases` of each primitive (None for ``--basis frames``)};
-        ``build(key, order, region, run)``: each region built as soon as its basis is found.
-        Primitives with at most a thread's share of the vertices are searched side by side, a
-        primitive per task (one-region primitives had searched on one thread, one after the
-        other: a many-primitive asset paid each one's eigenvectors of its frames alone); larger
-        ones in turn, their regions the tasks.  Each search's bytes do not depend on the
-        threads it runs on."""
-        if self.basis == "frames":
-            return {key: None for key in self.data}
-
-        def one(key, run):
-            pos, nrm = self.data[key]
-            return _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key],
-                          self.diag[key], self.trees.get(key), run, self.scratch, verify,
-                          None if build is None else functools.partial(build, key))
-
-        sizes = {key: pos.shape[1] for key, (pos, _) in self.data.items()}
-        share = sum(sizes.values()) / max(1, self.threads)
-        alone = sorted((key for key in self.data if sizes[key] <= share), key=lambda k: -sizes[k])  # the most work first
-        got = dict(zip(alone, self.run(lambda key: one(key, runner(1)), alone)))
-        return {key: got[key] if key in got else one(key, self.run) for key in self.data}
+        ``build(key, order, region, run)``: each region built as soon as its basis is found."""
+        return {key: None if self.basis == "frames" else
+                _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key], self.diag[key],
+                       self.trees.get(key), self.run, self.scratch, verify,
+                       None if build is None else functools.partial(build, key))
+                for key, (pos, nrm) in self.data.items()}
 
     def holds(self, result: CompactPlan, measured: bool) -> bool:
         """A build to write: within D, and, its Ks unmeasured, its normals within the bound a
