@@ -7,9 +7,12 @@ Set GLTFBAKE_SHARED to point elsewhere.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
+import signal
 import sys
 
+import numpy as np
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -87,13 +90,24 @@ def require_shared() -> str:
     return path
 
 
+@functools.cache
+def reader(folder: str):
+    """The ``read_ref.py`` module that ships in ``folder`` (the references', the baker's), imported
+    from its file: nothing is added to sys.path."""
+    import importlib.util
+
+    path = os.path.join(folder, "read_ref.py")
+    spec = importlib.util.spec_from_file_location(f"read_ref_{abs(hash(path))}", path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def read_ref(case: str) -> dict:
     """A three.js reference bake, e.g. ``read_ref("Fox/anim0")``, via shared/reference/read_ref.py."""
     ref = os.path.join(require_shared(), "reference")
-    if ref not in sys.path:
-        sys.path.insert(0, ref)
-    import read_ref as rr  # noqa: E402  (the reader that ships with the references)
-
+    rr = reader(ref)
     return rr.read_ref(os.path.join(ref, case)), rr.read_manifest(os.path.join(ref, case))
 
 
@@ -184,14 +198,17 @@ def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=N
 
     A run that ends before the signal lands (a fast machine) is tried again, up to ``attempts``
     times (``again()``, if given, first puts back what that run replaced); then the test is
-    skipped with that reason.  ``ready`` is polled every 20 ms for at most ``timeout`` seconds."""
+    skipped with that reason.  ``ready`` is polled every 20 ms for at most ``timeout`` seconds.
+    A child still running a minute after the signal has hung: it is made to print every thread's
+    stack (faulthandler, on SIGABRT) and the test fails with that, so a hang says where it is."""
     import subprocess
     import threading
     import time
 
     for _ in range(attempts):
         p = subprocess.Popen([sys.executable, "-m", "gltfbake", *map(str, args)], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
+                             stderr=subprocess.PIPE,
+                             env={**os.environ, "PYTHONWARNINGS": "", "PYTHONFAULTHANDLER": "1", **(env or {})})
         seen = bytearray()
 
         def read(stream=p.stderr, seen=seen):
@@ -206,7 +223,13 @@ def signal_when(args, ready, sig, attempts: int = 3, timeout: float = 120, env=N
         signalled = p.poll() is None
         if signalled:
             p.send_signal(sig)
-        p.wait(timeout=timeout)
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGABRT)
+            p.wait(timeout=30)
+            reader.join(10)
+            pytest.fail(f"still running 60 s after {sig!r}; its threads:\n{seen.decode(errors='replace')[-6000:]}")
         reader.join(timeout)
         if signalled and p.returncode != 0:
             return p.returncode, seen.decode(errors="replace")
@@ -226,3 +249,60 @@ def run_capped(args, megabytes: int, timeout: float = 120, env=None):
 
     return subprocess.run([sys.executable, "-m", "gltfbake", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, preexec_fn=cap, env={**os.environ, "PYTHONWARNINGS": "", **(env or {})})
+
+
+# -- small assets and readers several test files use ------------------------------------------------
+
+TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 1.0]  # uneven times inside the arm's clips (bend is 0 to 1 s)
+TETRA = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], np.uint16)  # outward, counter-clockwise
+
+
+def one_line(r) -> str:
+    """The one ``error: `` line a refused command printed on stderr (asserts there is only that)."""
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]
+
+
+def parse_obj(path):
+    """A minimal OBJ reader of our own lines: v (with optional colours), vt, vn, and f corners."""
+    v, vt, vn, faces, objects = [], [], [], [], []
+    for line in open(path):
+        head, _, rest = line.partition(" ")
+        if head == "v":
+            v.append([float(x) for x in rest.split()])
+        elif head == "vt":
+            vt.append([float(x) for x in rest.split()])
+        elif head == "vn":
+            vn.append([float(x) for x in rest.split()])
+        elif head == "o":
+            objects.append(rest.strip())
+        elif head == "f":
+            faces.append([[int(x) if x else 0 for x in c.split("/")] + [0] * (3 - len(c.split("/")))
+                          for c in rest.split()])
+    return v, vt, vn, np.array(faces), objects
+
+
+def tetra_asset(path, spin=True, extra_vertex=False, colours=False, uv=False, name="tetra"):
+    """A tetrahedron (TETRA, TETRA_FACES) saved at ``path``, spun 90 degrees about (1, 1, 0) over 1 s."""
+    from gltfbake.gltf.builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
+
+    b = GltfBuilder()
+    pos = TETRA if not extra_vertex else np.vstack([TETRA, [[5, 5, 5]]]).astype(np.float32)
+    attrs = {"POSITION": b.accessor(pos, target=ARRAY_BUFFER)}
+    if colours:
+        attrs["COLOR_0"] = b.accessor(np.linspace(0, 1, len(pos) * 4).reshape(-1, 4).astype(np.float32),
+                                      target=ARRAY_BUFFER, minmax=False)
+    if uv:
+        attrs["TEXCOORD_0"] = b.accessor(pos[:, :2].copy(), target=ARRAY_BUFFER, minmax=False)
+    prim = {"attributes": attrs, "indices": b.accessor(TETRA_FACES.reshape(-1), target=ELEMENT_ARRAY_BUFFER,
+                                                        minmax=False)}
+    m = b.add("meshes", {"name": name, "primitives": [prim]})
+    node = b.node(root=True, mesh=m, name=name)
+    if spin:
+        from gltfbake.samples import quat_axis_angle
+
+        b.clip("spin", [(node, "rotation", [0.0, 1.0], quat_axis_angle([1, 1, 0], [0, 90]), "LINEAR")])
+    b.save(path)
+    return path

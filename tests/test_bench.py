@@ -20,6 +20,7 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     for stage in STAGES:
         assert any(line.startswith(stage) for line in lines), stage
     for figure in ("naive per-frame, per-joint loop", "end to end `gltfbake bake rig.glb", "compact replay against",
+                   "skinned replay against", "--replay skin",
                    "write bandwidth", "preview: one frame", "many primitives (samples.many_primitives): 5 primitives",
                    "compact replay / exact replay"):
         assert figure in text, figure

@@ -14,6 +14,8 @@ import contextlib
 import signal
 import threading
 
+from ..io import critical
+
 SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None)
 
 
@@ -35,13 +37,17 @@ def _ignore_further() -> None:
 
 
 def _raise(signum, frame):
+    if critical.holding(signum):  # raised again as the section ends (gltfbake.io.critical)
+        return
     _ignore_further()
-    raise Terminated(signum)
+    raise _exception(signum)
 
 
-def _interrupt(signum, frame):
-    _ignore_further()
-    raise KeyboardInterrupt
+_interrupt = _raise  # Ctrl-C: a plain KeyboardInterrupt (see _exception)
+
+
+def _exception(signum: int) -> KeyboardInterrupt:
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
 
 
 @contextlib.contextmanager

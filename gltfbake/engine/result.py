@@ -56,7 +56,7 @@ class BakeResult(FrameSource):
         self._source = source
         if source is not None:  # what writers read besides the frames: the bake's own description
             self.prims = list(source.prims)
-            for name in ("asset", "clip", "rule", "fps", "fps_grid", "space", "skinning", "normals",
+            for name in ("asset", "input", "clip", "rule", "fps", "fps_grid", "space", "skinning", "normals",
                          "group_frames", "frame_bytes", "frame_cost", "threads", "max_output_bytes"):
                 setattr(self, name, getattr(source, name))
 
@@ -92,6 +92,20 @@ class BakeResult(FrameSource):
                 pos, nrm = got[0][:len(pos)], None if nrm is None else got[1][:len(pos)]
             out[pr.key] = (pos, nrm)
         return out
+
+    def _bake(self):
+        if self._source is None or any(a is not b for a, b in zip(self.prims, self._source.prims)):
+            raise TypeError("this BakeResult's primitives are not its bake's (made by gltfbake.bake(...).result(), "
+                            "not reordered): a skinned replay needs the bake's skeletons")
+        return self._source
+
+    def skeletons(self) -> dict:
+        """The bake's skeletons (:meth:`~gltfbake.engine.bake.Bake.skeletons`)."""
+        return self._bake().skeletons()
+
+    def joint_worlds(self, start: int = 0, stop: int | None = None) -> dict:
+        """The bake's joint transforms (:meth:`~gltfbake.engine.bake.Bake.joint_worlds`)."""
+        return self._bake().joint_worlds(start, stop)
 
     def result(self) -> BakeResult:
         """Itself: every frame is already in memory."""

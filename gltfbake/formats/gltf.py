@@ -10,7 +10,6 @@ vertices is sparse where that is smaller.
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
 from typing import TYPE_CHECKING
@@ -23,7 +22,7 @@ from ..gltf.spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
 from . import CompactReport, TargetAccessors, WriteReport
 from ..io.atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
-from ..gltf.source import MATERIAL_VALUES, extra_attributes, image_bytes, material_index, texture_image
+from ..gltf.source import MATERIAL_VALUES, Input
 
 if TYPE_CHECKING:  # the compact planner is imported when a compact replay is asked for
     from ..compact.plan import CompactPlan, RegionTargets
@@ -91,7 +90,7 @@ def _interleaved(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> lis
     return [(p.accessor(b, k), None if n is None else n.accessor(b, k)[0]) for k in range(len(pos))]
 
 
-def _drop_invalid(asset, mat: dict, ptr: str) -> None:
+def _drop_invalid(source: Input, mat: dict, ptr: str) -> None:
     """Remove (with a warning) the material values glTF does not allow, so the replay validates."""
     for path, ok in MATERIAL_VALUES.items():
         *parents, key = path.split("/")
@@ -99,12 +98,12 @@ def _drop_invalid(asset, mat: dict, ptr: str) -> None:
         for p in parents:
             node = node.get(p) if isinstance(node, dict) else None
         if isinstance(node, dict) and key in node and not ok(node[key]):
-            asset.doc.warn(f"{key} {node[key]!r:.40} is not a valid glTF value; left out (its default applies)",
-                           f"{ptr}/{path}")
+            source.warn(f"{key} {node[key]!r:.40} is not a valid glTF value; left out (its default applies)",
+                        f"{ptr}/{path}")
             del node[key]
     for path in ("pbrMetallicRoughness", "extensions", "extras"):
         if path in mat and not isinstance(mat[path], dict):
-            asset.doc.warn(f"{path} must be an object; left out", f"{ptr}/{path}")
+            source.warn(f"{path} must be an object; left out", f"{ptr}/{path}")
             del mat[path]
 
 
@@ -117,9 +116,8 @@ class Materials:
     A texture reference that cannot be carried over (a bad index, a missing image file) is
     dropped from the material with a warning: the geometry is what a bake is for."""
 
-    def __init__(self, asset, b: GltfBuilder):
-        self.asset, self.b = asset, b
-        self.gltf = asset.gltf
+    def __init__(self, source: Input, b: GltfBuilder):
+        self.source, self.b = source, b
         self.map: dict = {}
         self.tex: dict = {}
         self.img: dict = {}
@@ -130,12 +128,11 @@ class Materials:
         if index is None:
             return None
         if index not in self.map:
-            mat = copy.deepcopy(self.gltf.materials[index].json)
+            mat = self.source.material_json(index)
             if mat is None:
-                self.asset.doc.warn("material is not an object; written as the default material",
-                                    f"/materials/{index}")
+                self.source.warn("material is not an object; written as the default material", f"/materials/{index}")
                 mat = {}
-            _drop_invalid(self.asset, mat, f"/materials/{index}")
+            _drop_invalid(self.source, mat, f"/materials/{index}")
             self._remap_textures(mat, f"/materials/{index}")
             self.map[index] = self.b.add("materials", mat)
         return self.map[index]
@@ -164,29 +161,29 @@ class Materials:
         return self.tex[key]
 
     def _copy_texture(self, index, ptr):
-        found = texture_image(self.asset, index, ptr)
+        found = self.source.texture_image(index, ptr)
         if found is None:
             return None
         data, mime, source = found
-        src = copy.deepcopy(self.gltf.textures[index].json)
+        src = self.source.texture_json(index)
         src["source"] = self.image(source, data, mime)
-        samplers = self.gltf.samplers
         s = src.pop("sampler", None)
-        if isinstance(s, int) and 0 <= s < len(samplers) and samplers[s].json is not None:
+        sampler = self.source.sampler_json(s)
+        if sampler is not None:
             if s not in self.smp:
-                self.smp[s] = self.b.add("samplers", self._sampler(s, samplers[s].json))
+                self.smp[s] = self.b.add("samplers", self._sampler(s, sampler))
             src["sampler"] = self.smp[s]
         elif s is not None:
-            self.asset.doc.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
-                                f"/textures/{index}/sampler")
+            self.source.warn(f"sampler {s!r} does not exist; the texture uses the default sampler",
+                             f"/textures/{index}/sampler")
         for name, ext in list((src.get("extensions") or {}).items()):
             self.extensions.add(name)
             if isinstance(ext, dict) and "source" in ext:
                 try:
-                    data, mime = image_bytes(self.asset, ext["source"])
+                    data, mime = self.source.image_bytes(ext["source"])
                 except GltfError as exc:
-                    self.asset.doc.warn(f"{exc.message}; extension {name} dropped from the texture",
-                                        f"/textures/{index}/extensions/{name}/source")
+                    self.source.warn(f"{exc.message}; extension {name} dropped from the texture",
+                                     f"/textures/{index}/extensions/{name}/source")
                     del src["extensions"][name]
                     continue
                 ext["source"] = self.image(ext["source"], data, mime)
@@ -197,29 +194,29 @@ class Materials:
         out = dict(sampler)
         for key, allowed in _SAMPLER_VALUES.items():
             if key in out and out[key] not in allowed:
-                self.asset.doc.warn(f"{key} {out[key]!r} is not a glTF value; left out (the viewer's default)",
-                                    f"/samplers/{index}/{key}")
+                self.source.warn(f"{key} {out[key]!r} is not a glTF value; left out (the viewer's default)",
+                                 f"/samplers/{index}/{key}")
                 del out[key]
         return out
 
     def image(self, index, data, mime):
         if index not in self.img:
             entry = {"bufferView": self.b.view(data), "mimeType": mime}
-            name = self.gltf.images[index].name
+            name = self.source.image_name(index)
             if name:
                 entry["name"] = name
             self.img[index] = self.b.add("images", entry)
         return self.img[index]
 
 
-def _clip_name(label, bake) -> str:
+def clip_name(label, bake) -> str:
     """The replay animation's name: the clip's label (several clips), else the clip's own name."""
     clip = bake.clip
     return label or (clip.name if clip is not None and clip.name else "bake" if clip is None else
                      f"animation{clip.index}")
 
 
-def _check_times(bakes) -> None:
+def check_times(bakes) -> None:
     for _, bake in bakes:
         with np.errstate(over="ignore"):
             keys = np.asarray(bake.times, np.float32)
@@ -261,13 +258,13 @@ def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph
     """The replay mesh of one primitive (base frame, targets, attributes carried over, and
     ``attributes``: {semantic: accessor} of the writer's own); returns the index of the root
     node that holds it."""
-    asset = mats.asset
+    source = mats.source
     geom = pr.geom
     p0, n0 = base
     attrs = {"POSITION": b.accessor(p0, target=ARRAY_BUFFER)}
     if n0 is not None:
         attrs["NORMAL"] = b.accessor(n0, target=ARRAY_BUFFER, minmax=False)
-    for sem, arr in extra_attributes(asset, geom.mesh, geom.primitive).items():
+    for sem, arr in source.attributes(geom.mesh, geom.primitive).items():
         attrs[sem] = b.accessor(arr, target=ARRAY_BUFFER, minmax=False)
     attrs.update(attributes or {})
     idx_dtype = np.uint16 if geom.vertex_count < 65535 else np.uint32
@@ -277,7 +274,7 @@ def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph
     morph = len(names) > 1 if morph is None else morph
     if morph:
         prim["targets"] = targets
-    m = material_index(asset, geom.mesh, geom.primitive)
+    m = source.material_index(geom.mesh, geom.primitive)
     if m is not None:
         prim["material"] = mats.material(m)
     mesh = {"name": pr.info.mesh_name or pr.key, "primitives": [prim],
@@ -299,7 +296,7 @@ def _animations(b: GltfBuilder, bakes, mesh_nodes, total: int, interpolation: st
         offset += f
         sampler = {"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
                    "output": b.accessor(onehot.reshape(-1)), "interpolation": interpolation.upper()}
-        b.add("animations", {"name": _clip_name(label, bake), "samplers": [sampler],
+        b.add("animations", {"name": clip_name(label, bake), "samplers": [sampler],
                              "channels": [{"sampler": 0, "target": {"node": n, "path": "weights"}}
                                           for n in mesh_nodes]})
 
@@ -313,23 +310,23 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
         bakes = [(None, bakes)]
     if interpolation not in ("linear", "step"):
         raise UsageError(f"interpolation must be linear or step, not {interpolation!r}")
-    _check_times(bakes)
+    check_times(bakes)
     first = bakes[0][1]
-    asset = first.asset
+    source = first.input
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = Materials(asset, b)
+    mats = Materials(source, b)
     total = sum(len(bk.times) for _, bk in bakes)
     names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
     base, targets, stats = _targets(b, bakes, normals)
     mesh_nodes = [replay_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
     if total > 1:
         _animations(b, bakes, mesh_nodes, total, interpolation)
-    used = sorted(mats.extensions & set(asset.gltf.extensionsUsed))
+    used = sorted(mats.extensions & source.extensions_used)
     if used:
         b.gltf["extensionsUsed"] = used
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space, "frames": total,
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": source.name, "space": first.space, "frames": total,
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
-                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                              "clips": [{"name": clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)}
                                                         for label, bk in bakes]}}
     return b, TargetAccessors(**stats)
@@ -399,7 +396,7 @@ def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> N
             samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
         if samplers:
-            b.add("animations", {"name": _clip_name(label, bake), "samplers": samplers, "channels": channels})
+            b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 
 
 def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool = True
@@ -410,15 +407,15 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
 
     if not isinstance(bakes, list):
         bakes = [(None, bakes)]
-    _check_times(bakes)
+    check_times(bakes)
     first = bakes[0][1]
-    asset = first.asset
+    source = first.input
     p = plan(bakes, tolerance, basis, normals)
     b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = Materials(asset, b)
+    mats = Materials(source, b)
     nodes, quantised, counts = _compact_meshes(b, mats, first.prims, p, basis)
     _compact_animations(b, bakes, nodes, p)
-    used = set(mats.extensions & set(asset.gltf.extensionsUsed))
+    used = set(mats.extensions & source.extensions_used)
     if quantised:
         used.add("KHR_mesh_quantization")
         b.gltf["extensionsRequired"] = ["KHR_mesh_quantization"]
@@ -430,11 +427,11 @@ def build_compact_document(bakes, tolerance: float, basis="auto", normals: bool 
         regions={pr.key: len(p.prims[pr.key].regions) for pr in first.prims}, quantised=quantised,
         position_targets=counts, normal_targets=_normal_counts(p, first.prims), max_position_error=p.max_error,
         max_normal_error_degrees=p.max_normal_error if p.normals else None,
-        exact_bytes=_exact_size(bakes, "linear", normals))
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": asset.doc.name, "space": first.space,
+        exact_bytes=exact_size(bakes, "linear", normals))
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": source.name, "space": first.space,
                                               "frames": int(len(p.times)), "compact": report.to_json(),
                                               **({"skinning": "dqs"} if first.skinning == "dqs" else {}),
-                                              "clips": [{"name": _clip_name(label, bk), "times_rule": bk.rule,
+                                              "clips": [{"name": clip_name(label, bk), "times_rule": bk.rule,
                                                          "frames": len(bk.times)} for label, bk in bakes]}}
     return b, report
 
@@ -451,7 +448,7 @@ def _normal_counts(p: CompactPlan, prims) -> dict:
 EXACT_SIZE_LIMIT = 20_000_000  # vertex-frames up to which the exact replay is built to report its size
 
 
-def _exact_size(bakes, interpolation, normals) -> int | None:
+def exact_size(bakes, interpolation, normals) -> int | None:
     """The exact replay's size in bytes (built in memory, not written), or None past the limit."""
     items = bakes if isinstance(bakes, list) else [(None, bakes)]
     work = sum(len(bk.times) * sum(pr.geom.vertex_count for pr in bk.prims) for _, bk in items)
@@ -462,18 +459,29 @@ def _exact_size(bakes, interpolation, normals) -> int | None:
 
 
 def write_glb(bakes, path, interpolation: str = "linear", normals: bool = True, tolerance: float | None = None,
-              basis="auto") -> WriteReport:
+              basis="auto", replay: str = "morph", bones: int | None = None) -> WriteReport:
     """The replay as one binary .glb."""
     return write_gltf(bakes, path, binary=True, interpolation=interpolation, normals=normals, tolerance=tolerance,
-                      basis=basis)
+                      basis=basis, replay=replay, bones=bones)
 
 
 def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear", normals: bool = True,
-               tolerance: float | None = None, basis="auto") -> WriteReport:
+               tolerance: float | None = None, basis="auto", replay: str = "morph", bones: int | None = None
+               ) -> WriteReport:
     """The replay as a .gltf with its .bin beside it (``binary``: as one .glb); with
-    ``tolerance``, the compact replay (:func:`build_compact_document`)."""
-    compact, accessors = None, None
-    if tolerance is None:
+    ``tolerance``, the compact replay (:func:`build_compact_document`); with ``replay="skin"``,
+    the skinned replay (:func:`gltfbake.formats.skin.build_skin_document`: on the source's joints,
+    or on ``bones`` new bones per primitive; within ``tolerance`` if given)."""
+    compact, accessors, skin = None, None, None
+    if replay not in ("morph", "skin"):
+        raise UsageError(f"replay must be 'morph' or 'skin', not {replay!r}")
+    if bones is not None and replay != "skin":
+        raise UsageError("bones does nothing without replay='skin': it is the skin decomposition's bone count")
+    if replay == "skin":
+        from .skin import build_skin_document
+
+        b, skin = build_skin_document(bakes, tolerance, interpolation, normals, bones)
+    elif tolerance is None:
         b, accessors = build_document(bakes, interpolation, normals)
     else:
         if interpolation != "linear":
@@ -496,4 +504,4 @@ def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear",
             fh.write("\n")
         files = [path, bin_path]
     return WriteReport(files, sum(os.path.getsize(pending_path(p)) for p in files), total_frames, compact=compact,
-                       accessors=accessors)
+                       accessors=accessors, skin=skin)

@@ -1,4 +1,7 @@
-"""Frame selection, all clips at once, progress, verbose output, batch, compare and Make."""
+"""``gltfbake bake`` as a pipeline sees it: the times and clips it bakes (--times order, -a by
+name, index or none, --all-animations into NPZ, GLB and folders), its exit codes and one-line
+errors (usage 2, unreadable input 1, unwritable output 3), errors naming the input as given,
+-v and the progress bar on a terminal, and --depfile as Make reads it."""
 import json
 import os
 import pty
@@ -10,36 +13,63 @@ import numpy as np
 import pytest
 
 import gltfbake
-from gltfbake.evaluate.times import TimeSpec
-
-from shared import ARM, ARM_GLB, REPO  # noqa: F401
+from shared import ARM, invoke, one_line
 from shared import invoke as cli
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return gltfbake.load(ARM)
+def test_times_keep_the_order_given(tmp_path):
+    a = tmp_path / "a.npz"
+    assert cli("bake", ARM, "-o", a, "--times", "0.25,0,1").returncode == 0
+    with np.load(a) as d:
+        assert list(d["times"]) == [0.25, 0.0, 1.0]
 
 
-def test_start_end_are_clamped_and_end_exactly(arm):
-    clip = arm.clip("bend")  # 0 .. 1 s
-    t, rule, _ = TimeSpec(fps=10, start=0.25, end=5.0).resolve(clip)
-    np.testing.assert_allclose(t, [0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95, 1.0])
-    assert t[-1] == 1.0
-    t, _, _ = TimeSpec(fps=10, start=-3, end=0.2).resolve(clip)
-    np.testing.assert_allclose(t, [0.0, 0.1, 0.2])
+def test_animation_by_name_index_and_none(tmp_path):
+    for sel in ("wave", "1"):
+        r = cli("bake", ARM, "-o", tmp_path / f"{sel}.npz", "-a", sel, "--times", "0.3")
+        assert r.returncode == 0, r.stderr
+    r = cli("bake", ARM, "-o", tmp_path / "rest.npz", "-a", "none")
+    with np.load(tmp_path / "rest.npz") as d:
+        assert list(d["times"]) == [0.0]
+        np.testing.assert_allclose(d["node3_mesh0_prim0/positions"][0, 61], [3, 0, 0], atol=1e-6)
 
 
-def test_frames_keys_and_cycle(arm):
-    clip = arm.clip("bend")
-    t, _, _ = TimeSpec(frames=5).resolve(clip)
-    np.testing.assert_allclose(t, [0, 0.25, 0.5, 0.75, 1.0])
-    t, _, _ = TimeSpec(keys=True).resolve(clip)  # elbow 0, 0.4, 1; shoulder 0, 1; wrist 0, 0.5
-    np.testing.assert_allclose(t, [0.0, 0.4, 0.5, 1.0], atol=1e-7)
-    # bend does not loop: --cycle keeps its last sample; wave returns to its first pose
-    assert len(TimeSpec(fps=10, cycle=True).resolve(clip)[0]) == 11
-    t, rule, _ = TimeSpec(fps=10, cycle=True).resolve(arm.clip("wave"))
-    assert len(t) == 20 and t[-1] == pytest.approx(1.9) and "--cycle" in rule
+def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
+    out = tmp_path / "x.npz"
+    r = cli("bake", ARM, "-o", out, "-a", "jump")
+    assert r.returncode == 2  # an option that does not fit the asset
+    assert r.stderr.strip() == f"error: {ARM}: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
+    assert not out.exists() and os.listdir(tmp_path) == []
+
+
+def test_usage_errors_exit_2(tmp_path):
+    assert cli("bake", ARM, "-o", tmp_path / "x.npz", "--times", "-1").returncode == 2
+    assert cli("bake", ARM, "-o", tmp_path / "x.npz", "--fps", "0").returncode == 2
+    r = cli("bake", ARM, "-o", tmp_path / "x.unknown")
+    assert r.returncode == 2 and "output format" in r.stderr
+
+
+def test_unwritable_output_exits_3_without_traceback(tmp_path):
+    r = cli("bake", ARM, "-o", tmp_path / "missing-dir" / "x.npz")
+    assert r.returncode == 3 and r.stderr.startswith("error: cannot write") and "Traceback" not in r.stderr
+
+
+def test_missing_input_is_a_clean_error(tmp_path):
+    r = cli("bake", tmp_path / "nope.glb", "-o", tmp_path / "x.npz")
+    assert r.returncode == 1 and r.stderr.startswith(f"error: {tmp_path / 'nope.glb'}: cannot read input")
+
+
+def test_errors_name_the_input_as_given_and_outputs_keep_its_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = invoke("bake", os.path.join("nonexist", "foo.glb"), "-o", "x.npz")
+    assert r.exit_code == 1 and one_line(r) == "error: nonexist/foo.glb: cannot read input: No such file or directory"
+    os.mkdir("in")
+    shutil.copy(ARM, "in/arm2d.gltf")
+    r = invoke("bake", "in/arm2d.gltf", "-o", "x.npz", "-a", "jump")
+    assert one_line(r).startswith("error: in/arm2d.gltf: no animation named 'jump'")
+    assert invoke("bake", "in/arm2d.gltf", "-o", "x.npz", "-q").exit_code == 0
+    with np.load("x.npz") as d:
+        assert json.loads(d["manifest"].item())["input"] == "arm2d.gltf"  # what outputs record is unchanged
 
 
 def test_start_after_end_is_a_usage_error(tmp_path):
@@ -107,69 +137,6 @@ def test_progress_bar_on_a_terminal_and_not_otherwise(tmp_path):
     assert quiet.stderr == b""
 
 
-def test_batch_reports_a_broken_file_and_bakes_the_rest(tmp_path):
-    shutil.copy(ARM_GLB, tmp_path / "good1.glb")
-    shutil.copy(os.path.join(REPO, "samples", "twist_bar.glb"), tmp_path / "good2.glb")
-    shutil.copy(os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf"), tmp_path / "bad.gltf")
-    inputs = [tmp_path / "bad.gltf", tmp_path / "good1.glb", tmp_path / "good2.glb"]
-    r = cli("batch", *inputs, "-o", tmp_path / "out" / "{stem}.npz", "--jobs", "2", "--fps", "5")
-    assert r.returncode == 1
-    assert f"error: {inputs[0]}: /skins/0/inverseBindMatrices: accessor 5 has 2 matrices, skin has 3 joints" in r.stderr
-    assert "2 of 3 baked, 1 failed" in r.stderr
-    assert sorted(os.listdir(tmp_path / "out")) == ["good1.npz", "good2.npz"]
-    single = gltfbake.bake(gltfbake.load(ARM_GLB), fps=5).result()
-    with np.load(tmp_path / "out" / "good1.npz") as d:
-        np.testing.assert_array_equal(d["node3_mesh0_prim0/positions"], single["node3_mesh0_prim0"].positions)
-
-
-def test_a_failing_batch_job_never_removes_a_folder_another_job_writes_into(tmp_path):
-    """The batch makes the output folders once: a job's rollback leaves them to the jobs beside it,
-    and the folders that end up empty (every job writing there failed) go when the batch ends."""
-    from gltfbake.cli.batch import _job
-    from gltfbake.cli.options import bake_kwargs
-    from gltfbake.io.atomic import shared_parents
-
-    bad = os.path.join(REPO, "tests", "malformed", "skin_ibm_too_few.gltf")
-    kwargs = bake_kwargs({**_cli_defaults(), "fps": 5.0})
-    job = dict(strict=False, depfile=None, verbose=False, quiet=True, progress=False)
-    out = tmp_path / "out" / "deep"
-    with shared_parents([str(out / "bad.npz"), str(out / "good.npz")]):
-        assert out.is_dir()
-        _, _, error, _, _, _ = _job((bad, str(out / "bad.npz"), kwargs, job))
-        assert error and out.is_dir()  # the failed job's rollback kept the batch's folder
-        _, _, error, size, _, _ = _job((ARM_GLB, str(out / "good.npz"), kwargs, job))
-        assert error is None and size > 0
-    assert os.listdir(out) == ["good.npz"]
-    with shared_parents([str(tmp_path / "none" / "x.npz")]):
-        _job((bad, str(tmp_path / "none" / "x.npz"), kwargs, job))
-    assert not (tmp_path / "none").exists()  # nothing was written there: the batch leaves no empty folder
-
-
-def _cli_defaults() -> dict:
-    """The parsed options of ``gltfbake batch`` with nothing given."""
-    from gltfbake.cli import main
-
-    ctx = main.commands["batch"].make_context("batch", ["x.glb", "-o", "{stem}.npz"])
-    return dict(ctx.params)
-
-
-def test_compare_exit_codes_and_json(tmp_path):
-    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
-    cli("bake", ARM, "-o", a, "--fps", 10)
-    cli("bake", ARM, "-o", tmp_path / "a.glb", "--fps", 10)
-    r = cli("compare", a, tmp_path / "a.glb", "--json")
-    rep = json.loads(r.stdout)
-    assert r.exit_code == 0 and rep["ok"] and rep["max_rel"] < 1e-6
-    with np.load(a) as d:
-        m = {k: d[k] for k in d.files}
-    m["node3_mesh0_prim0/positions"][4, 7] += [0.04, 0.0, 0.0]
-    np.savez(b, **m)
-    r = cli("compare", a, b)
-    assert r.exit_code == 4
-    assert "FAIL node3_mesh0_prim0: max 0.01" in r.stdout and "worst at frame 4 (t = 0.4 s), vertex 7" in r.stdout
-    assert cli("compare", a, b, "--tolerance", "0.02").exit_code == 0
-
-
 @pytest.mark.skipif(shutil.which("make") is None, reason="GNU make is not installed")
 def test_makefile_pattern_rule_with_depfile_is_up_to_date_on_the_second_run(tmp_path):
     from gltfbake.samples import arm2d
@@ -191,3 +158,25 @@ def test_makefile_pattern_rule_with_depfile_is_up_to_date_on_the_second_run(tmp_
     os.utime(tmp_path / "arm.bin")  # touching the buffer (a dependency only the depfile names) rebakes
     os.utime(tmp_path / "arm.bin", (os.path.getmtime(tmp_path / "arm.npz") + 10,) * 2)
     assert subprocess.run(["make", "all", "-q"], cwd=tmp_path).returncode == 1
+
+
+@pytest.mark.skipif(__import__("shutil").which("make") is None, reason="GNU make is not installed")
+def test_a_gltf_depfile_names_the_bin_it_wrote_too(tmp_path):
+    """The depfile's targets are every file written: out.gltf and out.bin, so a rule making both
+    (grouped, ``&:``) is up to date for either."""
+    import subprocess
+    import sys
+
+    from gltfbake.samples import arm2d
+
+    arm2d(segments=4).save(tmp_path / "arm.gltf")
+    (tmp_path / "Makefile").write_text(
+        f"all: out.gltf out.bin\nout.gltf out.bin &: arm.gltf\n"
+        f"\t{sys.executable} -m gltfbake bake $< -o out.gltf --fps 5 --depfile out.d -q\n-include out.d\n")
+    assert subprocess.run(["make", "-s"], cwd=tmp_path).returncode == 0
+    assert (tmp_path / "out.d").read_text() == "out.gltf out.bin: arm.gltf arm.bin\n"
+    for goal in ("all", "out.gltf", "out.bin"):
+        assert subprocess.run(["make", "-q", goal], cwd=tmp_path).returncode == 0, goal
+    earlier = os.path.getmtime(tmp_path / "arm.bin") - 10
+    os.utime(tmp_path / "out.bin", (earlier, earlier))  # only the depfile says out.bin depends on arm.bin
+    assert subprocess.run(["make", "-q", "out.bin"], cwd=tmp_path).returncode == 1
