@@ -387,6 +387,12 @@ class JointTable:
     joints' rows per span of ``group`` frames and the recentring."""
 
     def __init__(self, mats, normal_mats, dtype, group: int = GROUP_FRAMES):
+        # matrices past float32 overflow in the cast: the bake reports that in one line (see
+        # skin_batch), numpy's warnings would only be noise
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._make(mats, normal_mats, dtype, group)
+
+    def _make(self, mats, normal_mats, dtype, group: int) -> None:
         f_total = len(mats)
         dt = self.dtype = np.dtype(dtype)
         self.group = group = max(1, min(int(group), BLOCK_FRAMES))
