@@ -666,7 +666,7 @@ def _comparison_lines(r: Mapping[str, Any]) -> list:
         lines.append(f"batch of {bt['copies']} copies of a {v}-vertex, {j}-joint, {d:g} s rig: --jobs 2 {bt['jobs']:.2f} s, "
                      f"--scheduler local:2 {bt['dask']:.2f} s (its cluster starts in {bt['dask_startup']:.2f} s); "
                      f"the cluster costs {bt['cost_per_job'] * 1000:+.0f} ms per job beyond its start-up")
-    lines += many_table(r, rig["fps"])
+    lines += many_table(r, r["rig"]["fps"])
     if "three" in r:
         t = r["three"]
         lines.append(f"three.js `{t['command']}`: {t['wall_seconds']:.2f} s wall, {t['eval_seconds']:.2f} s evaluating; "
