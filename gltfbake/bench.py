@@ -333,26 +333,11 @@ class _Benchmark:
     def end_to_end(self, *extra, suffix: str = ".npz") -> EndToEnd:
         """``gltfbake bake`` in a child process, which reports its own peak RSS (RUSAGE_CHILDREN
         would include this process's pages inherited at fork)."""
-        rss_file = os.path.join(self.tmp, "rss")
-        code = ("import sys\nfrom gltfbake.bench import peak_rss_kb\nfrom gltfbake.cli import main\n"
-                "try:\n    main(sys.argv[2:], prog_name='gltfbake')\nexcept SystemExit as e:\n    code = e.code\n"
-                "open(sys.argv[1], 'w').write(str(peak_rss_kb()))\nsys.exit(code)\n")
-        out = os.path.join(self.tmp, "cli%d%s" % (len(extra), suffix))  # a new name: replacing one costs its unlink
-        cmd = [sys.executable, "-c", code, rss_file, "bake", self.rig, "-o", out, "--fps", str(self.fps), "-q", *extra]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True)
-        e2e = time.perf_counter() - t0
-        if os.path.isdir(out):  # a folder output (VAT): all it holds
-            size = sum(os.path.getsize(os.path.join(r, n)) for r, _, names in os.walk(out) for n in names)
-            shutil.rmtree(out)
-        else:
-            size = os.path.getsize(out)
-            os.unlink(out)
-        with open(rss_file, encoding="utf-8") as fh:
-            child_rss = int(fh.read()) / 1024.0
+        # a new name each: replacing an output costs its unlink
+        row = bake_child(self.tmp, self.rig, "cli%d%s" % (len(extra), suffix), extra, self.fps)
         return {"command": " ".join([f"gltfbake bake rig.glb -o out{suffix or '/'} --fps {self.fps:g}", *extra]),
-                "seconds": e2e, "mvf_per_s": self.vf / e2e / 1e6, "peak_rss_mb": child_rss, "output_mb": size / 1e6,
-                "peak_rss_over_output": child_rss / (size / 2**20)}
+                "seconds": row["seconds"], "mvf_per_s": self.vf / row["seconds"] / 1e6, "peak_rss_mb": row["peak_rss_mb"],
+                "output_mb": row["output_mb"], "peak_rss_over_output": row["peak_rss_over_output"]}
 
     def compact_against_exact(self) -> None:
         """The exact GLB replay, the compact one (``--tolerance 1e-3``) and the skinned one

@@ -133,16 +133,7 @@ def scalable_rig(vertices: int = 100_000, joints: int = 64, influences: int = 4,
     nrm = np.tile([0.0, 0.0, 1.0], (len(pos), 1))
     tri = _grid_triangles(n - 1, n - 1)
 
-    parents = [-1] + [(i - 1) // 2 for i in range(1, joints)]
-    offsets = rng.uniform(-0.3, 0.3, (joints, 3))
-    offsets[0] = 0.0
-    world = np.zeros((joints, 3))
-    for i in range(1, joints):
-        world[i] = world[parents[i]] + offsets[i]
-    children = [[c for c in range(joints) if parents[c] == i] for i in range(joints)]
-    for i in range(joints):
-        b.node(root=(i == 0), name=f"joint{i}", translation=offsets[i].tolist(),
-               children=children[i] or None)
+    world = _joint_tree(b, rng, joints, 0.3)
     # The nearest joint (in x, y) carries the most weight; the others are random neighbours.
     d = np.linalg.norm(pos[:, None, :2] - world[None, :, :2], axis=-1)
     near = np.argsort(d, axis=1)[:, :influences]

@@ -78,6 +78,16 @@ def detail_lines(info) -> list:
     return lines
 
 
+def _against_exact(size: int, exact, what: str) -> str:
+    return (f" = {size / exact:.0%} of the {what} ({size_text(exact)})" if exact
+            else " (the exact replay's size is not computed for bakes this large)")
+
+
+def _normals(report) -> str:
+    degrees = report.max_normal_error_degrees
+    return "no normals; " if degrees is None else f"normals within {degrees:.2f} degrees; "
+
+
 def replay_line(info) -> str | None:
     """The compact or skinned replay's report, if the output is one."""
     return compact_line(info) if info.compact is not None else skin_line(info)
@@ -88,11 +98,7 @@ def skin_line(info) -> str | None:
     skin = info.skin
     if skin is None:
         return None
-    exact = skin.exact_bytes
-    versus = (f" = {info.bytes / exact:.0%} of the exact morph replay ({size_text(exact)})" if exact
-              else " (the exact replay's size is not computed for bakes this large)")
-    normals = ("no normals; " if skin.max_normal_error_degrees is None else
-               f"normals within {skin.max_normal_error_degrees:.2f} degrees; ")
+    versus, normals = _against_exact(info.bytes, skin.exact_bytes, "exact morph replay"), _normals(skin)
     bound = "" if skin.tolerance is None else f" (tolerance {skin.tolerance:g})"
     return (f"skinned replay: {skin.skins} skin(s), {max(skin.joints.values(), default=0)} joint(s) at most, "
             f"at most 4 influences per vertex; "
@@ -105,11 +111,7 @@ def compact_line(info) -> str | None:
     compact = info.compact
     if compact is None:
         return None
-    exact = compact.exact_bytes
-    versus = (f" = {info.bytes / exact:.0%} of the exact replay ({size_text(exact)})" if exact
-              else " (the exact replay's size is not computed for bakes this large)")
-    normals = ("no normals; " if compact.max_normal_error_degrees is None else
-               f"normals within {compact.max_normal_error_degrees:.2f} degrees; ")
+    versus, normals = _against_exact(info.bytes, compact.exact_bytes, "exact replay"), _normals(compact)
     return (f"compact replay: kept {compact.frames_kept} of {compact.frames_baked} frames, "
             f"{max(compact.targets.values(), default=0)} targets"
             f" in {max(compact.regions.values(), default=1)} region(s) per primitive at most"
