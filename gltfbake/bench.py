@@ -467,8 +467,8 @@ def _three(folder, rig, fps, tmp, e2e, vf):
 MANY_PRIMITIVES: dict[str, Any] = {"primitives": 60, "joints": 60, "vertices": (100, 2000), "duration": 33.3}  # 1,000 frames at 30 fps
 # (row name, output name, flags): every binary format's end-to-end bake beside the NPZ bake of the same asset
 FORMAT_ROWS = [("npz", "out.npz", []), ("glb", "out.glb", []), ("glb compact", "out.glb", ["--tolerance", "1e-4"]),
-               ("pc2", "out", ["--format", "pc2"]), ("mdd", "out", ["--format", "mdd"]), ("usdc", "out.usdc", []),
-               ("vat", "out", ["--format", "vat"])]
+               ("glb skin", "out.glb", ["--replay", "skin"]), ("pc2", "out", ["--format", "pc2"]),
+               ("mdd", "out", ["--format", "mdd"]), ("usdc", "out.usdc", []), ("vat", "out", ["--format", "vat"])]
 
 
 def bake_child(tmp: str, source: str, out_name: str, extra, fps: float) -> dict:
@@ -508,9 +508,10 @@ def format_rows(tmp: str, source: str, fps: float, repeat: int = 1, rows=None) -
         e = best[name]
         e["command"], e["runs"] = " ".join(["-o", out, *extra]), [x["seconds"] for x in runs[name]]
         e["over_npz"] = e["seconds"] / best["npz"]["seconds"] if "npz" in best else None
-    if "glb" in best and "glb compact" in best:
-        best["glb compact"]["over_exact"] = best["glb compact"]["seconds"] / best["glb"]["seconds"]
-        best["glb compact"]["rss_over_exact"] = best["glb compact"]["peak_rss_mb"] / best["glb"]["peak_rss_mb"]
+    for replay in ("glb compact", "glb skin"):
+        if "glb" in best and replay in best:
+            best[replay]["over_exact"] = best[replay]["seconds"] / best["glb"]["seconds"]
+            best[replay]["rss_over_exact"] = best[replay]["peak_rss_mb"] / best["glb"]["peak_rss_mb"]
     return best
 
 
@@ -550,10 +551,11 @@ def format_rows_table(title: str, rows: Mapping[str, Any]) -> list:
         ratio = f"{e['over_npz']:.2f}" if e.get("over_npz") is not None else "-"
         lines.append(f"  {name:<13}{e['command']:<28}{e['seconds']:>9.2f}{ratio:>7}{e['peak_rss_mb']:>13.0f}"
                      f"{e['output_mb']:>11.0f}{e['peak_rss_over_output']:>9.2f}")
-    if "glb compact" in rows and "over_exact" in rows["glb compact"]:
-        c = rows["glb compact"]
-        lines.append(f"  compact replay / exact replay: {c['over_exact']:.2f}x the time, {c['rss_over_exact']:.2f}x "
-                     "the peak RSS")
+    for replay, what in (("glb compact", "compact"), ("glb skin", "skinned")):
+        if replay in rows and "over_exact" in rows[replay]:
+            c = rows[replay]
+            lines.append(f"  {what} replay / exact replay: {c['over_exact']:.2f}x the time, {c['rss_over_exact']:.2f}x "
+                         "the peak RSS")
     return lines
 
 
