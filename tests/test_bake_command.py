@@ -42,7 +42,7 @@ def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
     assert not out.exists() and os.listdir(tmp_path) == []
 
 
-def test_usage_errors_exit_2(tmp_path):
+def test_negative_time_zero_fps_and_unknown_format_exit_2(tmp_path):
     assert cli("bake", ARM, "-o", tmp_path / "x.npz", "--times", "-1").returncode == 2
     assert cli("bake", ARM, "-o", tmp_path / "x.npz", "--fps", "0").returncode == 2
     r = cli("bake", ARM, "-o", tmp_path / "x.unknown")

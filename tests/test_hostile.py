@@ -79,7 +79,7 @@ def snapshot(folder) -> dict:
     return out
 
 
-# -- 1. never overwrite what the bake reads ---------------------------------------------------
+# -- never overwrite what the bake reads ---------------------------------------------------
 
 def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path):
     src = textured_arm(tmp_path)
@@ -146,7 +146,7 @@ def test_batch_refuses_jobs_that_overwrite_inputs_or_each_other(tmp_path):
     assert os.listdir(tmp_path / "o1") == []
 
 
-# -- 2. memory bounded before it is spent -----------------------------------------------------
+# -- memory bounded before it is spent -----------------------------------------------------
 
 def _tiny_doc(**extra):
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32).tobytes()
@@ -280,7 +280,7 @@ def test_deep_world_matrices_equal_level_by_level(monkeypatch):
     np.testing.assert_allclose(only[:, 3], hier.world_matrices(hier.local_matrices(t, None))[:, 3], atol=1e-12)
 
 
-# -- 4. signals ------------------------------------------------------------------------------------
+# -- signals ------------------------------------------------------------------------------------
 
 def _big_rig(tmp_path):
     from gltfbake.samples import scalable_rig
@@ -393,7 +393,7 @@ def test_a_killed_run_leaves_only_a_hidden_temp_that_the_next_run_removes(tmp_pa
     assert r.returncode == 0 and _temps(tmp_path) == []
 
 
-# -- 5. names from the file never escape -o -----------------------------------------------------
+# -- names from the file never escape -o -----------------------------------------------------
 
 def test_clip_names_from_the_file_cannot_escape_the_output(tmp_path):
     b = arm2d()
@@ -414,7 +414,7 @@ def test_clip_names_from_the_file_cannot_escape_the_output(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["in"]
 
 
-def test_safe_names():
+def test_safe_name_replaces_dots_slashes_reserved_and_control_names():
     from gltfbake.io.names import safe_name, unique_names
 
     assert safe_name("..", "x") == "x" and safe_name("a/b", "x") == "a_b" and safe_name("CON", "x") == "_CON"
@@ -422,7 +422,7 @@ def test_safe_names():
     assert unique_names(["Walk", "walk", "a/b", "a_b"], ["0", "1", "2", "3"]) == ["Walk", "walk_2", "a_b", "a_b_2"]
 
 
-# -- 6. a failed bake leaves nothing new; re-bakes replace ----------------------------------------
+# -- a failed bake leaves nothing new; re-bakes replace ----------------------------------------
 
 def test_failed_bakes_leave_nothing_and_rebakes_replace(tmp_path):
     for fmt in ("obj", "pc2", "mdd"):  # refused after the folder would have been made
@@ -450,7 +450,7 @@ def test_failed_bakes_leave_nothing_and_rebakes_replace(tmp_path):
     assert r.returncode == 0 and long.exists(), r.stderr
 
 
-# -- 7. every value written is valid for its format -------------------------------------------
+# -- every value written is valid for its format -------------------------------------------
 
 def test_values_a_format_cannot_hold_are_usage_errors(tmp_path):
     for args in (("-o", tmp_path / "a.glb", "--times", "0,1e39"), ("-o", tmp_path / "m", "--format", "mdd",
@@ -491,7 +491,7 @@ def test_what_writers_copy_is_validated(tmp_path):
     one_error_line(r, 1, "skin.png")
 
 
-# -- 8. usage errors are exit 2, input errors never exit 70 -------------------------------------
+# -- usage errors are exit 2, input errors never exit 70 -------------------------------------
 
 @pytest.mark.parametrize("args", [("--fps", "inf"), ("--fps", "nan"), ("--start", "nan"), ("--end", "inf"),
                                   ("--max-output-gb", "inf"), ("--max-output-gb", "nan")])
@@ -531,7 +531,7 @@ def test_bad_uris_and_stdout_output(tmp_path):
     assert r.returncode == 2 and r.stdout == "" and not os.path.exists("-")
 
 
-def test_compare_misuse(tmp_path):
+def test_compare_refuses_bad_tolerance_truncated_and_foreign_npz(tmp_path):
     good = tmp_path / "g.npz"
     assert cli("bake", ARM, "-o", good, "--frames", 3).returncode == 0
     r = cli("compare", good, good, "--tolerance", "nan")
@@ -601,7 +601,7 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
 def test_batch_patterns_that_make_no_file_name_are_usage_errors(tmp_path, pattern, words):
     r = capped_run(["batch", ARM, "-o", tmp_path / pattern], 600)
     one_error_line(r, 2, "bad pattern", *words)
-# -- 9. what a writer copies from the input stays valid glTF ------------------------------------
+# -- what a writer copies from the input stays valid glTF ------------------------------------
 
 def _triangle_with_sets(sets: dict, scale=None):
     """A moving triangle whose primitive has the vertex sets ``sets`` ({semantic: array})."""

@@ -26,7 +26,7 @@ def bake(path, out, *args):
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_our_corpus(name, tmp_path):
+def test_malformed_file_gives_one_error_line_and_its_exit_code(name, tmp_path):
     exp = EXPECTED[name]
     out = tmp_path / "out.npz"
     path = os.path.join(CORPUS, name)  # errors name the input as given
@@ -88,7 +88,7 @@ if shared_dir():
 
 @pytest.mark.skipif(not INVALID, reason="../shared is not beside this clone (validator corpus absent)")
 @pytest.mark.parametrize("name", INVALID)
-def test_validator_corpus(name, tmp_path):
+def test_a_file_the_validator_rejects_is_one_error_line_exit_1(name, tmp_path):
     folder = os.path.join(shared_dir(), "assets", "invalid")
     with open(os.path.join(folder, name + ".report.json"), encoding="utf-8") as fh:
         report = json.load(fh)

@@ -21,7 +21,7 @@ def _rotation_key_deviation(asset, clip) -> float:
 
 @pytest.mark.skipif(not CASES, reason="../shared is not beside this clone (reference bakes absent)")
 @pytest.mark.parametrize("asset_name,case", CASES, ids=[f"{a}/{c}" for a, c in CASES])
-def test_matches_threejs(asset_name, case):
+def test_bake_of_a_shared_asset_matches_its_threejs_reference(asset_name, case):
     ref, man = read_ref(f"{asset_name}/{case}")
     asset = gltfbake.load(asset_file(asset_name))
     anim = None if man["animation"] is None else man["animation"]["index"]

@@ -102,7 +102,7 @@ def test_start_end_are_clamped_and_end_exactly(arm):
     np.testing.assert_allclose(t, [0.0, 0.1, 0.2])
 
 
-def test_frames_keys_and_cycle(arm):
+def test_frame_count_key_times_and_cycle_give_the_expected_times(arm):
     clip = arm.clip("bend")
     t, _, _ = TimeSpec(frames=5).resolve(clip)
     np.testing.assert_allclose(t, [0, 0.25, 0.5, 0.75, 1.0])

@@ -316,7 +316,7 @@ def test_a_bound_the_refit_cannot_meet_is_refused_and_without_one_the_error_is_r
     (["-o", "{tmp}/a.glb", "--replay", "skin", "--tolerance", "nan"], "--tolerance"),
     (["-o", "{tmp}/a.glb", "--replay", "skin", "--tolerance", "-1"], "--tolerance"),
 ])
-def test_misuse_is_one_line_and_exit_2(tmp_path, args, named):
+def test_skin_replay_misuse_is_one_line_and_exit_2(tmp_path, args, named):
     r = cli("bake", ARM, *[a.format(tmp=tmp_path) for a in args])
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()

@@ -124,7 +124,7 @@ def test_mesh_glb_is_valid_and_its_texcoord_addresses_each_vertex_texel(tmp_path
             np.testing.assert_array_equal(base, d[f"{e['key']}/positions"][0])
 
 
-def test_same_bake_same_bytes(tmp_path):
+def test_same_bake_gives_the_same_vat_bytes(tmp_path):
     for k in (1, 2):
         for enc in ("float16", "png16"):
             assert cli("bake", TWIST, "-o", tmp_path / f"{enc}{k}", "--format", "vat", "--vat-encoding", enc,

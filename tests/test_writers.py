@@ -45,7 +45,7 @@ def test_failed_folder_write_leaves_nothing(tmp_path, monkeypatch):
     assert not os.path.exists(tmp_path / "out")  # not even an empty folder
 
 
-def test_no_normals_everywhere(tmp_path):
+def test_no_normals_leaves_normals_out_of_glb_and_npz(tmp_path):
     job = Bake(gltfbake.load(ARM), times=[0, 1], normals=False)
     write(job, tmp_path / "a.glb", normals=False)
     doc = read_gltf(tmp_path / "a.glb")[0]
