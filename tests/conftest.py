@@ -1,6 +1,14 @@
+import signal
+
 import pytest
 
 from gltfbake.gltf.builder import GltfBuilder
+
+# The suite judges how gltfbake handles signals as a terminal starts it: a run of the suite under
+# nohup, or in a script's background, starts with SIGHUP or SIGINT ignored, which gltfbake keeps
+# ignored (and its children inherit), as they would expect.
+signal.signal(signal.SIGHUP, signal.SIG_DFL)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

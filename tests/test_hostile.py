@@ -325,6 +325,24 @@ def test_termination_signals_clean_up_like_ctrl_c(tmp_path, sig, code):
     assert old.read_bytes() == b"keep me"
 
 
+def test_a_hangup_ignored_as_nohup_ignores_it_does_not_end_the_bake(tmp_path):
+    # a real process, started as nohup starts it (SIGHUP ignored), then sent SIGHUP mid-bake
+    rig = _big_rig(tmp_path)
+    out = tmp_path / "out.npz"
+    p = subprocess.Popen(["sh", "-c", 'trap "" HUP; exec "$@"', "sh", sys.executable, "-m", "gltfbake", "bake", rig,
+                          "-o", out, "--fps", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not _temps(tmp_path) and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.02)
+    landed = p.poll() is None
+    p.send_signal(signal.SIGHUP)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 0 and "interrupted" not in err, err
+    assert out.exists() and _temps(tmp_path) == []
+    if not landed:
+        pytest.skip("the bake ended before the hangup could be sent")
+
+
 def test_batch_workers_stop_with_their_parent(tmp_path):
     rig = _big_rig(tmp_path)
     ins = []

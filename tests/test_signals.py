@@ -36,11 +36,12 @@ def test_ctrl_c_within_a_section_is_a_plain_keyboard_interrupt_even_when_the_sec
 
 
 def test_outside_a_section_the_signal_is_raised_where_it_lands():
+    before = signal.getsignal(signal.SIGHUP)
     with pytest.raises(signals.Terminated):
         with signals.raised():
             os.kill(os.getpid(), signal.SIGHUP)
             pytest.fail("SIGHUP's handler did not raise")
-    assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL  # put back
+    assert signal.getsignal(signal.SIGHUP) is before  # put back
 
 
 def test_a_signal_as_a_temporary_is_created_still_finds_it_to_remove(tmp_path, monkeypatch):

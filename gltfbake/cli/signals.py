@@ -5,7 +5,9 @@ left untouched.
 SIGTERM and SIGHUP raise :class:`Terminated` (a KeyboardInterrupt) in the main thread; the
 command exits with 128 + the signal's number (SIGINT 130, SIGTERM 143, SIGHUP 129), as shells
 report a process killed by it.  Once one has arrived, further ones are ignored, so that cleaning
-up is not itself cut short.  Batch workers also receive SIGTERM when their parent dies (Linux's
+up is not itself cut short.  A signal the process was started with ignored stays ignored: under
+``nohup`` a hangup does not end the bake, nor Ctrl-C a job a script started in the background
+(POSIX's convention, which Python keeps for SIGINT).  Batch workers also receive SIGTERM when their parent dies (Linux's
 parent-death signal), so none goes on writing after the command is gone.
 """
 from __future__ import annotations
@@ -29,6 +31,18 @@ class Terminated(KeyboardInterrupt):
 
 def exit_status(exc: KeyboardInterrupt) -> int:
     return 128 + (exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+_ignored_at_start: frozenset | None = None
+
+
+def _handled() -> tuple:
+    """The termination signals this process handles: those it was not started with ignored
+    (read once, before any handler of this module is installed)."""
+    global _ignored_at_start
+    if _ignored_at_start is None:
+        _ignored_at_start = frozenset(s for s in SIGNALS + (signal.SIGINT,) if signal.getsignal(s) is signal.SIG_IGN)
+    return tuple(s for s in SIGNALS if s not in _ignored_at_start)
 
 
 def _ignore_further() -> None:
@@ -57,10 +71,13 @@ def raised():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    before = {s: signal.getsignal(s) for s in SIGNALS + (signal.SIGINT,)}
-    for s in SIGNALS:
+    handled = _handled()
+    interrupt = () if signal.SIGINT in (_ignored_at_start or ()) else (signal.SIGINT,)
+    before = {s: signal.getsignal(s) for s in handled + interrupt}
+    for s in handled:
         signal.signal(s, _raise)
-    signal.signal(signal.SIGINT, _interrupt)
+    for s in interrupt:
+        signal.signal(s, _interrupt)
     try:
         yield
     finally:
@@ -70,13 +87,13 @@ def raised():
 
 def install() -> None:
     """In a batch worker, while it bakes: termination signals are exceptions."""
-    for s in SIGNALS:
+    for s in _handled():
         signal.signal(s, _raise)
 
 
 def default_signals() -> None:
     """In an idle batch worker: a termination signal just ends it (it has nothing to clean up)."""
-    for s in SIGNALS:
+    for s in _handled():
         signal.signal(s, signal.SIG_DFL)
 
 
