@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, full_disk, run
+from shared import ARM_GLB, SAMPLES, full_disk, run
 from shared import run_capped as limited
 from shared import invoke as cli
 
@@ -295,6 +295,36 @@ def test_a_gif_is_written_a_frame_at_a_time_as_pillow_would_write_it(tmp_path):
         ims[0].save(fh, format="GIF", save_all=True, append_images=ims[1:], loop=0, duration=delays,
                     disposal=1, optimize=False)
     assert out.read_bytes() == (tmp_path / "pillow.gif").read_bytes()
+
+
+@pytest.mark.parametrize("sample", ["twist_bar.glb", "arm2d.glb"])
+def test_gif_frames_are_the_rgb_pictures_within_a_palette_step(tmp_path, sample):
+    """Each frame Pillow decodes from the GIF is the RGB picture the contact sheet's renderer
+    draws, label included, within the palette's steps: half a level of the mesh's shades plus
+    rounding (1), half a step of the labels' 65 greys plus rounding (2).  The twisted bar turns
+    its faces through every shade; the arm faces the viewer."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    import gltfbake
+    from gltfbake.render.preview import BACKGROUND, LABEL, TEXT, Camera, Frames, render
+
+    out, path = tmp_path / "a.gif", os.path.join(SAMPLES, sample)
+    assert cli("preview", path, "-o", out, "--size", "200x160", "--fps", 10, "-q").exit_code == 0
+    frames = Frames.from_bake(gltfbake.bake(path, fps=10, normals=False).result())
+    camera = Camera(frames.bounds(), 200, 160 - LABEL, "front")
+    font = ImageFont.load_default(size=12)
+    with Image.open(out) as gif:
+        assert gif.n_frames == len(frames.times)
+        for f in range(gif.n_frames):
+            gif.seek(f)
+            got = np.asarray(gif.convert("RGB"), np.int64)
+            want = Image.new("RGB", (200, 160), BACKGROUND)
+            want.paste(Image.fromarray(render(frames, f, camera)[0]), (0, LABEL))
+            ImageDraw.Draw(want).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
+                                      fill=TEXT, font=font)
+            diff = np.abs(got - np.asarray(want, np.int64))
+            assert diff[LABEL:].max() <= 1 and diff[:LABEL].max() <= 2, f
+            assert (diff[LABEL:] > 0).mean() < 0.5  # (most pixels exact, not a uniform shift within the bound)
 
 
 def gltfbake_load(path):

@@ -14,11 +14,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import GltfError, UsageError, warn
-from .raster import VIEWS, Camera, rasterize, shade
+from .raster import VIEWS, Camera, owners, rasterize, shade
 
 BACKGROUND = (255, 255, 255)
 MESH = np.array([178.0, 190.0, 214.0])
 LABEL = 16  # pixels of each cell's label strip
+TEXT = (40, 40, 40)  # the labels' colour
 SHEET_SIZE = (1024, 768)
 SHEET_FRAMES = 12
 MAX_GIF_FRAMES = 3000  # a GIF of every baked frame: more than this is a request for a film
@@ -184,22 +185,52 @@ def frames_to_draw(job, kind: str, count: int, size, limit: int | None) -> Frame
 def render(frames: Frames, f: int, camera: Camera, colours: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(image [h, w, 3] uint8, coverage [h, w] bool) of frame ``f``: every primitive together,
     flat-shaded (``colours``: {key: [V, 3]} colours per vertex, interpolated, unshaded)."""
-    pts, tris, cols = [], [], []
+    points, tris, shades = _scene(frames, f, camera)
+    if colours is None:
+        cols = shades[:, None] * MESH
+    else:  # data, drawn unshaded: per vertex [V, 3], interpolated across each triangle
+        cols = np.concatenate([colours[key][frames.triangles[key]] for key in frames.positions])
+    image, owner = rasterize(camera.project(points), tris, cols, camera.width, camera.height, BACKGROUND, scratch=True)
+    return image, owner >= 0
+
+
+def _scene(frames: Frames, f: int, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frame ``f``'s points [V, 3], triangles [T, 3] and flat shades [T] of every primitive together."""
+    pts, tris, shades = [], [], []
     offset = 0
     for key, pos in frames.positions.items():
         t = frames.triangles[key]
         p = pos[f].astype(np.float64)
-        if colours is None:
-            cols.append(shade(p, t, camera)[:, None] * MESH)
-        else:  # data, drawn unshaded: per vertex [V, 3], interpolated across each triangle
-            cols.append(colours[key][t])
+        shades.append(shade(p, t, camera))
         pts.append(p)
         tris.append(t + offset)
         offset += len(p)
-    points = np.concatenate(pts)
-    image, owner = rasterize(camera.project(points), np.concatenate(tris), np.concatenate(cols),
-                             camera.width, camera.height, BACKGROUND)
-    return image, owner >= 0
+    return np.concatenate(pts), np.concatenate(tris), np.concatenate(shades)
+
+
+# A GIF's one palette, made from what its pictures hold: 65 greys from the labels' colour to the
+# background (their antialiasing; the last is the background), then the mesh's colour at 191
+# shades of [0.2, 1] (shade's range; under one level of 8-bit colour apart).  Frames are drawn in
+# its indices: mapping RGB frames to a palette, adaptive or fixed, was most of a GIF's time.
+GIF_GREYS, GIF_SHADES = 65, 191
+
+
+def gif_palette() -> bytes:
+    """The RGB bytes of the GIF palette (above)."""
+    greys = np.linspace(0.0, 1.0, GIF_GREYS)[:, None] * (np.array(BACKGROUND, np.float64) - TEXT) + TEXT
+    ramp = np.linspace(0.2, 1.0, GIF_SHADES)[:, None] * MESH
+    return np.rint(np.concatenate([greys, ramp])).astype(np.uint8).tobytes()
+
+
+def render_indexed(frames: Frames, f: int, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """(palette indices [h, w] uint8 of :func:`gif_palette`, coverage [h, w] bool) of frame
+    ``f``, flat-shaded as :func:`render` draws it, each triangle's shade the nearest of the
+    palette's (within half a level of 8-bit colour of the RGB picture)."""
+    points, tris, shades = _scene(frames, f, camera)
+    level = GIF_GREYS + np.rint((np.clip(shades, 0.2, 1.0) - 0.2) * ((GIF_SHADES - 1) / 0.8))
+    owner = owners(camera.project(points), tris, camera.width, camera.height, scratch=True)
+    lut = np.concatenate([level, [GIF_GREYS - 1]]).astype(np.uint8)  # (owner -1, the last: the background)
+    return lut[owner], owner >= 0
 
 
 def pick(count: int, frames: int) -> np.ndarray:
@@ -240,7 +271,7 @@ def contact_sheet(frames: Frames, count: int = SHEET_FRAMES, size=SHEET_SIZE, vi
         pic, cover = render(frames, int(f), camera)
         covered = covered or bool(cover.any())
         sheet.paste(image_mod.fromarray(pic), (x, y + LABEL))
-        draw.text((x + 3, y + 1), f"t = {frames.times[f]:.3f} s", fill=(40, 40, 40), font=font)
+        draw.text((x + 3, y + 1), f"t = {frames.times[f]:.3f} s", fill=TEXT, font=font)
         cells.append((int(f), (x, y + LABEL, x + cw, y + ch)))
         if progress:
             progress(n + 1, len(chosen))
@@ -288,23 +319,26 @@ def _threads() -> int:
 
 
 def gif_frames(frames: Frames, size=(512, 512), view: str = "front", progress=None):
-    """Pillow images, one per baked time, made as they are asked for (a GIF is written a frame
-    at a time), each labelled with its time (so no two are the same picture: GIF writers merge
-    identical consecutive frames).  The frames are drawn a few ahead on the kernel's thread
-    count (each frame's pixels are its own: the same pictures in any order)."""
+    """Paletted Pillow images (:func:`gif_palette`), one per baked time, made as they are asked
+    for (a GIF is written a frame at a time), each labelled with its time (so no two are the
+    same picture: GIF writers merge identical consecutive frames).  The frames are drawn a few
+    ahead on the kernel's thread count (each frame's pixels are its own: the same pictures in
+    any order)."""
     image_mod, draw_mod, font_mod = pillow()
     width, height = size
     camera = Camera(frames.bounds(), width, height - LABEL, view)
     font = font_mod.load_default(size=12)
+    palette = gif_palette()
     covered = False
-    drawn_frames = _ordered(lambda f: render(frames, f, camera), range(len(frames.times)), _threads())
-    for f, (pic, cover) in enumerate(drawn_frames):
+    drawn_frames = _ordered(lambda f: render_indexed(frames, f, camera), range(len(frames.times)), _threads())
+    for f, (body, cover) in enumerate(drawn_frames):
         covered = covered or bool(cover.any())
-        im = image_mod.new("RGB", (width, height), BACKGROUND)
-        im.paste(image_mod.fromarray(pic), (0, LABEL))
-        del pic
-        draw_mod.Draw(im).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
-                               fill=(40, 40, 40), font=font)  # (here, not in the workers: one font object)
+        label = image_mod.new("L", (width, LABEL), BACKGROUND[0])
+        draw_mod.Draw(label).text((3, 1), f"t = {frames.times[f]:.3f} s  ({f + 1}/{len(frames.times)})",
+                                  fill=TEXT[0], font=font)  # (here, not in the workers: one font object)
+        grey = (np.asarray(label, np.float64) - TEXT[0]) * ((GIF_GREYS - 1) / (BACKGROUND[0] - TEXT[0]))
+        im = image_mod.fromarray(np.concatenate([np.rint(np.clip(grey, 0, GIF_GREYS - 1)).astype(np.uint8), body]), "P")
+        im.putpalette(palette)
         if progress:
             progress(f + 1, len(frames.times))
         yield im
@@ -353,21 +387,16 @@ def check_gif(frames: int) -> None:
 
 
 def write_gif(fh, images, delays: list) -> None:
-    """Write the animated GIF of ``images`` (an iterable of RGB Pillow images) to ``fh`` a frame
-    at a time, holding only the frame before (and the few being quantised on the kernel's thread
-    count): the bytes Pillow's ``save_all`` writes (each frame's own palette; after the first,
-    only the box that changed), which holds them all."""
+    """Write the animated GIF of ``images`` (an iterable of paletted Pillow images) to ``fh`` a
+    frame at a time, holding only the frame before: the bytes Pillow's ``save_all`` writes of
+    them (after the first frame, only the box that changed, with a copy of its palette), which
+    holds them all."""
     from PIL import GifImagePlugin, ImageChops
-
-    image_mod = pillow()[0]
-
-    def paletted(rgb):  # (Pillow lets go of the GIL while it quantises: the threads share the work)
-        return rgb.convert("P", palette=image_mod.Palette.ADAPTIVE)
 
     info = {"loop": 0, "disposal": 1, "optimize": False}
     pending: tuple[Any, tuple[int, int, int, int] | None, dict[str, Any]] | None = None
     previous = None
-    for n, im in enumerate(_ordered(paletted, images, _threads())):
+    for n, im in enumerate(images):
         frame_info = {**info, "duration": delays[n]}
         bbox = None
         if previous is not None:
@@ -423,8 +452,8 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
         delays = gif_delays(frames.times)
         with atomic_file(path) as fh:
             if len(frames.times) == 1:  # (Pillow writes a lone frame otherwise: interlaced)
-                list(gif_frames(frames, size, view, progress))[0].save(fh, format="GIF", save_all=True, loop=0,
-                                                          duration=delays, disposal=1, optimize=False)
+                next(gif_frames(frames, size, view, progress)).save(
+                    fh, format="GIF", save_all=True, loop=0, duration=delays, disposal=1, optimize=False)
             else:
                 write_gif(fh, gif_frames(frames, size, view, progress), delays)
         return {"frames": len(frames.times), "size": size}

@@ -9,6 +9,8 @@ so a mesh of many small triangles costs a few candidate pixels each.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 VIEWS = {  # (right, up, towards the viewer) axes of each view, in glTF's Y-up world
@@ -64,16 +66,30 @@ def shade(points: np.ndarray, triangles: np.ndarray, camera: Camera) -> np.ndarr
 
 
 def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, width: int, height: int,
-              background=(255, 255, 255)) -> tuple[np.ndarray, np.ndarray]:
+              background=(255, 255, 255), scratch: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(image [height, width, 3] uint8, triangle index per pixel [height, width], -1 where none)
     of triangles [T, 3] over ``screen`` points [V, 3] (from :meth:`Camera.project`), nearest
     first, each filled with its colour ``colours`` [T, 3] (0-255), or, given per-corner colours
     [T, 3 corners, 3], with those interpolated across it (barycentric, as a GPU interpolates a
-    varying in an orthographic view).
+    varying in an orthographic view).  ``scratch``: as for :func:`owners`.
 
     Memory: :data:`PIXEL_BYTES` per pixel (the depth buffer, the owners, the image; twice that
     for per-corner colours) and the candidates of one block (:data:`CANDIDATES`), whatever the
     mesh's depth complexity: every block is resolved into the depth buffer at once."""
+    buf = _resolve(screen, triangles, width, height, np.ndim(colours) == 3, scratch)
+    return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
+
+
+def owners(screen: np.ndarray, triangles: np.ndarray, width: int, height: int, scratch: bool = False) -> np.ndarray:
+    """The triangle index per pixel [height, width] (-1 where none) that :func:`rasterize`
+    gives, without an image.  ``scratch``: the buffers are this thread's, kept from its last
+    call, and the owners returned are one of them (valid until the thread's next call): a
+    picture a frame costs fresh pages otherwise, on some machines more than the drawing."""
+    return _resolve(screen, triangles, width, height, False, scratch).owner.reshape(height, width)
+
+
+def _resolve(screen, triangles, width: int, height: int, smooth: bool, scratch: bool) -> _Buffers:
+    """The depth buffer of ``triangles`` over ``screen`` points, every triangle resolved."""
     tri = np.asarray(triangles, np.int64)
     q = np.ascontiguousarray(np.asarray(screen, np.float64)[tri].transpose(1, 2, 0))  # [3 corners, 3 axes, T]
     (ax, ay, _), (bx, by, _), (cx, cy, _) = q
@@ -84,13 +100,13 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     finite = np.isfinite(q).all(axis=(0, 1))
     live = np.flatnonzero((x1 >= x0) & (y1 >= y0) & (area != 0) & finite)
-    buf = _Buffers(width * height, np.ndim(colours) == 3)
+    buf = (_Buffers.scratch if scratch else _Buffers)(width * height, smooth)
     native = _native()
     if native is not None:  # the same pixels, every box's pixels tested in one pass
         box = np.stack([x0[live], x1[live], y0[live], y1[live]])
         native.raster(np.ascontiguousarray(q[:, :, live]), 1.0 / area[live], box, live.astype(np.int64), width,
                       buf.depth, buf.owner, buf.bary)
-        return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
+        return buf
     # blocks of triangles whose bounding boxes hold at most CANDIDATES pixels between them (one
     # triangle's box is at most the picture)
     boxes = np.cumsum((x1[live] - x0[live] + 1) * (y1[live] - y0[live] + 1))
@@ -100,7 +116,7 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, colours: np.ndarray, wi
         g = live[start:stop]
         _draw(buf, q[:, :, g], g, x0[g], x1[g], y0[g], y1[g], 1.0 / area[g], width)
         start = stop
-    return buf.image(colours, background).reshape(height, width, 3), buf.owner.reshape(height, width)
+    return buf
 
 
 # A row's candidate pixels reach MARGIN pixels beyond where its edges cross it, so that rounding
@@ -173,6 +189,21 @@ class _Buffers:
         self.depth = np.full(pixels, np.inf)
         self.owner = np.full(pixels, -1, np.int64)
         self.bary = np.zeros((pixels, 2)) if smooth else None
+
+    _kept = threading.local()
+
+    @classmethod
+    def scratch(cls, pixels: int, smooth: bool) -> _Buffers:
+        """This thread's buffers of that size, cleared (made on its first call)."""
+        buf = getattr(cls._kept, "buffers", None)
+        if buf is None or len(buf.depth) != pixels or (buf.bary is not None) != smooth:
+            buf = cls._kept.buffers = cls(pixels, smooth)
+        else:
+            buf.depth.fill(np.inf)
+            buf.owner.fill(-1)
+            if buf.bary is not None:
+                buf.bary.fill(0.0)
+        return buf
 
     def resolve(self, pix, depth, ids, bary) -> None:
         """Merge candidates (pixel, depth, triangle, barycentrics) into the buffer: per pixel the
