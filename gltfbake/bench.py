@@ -11,6 +11,7 @@ end-to-end command line; and, with ``--three DIR`` (a copy of shared/tools/three
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -87,6 +88,7 @@ class Results(TypedDict, total=False):
     epilogue: Required[str]
     stages: Required[dict[str, Stage]]
     output_mb: float
+    bytecode: str  # how the children found their bytecode (see cached_bytecode)
     write_bandwidth: dict[str, float]
     skin_fraction_of_limit: dict[str, float]
     naive: dict[str, float]
@@ -360,6 +362,30 @@ class _Benchmark:
                                           "ratio_of_medians": float(np.median(ts) / np.median(te))}
 
 
+@contextlib.contextmanager
+def cached_bytecode(tmp: str):
+    """The children time gltfbake as an installed one starts, from cached bytecode: where the
+    environment forbids writing it (PYTHONDONTWRITEBYTECODE), every child would compile the
+    package again first (about 0.15 s here), so within this block the children write and read
+    it under ``tmp`` (PYTHONPYCACHEPREFIX; the package's folders are left as they are), warmed
+    by one import first."""
+    if not os.environ.get("PYTHONDONTWRITEBYTECODE"):
+        yield False
+        return
+    saved = {k: os.environ.get(k) for k in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX")}
+    del os.environ["PYTHONDONTWRITEBYTECODE"]
+    os.environ["PYTHONPYCACHEPREFIX"] = os.path.join(tmp, "pycache")
+    try:
+        subprocess.run([sys.executable, "-c", "import gltfbake.cli, gltfbake.bench"], check=True)
+        yield True
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, three=None, naive_frames=5,
         threads=None, repeat=3, many: Mapping[str, Any] | None = None, many_repeat=1) -> Results:
     """Every stage on a generated rig; returns the figures as a dict (see :func:`format_table`).
@@ -367,53 +393,63 @@ def run(vertices=100_000, joints=64, influences=4, duration=10.0, fps=30.0, thre
     (:data:`MANY_PRIMITIVES`; an empty dict skips them)."""
     tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
     try:
-        b = _Benchmark(tmp, vertices, joints, influences, duration, fps, threads, repeat)
-        b.load()
-        pos, nrm, mats = b.skin_in_memory()
-        b.skin_dqs(mats)
-        b.skin_streamed()
-        b.write_npz(pos, nrm)
-        b.preview(pos)
-        del pos, nrm
-        try:
-            import PIL  # noqa: F401  (pictures: the [preview] extra)
-
-            b.preview_gif()
-        except ImportError:
-            pass
-        b.naive(mats, naive_frames)
-        b.res["end_to_end"] = b.end_to_end()
-        b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
-        b.compact_against_exact()
-        try:
-            import pxr  # noqa: F401  (USD output: the [usd] extra)
-
-            b.res["end_to_end_usd"] = b.end_to_end(suffix=".usd")
-        except ImportError:
-            pass
-        try:
-            import OpenEXR  # noqa: F401  (VAT's float16 textures: the [vat] extra)
-
-            b.res["end_to_end_vat"] = b.end_to_end("--format", "vat", "--vat-encoding", "float16", suffix="")
-        except ImportError:
-            pass
-        try:
-            import distributed  # noqa: F401  (batches on a Dask cluster: the [dask] extra)
-
-            b.res["batch"] = _batch(tmp, fps)
-        except ImportError:
-            pass
-        many = MANY_PRIMITIVES if many is None else many
-        if many:
-            b.res["many_primitives"] = many_primitive_rows(tmp, fps, many_repeat, many)
-            if brainstem_path():
-                b.res["brainstem"] = {"asset": os.path.basename(brainstem_path() or ""),
-                                      "rows": format_rows(tmp, brainstem_path() or "", fps, many_repeat)}
-        if three:
-            b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
-        return b.res
+        with cached_bytecode(tmp) as redirected:
+            r = _run(tmp, vertices, joints, influences, duration, fps, three, naive_frames, threads, repeat, many,
+                     many_repeat)
+            r["bytecode"] = "cached under the run's folder (PYTHONDONTWRITEBYTECODE set)" if redirected else "as Python keeps it"
+            return r
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _run(tmp, vertices, joints, influences, duration, fps, three, naive_frames, threads, repeat, many,
+         many_repeat) -> Results:
+    """:func:`run`'s stages, in ``tmp``."""
+    b = _Benchmark(tmp, vertices, joints, influences, duration, fps, threads, repeat)
+    b.load()
+    pos, nrm, mats = b.skin_in_memory()
+    b.skin_dqs(mats)
+    b.skin_streamed()
+    b.write_npz(pos, nrm)
+    b.preview(pos)
+    del pos, nrm
+    try:
+        import PIL  # noqa: F401  (pictures: the [preview] extra)
+
+        b.preview_gif()
+    except ImportError:
+        pass
+    b.naive(mats, naive_frames)
+    b.res["end_to_end"] = b.end_to_end()
+    b.res["end_to_end_positions_only"] = b.end_to_end("--no-normals")
+    b.compact_against_exact()
+    try:
+        import pxr  # noqa: F401  (USD output: the [usd] extra)
+
+        b.res["end_to_end_usd"] = b.end_to_end(suffix=".usd")
+    except ImportError:
+        pass
+    try:
+        import OpenEXR  # noqa: F401  (VAT's float16 textures: the [vat] extra)
+
+        b.res["end_to_end_vat"] = b.end_to_end("--format", "vat", "--vat-encoding", "float16", suffix="")
+    except ImportError:
+        pass
+    try:
+        import distributed  # noqa: F401  (batches on a Dask cluster: the [dask] extra)
+
+        b.res["batch"] = _batch(tmp, fps)
+    except ImportError:
+        pass
+    many = MANY_PRIMITIVES if many is None else many
+    if many:
+        b.res["many_primitives"] = many_primitive_rows(tmp, fps, many_repeat, many)
+        if brainstem_path():
+            b.res["brainstem"] = {"asset": os.path.basename(brainstem_path() or ""),
+                                  "rows": format_rows(tmp, brainstem_path() or "", fps, many_repeat)}
+    if three:
+        b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
+    return b.res
 
 
 BATCH_COPIES, BATCH_RIG = 32, (10_000, 24, 4, 2.0)  # a mid-size rig: vertices, joints, influences, seconds
@@ -564,11 +600,12 @@ def only_many_primitives(fps: float, repeat: int = 1) -> dict:
     """The many-primitive rows (and BrainStem's, if shared) alone, in a temporary folder."""
     tmp = tempfile.mkdtemp(prefix="gltfbake-bench-")
     try:
-        out = {"many_primitives": many_primitive_rows(tmp, fps, repeat)}
-        if brainstem_path():
-            out["brainstem"] = {"asset": os.path.basename(brainstem_path() or ""),
-                                "rows": format_rows(tmp, brainstem_path() or "", fps, repeat)}
-        return out
+        with cached_bytecode(tmp):
+            out = {"many_primitives": many_primitive_rows(tmp, fps, repeat)}
+            if brainstem_path():
+                out["brainstem"] = {"asset": os.path.basename(brainstem_path() or ""),
+                                    "rows": format_rows(tmp, brainstem_path() or "", fps, repeat)}
+            return out
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -591,7 +628,7 @@ def format_table(r: Mapping[str, Any]) -> str:
     rig = r["rig"]
     lines = [f"rig: {rig['vertices']} vertices, {rig['joints']} joints, {rig['influences']} influences, "
              f"{rig['frames']} frames ({rig['duration']:g} s at {rig['fps']:g} fps); output {r['output_mb']:.0f} MB; "
-             f"threads {r['threads']}; epilogue {r['epilogue']}",
+             f"threads {r['threads']}; epilogue {r['epilogue']}; children's bytecode {r.get('bytecode', '?')}",
              f"{'stage':<26}{'seconds':>9}{'M vertex-frames/s':>19}{'peak RSS MB':>13}"]
     for name, s in r["stages"].items():
         mvf = f"{s['mvf_per_s']:.1f}" if s["mvf_per_s"] else "-"

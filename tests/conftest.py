@@ -1,4 +1,6 @@
+import os
 import signal
+import tempfile
 
 import pytest
 
@@ -9,6 +11,14 @@ from gltfbake.gltf.builder import GltfBuilder
 # ignored (and its children inherit), as they would expect.
 signal.signal(signal.SIGHUP, signal.SIG_DFL)
 signal.signal(signal.SIGINT, signal.default_int_handler)
+
+# The children the tests start run from cached bytecode, as an installed gltfbake does: where the
+# environment forbids writing it (PYTHONDONTWRITEBYTECODE), each of them would compile the package
+# first (about 0.15 s, a few hundred children).  Their cache goes to a folder of its own
+# (PYTHONPYCACHEPREFIX), not beside the sources.
+if os.environ.get("PYTHONDONTWRITEBYTECODE"):
+    del os.environ["PYTHONDONTWRITEBYTECODE"]
+    os.environ.setdefault("PYTHONPYCACHEPREFIX", os.path.join(tempfile.gettempdir(), f"gltfbake-tests-pycache-{os.getuid()}"))
 
 
 @pytest.fixture

@@ -1,4 +1,5 @@
 """The benchmark runs and reports every figure (timings are read by people, never asserted)."""
+import os
 import sys
 
 from gltfbake import bench
@@ -10,6 +11,7 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     # without its batch section, which starts three Dask clusters (test_dask.py runs batches on one)
     monkeypatch.setitem(sys.modules, "distributed", None)
     tiny = {"primitives": 5, "joints": 6, "vertices": (30, 90), "duration": 1.0}  # the format rows' asset, small
+    before = dict(os.environ)
     r = bench.run(vertices=2_500, joints=8, duration=1.0, fps=10, naive_frames=2, repeat=1, many=tiny)
     assert r["rig"]["frames"] == 11 and r["rig"]["vertices"] == 2_500
     assert set(r["stages"]) == set(STAGES)
@@ -25,6 +27,9 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
                    "compact replay / exact replay"):
         assert figure in text, figure
     rows = r["many_primitives"]["rows"]
+    assert ("children's bytecode cached" in text) == bool(before.get("PYTHONDONTWRITEBYTECODE"))
+    for key in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX"):  # the children's bytecode cache is theirs alone
+        assert os.environ.get(key) == before.get(key)
     assert list(rows) == [name for name, _, _ in bench.FORMAT_ROWS]
     assert r["many_primitives"]["asset"]["frames"] == 11
     assert rows["npz"]["over_npz"] == 1.0 and all(e["output_mb"] > 0 and e["peak_rss_mb"] > 0 for e in rows.values())
