@@ -160,6 +160,15 @@ def test_a_4_influence_rig_is_replayed_exactly_with_its_own_weights(rig4):
     clean(out)
 
 
+def test_a_second_run_and_other_thread_counts_write_the_same_bytes(rig4, tmp_path):
+    src, _, out, _ = rig4
+    for threads in ("1", "2"):
+        again = tmp_path / f"again{threads}.glb"
+        r = cli("bake", src, "-o", again, "--replay", "skin", "-q", env={"GLTFBAKE_THREADS": threads})
+        assert r.returncode == 0, r.stderr
+        assert again.read_bytes() == out.read_bytes(), threads
+
+
 def test_three_js_plays_the_skinned_replay_as_the_bake(rig4, tmp_path):
     _, ref, out, _ = rig4
     doc = read_gltf(out)[0]

@@ -92,7 +92,8 @@ class CompactReport:
     exact_bytes: int | None
 
     def to_json(self) -> dict:
-        """The report as the file's extras hold it (a normal error of 0 without normals)."""
+        """The report as the file's extras hold it (a normal error of 0 without normals; not the
+        fit's time, which would make every run's bytes differ)."""
         return {"tolerance": self.tolerance, "basis": self.basis, "frames_baked": self.frames_baked,
                 "frames_kept": self.frames_kept, "targets": dict(self.targets), "regions": dict(self.regions),
                 "quantised": self.quantised, "position_targets": dict(self.position_targets),
@@ -148,11 +149,12 @@ class SkinReport:
     fit_seconds: float
 
     def to_json(self) -> dict:
-        """The report as the file's extras hold it (a normal error of 0 without normals)."""
+        """The report as the file's extras hold it (a normal error of 0 without normals; not the
+        fit's time, which would make every run's bytes differ)."""
         return {"fit": self.fit, "bones": self.bones, "tolerance": self.tolerance, "skins": self.skins, "joints": dict(self.joints),
                 "max_position_error": self.max_position_error, "rms_position_error": self.rms_position_error,
                 "max_normal_error_degrees": self.max_normal_error_degrees or 0.0, "errors": dict(self.errors),
-                "exact_bytes": self.exact_bytes, "fit_seconds": self.fit_seconds}
+                "exact_bytes": self.exact_bytes}
 
 
 @dataclass
