@@ -65,3 +65,36 @@ def test_a_signal_as_a_temporary_is_created_still_finds_it_to_remove(tmp_path, m
                 with outputs.file(str(tmp_path / "out.npz")) as fh:
                     fh.write(b"never committed")
     assert os.listdir(tmp_path) == []
+
+
+def test_a_signal_during_the_commit_lands_after_every_output_is_in_place(tmp_path, monkeypatch):
+    """SIGTERM sent from inside the first of three renames (a .gltf, its .bin, a folder that
+    replaces an old one): the outputs are all the new ones, never some new beside others old,
+    and the old folder is gone."""
+    from gltfbake.io.atomic import MARKER, transaction
+
+    for name in ("a.gltf", "a.bin"):
+        (tmp_path / name).write_text("old")
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / "f.obj").write_text("old")
+    (tmp_path / "frames" / MARKER).write_text("{}")  # a gltfbake output, which the next bake replaces
+    replace = os.replace
+
+    def replace_then_signal(src, dst):
+        replace(src, dst)
+        monkeypatch.setattr(os, "replace", replace)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    with pytest.raises(signals.Terminated):
+        with signals.raised():
+            with transaction() as outputs:
+                for name in ("a.gltf", "a.bin"):
+                    with outputs.file(str(tmp_path / name)) as fh:
+                        fh.write(b"new")
+                with outputs.folder(str(tmp_path / "frames")) as folder:
+                    with open(os.path.join(folder, "f.obj"), "w") as fh:
+                        fh.write("new")
+                monkeypatch.setattr(os, "replace", replace_then_signal)
+    assert (tmp_path / "a.gltf").read_text() == (tmp_path / "a.bin").read_text() == "new"
+    assert (tmp_path / "frames" / "f.obj").read_text() == "new"
+    assert sorted(os.listdir(tmp_path)) == ["a.bin", "a.gltf", "frames"]

@@ -229,24 +229,33 @@ class Outputs:
             raise _oserror(path, exc) from None
 
     def commit(self) -> None:
-        """Rename every temporary into place (a folder output replaces the old folder whole)."""
+        """Rename every temporary into place (a folder output replaces the old folder whole).
+        The renames are one critical section: a termination signal lands after the last (the
+        outputs are all new, never some new beside others old); the old folders are removed
+        after it (hidden temporaries the next run removes, should a signal cut that short)."""
+        replaced: list[str] = []
         try:
-            while self.pending:
-                tmp, final, is_folder = self.pending[0]
-                with critical.section():  # the old folder is never left aside with the new one unplaced
+            with critical.section():
+                while self.pending:
+                    tmp, final, is_folder = self.pending[0]
                     if is_folder and os.path.isdir(final) and not os.path.islink(final):
                         old = self._temp_name(final, ".old")
                         os.rename(final, old)
-                        os.rename(tmp, final)
+                        try:
+                            os.rename(tmp, final)
+                        except OSError:
+                            os.rename(old, final)  # the old output back in its place
+                            raise
+                        replaced.append(old)
                     else:
                         os.replace(tmp, final)
-                        old = None
                     self.pending.pop(0)
-                if old is not None:
-                    shutil.rmtree(old, ignore_errors=True)
+            self.created = []
         except OSError as exc:
             raise _oserror(self.pending[0][1], exc) from None
-        self.created = []
+        finally:
+            for old in replaced:
+                shutil.rmtree(old, ignore_errors=True)
 
     def abort(self) -> None:
         """Remove every temporary and the folders made for them; existing outputs stay as they were."""
