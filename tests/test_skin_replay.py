@@ -424,3 +424,58 @@ def test_compare_takes_a_skinned_replay_as_any_gltf(rig4):
     _, ref, out, _ = rig4
     r = cli("compare", ref, out, "--tolerance", "1e-6")
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_a_joint_transform_json_cannot_hold_is_one_line_exit_1(tmp_path):
+    """An unused joint 1e39 away (past float32, so Infinity in the node's JSON): refused in one
+    line naming the node, not written as JSON no reader parses."""
+    from gltfbake.samples import arm2d
+
+    b = arm2d()
+    far = b.node(name="far", translation=[1e39, 0.0, 0.0])
+    b.gltf["nodes"][0].setdefault("children", []).append(far)
+    skin = b.gltf["skins"][0]
+    skin["joints"].append(far)
+    skin["inverseBindMatrices"] = b.accessor(np.tile(np.eye(4), (len(skin["joints"]), 1, 1)), type="MAT4")
+    b.save(tmp_path / "far.glb")
+    assert cli("bake", tmp_path / "far.glb", "-o", tmp_path / "far.npz", "-q").returncode == 0  # (no vertex follows it)
+    r = cli("bake", tmp_path / "far.glb", "-o", tmp_path / "far_skin.glb", "--replay", "skin")
+    assert r.returncode == 1 and not (tmp_path / "far_skin.glb").exists()
+    assert r.stderr.splitlines() == [f"error: {tmp_path / 'far.glb'}: /nodes/{far}: joint 'far' has a transform at 0 s "
+                                     "that is not finite or past float32's range: a skinned replay cannot store it"]
+
+
+def test_the_rest_normals_are_written_unit_length(tmp_path):
+    import gltfbake
+    from gltfbake.gltf.builder import ARRAY_BUFFER
+    from gltfbake.samples import arm2d
+
+    b = arm2d()
+    normals = gltfbake.load(ARM).geometry(0, 0).normals
+    b.gltf["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = b.accessor(2.0 * normals, target=ARRAY_BUFFER)
+    b.save(tmp_path / "long.glb")
+    assert cli("bake", tmp_path / "long.glb", "-o", tmp_path / "s.glb", "--replay", "skin", "-q").returncode == 0
+    doc, binary = read_gltf(tmp_path / "s.glb")
+    written = accessor(doc, binary, doc["meshes"][0]["primitives"][0]["attributes"]["NORMAL"])
+    np.testing.assert_allclose(np.linalg.norm(written, axis=1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(written, normals, atol=1e-6)  # the same directions
+    (report,) = validate(tmp_path / "s.glb")
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:3]
+
+
+def test_a_clip_in_which_nothing_moves_is_kept_by_its_name(tmp_path):
+    """As the morph replay keeps it: a clip whose keys hold the rest pose is still an animation
+    of the replay, named as it, lasting as long."""
+    from gltfbake.samples import arm2d, quat_axis_angle
+
+    b = arm2d()
+    b.clip("idle", [(1, "rotation", [0.0, 2.0], quat_axis_angle([0, 0, 1], [0, 0]), "LINEAR")])
+    b.save(tmp_path / "idle.glb")
+    for replay in ([], ["--replay", "skin"]):
+        out = tmp_path / f"idle{len(replay)}.glb"
+        assert cli("bake", tmp_path / "idle.glb", "-a", "idle", "-o", out, "-q", *replay).returncode == 0
+        doc, binary = read_gltf(out)
+        (anim,) = doc["animations"]
+        assert anim["name"] == "idle", replay
+        keys = accessor(doc, binary, anim["samplers"][0]["input"])
+        assert keys[0, 0] == 0.0 and keys[-1, 0] == pytest.approx(2.0), replay

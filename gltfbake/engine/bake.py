@@ -68,7 +68,9 @@ def _skeleton(asset, pr, plan, space: str) -> Skeleton:
     if plan.rest_weights is not None and k.morph_points is not None:
         rest += np.tensordot(plan.rest_weights, k.morph_points, axes=1)
         if normals is not None and k.morph_normals is not None:
-            normals = skinning.normalise_rows(normals + np.tensordot(plan.rest_weights, k.morph_normals, axes=1))
+            normals += np.tensordot(plan.rest_weights, k.morph_normals, axes=1)
+    if normals is not None:  # unit, as glTF's NORMAL must be (and as the bake's normals are)
+        normals = skinning.normalise_rows(normals)
     inst = pr.inst
     if plan.skinned:
         nodes = np.asarray(plan.joint_nodes, np.intp)

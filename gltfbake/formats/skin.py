@@ -41,14 +41,30 @@ def _tracks(bakes, skeletons: dict, groups: dict) -> dict:
     for _, bake in bakes:
         step = max(1, bake.chunk_frames())
         for s in range(0, len(bake.times), step):  # one evaluation of the chunk for every group
-            worlds = bake.joint_worlds(s, min(len(bake.times), s + step))
+            with np.errstate(over="ignore", invalid="ignore"):  # (a transform past range is refused below, in one line)
+                worlds = bake.joint_worlds(s, min(len(bake.times), s + step))
             for g, keys in groups.items():
                 parts[g].append(worlds[keys[0]])
     out = {}
     for g, got in parts.items():
-        t, q, sc = skinfit.trs(np.concatenate(got))
+        worlds = np.concatenate(got)
+        _check_storable(bakes, skeletons[groups[g][0]], worlds)
+        t, q, sc = skinfit.trs(worlds)
         out[g] = (t, skinfit.continuous(q).astype(np.float32), sc)
     return out
+
+
+def _check_storable(bakes, skeleton, worlds) -> None:
+    """Refuse joint transforms [F, J, 4, 4] a glTF node cannot hold (not finite, or past
+    float32), naming the first such joint and time: JSON has no Infinity and NaN."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.isfinite(worlds) & (np.abs(worlds) <= np.finfo(np.float32).max)).all(axis=(2, 3))
+    if bad.any():
+        f, j = (int(i[0]) for i in np.nonzero(bad))
+        times = np.concatenate([bk.times for _, bk in bakes])
+        node = int(skeleton.joint_nodes[j])
+        raise bakes[0][1].input.error(f"joint {skeleton.names[j]!r} has a transform at {times[f]:g} s that is not finite "
+                                      "or past float32's range: a skinned replay cannot store it", f"/nodes/{node}")
 
 
 MAX_BONES = 1024  # a decomposition's bones per primitive at most (JOINTS_0 as unsigned short)
@@ -153,7 +169,11 @@ def _skeleton_nodes(b: GltfBuilder, sk, track) -> tuple[int, list]:
 
 def _animations(b: GltfBuilder, bakes, groups: dict, tracks: dict, nodes: dict, interpolation: str) -> None:
     """One animation per clip: each joint's translation, rotation and scale at the clip's times
-    (a channel whose every key in every clip is the node's own value is left out)."""
+    (a channel whose every key in every clip is the node's own value is left out; a clip in
+    which nothing moves keeps one such channel, so that it is still there, by its name).  A
+    bake of one frame has none, as the morph replay."""
+    if sum(len(bk.times) for _, bk in bakes) <= 1:
+        return
     offset = 0
     for label, bake in bakes:
         f = len(bake.times)
@@ -168,9 +188,14 @@ def _animations(b: GltfBuilder, bakes, groups: dict, tracks: dict, nodes: dict, 
                     samplers.append({"input": times, "output": b.accessor(np.ascontiguousarray(values[offset:offset + f, j])),
                                      "interpolation": interpolation.upper()})
                     channels.append({"sampler": len(samplers) - 1, "target": {"node": nodes[g][j], "path": path}})
+        if not samplers and groups:
+            g = next(iter(groups))
+            samplers.append({"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
+                             "output": b.accessor(np.ascontiguousarray(tracks[g][0][offset:offset + f, 0])),
+                             "interpolation": interpolation.upper()})
+            channels.append({"sampler": 0, "target": {"node": nodes[g][0], "path": "translation"}})
         offset += f
-        if samplers:
-            b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
+        b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 
 
 def _report(skeletons, groups, measures, tolerance, exact, seconds, bones) -> SkinReport:
