@@ -266,6 +266,8 @@ def test_a_view_that_shows_nothing_warns_and_names_one_that_does(tmp_path):
     r = invoke("preview", ARM_GLB, "-o", tmp_path / "top.gif", "-a", "wave", "--fps", 2, "--view", "top",
                "--size", "64x48")
     assert r.exit_code == 0 and "warning: the top view shows nothing" in r.stderr and "--view front" in r.stderr
+    r = invoke("preview", ARM_GLB, "-o", tmp_path / "top1.gif", "--times", 0, "--view", "top", "--size", "64x48")
+    assert r.exit_code == 0 and "warning: the top view shows nothing" in r.stderr  # a GIF of one frame too
     r = invoke("preview", ARM_GLB, "-o", tmp_path / "side.png", "--view", "side", "--size", "128x96")
     assert r.exit_code == 0 and "warning: the side view shows nothing" in r.stderr
     r = invoke("preview", ARM_GLB, "-o", tmp_path / "front.png", "--size", "128x96")
@@ -428,6 +430,11 @@ def test_non_finite_vertices_are_left_out_of_the_framing_with_a_warning(tmp_path
         r = invoke("preview", tmp_path / f"{name}.npz", "-o", tmp_path / f"{name}.png", "--size", "300x200")
         assert r.exit_code == 0, (r.stderr, r.exception)
     assert "warning: n.npz: 1 vertex-frame(s) have a NaN" in r.stderr
+    # a real process: numpy's warnings reach its stderr as a user sees them
+    r = run("preview", tmp_path / "n.npz", "-o", tmp_path / "n.gif", "--size", "300x200", "--fps", 1)
+    assert r.returncode == 0 and r.stderr.splitlines() == [
+        "warning: n.npz: 1 vertex-frame(s) have a NaN or an infinite coordinate: they frame nothing, "
+        "and the triangles that use them are not drawn", f"wrote {tmp_path / 'n.gif'}: GIF, 1 frame(s), 300x200"], r.stderr
     img = read(tmp_path / "n.png")
     assert np.array_equal(img, read(tmp_path / "q.png"))
     px = frame_pixels((0, 0), (2, 1), 300, 200 - LABEL)

@@ -227,6 +227,7 @@ def render_indexed(frames: Frames, f: int, camera: Camera) -> tuple[np.ndarray, 
     ``f``, flat-shaded as :func:`render` draws it, each triangle's shade the nearest of the
     palette's (within half a level of 8-bit colour of the RGB picture)."""
     points, tris, shades = _scene(frames, f, camera)
+    shades = np.where(np.isfinite(shades), shades, 1.0)  # (a triangle with a NaN corner is not drawn)
     level = GIF_GREYS + np.rint((np.clip(shades, 0.2, 1.0) - 0.2) * ((GIF_SHADES - 1) / 0.8))
     owner = owners(camera.project(points), tris, camera.width, camera.height, scratch=True)
     lut = np.concatenate([level, [GIF_GREYS - 1]]).astype(np.uint8)  # (owner -1, the last: the background)
@@ -326,7 +327,8 @@ def gif_frames(frames: Frames, size=(512, 512), view: str = "front", progress=No
     any order)."""
     image_mod, draw_mod, font_mod = pillow()
     width, height = size
-    camera = Camera(frames.bounds(), width, height - LABEL, view)
+    bounds = frames.bounds()
+    camera = Camera(bounds, width, height - LABEL, view)
     font = font_mod.load_default(size=12)
     palette = gif_palette()
     covered = False
@@ -342,7 +344,7 @@ def gif_frames(frames: Frames, size=(512, 512), view: str = "front", progress=No
         if progress:
             progress(f + 1, len(frames.times))
         yield im
-    _warn_if_empty(covered, frames.bounds(), view)
+    _warn_if_empty(covered, bounds, view)
 
 
 def _warn_if_empty(covered: bool, bounds: np.ndarray, view: str) -> None:
@@ -452,7 +454,8 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
         delays = gif_delays(frames.times)
         with atomic_file(path) as fh:
             if len(frames.times) == 1:  # (Pillow writes a lone frame otherwise: interlaced)
-                next(gif_frames(frames, size, view, progress)).save(
+                (only,) = gif_frames(frames, size, view, progress)  # (to its end: the empty view's warning)
+                only.save(
                     fh, format="GIF", save_all=True, loop=0, duration=delays, disposal=1, optimize=False)
             else:
                 write_gif(fh, gif_frames(frames, size, view, progress), delays)

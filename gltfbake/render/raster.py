@@ -93,11 +93,12 @@ def _resolve(screen, triangles, width: int, height: int, smooth: bool, scratch: 
     tri = np.asarray(triangles, np.int64)
     q = np.ascontiguousarray(np.asarray(screen, np.float64)[tri].transpose(1, 2, 0))  # [3 corners, 3 axes, T]
     (ax, ay, _), (bx, by, _), (cx, cy, _) = q
-    x0 = np.clip(np.ceil(np.minimum(np.minimum(ax, bx), cx) - 0.5), 0, width - 1).astype(np.int64)
-    x1 = np.clip(np.floor(np.maximum(np.maximum(ax, bx), cx) - 0.5), -1, width - 1).astype(np.int64)
-    y0 = np.clip(np.ceil(np.minimum(np.minimum(ay, by), cy) - 0.5), 0, height - 1).astype(np.int64)
-    y1 = np.clip(np.floor(np.maximum(np.maximum(ay, by), cy) - 0.5), -1, height - 1).astype(np.int64)
-    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    with np.errstate(invalid="ignore"):  # (a triangle with a NaN corner gets a box it is not drawn in: see finite)
+        x0 = np.clip(np.ceil(np.minimum(np.minimum(ax, bx), cx) - 0.5), 0, width - 1).astype(np.int64)
+        x1 = np.clip(np.floor(np.maximum(np.maximum(ax, bx), cx) - 0.5), -1, width - 1).astype(np.int64)
+        y0 = np.clip(np.ceil(np.minimum(np.minimum(ay, by), cy) - 0.5), 0, height - 1).astype(np.int64)
+        y1 = np.clip(np.floor(np.maximum(np.maximum(ay, by), cy) - 0.5), -1, height - 1).astype(np.int64)
+        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     finite = np.isfinite(q).all(axis=(0, 1))
     live = np.flatnonzero((x1 >= x0) & (y1 >= y0) & (area != 0) & finite)
     buf = (_Buffers.scratch if scratch else _Buffers)(width * height, smooth)
