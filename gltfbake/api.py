@@ -93,7 +93,12 @@ def write(source: FrameSource, path: str | os.PathLike, format: str | None = Non
     ------
     gltfbake.OutputError
         The output cannot be written; nothing is left behind."""
-    from .formats import write_source
+    from dataclasses import fields
+
+    from .formats import check_options, infer_format, write_source
 
     o = (options or WriteOptions()).replace(**({"format": format} if format else {}), **overrides)
+    defaults = WriteOptions()
+    set_here = {f.name for f in fields(o) if getattr(o, f.name) != getattr(defaults, f.name)} | set(overrides)
+    check_options(infer_format(path, o.format), set_here, o.replay)  # (as the command line refuses them)
     return write_source(source, path, o)

@@ -122,3 +122,22 @@ def test_a_limit_past_any_machine_is_no_limit(tmp_path):
     r = invoke("preview", tmp_path / "a.npz", "-o", tmp_path / "a.png", "--max-output-gb", "1e300")
     assert r.exit_code == 0, r.stderr
 
+
+
+def test_the_library_refuses_a_write_option_the_format_does_not_take_as_the_command_line_does(tmp_path):
+    import gltfbake
+    from gltfbake.errors import ParameterError
+
+    job = gltfbake.bake(ARM, times=[0.0, 1.0])
+    for name, kwargs, text in [
+        ("a.npz", {"replay": "skin"}, "replay does nothing for npz output (it is for glb, gltf)"),
+        ("a.npz", {"bones": 4}, "bones does nothing for npz output"),
+        ("a.glb", {"replay": "skin", "basis": "global"}, "basis does nothing without tolerance"),
+        ("a.glb", {"replay": "skin", "basis": "global", "tolerance": 1e-3}, "basis does nothing with replay skin"),
+        ("a", {"format": "obj", "vat_width": 64}, "vat_width does nothing for obj output"),
+    ]:
+        with pytest.raises(ParameterError) as e:
+            gltfbake.write(job, tmp_path / name, **kwargs)
+        assert str(e.value).startswith(text), str(e.value)
+        assert os.listdir(tmp_path) == [], name
+    assert gltfbake.write(job, tmp_path / "a.glb", interpolation="step").files == [str(tmp_path / "a.glb")]
