@@ -353,3 +353,29 @@ sys.exit(143)
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert (r.returncode, r.stdout) == (143, "interrupted\n"), r.stderr
+
+
+def test_calls_on_two_threads_with_different_thread_counts_both_finish():
+    """Library use: one thread's calls ask for 2 workers, another's for 3, so the kept pool is
+    retired again and again while the other thread may be submitting to it; every call still
+    gets its results (a retired pool is shut down only when no call uses it)."""
+    import threading
+
+    from gltfbake.skin import kernel
+
+    errors, done = [], []
+
+    def calls(threads):
+        try:
+            for _ in range(150):
+                assert kernel.map_tasks(lambda x: x * x, list(range(8)), threads=threads) == [x * x for x in range(8)]
+            done.append(threads)
+        except Exception as exc:  # (reported below, in the test's thread)
+            errors.append(repr(exc))
+
+    workers = [threading.Thread(target=calls, args=(n,)) for n in (2, 3)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(120)
+    assert errors == [] and sorted(done) == [2, 3]

@@ -19,6 +19,7 @@ and not kept (sorting vertices by joint set, smaller tiles, numba), is in BENCHM
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import threading
@@ -60,22 +61,35 @@ def default_threads() -> int:
         return max(1, min(os.cpu_count() or 1, 8))
 
 
-_pools: dict = {}
+_pools: dict = {}  # {threads: pool}: the kept pool (one at most)
+_users: dict = {}  # {pool: calls using it now}
 _pools_lock = threading.Lock()
 
 
-def _pool(threads: int) -> ThreadPoolExecutor:
+@contextlib.contextmanager
+def _pool(threads: int):
     """The kernel's worker pool, kept between calls: a streamed bake calls the kernel once per
     chunk, and starting threads for every call costs more than small chunks can carry.  At most
-    one is kept: asking for another thread count shuts the old one down once it is idle."""
+    one is kept: asking for another thread count retires the old one, which is shut down once
+    no call uses it (calls on other threads may still be submitting to it)."""
     with _pools_lock:
         pool = _pools.get(threads)
         if pool is None:
             for old in _pools.values():
-                old.shutdown(wait=False)
+                if not _users.get(old):
+                    old.shutdown(wait=False)
             _pools.clear()
             pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="gltfbake-kernel")
-        return pool
+        _users[pool] = _users.get(pool, 0) + 1
+    try:
+        yield pool
+    finally:
+        with _pools_lock:
+            _users[pool] -= 1
+            if not _users[pool]:
+                del _users[pool]
+                if pool not in _pools.values():  # retired while in use: this was its last call
+                    pool.shutdown(wait=False)
 
 
 @functools.cache
@@ -96,29 +110,29 @@ def map_tasks(fn, tasks, threads: int | None = None) -> list:
     with _one_blas_thread:
         if threads <= 1 or len(tasks) <= 1:
             return [fn(t) for t in tasks]
-        pool = _pool(threads)
-        futures = []
-        try:
-            for t in tasks:
-                futures.append(pool.submit(_in_worker, fn, t))
-            return [f.result() for f in futures]
-        except KeyboardInterrupt:
-            _drop(pool)
-            raise
-        finally:  # failed or interrupted: this call's tasks not yet started never will be
-            for f in futures:
-                f.cancel()
+        with _pool(threads) as pool:
+            futures = []
+            try:
+                for t in tasks:
+                    futures.append(pool.submit(_in_worker, fn, t))
+                return [f.result() for f in futures]
+            except KeyboardInterrupt:
+                _drop(pool)
+                raise
+            finally:  # failed or interrupted: this call's tasks not yet started never will be
+                for f in futures:
+                    f.cancel()
 
 
 def _drop(pool: ThreadPoolExecutor) -> None:
-    """Shut down a kept pool whose call was interrupted (the next call makes another).  An
-    interrupt (Ctrl-C, SIGTERM) raised while a submit starts a worker leaves that worker unknown
-    to concurrent.futures' exit hook, and the interpreter would wait for it forever on its way
-    out; shutting down wakes every worker, known or not, once the queue's tasks are done."""
+    """Retire a kept pool whose call was interrupted (the next call makes another; the pool is
+    shut down as its last call ends).  An interrupt (Ctrl-C, SIGTERM) raised while a submit
+    starts a worker leaves that worker unknown to concurrent.futures' exit hook, and the
+    interpreter would wait for it forever on its way out; shutting down wakes every worker,
+    known or not, once the queue's tasks are done."""
     with _pools_lock:
         for k in [k for k, p in _pools.items() if p is pool]:
             del _pools[k]
-    pool.shutdown(wait=False)
 
 
 _thread = threading.local()  # this thread's own BLAS limit, where BLAS keeps one per thread
