@@ -464,14 +464,14 @@ def test_the_rest_normals_are_written_unit_length(tmp_path):
 
 
 def test_a_clip_in_which_nothing_moves_is_kept_by_its_name(tmp_path):
-    """As the morph replay keeps it: a clip whose keys hold the rest pose is still an animation
-    of the replay, named as it, lasting as long."""
+    """As the exact morph replay keeps it: a clip whose keys hold the rest pose is still an
+    animation of the skinned and the compact replays, named as it, lasting as long."""
     from gltfbake.samples import arm2d, quat_axis_angle
 
     b = arm2d()
     b.clip("idle", [(1, "rotation", [0.0, 2.0], quat_axis_angle([0, 0, 1], [0, 0]), "LINEAR")])
     b.save(tmp_path / "idle.glb")
-    for replay in ([], ["--replay", "skin"]):
+    for replay in ([], ["--replay", "skin"], ["--tolerance", "1e-3"]):
         out = tmp_path / f"idle{len(replay)}.glb"
         assert cli("bake", tmp_path / "idle.glb", "-a", "idle", "-o", out, "-q", *replay).returncode == 0
         doc, binary = read_gltf(out)

@@ -387,14 +387,23 @@ def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> N
     for ci, (label, bake) in enumerate(bakes):
         s, e = p.spans[ci]
         ks = [i for i, k in enumerate(p.kept) if s <= k < e]
-        key_times = b.accessor(np.asarray(p.times[[p.kept[i] for i in ks]], np.float32), minmax=True)
+        key_times = None
         samplers, channels = [], []
         for n, pr in zip(nodes, prims):
             w = p.prims[pr.key].weights
             if w.shape[1] == 0:
                 continue
+            if key_times is None:  # (made where a sampler uses it: an accessor nothing uses is noise)
+                key_times = b.accessor(np.asarray(p.times[[p.kept[i] for i in ks]], np.float32), minmax=True)
             samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
+        if not samplers and len(p.times) > 1 and nodes:
+            # nothing moves in this clip: it is kept, by its name and over its times, as the exact
+            # replay keeps it (a channel holding the first node where it is)
+            ends = np.unique(np.asarray(bake.times, np.float32)[[0, -1]])
+            samplers.append({"input": b.accessor(ends, minmax=True),
+                             "output": b.accessor(np.zeros((len(ends), 3), np.float32)), "interpolation": "LINEAR"})
+            channels.append({"sampler": 0, "target": {"node": nodes[0], "path": "translation"}})
         if samplers:
             b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 
