@@ -186,14 +186,35 @@ class FrameSource:
             if self.progress:
                 self.progress(e, f)
 
-    def chunks(self, frames_per_chunk: int):
+    def chunks(self, frames_per_chunk: int, ahead: bool = False):
         """Yield (start, stop, frames(start, stop)) over the whole bake.  Every chunk is written
-        into the same arrays (warm pages): copy what must outlive the next step."""
-        into = None
-        for s, e in self.spans(frames_per_chunk):
-            if into is None:
-                into = self.buffers(min(frames_per_chunk, len(self.times)))
-            yield s, e, self.frames(s, e, into=into)
+        into the same arrays (warm pages): copy what must outlive the next step.  ``ahead``:
+        the next chunk is evaluated (on a thread, into a second set of arrays) while the caller
+        works on this one, for writers whose own work per chunk is long (the kernel's pool
+        runs beside it); the same frames."""
+        if not ahead or len(self.times) <= frames_per_chunk:
+            into = None
+            for s, e in self.spans(frames_per_chunk):
+                if into is None:
+                    into = self.buffers(min(frames_per_chunk, len(self.times)))
+                yield s, e, self.frames(s, e, into=into)
+            return
+        yield from self._chunks_ahead(frames_per_chunk)
+
+    def _chunks_ahead(self, n: int):
+        from concurrent.futures import ThreadPoolExecutor
+
+        f = len(self.times)
+        starts = list(range(0, f, n))
+        sets = [self.buffers(n), self.buffers(n)]
+        with ThreadPoolExecutor(1, thread_name_prefix="gltfbake-ahead") as pool:
+            pending = pool.submit(self.frames, 0, min(f, n), into=sets[0])
+            for i, (s, e) in enumerate(self.spans(n)):  # (progress: as each chunk is handed on)
+                frames = pending.result()
+                if i + 1 < len(starts):  # into the set whose chunk the caller is done with
+                    nxt = starts[i + 1]
+                    pending = pool.submit(self.frames, nxt, min(f, nxt + n), into=sets[(i + 1) % 2])
+                yield s, e, frames
 
 
 def reorder_primitive(pr: Primitive, order) -> tuple[Primitive, np.ndarray]:

@@ -57,11 +57,17 @@ class _Deltas:
         self.counts = self.moving.sum(axis=1).tolist()
         v = d.shape[1]
         self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
-        flat = nonzero.reshape(f, -1)  # (reductions along a contiguous last axis: numpy's others are slow)
-        self.odd = np.any(~flat & np.signbit(d.reshape(f, -1)), axis=1).tolist()  # a -0.0
+        if d.dtype == np.float32 and d.flags.c_contiguous:  # -0.0 is the one float32 of sign bit alone
+            self.odd = np.any(d.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()
+        else:
+            flat = nonzero.reshape(f, -1)  # (reductions along a contiguous last axis: numpy's others are slow)
+            self.odd = np.any(~flat & np.signbit(d.reshape(f, -1)), axis=1).tolist()  # a -0.0
         # over every vertex: the zeros a sparse accessor leaves out count, as they do for it
         cols = np.ascontiguousarray(d.transpose(0, 2, 1))
-        self.lo, self.hi = cols.min(axis=2).tolist(), cols.max(axis=2).tolist()
+        lo, hi = cols.min(axis=2), cols.max(axis=2)
+        # every target dense, no -0.0, finite bounds: one block of accessors (GltfBuilder.dense_block)
+        self.block = self.all_dense and not any(self.odd) and bool(np.isfinite(lo).all() and np.isfinite(hi).all())
+        self.lo, self.hi = lo.tolist(), hi.tolist()
 
     def accessor(self, b: GltfBuilder, k: int) -> tuple[int, str]:
         d, v, n = self.d, self.d.shape[1], self.counts[k]
@@ -83,11 +89,17 @@ class _Deltas:
         return len(b.gltf["accessors"]) - 1, "dense"
 
 
-def _interleaved(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> list:
-    """[((position accessor, kind), normal accessor or None)] of a chunk's targets, made in the
-    order of one target after the other."""
-    p, n = _Deltas(pos), None if nrm is None else _Deltas(nrm)
-    return [(p.accessor(b, k), None if n is None else n.accessor(b, k)[0]) for k in range(len(pos))]
+def _interleaved(b: GltfBuilder, d: np.ndarray) -> list:
+    """[((position accessor, kind), normal accessor or None)] of a chunk's targets ``d`` [f, 1 or
+    2, V, 3] (positions, then normals if any, of each frame: the order of their accessors)."""
+    f, c = d.shape[:2]
+    rows = _Deltas(d.reshape(f * c, *d.shape[2:]))
+    if rows.block:
+        first = b.dense_block(rows.d, rows.lo, rows.hi)
+        made = [(first + i, "dense") for i in range(f * c)]
+    else:
+        made = [rows.accessor(b, i) for i in range(f * c)]
+    return [(made[k * c], made[k * c + 1][0] if c == 2 else None) for k in range(f)]
 
 
 def _drop_invalid(source: Input, mat: dict, ptr: str) -> None:
@@ -235,15 +247,19 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     base: dict = {}
     targets: dict = {pr.key: [] for pr in bakes[0][1].prims}
     for _, bake in bakes:
-        for s, e, frames in bake.chunks(bake.chunk_frames()):
+        for s, e, frames in bake.chunks(bake.chunk_frames(), ahead=True):
             for pr in bake.prims:
                 pos, nrm = frames[pr.key]
                 write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
                 if pr.key not in base:
                     base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
                 p0, n0 = base[pr.key]
-                # both halves' accessors, made in the order of one target after the other
-                made = _interleaved(b, pos[:e - s] - p0, nrm[:e - s] - n0 if write_normals else None)
+                # each frame's position and normal deltas side by side: their accessors' order
+                d = np.empty((e - s, 2 if write_normals else 1, *pos.shape[1:]), np.float32)
+                np.subtract(pos[:e - s], p0, out=d[:, 0])
+                if write_normals:
+                    np.subtract(nrm[:e - s], n0, out=d[:, 1])
+                made = _interleaved(b, d)
                 for (acc, kind), normal in made:
                     stats[kind] += 1
                     target = {"POSITION": acc}

@@ -8,10 +8,16 @@
 Accessor type and component type follow the array's shape and dtype unless given.  Every
 buffer view is 4-byte aligned (and the element stride is a multiple of 4 for vertex
 attributes), so the output is clean for the Khronos glTF-Validator.
+
+An entry of ``gltf["accessors"]`` or ``gltf["bufferViews"]`` (:data:`ENCODED`) may be a ``str``: that entry
+already encoded as compact JSON (:meth:`GltfBuilder.dense_block` makes them, an accessor and a
+view per row of a block, for replays with an accessor per primitive and frame).
+:meth:`GltfBuilder.document` gives them as dicts; the GLB writer copies their text.
 """
 from __future__ import annotations
 
 import base64
+import itertools
 import json
 import os
 import struct
@@ -103,6 +109,32 @@ class GltfBuilder:
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
 
+    def dense_block(self, data: np.ndarray, lo: list, hi: list, target: int | None = ARRAY_BUFFER) -> int:
+        """Append the rows of ``data`` [n, count, width] (float32, C-contiguous, little-endian)
+        as n accessors, each with its own view, laid end to end in
+        one part of the buffer: what n :meth:`accessor` calls with ``bounds=(lo[i], hi[i])``
+        (lists of finite floats) would make, kept as their JSON text.  Returns the first
+        accessor's index (the others follow it)."""
+        n, count, width = data.shape
+        row = count * width * 4
+        if data.dtype != np.dtype("<f4") or not data.flags.c_contiguous:
+            raise ValueError("dense_block takes C-contiguous little-endian float32 rows")
+        if self._size % 4:
+            self._parts.append(b"\0" * (-self._size % 4))
+            self._size += -self._size % 4
+        views, accessors = self.gltf["bufferViews"], self.gltf["accessors"]
+        v0, a0, offset = len(views), len(accessors), self._size
+        self._parts.append(data.reshape(-1).view(np.uint8))  # (a buffer like the others)
+        self._size += n * row
+        tail = "" if target is None else f',"target":{int(target)}'
+        view_text = '{"buffer":0,"byteLength":%d,"byteOffset":%%d%s}' % (row, tail)
+        views.extend([view_text % o for o in range(offset, offset + n * row, row)])
+        floats = ",".join(["%r"] * width)
+        acc_text = ('{"bufferView":%%d,"componentType":%d,"count":%d,"max":[%s],"min":[%s],"type":"%s"}'
+                    % (FLOAT, count, floats, floats, _TYPE_BY_WIDTH[width]))
+        accessors.extend([acc_text % (v, *top, *bottom) for v, top, bottom in zip(range(v0, v0 + n), hi, lo)])
+        return a0
+
     def sparse_indices(self, indices, count: int) -> tuple[int, int]:
         """A view of increasing vertex ``indices`` (all below ``count``) in the smallest index
         type, for sparse accessors to share: (buffer view, componentType)."""
@@ -173,16 +205,22 @@ class GltfBuilder:
         """The JSON document: a shallow copy of :attr:`gltf` (its parts are shared, not copied:
         a replay's document holds an accessor per frame, and a deep copy cost as much as
         encoding it) without empty arrays, with the buffer."""
-        doc = {k: v for k, v in self.gltf.items() if not (isinstance(v, list) and not v)}  # the spec wants none
+        doc = {k: _parsed(v) if k in ENCODED else v for k, v in self.gltf.items()
+               if not (isinstance(v, list) and not v)}  # the spec wants no empty arrays
+        self._add_buffer(doc, uri)
+        return doc
+
+    def _add_buffer(self, doc: dict, uri: str | None) -> None:
         if self._size:
             buf: dict[str, Any] = {"byteLength": self._size}
             if uri is not None:
                 buf["uri"] = uri
             doc["buffers"] = [buf]
-        return doc
 
     def write_glb(self, fh) -> None:
-        js = json.dumps(self.document(), separators=(",", ":"), sort_keys=True).encode()
+        doc = {k: v for k, v in self.gltf.items() if not (isinstance(v, list) and not v)}
+        self._add_buffer(doc, None)
+        js = compact_json(doc).encode()
         js += b" " * (-len(js) % 4)
         bin_len = self._size + (-self._size % 4)
         total = 12 + 8 + len(js) + (8 + bin_len if self._size else 0)
@@ -218,6 +256,32 @@ class GltfBuilder:
             json.dump(self.document(uri), f, indent=1, sort_keys=True)
             f.write("\n")
         return written
+
+
+ENCODED = ("accessors", "bufferViews")  # the lists whose entries may be pre-encoded (str)
+
+
+def _parsed(entries):
+    """A document list with its pre-encoded entries (``str``) as dicts."""
+    if not isinstance(entries, list) or not any(type(e) is str for e in entries):
+        return entries
+    return [json.loads(e) if type(e) is str else e for e in entries]
+
+
+def compact_json(doc: dict) -> str:
+    """``json.dumps(doc, separators=(",", ":"), sort_keys=True)`` of a document whose
+    :data:`ENCODED` lists may hold pre-encoded entries (``str``), copied as they are."""
+    def dumps(v):
+        return json.dumps(v, separators=(",", ":"), sort_keys=True)
+
+    def text(k, v):
+        if k not in ENCODED or not isinstance(v, list) or not any(type(e) is str for e in v):
+            return dumps(v)
+        runs = [",".join(run) if done else dumps(list(run))[1:-1]
+                for done, run in itertools.groupby(v, key=lambda e: type(e) is str)]
+        return "[" + ",".join(runs) + "]"
+
+    return "{" + ",".join(f"{dumps(k)}:{text(k, doc[k])}" for k in sorted(doc)) + "}"
 
 
 def sparse_index_type(count: int) -> np.dtype:
