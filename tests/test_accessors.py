@@ -103,3 +103,21 @@ def test_sparse_index_type_is_named_as_in_the_spec(tmp_path):
     with pytest.raises(gltfbake.GltfError, match=r"sparse indices componentType FLOAT must be UNSIGNED_BYTE, "
                                                   r"UNSIGNED_SHORT or UNSIGNED_INT$"):
         a.accessors.get(i)
+
+
+def test_a_dense_block_is_the_accessors_one_by_one():
+    """GltfBuilder.dense_block: the same GLB bytes and document as an accessor (with the given
+    bounds) per row, after a view that leaves the buffer unaligned."""
+    rng = np.random.default_rng(3)
+    rows = rng.standard_normal((5, 7, 3)).astype(np.float32)
+    lo, hi = rows.min(axis=1).tolist(), rows.max(axis=1).tolist()
+    one, block = GltfBuilder(), GltfBuilder()
+    for b in (one, block):
+        b.view(b"\1\2")
+        b.accessor(np.arange(4.0), minmax=True)
+    for i in range(5):
+        one.accessor(rows[i], target=ARRAY_BUFFER, bounds=(lo[i], hi[i]))
+    assert block.dense_block(rows, lo, hi) == 1
+    assert block.glb_bytes() == one.glb_bytes()
+    assert block.document() == one.document()
+    assert all(isinstance(a, dict) for a in block.document()["accessors"])

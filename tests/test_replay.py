@@ -126,3 +126,64 @@ def test_the_exact_replay_names_its_meshes_after_the_source(tmp_path):
     gltfbake.write(gltfbake.bake(ARM, animation="bend", times=[0, 1]), tmp_path / "b.glb")
     doc, _ = read_gltf(tmp_path / "b.glb")
     assert doc["meshes"][0]["extras"]["gltfbake"]["source"] == "node3_mesh0_prim0"
+
+
+def test_a_replay_of_several_chunks_stores_each_frames_deltas_exactly(tmp_path, monkeypatch):
+    """Chunks after the first (every target dense) are written as blocks of accessors
+    (GltfBuilder.dense_block): each target still holds exactly its frame's deltas from frame 0,
+    with their bounds, and the JSON chunk is what json.dumps writes of that document, as the
+    .gltf beside it has it."""
+    import json
+    import struct
+
+    from gltfbake.samples import scalable_rig
+
+    scalable_rig(vertices=3000, joints=12, influences=4, duration=1.0, keys=6).save(tmp_path / "rig.glb")
+    asset = gltfbake.load(tmp_path / "rig.glb")
+    times = np.linspace(0, 1, 31)
+    ref = Bake(asset, times=times).result()
+    monkeypatch.setattr("gltfbake.engine.frames.CHUNK_BYTES", 3025 * 24 * 4)  # chunks of 24 frames, the last short
+    info = write(Bake(asset, times=times), tmp_path / "out.glb")
+    write(Bake(asset, times=times), tmp_path / "out.gltf")
+    assert (info.accessors.empty, info.accessors.dense) == (1, 30)
+    doc, binary = read_gltf(tmp_path / "out.glb")
+    raw = (tmp_path / "out.glb").read_bytes()
+    (n,) = struct.unpack_from("<I", raw, 12)
+    assert raw[20:20 + n].rstrip(b" ") == json.dumps(doc, separators=(",", ":"), sort_keys=True).encode()
+    beside = json.loads((tmp_path / "out.gltf").read_text())
+    assert beside["accessors"] == doc["accessors"] and beside["bufferViews"] == doc["bufferViews"]
+    (key,) = ref.primitives
+    prim = doc["meshes"][0]["primitives"][0]
+    for k, target in enumerate(prim["targets"]):
+        for sem, frames in (("POSITION", ref[key].positions), ("NORMAL", ref[key].normals)):
+            acc = doc["accessors"][target[sem]]
+            want = frames[k] - frames[0]
+            if k == 0:
+                assert "bufferView" not in acc
+                continue
+            view = doc["bufferViews"][acc["bufferView"]]
+            got = np.frombuffer(binary, "<f4", acc["count"] * 3, view["byteOffset"]).reshape(-1, 3)
+            np.testing.assert_array_equal(got, want)
+            assert acc["min"] == want.min(axis=0).tolist() and acc["max"] == want.max(axis=0).tolist()
+    (report,) = validate(tmp_path / "out.glb")
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+
+
+def test_chunks_ahead_are_the_chunks(monkeypatch):
+    """FrameSource.chunks(ahead=True) (the next chunk baked on a thread) gives the same spans
+    and frames as one chunk after the other, and reports progress as each is handed on."""
+    monkeypatch.setattr("gltfbake.engine.frames.CHUNK_BYTES", 1)  # one group of frames per chunk
+    seen = {}
+    for ahead in (False, True):
+        job = Bake(gltfbake.load(ARM), animation="bend", times=np.linspace(0, 1, 100))
+        job.progress = lambda done, total, ahead=ahead: seen.setdefault(ahead, []).append((done, total))
+        got = [(s, e, {k: (p[:e - s].copy(), n[:e - s].copy()) for k, (p, n) in frames.items()})
+               for s, e, frames in job.chunks(job.chunk_frames(), ahead=ahead)]
+        seen[ahead, "frames"] = got
+    plain, ahead = seen[False, "frames"], seen[True, "frames"]
+    assert len(plain) > 2 and [c[:2] for c in plain] == [c[:2] for c in ahead]
+    for (_, _, a), (_, _, b) in zip(plain, ahead):
+        for key in a:
+            np.testing.assert_array_equal(a[key][0], b[key][0])
+            np.testing.assert_array_equal(a[key][1], b[key][1])
+    assert seen[False] == seen[True] and seen[True][-1] == (100, 100)

@@ -51,19 +51,17 @@ class _Deltas:
 
     def __init__(self, d: np.ndarray):
         self.d = d
-        f = len(d)
-        nonzero = d != 0
-        self.moving = nonzero[:, :, 0] | nonzero[:, :, 1] | nonzero[:, :, 2]
-        self.counts = self.moving.sum(axis=1).tolist()
-        v = d.shape[1]
-        self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
-        if d.dtype == np.float32 and d.flags.c_contiguous:  # -0.0 is the one float32 of sign bit alone
-            self.odd = np.any(d.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()
-        else:
-            flat = nonzero.reshape(f, -1)  # (reductions along a contiguous last axis: numpy's others are slow)
-            self.odd = np.any(~flat & np.signbit(d.reshape(f, -1)), axis=1).tolist()  # a -0.0
+        f, v = d.shape[:2]
         # over every vertex: the zeros a sparse accessor leaves out count, as they do for it
-        cols = np.ascontiguousarray(d.transpose(0, 2, 1))
+        cols = np.ascontiguousarray(d.transpose(0, 2, 1))  # [f, 3, V]: numpy reduces a contiguous last axis fastest
+        nonzero = cols != 0
+        self.moving = nonzero[:, 0] | nonzero[:, 1] | nonzero[:, 2]
+        self.counts = np.count_nonzero(self.moving, axis=1).tolist()
+        self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
+        if d.dtype == np.float32:  # -0.0 is the one float32 of the sign bit alone
+            self.odd = np.any(cols.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()
+        else:
+            self.odd = np.any(~nonzero.reshape(f, -1) & np.signbit(cols.reshape(f, -1)), axis=1).tolist()
         lo, hi = cols.min(axis=2), cols.max(axis=2)
         # every target dense, no -0.0, finite bounds: one block of accessors (GltfBuilder.dense_block)
         self.block = self.all_dense and not any(self.odd) and bool(np.isfinite(lo).all() and np.isfinite(hi).all())

@@ -154,14 +154,15 @@ def _author_points(bake, meshes: dict, codes, normals: bool) -> None:
                 pos, nrm = chunk[pr.key]
                 points, extent, normal = paths[pr.key]
                 bounds = _extents(pos[:e - s])
+                # (Vt converts a buffer element by element, one index per dimension: flat is faster)
                 for k in range(e - s):
                     code = float(codes[s + k])
-                    pts = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pos[k]))
+                    pts = Vt.Vec3fArray.FromNumpy(pos[k].reshape(-1))
                     layer.SetTimeSample(points, code, pts)
                     layer.SetTimeSample(extent, code, UsdGeom.Mesh.ComputeExtent(pts) if bounds[k] is None
-                                        else Vt.Vec3fArray.FromNumpy(bounds[k]))
+                                        else Vt.Vec3fArray.FromNumpy(bounds[k].reshape(-1)))
                     if normals and nrm is not None:
-                        layer.SetTimeSample(normal, code, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(nrm[k])))
+                        layer.SetTimeSample(normal, code, Vt.Vec3fArray.FromNumpy(nrm[k].reshape(-1)))
 
 
 def _extents(pos: np.ndarray) -> list:
@@ -169,10 +170,9 @@ def _extents(pos: np.ndarray) -> list:
     for the whole chunk at once; None for a frame with a -0.0 (which of two equal zeros a
     reduction keeps depends on its order: ComputeExtent's is then asked)."""
     f = len(pos)
-    cols = np.ascontiguousarray(pos.transpose(0, 2, 1))  # (numpy reduces a contiguous last axis fastest)
+    cols = np.ascontiguousarray(pos.transpose(0, 2, 1), np.float32)  # (numpy reduces a contiguous last axis fastest)
     both = np.stack([cols.min(axis=2), cols.max(axis=2)], axis=1)
-    flat = pos.reshape(f, -1)
-    odd = np.any((flat == 0) & np.signbit(flat), axis=1).tolist()
+    odd = np.any(cols.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()  # -0.0: the sign bit alone
     return [None if odd[k] else both[k] for k in range(len(pos))]
 
 
