@@ -128,11 +128,14 @@ def test_the_exact_replay_names_its_meshes_after_the_source(tmp_path):
     assert doc["meshes"][0]["extras"]["gltfbake"]["source"] == "node3_mesh0_prim0"
 
 
-def test_a_replay_of_several_chunks_stores_each_frames_deltas_exactly(tmp_path, monkeypatch):
+@pytest.mark.parametrize("rows", [None, 7 * 3025], ids=["whole", "by-7-rows"])
+def test_a_replay_of_several_chunks_stores_each_frames_deltas_exactly(tmp_path, monkeypatch, rows):
     """Chunks after the first (every target dense) are written as blocks of accessors
     (GltfBuilder.dense_block): each target still holds exactly its frame's deltas from frame 0,
     with their bounds, and the JSON chunk is what json.dumps writes of that document, as the
-    .gltf beside it has it."""
+    .gltf beside it has it; also where a chunk's targets are analysed a few rows at a time."""
+    if rows is not None:
+        monkeypatch.setattr("gltfbake.formats.gltf._ROWS_AT_ONCE", rows)
     import json
     import struct
 

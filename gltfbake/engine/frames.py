@@ -11,7 +11,8 @@ already in memory); writers cannot tell them apart and do not need to.  What a w
   way a writer sees the input;
 - ``prims``: one :class:`Primitive` per baked primitive instance (static data: key, indices,
   geometry, names, vertex order), in node order;
-- :meth:`FrameSource.chunks` (``(start, stop, {key: (positions, normals)})`` over the bake),
+- :meth:`FrameSource.chunks` (``(start, stop, {key: (positions, normals)})`` over the bake; with
+  ``ahead=True`` the next chunk is evaluated on a thread meanwhile),
   :meth:`FrameSource.frames` (one span into caller-owned buffers),
   :meth:`FrameSource.reordered` (the same frames in another vertex order, for the compact replay)
   and ``result()`` (every frame in memory, for formats written whole);

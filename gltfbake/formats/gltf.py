@@ -41,6 +41,11 @@ def _delta_accessor(b: GltfBuilder, d: np.ndarray) -> tuple[int, str]:
     return b.accessor(d, target=ARRAY_BUFFER), "dense"
 
 
+_BLOCK_TARGETS_BELOW = 256 << 10  # bytes a target: smaller ones are written a chunk's block at a time
+_ROWS_AT_ONCE = 1 << 20  # vertices of targets analysed at once: temporaries of 12 MB, below glibc's
+# 32 MB mmap threshold, so reused from the heap chunk after chunk rather than fresh pages each time
+
+
 class _Deltas:
     """A chunk's targets ``d`` [f, V, 3] float32 made into accessors one by one (:meth:`accessor`
     of frame k is :func:`_delta_accessor` of ``d[k]``), with the per-frame work done for the
@@ -52,20 +57,32 @@ class _Deltas:
     def __init__(self, d: np.ndarray):
         self.d = d
         f, v = d.shape[:2]
-        # over every vertex: the zeros a sparse accessor leaves out count, as they do for it
-        cols = np.ascontiguousarray(d.transpose(0, 2, 1))  # [f, 3, V]: numpy reduces a contiguous last axis fastest
-        nonzero = cols != 0
-        self.moving = nonzero[:, 0] | nonzero[:, 1] | nonzero[:, 2]
-        self.counts = np.count_nonzero(self.moving, axis=1).tolist()
+        self.moving = np.empty((f, v), bool)
+        parts = [self._rows(d[i:i + _ROWS_AT_ONCE // max(1, v)], self.moving[i:i + _ROWS_AT_ONCE // max(1, v)])
+                 for i in range(0, f, max(1, _ROWS_AT_ONCE // max(1, v)))]
+        self.counts = [n for p in parts for n in p[0]]
+        self.odd = [o for p in parts for o in p[1]]
+        lo, hi = np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
         self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
-        if d.dtype == np.float32:  # -0.0 is the one float32 of the sign bit alone
-            self.odd = np.any(cols.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()
-        else:
-            self.odd = np.any(~nonzero.reshape(f, -1) & np.signbit(cols.reshape(f, -1)), axis=1).tolist()
-        lo, hi = cols.min(axis=2), cols.max(axis=2)
         # every target dense, no -0.0, finite bounds: one block of accessors (GltfBuilder.dense_block)
         self.block = self.all_dense and not any(self.odd) and bool(np.isfinite(lo).all() and np.isfinite(hi).all())
         self.lo, self.hi = lo.tolist(), hi.tolist()
+
+    @staticmethod
+    def _rows(d: np.ndarray, moving: np.ndarray) -> tuple:
+        """(moving counts, -0.0 flags, lows, highs) of some rows of ``d``, their moving vertices
+        into ``moving``; from one transposed copy (numpy reduces a contiguous last axis fastest)."""
+        f = len(d)
+        # over every vertex: the zeros a sparse accessor leaves out count, as they do for it
+        cols = np.ascontiguousarray(d.transpose(0, 2, 1))  # [f, 3, V]
+        nonzero = cols != 0
+        np.logical_or(nonzero[:, 0], nonzero[:, 1], out=moving)
+        moving |= nonzero[:, 2]
+        if d.dtype == np.float32:  # -0.0 is the one float32 of the sign bit alone
+            odd = np.any(cols.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1)
+        else:
+            odd = np.any(~nonzero.reshape(f, -1) & np.signbit(cols.reshape(f, -1)), axis=1)
+        return np.count_nonzero(moving, axis=1).tolist(), odd.tolist(), cols.min(axis=2), cols.max(axis=2)
 
     def accessor(self, b: GltfBuilder, k: int) -> tuple[int, str]:
         d, v, n = self.d, self.d.shape[1], self.counts[k]
@@ -98,6 +115,13 @@ def _interleaved(b: GltfBuilder, d: np.ndarray) -> list:
     else:
         made = [rows.accessor(b, i) for i in range(f * c)]
     return [(made[k * c], made[k * c + 1][0] if c == 2 else None) for k in range(f)]
+
+
+def _one_by_one(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> list:
+    """:func:`_interleaved`'s accessors of a chunk's position and normal targets held apart, each
+    target its own view (of the deltas, where all of them are dense)."""
+    p, n = _Deltas(pos), None if nrm is None else _Deltas(nrm)
+    return [(p.accessor(b, k), None if n is None else n.accessor(b, k)[0]) for k in range(len(pos))]
 
 
 def _drop_invalid(source: Input, mat: dict, ptr: str) -> None:
@@ -252,12 +276,14 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
                 if pr.key not in base:
                     base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
                 p0, n0 = base[pr.key]
-                # each frame's position and normal deltas side by side: their accessors' order
-                d = np.empty((e - s, 2 if write_normals else 1, *pos.shape[1:]), np.float32)
-                np.subtract(pos[:e - s], p0, out=d[:, 0])
-                if write_normals:
-                    np.subtract(nrm[:e - s], n0, out=d[:, 1])
-                made = _interleaved(b, d)
+                if pos.shape[1] * 12 >= _BLOCK_TARGETS_BELOW:  # large targets: an accessor each costs little
+                    made = _one_by_one(b, pos[:e - s] - p0, nrm[:e - s] - n0 if write_normals else None)
+                else:  # each frame's position and normal deltas side by side: their accessors' order
+                    d = np.empty((e - s, 2 if write_normals else 1, *pos.shape[1:]), np.float32)
+                    np.subtract(pos[:e - s], p0, out=d[:, 0])
+                    if write_normals:
+                        np.subtract(nrm[:e - s], n0, out=d[:, 1])
+                    made = _interleaved(b, d)
                 for (acc, kind), normal in made:
                     stats[kind] += 1
                     target = {"POSITION": acc}

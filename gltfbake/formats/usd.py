@@ -148,7 +148,7 @@ def _author_points(bake, meshes: dict, codes, normals: bool) -> None:
     layer = next(iter(meshes.values())).GetPrim().GetStage().GetRootLayer()
     paths = {key: (m.GetPointsAttr().GetPath(), m.GetExtentAttr().GetPath(), m.GetNormalsAttr().GetPath())
              for key, m in meshes.items()}
-    for s, e, chunk in bake.chunks(bake.chunk_frames(), ahead=True):
+    for s, e, chunk in bake.chunks(bake.chunk_frames()):  # (not ahead: a second chunk in memory, no gain measured)
         with Sdf.ChangeBlock():
             for pr in bake.prims:
                 pos, nrm = chunk[pr.key]
