@@ -1,5 +1,7 @@
 """Primitive topology: strips and fans to triangles, skipped modes, flat normals (per face, also in
 the frames a Bake hands out without output buffers)."""
+import os
+
 import numpy as np
 import pytest
 
@@ -63,3 +65,21 @@ def test_frames_without_buffers_shape_flat_normals_per_face(tmp_path):
     pos, fn = job.frames(0, 2)["node0_mesh0_prim0"]
     assert pos.shape == (2, 4, 3) and fn.shape == (2, 4, 3)  # 4 vertices, 4 faces
     np.testing.assert_allclose(np.linalg.norm(fn, axis=-1), 1, atol=1e-6)
+
+
+def test_a_primitive_left_without_triangles_is_one_line_for_meshes_and_baked_elsewhere(tmp_path):
+    """A strip of two indices (valid glTF: the validator only warns) has no whole triangle: the
+    formats that write a mesh refuse it in one line naming it (an accessor of no element is
+    invalid glTF), before writing anything; the NPZ holds its vertices."""
+    from shared import invoke
+
+    _asset(tmp_path, 5, indices=[0, 1])
+    for args in (["-o", "a.glb"], ["-o", "a.gltf"], ["-o", "a.glb", "--tolerance", "1e-3"], ["-o", "v", "--format", "vat"]):
+        r = invoke("bake", tmp_path / "p.glb", *[str(tmp_path / a) if a in ("a.glb", "a.gltf", "v") else a for a in args])
+        assert r.exit_code == 1 and r.stderr.splitlines() == [
+            f"error: {tmp_path / 'p.glb'}: /meshes/0/primitives/0: primitive node0_mesh0_prim0 has no whole triangle: "
+            f"{'vat' if 'vat' in args else args[1][-4:].lstrip('.')} output cannot hold it (npz, obj, pc2, mdd and usd can)"], r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["p.glb"]
+    assert invoke("bake", tmp_path / "p.glb", "-o", tmp_path / "a.npz", "-q").exit_code == 0
+    with np.load(tmp_path / "a.npz") as d:
+        assert d["node0_mesh0_prim0/positions"].shape[1:] == (4, 3)

@@ -285,6 +285,19 @@ def _files_below(tmp: str, final: str) -> list:
     return sorted(out)
 
 
+MESH_FORMATS = ("glb", "gltf", "vat")  # formats that write indexed triangle meshes
+
+
+def _refuse_primitives_without_triangles(source, fmt: str) -> None:
+    """A primitive left with no whole triangle (a strip of two indices) has no mesh a glTF
+    can hold (an accessor of no element is invalid): an error naming it, before anything is
+    written; NPZ, OBJ, point caches and USD write its vertices."""
+    for pr in source.prims:
+        if len(pr.geom.triangles) == 0:
+            raise source.input.error(f"primitive {pr.key} has no whole triangle: {fmt} output cannot hold it "
+                                     "(npz, obj, pc2, mdd and usd can)", f"/meshes/{pr.inst.mesh}/primitives/{pr.primitive}")
+
+
 def _write(bakes, path, fmt: str, options: dict) -> WriteReport:
     """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
     import importlib
@@ -296,6 +309,8 @@ def _write(bakes, path, fmt: str, options: dict) -> WriteReport:
                          f"{', '.join(spec.options) or 'none'})")
     writer = getattr(importlib.import_module(f"{__name__}.{spec.module}"), spec.function)
     multi = isinstance(bakes, list)
+    if fmt in MESH_FORMATS:
+        _refuse_primitives_without_triangles(bakes[0][1] if multi else bakes, fmt)
     if not spec.folder:  # one file (a Bake streams: its frames are written as they are evaluated)
         return writer(bakes, path, **options)
     final = os.fspath(path)

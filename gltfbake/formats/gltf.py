@@ -549,7 +549,7 @@ def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear",
         with atomic_file(bin_path) as fh:
             b.write_binary(fh)
         with atomic_file(path, "w") as fh:
-            json.dump(b.document(bin_name), fh, indent=1, sort_keys=True)
+            json.dump(b.document(bin_name), fh, indent=1, sort_keys=True, allow_nan=False)
             fh.write("\n")
         files = [path, bin_path]
     return WriteReport(files, sum(os.path.getsize(pending_path(p)) for p in files), total_frames, compact=compact,

@@ -270,7 +270,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     with open(os.path.join(folder, "mesh.glb"), "wb") as fh:
         b.write_glb(fh)
     with open(os.path.join(folder, "vat.json"), "w") as text:
-        json.dump(_vat_document(bake, vat_encoding, entries, __version__), text, indent=1)
+        json.dump(_vat_document(bake, vat_encoding, entries, __version__), text, indent=1, allow_nan=False)
         text.write("\n")
     return frames
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..io.zipstore import byte_view
 from .spec import (ARRAY_BUFFER, BYTE, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, FLOAT, GLB_MAGIC,  # noqa: F401  (re-exported)
                    SHORT, UNSIGNED_BYTE, UNSIGNED_INT, UNSIGNED_SHORT)
 
@@ -61,7 +62,7 @@ class GltfBuilder:
 
     def view(self, data, target: int | None = None, stride: int | None = None) -> int:
         """Append ``data`` (bytes or a C-contiguous array, which must not change afterwards)."""
-        data = memoryview(data).cast("B")
+        data = byte_view(data)
         if self._size % 4:
             self._parts.append(b"\0" * (-self._size % 4))
             self._size += -self._size % 4
@@ -253,7 +254,7 @@ class GltfBuilder:
                 self.write_binary(f)
             written.append(os.path.join(os.path.dirname(path), uri))
         with open(path, "w", encoding="utf-8") as f:
-            json.dump(self.document(uri), f, indent=1, sort_keys=True)
+            json.dump(self.document(uri), f, indent=1, sort_keys=True, allow_nan=False)
             f.write("\n")
         return written
 
@@ -269,10 +270,10 @@ def _parsed(entries):
 
 
 def compact_json(doc: dict) -> str:
-    """``json.dumps(doc, separators=(",", ":"), sort_keys=True)`` of a document whose
+    """``json.dumps(doc, separators=(",", ":"), sort_keys=True, allow_nan=False)`` of a document whose
     :data:`ENCODED` lists may hold pre-encoded entries (``str``), copied as they are."""
     def dumps(v):
-        return json.dumps(v, separators=(",", ":"), sort_keys=True)
+        return json.dumps(v, separators=(",", ":"), sort_keys=True, allow_nan=False)  # (JSON has no NaN)
 
     def text(k, v):
         if k not in ENCODED or not isinstance(v, list) or not any(type(e) is str for e in v):

@@ -24,8 +24,15 @@ _DOS_TIME = 0
 _V = 45  # version needed: ZIP64
 
 
+def byte_view(data) -> memoryview:
+    """``data`` (bytes or a C-contiguous array) as a flat memoryview of bytes, an empty array
+    included (a memoryview of an array with a zero in its shape cannot be cast)."""
+    mv = memoryview(data)
+    return mv.cast("B") if mv.nbytes else memoryview(b"")
+
+
 def _pwrite(fd: int, data, offset: int) -> None:
-    mv = memoryview(data).cast("B")
+    mv = byte_view(data)
     while len(mv):
         n = os.pwrite(fd, mv, offset)
         mv, offset = mv[n:], offset + n
@@ -40,7 +47,7 @@ class Member:
         self._crc: Future[int] | None = None  # future of the CRC so far
 
     def append(self, buf) -> None:
-        mv = memoryview(buf).cast("B")
+        mv = byte_view(buf)
         if self.written + len(mv) > self.size:
             raise ValueError(f"{self.bname.decode()}: more bytes than reserved")
         for s in range(0, len(mv), CHUNK):
@@ -78,7 +85,7 @@ class StoredZipWriter:
 
     def add(self, name: str, parts) -> None:
         """Write one member made of ``parts`` (bytes-like objects, e.g. memoryviews of arrays)."""
-        parts = [memoryview(p).cast("B") for p in parts]
+        parts = [byte_view(p) for p in parts]
         m = self.reserve(name, sum(len(p) for p in parts))
         for p in parts:
             m.append(p)
