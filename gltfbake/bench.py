@@ -233,6 +233,19 @@ class _Benchmark:
 
         return self.repeated("skin positions+normals", skin)
 
+    def skin_positions_only(self, mats):
+        """The same kernel without normals (``--no-normals``), into new arrays: what normals add."""
+        from gltfbake.skin import kernel
+
+        jn, ibm, jidx, w = self.skin
+        plan = kernel.SkinPlan(jidx, w, self.geom.positions, None)
+
+        def skin():
+            pos = np.empty((self.f, self.v, 3), np.float32)
+            kernel.skin_frames(plan, mats, None, None, pos, None, threads=self.threads)
+
+        self.repeated("skin positions only", skin)
+
     def skin_dqs(self, mats):
         """Dual-quaternion skinning (``--skinning dqs``) of the same frames, into new arrays."""
         from gltfbake.skin import dqs, kernel
@@ -408,6 +421,7 @@ def _run(tmp, vertices, joints, influences, duration, fps, three, naive_frames, 
     b = _Benchmark(tmp, vertices, joints, influences, duration, fps, threads, repeat)
     b.load()
     pos, nrm, mats = b.skin_in_memory()
+    b.skin_positions_only(mats)
     b.skin_dqs(mats)
     b.skin_streamed()
     b.write_npz(pos, nrm)
@@ -643,6 +657,11 @@ def format_table(r: Mapping[str, Any]) -> str:
         best = f", {dq['best_mvf_per_s'] / lbs['best_mvf_per_s']:.0%} from the best" if "best_mvf_per_s" in dq else ""
         lines.append(f"dual quaternions at {dq['mvf_per_s'] / lbs['mvf_per_s']:.0%} of linear blend skinning's "
                      f"vertex-frames per second (medians{best})")
+    if "skin positions only" in st and "skin positions+normals" in st:
+        both, alone = st["skin positions+normals"]["seconds"], st["skin positions only"]["seconds"]
+        e2e = (f"; end to end {r['end_to_end']['seconds'] / r['end_to_end_positions_only']['seconds'] - 1:.0%}, writing "
+               "twice the bytes" if "end_to_end" in r and "end_to_end_positions_only" in r else "")
+        lines.append(f"normals add {both / alone - 1:.0%} to the positions-only kernel time (medians){e2e}")
     bw = r["write_bandwidth"]
     fr = r["skin_fraction_of_limit"]
     lines.append(f"write bandwidth: {bw['fresh_gb_per_s']:.2f} GB/s fresh pages ({bw['limit_mvf_per_s_fresh']:.0f} M vf/s at "

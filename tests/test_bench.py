@@ -4,7 +4,8 @@ import sys
 
 from gltfbake import bench
 
-STAGES = ("load", "hierarchy", "skin positions+normals", "skin dual quaternions", "skin streamed chunks", "write NPZ")
+STAGES = ("load", "hierarchy", "skin positions+normals", "skin positions only", "skin dual quaternions",
+          "skin streamed chunks", "write NPZ")
 
 
 def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
@@ -21,7 +22,7 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     lines = text.splitlines()
     for stage in STAGES:
         assert any(line.startswith(stage) for line in lines), stage
-    for figure in ("naive per-frame, per-joint loop", "end to end `gltfbake bake rig.glb", "compact replay against",
+    for figure in ("naive per-frame, per-joint loop", "normals add", "end to end `gltfbake bake rig.glb", "compact replay against",
                    "skinned replay against", "--replay skin",
                    "write bandwidth", "preview: one frame", "many primitives (samples.many_primitives): 5 primitives",
                    "compact replay / exact replay"):
