@@ -244,10 +244,10 @@ def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
 
 def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     """The arm's 93 vertices at --vat-width 16384: a row of 16,384 texels a frame.  20,000 frames
-    are 2 x 20,000 x 16,384 x 3 x 2 bytes = 3.9 GB of textures (and their encoders' copies) for a
-    45 MB bake: refused at once with --max-output-gb 1, in a 600 MB address space.  2,000 frames
-    (393 MB of png16 textures: 0.92 GiB counted with their encoders) are written within 1 GiB and
-    refused within 0.9."""
+    are 2 x 20,000 x 16,384 x 3 x 2 bytes = 3.9 GB of textures uncompressed for a 45 MB bake:
+    refused at once with --max-output-gb 1, in a 600 MB address space.  2,000 frames (393 MB of
+    png16 textures uncompressed, 0.37 GiB) are refused within 0.3 and written within 0.4, in
+    the same 600 MB: the PNG rows are encoded and deflated a chunk at a time, never held whole."""
     from shared import ARM
 
     r = capped(["bake", ARM, "-o", tmp_path / "v", "--format", "vat", "--vat-width", 16384, "--frames", 20000,
@@ -255,10 +255,10 @@ def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     assert r.returncode == 2 and "--max-output-gb" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
     args = ["bake", ARM, "-o", tmp_path / "v", "--format", "vat", "--vat-width", 16384, "--frames", 2000,
             "--vat-encoding", "png16", "-q"]
-    r = capped(args + ["--max-output-gb", 0.9], 600, timeout=60)
+    r = capped(args + ["--max-output-gb", 0.3], 600, timeout=60)
     assert r.returncode == 2 and "VAT textures" in r.stderr, r.stderr
     assert not (tmp_path / "v").exists()
-    r = capped(args + ["--max-output-gb", 1], 1024 + 400)  # the limit, and the interpreter's own
+    r = capped(args + ["--max-output-gb", 0.4], 600)
     assert r.returncode == 0, r.stderr
     with open(tmp_path / "v" / "vat.json") as fh:
         (entry,) = json.load(fh)["primitives"]

@@ -26,8 +26,12 @@ Errors, per component: float32 exact; float16 within ``|x| * 2**-11`` (its relat
 positions are absolute, so a primitive far from the origin loses precision: use png16 or
 float32 there); png16 within ``size / 131070`` per axis (a vector within diagonal / 65535);
 normals within 1 / 65535 per component (a few thousandths of a degree; measured and reported).
-Memory: the whole bake (the textures are written whole), and one primitive's textures twice
-over (:func:`texture_bytes`): counted in the bake's ``max_output_bytes`` before it is evaluated.
+Memory: a chunk of the bake's frames and of the PNG textures' rows at a time (the bake is
+walked chunk by chunk, twice for png16: its bounds first; each chunk's rows are encoded and
+deflated on the kernel's pool, a texture a task, and appended to their files), and the EXR
+position textures (float16/float32) whole, as OpenEXR writes an image.  The textures'
+uncompressed size (:func:`texture_bytes`) is counted in the bake's ``max_output_bytes`` before
+it is evaluated.
 """
 from __future__ import annotations
 
@@ -39,7 +43,7 @@ import numpy as np
 
 from ..errors import ParameterError, warn
 from ..gltf.spec import ARRAY_BUFFER
-from ..io.png import ROWS_PER_BLOCK, write_png
+from ..io.png import PngWriter
 
 ENCODINGS = ("float16", "float32", "png16")
 MAX_WIDTH = 8192
@@ -74,19 +78,27 @@ def texel_coords(vertices: int, lay: dict) -> np.ndarray:
 BLOCK = 1 << 20  # vertex-frames encoded at a time: the temporaries stay small and warm
 
 
-def encode_image(values: np.ndarray, lay: dict, dtype, encode, error) -> tuple[np.ndarray, float]:
-    """The [height, width, 3] texture of ``values`` [F, V, 3] in layout ``lay`` (texels past the
-    last vertex zero), a block of frames at a time: ``encode(block)`` gives (texels, what a reader
-    decodes from them), ``error(decoded, block)`` the largest error of a block."""
+def encode_rows(values: np.ndarray, out: np.ndarray, encode, error) -> float:
+    """Encode ``values`` [f, V, 3] into the first ``V`` texels of each frame's rows of ``out``
+    [f, rows_per_frame * width, 3] (the texels past them are left as they are: zero), a block of
+    frames at a time: ``encode(block)`` gives (texels, what a reader decodes from them),
+    ``error(decoded, block)`` the largest error of a block; returns the largest."""
     f, v, _ = values.shape
-    img = np.zeros((f, lay["rows_per_frame"] * lay["width"], 3), dtype)
     worst = 0.0
     step = max(1, BLOCK // max(1, v))
     for s in range(0, f, step):
         block = values[s:s + step]
         texels, decoded = encode(block)
-        img[s:s + step, :v] = texels
+        out[s:s + step, :v] = texels
         worst = max(worst, error(decoded, block))
+    return worst
+
+
+def encode_image(values: np.ndarray, lay: dict, dtype, encode, error) -> tuple[np.ndarray, float]:
+    """The [height, width, 3] texture of ``values`` [F, V, 3] in layout ``lay`` (texels past the
+    last vertex zero) and its largest error (see :func:`encode_rows`)."""
+    img = np.zeros((values.shape[0], lay["rows_per_frame"] * lay["width"], 3), dtype)
+    worst = encode_rows(values, img, encode, error)
     return img.reshape(lay["height"], lay["width"], 3), worst
 
 
@@ -95,7 +107,8 @@ def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndar
     if encoding == "float32":
         return p, p
     if encoding == "float16":
-        h = p.astype(np.float16)
+        with np.errstate(over="ignore"):  # past float16's range: refused once the bake's reach is known
+            h = p.astype(np.float16)
         return h, h.astype(np.float32)
     scale = np.where(size > 0, 65535.0 / np.where(size > 0, size, 1.0), 0.0)
     q = np.clip(np.rint((p - lo) * scale), 0, 65535).astype(np.uint16)
@@ -108,7 +121,8 @@ def encode_normals(n: np.ndarray):
 
 
 def _distance(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.square(a.astype(np.float64) - b).sum(-1).max(initial=0.0)))
+    with np.errstate(invalid="ignore"):  # inf - inf past float16's range: refused after the bake
+        return float(np.sqrt(np.square(a.astype(np.float64) - b).sum(-1).max(initial=0.0)))
 
 
 def _angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
@@ -120,14 +134,17 @@ def _angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(2 * np.arcsin(min(1.0, chord / 2))))
 
 
-def _write_exr(path: str, image: np.ndarray) -> None:
-    """Write ``image`` as an OpenEXR file.  OpenEXR reports a failed write (a full disk) as a
-    RuntimeError: it becomes the OSError every other write gives, so the transaction reports it
-    as one line naming the output (exit 3) and removes the temporaries."""
+def _write_exr(path: str, image: np.ndarray, threads: int) -> None:
+    """Write ``image`` as an OpenEXR file, its blocks compressed on ``threads`` threads (each
+    block alone: the bytes do not depend on it).  OpenEXR reports a failed write (a full disk)
+    as a RuntimeError: it becomes the OSError every other write gives, so the transaction
+    reports it as one line naming the output (exit 3) and removes the temporaries."""
     import errno
 
     openexr = _openexr()
     header = {"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}
+    if openexr.global_thread_count() != threads:
+        openexr.set_global_thread_count(threads)
     try:
         with openexr.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
             f.write(path)
@@ -139,58 +156,80 @@ def _write_exr(path: str, image: np.ndarray) -> None:
                       ) from None
 
 
-def _write_image(path: str, image: np.ndarray) -> None:
-    if path.endswith(".png"):
-        with open(path, "wb") as fh:
-            write_png(fh, image)
-    else:
-        _write_exr(path, image)
-
-
-def _write_images(images: list) -> None:
-    """Write [(path, image)], two at a time: deflate releases the GIL, and compressing is most of
-    a large texture's cost."""
-    if len(images) == 1:
-        _write_image(*images[0])
-        return
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(2) as pool:
-        for f in [pool.submit(_write_image, p, img) for p, img in images]:
-            f.result()
-
-
-PRIMITIVES_AT_ONCE = 2  # primitives whose textures are encoded and written at once (on two threads)
 TEXEL_BYTES = {"float16": 2, "float32": 4, "png16": 2}  # per channel of a position texture
 
 
+class _Texture:
+    """One texture filled a chunk of frames at a time (:meth:`add`): a PNG's rows are encoded
+    into a buffer of one chunk and deflated as they come; an EXR's go into the whole image,
+    written by :meth:`close` (OpenEXR writes an image whole)."""
+
+    def __init__(self, path: str, lay: dict, dtype, chunk: int, encode, error):
+        self.path, self.lay, self.encode, self.error = path, lay, encode, error
+        self.worst = 0.0
+        texels = lay["rows_per_frame"] * lay["width"]
+        frames = lay["height"] // lay["rows_per_frame"]
+        self.exr = not path.endswith(".png")
+        self.buf = np.zeros((frames if self.exr else min(chunk, frames), texels, 3), dtype)  # padding stays zero
+        if not self.exr:
+            self.fh = open(path, "wb")
+            # one row a frame: the row above is the same vertices a frame earlier (Up filter)
+            self.png = PngWriter(self.fh, lay["width"], lay["height"], up=False)
+
+    def add(self, start: int, values: np.ndarray) -> None:
+        """Encode frames ``start:start + len(values)`` (``values`` [f, V, 3])."""
+        out = self.buf[start:start + len(values)] if self.exr else self.buf[:len(values)]
+        self.worst = max(self.worst, encode_rows(values, out, self.encode, self.error))
+        if not self.exr:
+            self.png.write(out.reshape(-1, self.lay["width"], 3))
+
+    def close(self, threads: int) -> None:
+        if self.exr:
+            _write_exr(self.path, self.buf.reshape(self.lay["height"], self.lay["width"], 3), threads)
+        else:
+            with self.fh:
+                self.png.close()
+
+    def abandon(self) -> None:
+        if not self.exr:
+            self.fh.close()
+
+
+def chunk_frames(bake, lays: dict, normals: bool) -> int:
+    """Frames a chunk of the bake's textures takes: the bake's own chunk (:meth:`chunk_frames`),
+    fewer where the PNG rows of a chunk (padded to the width) would hold more than
+    :data:`~gltfbake.engine.frames.CHUNK_BYTES`."""
+    from ..engine.frames import CHUNK_BYTES
+
+    row_bytes = sum(lay["rows_per_frame"] * lay["width"] * 3 * 2 * (1 + (normals and not pr.flat))
+                    for pr, lay in ((pr, lays[pr.key]) for pr in bake.prims))
+    return bake.chunk_frames(at_most=max(1, CHUNK_BYTES // max(1, row_bytes)))
+
+
 def texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> int:
-    """The most that writing ``bake``'s textures holds at once beyond the bake: the textures of
-    the two largest primitives (two are encoded at once, see :func:`write_vat`; padded width x
-    rows x 3 channels), and as many bytes again for their encoders (each makes a byte-swapped or
-    framed copy; a primitive's two textures are encoded together)."""
+    """The textures of ``bake`` uncompressed (padded width x rows x 3 channels): what the
+    folder holds at most before deflate, and what writing them holds of it at once for EXR
+    (an EXR's image is written whole; a PNG's rows are written a chunk at a time)."""
     frames = len(bake.times)
-    each = []
+    total = 0
     for pr in bake.prims:
         lay = layout(pr.geom.vertex_count, frames, vat_width)
         texels = lay["height"] * lay["width"] * 3
-        size = texels * TEXEL_BYTES[vat_encoding] + (texels * 2 if normals and bake.normals and not pr.flat else 0)
-        framing = 2 * 2 * ROWS_PER_BLOCK * (1 + lay["width"] * 3 * 4)  # a PNG block, framed and as bytes, per thread
-        each.append(2 * size + framing)
-    return sum(sorted(each)[-PRIMITIVES_AT_ONCE:])
+        total += texels * TEXEL_BYTES[vat_encoding] + (texels * 2 if normals and bake.normals and not pr.flat else 0)
+    return total
 
 
 def check_texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> None:
-    """Refuse, before the bake is evaluated, textures that with the bake would exceed the bake's
-    ``max_output_bytes`` (``--max-output-gb``)."""
+    """Refuse, before the bake is evaluated, textures larger than the bake's
+    ``max_output_bytes`` (``--max-output-gb``) uncompressed."""
     limit = bake.max_output_bytes
     if limit is None:
         return
-    total = len(bake.times) * bake.frame_bytes + texture_bytes(bake, vat_width, vat_encoding, normals)
+    total = texture_bytes(bake, vat_width, vat_encoding, normals)
     if total > limit:
-        raise ParameterError("the VAT textures would hold {total:.1f} GiB with the bake ({frames} frames); the limit is "
-                             "{limit:.3g} GiB ({max_output_gb}): fewer frames or a narrower {vat_width}", "max_output_gb",
-                             total=total / 2**30, frames=len(bake.times), limit=limit / 2**30)
+        raise ParameterError("the VAT textures would hold {total:.1f} GiB uncompressed ({frames} frames); the limit "
+                             "is {limit:.3g} GiB ({max_output_gb}): fewer frames or a narrower {vat_width}",
+                             "max_output_gb", total=total / 2**30, frames=len(bake.times), limit=limit / 2**30)
 
 
 def _texcoord_sets(source, geom) -> tuple[str, bool]:
@@ -214,105 +253,180 @@ def _check_options(vat_width, vat_encoding) -> None:
         _openexr()
 
 
+class _Bounds:
+    """Each primitive's bounding box over the bake (float32 min and max, the largest |x|),
+    gathered a chunk at a time, and its first frame (for ``mesh.glb``)."""
+
+    def __init__(self, prims):
+        self.lo = {pr.key: np.full(3, np.inf, np.float32) for pr in prims}
+        self.hi = {pr.key: np.full(3, -np.inf, np.float32) for pr in prims}
+        self.first: dict = {}
+
+    def add(self, start: int, chunk: dict, normals: bool, flats: set) -> None:
+        for key, (p, n) in chunk.items():
+            if p.size:
+                np.minimum(self.lo[key], p.min((0, 1)), out=self.lo[key])
+                np.maximum(self.hi[key], p.max((0, 1)), out=self.hi[key])
+            if start == 0:
+                self.first[key] = (p[0].copy(), n[0].copy() if normals and n is not None and key not in flats
+                                   else None)
+
+    def of(self, bake, pr, vat_encoding: str) -> tuple[np.ndarray, np.ndarray]:
+        """(min, size) float32 [3], refused where the encoding (float16) or float32 (the
+        extent) cannot hold them."""
+        lo, hi = self.lo[pr.key], self.hi[pr.key]
+        if not np.all(np.isfinite(lo)):  # no vertices (or no frames)
+            return np.zeros(3, np.float32), np.zeros(3, np.float32)
+        with np.errstate(over="ignore"):  # an overflow is refused below, in one line
+            size = hi - lo
+        reach = float(max(np.abs(lo).max(), np.abs(hi).max()))
+        if vat_encoding == "float16" and reach > HALF_MAX:
+            raise ParameterError("{key}: positions reach {reach:.6g}, past float16's {most:g}; use {vat_encoding} "
+                                 "float32 or png16", "vat_encoding", key=pr.key, reach=reach, most=HALF_MAX)
+        if not np.all(np.isfinite(size)):  # finite positions whose extent float32 cannot hold
+            span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo.tolist(), hi.tolist()))
+            raise bake.input.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
+                                   "vat.json's bounds.size cannot be written")
+        return lo.copy(), size
+
+
+def _bounds_pass(bake, step: int, normals: bool) -> _Bounds:
+    """The bounds of every primitive over the bake, before a png16 texture (remapped to them)
+    can be encoded: the bake evaluated once more, a chunk at a time."""
+    bounds = _Bounds(bake.prims)
+    flats = {pr.key for pr in bake.prims if pr.flat}
+    into = bake.buffers(min(step, len(bake.times)))
+    for s in range(0, len(bake.times), step):
+        bounds.add(s, bake.frames(s, min(len(bake.times), s + step), into=into), normals, flats)
+    return bounds
+
+
 def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "png16",
               normals: bool = True) -> int:
     """Write the textures, ``mesh.glb`` and ``vat.json`` of ``bake`` into ``folder`` (the
-    transaction's temporary folder); returns the number of frames."""
+    transaction's temporary folder); returns the number of frames.  The bake is walked a chunk
+    of frames at a time (twice for png16: its bounds first, which the texels are remapped to),
+    each chunk's textures encoded and deflated on the kernel's pool, a texture a task."""
     from .. import __version__
-    from ..gltf.builder import GltfBuilder
-    from ..io.names import primitive_names
-    from .gltf import Materials, replay_mesh
+    from ..skin import kernel
 
     _check_options(vat_width, vat_encoding)
     frames = len(bake.times)
     check_texture_bytes(bake, vat_width, vat_encoding, normals)
-    baked = bake.result().primitives  # the whole bake, as the textures are written whole
-    b = GltfBuilder(generator=f"gltfbake {__version__}")
-    mats = Materials(bake.input, b)
-    names = primitive_names(bake.prims)
+    names = _names(bake)
     lays = {pr.key: layout(pr.geom.vertex_count, frames, vat_width) for pr in bake.prims}
     for pr in bake.prims:
         if lays[pr.key]["height"] > TALL:
             warn(f"{pr.key}: its textures are {lays[pr.key]['height']} rows tall; many engines take at most {TALL} "
                  "(fewer frames or more texels per row)", None, bake.input.label)
-
-    def textures(pr) -> dict:
-        p, n = baked[pr.key].positions, baked[pr.key].normals if normals else None
-        return _primitive_textures(bake, pr, names[pr.key], p, n, lays[pr.key], vat_encoding, folder)
-
-    # primitives two at a time: one's encoding (numpy, which lets go of the GIL) beside the
-    # other's deflate, where many small primitives each had encoded, then compressed, alone
-    if len(bake.prims) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(PRIMITIVES_AT_ONCE) as pool:
-            made = list(pool.map(textures, bake.prims))
-    else:
-        made = [textures(pr) for pr in bake.prims]
-    entries = []
-    for pr, entry in zip(bake.prims, made):
-        p, n = baked[pr.key].positions, baked[pr.key].normals if normals else None
-        lay = lays[pr.key]
-        texcoord, has_uv0 = _texcoord_sets(bake.input, pr.geom)
-        entry["texcoord"] = texcoord
-        uv = b.accessor(texel_coords(pr.geom.vertex_count, lay), target=ARRAY_BUFFER, minmax=False)
-        # glTF wants TEXCOORD_n contiguous from 0: without a TEXCOORD_0 of its own the primitive
-        # gets the texel coordinates there too, so that shaders find them in TEXCOORD_1 always
-        extra = {texcoord: uv, **({"TEXCOORD_0": uv} if texcoord == "TEXCOORD_1" and not has_uv0
-                                  else {})}
-        entry["glb_node"] = replay_mesh(b, mats, pr, (p[0], None if n is None else n[0]), [], [], morph=False,
-                                        attributes=extra)
-        entries.append(entry)
-    used = sorted(mats.extensions & bake.input.extensions_used)
-    if used:
-        b.gltf["extensionsUsed"] = used
-    b.gltf["asset"]["extras"] = {"gltfbake": {"input": bake.input.name, "vat": "vat.json"}}
-    with open(os.path.join(folder, "mesh.glb"), "wb") as fh:
-        b.write_glb(fh)
+    threads = kernel.default_threads() if getattr(bake, "threads", None) is None else bake.threads
+    normals = normals and bake.normals
+    step = chunk_frames(bake, lays, normals)
+    known = _bounds_pass(bake, step, normals) if vat_encoding == "png16" else None
+    bounds = known or _Bounds(bake.prims)
+    textures: dict = {}
+    try:
+        for pr in bake.prims:
+            textures[pr.key] = _textures(bake, pr, names[pr.key], lays[pr.key], vat_encoding, folder, step, known,
+                                         normals)
+        _fill(bake, textures, step, bounds if known is None else None, normals, threads)
+        for pr in bake.prims:  # refused (float16's range, float32's extent) before anything more is written
+            bounds.of(bake, pr, vat_encoding)
+        for texs in textures.values():
+            for tex in texs:
+                if tex is not None:
+                    tex.close(threads)
+    finally:
+        for texs in textures.values():
+            for tex in texs:
+                if tex is not None:
+                    tex.abandon()
+    entries = [_entry(bake, pr, names[pr.key], lays[pr.key], vat_encoding, textures[pr.key], bounds)
+               for pr in bake.prims]
+    _write_mesh(bake, folder, entries, lays, bounds)
     with open(os.path.join(folder, "vat.json"), "w") as text:
         json.dump(_vat_document(bake, vat_encoding, entries, __version__), text, indent=1)
         text.write("\n")
     return frames
 
 
-def _bounds(bake, pr, flat: np.ndarray, vat_encoding: str) -> tuple[np.ndarray, np.ndarray]:
-    """(min, size) float32 [3] of a primitive's positions over the bake, refused where the
-    encoding (float16) or float32 (the extent) cannot hold them."""
-    lo = flat.min(0) if len(flat) else np.zeros(3, np.float32)
-    with np.errstate(over="ignore"):  # an overflow is refused below, in one line
-        size = (flat.max(0) - lo) if len(flat) else np.zeros(3, np.float32)
-    if vat_encoding == "float16" and len(flat) and float(np.abs(flat).max()) > HALF_MAX:
-        raise ParameterError("{key}: positions reach {reach:.6g}, past float16's {most:g}; use {vat_encoding} "
-                             "float32 or png16", "vat_encoding", key=pr.key, reach=float(np.abs(flat).max()),
-                             most=HALF_MAX)
-    if not np.all(np.isfinite(size)):  # finite positions whose extent float32 cannot hold
-        span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo.tolist(), flat.max(0).tolist()))
-        raise bake.input.error(f"{pr.key}: its bounding box ({span}) is wider than float32 holds; "
-                                   "vat.json's bounds.size cannot be written")
-    return lo, size
+def _fill(bake, textures: dict, step: int, bounds, normals: bool, threads: int) -> None:
+    """Walk the bake a chunk at a time into ``textures`` ({key: (position, normal or None)}),
+    each texture's rows a task on the kernel's pool (a texture is one deflate stream, fed in
+    frame order: the bytes do not depend on the threads); gather ``bounds`` too, if given."""
+    from ..skin import kernel
+
+    flats = {pr.key for pr in bake.prims if pr.flat}
+    for s, _, chunk in bake.chunks(step):
+        if bounds is not None:
+            bounds.add(s, chunk, normals, flats)
+        tasks = [(tex, s, values) for key, (p, n) in chunk.items()
+                 for tex, values in zip(textures[key], (p, n)) if tex is not None]
+        tasks.sort(key=lambda t: -t[2].size)  # the largest first: the pool's two threads end together
+        kernel.map_tasks(lambda task: task[0].add(task[1], task[2]), tasks, threads)
 
 
-def _primitive_textures(bake, pr, name: str, p, n, lay: dict, vat_encoding: str, folder: str) -> dict:
-    """Write one primitive's position (and normal) textures; returns its ``vat.json`` entry.
-    ``p``, ``n``: its positions and normals [F, V, 3] (``n`` None: no normal texture)."""
-    lo, size = _bounds(bake, pr, p.reshape(-1, 3), vat_encoding)
-    lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
+def _names(bake) -> dict:
+    from ..io.names import primitive_names
+
+    return primitive_names(bake.prims)
+
+
+def _textures(bake, pr, name: str, lay: dict, vat_encoding: str, folder: str, step: int, known, normals: bool):
+    """(position texture, normal texture or None) of one primitive, open for its rows."""
     dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
-    image, err = encode_image(p, lay, dtype, functools.partial(encode_positions, encoding=vat_encoding, lo=lo64,
-                                                               size=size64), _distance)
-    diag = float(np.linalg.norm(size64))
+    if known is not None:
+        lo, size = known.of(bake, pr, vat_encoding)
+        lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
+    else:
+        lo64 = size64 = np.zeros(3)  # (only png16 remaps to the bounds)
     position_file = f"{name}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
+    pos = _Texture(os.path.join(folder, position_file), lay, dtype, step,
+                   functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64), _distance)
+    nrm = (_Texture(os.path.join(folder, f"{name}.normal.png"), lay, np.uint16, step, encode_normals, _angle_degrees)
+           if normals and not pr.flat else None)
+    return pos, nrm
+
+
+def _entry(bake, pr, name: str, lay: dict, vat_encoding: str, textures, bounds) -> dict:
+    """A primitive's ``vat.json`` entry, its errors as measured."""
+    pos, nrm = textures
+    lo, size = bounds.of(bake, pr, vat_encoding)
+    err = pos.worst
+    diag = float(np.linalg.norm(size.astype(np.float64)))
     entry = {"key": pr.key, "name": name, "node": pr.inst.node, "mesh": pr.inst.mesh, "primitive": pr.info.primitive,
-             "vertices": int(pr.geom.vertex_count), **lay, "position_texture": position_file,
+             "vertices": int(pr.geom.vertex_count), **lay, "position_texture": os.path.basename(pos.path),
              "bounds": {"min": [float(x) for x in lo], "size": [float(x) for x in size]},
              "max_position_error": err, "max_position_error_of_diagonal": err / diag if diag > 0 else 0.0}
-    images = [(os.path.join(folder, position_file), image)]
-    if n is not None:
-        nimage, entry["max_normal_error_degrees"] = encode_image(n, lay, np.uint16, encode_normals, _angle_degrees)
-        images.append((os.path.join(folder, f"{name}.normal.png"), nimage))
-    entry["normal_texture"] = None if n is None else f"{name}.normal.png"
-    _write_images(images)
+    if nrm is not None:
+        entry["max_normal_error_degrees"] = nrm.worst
+    entry["normal_texture"] = None if nrm is None else os.path.basename(nrm.path)
     return entry
+
+
+def _write_mesh(bake, folder: str, entries: list, lays: dict, bounds) -> None:
+    """``mesh.glb``: every primitive at its first frame, its texel coordinates in a TEXCOORD set."""
+    from .. import __version__
+    from ..gltf.builder import GltfBuilder
+    from .gltf import Materials, replay_mesh
+
+    b = GltfBuilder(generator=f"gltfbake {__version__}")
+    mats = Materials(bake.input, b)
+    for pr, entry in zip(bake.prims, entries):
+        texcoord, has_uv0 = _texcoord_sets(bake.input, pr.geom)
+        entry["texcoord"] = texcoord
+        uv = b.accessor(texel_coords(pr.geom.vertex_count, lays[pr.key]), target=ARRAY_BUFFER, minmax=False)
+        # glTF wants TEXCOORD_n contiguous from 0: without a TEXCOORD_0 of its own the primitive
+        # gets the texel coordinates there too, so that shaders find them in TEXCOORD_1 always
+        extra = {texcoord: uv, **({"TEXCOORD_0": uv} if texcoord == "TEXCOORD_1" and not has_uv0
+                                  else {})}
+        entry["glb_node"] = replay_mesh(b, mats, pr, bounds.first[pr.key], [], [], morph=False, attributes=extra)
+    used = sorted(mats.extensions & bake.input.extensions_used)
+    if used:
+        b.gltf["extensionsUsed"] = used
+    b.gltf["asset"]["extras"] = {"gltfbake": {"input": bake.input.name, "vat": "vat.json"}}
+    with open(os.path.join(folder, "mesh.glb"), "wb") as fh:
+        b.write_glb(fh)
 
 
 def _vat_document(bake, vat_encoding: str, entries: list, version: str) -> dict:

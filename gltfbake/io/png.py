@@ -1,6 +1,7 @@
-"""PNG, the part of it vertex animation textures need: RGB, 8 or 16 bits per channel, written
-with filter type 0 and a fixed deflate level (same pixels, same bytes); read back with filter
-types 0 (None), 1 (Sub) and 2 (Up), the ones that vectorise over a row."""
+"""PNG, the part of it vertex animation textures need: RGB, 8 or 16 bits per channel, written a
+block of rows at a time with filter type 0 (None) or 2 (Up) and a fixed deflate level and
+strategy (same pixels, same bytes); read back with filter types 0 (None), 1 (Sub) and 2 (Up),
+the ones that vectorise over a row."""
 from __future__ import annotations
 
 import struct
@@ -22,26 +23,76 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
 
-def write_png(fh, rgb: np.ndarray, level: int = 1) -> None:
-    """Write ``rgb`` [H, W, 3] (uint8 or uint16) to the binary file ``fh`` as a PNG."""
+class PngWriter:
+    """A PNG written a block of rows at a time (:meth:`write`, then :meth:`close`): the image is
+    never held whole.  ``up``: every row after the first is stored as its difference from the
+    row above (filter type 2, Up), where rows above are alike (a vertex animation texture of
+    one row per frame: the same vertices a frame earlier); otherwise filter type 0.  Deflate at
+    ``level`` with ``strategy`` (run-length matches only by default, ``zlib.Z_RLE``: on these
+    textures as small as the default strategy's matches and about twice as fast).  The bytes
+    depend on the pixels alone, not on how the rows are handed in."""
+
+    def __init__(self, fh, width: int, height: int, depth: int = 16, level: int = 1,
+                 strategy: int = zlib.Z_DEFAULT_STRATEGY,
+                 up: bool = False):
+        if depth not in (8, 16):
+            raise ValueError("PngWriter writes 8- or 16-bit RGB")
+        self.fh, self.width, self.height, self.depth, self.up = fh, width, height, depth, up
+        self.rows = 0
+        self.prev: np.ndarray | None = None  # the last row's bytes, for the Up filter
+        self.z = zlib.compressobj(level, zlib.DEFLATED, 15, 8, strategy)
+        self.out: list = []
+        self.pending = 0
+        fh.write(SIGNATURE + _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, depth, 2, 0, 0, 0)))
+
+    def write(self, rgb: np.ndarray) -> None:
+        """Append rows ``rgb`` [n, width, 3] (uint16 for depth 16, uint8 for 8)."""
+        want = np.uint16 if self.depth == 16 else np.uint8
+        if rgb.ndim != 3 or rgb.shape[1:] != (self.width, 3) or rgb.dtype != want:
+            raise ValueError(f"PngWriter takes [n, {self.width}, 3] {np.dtype(want).name} rows")
+        if self.rows + len(rgb) > self.height:
+            raise ValueError("more rows than the PNG's height")
+        for s in range(0, len(rgb), ROWS_PER_BLOCK):
+            self._block(rgb[s:s + ROWS_PER_BLOCK])
+        self.rows += len(rgb)
+
+    def _block(self, rows: np.ndarray) -> None:
+        n = len(rows)
+        raw = rows.astype(">u2" if self.depth == 16 else np.uint8, copy=False).reshape(n, -1).view(np.uint8)
+        framed = np.empty((n, 1 + raw.shape[1]), np.uint8)  # the filter byte, then the row
+        if self.up:
+            framed[:, 0] = 2
+            framed[0, 1:] = raw[0] if self.prev is None else raw[0] - self.prev
+            np.subtract(raw[1:], raw[:-1], out=framed[1:, 1:])
+            self.prev = raw[-1].copy()
+        else:
+            framed[:, 0] = 0
+            framed[:, 1:] = raw
+        self._emit(self.z.compress(framed.data))
+
+    def _emit(self, data: bytes) -> None:
+        self.out.append(data)
+        self.pending += len(data)
+        if self.pending > 1 << 24:
+            self.fh.write(_chunk(b"IDAT", b"".join(self.out)))
+            self.out, self.pending = [], 0
+
+    def close(self) -> None:
+        """Finish the image (every row must have been written)."""
+        if self.rows != self.height:
+            raise ValueError(f"{self.rows} rows written of the PNG's {self.height}")
+        self.out.append(self.z.flush())
+        self.fh.write(_chunk(b"IDAT", b"".join(self.out)) + _chunk(b"IEND", b""))
+
+
+def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int = zlib.Z_DEFAULT_STRATEGY, up: bool = False) -> None:
+    """Write ``rgb`` [H, W, 3] (uint8 or uint16) to the binary file ``fh`` as a PNG (see
+    :class:`PngWriter`)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype not in (np.uint8, np.uint16):
         raise ValueError("write_png takes an [H, W, 3] uint8 or uint16 array")
-    h, w, _ = rgb.shape
-    depth = 16 if rgb.dtype == np.uint16 else 8
-    fh.write(SIGNATURE + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, 2, 0, 0, 0)))
-    z = zlib.compressobj(level)
-    big = rgb.astype(">u2" if depth == 16 else np.uint8, copy=False)
-    out = []
-    for s in range(0, h, ROWS_PER_BLOCK):
-        rows = big[s:s + ROWS_PER_BLOCK].reshape(-1, w * 3)
-        framed = np.zeros((len(rows), 1 + rows.nbytes // len(rows)), np.uint8)  # filter byte 0, then the row
-        framed[:, 1:] = rows.view(np.uint8).reshape(len(rows), -1)
-        out.append(z.compress(framed.tobytes()))
-        if sum(map(len, out)) > 1 << 24:
-            fh.write(_chunk(b"IDAT", b"".join(out)))
-            out = []
-    out.append(z.flush())
-    fh.write(_chunk(b"IDAT", b"".join(out)) + _chunk(b"IEND", b""))
+    w = PngWriter(fh, rgb.shape[1], rgb.shape[0], 16 if rgb.dtype == np.uint16 else 8, level, strategy, up)
+    w.write(rgb)
+    w.close()
 
 
 def read_png(path: str) -> np.ndarray:
