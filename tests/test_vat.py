@@ -263,3 +263,34 @@ def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     with open(tmp_path / "v" / "vat.json") as fh:
         (entry,) = json.load(fh)["primitives"]
     assert (entry["width"], entry["height"], entry["vertices"]) == (16384, 2000, 93)
+
+
+def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_them(tmp_path, monkeypatch):
+    """io.png.PngWriter: rows handed in one block or in uneven pieces give the same file (its
+    IDAT chunks cut by the stream alone), with the Up filter or without; OpenCV (libpng) and
+    read_png both read back the pixels."""
+    import io
+
+    from gltfbake.io import png
+    from gltfbake.io.png import PngWriter, read_png
+
+    monkeypatch.setattr(png, "IDAT_BYTES", 997)  # many IDAT chunks, cut inside deflate's pieces
+    rng = np.random.default_rng(3)
+    img = np.cumsum(rng.integers(0, 300, (700, 33, 3)), axis=0).astype(np.uint16)  # rows alike, as frames are
+    for up in (False, True):
+        files = []
+        for pieces in ([700], [1, 255, 256, 3, 185], [300, 400]):
+            buf = io.BytesIO()
+            w = PngWriter(buf, 33, 700, up=up)
+            s = 0
+            for n in pieces:
+                w.write(img[s:s + n])
+                s += n
+            w.close()
+            files.append(buf.getvalue())
+        assert files[0] == files[1] == files[2]
+        assert files[0].count(b"IDAT") > 5
+        path = tmp_path / f"up{up}.png"
+        path.write_bytes(files[0])
+        np.testing.assert_array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[..., ::-1], img)
+        np.testing.assert_array_equal(read_png(str(path)), img)

@@ -143,9 +143,10 @@ def _write_exr(path: str, image: np.ndarray, threads: int) -> None:
 
     openexr = _openexr()
     header = {"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}
-    if openexr.global_thread_count() != threads:
-        openexr.set_global_thread_count(threads)
+    before = openexr.global_thread_count()  # process-wide: restored after the write
     try:
+        if before != threads:
+            openexr.set_global_thread_count(threads)
         with openexr.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
             f.write(path)
     except RuntimeError as exc:
@@ -154,6 +155,9 @@ def _write_exr(path: str, image: np.ndarray, threads: int) -> None:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)) from None
         raise OSError(errno.EIO, f"OpenEXR could not write it ({text.splitlines()[0][:200] if text else 'no reason'})"
                       ) from None
+    finally:
+        if openexr.global_thread_count() != before:
+            openexr.set_global_thread_count(before)
 
 
 TEXEL_BYTES = {"float16": 2, "float32": 4, "png16": 2}  # per channel of a position texture
@@ -174,7 +178,7 @@ class _Texture:
         if not self.exr:
             self.fh = open(path, "wb")
             # one row a frame: the row above is the same vertices a frame earlier (Up filter)
-            self.png = PngWriter(self.fh, lay["width"], lay["height"], up=False)
+            self.png = PngWriter(self.fh, lay["width"], lay["height"], up=lay["rows_per_frame"] == 1)
 
     def add(self, start: int, values: np.ndarray) -> None:
         """Encode frames ``start:start + len(values)`` (``values`` [f, V, 3])."""

@@ -13,6 +13,7 @@ from ..errors import GltfError
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ROWS_PER_BLOCK = 256  # rows handed to deflate at a time: the encoded image is never held twice
+IDAT_BYTES = 1 << 24  # deflate's output per IDAT chunk
 
 
 def _bad(path: str, message: str) -> GltfError:
@@ -33,7 +34,7 @@ class PngWriter:
     depend on the pixels alone, not on how the rows are handed in."""
 
     def __init__(self, fh, width: int, height: int, depth: int = 16, level: int = 1,
-                 strategy: int = zlib.Z_DEFAULT_STRATEGY,
+                 strategy: int = zlib.Z_RLE,
                  up: bool = False):
         if depth not in (8, 16):
             raise ValueError("PngWriter writes 8- or 16-bit RGB")
@@ -71,11 +72,17 @@ class PngWriter:
         self._emit(self.z.compress(framed.data))
 
     def _emit(self, data: bytes) -> None:
+        """Deflate's output, written as IDAT chunks of exactly :data:`IDAT_BYTES` (the last one
+        shorter): where the chunks split depends on the stream alone, not on how much each
+        call to deflate happened to give back."""
         self.out.append(data)
         self.pending += len(data)
-        if self.pending > 1 << 24:
-            self.fh.write(_chunk(b"IDAT", b"".join(self.out)))
-            self.out, self.pending = [], 0
+        if self.pending >= IDAT_BYTES:
+            stream = b"".join(self.out)
+            cut = len(stream) - len(stream) % IDAT_BYTES
+            for s in range(0, cut, IDAT_BYTES):
+                self.fh.write(_chunk(b"IDAT", stream[s:s + IDAT_BYTES]))
+            self.out, self.pending = [stream[cut:]], len(stream) - cut
 
     def close(self) -> None:
         """Finish the image (every row must have been written)."""
@@ -85,7 +92,7 @@ class PngWriter:
         self.fh.write(_chunk(b"IDAT", b"".join(self.out)) + _chunk(b"IEND", b""))
 
 
-def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int = zlib.Z_DEFAULT_STRATEGY, up: bool = False) -> None:
+def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int = zlib.Z_RLE, up: bool = False) -> None:
     """Write ``rgb`` [H, W, 3] (uint8 or uint16) to the binary file ``fh`` as a PNG (see
     :class:`PngWriter`)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype not in (np.uint8, np.uint16):
