@@ -38,6 +38,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+from typing import Any
 
 import numpy as np
 
@@ -102,8 +103,15 @@ def encode_image(values: np.ndarray, lay: dict, dtype, encode, error) -> tuple[n
     return img.reshape(lay["height"], lay["width"], 3), worst
 
 
-def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndarray):
-    """(texel values, what a reader decodes from them) for positions [..., 3]."""
+def decoded_table(lo: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """[3, 65536] float32: what a png16 texel value decodes to on each axis, ``lo + size * (q /
+    65535)`` as float32, each of the 65,536 values computed once as that formula computes it."""
+    return (lo + size * (np.arange(65536)[:, None] / 65535.0)).astype(np.float32).T.copy()
+
+
+def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndarray, table=None):
+    """(texel values, what a reader decodes from them) for positions [..., 3]; ``table``: the
+    png16 :func:`decoded_table` of ``lo`` and ``size``, if made already."""
     if encoding == "float32":
         return p, p
     if encoding == "float16":
@@ -111,8 +119,16 @@ def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndar
             h = p.astype(np.float16)
         return h, h.astype(np.float32)
     scale = np.where(size > 0, 65535.0 / np.where(size > 0, size, 1.0), 0.0)
-    q = np.clip(np.rint((p - lo) * scale), 0, 65535).astype(np.uint16)
-    return q, (lo + size * (q / 65535.0)).astype(np.float32)
+    t = p - lo  # float64: rint((p - lo) * scale), in place
+    t *= scale
+    np.rint(t, out=t)
+    np.clip(t, 0, 65535, out=t)
+    q = t.astype(np.uint16)
+    table = decoded_table(lo, size) if table is None else table
+    decoded = np.empty(p.shape, np.float32)
+    for k in range(3):
+        np.take(table[k], q[..., k], out=decoded[..., k])
+    return q, decoded
 
 
 def encode_normals(n: np.ndarray):
@@ -121,13 +137,55 @@ def encode_normals(n: np.ndarray):
 
 
 def _distance(a: np.ndarray, b: np.ndarray) -> float:
-    with np.errstate(invalid="ignore"):  # inf - inf past float16's range: refused after the bake
-        return float(np.sqrt(np.square(a.astype(np.float64) - b).sum(-1).max(initial=0.0)))
+    """The largest distance between points ``a`` and ``b`` [..., 3] float32, computed in float64
+    (the differences of float32s are exact there).  Float32 finds the few that can be largest
+    first (its squared distances are within a relative 1e-6 of float64's: the largest is among
+    those within 1e-5 of float32's largest), and only those are measured in float64: the same
+    figure as measuring every one, for a fraction of the work."""
+    a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+    with np.errstate(invalid="ignore", over="ignore"):  # inf past float16's range: refused after the bake
+        d = a - b
+        s = np.einsum("ij,ij->i", d, d)
+        top = s.max(initial=0.0)
+        pick: Any = np.flatnonzero(s >= top * (1 - 1e-5))
+        if not 1e-30 < top < np.inf:  # all equal (then nothing is measured), or float32's squares underflow or
+            pick = slice(None) if not top == 0 or np.any(d) else slice(0)  # overflow: every one
+        return float(np.sqrt(np.square(a[pick].astype(np.float64) - b[pick]).sum(-1).max(initial=0.0)))
+
+
+def _squared_chords32(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(squared chords between ``a`` and ``b`` [N, 3] float32 as unit vectors, the smaller of
+    their squared lengths), in float32, a component at a time (numpy's loops over a last axis
+    of 3 are slow).  Each unit vector is within 5e-7 of float64's, so each chord within 1.1e-6."""
+    ax, ay, az, bx, by, bz = a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]
+    sa = ax * ax
+    sa += ay * ay
+    sa += az * az
+    sb = bx * bx
+    sb += by * by
+    sb += bz * bz
+    ra, rb = 1 / np.sqrt(np.maximum(sa, 1e-30)), 1 / np.sqrt(np.maximum(sb, 1e-30))
+    c = np.zeros(len(a), np.float32)
+    for u, v in ((ax, bx), (ay, by), (az, bz)):
+        d = u * ra
+        d -= v * rb
+        c += d * d
+    return c, np.minimum(sa, sb)
 
 
 def _angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
-    """The largest angle between directions ``a`` and ``b`` [..., 3] (2 asin of half the chord)."""
-    a = a.astype(np.float64)
+    """The largest angle between directions ``a`` and ``b`` [..., 3] (2 asin of half the chord
+    between them as unit vectors, in float64).  Float32 finds the few that can be largest first
+    (:func:`_squared_chords32`: the largest is among those within 4e-6 of float32's largest
+    chord), and only those, and directions too short for float32's squares, are measured in
+    float64: the same figure as measuring every one, for a fraction of the work."""
+    a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+    with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
+        c, short = _squared_chords32(a, b)
+        top = c.max(initial=0.0)
+        pick = (np.flatnonzero((c >= max(0.0, float(np.sqrt(top)) - 4e-6) ** 2) | (short < 1e-20))
+                if np.isfinite(top) else slice(None))
+    a, b = a[pick].astype(np.float64), b[pick]
     na = a / np.maximum(np.sqrt(np.square(a).sum(-1, keepdims=True)), 1e-30)
     nb = b / np.maximum(np.sqrt(np.square(b.astype(np.float64)).sum(-1, keepdims=True)), 1e-30)
     chord = np.sqrt(np.square(na - nb).sum(-1).max(initial=0.0))
@@ -268,9 +326,9 @@ class _Bounds:
 
     def add(self, start: int, chunk: dict, normals: bool, flats: set) -> None:
         for key, (p, n) in chunk.items():
-            if p.size:
-                np.minimum(self.lo[key], p.min((0, 1)), out=self.lo[key])
-                np.maximum(self.hi[key], p.max((0, 1)), out=self.hi[key])
+            if p.size:  # an axis at a time (strided): numpy's reductions over a last axis of 3 are slow
+                np.minimum(self.lo[key], [p[..., k].min() for k in range(3)], out=self.lo[key])
+                np.maximum(self.hi[key], [p[..., k].max() for k in range(3)], out=self.hi[key])
             if start == 0:
                 self.first[key] = (p[0].copy(), n[0].copy() if normals and n is not None and key not in flats
                                    else None)
@@ -386,7 +444,8 @@ def _textures(bake, pr, name: str, lay: dict, vat_encoding: str, folder: str, st
         lo64 = size64 = np.zeros(3)  # (only png16 remaps to the bounds)
     position_file = f"{name}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
     pos = _Texture(os.path.join(folder, position_file), lay, dtype, step,
-                   functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64), _distance)
+                   functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64,
+                                     table=decoded_table(lo64, size64) if known is not None else None), _distance)
     nrm = (_Texture(os.path.join(folder, f"{name}.normal.png"), lay, np.uint16, step, encode_normals, _angle_degrees)
            if normals and not pr.flat else None)
     return pos, nrm
