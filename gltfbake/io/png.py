@@ -13,7 +13,7 @@ from ..errors import GltfError
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ROWS_PER_BLOCK = 256  # rows handed to deflate at a time: the encoded image is never held twice
-IDAT_BYTES = 1 << 24  # deflate's output per IDAT chunk
+IDAT_BYTES = 1 << 18  # deflate's output per IDAT chunk: written as it comes (a texture never holds more)
 
 
 def _bad(path: str, message: str) -> GltfError:
