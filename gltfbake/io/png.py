@@ -24,24 +24,31 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
 
+SAMPLE_ROWS = 64  # rows both strategies deflate, to choose one (see PngWriter)
+RLE_AT_MOST = 1.05  # Z_RLE is chosen when its sample is at most this much larger than the default's
+
+
 class PngWriter:
     """A PNG written a block of rows at a time (:meth:`write`, then :meth:`close`): the image is
     never held whole.  ``up``: every row after the first is stored as its difference from the
     row above (filter type 2, Up), where rows above are alike (a vertex animation texture of
     one row per frame: the same vertices a frame earlier); otherwise filter type 0.  Deflate at
-    ``level`` with ``strategy`` (run-length matches only by default, ``zlib.Z_RLE``: on these
-    textures as small as the default strategy's matches and about twice as fast).  The bytes
-    depend on the pixels alone, not on how the rows are handed in."""
+    ``level``, with ``strategy``, or (None, the default) with the one its first
+    :data:`SAMPLE_ROWS` rows choose: run-length matches only (``zlib.Z_RLE``, about twice as
+    fast) where that deflates them within :data:`RLE_AT_MOST` of the default strategy's size
+    (noise-like rows: the many-primitive benchmark's), else the default strategy (smooth rows
+    with repeats: Fox's are 1.7x larger under Z_RLE).  The bytes depend on the pixels alone,
+    not on how the rows are handed in."""
 
     def __init__(self, fh, width: int, height: int, depth: int = 16, level: int = 1,
-                 strategy: int = zlib.Z_RLE,
-                 up: bool = False):
+                 strategy: int | None = None, up: bool = False):
         if depth not in (8, 16):
             raise ValueError("PngWriter writes 8- or 16-bit RGB")
-        self.fh, self.width, self.height, self.depth, self.up = fh, width, height, depth, up
+        self.fh, self.width, self.height, self.depth, self.up, self.level = fh, width, height, depth, up, level
         self.rows = 0
         self.prev: np.ndarray | None = None  # the last row's bytes, for the Up filter
-        self.z = zlib.compressobj(level, zlib.DEFLATED, 15, 8, strategy)
+        self.z = None if strategy is None else zlib.compressobj(level, zlib.DEFLATED, 15, 8, strategy)
+        self.head: list = []  # rows kept until the sample is complete (strategy None)
         self.out: list = []
         self.pending = 0
         fh.write(SIGNATURE + _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, depth, 2, 0, 0, 0)))
@@ -53,22 +60,49 @@ class PngWriter:
             raise ValueError(f"PngWriter takes [n, {self.width}, 3] {np.dtype(want).name} rows")
         if self.rows + len(rgb) > self.height:
             raise ValueError("more rows than the PNG's height")
+        self.rows += len(rgb)
+        if self.z is None:
+            self.head.append(rgb.copy())  # (the caller may reuse its buffer)
+            if sum(map(len, self.head)) < min(SAMPLE_ROWS, self.height):
+                return
+            rgb = self._choose()
         for s in range(0, len(rgb), ROWS_PER_BLOCK):
             self._block(rgb[s:s + ROWS_PER_BLOCK])
-        self.rows += len(rgb)
 
-    def _block(self, rows: np.ndarray) -> None:
+    def _choose(self) -> np.ndarray:
+        """Choose the strategy on the first rows kept; returns every row kept."""
+        rows = (np.concatenate(self.head) if self.head else
+                np.zeros((0, self.width, 3), np.uint16 if self.depth == 16 else np.uint8))
+        self.head = []
+        sample = self._framed(rows[:SAMPLE_ROWS], None)
+        size = {}
+        for strategy in (zlib.Z_RLE, zlib.Z_DEFAULT_STRATEGY):
+            z = zlib.compressobj(self.level, zlib.DEFLATED, 15, 8, strategy)
+            size[strategy] = len(z.compress(sample.data)) + len(z.flush())
+        rle = size[zlib.Z_RLE] <= RLE_AT_MOST * size[zlib.Z_DEFAULT_STRATEGY]
+        self.z = zlib.compressobj(self.level, zlib.DEFLATED, 15, 8, zlib.Z_RLE if rle else zlib.Z_DEFAULT_STRATEGY)
+        return rows
+
+    def _framed(self, rows: np.ndarray, prev) -> np.ndarray:
+        """``rows`` as PNG stores them: each its filter byte, then its bytes (Up: less ``prev``,
+        the row above the first, or none)."""
         n = len(rows)
         raw = rows.astype(">u2" if self.depth == 16 else np.uint8, copy=False).reshape(n, -1).view(np.uint8)
-        framed = np.empty((n, 1 + raw.shape[1]), np.uint8)  # the filter byte, then the row
+        framed = np.empty((n, 1 + raw.shape[1]), np.uint8)
         if self.up:
             framed[:, 0] = 2
-            framed[0, 1:] = raw[0] if self.prev is None else raw[0] - self.prev
+            framed[0, 1:] = raw[0] if prev is None else raw[0] - prev
             np.subtract(raw[1:], raw[:-1], out=framed[1:, 1:])
-            self.prev = raw[-1].copy()
         else:
             framed[:, 0] = 0
             framed[:, 1:] = raw
+        return framed
+
+    def _block(self, rows: np.ndarray) -> None:
+        framed = self._framed(rows, self.prev)
+        if self.up:
+            self.prev = rows[-1:].astype(">u2" if self.depth == 16 else np.uint8).reshape(-1).view(np.uint8).copy()
+        assert self.z is not None
         self._emit(self.z.compress(framed.data))
 
     def _emit(self, data: bytes) -> None:
@@ -88,11 +122,16 @@ class PngWriter:
         """Finish the image (every row must have been written)."""
         if self.rows != self.height:
             raise ValueError(f"{self.rows} rows written of the PNG's {self.height}")
+        if self.z is None:  # fewer rows than the sample
+            rows = self._choose()
+            for s in range(0, len(rows), ROWS_PER_BLOCK):
+                self._block(rows[s:s + ROWS_PER_BLOCK])
+        assert self.z is not None
         self.out.append(self.z.flush())
         self.fh.write(_chunk(b"IDAT", b"".join(self.out)) + _chunk(b"IEND", b""))
 
 
-def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int = zlib.Z_RLE, up: bool = False) -> None:
+def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int | None = None, up: bool = False) -> None:
     """Write ``rgb`` [H, W, 3] (uint8 or uint16) to the binary file ``fh`` as a PNG (see
     :class:`PngWriter`)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype not in (np.uint8, np.uint16):
