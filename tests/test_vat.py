@@ -244,10 +244,10 @@ def test_sigterm_halfway_and_a_second_run_into_the_same_folder(tmp_path):
 
 def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     """The arm's 93 vertices at --vat-width 16384: a row of 16,384 texels a frame.  20,000 frames
-    are 2 x 20,000 x 16,384 x 3 x 2 bytes = 3.9 GB of textures (and their encoders' copies) for a
-    45 MB bake: refused at once with --max-output-gb 1, in a 600 MB address space.  2,000 frames
-    (393 MB of png16 textures: 0.92 GiB counted with their encoders) are written within 1 GiB and
-    refused within 0.9."""
+    are 2 x 20,000 x 16,384 x 3 x 2 bytes = 3.9 GB of textures uncompressed for a 45 MB bake:
+    refused at once with --max-output-gb 1, in a 600 MB address space.  2,000 frames (393 MB of
+    png16 textures uncompressed, 0.37 GiB) are refused within 0.3 and written within 0.4, in
+    the same 600 MB: the PNG rows are encoded and deflated a chunk at a time, never held whole."""
     from shared import ARM
 
     r = capped(["bake", ARM, "-o", tmp_path / "v", "--format", "vat", "--vat-width", 16384, "--frames", 20000,
@@ -255,11 +255,42 @@ def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     assert r.returncode == 2 and "--max-output-gb" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
     args = ["bake", ARM, "-o", tmp_path / "v", "--format", "vat", "--vat-width", 16384, "--frames", 2000,
             "--vat-encoding", "png16", "-q"]
-    r = capped(args + ["--max-output-gb", 0.9], 600, timeout=60)
+    r = capped(args + ["--max-output-gb", 0.3], 600, timeout=60)
     assert r.returncode == 2 and "VAT textures" in r.stderr, r.stderr
     assert not (tmp_path / "v").exists()
-    r = capped(args + ["--max-output-gb", 1], 1024 + 400)  # the limit, and the interpreter's own
+    r = capped(args + ["--max-output-gb", 0.4], 600)
     assert r.returncode == 0, r.stderr
     with open(tmp_path / "v" / "vat.json") as fh:
         (entry,) = json.load(fh)["primitives"]
     assert (entry["width"], entry["height"], entry["vertices"]) == (16384, 2000, 93)
+
+
+def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_them(tmp_path, monkeypatch):
+    """io.png.PngWriter: rows handed in one block or in uneven pieces give the same file (its
+    IDAT chunks cut by the stream alone), with the Up filter or without; OpenCV (libpng) and
+    read_png both read back the pixels."""
+    import io
+
+    from gltfbake.io import png
+    from gltfbake.io.png import PngWriter, read_png
+
+    monkeypatch.setattr(png, "IDAT_BYTES", 997)  # many IDAT chunks, cut inside deflate's pieces
+    rng = np.random.default_rng(3)
+    img = np.cumsum(rng.integers(0, 300, (700, 33, 3)), axis=0).astype(np.uint16)  # rows alike, as frames are
+    for up in (False, True):
+        files = []
+        for pieces in ([700], [1, 255, 256, 3, 185], [300, 400]):
+            buf = io.BytesIO()
+            w = PngWriter(buf, 33, 700, up=up)
+            s = 0
+            for n in pieces:
+                w.write(img[s:s + n])
+                s += n
+            w.close()
+            files.append(buf.getvalue())
+        assert files[0] == files[1] == files[2]
+        assert files[0].count(b"IDAT") > 5
+        path = tmp_path / f"up{up}.png"
+        path.write_bytes(files[0])
+        np.testing.assert_array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[..., ::-1], img)
+        np.testing.assert_array_equal(read_png(str(path)), img)
