@@ -282,6 +282,61 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint, tiles, monkeypatch):
         assert res.smallest_k(budget, hint) == want == k_true
 
 
+def test_the_leading_eigenpairs_are_scipys_and_the_same_every_time():
+    """svd.leading against scipy's eigh of the subset wanted, on a Gram matrix of a decaying
+    spectrum (as a region's is): the same leading eigenvalues, vectors spanning the same
+    subspace, orthonormal; the same bytes on a second call (a seeded start); all of them when
+    that many are wanted (numpy's whole eigh)."""
+    from scipy.linalg import eigh
+
+    from gltfbake.compact.svd import leading
+
+    rng = np.random.default_rng(7)
+    q = np.linalg.qr(rng.standard_normal((300, 300)))[0]
+    gram = (q * (10.0 ** -np.linspace(0, 12, 300))) @ q.T
+    evals, vecs, whole = leading(gram, 20)
+    want_vals, want_vecs = eigh(gram, subset_by_index=(280, 299))
+    want_vals, want_vecs = want_vals[::-1], want_vecs[:, ::-1]
+    assert not whole and vecs.shape == (300, 20)
+    # Ritz values: none above its eigenvalue; the first ones exact, the last few close
+    assert np.all(evals <= want_vals * (1 + 1e-12))
+    np.testing.assert_allclose(evals[:5], want_vals[:5], rtol=1e-8)
+    np.testing.assert_allclose(evals, want_vals, rtol=1e-3)
+    np.testing.assert_allclose(vecs.T @ vecs, np.eye(20), atol=1e-12)
+    np.testing.assert_allclose(np.abs(vecs[:, :5].T @ want_vecs[:, :5]), np.eye(5), atol=1e-6)
+    again = leading(gram, 20)
+    assert again[0].tobytes() == evals.tobytes() and again[1].tobytes() == vecs.tobytes()
+    evals, vecs, whole = leading(gram, 200)
+    assert whole and len(evals) == 300
+    np.testing.assert_allclose(evals[:20], want_vals, rtol=1e-9)
+
+
+def test_a_search_short_of_vectors_finds_more_and_the_same_targets(tmp_path, monkeypatch):
+    """A region's search starts with its estimated K's worth of leading vectors (and some);
+    made to start with one, it finds twice as many until its K is within them, and the plan
+    has the targets of the normal search."""
+    from gltfbake import Bake
+    from gltfbake.compact import plan as compact
+    from gltfbake.compact import svd
+
+    asset, want = _small_rig_and_its_plan(tmp_path)
+    counts = []
+    real_init = compact.Residuals.__init__
+
+    def init(self, *args, count=None, **kw):
+        counts.append(count)
+        real_init(self, *args, count=count, **kw)
+
+    monkeypatch.setattr(compact, "LEADING", (1, 0.0))
+    monkeypatch.setattr(svd, "OVERSAMPLE", 2)  # (the rig's 31 frames: else all of them at once)
+    monkeypatch.setattr(compact.Residuals, "__init__", init)
+    got = compact.plan([(None, Bake(asset))], 1e-3)
+    (key,) = want.prims
+    regions_ = len(got.prims[key].regions)
+    assert counts.count(1) == regions_ and {2, 4, 8} <= set(counts) and got.max_error <= 1e-3
+    assert got.prims[key].targets == want.prims[key].targets
+
+
 def _small_rig_and_its_plan(tmp_path):
     """(a 3,000-vertex rig with normals, its compact plan at 1e-3 as the search makes it)."""
     import gltfbake
@@ -326,62 +381,77 @@ def test_one_candidate_is_built_as_it_is_searched_and_writes_what_kept_vectors_w
         assert all(x.tobytes() == y.tobytes() for x, y in zip(a.normal_targets, b.normal_targets) if x is not None)
 
 
+def _region_builds(monkeypatch, compact, change=None) -> list:
+    """Every region build of the streamed path, as (its error, its normal error), appended as
+    they are made; ``change(built, i)`` may replace the i-th build's result."""
+    builds: list = []
+    real_builder = compact._builder
+
+    def builder(*args, **kw):
+        region = real_builder(*args, **kw)
+
+        def made(*a, **k):
+            built = region(*a, **k)
+            built = built if change is None else change(built, len(builds))
+            builds.append((built.error, built.normal_error))
+            return built
+        return made
+
+    monkeypatch.setattr(compact, "_builder", builder)
+    return builds
+
+
 def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
     """Regions take the lower bound after a missed pass as K, unmeasured, since the build is
-    measured anyway; if that build misses D, the regions are searched again to measured Ks.
-    With a first pass far short of K and a lower bound that proves nothing (K = the miss + 1)
-    the first build must miss, and the file must still be within D with the targets of the
-    normal search."""
+    measured anyway; a region whose build misses D is searched on to a measured K and built
+    again (that region alone, from the search it has).  With a first pass far short of K and a
+    lower bound that proves nothing (K = the miss + 1) the first build must miss, and the file
+    must still be within D with the targets of the normal search."""
     from gltfbake import Bake
     from gltfbake.compact import plan as compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)
-    builds = []
-    real_assemble = compact._assemble  # every build's result, as searched (streamed) or from kept vectors
-
-    def assemble(*args, **kw):
-        result = real_assemble(*args, **kw)
-        builds.append(result.max_error)
-        return result
-
     real_search = compact.Residuals.smallest_k
+    verifies = []
 
     def search(self, budget, hint=None, verify=True):  # (a first pass far short of K)
+        verifies.append(verify)
         return real_search(self, budget, None if hint is None else max(1, hint // 3), verify)
 
     monkeypatch.setattr(compact.Residuals, "smallest_k", search)
     monkeypatch.setattr(compact.Residuals, "_lower_bound", lambda self, lo, hi, budget: lo + 1)
-    monkeypatch.setattr(compact, "_assemble", assemble)
+    builds = _region_builds(monkeypatch, compact)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    assert builds[0] > 1e-3 and got.max_error <= 1e-3
+    # (one search per region, unmeasured, and a measured one for each region that missed)
+    regions_ = len(got.prims[next(iter(got.prims))].regions)
+    assert builds[0][0] > 1e-3 and verifies.count(False) == regions_ and True in verifies
+    assert len(builds) == regions_ + verifies.count(True) and got.max_error <= 1e-3
     (key,) = want.prims
     assert got.prims[key].targets == want.prims[key].targets
 
 
 def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_path, monkeypatch):
     """The build measures positions against D; the normals' bound (NORMAL_FIT plus the
-    rounding, in degrees) is what only a measured search holds, so an unmeasured build over it
-    is searched again too.  Here the first build is made to report normals off by 30 degrees."""
+    rounding, in degrees) is what only a measured search holds, so a region whose unmeasured
+    build is over it is searched again too.  Here the first build is made to report normals
+    off by 30 degrees."""
     from gltfbake import Bake
     from gltfbake.compact import plan as compact
 
     asset, want = _small_rig_and_its_plan(tmp_path)
-    searches, builds = [], []  # each search's verify flag; each build's bases, verified or not
-    real_bases, real_assemble = compact._bases, compact._assemble
+    real_search = compact.Residuals.smallest_k
+    verifies = []
 
-    def bases(*args, **kw):
-        searches.append(args[10] if len(args) > 10 else kw.get("verify", True))
-        return real_bases(*args, **kw)
+    def search(self, budget, hint=None, verify=True):
+        verifies.append(verify)
+        return real_search(self, budget, hint, verify)
 
-    def assemble(*args, **kw):
-        result = real_assemble(*args, **kw)
-        builds.append(searches[-1])
-        return dataclasses.replace(result, max_normal_error=30.0) if len(builds) == 1 else result
-
-    monkeypatch.setattr(compact, "_bases", bases)
-    monkeypatch.setattr(compact, "_assemble", assemble)
+    monkeypatch.setattr(compact.Residuals, "smallest_k", search)
+    builds = _region_builds(monkeypatch, compact, lambda built, i: built._replace(normal_error=30.0) if i == 0 else built)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    assert builds[:2] == [False, True] and got.max_normal_error <= compact.NORMAL_LIMIT
+    regions_ = len(got.prims[next(iter(got.prims))].regions)  # (one measured search: the first region's)
+    assert builds[0][1] == 30.0 and verifies.count(False) == regions_ and verifies.count(True) == 1
+    assert len(builds) == regions_ + 1 and got.max_normal_error <= compact.NORMAL_LIMIT
     assert want.max_normal_error <= compact.NORMAL_LIMIT and got.max_error <= 1e-3
 
 

@@ -366,14 +366,14 @@ class _Search:
             verify_first = False
             if len(plans) == 1 and self.basis in ("auto", "global"):
                 # One candidate (no estimates to compare): built as it is searched, the common
-                # case.  Should it miss D (or, unverified, the normals' limit), the general path
-                # builds it again from kept vectors, every mode in turn, to measured Ks if its
-                # were not.
-                result, verified = self.streamed(*plans[0])
-                if self.holds(result, verified):
+                # case, a region whose unmeasured K misses D (or the normals' limit) searched on
+                # to a measured K at once.  Should a region still miss D, the general path builds
+                # them all again from kept vectors, every mode in turn, to measured Ks.
+                result, held = self.streamed(*plans[0])
+                if held and self.holds(result, True):
                     best = result
                     break
-                verify_first = not verified
+                verify_first = True
             best = self.general(plans, verify_first, best)
             if best is not None and self.k_fixed is None:
                 break
@@ -402,13 +402,14 @@ class _Search:
                 plans.append((list(kept_t), f1, shares[round_]))
         return plans
 
-    def all_bases(self, kept, f2: float, verify: bool, build=None) -> dict:
+    def all_bases(self, kept, f2: float, verify: bool, build=None, accept=None) -> dict:
         """{key: :func:`_bases` of each primitive (None for ``--basis frames``)};
-        ``build(key, order, region, run)``: each region built as soon as its basis is found."""
+        ``build(key, order, region, run)``: each region built as soon as its basis is found
+        (``accept``: see :func:`_bases`)."""
         return {key: None if self.basis == "frames" else
                 _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key], self.diag[key],
                        self.trees.get(key), self.run, self.scratch, verify,
-                       None if build is None else functools.partial(build, key))
+                       None if build is None else functools.partial(build, key), accept)
                 for key, (pos, nrm) in self.data.items()}
 
     def holds(self, result: CompactPlan, measured: bool) -> bool:
@@ -417,12 +418,17 @@ class _Search:
         return result.max_error <= self.tolerance and (measured or result.max_normal_error <= NORMAL_LIMIT)
 
     def streamed(self, kept, f1: float, f2: float) -> tuple[CompactPlan, bool]:
-        """(the build in the first mode of the unverified bases at (kept, f2), whether every K
-        was measured): each region built as soon as its basis is found, so that their vectors
-        are never all in memory at once."""
+        """(the build in the first mode of the unverified bases at (kept, f2), whether every
+        region's build holds): each region built as soon as its basis is found, so that their
+        vectors are never all in memory at once; one that misses D, or whose unmeasured K misses
+        the normals' limit, searched on to a measured K and built again."""
         region = _builder(self.data, self.diag, self.times, self.spans, kept, self.tolerance * (1 - f1 - f2),
                           self.modes[0], self.scratch)
-        bases = self.all_bases(kept, f2, False, region)
+
+        def accept(built: BuiltRegion, measured: bool) -> bool:
+            return built.error <= self.tolerance and (measured or built.normal_error <= NORMAL_LIMIT)
+
+        bases = self.all_bases(kept, f2, False, region, accept)
         built = {key: b.regions for key, b in bases.items()}
         orders = {key: b.order for key, b in bases.items()}
         return (_assemble(self.data, kept, self.times, self.spans, orders, built),
@@ -524,8 +530,68 @@ def _depth(frames: int) -> int:
     return max(0, min(regions.MAX_DEPTH, int(np.floor(np.log2(nodes + 1))) - 1))
 
 
+LEADING = (64, 1.3)  # singular vectors a region's search starts with: at least the first, or the second times its estimated K
+
+
+class _RegionSearch:
+    """One primitive's regions searched and made (see :func:`_bases`, whose arguments these
+    are): ``solve((start, stop, gram or None, estimated K or None))`` -> (the region's
+    :class:`RegionBasis`, or what ``build`` made of it; whether it holds, see ``verified``)."""
+
+    def __init__(self, deltas, normals: bool, scale: float, k_fixed, budget: float, inner, scratch, verify: bool,
+                 order, build, accept):
+        self.deltas, self.normals, self.scale, self.k_fixed, self.budget = deltas, normals, scale, k_fixed, budget
+        self.inner, self.scratch, self.verify, self.order, self.build, self.accept = (inner, scratch, verify, order,
+                                                                                       build, accept)
+
+    def made(self, res: Residuals, a: int, b: int, k: int):
+        """The region's first ``k`` vectors (built, given ``build``)."""
+        res.rows(k)
+        m = 3 * (b - a)
+        vt = res.vt[:k]  # kept as they are (views: copying them would touch as much new memory again)
+        if self.normals:
+            np.divide(vt[:, m:], np.float32(self.scale), out=vt[:, m:])
+            res.made = 0  # (its normal rows are scaled now: a search on makes them again)
+        item = RegionBasis(a, b, res.c[:, :k].copy(), vt[:, :m], vt[:, m:] if self.normals else None)
+        # (built before this thread's next region reuses the vectors' buffer)
+        return item if self.build is None else self.build(self.order, item, self.inner)
+
+    def search(self, a: int, b: int, gram, hint, verify: bool) -> tuple:
+        """(the region's :class:`Residuals`, its K), with leading singular vectors enough for
+        that K (found again, twice as many, while it is all of them)."""
+        x = self.deltas(a, b)
+        if gram is None:
+            gram = x.gram(self.inner)
+        k_fixed = self.k_fixed
+        count = int(k_fixed) if k_fixed is not None else max(LEADING[0], int(LEADING[1] * (hint or 0)))
+        while True:
+            res = Residuals(x, gram, self.inner, self.scratch, vectors=None if self.build is None else "vectors",
+                            count=count)
+            if k_fixed is not None:  # (as many as asked for, or all the data has)
+                return res, min(int(k_fixed), res.rank)
+            k = res.smallest_k(self.budget, hint, verify)
+            if not res.short(k, self.budget):
+                return res, k
+            count *= 2
+
+    def solve(self, part) -> tuple:
+        a, b, gram, hint = part
+        res, k = self.search(a, b, gram, hint, self.verify)
+        item = self.made(res, a, b, k)
+        if self.accept is None:
+            return item, res.verified
+        if not res.verified and not self.accept(item, False):
+            # its unmeasured K missed: this region alone is searched on to a measured K and built
+            # again, from the Gram, eigenvectors and watch list it has (not the whole plan again)
+            k = res.smallest_k(self.budget, hint, True)
+            if res.short(k, self.budget):
+                res, k = self.search(a, b, gram, hint, True)
+            item = self.made(res, a, b, k)
+        return item, self.accept(item, res.verified)
+
+
 def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None, run=None,
-           scratch: Scratch | None = None, verify: bool = True, build=None) -> PrimitiveBases:
+           scratch: Scratch | None = None, verify: bool = True, build=None, accept=None) -> PrimitiveBases:
     """One primitive's bases at the kept frames: a :class:`RegionBasis` per region, a region
     being vertices start:stop of ``pos``, K the smallest within ``budget`` (a distance) at
     every vertex of every kept frame (or ``k_fixed``).  With normals, the SVD is of the
@@ -535,7 +601,10 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     (:mod:`.regions`); without it one basis covers the whole primitive.  ``build(order, region,
     run)``: each region's basis is passed to it as soon as it is found (with the runner its
     build may use), and ``regions`` holds what it returns (the vectors are then in a scratch
-    buffer of the thread's that its next region reuses: they are never all in memory at once)."""
+    buffer of the thread's that its next region reuses: they are never all in memory at once).
+    ``accept(built, measured)`` (with ``build``): whether a region's build holds; one whose
+    unmeasured K fails it is searched on to a measured K and built again, and ``verified`` then
+    says whether every region's build held."""
     n, v = len(kept), pos.shape[1]
     # normal deltas in units where NORMAL_FIT is the position budget (past a budget of the
     # whole diagonal, positions and normals alike may be anything; below float32's resolution
@@ -562,20 +631,8 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     # first, so that one region's serial steps (its eigenvectors, watch list, rounding) run
     # beside the other's products.  One region: the tiles of its passes are the tasks.
     inner = runner(1) if len(parts) > 1 else run
-
-    def solve(part):
-        a, b, gram, hint = part
-        res = Residuals(deltas(a, b), gram, inner, scratch, vectors=None if build is None else "vectors")
-        k = min(int(k_fixed), res.rank) if k_fixed is not None else res.smallest_k(budget, hint, verify)
-        res.rows(k)
-        m = 3 * (b - a)
-        vt = res.vt[:k]  # kept as they are (views: copying them would touch as much new memory again)
-        if nrm is not None:
-            np.divide(vt[:, m:], np.float32(scale), out=vt[:, m:])
-        item = RegionBasis(a, b, res.c[:, :k].copy(), vt[:, :m], None if nrm is None else vt[:, m:])
-        # (built before this thread's next region reuses the vectors' buffer)
-        return (item if build is None else build(order, item, inner)), res.verified
-
+    solve = _RegionSearch(deltas, nrm is not None, scale, k_fixed, budget, inner, scratch, verify, order, build,
+                          accept).solve
     first = sorted(range(len(parts)), key=lambda i: -(parts[i][1] - parts[i][0]) * max(parts[i][3] or 1, 1))
     got = dict(zip(first, run(solve, [parts[i] for i in first])))
     out = [got[i][0] for i in range(len(parts))]

@@ -25,6 +25,7 @@ MIN_REGION = 32  # vertices a region keeps at least
 MAX_DEPTH = 6  # median cuts: at most 64 regions per primitive
 MAX_TARGETS = 1024  # targets per primitive the regions may add up to
 KAPPA = 9.0  # estimated largest vertex distance over the RMS residual
+ESTIMATE_FRAMES = 400  # frames (evenly strided) at most whose eigenvalues estimate a region
 
 
 @dataclass
@@ -105,11 +106,12 @@ def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:
     return np.sqrt(np.append(np.cumsum(eigenvalues[::-1])[::-1], 0.0) / max(1, groups))
 
 
-def _estimate(node: Region, ev: np.ndarray, budget: float, frames: int, per_vertex: float, index: float) -> None:
+def _estimate(node: Region, ev: np.ndarray, budget: float, frames: int, per_vertex: float, index: float,
+              sampled: int | None = None) -> None:
     """The region's estimated K and bytes (its vertices' data, its weights, its index list)
-    from its Gram eigenvalues ``ev``."""
+    from its Gram eigenvalues ``ev`` (of ``sampled`` of the ``frames``, if given)."""
     ev = np.maximum(ev[::-1], 0.0)
-    node.k = int(np.argmax(residual_rms(ev, node.size * frames) <= budget / KAPPA))
+    node.k = int(np.argmax(residual_rms(ev, node.size * (sampled or frames)) <= budget / KAPPA))
     node.cost = node.k * (node.size * per_vertex + frames * 4.0) + node.size * index
 
 
@@ -119,15 +121,18 @@ def choose(root: Region, budget: float, frames: int, sizes: tuple, max_targets: 
     saves bytes and the estimated targets stay within ``max_targets``.  ``sizes``: bytes per
     vertex of a target stored dense (the whole primitive), stored sparse, and of a sparse
     index; ``run(fn, nodes)`` maps over the nodes (e.g. on threads).  Only the regions a cut
-    could make are estimated (each estimate is an eigenvalue problem of the frames' size)."""
+    could make are estimated, each from the eigenvalues of its Gram matrix at every
+    ``-(-frames // ESTIMATE_FRAMES)``-th frame (the Gram matrix of those frames' deltas, an
+    eigenvalue problem of at most ESTIMATE_FRAMES: a whole one costs the cube of its size)."""
     dense, sparse, index = sizes
     done: set = set()
+    step = -(-frames // ESTIMATE_FRAMES)
 
     def estimate(nodes: list) -> None:
         todo = [n for n in nodes if id(n) not in done]
-        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.gram), todo)):
+        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.gram[::step, ::step]), todo)):
             whole = node is root
-            _estimate(node, ev, budget, frames, dense if whole else sparse, 0.0 if whole else index)
+            _estimate(node, ev, budget, frames, dense if whole else sparse, 0.0 if whole else index, len(ev))
             done.add(id(node))
 
     parts = [root]

@@ -138,6 +138,39 @@ class Deltas:
         return g
 
 
+OVERSAMPLE = 32  # dimensions of the search subspace beyond the eigenvectors wanted
+BLOCKS = 4  # blocks of the Krylov subspace: gram^1..BLOCKS times a random start of 1/BLOCKS of it
+WHOLE = 0.4  # of n: past this many wanted, the whole eigendecomposition is the cheaper
+SEED = 20261220  # the random start's: the same vectors on every run, thread and machine
+
+
+def leading(gram: np.ndarray, count: int | None) -> tuple:
+    """(eigenvalues [l] largest first, eigenvectors [n, l], whole) of the symmetric positive
+    semidefinite ``gram`` [n, n]: its ``count`` leading ones (None: all; ``whole``: whether they
+    are all).  The Rayleigh-Ritz eigenpairs in a block Krylov subspace (an orthonormal basis
+    of gram^i times a seeded random block, i = 1 .. BLOCKS, each block made orthogonal to the
+    ones before twice): products of [n, n] by [n, count + OVERSAMPLE] twice over, instead of
+    a whole [n, n] eigendecomposition, which costs n^3 whatever the few vectors a search
+    reaches.  Any orthonormal vectors make the residual an orthogonal projection whose size is
+    measured, so a less accurate subspace costs at most a few more targets, never the bound."""
+    n = len(gram)
+    if count is None or count + OVERSAMPLE >= WHOLE * n:
+        evals, evecs = np.linalg.eigh(gram)
+        return evals[::-1], evecs[:, ::-1], True
+    width = -(-(count + OVERSAMPLE) // BLOCKS)
+    q = np.linalg.qr(gram @ np.random.default_rng(SEED).standard_normal((n, width)))[0]
+    basis = q
+    for _ in range(BLOCKS - 1):
+        w = gram @ q
+        for _ in range(2):
+            w -= basis @ (basis.T @ w)
+        q = np.linalg.qr(w)[0]
+        basis = np.hstack([basis, q])
+    b = basis.T @ (gram @ basis)
+    evals, w = np.linalg.eigh(np.add(b, b.T) * 0.5)
+    return evals[::-1][:count], basis @ w[:, ::-1][:, :count], False
+
+
 class Residuals:
     """The SVD of deltas ``x`` [n, M] (:class:`Deltas`; n frames, M = 3V or 6V) and the search for the
     smallest K whose residual ``x - c[:, :K] @ vt[:K]`` is within a distance at every vertex of
@@ -145,22 +178,25 @@ class Residuals:
     is one pass over the data (a block GEMM fused with the error measure), whatever K is."""
 
     def __init__(self, x: Deltas, gram: np.ndarray | None = None, run=None, scratch: Scratch | None = None,
-                 vectors: str | None = None):
+                 vectors: str | None = None, count: int | None = None):
         """``vectors``: the scratch buffer that holds the singular vectors (None: their own
-        memory, for a caller that keeps them)."""
+        memory, for a caller that keeps them); ``count``: how many leading singular vectors
+        to find (None: all; see :func:`leading`): ``whole`` says whether they are all, and
+        ``rest`` is the squared size of the data beyond them."""
         self.x = x
         self.run = run = run or runner(1)
         self.scratch = scratch or Scratch()
         n, m = x.shape
         if gram is None:
             gram = x.gram(run)
-        evals, evecs = np.linalg.eigh(gram)
-        order = np.argsort(evals)[::-1]
-        sv = np.sqrt(np.maximum(evals[order], 0.0))
+        evals, u, self.whole = leading(gram, count) if n else (np.zeros(0), np.zeros((0, 0)), True)
+        sv = np.sqrt(np.maximum(evals, 0.0))
         self.rank = int(np.sum(sv > sv.max(initial=0.0) * 1e-7)) if n else 0
         self.sv = sv[:self.rank]
-        self.u = u = evecs[:, order[:self.rank]]
+        self.u = u = np.ascontiguousarray(u[:, :self.rank])
         self.c = u * self.sv  # [n, rank] float64
+        # the squares beyond the vectors kept (their RMS bounds every K from below)
+        self.rest = 0.0 if self.whole else max(float(np.trace(gram)) - float(np.sum(self.sv ** 2)), 0.0)
         # the right singular vectors, float32 [rank, M]: room for all (pages are touched only as
         # rows are made), the first ``made`` made, as far as a pass needs (see rows); the
         # coefficients u * sv are x @ vt.T
@@ -296,11 +332,12 @@ class Residuals:
         is the answer, unmeasured (``verified`` says so): for a caller that measures what it
         builds anyway, a pass fewer."""
         n, m = self.x.shape
+        self.verified = True
         if self.rank == 0:
             return 0
-        # no K whose RMS residual (from the singular values) is over the budget can meet it
-        tail = regions.residual_rms(self.sv ** 2, n * (m // 3))
-        k_rms = int(np.argmax(tail <= budget))
+        k_rms = self._k_rms(budget)
+        if k_rms is None:
+            return self.rank  # (too few vectors for any K to: the caller finds more, see short)
         lo = max([k for k, e in self.ok.items() if e > budget] + [k_rms - 1])  # known to fail (-1: none)
         hi = min([k for k, e in self.ok.items() if e <= budget and k > lo], default=None)
         work: np.ndarray | None = None
@@ -346,6 +383,19 @@ class Residuals:
                 lo, misses = k, misses + 1
                 k = lo + 1 if misses < 2 else min(self.rank, (5 * k) // 4)
         return hi
+
+    def _k_rms(self, budget: float) -> int | None:
+        """The smallest K whose RMS residual (from the singular values) is within the budget:
+        none below can meet it (None: not even all the vectors found)."""
+        n, m = self.x.shape
+        tail = regions.residual_rms(np.append(self.sv ** 2, self.rest), n * (m // 3))[:self.rank + 1]
+        return int(np.argmax(tail <= budget)) if tail[-1] <= budget else None
+
+    def short(self, k: int, budget: float | None = None) -> bool:
+        """Whether K = ``k`` may be short of what the data needs, for want of vectors: it is
+        all of them, and they are not all there are (and, given ``budget``, it is not measured
+        within it)."""
+        return not self.whole and k >= self.rank and (budget is None or not self.ok.get(k, np.inf) <= budget)
 
     def _lower_bound(self, lo: int, hi: int, budget: float) -> int:
         """The smallest K in (lo, hi] the watched vertex-frames allow (hi if none is watched)."""
