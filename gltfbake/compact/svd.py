@@ -128,12 +128,18 @@ class Deltas:
         def part(span) -> np.ndarray:
             t = self.columns(*span)
             if span[0] >= half:
-                return (t @ t.T).astype(np.float64)
+                return t @ t.T  # (float32, added to the float64 sum as it is)
             t = t.astype(np.float64)
             return t @ t.T
 
-        g = np.zeros((self.shape[0], self.shape[0]))
-        for p in (run or runner(1))(part, self.spans(TILE[1])):
+        parts = (run or runner(1))(part, self.spans(TILE[1]))
+        if not parts:
+            return np.zeros((self.shape[0], self.shape[0]))
+        # the parts added in order to the first: the sums from zeros (+ 0.0 makes its -0.0s what
+        # they were), without new pages for a float64 copy of every part
+        g = parts[0].astype(np.float64, copy=False)
+        g += 0.0
+        for p in parts[1:]:
             g += p
         return g
 
@@ -158,15 +164,17 @@ def leading(gram: np.ndarray, count: int | None) -> tuple:
         evals, evecs = np.linalg.eigh(gram)
         return evals[::-1], evecs[:, ::-1], True
     width = -(-(count + OVERSAMPLE) // BLOCKS)
-    q = np.linalg.qr(gram @ np.random.default_rng(SEED).standard_normal((n, width)))[0]
-    basis = q
+    blocks = [np.linalg.qr(gram @ np.random.default_rng(SEED).standard_normal((n, width)))[0]]
+    products = []  # gram @ each block: the next block's start, and the Rayleigh quotient's
     for _ in range(BLOCKS - 1):
-        w = gram @ q
-        for _ in range(2):
-            w -= basis @ (basis.T @ w)
-        q = np.linalg.qr(w)[0]
-        basis = np.hstack([basis, q])
-    b = basis.T @ (gram @ basis)
+        products.append(gram @ blocks[-1])
+        basis = np.hstack(blocks)
+        w = products[-1] - basis @ (basis.T @ products[-1])
+        w -= basis @ (basis.T @ w)
+        blocks.append(np.linalg.qr(w)[0])
+    products.append(gram @ blocks[-1])
+    basis = np.hstack(blocks)
+    b = basis.T @ np.hstack(products)
     evals, w = np.linalg.eigh(np.add(b, b.T) * 0.5)
     return evals[::-1][:count], basis @ w[:, ::-1][:, :count], False
 
