@@ -9,7 +9,8 @@ The budget D is split three ways, and the errors add at most (triangle inequalit
    cannot reproduce are kept, measured on all primitives together; the animation's keys are the
    kept times (a frame share of 0 or 0.3 of D is tried);
 2. bases (``--basis auto``, ``global`` or K): a truncated SVD of the kept frames' deltas
-   from the first (the right singular vectors from the small float64 Gram matrix), the
+   from the first (the right singular vectors from the small float64 Gram matrix: its
+   leading eigenvectors only, :func:`.svd.leading`, where a search needs few of many), the
    smallest K meeting the budget at every vertex of every kept frame (all clips share it); the
    weights animation holds each kept frame's K coefficients.  ``auto`` gives each region of a
    primitive its own basis where that makes the file smaller (:mod:`.regions`: a skinned part
@@ -22,7 +23,8 @@ The budget D is split three ways, and the errors add at most (triangle inequalit
    worst in the passes so far give, in a few small products, a lower bound of any K's error, so
    a search costs a few passes over the data (each a block GEMM fused with the error measure).
    The plan takes the bound after a pass that misses as K unmeasured (the build measures every
-   frame anyway) and searches again to measured Ks only if that build misses D.
+   frame anyway); a region whose build then misses D (or the normals' limit) is searched on
+   to a measured K and built again, alone, from the search it has.
    ``--basis frames`` keeps one target per kept frame instead (two active at a time: viewers
    that blend only 8 targets still play it);
 3. rounding (the rest of D): each target scaled to [-1, 1] (its scale moves into the weights)

@@ -10,7 +10,8 @@ keep every target dense (three.js keeps each as a texture layer and a shader uni
 targets, so the total is capped (MAX_TARGETS).
 
 The choice is made from estimates: the eigenvalues of each region's Gram matrix (one float64
-pass over the deltas for the leaves, summed up the tree) give its RMS residual for every K, and
+pass over the deltas for the leaves, summed up the tree; at most ESTIMATE_FRAMES of its frames,
+evenly strided, as the eigenvalues cost the cube of their count) give its RMS residual for every K, and
 the K whose RMS is KAPPA times below the budget estimates the K meeting the budget at every
 vertex (the largest vertex distance runs 5 to 15 times the RMS on the assets measured).  The
 estimate only chooses the regions; their K are then searched and measured exactly.
@@ -78,26 +79,33 @@ def _inline(fn, items) -> list:
 def grams(root: Region, gram_of, run=None) -> None:
     """Each region's Gram matrix [n, n] float64 of its deltas: the leaves' from the data
     (``gram_of(region)``; ``run(fn, leaves)`` maps over them, e.g. on threads), the others as
-    sums of their children's (column order does not change a Gram matrix)."""
+    sums of their children's (column order does not change a Gram matrix), a level at a time
+    from the deepest, each sum a task of ``run``."""
     leaves: list = []
+    levels: list = []  # the inner regions at each depth
 
-    def collect(node: Region) -> None:
+    def collect(node: Region, depth: int) -> None:
         for c in node.children:
-            collect(c)
+            collect(c, depth + 1)
         if not node.children:
             leaves.append(node)
+        else:
+            levels.extend([] for _ in range(depth + 1 - len(levels)))
+            levels[depth].append(node)
 
-    collect(root)
-    for node, g in zip(leaves, (run or _inline)(gram_of, leaves)):
+    collect(root, 0)
+    run = run or _inline
+    for node, g in zip(leaves, run(gram_of, leaves)):
         node.gram = g
 
-    def fill(node: Region) -> np.ndarray:
-        if node.children:
-            node.gram = fill(node.children[0]) + fill(node.children[1])
-        assert node.gram is not None
-        return node.gram
+    def total(node: Region) -> np.ndarray:
+        a, b = node.children[0].gram, node.children[1].gram
+        assert a is not None and b is not None
+        return a + b
 
-    fill(root)
+    for level in levels[::-1]:
+        for node, g in zip(level, run(total, level)):
+            node.gram = g
 
 
 def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:

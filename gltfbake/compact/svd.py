@@ -3,9 +3,12 @@
 
 The deltas are never stored whole (:class:`Deltas`: each pass makes the tiles it reads from the
 bake).  The right singular vectors come from the small float64 Gram matrix, made only as far as
-the search evaluates.  K is searched with a watch list: the vertex-frames that were worst in
-the passes so far give, in a few small products, a lower bound of any K's error, so a search
-costs a pass or two over the data (each a tiled GEMM fused with the error measure).  The tiles
+the search evaluates; of a Gram matrix of many frames only the leading eigenvectors are found
+(:func:`leading`: a block Krylov subspace, not the whole n^3 eigendecomposition), enough for
+the K the region's estimate expects, twice as many again should the search reach them all.
+K is searched with a watch list: the vertex-frames that were worst in the passes so far give,
+in a few small products, a lower bound of any K's error, so a search costs a pass or two over
+the data (each a tiled GEMM fused with the error measure).  The tiles
 run as tasks on the kernel's thread pool with BLAS held to one thread (:func:`runner`), so the
 bytes do not depend on the thread count.
 """
