@@ -282,15 +282,17 @@ def test_the_k_search_finds_the_k_a_brute_force_finds(hint, tiles, monkeypatch):
         assert res.smallest_k(budget, hint) == want == k_true
 
 
-def test_the_leading_eigenpairs_are_scipys_and_the_same_every_time():
+def test_the_leading_eigenpairs_are_scipys_and_the_same_every_time(monkeypatch):
     """svd.leading against scipy's eigh of the subset wanted, on a Gram matrix of a decaying
     spectrum (as a region's is): the same leading eigenvalues, vectors spanning the same
     subspace, orthonormal; the same bytes on a second call (a seeded start); all of them when
     that many are wanted (numpy's whole eigh)."""
     from scipy.linalg import eigh
 
+    from gltfbake.compact import svd
     from gltfbake.compact.svd import leading
 
+    monkeypatch.setattr(svd, "WHOLE", (0.4, 0))  # (300 frames: else all of them, as cheap)
     rng = np.random.default_rng(7)
     q = np.linalg.qr(rng.standard_normal((300, 300)))[0]
     gram = (q * (10.0 ** -np.linspace(0, 12, 300))) @ q.T
@@ -329,6 +331,7 @@ def test_a_search_short_of_vectors_finds_more_and_the_same_targets(tmp_path, mon
 
     monkeypatch.setattr(compact, "LEADING", (1, 0.0))
     monkeypatch.setattr(svd, "OVERSAMPLE", 2)  # (the rig's 31 frames: else all of them at once)
+    monkeypatch.setattr(svd, "WHOLE", (0.4, 0))
     monkeypatch.setattr(compact.Residuals, "__init__", init)
     got = compact.plan([(None, Bake(asset))], 1e-3)
     (key,) = want.prims

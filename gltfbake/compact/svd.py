@@ -149,7 +149,7 @@ class Deltas:
 
 OVERSAMPLE = 32  # dimensions of the search subspace beyond the eigenvectors wanted
 BLOCKS = 4  # blocks of the Krylov subspace: gram^1..BLOCKS times a random start of 1/BLOCKS of it
-WHOLE = 0.4  # of n: past this many wanted, the whole eigendecomposition is the cheaper
+WHOLE = (0.4, 512)  # the whole eigendecomposition past this fraction of n wanted, or up to this n (it is cheap)
 SEED = 20261220  # the random start's: the same vectors on every run, thread and machine
 
 
@@ -163,7 +163,7 @@ def leading(gram: np.ndarray, count: int | None) -> tuple:
     reaches.  Any orthonormal vectors make the residual an orthogonal projection whose size is
     measured, so a less accurate subspace costs at most a few more targets, never the bound."""
     n = len(gram)
-    if count is None or count + OVERSAMPLE >= WHOLE * n:
+    if count is None or count + OVERSAMPLE >= WHOLE[0] * n or n <= WHOLE[1]:
         evals, evecs = np.linalg.eigh(gram)
         return evals[::-1], evecs[:, ::-1], True
     width = -(-(count + OVERSAMPLE) // BLOCKS)
