@@ -436,8 +436,8 @@ def test_an_unmeasured_k_that_misses_is_searched_again(tmp_path, monkeypatch):
 def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_path, monkeypatch):
     """The build measures positions against D; the normals' bound (NORMAL_FIT plus the
     rounding, in degrees) is what only a measured search holds, so a region whose unmeasured
-    build is over it is searched again too.  Here the first build is made to report normals
-    off by 30 degrees."""
+    build is over it is searched again too.  Here every search is taken as unmeasured and each
+    region's first build is made to report normals off by 30 degrees."""
     from gltfbake import Bake
     from gltfbake.compact import plan as compact
 
@@ -447,15 +447,26 @@ def test_an_unmeasured_k_whose_normals_miss_their_bound_is_searched_again(tmp_pa
 
     def search(self, budget, hint=None, verify=True):
         verifies.append(verify)
-        return real_search(self, budget, hint, verify)
+        k = real_search(self, budget, hint, verify)
+        self.verified = verify  # (as if its last pass missed)
+        return k
+
+    seen: set = set()
+
+    def change(built, i):
+        region = (built.targets.vertices, None if built.targets.indices is None else int(built.targets.indices[0]))
+        first = region not in seen
+        seen.add(region)
+        return built._replace(normal_error=30.0) if first else built
 
     monkeypatch.setattr(compact.Residuals, "smallest_k", search)
-    builds = _region_builds(monkeypatch, compact, lambda built, i: built._replace(normal_error=30.0) if i == 0 else built)
+    builds = _region_builds(monkeypatch, compact, change)
     got = compact.plan([(None, Bake(asset))], 1e-3)
-    regions_ = len(got.prims[next(iter(got.prims))].regions)  # (one measured search: the first region's)
-    assert builds[0][1] == 30.0 and verifies.count(False) == regions_ and verifies.count(True) == 1
-    assert len(builds) == regions_ + 1 and got.max_normal_error <= compact.NORMAL_LIMIT
-    assert want.max_normal_error <= compact.NORMAL_LIMIT and got.max_error <= 1e-3
+    regions_ = len(got.prims[next(iter(got.prims))].regions)
+    assert regions_ > 1 and verifies.count(False) == verifies.count(True) == regions_
+    assert [b[1] for b in builds].count(30.0) == regions_ and len(builds) == 2 * regions_
+    assert got.max_normal_error <= compact.NORMAL_LIMIT and got.max_error <= 1e-3
+    assert want.max_normal_error <= compact.NORMAL_LIMIT
 
 
 def test_region_tree_cuts_at_medians_across_the_longest_side():
