@@ -79,33 +79,26 @@ def _inline(fn, items) -> list:
 def grams(root: Region, gram_of, run=None) -> None:
     """Each region's Gram matrix [n, n] float64 of its deltas: the leaves' from the data
     (``gram_of(region)``; ``run(fn, leaves)`` maps over them, e.g. on threads), the others as
-    sums of their children's (column order does not change a Gram matrix), a level at a time
-    from the deepest, each sum a task of ``run``."""
+    sums of their children's (column order does not change a Gram matrix)."""
     leaves: list = []
-    levels: list = []  # the inner regions at each depth
 
-    def collect(node: Region, depth: int) -> None:
+    def collect(node: Region) -> None:
         for c in node.children:
-            collect(c, depth + 1)
+            collect(c)
         if not node.children:
             leaves.append(node)
-        else:
-            levels.extend([] for _ in range(depth + 1 - len(levels)))
-            levels[depth].append(node)
 
-    collect(root, 0)
-    run = run or _inline
-    for node, g in zip(leaves, run(gram_of, leaves)):
+    collect(root)
+    for node, g in zip(leaves, (run or _inline)(gram_of, leaves)):
         node.gram = g
 
-    def total(node: Region) -> np.ndarray:
-        a, b = node.children[0].gram, node.children[1].gram
-        assert a is not None and b is not None
-        return a + b
+    def fill(node: Region) -> np.ndarray:
+        if node.children:
+            node.gram = fill(node.children[0]) + fill(node.children[1])
+        assert node.gram is not None
+        return node.gram
 
-    for level in levels[::-1]:
-        for node, g in zip(level, run(total, level)):
-            node.gram = g
+    fill(root)
 
 
 def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:
