@@ -10,7 +10,8 @@ keep every target dense (three.js keeps each as a texture layer and a shader uni
 targets, so the total is capped (MAX_TARGETS).
 
 The choice is made from estimates: the eigenvalues of each region's Gram matrix (one float64
-pass over the deltas for the leaves, summed up the tree) give its RMS residual for every K, and
+pass over the deltas for the leaves, summed up the tree; at most ESTIMATE_FRAMES of its frames,
+evenly strided, as the eigenvalues cost the cube of their count) give its RMS residual for every K, and
 the K whose RMS is KAPPA times below the budget estimates the K meeting the budget at every
 vertex (the largest vertex distance runs 5 to 15 times the RMS on the assets measured).  The
 estimate only chooses the regions; their K are then searched and measured exactly.
@@ -25,6 +26,7 @@ MIN_REGION = 32  # vertices a region keeps at least
 MAX_DEPTH = 6  # median cuts: at most 64 regions per primitive
 MAX_TARGETS = 1024  # targets per primitive the regions may add up to
 KAPPA = 9.0  # estimated largest vertex distance over the RMS residual
+ESTIMATE_FRAMES = 400  # frames (evenly strided) at most whose eigenvalues estimate a region
 
 
 @dataclass
@@ -105,11 +107,12 @@ def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:
     return np.sqrt(np.append(np.cumsum(eigenvalues[::-1])[::-1], 0.0) / max(1, groups))
 
 
-def _estimate(node: Region, ev: np.ndarray, budget: float, frames: int, per_vertex: float, index: float) -> None:
+def _estimate(node: Region, ev: np.ndarray, budget: float, frames: int, per_vertex: float, index: float,
+              sampled: int | None = None) -> None:
     """The region's estimated K and bytes (its vertices' data, its weights, its index list)
-    from its Gram eigenvalues ``ev``."""
+    from its Gram eigenvalues ``ev`` (of ``sampled`` of the ``frames``, if given)."""
     ev = np.maximum(ev[::-1], 0.0)
-    node.k = int(np.argmax(residual_rms(ev, node.size * frames) <= budget / KAPPA))
+    node.k = int(np.argmax(residual_rms(ev, node.size * (sampled or frames)) <= budget / KAPPA))
     node.cost = node.k * (node.size * per_vertex + frames * 4.0) + node.size * index
 
 
@@ -119,15 +122,18 @@ def choose(root: Region, budget: float, frames: int, sizes: tuple, max_targets: 
     saves bytes and the estimated targets stay within ``max_targets``.  ``sizes``: bytes per
     vertex of a target stored dense (the whole primitive), stored sparse, and of a sparse
     index; ``run(fn, nodes)`` maps over the nodes (e.g. on threads).  Only the regions a cut
-    could make are estimated (each estimate is an eigenvalue problem of the frames' size)."""
+    could make are estimated, each from the eigenvalues of its Gram matrix at every
+    ``-(-frames // ESTIMATE_FRAMES)``-th frame (the Gram matrix of those frames' deltas, an
+    eigenvalue problem of at most ESTIMATE_FRAMES: a whole one costs the cube of its size)."""
     dense, sparse, index = sizes
     done: set = set()
+    step = -(-frames // ESTIMATE_FRAMES)
 
     def estimate(nodes: list) -> None:
         todo = [n for n in nodes if id(n) not in done]
-        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.gram), todo)):
+        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.gram[::step, ::step]), todo)):
             whole = node is root
-            _estimate(node, ev, budget, frames, dense if whole else sparse, 0.0 if whole else index)
+            _estimate(node, ev, budget, frames, dense if whole else sparse, 0.0 if whole else index, len(ev))
             done.add(id(node))
 
     parts = [root]
