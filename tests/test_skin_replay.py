@@ -9,6 +9,7 @@ import pytest
 
 from shared import ARM, asset_file, diag, read_gltf, shared_dir, write_gltf
 from shared import invoke as cli
+from shared import run
 from tools import three_bake, validate
 
 COMPONENTS = {5121: np.uint8, 5123: np.uint16, 5125: np.uint32, 5126: np.float32, 5120: np.int8, 5122: np.int16}
@@ -439,10 +440,23 @@ def test_a_joint_transform_json_cannot_hold_is_one_line_exit_1(tmp_path):
     skin["inverseBindMatrices"] = b.accessor(np.tile(np.eye(4), (len(skin["joints"]), 1, 1)), type="MAT4")
     b.save(tmp_path / "far.glb")
     assert cli("bake", tmp_path / "far.glb", "-o", tmp_path / "far.npz", "-q").returncode == 0  # (no vertex follows it)
-    r = cli("bake", tmp_path / "far.glb", "-o", tmp_path / "far_skin.glb", "--replay", "skin")
+    # a real process: numpy's warnings, had any been left, would reach its stderr as a user sees them
+    r = run("bake", tmp_path / "far.glb", "-o", tmp_path / "far_skin.glb", "--replay", "skin")
     assert r.returncode == 1 and not (tmp_path / "far_skin.glb").exists()
     assert r.stderr.splitlines() == [f"error: {tmp_path / 'far.glb'}: /nodes/{far}: joint 'far' has a transform at 0 s "
                                      "that is not finite or past float32's range: a skinned replay cannot store it"]
+    # one whose world matrix overflows to inf and NaN (scales of 1e200 twice): no SVD failure, no warnings
+    b = arm2d()
+    child = b.node(name="huge", scale=[1e200] * 3)
+    b.gltf["nodes"][0].setdefault("children", []).append(b.node(name="big", scale=[1e200] * 3, children=[child]))
+    skin = b.gltf["skins"][0]
+    skin["joints"].append(child)
+    skin["inverseBindMatrices"] = b.accessor(np.tile(np.eye(4), (len(skin["joints"]), 1, 1)), type="MAT4")
+    b.save(tmp_path / "huge.glb")
+    r = run("bake", tmp_path / "huge.glb", "-o", tmp_path / "huge_skin.glb", "--replay", "skin")
+    assert r.returncode == 1 and r.stderr.splitlines() == [
+        f"error: {tmp_path / 'huge.glb'}: /nodes/{child}: joint 'huge' has a transform at 0 s that is not finite or "
+        "past float32's range: a skinned replay cannot store it"], r.stderr
 
 
 def test_the_rest_normals_are_written_unit_length(tmp_path):
