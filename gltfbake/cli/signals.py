@@ -36,13 +36,13 @@ def exit_status(exc: KeyboardInterrupt) -> int:
 _ignored_at_start: frozenset | None = None
 
 
-def _handled() -> tuple:
-    """The termination signals this process handles: those it was not started with ignored
-    (read once, before any handler of this module is installed)."""
+def _handled(interrupt: bool = False) -> tuple:
+    """The termination signals (and SIGINT with ``interrupt``) this process handles: those it
+    was not started with ignored (read once, before any handler of this module is installed)."""
     global _ignored_at_start
     if _ignored_at_start is None:
         _ignored_at_start = frozenset(s for s in SIGNALS + (signal.SIGINT,) if signal.getsignal(s) is signal.SIG_IGN)
-    return tuple(s for s in SIGNALS if s not in _ignored_at_start)
+    return tuple(s for s in SIGNALS + ((signal.SIGINT,) if interrupt else ()) if s not in _ignored_at_start)
 
 
 def _ignore_further() -> None:
@@ -57,9 +57,6 @@ def _raise(signum, frame):
     raise _exception(signum)
 
 
-_interrupt = _raise  # Ctrl-C: a plain KeyboardInterrupt (see _exception)
-
-
 def _exception(signum: int) -> KeyboardInterrupt:
     return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
 
@@ -71,13 +68,10 @@ def raised():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    handled = _handled()
-    interrupt = () if signal.SIGINT in (_ignored_at_start or ()) else (signal.SIGINT,)
-    before = {s: signal.getsignal(s) for s in handled + interrupt}
+    handled = _handled(interrupt=True)  # (Ctrl-C too: a plain KeyboardInterrupt, see _exception)
+    before = {s: signal.getsignal(s) for s in handled}
     for s in handled:
         signal.signal(s, _raise)
-    for s in interrupt:
-        signal.signal(s, _interrupt)
     try:
         yield
     finally:

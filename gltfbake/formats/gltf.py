@@ -421,6 +421,15 @@ def _compact_meshes(b: GltfBuilder, mats: Materials, prims, p: CompactPlan, basi
     return nodes, quantised, dict(sorted(counts.items()))
 
 
+def still_channel(b: GltfBuilder, times, translations, node: int, interpolation: str) -> tuple[list, list]:
+    """([sampler], [channel]) of a clip in which nothing moves, so that it is kept, by its name
+    and over ``times``, as the exact replay keeps it: ``node`` held at ``translations`` [n, 3]."""
+    sampler = {"input": b.accessor(np.asarray(times, np.float32), minmax=True),
+               "output": b.accessor(np.ascontiguousarray(translations, np.float32)),
+               "interpolation": interpolation.upper()}
+    return [sampler], [{"sampler": 0, "target": {"node": node, "path": "translation"}}]
+
+
 def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> None:
     """One animation per clip: each primitive's weights at the clip's kept frames."""
     prims = bakes[0][1].prims
@@ -438,12 +447,8 @@ def _compact_animations(b: GltfBuilder, bakes, nodes: list, p: CompactPlan) -> N
             samplers.append({"input": key_times, "output": b.accessor(w[ks].reshape(-1)), "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "weights"}})
         if not samplers and len(p.times) > 1 and nodes:
-            # nothing moves in this clip: it is kept, by its name and over its times, as the exact
-            # replay keeps it (a channel holding the first node where it is)
             ends = np.unique(np.asarray(bake.times, np.float32)[[0, -1]])
-            samplers.append({"input": b.accessor(ends, minmax=True),
-                             "output": b.accessor(np.zeros((len(ends), 3), np.float32)), "interpolation": "LINEAR"})
-            channels.append({"sampler": 0, "target": {"node": nodes[0], "path": "translation"}})
+            samplers, channels = still_channel(b, ends, np.zeros((len(ends), 3), np.float32), nodes[0], "linear")
         if samplers:
             b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 

@@ -27,7 +27,7 @@ from ..errors import ParameterError, UsageError
 from ..gltf.builder import GltfBuilder
 from ..gltf.spec import ARRAY_BUFFER
 from . import SkinReport
-from .gltf import Materials, check_times, clip_name, exact_size, replay_mesh
+from .gltf import Materials, check_times, clip_name, exact_size, replay_mesh, still_channel
 
 
 def _clips(bakes) -> list:
@@ -190,10 +190,8 @@ def _animations(b: GltfBuilder, bakes, groups: dict, tracks: dict, nodes: dict, 
                     channels.append({"sampler": len(samplers) - 1, "target": {"node": nodes[g][j], "path": path}})
         if not samplers and groups:
             g = next(iter(groups))
-            samplers.append({"input": b.accessor(np.asarray(bake.times, np.float32), minmax=True),
-                             "output": b.accessor(np.ascontiguousarray(tracks[g][0][offset:offset + f, 0])),
-                             "interpolation": interpolation.upper()})
-            channels.append({"sampler": 0, "target": {"node": nodes[g][0], "path": "translation"}})
+            samplers, channels = still_channel(b, bake.times, tracks[g][0][offset:offset + f, 0], nodes[g][0],
+                                               interpolation)
         offset += f
         b.add("animations", {"name": clip_name(label, bake), "samplers": samplers, "channels": channels})
 
