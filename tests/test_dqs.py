@@ -132,6 +132,22 @@ def _three_way(x):
     return joints, np.concatenate([w, np.zeros((len(x), 1))], 1)
 
 
+def test_many_primitives_of_one_skin_match_usdskel_at_any_thread_count(tmp_path):
+    """A bake's primitives of one skin are skinned together (one decomposition of the joint
+    matrices, every primitive's sign table in one, a small group's tasks handed to the pool in
+    runs): each primitive is still UsdSkel's, and the bytes do not depend on the threads."""
+    from gltfbake.samples import many_primitives
+
+    path = tmp_path / "many.glb"
+    many_primitives(primitives=8, joints=12, vertices=(20, 2000), duration=1.0, keys=6).save(path)
+    assert len(check(path, fps=30)) == 8  # (31 frames: enough vertex-frames for the pool)
+    asset = gltfbake.load(path)
+    one, two = (Bake(asset, fps=30, skinning="dqs", threads=t).result() for t in (1, 2))
+    for key, prim in one.primitives.items():
+        assert prim.positions.tobytes() == two[key].positions.tobytes(), key
+        assert prim.normals.tobytes() == two[key].normals.tobytes(), key
+
+
 def test_joint_scale_keys_and_shear_match_usdskel(tmp_path):
     b = GltfBuilder()
     nodes = _chain(b, scale_keys=[[1, 1, 1], [1.5, 0.6, 1.2]], rotations=quat_axis_angle([0, 0, 1], [0, 70]))

@@ -43,12 +43,6 @@ class LinearBlend:
         return kernel.skin_batch([(job.plan.kernel, tables[job.joints], job.coef, job.pos, job.nrm) for job in jobs],
                                  bake.threads)
 
-    def skin(self, bake, pr, plan, mats, coef, pos, nrm) -> bool:
-        """Skin ``pr``'s frames into ``pos`` and ``nrm`` (None: no smooth normals); False if the
-        kernel's cheap finiteness test tripped."""
-        return kernel.skin_frames(plan.kernel, mats, normal_matrices(mats) if nrm is not None else None, coef, pos,
-                                  nrm, threads=bake.threads, group=bake.group_frames)
-
 
 class DualQuaternion:
     """UsdSkel's dual-quaternion skinning for skinned primitives; rigid ones move linearly (one
@@ -58,21 +52,34 @@ class DualQuaternion:
     extra_frame_cost = 1  # a reflection's linear fallback is skinned beside the output
 
     def skin_all(self, bake, jobs: list) -> list:
-        """Each job in turn (see :meth:`LinearBlend.skin_all`)."""
-        return [self.skin(bake, job.pr, job.plan, job.mats, job.coef, job.pos, job.nrm) for job in jobs]
+        """Every :class:`Job` of one span of frames (see :meth:`LinearBlend.skin_all`): rigid
+        primitives linearly, in one batch; skinned ones with one decomposition of the joint
+        matrices per joint key, every primitive's tasks on the pool together."""
+        rigid = [i for i, job in enumerate(jobs) if not job.plan.skinned]
+        skinned = [i for i, job in enumerate(jobs) if job.plan.skinned]
+        finite = [True] * len(jobs)
+        if rigid:
+            for i, ok in zip(rigid, _LINEAR.skin_all(bake, [jobs[i] for i in rigid])):
+                finite[i] = ok
+        decomposed: dict = {}
+        for i in skinned:
+            if jobs[i].joints not in decomposed:
+                decomposed[jobs[i].joints] = dqs.Decomposed.of(jobs[i].mats)
+        done = dqs.skin_batch([(jobs[i].plan.kernel, decomposed[jobs[i].joints], jobs[i].coef, jobs[i].pos, jobs[i].nrm)
+                               for i in skinned], bake.threads, bake.group_frames) if skinned else []
+        for i, (ok, fallback) in zip(skinned, done):
+            finite[i] = ok
+            self._warn_reflection(bake, jobs[i].pr, jobs[i].plan, fallback)
+        return finite
 
-    def skin(self, bake, pr, plan, mats, coef, pos, nrm) -> bool:
-        if not plan.skinned:
-            return _LINEAR.skin(bake, pr, plan, mats, coef, pos, nrm)
-        finite, fallback = dqs.skin_frames(plan.kernel, mats, coef, pos, nrm, threads=bake.threads,
-                                           group=bake.group_frames)
+    @staticmethod
+    def _warn_reflection(bake, pr, plan, fallback: int) -> None:
         if fallback and not plan.reflection_warned:
             plan.reflection_warned = True
             bake.asset.doc.warn(f"{pr.key}: a joint matrix has a reflection (negative determinant), which no "
                                 "rotation can give: the vertices it moves are skinned linearly at those frames "
                                 f"({fallback} vertex-frames in the first chunk with one)",
                                 f"/nodes/{pr.inst.node}/skin")
-        return finite
 
 
 _LINEAR = LinearBlend()

@@ -31,6 +31,7 @@ output, which the tasks then read and overwrite cell by cell.
 """
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass
 
@@ -40,6 +41,7 @@ from . import kernel
 from ..evaluate.transforms import matrix3_to_quat, normal_matrices
 
 BLOCK = 2048  # vertices per blending task
+TASK_WORK = 1 << 15  # vertex-frames handed to the pool at once, at least (see skin_batch)
 
 
 def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -93,7 +95,7 @@ class _Groups:
     joint, the reference joint and the frame), so the blend of a whole group over a span of
     frames is one matrix product, [8, frames, U] signed dual quaternions @ [U, n] weights.  The
     groups' joints side by side are ``columns`` (and each one's reference joint ``refs``), so that
-    one call signs every group's table at once."""
+    one call signs every group's table at once (:func:`signed_table`)."""
 
     def __init__(self, joints: np.ndarray, weights: np.ndarray):
         pivot = np.take_along_axis(joints, reference_slots(weights)[:, None], 1)[:, 0]
@@ -115,19 +117,24 @@ class _Groups:
         self.refs = np.concatenate([np.full(len(g.used), g.ref) for g in self.groups]) if self.groups else \
             np.zeros(0, np.intp)
 
-    def table(self, q: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """[8, F, columns] float32: each group's joints' dual quaternions flipped onto the
-        hemisphere of its reference joint's, frame by frame."""
-        qu, du = q[:, self.columns], d[:, self.columns]  # [F, C, 4]
-        sign = np.where(np.sum(qu * q[:, self.refs], -1) < 0, -1.0, 1.0)[..., None]
-        return np.ascontiguousarray(np.concatenate([qu * sign, du * sign], -1).transpose(2, 0, 1), np.float32)
-
     def rest(self, g: _Group, points: np.ndarray, normals: np.ndarray | None) -> tuple:
         """Group ``g``'s rest points (and normals), [3, 1, n] float32, kept for the next call."""
         if g.rest is None:  # two threads may race to make it: same values, harmless
             g.rest = (np.ascontiguousarray(points[g.idx].T[:, None, :], np.float32),
                       None if normals is None else np.ascontiguousarray(normals[g.idx].T[:, None, :], np.float32))
         return g.rest
+
+
+def signed_table(q: np.ndarray, d: np.ndarray, columns: np.ndarray, refs: np.ndarray) -> np.ndarray:
+    """[8, F, C] float32: joints ``columns``' dual quaternions (q [F, J, 4], d [F, J, 4]), each
+    flipped onto the hemisphere of joint ``refs``' (same length), frame by frame."""
+    # The sign test once per distinct (joint, reference) pair, the flip in float32 (negation is
+    # exact, so the same values as flipping in float64 and rounding after)
+    pairs, which = np.unique(np.asarray(columns, np.int64) * q.shape[1] + refs, return_inverse=True)
+    negative = (np.sum(q[:, pairs // q.shape[1]] * q[:, pairs % q.shape[1]], -1) < 0)[:, which.ravel()]  # [F, C]
+    table = np.ascontiguousarray(np.concatenate([q, d], -1).transpose(2, 0, 1), np.float32)[:, :, columns]
+    np.negative(table, out=table, where=negative[None])
+    return table
 
 
 def _groups(plan) -> _Groups:
@@ -142,7 +149,7 @@ _scratch = threading.local()  # each worker thread's blend buffer, reused from t
 def _blend_buffer(shape) -> np.ndarray:
     """A C-contiguous float32 array of ``shape`` from this thread's kept buffer (a fresh one per
     task would come from new pages, which the kernel zeroes first: a tenth of the time)."""
-    size = int(np.prod(shape))
+    size = math.prod(shape)
     buf = getattr(_scratch, "blend", None)
     if buf is None or buf.size < size:
         buf = _scratch.blend = np.empty(max(size, 8 * kernel.GROUP_FRAMES * BLOCK), np.float32)
@@ -182,9 +189,9 @@ class _Call:
     where each group's inputs come from; :meth:`task` blends and applies one group over one span
     of frames."""
 
-    def __init__(self, plan, q, d, out_pos, out_nrm, skinned_first: bool):
+    def __init__(self, plan, table, out_pos, out_nrm, skinned_first: bool):
         self.groups = _groups(plan)
-        self.table = self.groups.table(q, d)
+        self.table = table  # [8, F, columns]: the groups' signed dual quaternions (_Groups.table)
         self.out_pos, self.out_nrm, self.skinned_first = out_pos, out_nrm, skinned_first
         self.rest_p, self.rest_n = plan.points[:, :3], plan.normals
         self.native = kernel.native_epilogue(np.float32)
@@ -205,28 +212,56 @@ class _Call:
         """Blend, normalise and apply group ``g``'s dual quaternions over one span of frames (at
         most the ``group`` frames of :func:`skin_frames`: one product, as the kernel's, see
         :func:`kernel.skin_frames`), so that the blend is still in cache when it is applied.
-        False if what it wrote may hold a non-finite value."""
+        False if what it wrote may hold a non-finite value.  Under the caller's errstate (see
+        :func:`_run`)."""
         g, frames = task
-        with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
-            a = self.table[:, frames, g.column:g.column + len(g.used)]  # [8, fc, U], rows strided: BLAS takes them
-            blend = _blend_buffer((8, a.shape[1], len(g.idx)))
-            np.matmul(a, g.weights, out=blend)  # [8, fc, U] @ [U, n] -> [8, fc, n]
-            p, n = self.inputs(g, frames)
-            pos = self.out_pos[frames]
-            nrm = None if self.out_nrm is None else self.out_nrm[frames]
-            if self.native:  # the same bytes, in one pass
-                assert kernel.NATIVE is not None  # (native_epilogue says it is built)
-                finite = kernel.NATIVE.dqs_apply(blend, p, n, g.idx, pos, nrm)
-                if finite is None:  # a module built before it said (same bytes): look at what it wrote
-                    finite = bool(np.isfinite(pos[:, g.idx]).all()) and (nrm is None or bool(np.isfinite(nrm[:, g.idx]).all()))
-                return finite
-            new_p, new_n = _apply(blend, p, n)
-            pos[:, g.idx] = np.moveaxis(new_p, 0, -1)
-            finite = bool(np.isfinite(new_p).all())
-            if nrm is not None and new_n is not None:
-                nrm[:, g.idx] = np.moveaxis(new_n, 0, -1)
-                finite = finite and bool(np.isfinite(new_n).all())
+        a = self.table[:, frames, g.column:g.column + len(g.used)]  # [8, fc, U], rows strided: BLAS takes them
+        blend = _blend_buffer((8, a.shape[1], len(g.idx)))
+        np.matmul(a, g.weights, out=blend)  # [8, fc, U] @ [U, n] -> [8, fc, n]
+        p, n = self.inputs(g, frames)
+        pos = self.out_pos[frames]
+        nrm = None if self.out_nrm is None else self.out_nrm[frames]
+        if self.native:  # the same bytes, in one pass
+            assert kernel.NATIVE is not None  # (native_epilogue says it is built)
+            finite = kernel.NATIVE.dqs_apply(blend, p, n, g.idx, pos, nrm)
+            if finite is None:  # a module built before it said (same bytes): look at what it wrote
+                finite = bool(np.isfinite(pos[:, g.idx]).all()) and (nrm is None or bool(np.isfinite(nrm[:, g.idx]).all()))
             return finite
+        new_p, new_n = _apply(blend, p, n)
+        pos[:, g.idx] = np.moveaxis(new_p, 0, -1)
+        finite = bool(np.isfinite(new_p).all())
+        if nrm is not None and new_n is not None:
+            nrm[:, g.idx] = np.moveaxis(new_n, 0, -1)
+            finite = finite and bool(np.isfinite(new_n).all())
+        return finite
+
+
+@dataclass
+class Decomposed:
+    """One set of joint matrices [F, J, 4, 4] split as :func:`decompose` splits them, made once
+    and shared by every primitive those matrices move: ``scaled`` whether some joint has a
+    scale part (beyond 1e-6 of the identity), ``mats`` the matrices themselves."""
+    mats: np.ndarray
+    q: np.ndarray
+    d: np.ndarray
+    s4: np.ndarray
+    sn: np.ndarray
+    reflect: np.ndarray
+    scaled: bool
+
+    @classmethod
+    def of(cls, mats: np.ndarray) -> Decomposed:
+        q, d, s4, sn, reflect = decompose(mats)
+        # UsdSkel blends the scale parts only where some joint has one; otherwise every point is
+        # taken as it is (morphed, here)
+        return cls(mats, q, d, s4, sn, reflect, bool(np.any(np.abs(s4 - np.eye(4)) > 1e-6)))
+
+    def linear_table(self, normals: bool, dtype, group: int) -> kernel.JointTable:
+        """The kernel's table for the linear first pass: the scale parts, or the identity where
+        there are none (morph targets alone)."""
+        s4 = self.s4 if self.scaled else np.broadcast_to(np.eye(4), self.s4.shape)
+        sn = (self.sn if self.scaled else np.broadcast_to(np.eye(3), self.sn.shape)) if normals else None
+        return kernel.JointTable(s4, sn, dtype, group)
 
 
 def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
@@ -235,28 +270,92 @@ def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
     into ``out_pos`` / ``out_nrm`` [F, V, 3] (``coef``: morph weights [F, K] or None), a
     product per ``group`` frames (see :func:`kernel.skin_frames`).  Returns (all finite?,
     vertex-frames that fell back to linear blend skinning at a reflection)."""
-    q, d, s4, sn, reflect = decompose(mats)
-    # UsdSkel blends the scale parts only where some joint has one (beyond 1e-6 of the identity);
-    # otherwise every point is taken as it is (morphed, here)
-    scaled = bool(np.any(np.abs(s4 - np.eye(4)) > 1e-6))
-    finite = True
-    if scaled or plan.targets:
-        finite = kernel.skin_frames(plan, s4 if scaled else np.broadcast_to(np.eye(4), s4.shape),
-                                    (sn if scaled else np.broadcast_to(np.eye(3), sn.shape))
-                                    if out_nrm is not None else None, coef, out_pos, out_nrm,
-                                    threads=threads, group=group)
-    call = _Call(plan, q, d, out_pos, out_nrm, scaled or bool(plan.targets))
+    return skin_batch([(plan, Decomposed.of(mats), coef, out_pos, out_nrm)], threads, group)[0]
+
+
+def skin_batch(jobs, threads=None, group: int = kernel.GROUP_FRAMES) -> list:
+    """:func:`skin_frames` of several primitives at once: ``jobs`` is [(plan, :class:`Decomposed`,
+    coef, out_pos, out_nrm)], primitives moved by the same joint matrices sharing one
+    :class:`Decomposed` (their polar decompositions are then made once, not once per primitive).
+    Every job's linear first pass goes to the kernel in one batch and every job's blending tasks
+    to the pool together, so that many small primitives still fill the threads; each task is that
+    of :func:`skin_frames`, so the bytes are the same.  Returns (finite?, fallback vertex-frames)
+    per job."""
     group = max(1, int(group))
-    spans = [slice(f0, min(len(mats), f0 + group)) for f0 in range(0, len(mats), group)]
-    tasks = [(g, span) for span in spans for g in call.groups.groups]
+    first = [i for i, (plan, dec, _, _, _) in enumerate(jobs) if dec.scaled or plan.targets]
+    finite = [True] * len(jobs)
+    if first:
+        tables: dict = {}  # one linear table per decomposition (and whether it carries normals)
+        linear_jobs = []
+        for i in first:
+            plan, dec, coef, out_pos, out_nrm = jobs[i]
+            normals = out_nrm is not None and plan.has_normals
+            if (id(dec), normals) not in tables:
+                tables[id(dec), normals] = dec.linear_table(normals, plan.dtype, group)
+            linear_jobs.append((plan, tables[id(dec), normals], coef, out_pos, out_nrm))
+        for i, ok in zip(first, kernel.skin_batch(linear_jobs, threads)):
+            finite[i] = ok
+    calls = [_Call(plan, table, out_pos, out_nrm, dec.scaled or bool(plan.targets))
+             for (plan, dec, _, out_pos, out_nrm), table in zip(jobs, _signed_tables(jobs))]
+    tasks = []
+    for i, (_, dec, _, _, _) in enumerate(jobs):
+        frames = len(dec.mats)
+        spans = [slice(f0, min(frames, f0 + group)) for f0 in range(0, frames, group)]
+        tasks += [(i, g, span) for span in spans for g in calls[i].groups.groups]
     threads = kernel.default_threads() if threads is None else threads
-    if len(tasks) * plan.vertex_count < 1 << 16:
+    sizes = [len(g.idx) * (span.stop - span.start) for _, g, span in tasks]  # vertex-frames
+    if sum(sizes) < 1 << 16:
         threads = 1  # tiny: the pool costs more than it saves
-    finite = all(kernel.map_tasks(call.task, tasks, threads)) and finite  # (map_tasks holds BLAS at one thread)
-    fallback = 0
-    if reflect.any():
-        fallback = _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group)
-    return finite, fallback
+    # A group of a small primitive is a few dozen vertices: its task is shorter than the pool's
+    # hand-over, so consecutive tasks go to the pool in runs of TASK_WORK vertex-frames
+    runs = _runs(sizes, max(TASK_WORK, sum(sizes) // (8 * max(1, threads))))
+    done = kernel.map_tasks(lambda run: _run(calls, tasks[run[0]:run[1]]), runs, threads)  # (BLAS at one thread)
+    for (i, _, _), ok in zip(tasks, (ok for run in done for ok in run)):
+        finite[i] = finite[i] and ok
+    out = []
+    for i, (plan, dec, coef, out_pos, out_nrm) in enumerate(jobs):
+        fallback = 0
+        if dec.reflect.any():
+            fallback = _reflections_by_lbs(plan, dec.mats, coef, dec.reflect, out_pos, out_nrm, threads, group)
+        out.append((finite[i], fallback))
+    return out
+
+
+def _run(calls: list, tasks: list) -> list:
+    """Each (call, group, span) task of a run in turn: finite flags."""
+    with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
+        return [calls[i].task((g, span)) for i, g, span in tasks]
+
+
+def _runs(sizes: list, work: int) -> list:
+    """[(start, stop)]: consecutive tasks of ``sizes`` cut into runs of about ``work`` each."""
+    runs, start, acc = [], 0, 0
+    for k, size in enumerate(sizes):
+        acc += size
+        if acc >= work:
+            runs.append((start, k + 1))
+            start, acc = k + 1, 0
+    if start < len(sizes):
+        runs.append((start, len(sizes)))
+    return runs
+
+
+def _signed_tables(jobs) -> list:
+    """Each job's :meth:`_Groups.table`, made for all the jobs of one decomposition at once (one
+    gather and one sign test instead of one per primitive) and handed out as views."""
+    by_dec: dict = {}
+    for i, (_, dec, _, _, _) in enumerate(jobs):
+        by_dec.setdefault(id(dec), (dec, []))[1].append(i)
+    tables: list = [None] * len(jobs)
+    for dec, members in by_dec.values():
+        groups = [_groups(jobs[i][0]) for i in members]
+        whole = signed_table(dec.q, dec.d, np.concatenate([g.columns for g in groups]),
+                             np.concatenate([g.refs for g in groups]))
+        start = 0
+        for i, g in zip(members, groups):
+            tables[i] = whole[:, :, start:start + len(g.columns)]
+            start += len(g.columns)
+    return tables
 
 
 def _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group) -> int:
