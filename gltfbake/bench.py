@@ -516,7 +516,8 @@ def _three(folder, rig, fps, tmp, e2e, vf):
 
 MANY_PRIMITIVES: dict[str, Any] = {"primitives": 60, "joints": 60, "vertices": (100, 2000), "duration": 33.3}  # 1,000 frames at 30 fps
 # (row name, output name, flags): every binary format's end-to-end bake beside the NPZ bake of the same asset
-FORMAT_ROWS = [("npz", "out.npz", []), ("glb", "out.glb", []), ("glb compact", "out.glb", ["--tolerance", "1e-4"]),
+FORMAT_ROWS = [("npz", "out.npz", []), ("npz dqs", "out.npz", ["--skinning", "dqs"]), ("glb", "out.glb", []),
+               ("glb compact", "out.glb", ["--tolerance", "1e-4"]),
                ("glb skin", "out.glb", ["--replay", "skin"]), ("pc2", "out", ["--format", "pc2"]),
                ("mdd", "out", ["--format", "mdd"]), ("usdc", "out.usdc", []), ("vat", "out", ["--format", "vat"])]
 
@@ -558,6 +559,8 @@ def format_rows(tmp: str, source: str, fps: float, repeat: int = 1, rows=None) -
         e = best[name]
         e["command"], e["runs"] = " ".join(["-o", out, *extra]), [x["seconds"] for x in runs[name]]
         e["over_npz"] = e["seconds"] / best["npz"]["seconds"] if "npz" in best else None
+    if "npz" in best and "npz dqs" in best:  # speed: vertex-frames per second, DQS's over LBS's
+        best["npz dqs"]["speed_of_lbs"] = best["npz"]["seconds"] / best["npz dqs"]["seconds"]
     for replay in ("glb compact", "glb skin"):
         if "glb" in best and replay in best:
             best[replay]["over_exact"] = best[replay]["seconds"] / best["glb"]["seconds"]
@@ -578,9 +581,27 @@ def many_primitive_rows(tmp: str, fps: float, repeat: int = 1, size: Mapping[str
     vertices = sum(asset.geometry(i.mesh, p).vertex_count for i in asset.instances()
                    for p in range(len(asset.gltf.meshes[i.mesh].primitives or [])))
     prims = sum(len(asset.gltf.meshes[i.mesh].primitives or []) for i in asset.instances())
-    return {"asset": {**size, "primitives": prims, "total_vertices": vertices,
-                      "frames": len(fps_times(asset.clip(0).end, fps))},
-            "rows": format_rows(tmp, path, fps, repeat)}
+    times = fps_times(asset.clip(0).end, fps)
+    return {"asset": {**size, "primitives": prims, "total_vertices": vertices, "frames": len(times)},
+            "rows": format_rows(tmp, path, fps, repeat), "streamed": streamed_skinning(asset, times, max(3, repeat))}
+
+
+def streamed_skinning(asset, times, repeat: int) -> dict:
+    """The whole bake chunk by chunk into reused buffers, as the writers run it, with linear blend
+    and with dual-quaternion skinning in turn ``repeat`` times, in this process (no start-up, no
+    writing): the medians' speed ratio is DQS's share of LBS's vertex-frames per second."""
+    from gltfbake import Bake
+
+    runs: dict = {"lbs": [], "dqs": []}
+    for _ in range(repeat):
+        for method in runs:
+            job = Bake(asset, times=tuple(times), skinning=method)
+            t0 = time.perf_counter()
+            for _ in job.chunks(job.chunk_frames()):
+                pass
+            runs[method].append(time.perf_counter() - t0)
+    lbs, dqs = float(np.median(runs["lbs"])), float(np.median(runs["dqs"]))
+    return {"lbs_seconds": runs["lbs"], "dqs_seconds": runs["dqs"], "dqs_speed_of_lbs": lbs / dqs}
 
 
 def brainstem_path() -> str | None:
@@ -601,6 +622,9 @@ def format_rows_table(title: str, rows: Mapping[str, Any]) -> list:
         ratio = f"{e['over_npz']:.2f}" if e.get("over_npz") is not None else "-"
         lines.append(f"  {name:<13}{e['command']:<28}{e['seconds']:>9.2f}{ratio:>7}{e['peak_rss_mb']:>13.0f}"
                      f"{e['output_mb']:>11.0f}{e['peak_rss_over_output']:>9.2f}")
+    if "npz dqs" in rows and "speed_of_lbs" in rows["npz dqs"]:
+        lines.append(f"  dual quaternions (NPZ, end to end) at {rows['npz dqs']['speed_of_lbs']:.0%} of linear blend "
+                     "skinning's vertex-frames per second")
     for replay, what in (("glb compact", "compact"), ("glb skin", "skinned")):
         if replay in rows and "over_exact" in rows[replay]:
             c = rows[replay]
@@ -633,6 +657,12 @@ def many_table(r: Mapping[str, Any], fps: float) -> list:
             f"many primitives (samples.many_primitives): {a['primitives']} primitives of {a['vertices'][0]} to "
             f"{a['vertices'][1]} vertices ({a['total_vertices']} in all), one {a['joints']}-joint skin, {a['frames']} "
             f"frames; `gltfbake bake many.glb --fps {fps:g}` and:", r["many_primitives"]["rows"])
+        st = r["many_primitives"].get("streamed")
+        if st:
+            lines.append(f"  streamed bake in one process (no start-up, no writing), {len(st['lbs_seconds'])} runs of each "
+                         f"in turn: LBS {', '.join(f'{x:.2f}' for x in st['lbs_seconds'])} s, DQS "
+                         f"{', '.join(f'{x:.2f}' for x in st['dqs_seconds'])} s: dual quaternions at "
+                         f"{st['dqs_speed_of_lbs']:.0%} of linear blend skinning's vertex-frames per second (medians)")
     if "brainstem" in r:
         lines += format_rows_table(f"{r['brainstem']['asset']} (shared assets):", r["brainstem"]["rows"])
     return lines

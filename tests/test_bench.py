@@ -25,7 +25,8 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     for figure in ("naive per-frame, per-joint loop", "normals add", "end to end `gltfbake bake rig.glb", "compact replay against",
                    "skinned replay against", "--replay skin",
                    "write bandwidth", "preview: one frame", "many primitives (samples.many_primitives): 5 primitives",
-                   "compact replay / exact replay"):
+                   "compact replay / exact replay", "dual quaternions (NPZ, end to end) at",
+                   "streamed bake in one process (no start-up, no writing), 3 runs of each"):
         assert figure in text, figure
     rows = r["many_primitives"]["rows"]
     assert ("children's bytecode cached" in text) == bool(before.get("PYTHONDONTWRITEBYTECODE"))
