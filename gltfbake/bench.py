@@ -274,6 +274,15 @@ class _Benchmark:
         chunk = self.repeated("skin streamed chunks", streamed)
         self.res["stages"]["skin streamed chunks"]["frames_per_chunk"] = chunk
 
+        def positions_only():  # what normals add where no page is fresh (the fresh-page rows above double them)
+            job = Bake(self.asset, times=self.t, normals=False)
+            for _ in job.chunks(job.chunk_frames()):
+                pass
+            return job.chunk_frames()
+
+        chunk = self.repeated("streamed, positions only", positions_only)
+        self.res["stages"]["streamed, positions only"]["frames_per_chunk"] = chunk
+
     def write_npz(self, pos, nrm):
         from gltfbake import BakedPrimitive, BakeResult
         from gltfbake.formats.npz import write_npz
@@ -692,6 +701,9 @@ def format_table(r: Mapping[str, Any]) -> str:
         e2e = (f"; end to end {r['end_to_end']['seconds'] / r['end_to_end_positions_only']['seconds'] - 1:.0%}, writing "
                "twice the bytes" if "end_to_end" in r and "end_to_end_positions_only" in r else "")
         lines.append(f"normals add {both / alone - 1:.0%} to the positions-only kernel time (medians){e2e}")
+    if "skin streamed chunks" in st and "streamed, positions only" in st:
+        both, alone = st["skin streamed chunks"]["seconds"], st["streamed, positions only"]["seconds"]
+        lines.append(f"normals add {both / alone - 1:.0%} to the streamed bake into reused buffers (medians)")
     bw = r["write_bandwidth"]
     fr = r["skin_fraction_of_limit"]
     lines.append(f"write bandwidth: {bw['fresh_gb_per_s']:.2f} GB/s fresh pages ({bw['limit_mvf_per_s_fresh']:.0f} M vf/s at "

@@ -5,7 +5,7 @@ import sys
 from gltfbake import bench
 
 STAGES = ("load", "hierarchy", "skin positions+normals", "skin positions only", "skin dual quaternions",
-          "skin streamed chunks", "write NPZ")
+          "skin streamed chunks", "streamed, positions only", "write NPZ")
 
 
 def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
@@ -26,6 +26,7 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
                    "skinned replay against", "--replay skin",
                    "write bandwidth", "preview: one frame", "many primitives (samples.many_primitives): 5 primitives",
                    "compact replay / exact replay", "dual quaternions (NPZ, end to end) at",
+                   "normals add", "to the streamed bake into reused buffers",
                    "streamed bake in one process (no start-up, no writing), 3 runs of each"):
         assert figure in text, figure
     rows = r["many_primitives"]["rows"]
