@@ -609,6 +609,43 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     assert not out.exists()
 
 
+def _scaled_twice(used: bool):
+    """The arm with scales of 1e200 on two nested nodes (their product overflows float64 to inf,
+    then NaN): the skin's first two joints if ``used``, else an extra joint no vertex follows."""
+    b = arm2d()
+    if used:
+        for j in b.gltf["skins"][0]["joints"][:2]:
+            b.gltf["nodes"][j]["scale"] = [1e200] * 3
+        return b
+    child = b.node(name="huge", scale=[1e200] * 3)
+    b.gltf["nodes"][0].setdefault("children", []).append(b.node(name="big", scale=[1e200] * 3, children=[child]))
+    skin = b.gltf["skins"][0]
+    skin["joints"].append(child)
+    ibm = np.tile(np.eye(4), (4, 1, 1))
+    ibm[:3, 0, 3] = [0.0, -1.0, -2.0]  # arm2d's joints, 1 unit apart along +x; then the extra one's
+    skin["inverseBindMatrices"] = b.accessor(ibm, type="MAT4")
+    return b
+
+
+@pytest.mark.parametrize("skinning", ["lbs", "dqs"])
+def test_transforms_past_float64_are_one_line_or_harmless_without_numpy_warnings(tmp_path, skinning):
+    """In a real process (where numpy's warnings reach stderr as a user sees them): a joint
+    whose matrix overflows to inf and NaN is one error line and exit 1 where vertices follow it
+    (dual quaternions: not an SVD failure, exit 70), and nothing at all where none does."""
+    _scaled_twice(True).save(tmp_path / "used.glb")
+    _scaled_twice(False).save(tmp_path / "unused.glb")
+    r, _ = run("bake", tmp_path / "used.glb", "-o", tmp_path / "used.npz", "--skinning", skinning)
+    assert r.returncode == 1 and not (tmp_path / "used.npz").exists()
+    assert r.stderr.splitlines() == [f"error: {tmp_path / 'used.glb'}: node3_mesh0_prim0: positions are not finite at "
+                                     "t = 0 s, vertex 0 (transforms or morph weights overflow float32)"], r.stderr
+    r, _ = run("bake", tmp_path / "unused.glb", "-o", tmp_path / "unused.npz", "--skinning", skinning, "-q")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    arm2d().save(tmp_path / "arm.glb")  # the same arm without the extra nodes
+    plain = gltfbake.bake(gltfbake.load(tmp_path / "arm.glb"), skinning=skinning).result()["node3_mesh0_prim0"]
+    with np.load(tmp_path / "unused.npz") as got:
+        np.testing.assert_array_equal(got["node3_mesh0_prim0/positions"], plain.positions)
+
+
 @pytest.mark.parametrize("pattern, words", [
     ("o/{stem:>999999999}.npz", ["format spec", "9999"]),  # a 1 GB name, were it formatted
     ("o/{stem:>{name}}.npz", ["format spec"]),  # a width taken from a file's name

@@ -155,6 +155,12 @@ class Bake(FrameSource):
         cost no page faults, where new arrays are zeroed by the kernel first.  A ``start`` and a
         ``stop`` that are multiples of :attr:`group_frames` (or the end) give the bytes of the
         whole bake's frames there (the kernel's products are that many frames from ``start``)."""
+        # Transforms that overflow become inf and NaN on the way (numpy would warn at each step):
+        # the finite check of every primitive's output (_finish) reports them in one line
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return self._frames(start, stop, into)
+
+    def _frames(self, start: int, stop: int | None, into: dict | None) -> dict:
         stop = len(self.times) if stop is None else stop
         t = self.times[start:stop]
         world = self._world(start, stop)

@@ -118,12 +118,16 @@ class Hierarchy:
         :data:`DEEP` levels is composed by pointer jumping instead (each step doubles how far up
         every node's product reaches: log2(depth) steps over all nodes), so that a chain of a
         million nodes costs about 20 vectorised steps, not a million."""
-        if self.deep:
-            return _world_by_jumping(local, self.parents)
-        world = local.copy()
-        for level in self.levels[1:]:
-            world[:, level] = world[:, self.parents[level]] @ local[:, level]
-        return world
+        # A transform past float64 (scales of 1e200 twice) becomes inf and NaN here, silently:
+        # where it reaches a vertex the bake's finite check reports it in one line, and a node
+        # that moves nothing is harmless
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.deep:
+                return _world_by_jumping(local, self.parents)
+            world = local.copy()
+            for level in self.levels[1:]:
+                world[:, level] = world[:, self.parents[level]] @ local[:, level]
+            return world
 
 
 DEEP = 64  # levels; every real rig is far shallower

@@ -56,6 +56,12 @@ def decompose(mats: np.ndarray):
     and shear S [..., 4, 4] as an affine matrix without translation, its normal matrix
     [..., 3, 3], and whether it reflects [...])."""
     a = np.asarray(mats[..., :3, :3], np.float64)
+    # A matrix that overflowed has no decomposition (LAPACK's SVD fails on it): its joint gets
+    # NaN, which the bake's finite check reports where a vertex follows that joint
+    broken = ~np.isfinite(a).all(axis=(-1, -2))
+    if broken.any():
+        a = a.copy()
+        a[broken] = np.eye(3)
     u, _, vt = np.linalg.svd(a)
     reflect = np.linalg.det(a) < 0
     u[..., :, 2] *= np.where(np.linalg.det(u @ vt) < 0, -1.0, 1.0)[..., None]  # a rotation, even there
@@ -67,6 +73,8 @@ def decompose(mats: np.ndarray):
     q = matrix3_to_quat(r)
     t = np.concatenate([np.asarray(mats[..., :3, 3], np.float64), np.zeros(a.shape[:-2] + (1,))], -1)
     dual = 0.5 * _qmul(t, q)
+    if broken.any():
+        q[broken], dual[broken], s4[broken] = np.nan, np.nan, np.nan
     return q, dual, s4, normal_matrices(s4), reflect
 
 
