@@ -245,7 +245,7 @@ def test_the_command_line_records_the_method(tmp_path):
     assert os.path.getsize(tmp_path / "d.glb") > 0
 
 
-@pytest.mark.parametrize("case", ["rest", "morphed-scaled"])
+@pytest.mark.parametrize("case", ["rest", "morphed-scaled", "many"])
 def test_the_c_epilogue_writes_the_numpy_paths_bytes(tmp_path, monkeypatch, case):
     from gltfbake.skin import kernel
 
@@ -253,6 +253,11 @@ def test_the_c_epilogue_writes_the_numpy_paths_bytes(tmp_path, monkeypatch, case
         pytest.skip("the optional C epilogue (gltfbake/skin/_interleave.c) is not built here")
     if case == "rest":
         path = TWIST
+    elif case == "many":  # groups of a few to several hundred vertices (runs of 256), scattered rows
+        from gltfbake.samples import many_primitives
+
+        path = tmp_path / "many.glb"
+        many_primitives(primitives=6, joints=10, vertices=(20, 1500), duration=1.0, keys=5).save(path)
     else:
         b = GltfBuilder()
         nodes = _chain(b, scale_keys=[[1, 1, 1], [1.5, 0.6, 1.2]], rotations=quat_axis_angle([0, 0, 1], [0, 70]))

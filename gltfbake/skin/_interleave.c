@@ -181,10 +181,10 @@ static PyObject *put(PyObject *self, PyObject *args) { return interleave(args, 0
 static PyObject *put_unit(PyObject *self, PyObject *args) { return interleave(args, 1); }
 
 /* Dual-quaternion skinning's epilogue (gltfbake/dqs.py, _apply and the scatter after it): for
- * each frame f and vertex k of a group, normalise the blended dual quaternion blend[:, f, k],
- * make its dual part orthogonal to its real part, and apply it to points[:, f or 0, k] (and the
- * unit normal), writing out_pos[f, idx[k]].  Every operation in the order the numpy path does
- * them, without contraction: the same float32 bytes.
+ * each frame f and vertex k of a group, normalise the blended dual quaternion, make its dual
+ * part orthogonal to its real part, and apply it to the vertex's point (and unit normal),
+ * writing out_pos[f, idx[k]].  Every operation in the order the numpy path does them, without
+ * contraction: the same float32 bytes.
  *
  * A frame's vertices are worked DQ_RUN at a time into contiguous scratch rows, a loop of
  * independent lanes the compiler vectorises (IEEE add, multiply, divide and square root give
@@ -264,82 +264,167 @@ static void release_all(Py_buffer **bufs, int count) {
     for (int i = 0; i < count; i++) PyBuffer_Release(bufs[i]);
 }
 
-static int dq_shapes_ok(const Py_buffer *b, const Py_buffer *p, const Py_buffer *n, const Py_buffer *ix,
-                        const Py_buffer *pos, const Py_buffer *nrm) {
-    const Py_ssize_t F = b->ndim == 3 ? b->shape[1] : 0, K = b->ndim == 3 ? b->shape[2] : 0;
-    int ok = is_float32(b) && is_float32(p) && is_float32(pos) && b->ndim == 3 && b->shape[0] == 8
-             && p->ndim == 3 && p->shape[0] == 3 && (p->shape[1] == F || p->shape[1] == 1) && p->shape[2] == K
-             && ix->ndim == 1 && ix->shape[0] == K && ix->itemsize == (Py_ssize_t)sizeof(Py_ssize_t)
-             && pos->ndim == 3 && pos->shape[0] == F && pos->shape[2] == 3 && aligned_apart(b, pos)
-             && aligned_apart(p, pos);
-    if (ok && n != NULL)
-        ok = is_float32(n) && is_float32(nrm) && n->ndim == 3 && n->shape[0] == 3 && n->shape[2] == K
-             && (n->shape[1] == F || n->shape[1] == 1) && nrm->ndim == 3 && nrm->shape[0] == F && nrm->shape[2] == 3
-             && aligned_apart(n, nrm) && aligned_apart(b, nrm) && aligned_apart(p, nrm);
-    const Py_ssize_t *idx = (const Py_ssize_t *)ix->buf;
-    for (Py_ssize_t k = 0; ok && k < K; k++) {
-        if (idx[k] < 0 || idx[k] >= pos->shape[1] || (n != NULL && idx[k] >= nrm->shape[1])) ok = 0;
-        if (k && idx[k] <= idx[k - 1]) ok = 0; /* increasing (the runs' test for consecutive relies on it) */
+/* Dual-quaternion skinning of whole groups (gltfbake/dqs.py, _Call.task): for groups g of one
+ * primitive over one span of frames, each vertex's blend is the sum over the group's joints
+ * u = 0, 1, ... in that order of table[c, f, column + u] * weight[u, k] (a float32 multiply and
+ * an add each, as the numpy path's loop), then normalised and applied by dq_run and scattered
+ * by dq_scatter, as before.  A group's joints are few (its vertices name them), so the blend is a short loop over
+ * u of a loop over the run's vertices that the compiler vectorises; one call does what was a
+ * matrix product and a call per group.
+ *
+ * table: float32 [8, F, C], any strides; groups: int64 [G, 5] (column, U, first vertex in idx,
+ * vertices n, first weight); weights: float32 [W], a group's [U, n] row-major from its first;
+ * idx: intp [Vt], each group's output rows, increasing; rest_p / rest_n: float32 [3, Vt] in idx's
+ * order, or None: read from the output (after a linear first pass, the task's own cells);
+ * out_pos / out_nrm: float32 [F, V, 3], any strides (out_nrm None: no normals). */
+typedef struct {
+    Py_buffer t, g, w, ix, rp, rn, pos, nrm;
+    int has_rp, has_rn, has_n;
+} dq_groups_args;
+
+static int dq_groups_ok(const dq_groups_args *a) {
+    const Py_buffer *t = &a->t, *g = &a->g;
+    int ok = is_float32(t) && t->ndim == 3 && t->shape[0] == 8 && is_float32(&a->w) && a->w.ndim == 1
+             && g->ndim == 2 && g->shape[1] == 5 && g->itemsize == 8 && a->ix.ndim == 1
+             && a->ix.itemsize == (Py_ssize_t)sizeof(Py_ssize_t) && is_float32(&a->pos) && a->pos.ndim == 3
+             && a->pos.shape[0] == t->shape[1] && a->pos.shape[2] == 3;
+    for (int i = 0; ok && i < 3; i++) ok = (t->strides[i] & 3) == 0 && (a->pos.strides[i] & 3) == 0;
+    ok = ok && aligned_apart(t, &a->pos) && aligned_apart(&a->w, &a->pos);
+    const Py_ssize_t Vt = ok ? a->ix.shape[0] : 0;
+    if (ok && a->has_rp)
+        ok = is_float32(&a->rp) && a->rp.ndim == 2 && a->rp.shape[0] == 3 && a->rp.shape[1] == Vt
+             && aligned_apart(&a->rp, &a->pos);
+    if (ok && a->has_n) {
+        ok = is_float32(&a->nrm) && a->nrm.ndim == 3 && a->nrm.shape[0] == t->shape[1] && a->nrm.shape[2] == 3
+             && aligned_apart(t, &a->nrm) && aligned_apart(&a->w, &a->nrm) && aligned_apart(&a->pos, &a->nrm);
+        for (int i = 0; ok && i < 3; i++) ok = (a->nrm.strides[i] & 3) == 0;
+        if (ok && a->has_rp) ok = aligned_apart(&a->rp, &a->nrm);
+        if (ok && a->has_rn)
+            ok = is_float32(&a->rn) && a->rn.ndim == 2 && a->rn.shape[0] == 3 && a->rn.shape[1] == Vt
+                 && aligned_apart(&a->rn, &a->nrm) && aligned_apart(&a->rn, &a->pos);
+    }
+    ok = ok && (a->has_n || !a->has_rn);
+    const int64_t *G = ok ? (const int64_t *)g->buf : NULL;
+    const Py_ssize_t *idx = (const Py_ssize_t *)a->ix.buf;
+    const Py_ssize_t rows = ok ? a->pos.shape[1] : 0, nrows = ok && a->has_n ? a->nrm.shape[1] : 0;
+    for (Py_ssize_t r = 0; ok && r < g->shape[0]; r++) {
+        const int64_t col = G[5 * r], U = G[5 * r + 1], v0 = G[5 * r + 2], n = G[5 * r + 3], w0 = G[5 * r + 4];
+        ok = col >= 0 && U >= 1 && col + U <= t->shape[2] && v0 >= 0 && n >= 0 && v0 + n <= Vt && w0 >= 0
+             && U * n <= a->w.shape[0] - w0;
+        for (int64_t k = v0; ok && k < v0 + n; k++) {
+            ok = idx[k] >= 0 && idx[k] < rows && (!a->has_n || idx[k] < nrows) && (k == v0 || idx[k] > idx[k - 1]);
+        }
     }
     return ok;
 }
 
-static PyObject *dqs_apply(PyObject *self, PyObject *args) {
-    PyObject *ob, *op, *on, *oi, *opos, *onrm;
-    if (!PyArg_ParseTuple(args, "OOOOOO", &ob, &op, &on, &oi, &opos, &onrm)) return NULL;
-    Py_buffer b, p, n, ix, pos, nrm;
-    Py_buffer *held[6];
-    int count = 0;
-    const int has_n = on != Py_None && onrm != Py_None;
-    struct { PyObject *o; Py_buffer *buf; int flags; } want[6] = {
-        {ob, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {op, &p, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT},
-        {oi, &ix, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {opos, &pos, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE},
-        {on, &n, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT}, {onrm, &nrm, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE}};
-    for (int i = 0; i < (has_n ? 6 : 4); i++) {
-        if (PyObject_GetBuffer(want[i].o, want[i].buf, want[i].flags) < 0) {
-            release_all(held, count);
-            return NULL;
+/* Gather a run's three planes from out[f, idx[k], :] (the linear first pass's result). */
+static void dq_gather(const char *frame, Py_ssize_t s1, Py_ssize_t s2, const Py_ssize_t *idx, float *x, float *y,
+                      float *z, Py_ssize_t n) {
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const char *row = frame + idx[i] * s1;
+        x[i] = *(const float *)row, y[i] = *(const float *)(row + s2), z[i] = *(const float *)(row + 2 * s2);
+    }
+}
+
+DQ_CLONES static void dq_blend(const char *tab, Py_ssize_t ts0, Py_ssize_t ts2, const float *W, Py_ssize_t n,
+                               Py_ssize_t U, Py_ssize_t k0, Py_ssize_t m, float (*restrict bl)[DQ_RUN]) {
+    for (int c = 0; c < 8; c++) {
+        float *restrict acc = bl[c];
+        const char *row = tab + c * ts0;
+        const float t0 = *(const float *)row;
+        const float *restrict w = W + k0;
+        for (Py_ssize_t i = 0; i < m; i++) acc[i] = t0 * w[i];
+        for (Py_ssize_t u = 1; u < U; u++) {
+            const float tu = *(const float *)(row + u * ts2);
+            const float *restrict wu = W + u * n + k0;
+            for (Py_ssize_t i = 0; i < m; i++) acc[i] = acc[i] + tu * wu[i];
         }
-        held[count++] = want[i].buf;
     }
-    if (!dq_shapes_ok(&b, &p, has_n ? &n : NULL, &ix, &pos, has_n ? &nrm : NULL)) {
-        release_all(held, count);
-        PyErr_SetString(PyExc_ValueError, "dqs_apply: expected float32 blend [8, F, n], points [3, F|1, n], "
-                        "intp idx [n] increasing and in range, out [F, V, 3], aligned and apart");
-        return NULL;
-    }
-    const Py_ssize_t F = b.shape[1], K = b.shape[2];
+}
+
+static int dq_groups_run(const dq_groups_args *a) {
+    const Py_ssize_t F = a->t.shape[1], G = a->g.shape[0], Vt = a->ix.shape[0];
+    const int64_t *Gr = (const int64_t *)a->g.buf;
+    const Py_ssize_t *idx = (const Py_ssize_t *)a->ix.buf;
+    const float *Wt = (const float *)a->w.buf;
+    const float *RP = a->has_rp ? (const float *)a->rp.buf : NULL, *RN = a->has_rn ? (const float *)a->rn.buf : NULL;
+    float bl[8][DQ_RUN], pts[6][DQ_RUN], o[10][DQ_RUN];
     int finite = 1;
-    Py_BEGIN_ALLOW_THREADS
-    const float *B = (const float *)b.buf, *P = (const float *)p.buf, *N = has_n ? (const float *)n.buf : NULL;
-    const Py_ssize_t plane = F * K, pp = p.shape[1] * K, np_ = has_n ? n.shape[1] * K : 0;
-    const Py_ssize_t *idx = (const Py_ssize_t *)ix.buf;
-    float o[10][DQ_RUN];
     dq_in in;
-    for (Py_ssize_t f = 0; f < F; f++) {
-        for (Py_ssize_t k0 = 0; k0 < K; k0 += DQ_RUN) {
-            const Py_ssize_t m = K - k0 < DQ_RUN ? K - k0 : DQ_RUN;
-            for (int c = 0; c < 8; c++) in.b[c] = B + c * plane + f * K + k0;
-            const Py_ssize_t pe = (p.shape[1] == 1 ? 0 : f * K) + k0;
-            for (int c = 0; c < 3; c++) in.p[c] = P + c * pp + pe;
-            if (has_n) {
-                const Py_ssize_t ne = (n.shape[1] == 1 ? 0 : f * K) + k0;
-                for (int c = 0; c < 3; c++) in.n[c] = N + c * np_ + ne;
-            }
-            dq_run(&in, m, has_n, o);
-            finite &= all_finite(o[0], m) & all_finite(o[1], m) & all_finite(o[2], m);
-            dq_scatter((char *)pos.buf + f * pos.strides[0], pos.strides[1], pos.strides[2], idx + k0, o[0], o[1],
-                       o[2], m);
-            if (has_n) {
-                finite &= all_finite(o[3], m) & all_finite(o[4], m) & all_finite(o[5], m);
-                dq_scatter((char *)nrm.buf + f * nrm.strides[0], nrm.strides[1], nrm.strides[2], idx + k0, o[3],
-                           o[4], o[5], m);
+    for (Py_ssize_t r = 0; r < G; r++) {
+        const Py_ssize_t col = Gr[5 * r], U = Gr[5 * r + 1], v0 = Gr[5 * r + 2], n = Gr[5 * r + 3];
+        const float *W = Wt + Gr[5 * r + 4];
+        for (Py_ssize_t f = 0; f < F; f++) {
+            const char *tab = (const char *)a->t.buf + f * a->t.strides[1] + col * a->t.strides[2];
+            char *pf = (char *)a->pos.buf + f * a->pos.strides[0];
+            char *nf = a->has_n ? (char *)a->nrm.buf + f * a->nrm.strides[0] : NULL;
+            for (Py_ssize_t k0 = 0; k0 < n; k0 += DQ_RUN) {
+                const Py_ssize_t m = n - k0 < DQ_RUN ? n - k0 : DQ_RUN;
+                const Py_ssize_t *ik = idx + v0 + k0;
+                dq_blend(tab, a->t.strides[0], a->t.strides[2], W, n, U, k0, m, bl);
+                for (int c = 0; c < 8; c++) in.b[c] = bl[c];
+                if (RP) {
+                    for (int c = 0; c < 3; c++) in.p[c] = RP + c * Vt + v0 + k0;
+                } else {
+                    dq_gather(pf, a->pos.strides[1], a->pos.strides[2], ik, pts[0], pts[1], pts[2], m);
+                    for (int c = 0; c < 3; c++) in.p[c] = pts[c];
+                }
+                if (a->has_n) {
+                    if (RN) {
+                        for (int c = 0; c < 3; c++) in.n[c] = RN + c * Vt + v0 + k0;
+                    } else {
+                        dq_gather(nf, a->nrm.strides[1], a->nrm.strides[2], ik, pts[3], pts[4], pts[5], m);
+                        for (int c = 0; c < 3; c++) in.n[c] = pts[3 + c];
+                    }
+                }
+                dq_run(&in, m, a->has_n, o);
+                finite &= all_finite(o[0], m) & all_finite(o[1], m) & all_finite(o[2], m);
+                dq_scatter(pf, a->pos.strides[1], a->pos.strides[2], ik, o[0], o[1], o[2], m);
+                if (a->has_n) {
+                    finite &= all_finite(o[3], m) & all_finite(o[4], m) & all_finite(o[5], m);
+                    dq_scatter(nf, a->nrm.strides[1], a->nrm.strides[2], ik, o[3], o[4], o[5], m);
+                }
             }
         }
     }
 #ifdef __SSE2__
     _mm_sfence(); /* store_row's streaming stores are weakly ordered: done before another thread looks */
 #endif
+    return finite;
+}
+
+static PyObject *dqs_groups(PyObject *self, PyObject *args) {
+    PyObject *ot, *og, *ow, *oi, *orp, *orn, *opos, *onrm;
+    if (!PyArg_ParseTuple(args, "OOOOOOOO", &ot, &og, &ow, &oi, &orp, &orn, &opos, &onrm)) return NULL;
+    dq_groups_args a;
+    a.has_rp = orp != Py_None, a.has_rn = orn != Py_None, a.has_n = onrm != Py_None;
+    Py_buffer *held[8];
+    int count = 0;
+    struct { PyObject *o; Py_buffer *buf; int flags; int want; } want[8] = {
+        {ot, &a.t, PyBUF_STRIDES | PyBUF_FORMAT, 1}, {og, &a.g, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT, 1},
+        {ow, &a.w, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT, 1}, {oi, &a.ix, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT, 1},
+        {opos, &a.pos, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE, 1},
+        {orp, &a.rp, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT, a.has_rp}, {orn, &a.rn, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT, a.has_rn},
+        {onrm, &a.nrm, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE, a.has_n}};
+    for (int i = 0; i < 8; i++) {
+        if (!want[i].want) continue;
+        if (PyObject_GetBuffer(want[i].o, want[i].buf, want[i].flags) < 0) {
+            release_all(held, count);
+            return NULL;
+        }
+        held[count++] = want[i].buf;
+    }
+    if (!dq_groups_ok(&a)) {
+        release_all(held, count);
+        PyErr_SetString(PyExc_ValueError, "dqs_groups: expected float32 table [8, F, C], int64 groups [G, 5] in "
+                        "range, float32 weights, intp idx increasing per group and in range, float32 rest [3, Vt] "
+                        "or None, out [F, V, 3], aligned and apart");
+        return NULL;
+    }
+    int finite;
+    Py_BEGIN_ALLOW_THREADS
+    finite = dq_groups_run(&a);
     Py_END_ALLOW_THREADS
     release_all(held, count);
     return PyBool_FromLong(finite);
@@ -427,9 +512,10 @@ static PyObject *raster(PyObject *self, PyObject *args) {
 }
 
 static PyMethodDef methods[] = {
-    {"dqs_apply", dqs_apply, METH_VARARGS,
-     "dqs_apply(blend [8, F, n], points [3, F|1, n], normals or None, idx [n] intp, out_pos [F, V, 3], "
-     "out_nrm or None): dual-quaternion skinning's epilogue (see gltfbake/dqs.py); True if what it wrote is all finite"},
+    {"dqs_groups", dqs_groups, METH_VARARGS,
+     "dqs_groups(table [8, F, C], groups [G, 5] int64, weights, idx, rest_p or None, rest_n or None, out_pos "
+     "[F, V, 3], out_nrm or None): dual-quaternion skinning of whole groups (see gltfbake/dqs.py); True if what "
+     "it wrote is all finite"},
     {"raster", raster, METH_VARARGS,
      "raster(q [3, 3, T], inv [T], box [4, T], ids [T], width, depth [P], owner [P], bary [P, 2] or None): "
      "the preview rasteriser's depth-buffered loop (see gltfbake/render/raster.py)"},

@@ -31,8 +31,6 @@ output, which the tasks then read and overwrite cell by cell.
 """
 from __future__ import annotations
 
-import math
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,30 +85,32 @@ def reference_slots(weights: np.ndarray) -> np.ndarray:
 @dataclass
 class _Group:
     """Vertices ``idx`` (increasing) sharing reference joint ``ref``; ``used`` the joints they
-    name, ``weights`` [U, n] float32 in Fortran order (as the product takes it: BLAS reads it
-    transposed), ``column`` where ``used`` starts in :class:`_Groups`' concatenated columns."""
+    name, ``weights`` [U, n] float32 (C order), ``column`` where ``used`` starts in
+    :class:`_Groups`' concatenated columns, ``start`` where ``idx`` starts in its ``idx``."""
     ref: int
     idx: np.ndarray
     used: np.ndarray
     weights: np.ndarray
     column: int
-    rest: tuple | None = None  # (points, normals or None) [3, 1, n] float32, made on first use
+    start: int
 
 
 class _Groups:
     """The plan's vertices grouped by reference joint, in runs of at most :data:`BLOCK`: within a
     group every joint's hemisphere flip is the same for all its vertices (it depends only on the
-    joint, the reference joint and the frame), so the blend of a whole group over a span of
-    frames is one matrix product, [8, frames, U] signed dual quaternions @ [U, n] weights.  The
-    groups' joints side by side are ``columns`` (and each one's reference joint ``refs``), so that
-    one call signs every group's table at once (:func:`signed_table`)."""
+    joint, the reference joint and the frame), so a whole group's blend over a span of frames
+    is a sum over its few joints U of [8, frames] signed dual quaternions times [n] weights.
+    The groups' joints side by side are ``columns`` (and each one's reference joint ``refs``), so
+    that one call signs every group's table at once (:func:`signed_table`); ``rows`` [G, 5]
+    int64 (column, U, start, n, first weight), ``weights`` (every group's [U, n], flat) and
+    ``idx`` (every group's vertices) are what the C epilogue reads."""
 
     def __init__(self, joints: np.ndarray, weights: np.ndarray):
         pivot = np.take_along_axis(joints, reference_slots(weights)[:, None], 1)[:, 0]
         order = np.argsort(pivot, kind="stable")
         self.groups: list[_Group] = []
         bounds = np.flatnonzero(np.diff(pivot[order])) + 1
-        column = 0
+        column = start = 0
         for run in np.split(order, bounds):
             for s in range(0, len(run), BLOCK):
                 idx = np.sort(run[s:s + BLOCK])
@@ -119,18 +119,25 @@ class _Groups:
                 np.add.at(dense, (np.repeat(np.arange(len(idx)), joints.shape[1]), inverse.ravel()),
                           weights[idx].ravel())
                 self.groups.append(_Group(int(pivot[idx[0]]), np.ascontiguousarray(idx, np.intp), used,
-                                          dense.T.astype(np.float32), column))
+                                          np.ascontiguousarray(dense.T, np.float32), column, start))
                 column += len(used)
-        self.columns = np.concatenate([g.used for g in self.groups]) if self.groups else np.zeros(0, np.intp)
-        self.refs = np.concatenate([np.full(len(g.used), g.ref) for g in self.groups]) if self.groups else \
-            np.zeros(0, np.intp)
+                start += len(idx)
+        gs = self.groups
+        self.columns = np.concatenate([g.used for g in gs]) if gs else np.zeros(0, np.intp)
+        self.refs = np.concatenate([np.full(len(g.used), g.ref) for g in gs]) if gs else np.zeros(0, np.intp)
+        self.idx = np.concatenate([g.idx for g in gs]) if gs else np.zeros(0, np.intp)
+        self.weights = np.concatenate([g.weights.ravel() for g in gs]) if gs else np.zeros(0, np.float32)
+        first = np.cumsum([0] + [g.weights.size for g in gs[:-1]]) if gs else np.zeros(0, np.int64)
+        self.rows = np.array([[g.column, len(g.used), g.start, len(g.idx), w] for g, w in zip(gs, first)],
+                             np.int64).reshape(-1, 5)
+        self._rest: tuple | None = None
 
-    def rest(self, g: _Group, points: np.ndarray, normals: np.ndarray | None) -> tuple:
-        """Group ``g``'s rest points (and normals), [3, 1, n] float32, kept for the next call."""
-        if g.rest is None:  # two threads may race to make it: same values, harmless
-            g.rest = (np.ascontiguousarray(points[g.idx].T[:, None, :], np.float32),
-                      None if normals is None else np.ascontiguousarray(normals[g.idx].T[:, None, :], np.float32))
-        return g.rest
+    def rest(self, points: np.ndarray, normals: np.ndarray | None) -> tuple:
+        """Every group's rest points (and normals) in ``idx``'s order, [3, Vt] float32, kept."""
+        if self._rest is None:  # two threads may race to make it: same values, harmless
+            self._rest = (np.ascontiguousarray(points[self.idx].T, np.float32),
+                          None if normals is None else np.ascontiguousarray(normals[self.idx].T, np.float32))
+        return self._rest
 
 
 def signed_table(q: np.ndarray, d: np.ndarray, columns: np.ndarray, refs: np.ndarray) -> np.ndarray:
@@ -149,19 +156,6 @@ def _groups(plan) -> _Groups:
     if "dqs" not in plan.cache:
         plan.cache["dqs"] = _Groups(plan.joints, np.asarray(plan.weights, np.float64))
     return plan.cache["dqs"]
-
-
-_scratch = threading.local()  # each worker thread's blend buffer, reused from task to task
-
-
-def _blend_buffer(shape) -> np.ndarray:
-    """A C-contiguous float32 array of ``shape`` from this thread's kept buffer (a fresh one per
-    task would come from new pages, which the kernel zeroes first: a tenth of the time)."""
-    size = math.prod(shape)
-    buf = getattr(_scratch, "blend", None)
-    if buf is None or buf.size < size:
-        buf = _scratch.blend = np.empty(max(size, 8 * kernel.GROUP_FRAMES * BLOCK), np.float32)
-    return buf[:size].reshape(shape)
 
 
 def _apply(b: np.ndarray, p: np.ndarray, n: np.ndarray | None):
@@ -192,55 +186,58 @@ def _apply(b: np.ndarray, p: np.ndarray, n: np.ndarray | None):
     return out, m
 
 
+def _blend(a: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """[8, fc, U] signed dual quaternions by [U, n] weights, summed over U in order: [8, fc, n]
+    float32, rounded as the C epilogue's loop rounds (a multiply and an add per joint)."""
+    out = a[:, :, 0, None] * w[0]
+    for u in range(1, len(w)):
+        out += a[:, :, u, None] * w[u]
+    return out
+
+
 class _Call:
     """One call of :func:`skin_frames`, prepared: the signed table of every group's joints and
-    where each group's inputs come from; :meth:`task` blends and applies one group over one span
-    of frames."""
+    where each group's inputs come from; :meth:`task` blends and applies a range of groups over
+    one span of frames."""
 
     def __init__(self, plan, table, out_pos, out_nrm, skinned_first: bool):
         self.groups = _groups(plan)
-        self.table = table  # [8, F, columns]: the groups' signed dual quaternions (_Groups.table)
+        self.table = table  # [8, F, columns]: the groups' signed dual quaternions (signed_table)
         self.out_pos, self.out_nrm, self.skinned_first = out_pos, out_nrm, skinned_first
         self.rest_p, self.rest_n = plan.points[:, :3], plan.normals
-        self.native = kernel.native_epilogue(np.float32)
-
-    def inputs(self, g: _Group, frames: slice):
-        """Group ``g``'s points and normals (None without out_nrm), [3, frames or 1, n] float32.
-        After a first linear pass (scale parts, morphs) those are the output's own cells, which
-        the task reads before it overwrites them (tasks own disjoint vertices and frames, so none
-        reads what another wrote)."""
-        if not self.skinned_first:
-            p, n = self.groups.rest(g, self.rest_p, self.rest_n)
-            return p, (n if self.out_nrm is not None else None)
-        p = np.ascontiguousarray(np.moveaxis(self.out_pos[frames, g.idx], -1, 0))
-        n = None if self.out_nrm is None else np.ascontiguousarray(np.moveaxis(self.out_nrm[frames, g.idx], -1, 0))
-        return p, n
+        self.native = kernel.native_epilogue(np.float32) and hasattr(kernel.NATIVE, "dqs_groups")
 
     def task(self, task) -> bool:
-        """Blend, normalise and apply group ``g``'s dual quaternions over one span of frames (at
-        most the ``group`` frames of :func:`skin_frames`: one product, as the kernel's, see
-        :func:`kernel.skin_frames`), so that the blend is still in cache when it is applied.
-        False if what it wrote may hold a non-finite value.  Under the caller's errstate (see
-        :func:`_run`)."""
-        g, frames = task
-        a = self.table[:, frames, g.column:g.column + len(g.used)]  # [8, fc, U], rows strided: BLAS takes them
-        blend = _blend_buffer((8, a.shape[1], len(g.idx)))
-        np.matmul(a, g.weights, out=blend)  # [8, fc, U] @ [U, n] -> [8, fc, n]
-        p, n = self.inputs(g, frames)
+        """Blend, normalise and apply groups ``g0:g1``'s dual quaternions over one span of frames
+        (at most the ``group`` frames of :func:`skin_frames`), a vertex's blend still in cache
+        when it is applied.  After a first linear pass (scale parts, morphs) a group's points are
+        the output's own cells, which the task reads before it overwrites them (tasks own
+        disjoint vertices and frames, so none reads what another wrote).  False if what it wrote
+        may hold a non-finite value.  Under the caller's errstate (see :func:`_run`)."""
+        frames, g0, g1 = task
         pos = self.out_pos[frames]
         nrm = None if self.out_nrm is None else self.out_nrm[frames]
+        rest_p, rest_n = (None, None) if self.skinned_first else self.groups.rest(self.rest_p, self.rest_n)
         if self.native:  # the same bytes, in one pass
             assert kernel.NATIVE is not None  # (native_epilogue says it is built)
-            finite = kernel.NATIVE.dqs_apply(blend, p, n, g.idx, pos, nrm)
-            if finite is None:  # a module built before it said (same bytes): look at what it wrote
-                finite = bool(np.isfinite(pos[:, g.idx]).all()) and (nrm is None or bool(np.isfinite(nrm[:, g.idx]).all()))
-            return finite
-        new_p, new_n = _apply(blend, p, n)
-        pos[:, g.idx] = np.moveaxis(new_p, 0, -1)
-        finite = bool(np.isfinite(new_p).all())
-        if nrm is not None and new_n is not None:
-            nrm[:, g.idx] = np.moveaxis(new_n, 0, -1)
-            finite = finite and bool(np.isfinite(new_n).all())
+            return kernel.NATIVE.dqs_groups(self.table[:, frames], self.groups.rows[g0:g1], self.groups.weights,
+                                            self.groups.idx, rest_p, None if nrm is None else rest_n, pos, nrm)
+        finite = True
+        for g in self.groups.groups[g0:g1]:
+            blend = _blend(self.table[:, frames, g.column:g.column + len(g.used)], g.weights)
+            here = slice(g.start, g.start + len(g.idx))
+            if self.skinned_first:
+                p = np.ascontiguousarray(np.moveaxis(pos[:, g.idx], -1, 0))
+                n = None if nrm is None else np.ascontiguousarray(np.moveaxis(nrm[:, g.idx], -1, 0))
+            else:
+                assert rest_p is not None
+                p, n = rest_p[:, None, here], (None if nrm is None or rest_n is None else rest_n[:, None, here])
+            new_p, new_n = _apply(blend, p, n)
+            pos[:, g.idx] = np.moveaxis(new_p, 0, -1)
+            finite = finite and bool(np.isfinite(new_p).all())
+            if nrm is not None and new_n is not None:
+                nrm[:, g.idx] = np.moveaxis(new_n, 0, -1)
+                finite = finite and bool(np.isfinite(new_n).all())
         return finite
 
 
@@ -305,20 +302,22 @@ def skin_batch(jobs, threads=None, group: int = kernel.GROUP_FRAMES) -> list:
             finite[i] = ok
     calls = [_Call(plan, table, out_pos, out_nrm, dec.scaled or bool(plan.targets))
              for (plan, dec, _, out_pos, out_nrm), table in zip(jobs, _signed_tables(jobs))]
-    tasks = []
-    for i, (_, dec, _, _, _) in enumerate(jobs):
-        frames = len(dec.mats)
-        spans = [slice(f0, min(frames, f0 + group)) for f0 in range(0, frames, group)]
-        tasks += [(i, g, span) for span in spans for g in calls[i].groups.groups]
     threads = kernel.default_threads() if threads is None else threads
-    sizes = [len(g.idx) * (span.stop - span.start) for _, g, span in tasks]  # vertex-frames
-    if sum(sizes) < 1 << 16:
+    spans = [[slice(f0, min(len(dec.mats), f0 + group)) for f0 in range(0, len(dec.mats), group)]
+             for _, dec, _, _, _ in jobs]
+    work = sum(len(calls[i].groups.idx) * (s.stop - s.start) for i, sp in enumerate(spans) for s in sp)
+    if work < 1 << 16:
         threads = 1  # tiny: the pool costs more than it saves
-    # A group of a small primitive is a few dozen vertices: its task is shorter than the pool's
-    # hand-over, so consecutive tasks go to the pool in runs of TASK_WORK vertex-frames
-    runs = _runs(sizes, max(TASK_WORK, sum(sizes) // (8 * max(1, threads))))
-    done = kernel.map_tasks(lambda run: _run(calls, tasks[run[0]:run[1]]), runs, threads)  # (BLAS at one thread)
-    for (i, _, _), ok in zip(tasks, (ok for run in done for ok in run)):
+    # A task is a range of one primitive's groups over one span, about TASK_WORK vertex-frames
+    # (a small primitive's group is a few dozen vertices, shorter than the pool's hand-over)
+    target = max(TASK_WORK, work // (8 * max(1, threads)))
+    tasks = []
+    for i, sp in enumerate(spans):
+        sizes = [len(g.idx) for g in calls[i].groups.groups]
+        for span in sp:
+            tasks += [(i, span, g0, g1) for g0, g1 in _runs([n * (span.stop - span.start) for n in sizes], target)]
+    done = kernel.map_tasks(lambda t: _run(calls[t[0]], t[1:]), tasks, threads)  # (BLAS at one thread)
+    for (i, *_), ok in zip(tasks, done):
         finite[i] = finite[i] and ok
     out = []
     for i, (plan, dec, coef, out_pos, out_nrm) in enumerate(jobs):
@@ -329,10 +328,9 @@ def skin_batch(jobs, threads=None, group: int = kernel.GROUP_FRAMES) -> list:
     return out
 
 
-def _run(calls: list, tasks: list) -> list:
-    """Each (call, group, span) task of a run in turn: finite flags."""
+def _run(call: _Call, task: tuple) -> bool:
     with np.errstate(over="ignore", invalid="ignore"):  # worker threads do not inherit errstate
-        return [calls[i].task((g, span)) for i, g, span in tasks]
+        return call.task(task)
 
 
 def _runs(sizes: list, work: int) -> list:
