@@ -577,6 +577,43 @@ def format_rows(tmp: str, source: str, fps: float, repeat: int = 1, rows=None) -
     return best
 
 
+TEXT_FRAMES = 100  # the text rows' frames: 1,000 of the many-primitive asset would be 3 GB of OBJ
+TEXT_ROWS = [("obj", "out", ["--format", "obj"]), ("usda", "out.usda", [])]
+
+
+def text_rows(tmp: str, source: str, fps: float, repeat: int = 1, frames: int = TEXT_FRAMES) -> dict:
+    """The text formats on the first ``frames`` frames of ``source``: each one's throughput (its
+    output's MB over its wall time, start-up included) beside the fastest formatting of the same
+    float32 values (positions and normals, 9 significant digits as OBJ prints them) that numpy
+    offers here, timed on a sample of them."""
+    import gltfbake
+
+    end = (frames - 1) / fps
+    rows = format_rows(tmp, source, fps, repeat, rows=[(n, o, [*x, "--end", repr(end)]) for n, o, x in TEXT_ROWS])
+    for e in rows.values():
+        e["mb_per_s"] = e["output_mb"] / e["seconds"]
+    res = gltfbake.bake(gltfbake.load(source), fps=fps, end=end).result()
+    values = np.concatenate([a.ravel() for p in res.primitives.values() for a in (p.positions, p.normals)
+                             if a is not None])[:3_000_000]  # a sample: throughput is per byte
+    fastest = max((_numpy_text(tmp, values, how) for how in ("tofile", "savetxt")), key=lambda r: r["mb_per_s"])
+    return {"frames": frames, "rows": rows, "numpy": fastest}
+
+
+def _numpy_text(tmp: str, values: np.ndarray, how: str) -> dict:
+    """MB/s of numpy writing ``values`` as text with ``%.9g`` into a file, ``how`` it offers."""
+    path = os.path.join(tmp, "numpy-text.txt")
+    t0 = time.perf_counter()
+    if how == "tofile":
+        with open(path, "w", encoding="ascii") as fh:
+            values.tofile(fh, sep=" ", format="%.9g")
+    else:
+        np.savetxt(path, values.reshape(-1, 3), fmt="%.9g")
+    seconds = time.perf_counter() - t0
+    size = os.path.getsize(path)
+    os.unlink(path)
+    return {"how": how, "mb_per_s": size / 1e6 / seconds, "mb": size / 1e6}
+
+
 def many_primitive_rows(tmp: str, fps: float, repeat: int = 1, size: Mapping[str, Any] = MANY_PRIMITIVES) -> dict:
     """:data:`FORMAT_ROWS` on :func:`gltfbake.samples.many_primitives` (60 primitives of 100 to
     2,000 vertices, one 60-joint skin, 1,000 frames): where per-primitive costs show."""
@@ -592,7 +629,8 @@ def many_primitive_rows(tmp: str, fps: float, repeat: int = 1, size: Mapping[str
     prims = sum(len(asset.gltf.meshes[i.mesh].primitives or []) for i in asset.instances())
     times = fps_times(asset.clip(0).end, fps)
     return {"asset": {**size, "primitives": prims, "total_vertices": vertices, "frames": len(times)},
-            "rows": format_rows(tmp, path, fps, repeat), "streamed": streamed_skinning(asset, times, max(3, repeat))}
+            "rows": format_rows(tmp, path, fps, repeat), "streamed": streamed_skinning(asset, times, max(3, repeat)),
+            "text": text_rows(tmp, path, fps, repeat, min(TEXT_FRAMES, len(times)))}
 
 
 def streamed_skinning(asset, times, repeat: int) -> dict:
@@ -657,6 +695,19 @@ def only_many_primitives(fps: float, repeat: int = 1) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def text_table(t: Mapping[str, Any] | None) -> list:
+    """The text rows' lines: each format's MB/s beside numpy's fastest formatting."""
+    if not t:
+        return []
+    n = t["numpy"]
+    lines = [f"  text formats, the first {t['frames']} frames; numpy's fastest formatting of the same float32 values "
+             f"(%.9g, {n['how']}): {n['mb_per_s']:.1f} MB/s"]
+    for name, e in t["rows"].items():
+        lines.append(f"  {name:<13}{e['command']:<28}{e['seconds']:>9.2f} s {e['output_mb']:>8.0f} MB {e['mb_per_s']:>7.1f} MB/s"
+                     f" = {e['mb_per_s'] / n['mb_per_s']:.2f}x numpy's")
+    return lines
+
+
 def many_table(r: Mapping[str, Any], fps: float) -> list:
     """The lines of the many-primitive rows and BrainStem's, where ``r`` has them."""
     lines = []
@@ -666,6 +717,7 @@ def many_table(r: Mapping[str, Any], fps: float) -> list:
             f"many primitives (samples.many_primitives): {a['primitives']} primitives of {a['vertices'][0]} to "
             f"{a['vertices'][1]} vertices ({a['total_vertices']} in all), one {a['joints']}-joint skin, {a['frames']} "
             f"frames; `gltfbake bake many.glb --fps {fps:g}` and:", r["many_primitives"]["rows"])
+        lines += text_table(r["many_primitives"].get("text"))
         st = r["many_primitives"].get("streamed")
         if st:
             lines.append(f"  streamed bake in one process (no start-up, no writing), {len(st['lbs_seconds'])} runs of each "

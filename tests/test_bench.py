@@ -27,6 +27,7 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
                    "write bandwidth", "preview: one frame", "many primitives (samples.many_primitives): 5 primitives",
                    "compact replay / exact replay", "dual quaternions (NPZ, end to end) at",
                    "normals add", "to the streamed bake into reused buffers",
+                   "text formats, the first 11 frames; numpy's fastest formatting", "x numpy's",
                    "streamed bake in one process (no start-up, no writing), 3 runs of each"):
         assert figure in text, figure
     rows = r["many_primitives"]["rows"]
@@ -35,4 +36,7 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
         assert os.environ.get(key) == before.get(key)
     assert list(rows) == [name for name, _, _ in bench.FORMAT_ROWS]
     assert r["many_primitives"]["asset"]["frames"] == 11
+    text_rows = r["many_primitives"]["text"]
+    assert list(text_rows["rows"]) == ["obj", "usda"] and text_rows["numpy"]["mb_per_s"] > 0
+    assert all(e["output_mb"] > 0 and e["mb_per_s"] > 0 for e in text_rows["rows"].values())
     assert rows["npz"]["over_npz"] == 1.0 and all(e["output_mb"] > 0 and e["peak_rss_mb"] > 0 for e in rows.values())
