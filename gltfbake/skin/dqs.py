@@ -51,8 +51,8 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def decompose(mats: np.ndarray):
     """Per joint matrix [..., 4, 4]: (rotation quaternion [..., 4], dual part [..., 4], scale
-    and shear S [..., 4, 4] as an affine matrix without translation, its normal matrix
-    [..., 3, 3], and whether it reflects [...])."""
+    and shear S [..., 4, 4] as an affine matrix without translation, and whether it reflects
+    [...])."""
     a = np.asarray(mats[..., :3, :3], np.float64)
     # A matrix that overflowed has no decomposition (LAPACK's SVD fails on it): its joint gets
     # NaN, which the bake's finite check reports where a vertex follows that joint
@@ -73,7 +73,7 @@ def decompose(mats: np.ndarray):
     dual = 0.5 * _qmul(t, q)
     if broken.any():
         q[broken], dual[broken], s4[broken] = np.nan, np.nan, np.nan
-    return q, dual, s4, normal_matrices(s4), reflect
+    return q, dual, s4, reflect
 
 
 def reference_slots(weights: np.ndarray) -> np.ndarray:
@@ -250,23 +250,24 @@ class Decomposed:
     q: np.ndarray
     d: np.ndarray
     s4: np.ndarray
-    sn: np.ndarray
     reflect: np.ndarray
     scaled: bool
 
     @classmethod
     def of(cls, mats: np.ndarray) -> Decomposed:
-        q, d, s4, sn, reflect = decompose(mats)
+        q, d, s4, reflect = decompose(mats)
         # UsdSkel blends the scale parts only where some joint has one; otherwise every point is
         # taken as it is (morphed, here)
-        return cls(mats, q, d, s4, sn, reflect, bool(np.any(np.abs(s4 - np.eye(4)) > 1e-6)))
+        return cls(mats, q, d, s4, reflect, bool(np.any(np.abs(s4 - np.eye(4)) > 1e-6)))
 
     def linear_table(self, normals: bool, dtype, group: int) -> kernel.JointTable:
-        """The kernel's table for the linear first pass: the scale parts, or the identity where
-        there are none (morph targets alone)."""
-        s4 = self.s4 if self.scaled else np.broadcast_to(np.eye(4), self.s4.shape)
-        sn = (self.sn if self.scaled else np.broadcast_to(np.eye(3), self.sn.shape)) if normals else None
-        return kernel.JointTable(s4, sn, dtype, group)
+        """The kernel's table for the linear first pass: the scale parts (and their normal
+        matrices), or the identity where there are none (morph targets alone)."""
+        if not self.scaled:
+            eye4 = np.broadcast_to(np.eye(4), self.s4.shape)
+            return kernel.JointTable(eye4, np.broadcast_to(np.eye(3), self.s4.shape[:-2] + (3, 3)) if normals else None,
+                                     dtype, group)
+        return kernel.JointTable(self.s4, normal_matrices(self.s4) if normals else None, dtype, group)
 
 
 def skin_frames(plan, mats, coef, out_pos, out_nrm, threads=None,
