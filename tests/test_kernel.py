@@ -238,6 +238,60 @@ def test_the_c_epilogue_refuses_overlapping_or_misaligned_buffers():
     assert kernel.NATIVE.put(src, np.zeros((2, 4, 3), np.float32))
 
 
+def _dqs_groups_args(rows, pos=None):
+    """Arguments of the C epilogue's dqs_groups for one 4-vertex group of 2 joints over 2 frames."""
+    table = np.zeros((8, 2, 2), np.float32)
+    table[3] = 1.0  # identity rotations
+    idx = np.arange(4, dtype=np.intp)
+    rest = np.ones((3, 4), np.float32)
+    out = np.zeros((2, 4, 3), np.float32) if pos is None else pos
+    return table, np.asarray(rows, np.int64), np.full(8, 0.5, np.float32), idx, rest, None, out, None
+
+
+def test_the_dqs_epilogue_refuses_groups_past_its_arrays_without_overflowing():
+    """Rows whose sums wrap int64 (2**62 + 2**62) must be refused, not read past the arrays
+    (a segmentation fault before), and so must rows that alias the output they steer."""
+    from gltfbake.skin import kernel
+
+    if kernel.NATIVE is None:
+        pytest.skip("the optional C epilogue is not built here")
+    assert kernel.NATIVE.dqs_groups(*_dqs_groups_args([[0, 2, 0, 4, 0]]))
+    for row in ([0, 4, 2**62, 2**62, 0], [2**62, 2**62, 0, 2, 0], [0, 2, 0, 4, 2**62], [0, 2**62, 0, 4, 0],
+                [0, 2, 0, 5, 0], [1, 2, 0, 4, 0], [-1, 2, 0, 4, 0]):
+        with pytest.raises(ValueError, match="dqs_groups"):
+            kernel.NATIVE.dqs_groups(*_dqs_groups_args([row]))
+    shared = np.zeros(64, np.int64)
+    shared[:5] = [0, 2, 0, 4, 0]
+    args = list(_dqs_groups_args(shared[:5].reshape(1, 5), pos=shared[:12].view(np.float32).reshape(2, 4, 3)))
+    with pytest.raises(ValueError, match="dqs_groups"):
+        kernel.NATIVE.dqs_groups(*args)
+
+
+@pytest.mark.parametrize("kernel_path", ["C", "numpy"])
+def test_dqs_of_a_plan_without_normals_leaves_the_normals_buffer_alone(monkeypatch, kernel_path):
+    """As linear blend skinning does: a caller's normals buffer for a primitive that has none is
+    not written (the C path rotated what it held), and its contents do not count as output."""
+    from gltfbake.skin import dqs, kernel
+
+    if kernel_path == "C" and kernel.NATIVE is None:
+        pytest.skip("the optional C epilogue is not built here")
+    if kernel_path == "numpy":
+        monkeypatch.setattr(kernel, "NATIVE", None)
+    x = np.linspace(0, 2, 9)
+    points = np.stack([x, np.zeros_like(x), np.zeros_like(x)], 1)
+    joints = np.tile([0, 1, 0, 0], (9, 1))
+    weights = np.stack([1 - x / 2, x / 2, 0 * x, 0 * x], 1)
+    plan = kernel.SkinPlan(joints, weights, points, None)
+    mats = np.tile(np.eye(4), (3, 2, 1, 1))
+    mats[:, 1, :3, 3] = [0.0, 1.0, 0.0]
+    pos = np.zeros((3, 9, 3), np.float32)
+    nrm = np.full((3, 9, 3), np.nan, np.float32)
+    finite, fallback = dqs.skin_frames(plan, mats, None, pos, nrm)
+    assert finite and fallback == 0
+    assert np.isnan(nrm).all()
+    np.testing.assert_allclose(pos[..., 1], np.broadcast_to(x / 2, (3, 9)), atol=1e-6)  # translated by the weight
+
+
 @pytest.mark.parametrize("skinning", ["lbs", "dqs"])
 def test_a_reordered_bake_gives_every_vertex_the_bytes_it_had(rig, skinning):
     """Bake.reordered (compact replays bake in their regions' order): vertex i of the new bake

@@ -289,28 +289,33 @@ static int dq_groups_ok(const dq_groups_args *a) {
              && a->ix.itemsize == (Py_ssize_t)sizeof(Py_ssize_t) && is_float32(&a->pos) && a->pos.ndim == 3
              && a->pos.shape[0] == t->shape[1] && a->pos.shape[2] == 3;
     for (int i = 0; ok && i < 3; i++) ok = (t->strides[i] & 3) == 0 && (a->pos.strides[i] & 3) == 0;
-    ok = ok && aligned_apart(t, &a->pos) && aligned_apart(&a->w, &a->pos);
+    /* the groups' rows and idx are read again while the output is written: apart from it too */
+    ok = ok && aligned_apart(t, &a->pos) && aligned_apart(&a->w, &a->pos) && aligned_apart(g, &a->pos)
+         && aligned_apart(&a->ix, &a->pos);
     const Py_ssize_t Vt = ok ? a->ix.shape[0] : 0;
     if (ok && a->has_rp)
         ok = is_float32(&a->rp) && a->rp.ndim == 2 && a->rp.shape[0] == 3 && a->rp.shape[1] == Vt
              && aligned_apart(&a->rp, &a->pos);
     if (ok && a->has_n) {
         ok = is_float32(&a->nrm) && a->nrm.ndim == 3 && a->nrm.shape[0] == t->shape[1] && a->nrm.shape[2] == 3
-             && aligned_apart(t, &a->nrm) && aligned_apart(&a->w, &a->nrm) && aligned_apart(&a->pos, &a->nrm);
+             && aligned_apart(t, &a->nrm) && aligned_apart(&a->w, &a->nrm) && aligned_apart(&a->pos, &a->nrm)
+             && aligned_apart(g, &a->nrm) && aligned_apart(&a->ix, &a->nrm);
         for (int i = 0; ok && i < 3; i++) ok = (a->nrm.strides[i] & 3) == 0;
         if (ok && a->has_rp) ok = aligned_apart(&a->rp, &a->nrm);
         if (ok && a->has_rn)
             ok = is_float32(&a->rn) && a->rn.ndim == 2 && a->rn.shape[0] == 3 && a->rn.shape[1] == Vt
                  && aligned_apart(&a->rn, &a->nrm) && aligned_apart(&a->rn, &a->pos);
     }
-    ok = ok && (a->has_n || !a->has_rn);
+    /* normals from the rest pose come with rest points: rest points alone mean no normals here */
+    ok = ok && (a->has_n || !a->has_rn) && !(a->has_n && a->has_rp && !a->has_rn);
     const int64_t *G = ok ? (const int64_t *)g->buf : NULL;
     const Py_ssize_t *idx = (const Py_ssize_t *)a->ix.buf;
     const Py_ssize_t rows = ok ? a->pos.shape[1] : 0, nrows = ok && a->has_n ? a->nrm.shape[1] : 0;
     for (Py_ssize_t r = 0; ok && r < g->shape[0]; r++) {
         const int64_t col = G[5 * r], U = G[5 * r + 1], v0 = G[5 * r + 2], n = G[5 * r + 3], w0 = G[5 * r + 4];
-        ok = col >= 0 && U >= 1 && col + U <= t->shape[2] && v0 >= 0 && n >= 0 && v0 + n <= Vt && w0 >= 0
-             && U * n <= a->w.shape[0] - w0;
+        /* (each bound in a form that cannot overflow, whatever a caller's int64s) */
+        ok = col >= 0 && col <= t->shape[2] && U >= 1 && U <= t->shape[2] - col && v0 >= 0 && v0 <= Vt && n >= 0
+             && n <= Vt - v0 && w0 >= 0 && w0 <= a->w.shape[0] && (n == 0 || U <= (a->w.shape[0] - w0) / n);
         for (int64_t k = v0; ok && k < v0 + n; k++) {
             ok = idx[k] >= 0 && idx[k] < rows && (!a->has_n || idx[k] < nrows) && (k == v0 || idx[k] > idx[k - 1]);
         }

@@ -203,7 +203,9 @@ class _Call:
     def __init__(self, plan, table, out_pos, out_nrm, skinned_first: bool):
         self.groups = _groups(plan)
         self.table = table  # [8, F, columns]: the groups' signed dual quaternions (signed_table)
-        self.out_pos, self.out_nrm, self.skinned_first = out_pos, out_nrm, skinned_first
+        # a plan without normals leaves out_nrm alone, as the linear kernel does
+        self.out_pos, self.out_nrm = out_pos, out_nrm if plan.has_normals else None
+        self.skinned_first = skinned_first
         self.rest_p, self.rest_n = plan.points[:, :3], plan.normals
         self.native = kernel.native_epilogue(np.float32) and hasattr(kernel.NATIVE, "dqs_groups")
 
@@ -322,10 +324,10 @@ def skin_batch(jobs, threads=None, group: int = kernel.GROUP_FRAMES) -> list:
         finite[i] = finite[i] and ok
     out = []
     for i, (plan, dec, coef, out_pos, out_nrm) in enumerate(jobs):
-        fallback = 0
+        fallback, ok = 0, True
         if dec.reflect.any():
-            fallback = _reflections_by_lbs(plan, dec.mats, coef, dec.reflect, out_pos, out_nrm, threads, group)
-        out.append((finite[i], fallback))
+            fallback, ok = _reflections_by_lbs(plan, dec.mats, coef, dec.reflect, out_pos, out_nrm, threads, group)
+        out.append((finite[i] and ok, fallback))
     return out
 
 
@@ -365,16 +367,19 @@ def _signed_tables(jobs) -> list:
     return tables
 
 
-def _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group) -> int:
-    """Where a vertex's joint reflects at a frame, that vertex-frame is linear blend skinned."""
+def _reflections_by_lbs(plan, mats, coef, reflect, out_pos, out_nrm, threads, group) -> tuple[int, bool]:
+    """Where a vertex's joint reflects at a frame, that vertex-frame is linear blend skinned.
+    Returns (vertex-frames so skinned, whether what they got is all finite)."""
     touched = np.any(reflect[:, plan.joints] & (np.asarray(plan.weights)[None] > 0), axis=2)  # [F, V]
     if not touched.any():
-        return 0
+        return 0, True
     pos = np.empty_like(out_pos)
-    nrm = None if out_nrm is None else np.empty_like(out_nrm)
+    nrm = None if out_nrm is None or not plan.has_normals else np.empty_like(out_nrm)
     kernel.skin_frames(plan, mats, None if nrm is None else normal_matrices(mats), coef, pos, nrm,
                        threads=threads, group=group)
     out_pos[touched] = pos[touched]
+    finite = bool(np.isfinite(out_pos[touched]).all())
     if nrm is not None:
         out_nrm[touched] = nrm[touched]
-    return int(touched.sum())
+        finite = finite and bool(np.isfinite(out_nrm[touched]).all())
+    return int(touched.sum()), finite
