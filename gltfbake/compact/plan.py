@@ -621,11 +621,17 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     if tree is not None and n > 1:
         root = regions.pruned(tree[1], _depth(n))
         if root.children:
-            # the leaves are the tasks (a task's own work cannot queue on the pool it runs on)
-            regions.grams(root, lambda node: deltas(node.start, node.stop).gram(), run)
+            # the leaves are the tasks (a task's own work cannot queue on the pool it runs on),
+            # each into a matrix of this thread's kept for the next primitive's leaves
+            scratch = scratch or Scratch()
+            into = {id(leaf): scratch.take(f"gram {i}", (n, n), np.float64) for i, leaf in enumerate(regions.leaves(root))}
+            step = regions.stride(n)
+            regions.grams(root, lambda node: deltas(node.start, node.stop).gram(out=into[id(node)], scratch=scratch),
+                          run, step)
             per = (vertex_bytes("int16", False) + (vertex_bytes("int8", False) if nrm is not None else 0),
                    vertex_bytes("int16", True) + (vertex_bytes("int8", True) if nrm is not None else 0))
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
+            regions.summed(chosen, run, step)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
             del root, chosen  # the other regions' Grams: their memory is reused warm by what follows
     order = None if tree is None else tree[0]

@@ -9,9 +9,10 @@ of them).  More regions mean fewer stored vertex-components but more targets, an
 keep every target dense (three.js keeps each as a texture layer and a shader uniform) pay for
 targets, so the total is capped (MAX_TARGETS).
 
-The choice is made from estimates: the eigenvalues of each region's Gram matrix (one float64
-pass over the deltas for the leaves, summed up the tree; at most ESTIMATE_FRAMES of its frames,
-evenly strided, as the eigenvalues cost the cube of their count) give its RMS residual for every K, and
+The choice is made from estimates: the eigenvalues of each region's Gram matrix at at most
+ESTIMATE_FRAMES of its frames, evenly strided, as the eigenvalues cost the cube of their count
+(one float64 pass over the deltas for the leaves' whole Grams, their strided parts summed up the
+tree; an inner region's whole Gram is summed only if it is chosen) give its RMS residual for every K, and
 the K whose RMS is KAPPA times below the budget estimates the K meeting the budget at every
 vertex (the largest vertex distance runs 5 to 15 times the RMS on the assets measured).  The
 estimate only chooses the regions; their K are then searched and measured exactly.
@@ -37,7 +38,8 @@ class Region:
     start: int
     stop: int
     children: tuple = ()
-    gram: np.ndarray | None = field(default=None, repr=False)
+    gram: np.ndarray | None = field(default=None, repr=False)  # [n, n]: the leaves', then the chosen regions'
+    sample: np.ndarray | None = field(default=None, repr=False)  # the Gram at the estimates' frames (stride)
     k: int = 0  # estimated K
     cost: float = 0.0  # estimated bytes
 
@@ -76,29 +78,63 @@ def _inline(fn, items) -> list:
     return [fn(i) for i in items]
 
 
-def grams(root: Region, gram_of, run=None) -> None:
-    """Each region's Gram matrix [n, n] float64 of its deltas: the leaves' from the data
-    (``gram_of(region)``; ``run(fn, leaves)`` maps over them, e.g. on threads), the others as
-    sums of their children's (column order does not change a Gram matrix)."""
-    leaves: list = []
+def stride(frames: int) -> int:
+    """Every how many frames the estimates read (at most ESTIMATE_FRAMES of ``frames``)."""
+    return -(-frames // ESTIMATE_FRAMES)
 
-    def collect(node: Region) -> None:
-        for c in node.children:
-            collect(c)
-        if not node.children:
-            leaves.append(node)
 
-    collect(root)
-    for node, g in zip(leaves, (run or _inline)(gram_of, leaves)):
+def leaves(node: Region) -> list:
+    """The leaves under ``node``, left to right."""
+    return [node] if not node.children else [leaf for c in node.children for leaf in leaves(c)]
+
+
+def grams(root: Region, gram_of, run=None, step: int = 1) -> None:
+    """Each leaf's Gram matrix [n, n] float64 of its deltas (``gram_of(region)``; ``run(fn,
+    leaves)`` maps over them, e.g. on threads), and every region's ``sample``, its Gram matrix at
+    every ``step``-th frame: the leaves' strided, the others' sums of their children's (column
+    order does not change a Gram matrix).  The whole Grams of the inner regions are made only
+    for those chosen (:func:`summed`); at a step of 1 the samples are they."""
+    todo = leaves(root)
+    for node, g in zip(todo, (run or _inline)(gram_of, todo)):
         node.gram = g
 
     def fill(node: Region) -> np.ndarray:
         if node.children:
-            node.gram = fill(node.children[0]) + fill(node.children[1])
-        assert node.gram is not None
-        return node.gram
+            node.sample = fill(node.children[0]) + fill(node.children[1])
+        else:
+            assert node.gram is not None
+            node.sample = node.gram[::step, ::step]
+        return node.sample
 
     fill(root)
+
+
+BAND = 128  # rows of a Gram matrix per task of :func:`summed`
+
+
+def summed(chosen: list, run=None, step: int = 1) -> None:
+    """The whole Gram matrix of each chosen region (after :func:`grams`): a leaf has it; an
+    inner region's is its leaves' added as the tree adds them (the same sums, so the same bits,
+    as summing up the whole tree), in place in its first leaf's matrix (their leaves are no
+    other region's), a band of rows per task of ``run``.  At a step of 1 it is the sample."""
+    inner = [node for node in chosen if node.children]
+    if step == 1:
+        for node in inner:
+            node.gram = node.sample
+        return
+
+    def add(node: Region, rows: slice) -> np.ndarray:
+        if not node.children:
+            assert node.gram is not None
+            return node.gram[rows]
+        band = add(node.children[0], rows)
+        band += add(node.children[1], rows)
+        return band
+
+    tasks = [(node, slice(r, r + BAND)) for node in inner for r in range(0, len(leaves(node)[0].gram), BAND)]
+    (run or _inline)(lambda task: add(*task), tasks)
+    for node in inner:
+        node.gram = leaves(node)[0].gram
 
 
 def residual_rms(eigenvalues: np.ndarray, groups: int) -> np.ndarray:
@@ -122,16 +158,15 @@ def choose(root: Region, budget: float, frames: int, sizes: tuple, max_targets: 
     saves bytes and the estimated targets stay within ``max_targets``.  ``sizes``: bytes per
     vertex of a target stored dense (the whole primitive), stored sparse, and of a sparse
     index; ``run(fn, nodes)`` maps over the nodes (e.g. on threads).  Only the regions a cut
-    could make are estimated, each from the eigenvalues of its Gram matrix at every
-    ``-(-frames // ESTIMATE_FRAMES)``-th frame (the Gram matrix of those frames' deltas, an
+    could make are estimated, each from the eigenvalues of its ``sample`` (:func:`grams`: its
+    Gram matrix at every :func:`stride`-th frame, those frames' deltas' Gram matrix, an
     eigenvalue problem of at most ESTIMATE_FRAMES: a whole one costs the cube of its size)."""
     dense, sparse, index = sizes
     done: set = set()
-    step = -(-frames // ESTIMATE_FRAMES)
 
     def estimate(nodes: list) -> None:
         todo = [n for n in nodes if id(n) not in done]
-        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.gram[::step, ::step]), todo)):
+        for node, ev in zip(todo, (run or _inline)(lambda node: np.linalg.eigvalsh(node.sample), todo)):
             whole = node is root
             _estimate(node, ev, budget, frames, dense if whole else sparse, 0.0 if whole else index, len(ev))
             done.add(id(node))

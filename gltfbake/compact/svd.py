@@ -119,14 +119,18 @@ class Deltas:
         """x[:, c0:c1] (every kept frame), in ``out`` if given."""
         return self.tile(0, self.shape[0], c0, c1, out)
 
-    def gram(self, run=None) -> np.ndarray:
+    def gram(self, run=None, out: np.ndarray | None = None, scratch: Scratch | None = None) -> np.ndarray:
         """x @ x.T [n, n], summed in float64, a tile of columns per task of ``run`` (the partial
         sums are added in one order).  The positions' products are float64: the tail
         eigenvalues that decide K can be 1e-7 of the largest, below float32's rounding of
         their sums.  The normals' are float32: scaled, their deltas are at most
         2 / NORMAL_FIT = 40 budgets long whatever the tolerance, so their rounding is far below
-        any eigenvalue a budget's residual leaves (and float32 products are twice as fast)."""
+        any eigenvalue a budget's residual leaves (and float32 products are twice as fast).
+        ``out`` (float64 [n, n]): made there, the tiles one after another in this thread, each
+        product in ``scratch``'s buffers (the same sums: no new pages for any of them)."""
         half = 3 * self.nr
+        if out is not None:
+            return self._gram_into(out, scratch or Scratch())
 
         def part(span) -> np.ndarray:
             t = self.columns(*span)
@@ -144,6 +148,26 @@ class Deltas:
         g += 0.0
         for p in parts[1:]:
             g += p
+        return g
+
+    def _gram_into(self, g: np.ndarray, scratch: Scratch) -> np.ndarray:
+        """:meth:`gram` into ``g``, the tiles and products in ``scratch``."""
+        n, half = self.shape[0], 3 * self.nr
+        g[...] = 0.0
+        for i, (c0, c1) in enumerate(self.spans(TILE[1])):
+            t = self.columns(c0, c1, out=scratch.take("gram x", (n, c1 - c0)))
+            if c0 < half:  # (the positions' products in float64)
+                t64 = scratch.take("gram x64", t.shape, np.float64)
+                np.copyto(t64, t)
+                t = t64
+            p = g if i == 0 and t.dtype == np.float64 else scratch.take("gram " + t.dtype.name, (n, n), t.dtype)
+            np.matmul(t, t.T, out=p)
+            if i == 0:  # (as in gram: the first part, + 0.0)
+                if p is not g:
+                    np.copyto(g, p)
+                g += 0.0
+            else:
+                g += p
         return g
 
 
