@@ -68,7 +68,7 @@ import numpy as np
 
 from ..gltf.builder import sparse_index_type
 from ..errors import ParameterError, warn
-from ..skin.kernel import one_blas_thread
+from ..skin.kernel import default_threads, one_blas_thread
 from . import regions
 from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_bytes
 from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
@@ -336,7 +336,9 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     data, spans, trees = _gather(bakes, normals, arrange)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     with one_blas_thread():
-        best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(bakes[0][1].threads)).best(frame_shares)
+        threads = bakes[0][1].threads
+        best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(threads),
+                       default_threads() if threads is None else threads).best(frame_shares)
     if k_fixed is not None and best.max_error > tolerance:  # a fixed K is the caller's choice: kept, and said
         warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best.max_error:.3g} of "
              f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
@@ -346,12 +348,13 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
 class _Search:
     """The plan's search over budget splits (see :func:`plan`): the gathered frames ``data``
     ({key: (positions [F, V, 3], normals or None)}), their clips' ``spans`` and ``times``, the
-    region ``trees`` ({key: (order, root)}), and the runner and scratch buffers every pass
-    shares."""
+    region ``trees`` ({key: (order, root)}), and the runner (of ``threads``) and scratch buffers
+    every pass shares."""
 
-    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run):
+    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run,
+                 threads: int = 1):
         self.data, self.spans, self.trees, self.times = data, spans, trees, times
-        self.tolerance, self.basis, self.k_fixed, self.run = tolerance, basis, k_fixed, run
+        self.tolerance, self.basis, self.k_fixed, self.run, self.threads = tolerance, basis, k_fixed, run, threads
         self.diag = _diagonals(data)
         self.scratch = Scratch()
         with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
@@ -407,12 +410,34 @@ class _Search:
     def all_bases(self, kept, f2: float, verify: bool, build=None, accept=None) -> dict:
         """{key: :func:`_bases` of each primitive (None for ``--basis frames``)};
         ``build(key, order, region, run)``: each region built as soon as its basis is found
-        (``accept``: see :func:`_bases`)."""
-        return {key: None if self.basis == "frames" else
-                _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key], self.diag[key],
-                       self.trees.get(key), self.run, self.scratch, verify,
-                       None if build is None else functools.partial(build, key), accept)
-                for key, (pos, nrm) in self.data.items()}
+        (``accept``: see :func:`_bases`).  A primitive of more than its share of the work runs
+        alone, its regions or tiles the pool's tasks; the others are a task each, the largest
+        first, so that one primitive's serial steps (eigenvectors, watch lists, a single
+        region's) run beside another's (every product's bytes are one thread's either way)."""
+        if self.basis == "frames":
+            return {key: None for key in self.data}
+
+        def one(key, run) -> PrimitiveBases:
+            pos, nrm = self.data[key]
+            return _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key],
+                          self.diag[key], self.trees.get(key), run, self.scratch, verify,
+                          None if build is None else functools.partial(build, key), accept)
+
+        alone, shared = self.schedule()
+        got = {key: one(key, self.run) for key in alone}
+        got.update(zip(shared, self.run(lambda key: one(key, runner(1)), shared)))
+        return {key: got[key] for key in self.data}
+
+    def schedule(self) -> tuple[list, list]:
+        """(the primitives searched alone, in turn; those searched a primitive per task, the
+        largest first): alone while the largest left has more than 1 / threads of the vertices
+        left (it would otherwise keep one thread busy after the others finish)."""
+        left = sorted(self.data, key=lambda key: -self.data[key][0].shape[1])  # (stable: ties in file order)
+        alone = []
+        while left and (self.threads <= 1 or len(left) == 1 or
+                        self.data[left[0]][0].shape[1] * self.threads > sum(self.data[k][0].shape[1] for k in left)):
+            alone.append(left.pop(0))
+        return alone, left
 
     def holds(self, result: CompactPlan, measured: bool) -> bool:
         """A build to write: within D, and, its Ks unmeasured, its normals within the bound a
