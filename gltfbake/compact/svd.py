@@ -115,6 +115,21 @@ class Deltas:
             out = np.where(cols >= half, t, out)
         return out
 
+    def picked(self, cols: np.ndarray) -> np.ndarray:
+        """x[:, cols] (every kept frame; ``cols`` [c]), float32: :meth:`at`'s values, gathered
+        along the columns of each frame (kept frames that are a run: no index per element)."""
+        if not isinstance(self.rows, slice):
+            return self.at(np.arange(self.shape[0])[:, None], cols[None])
+        half = 3 * self.nr
+        pc = np.minimum(cols, half - 1)
+        out = np.subtract(self.pos[self.rows][:, pc], self.base[pc])
+        if self.nrm is not None and self.n0 is not None:
+            nc = np.maximum(cols - half, 0)
+            t = np.subtract(self.nrm[self.rows][:, nc], self.n0[nc])
+            t *= self.scale
+            out = np.where(cols >= half, t, out)
+        return out
+
     def columns(self, c0: int, c1: int, out: np.ndarray | None = None) -> np.ndarray:
         """x[:, c0:c1] (every kept frame), in ``out`` if given."""
         return self.tile(0, self.shape[0], c0, c1, out)
@@ -351,7 +366,7 @@ class Residuals:
         self.w_c = self.c[f]  # [N, rank]
         # every row at the watched columns, made from the data there (a lower bound for any K,
         # whatever rows vt holds yet)
-        self.w_vt = self._vectors(slice(None), self.x.at(np.arange(self.x.shape[0])[:, None], cols[None])).reshape(
+        self.w_vt = self._vectors(slice(None), self.x.picked(cols)).reshape(
             self.rank, len(flat), 3).astype(np.float64)
 
     def _watched_error(self, k: int) -> float:
