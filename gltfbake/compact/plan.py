@@ -66,7 +66,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..gltf.builder import sparse_index_type
+from ..gltf.builder import column_bounds, sparse_index_type
 from ..errors import ParameterError, warn
 from ..skin.kernel import default_threads, one_blas_thread
 from . import regions
@@ -98,6 +98,11 @@ class RegionTargets:
     normal_encodings : list of str
         The normal targets' encodings ("int8", "int16", "float", or "empty" for a None
         target); empty when the primitive has no normals.
+    bounds : list of (list, list), or None
+        The accessors' per-component (min, max) of each target, position targets first, then
+        each normal target's (None for an empty one), as the file lists them (a sparse
+        target's unlisted zeros included); made with the targets, on the plan's threads.
+        None: the writer computes them.
     """
 
     indices: np.ndarray | None
@@ -106,6 +111,7 @@ class RegionTargets:
     encodings: list
     normal_targets: list | None
     normal_encodings: list
+    bounds: list | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -766,10 +772,27 @@ def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
                                                      else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
                          scratch)
         part = RegionTargets(None if n_r == v else ids[perm], n_r, stored, names,
-                             None if nrm is None else (nstored or []), nnames or [])
+                             None if nrm is None else (nstored or []), nnames or [],
+                             _bounds(stored + list(nstored or []), n_r < v))
         return BuiltRegion(part, w, e, ne)
 
     return region
+
+
+def _bounds(targets: list, sparse: bool) -> list:
+    """Each target's accessor (min, max) lists (None for an empty one); a sparse target's
+    include the zeros it does not list."""
+    out: list = []
+    for t in targets:
+        if t is None:
+            out.append(None)
+            continue
+        lo, hi = column_bounds(t)
+        if sparse:
+            zero = 0 if t.dtype.kind in "iu" else 0.0
+            lo, hi = [min(x, zero) for x in lo], [max(x, zero) for x in hi]
+        out.append((lo, hi))
+    return out
 
 
 def _assemble(data, kept, times, spans, orders: dict, built: dict) -> CompactPlan:

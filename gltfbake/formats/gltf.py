@@ -380,16 +380,19 @@ def _region_targets(b: GltfBuilder, region: RegionTargets, vertices: int, target
     idx = region.indices
     shared = b.sparse_indices(idx, vertices) if idx is not None and region.targets else None
 
-    def accessor(t, enc, minmax):
+    bounds = region.bounds or [None] * (len(region.targets) + len(region.normal_targets or []))
+
+    def accessor(t, enc, minmax, lohi):
         if shared is None:
-            return b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=minmax)
-        return b.sparse_accessor(vertices, shared, t, normalized=enc != "float")
+            return b.accessor(t, normalized=enc != "float", target=ARRAY_BUFFER, minmax=minmax,
+                              bounds=lohi if minmax else None)
+        return b.sparse_accessor(vertices, shared, t, normalized=enc != "float", bounds=lohi)
 
     for k, t in enumerate(region.targets):
         enc = region.encodings[k]
         quantised |= enc != "float"
         counts[enc] = counts.get(enc, 0) + 1
-        target = {"POSITION": accessor(t, enc, True)}
+        target = {"POSITION": accessor(t, enc, True, bounds[k])}
         if region.normal_targets is not None:
             nt = region.normal_targets[k]
             nenc = region.normal_encodings[k]
@@ -398,7 +401,7 @@ def _region_targets(b: GltfBuilder, region: RegionTargets, vertices: int, target
                 b.gltf["accessors"].append({"componentType": FLOAT, "count": int(vertices), "type": "VEC3"})
                 target["NORMAL"] = len(b.gltf["accessors"]) - 1
             else:
-                target["NORMAL"] = accessor(nt, nenc, False)
+                target["NORMAL"] = accessor(nt, nenc, False, bounds[len(region.targets) + k])
         targets.append(target)
     return quantised
 
