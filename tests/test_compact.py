@@ -580,3 +580,100 @@ def test_a_fixed_basis_that_misses_the_tolerance_warns_with_the_error_three_js_p
     assert measured > 1e-4 and warned == pytest.approx(measured, rel=0.02), (warned, measured)
     r = invoke("bake", ARM_GLB, "-o", tmp_path / "auto.glb", "-a", "bend", "--tolerance", "1e-4")
     assert r.exit_code == 0 and "warning" not in r.stderr, r.stderr
+
+
+def test_the_region_trees_grams_are_their_deltas_grams_and_the_sums_of_their_leaves():
+    """The leaves' Grams (made into kept buffers, their products in scratch) are what
+    Deltas.gram makes; every region's sample is its Gram at the estimates' frames; a chosen
+    inner region's whole Gram, summed in place a band of rows at a time, is bit for bit its
+    leaves' sums up the tree, and numpy's x @ x.T of its deltas (BLAS at one thread, as the
+    plan runs it: the same products, the same bits)."""
+    from gltfbake.compact import regions
+    from gltfbake.compact.svd import Deltas, Scratch
+    from gltfbake.skin.kernel import one_blas_thread
+
+    frames = 450  # more than ESTIMATE_FRAMES: the samples are strided
+    pos, nrm = _low_rank_motion(np.random.default_rng(5), frames=frames, vertices=260)
+    kept = list(range(frames))
+    order, tree = regions.tree(pos[0].astype(np.float64), min_size=32, max_depth=2)
+    pos, nrm = pos[:, order], nrm[:, order]
+    step = regions.stride(frames)
+    assert step == 2
+    scratch = Scratch()
+    root = regions.pruned(tree, 2)
+    leaves = regions.leaves(root)
+    assert len(leaves) == 4 and [leaf.start for leaf in leaves] == sorted(leaf.start for leaf in leaves)
+    into = {id(leaf): scratch.take(f"gram {i}", (frames, frames), np.float64) for i, leaf in enumerate(leaves)}
+    with one_blas_thread():
+        fresh = {id(leaf): Deltas(pos, nrm, kept, leaf.start, leaf.stop, 3.0).gram() for leaf in leaves}
+        regions.grams(root, lambda n: Deltas(pos, nrm, kept, n.start, n.stop, 3.0).gram(out=into[id(n)],
+                                                                                          scratch=scratch), None, step)
+    for leaf in leaves:
+        assert leaf.gram.tobytes() == fresh[id(leaf)].tobytes()
+    a, b = root.children
+    want_a = fresh[id(leaves[0])] + fresh[id(leaves[1])]
+    want_root = want_a + (fresh[id(leaves[2])] + fresh[id(leaves[3])])
+    assert root.sample.tobytes() == np.ascontiguousarray(want_root[::2, ::2]).tobytes()
+    assert a.sample.tobytes() == np.ascontiguousarray(want_a[::2, ::2]).tobytes()
+    regions.summed([root], None, step)
+    assert root.gram.tobytes() == want_root.tobytes()
+    x = Deltas(pos, nrm, kept, 0, 260, 3.0)
+    xs = np.concatenate([x.tile(0, frames, 0, 780), x.tile(0, frames, 780, 1560)], 1).astype(np.float64)
+    np.testing.assert_allclose(root.gram, xs @ xs.T, rtol=0, atol=1e-6 * np.abs(root.gram).max())  # (float32 normals)
+
+
+def test_a_watch_lists_columns_are_the_deltas_there():
+    """Deltas.picked (every kept frame at some columns, both halves) against the deltas built in
+    one numpy expression, for kept frames that are a run and that are not."""
+    from gltfbake.compact.svd import Deltas
+
+    pos, nrm = _low_rank_motion(np.random.default_rng(6))
+    a, b, scale = 20, 270, 7.5
+    cols = np.array([749, 0, 1499, 5, 750, 2, 1000])
+    for kept in ([0, 3, 4, 9, 17, 39], list(range(4, 30))):
+        want = np.concatenate([(pos[kept, a:b] - pos[kept[0], a:b]).reshape(len(kept), -1),
+                               ((nrm[kept, a:b] - nrm[kept[0], a:b]) * np.float32(scale)).reshape(len(kept), -1)], 1)
+        got = Deltas(pos, nrm, kept, a, b, scale).picked(cols)
+        assert got.dtype == np.float32 and got.tobytes() == np.ascontiguousarray(want[:, cols]).tobytes()
+        pos_only = Deltas(pos, None, kept, a, b, scale).picked(cols[cols < 750])
+        assert pos_only.tobytes() == np.ascontiguousarray(want[:, cols[cols < 750]]).tobytes()
+
+
+def test_primitives_are_searched_a_primitive_per_task_unless_one_is_most_of_the_work():
+    """The plan's schedule: a primitive with more than 1 / threads of the vertices left runs
+    alone (its regions or tiles the pool's tasks), the rest a primitive per task, largest
+    first; one thread runs them all alone, in turn."""
+    from gltfbake.compact import plan as compact
+    from gltfbake.compact.svd import runner
+
+    def schedule(sizes, threads):
+        data = {f"p{i}": (np.zeros((2, v, 3), np.float32), None) for i, v in enumerate(sizes)}
+        return compact._Search(data, [(0, 2)], {}, np.arange(2.0), 1e-3, "auto", None, runner(threads),
+                               threads).schedule()
+
+    assert schedule([100, 5000, 300, 300], 2) == (["p1"], ["p2", "p3", "p0"])
+    assert schedule([100, 400, 300, 300], 2) == ([], ["p1", "p2", "p3", "p0"])
+    assert schedule([100, 400, 300], 1) == (["p1", "p2", "p0"], [])
+    assert schedule([700], 2) == (["p0"], [])
+
+
+def test_many_primitives_compact_bytes_do_not_depend_on_the_thread_count(tmp_path):
+    """Primitives searched a task each, more frames than the estimates read (strided samples,
+    inner regions' Grams summed in place): one, two and three threads write the same file,
+    within the tolerance of the NPZ bake (gltfbake compare), its accessors' bounds those of the
+    values stored."""
+    from gltfbake.samples import many_primitives
+
+    src = tmp_path / "many.glb"
+    many_primitives(primitives=6, joints=8, vertices=(60, 500), duration=14.0, keys=8).save(src)
+    out = {}
+    for threads in ("1", "2", "3"):
+        out[threads] = tmp_path / f"t{threads}.glb"
+        r = cli("bake", src, "-o", out[threads], "--fps", "30", "--tolerance", "1e-4", "-q",
+                env={"GLTFBAKE_THREADS": threads})
+        assert r.returncode == 0, r.stderr
+    assert out["1"].read_bytes() == out["2"].read_bytes() == out["3"].read_bytes()
+    assert cli("bake", src, "-o", tmp_path / "ref.npz", "--fps", "30", "-q").returncode == 0
+    r = cli("compare", tmp_path / "ref.npz", out["2"], "--tolerance", "1e-4")
+    assert r.returncode == 0, r.stdout + r.stderr
+    validate(out["2"])
