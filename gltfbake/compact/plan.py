@@ -47,15 +47,19 @@ search, :mod:`.quantise` how targets are stored.  :func:`plan` returns a :class:
 
 Work: the bake is skinned straight into the regions' vertex order (``Bake.reordered``); every
 pass over a region is a set of tiles (all or 256 of its frames x 512 vertices) that make their
-deltas from the bake, multiply and measure in cache.  A primitive of several regions has them
-searched (and built) a region per task on the kernel's thread pool, the most work first, so that
-one region's serial steps run beside another's products; a single region's tiles are the tasks.
-BLAS is held to one thread, so the bytes do not depend on the thread count or on which thread
-ran a region.  Memory: the whole bake, per-thread scratch buffers, and the stored targets.  With
-one candidate (one kept-frame set: nothing to estimate between) each region is built as soon as
-its basis is found, its singular vectors in its thread's scratch buffer that the thread's next
-region reuses; several candidates keep every region's vectors until their estimates are
-compared.  A residual is kept only by a measured search (two reused scratch buffers), which an
+deltas from the bake, multiply and measure in cache.  The primitives are searched (and built)
+a primitive per task on the kernel's thread pool, the largest first, so that one primitive's
+serial steps (its eigenvectors, watch lists, rounding) run beside another's products; a
+primitive of more than its share of the vertices runs alone, its regions the tasks (the most
+work first), or a single region's tiles.  BLAS is held to one thread, so the bytes do not
+depend on the thread count or on which thread ran a primitive or region.  Memory: the whole
+bake, per-thread scratch buffers (a region tree's leaf Grams among them: an inner region's is
+summed, in place, only where it is chosen, and the estimates read strided samples), and the
+stored targets.  With one candidate (one kept-frame set: nothing to estimate between) each
+region is built as soon as its basis is found, its singular vectors in its thread's scratch
+buffer that the thread's next region reuses; several candidates keep every region's vectors
+until their estimates are compared.  A residual is kept only by a measured search (two reused
+scratch buffers), which an
 unmeasured one falls back to.
 """
 from __future__ import annotations
@@ -493,11 +497,11 @@ class _Search:
         result: CompactPlan | None = None
         for mode in self.modes:
             result = _build(self.data, self.diag, self.times, self.spans, kept, d3, mode, bases, self.run,
-                            self.scratch)
+                            self.scratch, self.schedule())
             if unmeasured and not self.holds(result, False):
                 bases, unmeasured = self.all_bases(kept, f2, verify=True), False
                 result = _build(self.data, self.diag, self.times, self.spans, kept, d3, mode, bases, self.run,
-                                self.scratch)
+                                self.scratch, self.schedule())
             if result.max_error <= self.tolerance:
                 break
         assert result is not None  # (modes is never empty)
@@ -708,21 +712,28 @@ def _region_bytes(vertices: int, of: int, names: list, normal_names: list) -> in
     return vertices * (per + (sparse_index_type(of).itemsize if sparse and names else 0))
 
 
-def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None) -> CompactPlan:
+def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None,
+           schedule: tuple | None = None) -> CompactPlan:
     """``mode``: (the rounding mode of :func:`choose`, whether positions and normals share
-    each target's scale).  Several regions are built at once, a region per task (one region:
-    its measurement's tiles are the tasks)."""
+    each target's scale).  ``schedule``: (the primitives built alone, those built a primitive per
+    task of ``run``), as :meth:`_Search.schedule` says (None: every one alone).  Alone, several
+    regions are built at once, a region per task (one region: its measurement's tiles are the
+    tasks)."""
     scratch = scratch or Scratch()
     run = run or runner(1)
     region = _builder(data, diag, times, spans, kept, d3, mode, scratch)
-    built, orders = {}, {}
-    for key, (pos, nrm) in data.items():
-        order = orders[key] = None if bases[key] is None else bases[key].order
+    orders = {key: None if bases[key] is None else bases[key].order for key in data}
+
+    def one(key, run) -> list:
+        pos, nrm = data[key]
         regions_ = _targets(pos, nrm, kept, key, bases)
         inner = run if len(regions_) == 1 else runner(1)
-        built[key] = (run if len(regions_) > 1 else runner(1))(
-            lambda task, key=key, order=order, inner=inner: region(key, order, task, inner), regions_)
-    return _assemble(data, kept, times, spans, orders, built)
+        return (run if len(regions_) > 1 else runner(1))(lambda task: region(key, orders[key], task, inner), regions_)
+
+    alone, shared = schedule if schedule is not None else (list(data), [])
+    built = {key: one(key, run) for key in alone}
+    built.update(zip(shared, run(lambda key: one(key, runner(1)), shared)))
+    return _assemble(data, kept, times, spans, orders, {key: built[key] for key in data})
 
 
 def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
