@@ -47,15 +47,19 @@ search, :mod:`.quantise` how targets are stored.  :func:`plan` returns a :class:
 
 Work: the bake is skinned straight into the regions' vertex order (``Bake.reordered``); every
 pass over a region is a set of tiles (all or 256 of its frames x 512 vertices) that make their
-deltas from the bake, multiply and measure in cache.  A primitive of several regions has them
-searched (and built) a region per task on the kernel's thread pool, the most work first, so that
-one region's serial steps run beside another's products; a single region's tiles are the tasks.
-BLAS is held to one thread, so the bytes do not depend on the thread count or on which thread
-ran a region.  Memory: the whole bake, per-thread scratch buffers, and the stored targets.  With
-one candidate (one kept-frame set: nothing to estimate between) each region is built as soon as
-its basis is found, its singular vectors in its thread's scratch buffer that the thread's next
-region reuses; several candidates keep every region's vectors until their estimates are
-compared.  A residual is kept only by a measured search (two reused scratch buffers), which an
+deltas from the bake, multiply and measure in cache.  The primitives are searched (and built)
+a primitive per task on the kernel's thread pool, the largest first, so that one primitive's
+serial steps (its eigenvectors, watch lists, rounding) run beside another's products; a
+primitive of more than its share of the vertices runs alone, its regions the tasks (the most
+work first), or a single region's tiles.  BLAS is held to one thread, so the bytes do not
+depend on the thread count or on which thread ran a primitive or region.  Memory: the whole
+bake, per-thread scratch buffers (a region tree's leaf Grams among them: an inner region's is
+summed, in place, only where it is chosen, and the estimates read strided samples), and the
+stored targets.  With one candidate (one kept-frame set: nothing to estimate between) each
+region is built as soon as its basis is found, its singular vectors in its thread's scratch
+buffer that the thread's next region reuses; several candidates keep every region's vectors
+until their estimates are compared.  A residual is kept only by a measured search (two reused
+scratch buffers), which an
 unmeasured one falls back to.
 """
 from __future__ import annotations
@@ -66,9 +70,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..gltf.builder import sparse_index_type
+from ..gltf.builder import column_bounds, sparse_index_type
 from ..errors import ParameterError, warn
-from ..skin.kernel import one_blas_thread
+from ..skin.kernel import default_threads, one_blas_thread
 from . import regions
 from .quantise import NORMAL_ROUND, choose, normal_store, peak, store, vertex_bytes
 from .svd import ONES, TILE, Deltas, Residuals, Scratch, length2, runner
@@ -98,6 +102,11 @@ class RegionTargets:
     normal_encodings : list of str
         The normal targets' encodings ("int8", "int16", "float", or "empty" for a None
         target); empty when the primitive has no normals.
+    bounds : list of (list, list), or None
+        The accessors' per-component (min, max) of each target, position targets first, then
+        each normal target's (None for an empty one), as the file lists them (a sparse
+        target's unlisted zeros included); made with the targets, on the plan's threads.
+        None: the writer computes them.
     """
 
     indices: np.ndarray | None
@@ -106,6 +115,7 @@ class RegionTargets:
     encodings: list
     normal_targets: list | None
     normal_encodings: list
+    bounds: list | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -336,7 +346,9 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     data, spans, trees = _gather(bakes, normals, arrange)
     times = np.concatenate([np.asarray(bk.times, np.float64) for _, bk in bakes])
     with one_blas_thread():
-        best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(bakes[0][1].threads)).best(frame_shares)
+        threads = bakes[0][1].threads
+        best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(threads),
+                       default_threads() if threads is None else threads).best(frame_shares)
     if k_fixed is not None and best.max_error > tolerance:  # a fixed K is the caller's choice: kept, and said
         warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best.max_error:.3g} of "
              f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
@@ -346,12 +358,13 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
 class _Search:
     """The plan's search over budget splits (see :func:`plan`): the gathered frames ``data``
     ({key: (positions [F, V, 3], normals or None)}), their clips' ``spans`` and ``times``, the
-    region ``trees`` ({key: (order, root)}), and the runner and scratch buffers every pass
-    shares."""
+    region ``trees`` ({key: (order, root)}), and the runner (of ``threads``) and scratch buffers
+    every pass shares."""
 
-    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run):
+    def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run,
+                 threads: int = 1):
         self.data, self.spans, self.trees, self.times = data, spans, trees, times
-        self.tolerance, self.basis, self.k_fixed, self.run = tolerance, basis, k_fixed, run
+        self.tolerance, self.basis, self.k_fixed, self.run, self.threads = tolerance, basis, k_fixed, run, threads
         self.diag = _diagonals(data)
         self.scratch = Scratch()
         with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
@@ -407,12 +420,34 @@ class _Search:
     def all_bases(self, kept, f2: float, verify: bool, build=None, accept=None) -> dict:
         """{key: :func:`_bases` of each primitive (None for ``--basis frames``)};
         ``build(key, order, region, run)``: each region built as soon as its basis is found
-        (``accept``: see :func:`_bases`)."""
-        return {key: None if self.basis == "frames" else
-                _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key], self.diag[key],
-                       self.trees.get(key), self.run, self.scratch, verify,
-                       None if build is None else functools.partial(build, key), accept)
-                for key, (pos, nrm) in self.data.items()}
+        (``accept``: see :func:`_bases`).  A primitive of more than its share of the work runs
+        alone, its regions or tiles the pool's tasks; the others are a task each, the largest
+        first, so that one primitive's serial steps (eigenvectors, watch lists, a single
+        region's) run beside another's (every product's bytes are one thread's either way)."""
+        if self.basis == "frames":
+            return {key: None for key in self.data}
+
+        def one(key, run) -> PrimitiveBases:
+            pos, nrm = self.data[key]
+            return _bases(pos, nrm, kept, self.basis, self.k_fixed, self.tolerance * f2 * self.diag[key],
+                          self.diag[key], self.trees.get(key), run, self.scratch, verify,
+                          None if build is None else functools.partial(build, key), accept)
+
+        alone, shared = self.schedule()
+        got = {key: one(key, self.run) for key in alone}
+        got.update(zip(shared, self.run(lambda key: one(key, runner(1)), shared)))
+        return {key: got[key] for key in self.data}
+
+    def schedule(self) -> tuple[list, list]:
+        """(the primitives searched alone, in turn; those searched a primitive per task, the
+        largest first): alone while the largest left has more than 1 / threads of the vertices
+        left (it would otherwise keep one thread busy after the others finish)."""
+        left = sorted(self.data, key=lambda key: -self.data[key][0].shape[1])  # (stable: ties in file order)
+        alone = []
+        while left and (self.threads <= 1 or len(left) == 1 or
+                        self.data[left[0]][0].shape[1] * self.threads > sum(self.data[k][0].shape[1] for k in left)):
+            alone.append(left.pop(0))
+        return alone, left
 
     def holds(self, result: CompactPlan, measured: bool) -> bool:
         """A build to write: within D, and, its Ks unmeasured, its normals within the bound a
@@ -462,11 +497,11 @@ class _Search:
         result: CompactPlan | None = None
         for mode in self.modes:
             result = _build(self.data, self.diag, self.times, self.spans, kept, d3, mode, bases, self.run,
-                            self.scratch)
+                            self.scratch, self.schedule())
             if unmeasured and not self.holds(result, False):
                 bases, unmeasured = self.all_bases(kept, f2, verify=True), False
                 result = _build(self.data, self.diag, self.times, self.spans, kept, d3, mode, bases, self.run,
-                                self.scratch)
+                                self.scratch, self.schedule())
             if result.max_error <= self.tolerance:
                 break
         assert result is not None  # (modes is never empty)
@@ -621,11 +656,17 @@ def _bases(pos, nrm, kept, basis, k_fixed, budget: float, diag: float, tree=None
     if tree is not None and n > 1:
         root = regions.pruned(tree[1], _depth(n))
         if root.children:
-            # the leaves are the tasks (a task's own work cannot queue on the pool it runs on)
-            regions.grams(root, lambda node: deltas(node.start, node.stop).gram(), run)
+            # the leaves are the tasks (a task's own work cannot queue on the pool it runs on),
+            # each into a matrix of this thread's kept for the next primitive's leaves
+            scratch = scratch or Scratch()
+            into = {id(leaf): scratch.take(f"gram {i}", (n, n), np.float64) for i, leaf in enumerate(regions.leaves(root))}
+            step = regions.stride(n)
+            regions.grams(root, lambda node: deltas(node.start, node.stop).gram(out=into[id(node)], scratch=scratch),
+                          run, step)
             per = (vertex_bytes("int16", False) + (vertex_bytes("int8", False) if nrm is not None else 0),
                    vertex_bytes("int16", True) + (vertex_bytes("int8", True) if nrm is not None else 0))
             chosen = regions.choose(root, budget, n, (*per, sparse_index_type(v).itemsize), run=run)
+            regions.summed(chosen, run, step)
             parts = [(p.start, p.stop, p.gram, p.k) for p in chosen]
             del root, chosen  # the other regions' Grams: their memory is reused warm by what follows
     order = None if tree is None else tree[0]
@@ -671,21 +712,28 @@ def _region_bytes(vertices: int, of: int, names: list, normal_names: list) -> in
     return vertices * (per + (sparse_index_type(of).itemsize if sparse and names else 0))
 
 
-def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None) -> CompactPlan:
+def _build(data, diag, times, spans, kept, d3, mode, bases, run=None, scratch: Scratch | None = None,
+           schedule: tuple | None = None) -> CompactPlan:
     """``mode``: (the rounding mode of :func:`choose`, whether positions and normals share
-    each target's scale).  Several regions are built at once, a region per task (one region:
-    its measurement's tiles are the tasks)."""
+    each target's scale).  ``schedule``: (the primitives built alone, those built a primitive per
+    task of ``run``), as :meth:`_Search.schedule` says (None: every one alone).  Alone, several
+    regions are built at once, a region per task (one region: its measurement's tiles are the
+    tasks)."""
     scratch = scratch or Scratch()
     run = run or runner(1)
     region = _builder(data, diag, times, spans, kept, d3, mode, scratch)
-    built, orders = {}, {}
-    for key, (pos, nrm) in data.items():
-        order = orders[key] = None if bases[key] is None else bases[key].order
+    orders = {key: None if bases[key] is None else bases[key].order for key in data}
+
+    def one(key, run) -> list:
+        pos, nrm = data[key]
         regions_ = _targets(pos, nrm, kept, key, bases)
         inner = run if len(regions_) == 1 else runner(1)
-        built[key] = (run if len(regions_) > 1 else runner(1))(
-            lambda task, key=key, order=order, inner=inner: region(key, order, task, inner), regions_)
-    return _assemble(data, kept, times, spans, orders, built)
+        return (run if len(regions_) > 1 else runner(1))(lambda task: region(key, orders[key], task, inner), regions_)
+
+    alone, shared = schedule if schedule is not None else (list(data), [])
+    built = {key: one(key, run) for key in alone}
+    built.update(zip(shared, run(lambda key: one(key, runner(1)), shared)))
+    return _assemble(data, kept, times, spans, orders, {key: built[key] for key in data})
 
 
 def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
@@ -735,10 +783,27 @@ def _builder(data, diag, times, spans, kept, d3, mode, scratch: Scratch):
                                                      else np.zeros((0, n_r * 3), np.float32)), diag[key], inner,
                          scratch)
         part = RegionTargets(None if n_r == v else ids[perm], n_r, stored, names,
-                             None if nrm is None else (nstored or []), nnames or [])
+                             None if nrm is None else (nstored or []), nnames or [],
+                             _bounds(stored + list(nstored or []), n_r < v))
         return BuiltRegion(part, w, e, ne)
 
     return region
+
+
+def _bounds(targets: list, sparse: bool) -> list:
+    """Each target's accessor (min, max) lists (None for an empty one); a sparse target's
+    include the zeros it does not list."""
+    out: list = []
+    for t in targets:
+        if t is None:
+            out.append(None)
+            continue
+        lo, hi = column_bounds(t)
+        if sparse:
+            zero = 0 if t.dtype.kind in "iu" else 0.0
+            lo, hi = [min(x, zero) for x in lo], [max(x, zero) for x in hi]
+        out.append((lo, hi))
+    return out
 
 
 def _assemble(data, kept, times, spans, orders: dict, built: dict) -> CompactPlan:
