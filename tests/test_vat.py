@@ -265,15 +265,20 @@ def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     assert (entry["width"], entry["height"], entry["vertices"]) == (16384, 2000, 93)
 
 
-def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_them(tmp_path, monkeypatch):
+@pytest.mark.parametrize("deflate", ["zlib", "isal"])
+def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_them(tmp_path, monkeypatch, deflate):
     """io.png.PngWriter: rows handed in one block or in uneven pieces give the same file (its
-    IDAT chunks cut by the stream alone), with the Up filter or without; OpenCV (libpng) and
-    read_png both read back the pixels."""
+    IDAT chunks cut by the stream alone; ISA-L's input cut into the same pieces), with the Up
+    filter or without, with zlib's deflate or ISA-L's; OpenCV (libpng) and read_png both read
+    back the pixels."""
     import io
 
     from gltfbake.io import png
     from gltfbake.io.png import PngWriter, read_png
 
+    if deflate == "isal":
+        pytest.importorskip("isal", reason="isal is not installed")
+        monkeypatch.setattr(png, "PIECE", 1001)  # many pieces, cut inside rows and blocks
     monkeypatch.setattr(png, "IDAT_BYTES", 997)  # many IDAT chunks, cut inside deflate's pieces
     rng = np.random.default_rng(3)
     img = np.cumsum(rng.integers(0, 300, (700, 33, 3)), axis=0).astype(np.uint16)  # rows alike, as frames are
@@ -281,7 +286,7 @@ def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_
         files = []
         for pieces in ([700], [1, 255, 256, 3, 185], [300, 400]):
             buf = io.BytesIO()
-            w = PngWriter(buf, 33, 700, up=up)
+            w = PngWriter(buf, 33, 700, up=up, deflate=deflate)
             s = 0
             for n in pieces:
                 w.write(img[s:s + n])

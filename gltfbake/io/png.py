@@ -1,7 +1,8 @@
 """PNG, the part of it vertex animation textures need: RGB, 8 or 16 bits per channel, written a
-block of rows at a time with filter type 0 (None) or 2 (Up) and a fixed deflate level and
-strategy (same pixels, same bytes); read back with filter types 0 (None), 1 (Sub) and 2 (Up),
-the ones that vectorise over a row."""
+block of rows at a time with filter type 0 (None) or 2 (Up) and a fixed deflate (same pixels,
+same bytes): ISA-L's (the ``isal`` package) at level 1 where it is installed, else zlib's at
+level 1 with a strategy chosen by the first rows; read back with filter types 0 (None), 1 (Sub)
+and 2 (Up), the ones that vectorise over a row."""
 from __future__ import annotations
 
 import struct
@@ -14,6 +15,17 @@ from ..errors import GltfError
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ROWS_PER_BLOCK = 256  # rows handed to deflate at a time: the encoded image is never held twice
 IDAT_BYTES = 1 << 18  # deflate's output per IDAT chunk: written as it comes (a texture never holds more)
+PIECE = 1 << 16  # bytes of filtered rows handed to ISA-L's deflate at a time (see PngWriter)
+
+
+def isal_zlib():
+    """ISA-L's zlib-compatible module (``isal.isal_zlib``), or None where ``isal`` is not installed.
+    Imported here, when a PNG is written, not with gltfbake."""
+    try:
+        from isal import isal_zlib as module
+    except ImportError:
+        return None
+    return module
 
 
 def _bad(path: str, message: str) -> GltfError:
@@ -32,22 +44,34 @@ class PngWriter:
     """A PNG written a block of rows at a time (:meth:`write`, then :meth:`close`): the image is
     never held whole.  ``up``: every row after the first is stored as its difference from the
     row above (filter type 2, Up), where rows above are alike (a vertex animation texture of
-    one row per frame: the same vertices a frame earlier); otherwise filter type 0.  Deflate at
-    ``level``, with ``strategy``, or (None, the default) with the one its first
-    :data:`SAMPLE_ROWS` rows choose: run-length matches only (``zlib.Z_RLE``, about twice as
-    fast) where that deflates them within :data:`RLE_AT_MOST` of the default strategy's size
-    (noise-like rows: the many-primitive benchmark's), else the default strategy (smooth rows
-    with repeats: Fox's are 1.7x larger under Z_RLE).  The bytes depend on the pixels alone,
-    not on how the rows are handed in."""
+    one row per frame: the same vertices a frame earlier); otherwise filter type 0.
+
+    ``deflate``: ``"isal"`` (the default where ``isal`` is installed, see :func:`isal_zlib`):
+    ISA-L at ``level`` 1, about 4x as fast as zlib's fastest strategy here for the same size
+    within 2%.  Its output depends on how its input is split, so the filtered rows are handed to
+    it in pieces of exactly :data:`PIECE` bytes whatever the blocks of rows written.  ``"zlib"``
+    (the default without ``isal``): zlib at ``level``, with ``strategy``, or (None) with the one
+    its first :data:`SAMPLE_ROWS` rows choose: run-length matches only (``zlib.Z_RLE``, about
+    twice as fast) where that deflates them within :data:`RLE_AT_MOST` of the default
+    strategy's size (noise-like rows: the many-primitive benchmark's), else the default strategy
+    (smooth rows with repeats: Fox's are 1.7x larger under Z_RLE).  Either way the bytes depend
+    on the pixels alone, not on how the rows are handed in."""
 
     def __init__(self, fh, width: int, height: int, depth: int = 16, level: int = 1,
-                 strategy: int | None = None, up: bool = False):
+                 strategy: int | None = None, up: bool = False, deflate: str | None = None):
         if depth not in (8, 16):
             raise ValueError("PngWriter writes 8- or 16-bit RGB")
         self.fh, self.width, self.height, self.depth, self.up, self.level = fh, width, height, depth, up, level
         self.rows = 0
         self.prev: np.ndarray | None = None  # the last row's bytes, for the Up filter
-        self.z = None if strategy is None else zlib.compressobj(level, zlib.DEFLATED, 15, 8, strategy)
+        isal = isal_zlib() if deflate in (None, "isal") else None
+        if deflate == "isal" and isal is None:
+            raise ValueError("deflate='isal' needs the isal package")
+        self.carry: bytearray | None = None  # ISA-L: filtered bytes short of a PIECE
+        if isal is not None:
+            self.z, self.carry = isal.compressobj(level, isal.DEFLATED, 15, 8), bytearray()
+        else:
+            self.z = None if strategy is None else zlib.compressobj(level, zlib.DEFLATED, 15, 8, strategy)
         self.head: list = []  # rows kept until the sample is complete (strategy None)
         self.out: list = []
         self.pending = 0
@@ -103,7 +127,25 @@ class PngWriter:
         if self.up:
             self.prev = rows[-1:].astype(">u2" if self.depth == 16 else np.uint8).reshape(-1).view(np.uint8).copy()
         assert self.z is not None
-        self._emit(self.z.compress(framed.data))
+        if self.carry is None:
+            self._emit(self.z.compress(framed.data))
+        else:
+            self._pieces(framed.reshape(-1))
+
+    def _pieces(self, data: np.ndarray) -> None:
+        """ISA-L: ``data`` deflated :data:`PIECE` bytes at a time, the rest kept for the next rows."""
+        assert self.carry is not None and self.z is not None
+        if self.carry:
+            need = PIECE - len(self.carry)
+            self.carry += data[:need].tobytes()
+            data = data[need:]
+            if len(self.carry) < PIECE:
+                return
+            self._emit(self.z.compress(self.carry))
+        whole = len(data) - len(data) % PIECE
+        for s in range(0, whole, PIECE):
+            self._emit(self.z.compress(data[s:s + PIECE]))
+        self.carry = bytearray(data[whole:].tobytes())
 
     def _emit(self, data: bytes) -> None:
         """Deflate's output, written as IDAT chunks of exactly :data:`IDAT_BYTES` (the last one
@@ -127,16 +169,19 @@ class PngWriter:
             for s in range(0, len(rows), ROWS_PER_BLOCK):
                 self._block(rows[s:s + ROWS_PER_BLOCK])
         assert self.z is not None
+        if self.carry:
+            self.out.append(self.z.compress(self.carry))
         self.out.append(self.z.flush())
         self.fh.write(_chunk(b"IDAT", b"".join(self.out)) + _chunk(b"IEND", b""))
 
 
-def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int | None = None, up: bool = False) -> None:
+def write_png(fh, rgb: np.ndarray, level: int = 1, strategy: int | None = None, up: bool = False,
+              deflate: str | None = None) -> None:
     """Write ``rgb`` [H, W, 3] (uint8 or uint16) to the binary file ``fh`` as a PNG (see
     :class:`PngWriter`)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype not in (np.uint8, np.uint16):
         raise ValueError("write_png takes an [H, W, 3] uint8 or uint16 array")
-    w = PngWriter(fh, rgb.shape[1], rgb.shape[0], 16 if rgb.dtype == np.uint16 else 8, level, strategy, up)
+    w = PngWriter(fh, rgb.shape[1], rgb.shape[0], 16 if rgb.dtype == np.uint16 else 8, level, strategy, up, deflate)
     w.write(rgb)
     w.close()
 
