@@ -299,3 +299,57 @@ def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_
         path.write_bytes(files[0])
         np.testing.assert_array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[..., ::-1], img)
         np.testing.assert_array_equal(read_png(str(path)), img)
+
+
+def _exr_whole(openexr, img) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    with openexr.File({"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}, {"RGB": img}) as f:
+        f.write(buf)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32"])
+def test_exr_writer_gives_openexrs_bytes_of_the_whole_image_however_the_rows_come(dtype):
+    """io.exr.ExrWriter: rows handed in pieces (one at a time, uneven, inside and across the
+    16-row ZIP blocks) give the very file OpenEXR writes from the whole image."""
+    import io
+
+    import OpenEXR
+
+    from gltfbake.io.exr import ExrWriter
+
+    rng = np.random.default_rng(5)
+    for h, w in ((1, 1), (15, 3), (16, 7), (17, 64), (203, 129)):
+        img = np.cumsum(rng.standard_normal((h, w, 3)), axis=0).astype(dtype)  # rows alike, as frames are
+        want = _exr_whole(OpenEXR, img)
+        for pieces in ([h], [1] * min(h, 40), [16, 16, 1, 31, 2, 100]):
+            buf, s = io.BytesIO(), 0
+            writer = ExrWriter(OpenEXR, buf, w, h, img.dtype)
+            for n in pieces:
+                if s < h:
+                    writer.write(img[s:s + n])
+                    s += n
+            if s < h:
+                writer.write(img[s:])
+            writer.close()
+            assert buf.getvalue() == want, (h, w, pieces)
+
+
+def test_vat_exr_written_a_chunk_at_a_time_is_openexrs_whole_image(tmp_path, monkeypatch):
+    """The position EXR of a bake walked in many small chunks (CHUNK_BYTES made tiny) is the
+    file OpenEXR writes from its pixels whole."""
+    import OpenEXR
+
+    from gltfbake.engine import frames
+
+    monkeypatch.setattr(frames, "CHUNK_BYTES", 4096)
+    for enc in ("float16", "float32"):
+        out = tmp_path / enc
+        assert cli("bake", TWIST, "-o", out, "--format", "vat", "--vat-encoding", enc, "--fps", 120).returncode == 0
+        (exr,) = [p for p in out.iterdir() if p.suffix == ".exr"]
+        with OpenEXR.File(str(exr)) as f:
+            img = f.channels()["RGB"].pixels
+        assert img.shape[0] > 32 and img.dtype == np.dtype(enc)
+        assert exr.read_bytes() == _exr_whole(OpenEXR, img)

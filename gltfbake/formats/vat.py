@@ -26,15 +26,18 @@ Errors, per component: float32 exact; float16 within ``|x| * 2**-11`` (its relat
 positions are absolute, so a primitive far from the origin loses precision: use png16 or
 float32 there); png16 within ``size / 131070`` per axis (a vector within diagonal / 65535);
 normals within 1 / 65535 per component (a few thousandths of a degree; measured and reported).
-Memory: a chunk of the bake's frames and of the PNG textures' rows at a time (the bake is
-walked chunk by chunk, twice for png16: its bounds first; each chunk's rows are encoded and
-deflated on the kernel's pool, a texture a task, and appended to their files), and the EXR
-position textures (float16/float32) whole, as OpenEXR writes an image.  The textures'
-uncompressed size (:func:`texture_bytes`) is counted in the bake's ``max_output_bytes`` before
-it is evaluated.
+Memory: a chunk of the bake's frames and of the textures' rows at a time (the bake is walked
+chunk by chunk, twice for png16: its bounds first; each chunk's rows are encoded and
+compressed on the kernel's pool, a texture a task, and appended to their files: a PNG's
+deflate stream, ISA-L's where ``isal`` is installed, or an EXR's ZIP blocks, which OpenEXR
+compresses a piece at a time with the bytes of the image written whole, see
+:mod:`gltfbake.io.exr`).  The textures' uncompressed size (:func:`texture_bytes`) is counted
+in the bake's ``max_output_bytes`` before it is evaluated.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
 import functools
 import json
 import os
@@ -44,6 +47,7 @@ import numpy as np
 
 from ..errors import ParameterError, warn
 from ..gltf.spec import ARRAY_BUFFER
+from ..io.exr import ExrWriter
 from ..io.png import PngWriter
 
 ENCODINGS = ("float16", "float32", "png16")
@@ -192,86 +196,73 @@ def _angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(2 * np.arcsin(min(1.0, chord / 2))))
 
 
-def _write_exr(path: str, image: np.ndarray, threads: int) -> None:
-    """Write ``image`` as an OpenEXR file, its blocks compressed on ``threads`` threads (each
-    block alone: the bytes do not depend on it).  OpenEXR reports a failed write (a full disk)
-    as a RuntimeError: it becomes the OSError every other write gives, so the transaction
-    reports it as one line naming the output (exit 3) and removes the temporaries."""
-    import errno
-
-    openexr = _openexr()
-    header = {"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}
-    before = openexr.global_thread_count()  # process-wide: restored after the write
+@contextlib.contextmanager
+def _exr_errors():
+    """OpenEXR reports a failure as a RuntimeError: it becomes the OSError every other write
+    gives, so the transaction reports it as one line naming the output (exit 3) and removes the
+    temporaries (a full disk is the file's own write's OSError)."""
     try:
-        if before != threads:
-            openexr.set_global_thread_count(threads)
-        with openexr.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
-            f.write(path)
+        yield
     except RuntimeError as exc:
         text = str(exc)
         if "No space left on device" in text:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)) from None
         raise OSError(errno.EIO, f"OpenEXR could not write it ({text.splitlines()[0][:200] if text else 'no reason'})"
                       ) from None
-    finally:
-        if openexr.global_thread_count() != before:
-            openexr.set_global_thread_count(before)
 
 
 TEXEL_BYTES = {"float16": 2, "float32": 4, "png16": 2}  # per channel of a position texture
 
 
 class _Texture:
-    """One texture filled a chunk of frames at a time (:meth:`add`): a PNG's rows are encoded
-    into a buffer of one chunk and deflated as they come; an EXR's go into the whole image,
-    written by :meth:`close` (OpenEXR writes an image whole)."""
+    """One texture filled a chunk of frames at a time (:meth:`add`): its rows are encoded into
+    a buffer of one chunk and handed to the file's writer as they come, a PNG's deflated into
+    one stream (:class:`~gltfbake.io.png.PngWriter`), an EXR's in pieces of whole ZIP blocks
+    (:class:`~gltfbake.io.exr.ExrWriter`: the bytes of OpenEXR writing the image whole)."""
 
     def __init__(self, path: str, lay: dict, dtype, chunk: int, encode, error):
         self.path, self.lay, self.encode, self.error = path, lay, encode, error
         self.worst = 0.0
         texels = lay["rows_per_frame"] * lay["width"]
         frames = lay["height"] // lay["rows_per_frame"]
-        self.exr = not path.endswith(".png")
-        self.buf = np.zeros((frames if self.exr else min(chunk, frames), texels, 3), dtype)  # padding stays zero
-        if not self.exr:
-            self.fh = open(path, "wb")
+        self.buf = np.zeros((min(chunk, frames), texels, 3), dtype)  # padding stays zero
+        self.fh = open(path, "wb")
+        self.writer: Any
+        if path.endswith(".png"):
             # one row a frame: the row above is the same vertices a frame earlier (Up filter)
-            self.png = PngWriter(self.fh, lay["width"], lay["height"], up=lay["rows_per_frame"] == 1)
+            self.writer = PngWriter(self.fh, lay["width"], lay["height"], up=lay["rows_per_frame"] == 1)
+        else:  # a piece's blocks on one thread: the textures are the pool's tasks
+            self.writer = ExrWriter(_openexr(), self.fh, lay["width"], lay["height"], dtype, threads=0)
 
     def add(self, start: int, values: np.ndarray) -> None:
         """Encode frames ``start:start + len(values)`` (``values`` [f, V, 3])."""
-        out = self.buf[start:start + len(values)] if self.exr else self.buf[:len(values)]
+        out = self.buf[:len(values)]
         self.worst = max(self.worst, encode_rows(values, out, self.encode, self.error))
-        if not self.exr:
-            self.png.write(out.reshape(-1, self.lay["width"], 3))
+        with _exr_errors():
+            self.writer.write(out.reshape(-1, self.lay["width"], 3))
 
-    def close(self, threads: int) -> None:
-        if self.exr:
-            _write_exr(self.path, self.buf.reshape(self.lay["height"], self.lay["width"], 3), threads)
-        else:
-            with self.fh:
-                self.png.close()
+    def close(self) -> None:
+        with self.fh, _exr_errors():
+            self.writer.close()
 
     def abandon(self) -> None:
-        if not self.exr:
-            self.fh.close()
+        self.fh.close()
 
 
-def chunk_frames(bake, lays: dict, normals: bool) -> int:
+def chunk_frames(bake, lays: dict, normals: bool, vat_encoding: str = "png16") -> int:
     """Frames a chunk of the bake's textures takes: the bake's own chunk (:meth:`chunk_frames`),
-    fewer where the PNG rows of a chunk (padded to the width) would hold more than
+    fewer where the encoded rows of a chunk (padded to the width) would hold more than
     :data:`~gltfbake.engine.frames.CHUNK_BYTES`."""
     from ..engine.frames import CHUNK_BYTES
 
-    row_bytes = sum(lay["rows_per_frame"] * lay["width"] * 3 * 2 * (1 + (normals and not pr.flat))
+    row_bytes = sum(lay["rows_per_frame"] * lay["width"] * 3 * (TEXEL_BYTES[vat_encoding] + 2 * (normals and not pr.flat))
                     for pr, lay in ((pr, lays[pr.key]) for pr in bake.prims))
     return bake.chunk_frames(at_most=max(1, CHUNK_BYTES // max(1, row_bytes)))
 
 
 def texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> int:
     """The textures of ``bake`` uncompressed (padded width x rows x 3 channels): what the
-    folder holds at most before deflate, and what writing them holds of it at once for EXR
-    (an EXR's image is written whole; a PNG's rows are written a chunk at a time)."""
+    folder holds at most before compression (writing them holds a chunk of rows at a time)."""
     frames = len(bake.times)
     total = 0
     for pr in bake.prims:
@@ -383,7 +374,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
                  "(fewer frames or more texels per row)", None, bake.input.label)
     threads = kernel.default_threads() if getattr(bake, "threads", None) is None else bake.threads
     normals = normals and bake.normals
-    step = chunk_frames(bake, lays, normals)
+    step = chunk_frames(bake, lays, normals, vat_encoding)
     known = _bounds_pass(bake, step, normals) if vat_encoding == "png16" else None
     bounds = known or _Bounds(bake.prims)
     textures: dict = {}
@@ -397,7 +388,7 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
         for texs in textures.values():
             for tex in texs:
                 if tex is not None:
-                    tex.close(threads)
+                    tex.close()
     finally:
         for texs in textures.values():
             for tex in texs:
