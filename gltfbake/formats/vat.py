@@ -115,7 +115,9 @@ def decoded_table(lo: np.ndarray, size: np.ndarray) -> np.ndarray:
 
 def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndarray, table=None):
     """(texel values, what a reader decodes from them) for positions [..., 3]; ``table``: the
-    png16 :func:`decoded_table` of ``lo`` and ``size``, if made already."""
+    png16 :func:`decoded_table` of ``lo`` and ``size``, if made already.  png16 is computed in
+    float64, ``rint((p - lo) * (65535 / size))``, with ``lo`` and the scale repeated along the
+    rows (numpy's loops over a last axis of 3, which broadcasting [3] makes, are slow)."""
     if encoding == "float32":
         return p, p
     if encoding == "float16":
@@ -123,11 +125,12 @@ def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndar
             h = p.astype(np.float16)
         return h, h.astype(np.float32)
     scale = np.where(size > 0, 65535.0 / np.where(size > 0, size, 1.0), 0.0)
-    t = p - lo  # float64: rint((p - lo) * scale), in place
-    t *= scale
+    rows = p.reshape(-1, 3 * p.shape[-2] if p.ndim > 1 and p.shape[-2] else 3)  # (a view: the bake's chunk)
+    t = rows - np.tile(np.asarray(lo, np.float64), rows.shape[1] // 3)  # float64, then in place
+    t *= np.tile(scale, rows.shape[1] // 3)
     np.rint(t, out=t)
     np.clip(t, 0, 65535, out=t)
-    q = t.astype(np.uint16)
+    q = t.astype(np.uint16).reshape(p.shape)
     table = decoded_table(lo, size) if table is None else table
     decoded = np.empty(p.shape, np.float32)
     for k in range(3):
