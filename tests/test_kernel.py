@@ -277,6 +277,27 @@ def test_how_a_writer_walks_the_bake_does_not_change_the_bytes(rig, skinning):
     assert mid[0].tobytes() == want.positions[2 * g:3 * g].tobytes()
 
 
+
+@pytest.mark.parametrize("skinning", ["lbs", "dqs"])
+def test_positions_only_frames_are_the_bytes_of_frames_with_normals(rig, skinning):
+    """frames(normals=False) (the second walk of a png16 VAT) and chunks(normals=False): the
+    positions of the bake with normals, bit for bit, and no normals; the same of a BakeResult."""
+    from gltfbake import Bake
+
+    bake = Bake(rig, times=np.linspace(0, 2, 53), skinning=skinning)
+    (key,) = [pr.key for pr in bake.prims]
+    want = bake.result()[key]
+    pos, nrm = bake.frames(0, 53, normals=False)[key]
+    assert nrm is None and pos.tobytes() == want.positions.tobytes()
+    g = bake.group_frames
+    got = [(f[key][0][:e - s].copy(), f[key][1]) for s, e, f in bake.chunks(g, normals=False)]
+    assert np.concatenate([p for p, _ in got]).tobytes() == want.positions.tobytes()
+    assert all(n is None for _, n in got)
+    result = bake.result()
+    pos, nrm = result.frames(5, 9, normals=False)[key]
+    assert nrm is None and pos.tobytes() == want.positions[5:9].tobytes()
+    assert result.frames(5, 9)[key][1].tobytes() == want.normals[5:9].tobytes()
+
 def _flat_morph_grid(b, n=6):
     """An n x n grid without NORMAL whose one morph target lifts vertex (i, j) by i * j,
     animated 0 -> 1; vertex 7 is far out at (1e15, 0, 0) and a STEP node scale of 1e30 at t = 1

@@ -148,14 +148,17 @@ class Bake(FrameSource):
             self.asset.doc.warn(f"animation {clip.index} ({clip.name!r}) animates nothing that is baked; every frame "
                                 "is the rest pose", f"/animations/{clip.index}")
 
-    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None) -> dict:
+    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None, normals: bool = True) -> dict:
         """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop``.  With ``into``
         ({key: (positions, normals)} of at least ``stop - start`` frames, e.g. from
         :meth:`buffers`) they are written into its first frames: buffers reused chunk after chunk
         cost no page faults, where new arrays are zeroed by the kernel first.  A ``start`` and a
         ``stop`` that are multiples of :attr:`group_frames` (or the end) give the bytes of the
-        whole bake's frames there (the kernel's products are that many frames from ``start``)."""
+        whole bake's frames there (the kernel's products are that many frames from ``start``).
+        ``normals`` False: positions only, the same positions (the kernel's products for normals
+        are apart from theirs)."""
         stop = len(self.times) if stop is None else stop
+        normals = normals and self.normals
         t = self.times[start:stop]
         world = self._world(start, stop)
         jobs: list = []
@@ -163,10 +166,10 @@ class Bake(FrameSource):
         for pr, plan, key in zip(self.prims, self._plans, self._joint_keys):
             if into is not None:
                 pos = into[pr.key][0][:len(t)]
-                nrm = into[pr.key][1][:len(t)] if self.normals else None
+                nrm = into[pr.key][1][:len(t)] if normals else None
             else:
                 pos = np.empty((len(t), pr.geom.vertex_count, 3), np.float32)
-                nrm = np.empty((len(t), normal_rows(pr.geom), 3), np.float32) if self.normals else None
+                nrm = np.empty((len(t), normal_rows(pr.geom), 3), np.float32) if normals else None
             jobs.append(self._job(pr, plan, key, world, t, shared, pos, nrm))
         finite = self._strategy.skin_all(self, [job for job, _, _ in jobs])
         result = {}
@@ -209,7 +212,7 @@ class Bake(FrameSource):
         if plan.rest_weights is not None:  # animated weights replace the rest ones
             coef = (plan.weights_channel.sampler.evaluate(t) if plan.weights_channel is not None
                     else np.broadcast_to(plan.rest_weights, (len(t), len(plan.rest_weights))))
-        smooth = self.normals and not pr.flat
+        smooth = nrm is not None and not pr.flat
         return Job(pr, plan, shared[key], key, coef, pos, nrm if smooth else None), node_world, nrm
 
     def _finish(self, job, node_world, t, nrm, finite: bool) -> None:
@@ -223,7 +226,7 @@ class Bake(FrameSource):
             _check_finite(self.asset.doc, pr.key, t, pos, None if pr.flat else nrm, pr.order)
             if pr.flat:  # per face: the faces keep their order
                 _check_finite(self.asset.doc, pr.key, t, None, nrm)
-        elif self.normals and pr.flat:  # face normals of finite (huge) positions can still overflow
+        elif nrm is not None and pr.flat:  # face normals of finite (huge) positions can still overflow
             _check_finite(self.asset.doc, pr.key, t, None, nrm)
 
     def skeletons(self) -> dict:

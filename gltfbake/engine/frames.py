@@ -134,10 +134,11 @@ class FrameSource:
     frame_cost: int
     progress: Any = None
 
-    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None) -> dict:
+    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None, normals: bool = True) -> dict:
         """{key: (positions, normals)} float32 [f, V, 3] for frames ``start:stop`` (normals
-        [f, T, 3] per face for a flat primitive, None without normals), written into the first
-        frames of ``into`` where given (buffers from :meth:`buffers`)."""
+        [f, T, 3] per face for a flat primitive, None without normals, or with ``normals``
+        False: positions only, the normals not evaluated), written into the first frames of
+        ``into`` where given (buffers from :meth:`buffers`)."""
         raise NotImplementedError
 
     def result(self):
@@ -187,34 +188,34 @@ class FrameSource:
             if self.progress:
                 self.progress(e, f)
 
-    def chunks(self, frames_per_chunk: int, ahead: bool = False):
+    def chunks(self, frames_per_chunk: int, ahead: bool = False, normals: bool = True):
         """Yield (start, stop, frames(start, stop)) over the whole bake.  Every chunk is written
         into the same arrays (warm pages): copy what must outlive the next step.  ``ahead``:
         the next chunk is evaluated (on a thread, into a second set of arrays) while the caller
         works on this one, for writers whose own work per chunk is long (the kernel's pool
-        runs beside it); the same frames."""
+        runs beside it); the same frames.  ``normals`` False: positions only (see :meth:`frames`)."""
         if not ahead or len(self.times) <= frames_per_chunk:
             into = None
             for s, e in self.spans(frames_per_chunk):
                 if into is None:
                     into = self.buffers(min(frames_per_chunk, len(self.times)))
-                yield s, e, self.frames(s, e, into=into)
+                yield s, e, self.frames(s, e, into=into, normals=normals)
             return
-        yield from self._chunks_ahead(frames_per_chunk)
+        yield from self._chunks_ahead(frames_per_chunk, normals)
 
-    def _chunks_ahead(self, n: int):
+    def _chunks_ahead(self, n: int, normals: bool = True):
         from concurrent.futures import ThreadPoolExecutor
 
         f = len(self.times)
         starts = list(range(0, f, n))
         sets = [self.buffers(n), self.buffers(n)]
         with ThreadPoolExecutor(1, thread_name_prefix="gltfbake-ahead") as pool:
-            pending = pool.submit(self.frames, 0, min(f, n), into=sets[0])
+            pending = pool.submit(self.frames, 0, min(f, n), into=sets[0], normals=normals)
             for i, (s, e) in enumerate(self.spans(n)):  # (progress: as each chunk is handed on)
                 frames = pending.result()
                 if i + 1 < len(starts):  # into the set whose chunk the caller is done with
                     nxt = starts[i + 1]
-                    pending = pool.submit(self.frames, nxt, min(f, nxt + n), into=sets[(i + 1) % 2])
+                    pending = pool.submit(self.frames, nxt, min(f, nxt + n), into=sets[(i + 1) % 2], normals=normals)
                 yield s, e, frames
 
 

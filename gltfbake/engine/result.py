@@ -73,7 +73,7 @@ class BakeResult(FrameSource):
         bp = self.primitives[key]
         return bp.positions, bp.face_normals if bp.normals is None else bp.normals
 
-    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None) -> dict:
+    def frames(self, start: int = 0, stop: int | None = None, into: dict | None = None, normals: bool = True) -> dict:
         if self._source is None:
             raise TypeError("this BakeResult was not made by a bake (gltfbake.bake(...).result()): "
                             "a writer needs the bake's primitives")
@@ -81,7 +81,7 @@ class BakeResult(FrameSource):
         out = {}
         for pr in self.prims:
             pos, nrm = self._arrays(pr.key)
-            pos, nrm = pos[start:stop], None if nrm is None or not self.normals else nrm[start:stop]
+            pos, nrm = pos[start:stop], None if nrm is None or not (self.normals and normals) else nrm[start:stop]
             if pr.order is not None:  # (a flat primitive's face normals keep the faces' order)
                 pos, nrm = pos[:, pr.order], nrm if nrm is None or pr.flat else nrm[:, pr.order]
             if into is not None:

@@ -346,23 +346,13 @@ class _Bounds:
         return lo.copy(), size
 
 
-def _bounds_pass(bake, step: int, normals: bool) -> _Bounds:
-    """The bounds of every primitive over the bake, before a png16 texture (remapped to them)
-    can be encoded: the bake evaluated once more, a chunk at a time."""
-    bounds = _Bounds(bake.prims)
-    flats = {pr.key for pr in bake.prims if pr.flat}
-    into = bake.buffers(min(step, len(bake.times)))
-    for s in range(0, len(bake.times), step):
-        bounds.add(s, bake.frames(s, min(len(bake.times), s + step), into=into), normals, flats)
-    return bounds
-
-
 def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "png16",
               normals: bool = True) -> int:
     """Write the textures, ``mesh.glb`` and ``vat.json`` of ``bake`` into ``folder`` (the
     transaction's temporary folder); returns the number of frames.  The bake is walked a chunk
-    of frames at a time (twice for png16: its bounds first, which the texels are remapped to),
-    each chunk's textures encoded and deflated on the kernel's pool, a texture a task."""
+    of frames at a time, each chunk's textures encoded and compressed on the kernel's pool, a
+    texture a task; twice for png16, whose texels are remapped to the bounds over the whole
+    bake: its bounds and normal textures first, then its positions alone."""
     from .. import __version__
     from ..skin import kernel
 
@@ -378,14 +368,18 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     threads = kernel.default_threads() if getattr(bake, "threads", None) is None else bake.threads
     normals = normals and bake.normals
     step = chunk_frames(bake, lays, normals, vat_encoding)
-    known = _bounds_pass(bake, step, normals) if vat_encoding == "png16" else None
-    bounds = known or _Bounds(bake.prims)
+    bounds = _Bounds(bake.prims)
     textures: dict = {}
     try:
-        for pr in bake.prims:
-            textures[pr.key] = _textures(bake, pr, names[pr.key], lays[pr.key], vat_encoding, folder, step, known,
-                                         normals)
-        _fill(bake, textures, step, bounds if known is None else None, normals, threads)
+        for pr in bake.prims:  # [position, normal]: a normal texture needs nothing of the bounds
+            textures[pr.key] = [None, _normal_texture(pr, names[pr.key], lays[pr.key], folder, step, normals)]
+        if vat_encoding == "png16":  # the bounds (and the normals) first; then the positions alone
+            _fill(bake, textures, step, bounds, normals, threads, report=False)
+            _position_textures(bake, textures, names, lays, vat_encoding, folder, step, bounds)
+            _fill(bake, textures, step, None, False, threads)
+        else:
+            _position_textures(bake, textures, names, lays, vat_encoding, folder, step, None)
+            _fill(bake, textures, step, bounds, normals, threads)
         for pr in bake.prims:  # refused (float16's range, float32's extent) before anything more is written
             bounds.of(bake, pr, vat_encoding)
         for texs in textures.values():
@@ -406,18 +400,31 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     return frames
 
 
-def _fill(bake, textures: dict, step: int, bounds, normals: bool, threads: int) -> None:
-    """Walk the bake a chunk at a time into ``textures`` ({key: (position, normal or None)}),
-    each texture's rows a task on the kernel's pool (a texture is one deflate stream, fed in
-    frame order: the bytes do not depend on the threads); gather ``bounds`` too, if given."""
+def _chunks(bake, step: int, normals: bool, report: bool):
+    """(start, stop, chunk) over the bake (:meth:`chunks`); ``report``: its progress reported
+    (the last walk of the bake: a progress bar goes to its end once)."""
+    if report:
+        yield from bake.chunks(step, normals=normals)
+        return
+    f = len(bake.times)
+    into = bake.buffers(min(step, f))
+    for s in range(0, f, step):
+        yield s, min(f, s + step), bake.frames(s, min(f, s + step), into=into, normals=normals)
+
+
+def _fill(bake, textures: dict, step: int, bounds, normals: bool, threads: int, report: bool = True) -> None:
+    """Walk the bake a chunk at a time into ``textures`` ({key: [position, normal]}, None where
+    not written in this walk), each texture's rows a task on the kernel's pool (a texture is one
+    stream, fed in frame order: the bytes do not depend on the threads); gather ``bounds`` too,
+    if given.  ``normals``: evaluate them (False: positions only); ``report``: see :func:`_chunks`."""
     from ..skin import kernel
 
     flats = {pr.key for pr in bake.prims if pr.flat}
-    for s, _, chunk in bake.chunks(step):
+    for s, _, chunk in _chunks(bake, step, normals, report):
         if bounds is not None:
             bounds.add(s, chunk, normals, flats)
         tasks = [(tex, s, values) for key, (p, n) in chunk.items()
-                 for tex, values in zip(textures[key], (p, n)) if tex is not None]
+                 for tex, values in zip(textures[key], (p, n)) if tex is not None and values is not None]
         tasks.sort(key=lambda t: -t[2].size)  # the largest first: the pool's two threads end together
         kernel.map_tasks(lambda task: task[0].add(task[1], task[2]), tasks, threads)
 
@@ -428,21 +435,28 @@ def _names(bake) -> dict:
     return primitive_names(bake.prims)
 
 
-def _textures(bake, pr, name: str, lay: dict, vat_encoding: str, folder: str, step: int, known, normals: bool):
-    """(position texture, normal texture or None) of one primitive, open for its rows."""
+def _position_textures(bake, textures: dict, names: dict, lays: dict, vat_encoding: str, folder: str, step: int,
+                       known) -> None:
+    """Open each primitive's position texture (``known``: the bounds png16 remaps to)."""
     dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
-    if known is not None:
-        lo, size = known.of(bake, pr, vat_encoding)
-        lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
-    else:
-        lo64 = size64 = np.zeros(3)  # (only png16 remaps to the bounds)
-    position_file = f"{name}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
-    pos = _Texture(os.path.join(folder, position_file), lay, dtype, step,
-                   functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64,
-                                     table=decoded_table(lo64, size64) if known is not None else None), _distance)
-    nrm = (_Texture(os.path.join(folder, f"{name}.normal.png"), lay, np.uint16, step, encode_normals, _angle_degrees)
-           if normals and not pr.flat else None)
-    return pos, nrm
+    for pr in bake.prims:
+        if known is not None:
+            lo, size = known.of(bake, pr, vat_encoding)
+            lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
+        else:
+            lo64 = size64 = np.zeros(3)  # (only png16 remaps to the bounds)
+        file = f"{names[pr.key]}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
+        textures[pr.key][0] = _Texture(os.path.join(folder, file), lays[pr.key], dtype, step,
+                                       functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64,
+                                                         table=decoded_table(lo64, size64) if known is not None else None),
+                                       _distance)
+
+
+def _normal_texture(pr, name: str, lay: dict, folder: str, step: int, normals: bool):
+    """A primitive's normal texture, open for its rows (None: flat, or without normals)."""
+    if not normals or pr.flat:
+        return None
+    return _Texture(os.path.join(folder, f"{name}.normal.png"), lay, np.uint16, step, encode_normals, _angle_degrees)
 
 
 def _entry(bake, pr, name: str, lay: dict, vat_encoding: str, textures, bounds) -> dict:
