@@ -109,8 +109,11 @@ def encode_image(values: np.ndarray, lay: dict, dtype, encode, error) -> tuple[n
 
 def decoded_table(lo: np.ndarray, size: np.ndarray) -> np.ndarray:
     """[3, 65536] float32: what a png16 texel value decodes to on each axis, ``lo + size * (q /
-    65535)`` as float32, each of the 65,536 values computed once as that formula computes it."""
-    return (lo + size * (np.arange(65536)[:, None] / 65535.0)).astype(np.float32).T.copy()
+    65535)`` as float32, each of the 65,536 values computed once as that formula computes it
+    (an axis at a time: numpy's loops over a broadcast last axis of 3 are slow)."""
+    v = np.arange(65536) / 65535.0
+    lo, size = np.asarray(lo, np.float64), np.asarray(size, np.float64)
+    return np.stack([(lo[k] + size[k] * v).astype(np.float32) for k in range(3)])
 
 
 def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndarray, table=None):
