@@ -265,15 +265,20 @@ def test_textures_count_in_the_output_limit_before_the_bake(tmp_path):
     assert (entry["width"], entry["height"], entry["vertices"]) == (16384, 2000, 93)
 
 
-def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_them(tmp_path, monkeypatch):
+@pytest.mark.parametrize("deflate", ["zlib", "isal"])
+def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_them(tmp_path, monkeypatch, deflate):
     """io.png.PngWriter: rows handed in one block or in uneven pieces give the same file (its
-    IDAT chunks cut by the stream alone), with the Up filter or without; OpenCV (libpng) and
-    read_png both read back the pixels."""
+    IDAT chunks cut by the stream alone; ISA-L's input cut into the same pieces), with the Up
+    filter or without, with zlib's deflate or ISA-L's; OpenCV (libpng) and read_png both read
+    back the pixels."""
     import io
 
     from gltfbake.io import png
     from gltfbake.io.png import PngWriter, read_png
 
+    if deflate == "isal":
+        pytest.importorskip("isal", reason="isal is not installed")
+        monkeypatch.setattr(png, "PIECE", 1001)  # many pieces, cut inside rows and blocks
     monkeypatch.setattr(png, "IDAT_BYTES", 997)  # many IDAT chunks, cut inside deflate's pieces
     rng = np.random.default_rng(3)
     img = np.cumsum(rng.integers(0, 300, (700, 33, 3)), axis=0).astype(np.uint16)  # rows alike, as frames are
@@ -281,7 +286,7 @@ def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_
         files = []
         for pieces in ([700], [1, 255, 256, 3, 185], [300, 400]):
             buf = io.BytesIO()
-            w = PngWriter(buf, 33, 700, up=up)
+            w = PngWriter(buf, 33, 700, up=up, deflate=deflate)
             s = 0
             for n in pieces:
                 w.write(img[s:s + n])
@@ -294,3 +299,57 @@ def test_png_writer_gives_the_same_bytes_however_the_rows_come_and_opencv_reads_
         path.write_bytes(files[0])
         np.testing.assert_array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[..., ::-1], img)
         np.testing.assert_array_equal(read_png(str(path)), img)
+
+
+def _exr_whole(openexr, img) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    with openexr.File({"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}, {"RGB": img}) as f:
+        f.write(buf)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32"])
+def test_exr_writer_gives_openexrs_bytes_of_the_whole_image_however_the_rows_come(dtype):
+    """io.exr.ExrWriter: rows handed in pieces (one at a time, uneven, inside and across the
+    16-row ZIP blocks) give the very file OpenEXR writes from the whole image."""
+    import io
+
+    import OpenEXR
+
+    from gltfbake.io.exr import ExrWriter
+
+    rng = np.random.default_rng(5)
+    for h, w in ((1, 1), (15, 3), (16, 7), (17, 64), (203, 129)):
+        img = np.cumsum(rng.standard_normal((h, w, 3)), axis=0).astype(dtype)  # rows alike, as frames are
+        want = _exr_whole(OpenEXR, img)
+        for pieces in ([h], [1] * min(h, 40), [16, 16, 1, 31, 2, 100]):
+            buf, s = io.BytesIO(), 0
+            writer = ExrWriter(OpenEXR, buf, w, h, img.dtype)
+            for n in pieces:
+                if s < h:
+                    writer.write(img[s:s + n])
+                    s += n
+            if s < h:
+                writer.write(img[s:])
+            writer.close()
+            assert buf.getvalue() == want, (h, w, pieces)
+
+
+def test_vat_exr_written_a_chunk_at_a_time_is_openexrs_whole_image(tmp_path, monkeypatch):
+    """The position EXR of a bake walked in many small chunks (CHUNK_BYTES made tiny) is the
+    file OpenEXR writes from its pixels whole."""
+    import OpenEXR
+
+    from gltfbake.engine import frames
+
+    monkeypatch.setattr(frames, "CHUNK_BYTES", 4096)
+    for enc in ("float16", "float32"):
+        out = tmp_path / enc
+        assert cli("bake", TWIST, "-o", out, "--format", "vat", "--vat-encoding", enc, "--fps", 120).returncode == 0
+        (exr,) = [p for p in out.iterdir() if p.suffix == ".exr"]
+        with OpenEXR.File(str(exr)) as f:
+            img = f.channels()["RGB"].pixels
+        assert img.shape[0] > 32 and img.dtype == np.dtype(enc)
+        assert exr.read_bytes() == _exr_whole(OpenEXR, img)

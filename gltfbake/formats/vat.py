@@ -26,15 +26,18 @@ Errors, per component: float32 exact; float16 within ``|x| * 2**-11`` (its relat
 positions are absolute, so a primitive far from the origin loses precision: use png16 or
 float32 there); png16 within ``size / 131070`` per axis (a vector within diagonal / 65535);
 normals within 1 / 65535 per component (a few thousandths of a degree; measured and reported).
-Memory: a chunk of the bake's frames and of the PNG textures' rows at a time (the bake is
-walked chunk by chunk, twice for png16: its bounds first; each chunk's rows are encoded and
-deflated on the kernel's pool, a texture a task, and appended to their files), and the EXR
-position textures (float16/float32) whole, as OpenEXR writes an image.  The textures'
-uncompressed size (:func:`texture_bytes`) is counted in the bake's ``max_output_bytes`` before
-it is evaluated.
+Memory: a chunk of the bake's frames and of the textures' rows at a time (the bake is walked
+chunk by chunk, twice for png16: its bounds first; each chunk's rows are encoded and
+compressed on the kernel's pool, a texture a task, and appended to their files: a PNG's
+deflate stream, ISA-L's where ``isal`` is installed, or an EXR's ZIP blocks, which OpenEXR
+compresses a piece at a time with the bytes of the image written whole, see
+:mod:`gltfbake.io.exr`).  The textures' uncompressed size (:func:`texture_bytes`) is counted
+in the bake's ``max_output_bytes`` before it is evaluated.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
 import functools
 import json
 import os
@@ -44,6 +47,7 @@ import numpy as np
 
 from ..errors import ParameterError, warn
 from ..gltf.spec import ARRAY_BUFFER
+from ..io.exr import ExrWriter
 from ..io.png import PngWriter
 
 ENCODINGS = ("float16", "float32", "png16")
@@ -105,13 +109,18 @@ def encode_image(values: np.ndarray, lay: dict, dtype, encode, error) -> tuple[n
 
 def decoded_table(lo: np.ndarray, size: np.ndarray) -> np.ndarray:
     """[3, 65536] float32: what a png16 texel value decodes to on each axis, ``lo + size * (q /
-    65535)`` as float32, each of the 65,536 values computed once as that formula computes it."""
-    return (lo + size * (np.arange(65536)[:, None] / 65535.0)).astype(np.float32).T.copy()
+    65535)`` as float32, each of the 65,536 values computed once as that formula computes it
+    (an axis at a time: numpy's loops over a broadcast last axis of 3 are slow)."""
+    v = np.arange(65536) / 65535.0
+    lo, size = np.asarray(lo, np.float64), np.asarray(size, np.float64)
+    return np.stack([(lo[k] + size[k] * v).astype(np.float32) for k in range(3)])
 
 
 def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndarray, table=None):
     """(texel values, what a reader decodes from them) for positions [..., 3]; ``table``: the
-    png16 :func:`decoded_table` of ``lo`` and ``size``, if made already."""
+    png16 :func:`decoded_table` of ``lo`` and ``size``, if made already.  png16 is computed in
+    float64, ``rint((p - lo) * (65535 / size))``, with ``lo`` and the scale repeated along the
+    rows (numpy's loops over a last axis of 3, which broadcasting [3] makes, are slow)."""
     if encoding == "float32":
         return p, p
     if encoding == "float16":
@@ -119,11 +128,12 @@ def encode_positions(p: np.ndarray, encoding: str, lo: np.ndarray, size: np.ndar
             h = p.astype(np.float16)
         return h, h.astype(np.float32)
     scale = np.where(size > 0, 65535.0 / np.where(size > 0, size, 1.0), 0.0)
-    t = p - lo  # float64: rint((p - lo) * scale), in place
-    t *= scale
+    rows = p.reshape(-1, 3 * p.shape[-2] if p.ndim > 1 and p.shape[-2] else 3)  # (a view: the bake's chunk)
+    t = rows - np.tile(np.asarray(lo, np.float64), rows.shape[1] // 3)  # float64, then in place
+    t *= np.tile(scale, rows.shape[1] // 3)
     np.rint(t, out=t)
     np.clip(t, 0, 65535, out=t)
-    q = t.astype(np.uint16)
+    q = t.astype(np.uint16).reshape(p.shape)
     table = decoded_table(lo, size) if table is None else table
     decoded = np.empty(p.shape, np.float32)
     for k in range(3):
@@ -192,86 +202,73 @@ def _angle_degrees(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(2 * np.arcsin(min(1.0, chord / 2))))
 
 
-def _write_exr(path: str, image: np.ndarray, threads: int) -> None:
-    """Write ``image`` as an OpenEXR file, its blocks compressed on ``threads`` threads (each
-    block alone: the bytes do not depend on it).  OpenEXR reports a failed write (a full disk)
-    as a RuntimeError: it becomes the OSError every other write gives, so the transaction
-    reports it as one line naming the output (exit 3) and removes the temporaries."""
-    import errno
-
-    openexr = _openexr()
-    header = {"compression": openexr.ZIP_COMPRESSION, "type": openexr.scanlineimage}
-    before = openexr.global_thread_count()  # process-wide: restored after the write
+@contextlib.contextmanager
+def _exr_errors():
+    """OpenEXR reports a failure as a RuntimeError: it becomes the OSError every other write
+    gives, so the transaction reports it as one line naming the output (exit 3) and removes the
+    temporaries (a full disk is the file's own write's OSError)."""
     try:
-        if before != threads:
-            openexr.set_global_thread_count(threads)
-        with openexr.File(header, {"RGB": np.ascontiguousarray(image)}) as f:
-            f.write(path)
+        yield
     except RuntimeError as exc:
         text = str(exc)
         if "No space left on device" in text:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC)) from None
         raise OSError(errno.EIO, f"OpenEXR could not write it ({text.splitlines()[0][:200] if text else 'no reason'})"
                       ) from None
-    finally:
-        if openexr.global_thread_count() != before:
-            openexr.set_global_thread_count(before)
 
 
 TEXEL_BYTES = {"float16": 2, "float32": 4, "png16": 2}  # per channel of a position texture
 
 
 class _Texture:
-    """One texture filled a chunk of frames at a time (:meth:`add`): a PNG's rows are encoded
-    into a buffer of one chunk and deflated as they come; an EXR's go into the whole image,
-    written by :meth:`close` (OpenEXR writes an image whole)."""
+    """One texture filled a chunk of frames at a time (:meth:`add`): its rows are encoded into
+    a buffer of one chunk and handed to the file's writer as they come, a PNG's deflated into
+    one stream (:class:`~gltfbake.io.png.PngWriter`), an EXR's in pieces of whole ZIP blocks
+    (:class:`~gltfbake.io.exr.ExrWriter`: the bytes of OpenEXR writing the image whole)."""
 
     def __init__(self, path: str, lay: dict, dtype, chunk: int, encode, error):
         self.path, self.lay, self.encode, self.error = path, lay, encode, error
         self.worst = 0.0
         texels = lay["rows_per_frame"] * lay["width"]
         frames = lay["height"] // lay["rows_per_frame"]
-        self.exr = not path.endswith(".png")
-        self.buf = np.zeros((frames if self.exr else min(chunk, frames), texels, 3), dtype)  # padding stays zero
-        if not self.exr:
-            self.fh = open(path, "wb")
+        self.buf = np.zeros((min(chunk, frames), texels, 3), dtype)  # padding stays zero
+        self.fh = open(path, "wb")
+        self.writer: Any
+        if path.endswith(".png"):
             # one row a frame: the row above is the same vertices a frame earlier (Up filter)
-            self.png = PngWriter(self.fh, lay["width"], lay["height"], up=lay["rows_per_frame"] == 1)
+            self.writer = PngWriter(self.fh, lay["width"], lay["height"], up=lay["rows_per_frame"] == 1)
+        else:  # a piece's blocks on one thread: the textures are the pool's tasks
+            self.writer = ExrWriter(_openexr(), self.fh, lay["width"], lay["height"], dtype, threads=0)
 
     def add(self, start: int, values: np.ndarray) -> None:
         """Encode frames ``start:start + len(values)`` (``values`` [f, V, 3])."""
-        out = self.buf[start:start + len(values)] if self.exr else self.buf[:len(values)]
+        out = self.buf[:len(values)]
         self.worst = max(self.worst, encode_rows(values, out, self.encode, self.error))
-        if not self.exr:
-            self.png.write(out.reshape(-1, self.lay["width"], 3))
+        with _exr_errors():
+            self.writer.write(out.reshape(-1, self.lay["width"], 3))
 
-    def close(self, threads: int) -> None:
-        if self.exr:
-            _write_exr(self.path, self.buf.reshape(self.lay["height"], self.lay["width"], 3), threads)
-        else:
-            with self.fh:
-                self.png.close()
+    def close(self) -> None:
+        with self.fh, _exr_errors():
+            self.writer.close()
 
     def abandon(self) -> None:
-        if not self.exr:
-            self.fh.close()
+        self.fh.close()
 
 
-def chunk_frames(bake, lays: dict, normals: bool) -> int:
+def chunk_frames(bake, lays: dict, normals: bool, vat_encoding: str = "png16") -> int:
     """Frames a chunk of the bake's textures takes: the bake's own chunk (:meth:`chunk_frames`),
-    fewer where the PNG rows of a chunk (padded to the width) would hold more than
+    fewer where the encoded rows of a chunk (padded to the width) would hold more than
     :data:`~gltfbake.engine.frames.CHUNK_BYTES`."""
     from ..engine.frames import CHUNK_BYTES
 
-    row_bytes = sum(lay["rows_per_frame"] * lay["width"] * 3 * 2 * (1 + (normals and not pr.flat))
+    row_bytes = sum(lay["rows_per_frame"] * lay["width"] * 3 * (TEXEL_BYTES[vat_encoding] + 2 * (normals and not pr.flat))
                     for pr, lay in ((pr, lays[pr.key]) for pr in bake.prims))
     return bake.chunk_frames(at_most=max(1, CHUNK_BYTES // max(1, row_bytes)))
 
 
 def texture_bytes(bake, vat_width: int | None, vat_encoding: str, normals: bool = True) -> int:
     """The textures of ``bake`` uncompressed (padded width x rows x 3 channels): what the
-    folder holds at most before deflate, and what writing them holds of it at once for EXR
-    (an EXR's image is written whole; a PNG's rows are written a chunk at a time)."""
+    folder holds at most before compression (writing them holds a chunk of rows at a time)."""
     frames = len(bake.times)
     total = 0
     for pr in bake.prims:
@@ -352,23 +349,13 @@ class _Bounds:
         return lo.copy(), size
 
 
-def _bounds_pass(bake, step: int, normals: bool) -> _Bounds:
-    """The bounds of every primitive over the bake, before a png16 texture (remapped to them)
-    can be encoded: the bake evaluated once more, a chunk at a time."""
-    bounds = _Bounds(bake.prims)
-    flats = {pr.key for pr in bake.prims if pr.flat}
-    into = bake.buffers(min(step, len(bake.times)))
-    for s in range(0, len(bake.times), step):
-        bounds.add(s, bake.frames(s, min(len(bake.times), s + step), into=into), normals, flats)
-    return bounds
-
-
 def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "png16",
               normals: bool = True) -> int:
     """Write the textures, ``mesh.glb`` and ``vat.json`` of ``bake`` into ``folder`` (the
     transaction's temporary folder); returns the number of frames.  The bake is walked a chunk
-    of frames at a time (twice for png16: its bounds first, which the texels are remapped to),
-    each chunk's textures encoded and deflated on the kernel's pool, a texture a task."""
+    of frames at a time, each chunk's textures encoded and compressed on the kernel's pool, a
+    texture a task; twice for png16, whose texels are remapped to the bounds over the whole
+    bake: its bounds and normal textures first, then its positions alone."""
     from .. import __version__
     from ..skin import kernel
 
@@ -383,21 +370,25 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
                  "(fewer frames or more texels per row)", None, bake.input.label)
     threads = kernel.default_threads() if getattr(bake, "threads", None) is None else bake.threads
     normals = normals and bake.normals
-    step = chunk_frames(bake, lays, normals)
-    known = _bounds_pass(bake, step, normals) if vat_encoding == "png16" else None
-    bounds = known or _Bounds(bake.prims)
+    step = chunk_frames(bake, lays, normals, vat_encoding)
+    bounds = _Bounds(bake.prims)
     textures: dict = {}
     try:
-        for pr in bake.prims:
-            textures[pr.key] = _textures(bake, pr, names[pr.key], lays[pr.key], vat_encoding, folder, step, known,
-                                         normals)
-        _fill(bake, textures, step, bounds if known is None else None, normals, threads)
+        for pr in bake.prims:  # [position, normal]: a normal texture needs nothing of the bounds
+            textures[pr.key] = [None, _normal_texture(pr, names[pr.key], lays[pr.key], folder, step, normals)]
+        if vat_encoding == "png16":  # the bounds (and the normals) first; then the positions alone
+            _fill(bake, textures, step, bounds, normals, threads, report=False)
+            _position_textures(bake, textures, names, lays, vat_encoding, folder, step, bounds)
+            _fill(bake, textures, step, None, False, threads)
+        else:
+            _position_textures(bake, textures, names, lays, vat_encoding, folder, step, None)
+            _fill(bake, textures, step, bounds, normals, threads)
         for pr in bake.prims:  # refused (float16's range, float32's extent) before anything more is written
             bounds.of(bake, pr, vat_encoding)
         for texs in textures.values():
             for tex in texs:
                 if tex is not None:
-                    tex.close(threads)
+                    tex.close()
     finally:
         for texs in textures.values():
             for tex in texs:
@@ -412,18 +403,31 @@ def write_vat(bake, folder, vat_width: int | None = None, vat_encoding: str = "p
     return frames
 
 
-def _fill(bake, textures: dict, step: int, bounds, normals: bool, threads: int) -> None:
-    """Walk the bake a chunk at a time into ``textures`` ({key: (position, normal or None)}),
-    each texture's rows a task on the kernel's pool (a texture is one deflate stream, fed in
-    frame order: the bytes do not depend on the threads); gather ``bounds`` too, if given."""
+def _chunks(bake, step: int, normals: bool, report: bool):
+    """(start, stop, chunk) over the bake (:meth:`chunks`); ``report``: its progress reported
+    (the last walk of the bake: a progress bar goes to its end once)."""
+    if report:
+        yield from bake.chunks(step, normals=normals)
+        return
+    f = len(bake.times)
+    into = bake.buffers(min(step, f))
+    for s in range(0, f, step):
+        yield s, min(f, s + step), bake.frames(s, min(f, s + step), into=into, normals=normals)
+
+
+def _fill(bake, textures: dict, step: int, bounds, normals: bool, threads: int, report: bool = True) -> None:
+    """Walk the bake a chunk at a time into ``textures`` ({key: [position, normal]}, None where
+    not written in this walk), each texture's rows a task on the kernel's pool (a texture is one
+    stream, fed in frame order: the bytes do not depend on the threads); gather ``bounds`` too,
+    if given.  ``normals``: evaluate them (False: positions only); ``report``: see :func:`_chunks`."""
     from ..skin import kernel
 
     flats = {pr.key for pr in bake.prims if pr.flat}
-    for s, _, chunk in bake.chunks(step):
+    for s, _, chunk in _chunks(bake, step, normals, report):
         if bounds is not None:
             bounds.add(s, chunk, normals, flats)
         tasks = [(tex, s, values) for key, (p, n) in chunk.items()
-                 for tex, values in zip(textures[key], (p, n)) if tex is not None]
+                 for tex, values in zip(textures[key], (p, n)) if tex is not None and values is not None]
         tasks.sort(key=lambda t: -t[2].size)  # the largest first: the pool's two threads end together
         kernel.map_tasks(lambda task: task[0].add(task[1], task[2]), tasks, threads)
 
@@ -434,21 +438,28 @@ def _names(bake) -> dict:
     return primitive_names(bake.prims)
 
 
-def _textures(bake, pr, name: str, lay: dict, vat_encoding: str, folder: str, step: int, known, normals: bool):
-    """(position texture, normal texture or None) of one primitive, open for its rows."""
+def _position_textures(bake, textures: dict, names: dict, lays: dict, vat_encoding: str, folder: str, step: int,
+                       known) -> None:
+    """Open each primitive's position texture (``known``: the bounds png16 remaps to)."""
     dtype = {"float16": np.float16, "float32": np.float32, "png16": np.uint16}[vat_encoding]
-    if known is not None:
-        lo, size = known.of(bake, pr, vat_encoding)
-        lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
-    else:
-        lo64 = size64 = np.zeros(3)  # (only png16 remaps to the bounds)
-    position_file = f"{name}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
-    pos = _Texture(os.path.join(folder, position_file), lay, dtype, step,
-                   functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64,
-                                     table=decoded_table(lo64, size64) if known is not None else None), _distance)
-    nrm = (_Texture(os.path.join(folder, f"{name}.normal.png"), lay, np.uint16, step, encode_normals, _angle_degrees)
-           if normals and not pr.flat else None)
-    return pos, nrm
+    for pr in bake.prims:
+        if known is not None:
+            lo, size = known.of(bake, pr, vat_encoding)
+            lo64, size64 = lo.astype(np.float64), size.astype(np.float64)
+        else:
+            lo64 = size64 = np.zeros(3)  # (only png16 remaps to the bounds)
+        file = f"{names[pr.key]}.position.{'png' if vat_encoding == 'png16' else 'exr'}"
+        textures[pr.key][0] = _Texture(os.path.join(folder, file), lays[pr.key], dtype, step,
+                                       functools.partial(encode_positions, encoding=vat_encoding, lo=lo64, size=size64,
+                                                         table=decoded_table(lo64, size64) if known is not None else None),
+                                       _distance)
+
+
+def _normal_texture(pr, name: str, lay: dict, folder: str, step: int, normals: bool):
+    """A primitive's normal texture, open for its rows (None: flat, or without normals)."""
+    if not normals or pr.flat:
+        return None
+    return _Texture(os.path.join(folder, f"{name}.normal.png"), lay, np.uint16, step, encode_normals, _angle_degrees)
 
 
 def _entry(bake, pr, name: str, lay: dict, vat_encoding: str, textures, bounds) -> dict:
