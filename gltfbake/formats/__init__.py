@@ -16,6 +16,8 @@ nothing behind (see :mod:`.atomic`).  What a writer may read of its source is li
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 
 from dataclasses import dataclass, field
@@ -219,6 +221,21 @@ FORMATS = tuple(WRITERS)
 FOLDER_FORMATS = tuple(f for f, w in WRITERS.items() if w.folder)  # replaced whole by each bake
 # options some formats take and others do not (normals are every bake's, and skipped by those without)
 FORMAT_OPTIONS = tuple(sorted({o for w in WRITERS.values() for o in w.options} - {"normals"}))
+
+
+@contextlib.contextmanager
+def collector_paused():
+    """Python's cyclic garbage collector off for the length of a writer's loop that makes a
+    container or more per primitive and frame and no cycles (the exact glTF replay, USD's time
+    samples): each of its full collections walks every one of them again, about 5% of such a
+    bake.  Back on after, if it was on."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def check_options(fmt: str, given, replay: str = "morph") -> None:

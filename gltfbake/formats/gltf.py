@@ -19,10 +19,11 @@ import numpy as np
 from .. import __version__
 from ..gltf.builder import GltfBuilder
 from ..gltf.spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
-from . import CompactReport, TargetAccessors, WriteReport
+from . import CompactReport, TargetAccessors, WriteReport, collector_paused
 from ..io.atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
 from ..gltf.source import MATERIAL_VALUES, Input
+from ..skin import kernel
 
 if TYPE_CHECKING:  # the compact planner is imported when a compact replay is asked for
     from ..compact.plan import CompactPlan, RegionTargets
@@ -54,19 +55,27 @@ class _Deltas:
     takes the one-target path (which of two equal zeros a reduction returns may depend on its
     order)."""
 
-    def __init__(self, d: np.ndarray):
+    def __init__(self, d: np.ndarray, stats: tuple | None = None):
+        """``stats``: :func:`gltfbake.skin.kernel.delta_stats` of ``d``'s rows, where the C module
+        made them (no NaN in them); else they are found here with numpy."""
         self.d = d
         f, v = d.shape[:2]
-        self.moving = np.empty((f, v), bool)
-        parts = [self._rows(d[i:i + _ROWS_AT_ONCE // max(1, v)], self.moving[i:i + _ROWS_AT_ONCE // max(1, v)])
-                 for i in range(0, f, max(1, _ROWS_AT_ONCE // max(1, v)))]
-        self.counts = [n for p in parts for n in p[0]]
-        self.odd = [o for p in parts for o in p[1]]
-        lo, hi = np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
+        self.moving: np.ndarray | None = None  # (from the stats: found for a sparse target when it is made)
+        if stats is not None:
+            counts, lo, hi, flags = stats
+            self.counts, self.odd = counts.tolist(), (flags != 0).tolist()
+        else:
+            self.moving = np.empty((f, v), bool)
+            step = max(1, _ROWS_AT_ONCE // max(1, v))
+            parts = [self._rows(d[i:i + step], self.moving[i:i + step]) for i in range(0, f, step)]
+            self.counts = [n for p in parts for n in p[0]]
+            self.odd = [o for p in parts for o in p[1]]
+            lo, hi = np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
         self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
         # every target dense, no -0.0, finite bounds: one block of accessors (GltfBuilder.dense_block)
         self.block = self.all_dense and not any(self.odd) and bool(np.isfinite(lo).all() and np.isfinite(hi).all())
-        self.lo, self.hi = lo.tolist(), hi.tolist()
+        self.bounds = lo, hi  # [n, 3] arrays (as lists for the accessors made one by one)
+        self._lists: tuple | None = None
 
     @staticmethod
     def _rows(d: np.ndarray, moving: np.ndarray) -> tuple:
@@ -86,6 +95,9 @@ class _Deltas:
 
     def accessor(self, b: GltfBuilder, k: int) -> tuple[int, str]:
         d, v, n = self.d, self.d.shape[1], self.counts[k]
+        if self._lists is None:
+            self._lists = self.bounds[0].tolist(), self.bounds[1].tolist()
+        lo, hi = self._lists
         if self.odd[k]:
             return _delta_accessor(b, d[k])
         if n == 0:
@@ -93,34 +105,54 @@ class _Deltas:
             b.gltf["accessors"].append(acc)
             return len(b.gltf["accessors"]) - 1, "empty"
         if n * 16 < v * 12:
-            idx = np.flatnonzero(self.moving[k])
-            return b.sparse_accessor(v, idx, d[k, idx], bounds=(self.lo[k], self.hi[k])), "sparse"
+            moving = self.moving[k] if self.moving is not None else (d[k] != 0).any(axis=1)
+            idx = np.flatnonzero(moving)
+            return b.sparse_accessor(v, idx, d[k, idx], bounds=(lo[k], hi[k])), "sparse"
         # dense: the frame's rows as they are (the builder's own: no one writes into them after);
         # a chunk with sparse frames copies its dense ones, so that it is not kept whole for them
         data = d[k] if self.all_dense else d[k].copy()
         acc = {"bufferView": b.view(data, ARRAY_BUFFER), "componentType": FLOAT, "count": v, "type": "VEC3",
-               "min": self.lo[k], "max": self.hi[k]}
+               "min": lo[k], "max": hi[k]}
         b.gltf["accessors"].append(acc)
         return len(b.gltf["accessors"]) - 1, "dense"
 
 
-def _interleaved(b: GltfBuilder, d: np.ndarray) -> list:
-    """[((position accessor, kind), normal accessor or None)] of a chunk's targets ``d`` [f, 1 or
-    2, V, 3] (positions, then normals if any, of each frame: the order of their accessors)."""
-    f, c = d.shape[:2]
-    rows = _Deltas(d.reshape(f * c, *d.shape[2:]))
+def _subtract(pos: np.ndarray, base: np.ndarray, out: np.ndarray) -> tuple | None:
+    """``out[:] = pos - base``, and :func:`gltfbake.skin.kernel.delta_stats` of ``out``'s rows in
+    the same pass where the C module runs (None: numpy did the subtraction; so does a row with a
+    NaN, whose stats :class:`_Deltas` finds with numpy)."""
+    stats = kernel.delta_stats(pos, base, out)
+    if stats is None:
+        np.subtract(pos, base, out=out)
+    return None if stats is None or np.any(stats[3] & 2) else stats
+
+
+def _interleaved(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarray | None, n0) -> list:
+    """[((position accessor, kind), normal accessor or None)] of a chunk's targets, the deltas of
+    ``pos`` [f, V, 3] from ``p0`` (and of ``nrm`` from ``n0``, if given) side by side in one [f, 1
+    or 2, V, 3] array (positions, then normals, of each frame: the order of their accessors)."""
+    f, c = len(pos), 1 if nrm is None else 2
+    d = np.empty((f, c, *pos.shape[1:]), np.float32)
+    parts = [_subtract(pos, p0, d[:, 0])] + ([] if nrm is None else [_subtract(nrm, n0, d[:, 1])])
+    stats = None if any(p is None for p in parts) else tuple(np.stack(x, axis=1).reshape(f * c, *x[0].shape[1:])
+                                                              for x in zip(*parts))
+    rows = _Deltas(d.reshape(f * c, *d.shape[2:]), stats)
     if rows.block:
-        first = b.dense_block(rows.d, rows.lo, rows.hi)
+        first = b.dense_block(rows.d, *rows.bounds, encode=kernel.native("bounds_json"))
         made = [(first + i, "dense") for i in range(f * c)]
     else:
         made = [rows.accessor(b, i) for i in range(f * c)]
     return [(made[k * c], made[k * c + 1][0] if c == 2 else None) for k in range(f)]
 
 
-def _one_by_one(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> list:
+def _one_by_one(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarray | None, n0) -> list:
     """:func:`_interleaved`'s accessors of a chunk's position and normal targets held apart, each
     target its own view (of the deltas, where all of them are dense)."""
-    p, n = _Deltas(pos), None if nrm is None else _Deltas(nrm)
+    def deltas(x, x0):
+        d = np.empty(x.shape, np.result_type(x, x0))
+        return _Deltas(d, _subtract(x, x0, d))
+
+    p, n = deltas(pos, p0), None if nrm is None else deltas(nrm, n0)
     return [(p.accessor(b, k), None if n is None else n.accessor(b, k)[0]) for k in range(len(pos))]
 
 
@@ -276,14 +308,11 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
                 if pr.key not in base:
                     base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
                 p0, n0 = base[pr.key]
+                args = pos[:e - s], p0, nrm[:e - s] if write_normals else None, n0
                 if pos.shape[1] * 12 >= _BLOCK_TARGETS_BELOW:  # large targets: an accessor each costs little
-                    made = _one_by_one(b, pos[:e - s] - p0, nrm[:e - s] - n0 if write_normals else None)
+                    made = _one_by_one(b, *args)
                 else:  # each frame's position and normal deltas side by side: their accessors' order
-                    d = np.empty((e - s, 2 if write_normals else 1, *pos.shape[1:]), np.float32)
-                    np.subtract(pos[:e - s], p0, out=d[:, 0])
-                    if write_normals:
-                        np.subtract(nrm[:e - s], n0, out=d[:, 1])
-                    made = _interleaved(b, d)
+                    made = _interleaved(b, *args)
                 for (acc, kind), normal in made:
                     stats[kind] += 1
                     target = {"POSITION": acc}
@@ -357,7 +386,8 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
     mats = Materials(source, b)
     total = sum(len(bk.times) for _, bk in bakes)
     names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
-    base, targets, stats = _targets(b, bakes, normals)
+    with collector_paused():
+        base, targets, stats = _targets(b, bakes, normals)
     mesh_nodes = [replay_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
     if total > 1:
         _animations(b, bakes, mesh_nodes, total, interpolation)

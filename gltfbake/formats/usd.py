@@ -32,9 +32,10 @@ import numpy as np
 
 from ..errors import UsageError
 from ..io.names import identifiers, primitive_names
-from . import WriteReport
+from . import WriteReport, collector_paused
 from ..io.atomic import atomic_file, atomic_path
 from ..gltf.source import MIME_EXT
+from ..skin import kernel
 
 EXTENSIONS = (".usd", ".usda", ".usdc")
 
@@ -132,7 +133,8 @@ def _write_one(bake, path: str, normals: bool, output: str, textures: dict) -> l
             UsdShade.MaterialBindingAPI.Apply(meshes[pr.key].GetPrim()).Bind(materials[m])
             rgb = bake.input.base_color(m)[0][:3]
             meshes[pr.key].CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*rgb)]))
-    _author_points(bake, meshes, codes, normals)
+    with collector_paused():
+        _author_points(bake, meshes, codes, normals)
     with atomic_path(path) as tmp:
         _export(stage, tmp, path)
     return [path]
@@ -167,12 +169,18 @@ def _author_points(bake, meshes: dict, codes, normals: bool) -> None:
 
 def _extents(pos: np.ndarray) -> list:
     """Each frame's [min, max] [2, 3] of ``pos`` [f, V, 3] (UsdGeom's ComputeExtent's values),
-    for the whole chunk at once; None for a frame with a -0.0 (which of two equal zeros a
-    reduction keeps depends on its order: ComputeExtent's is then asked)."""
+    for the whole chunk at once (in one pass of the C module where it runs); None for a frame
+    with a -0.0 (which of two equal zeros a reduction keeps depends on its order: ComputeExtent's
+    is then asked)."""
     f = len(pos)
-    cols = np.ascontiguousarray(pos.transpose(0, 2, 1), np.float32)  # (numpy reduces a contiguous last axis fastest)
-    both = np.stack([cols.min(axis=2), cols.max(axis=2)], axis=1)
-    odd = np.any(cols.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()  # -0.0: the sign bit alone
+    stats = kernel.delta_stats(pos)
+    if stats is not None and not np.any(stats[3] & 2):  # (a NaN: numpy's bounds, below)
+        _, lo, hi, flags = stats
+        both, odd = np.stack([lo, hi], axis=1), (flags != 0).tolist()
+    else:
+        cols = np.ascontiguousarray(pos.transpose(0, 2, 1), np.float32)  # (numpy reduces a contiguous last axis fastest)
+        both = np.stack([cols.min(axis=2), cols.max(axis=2)], axis=1)
+        odd = np.any(cols.reshape(f, -1).view(np.int32) == np.int32(-2**31), axis=1).tolist()  # -0.0: the sign bit alone
     return [None if odd[k] else both[k] for k in range(len(pos))]
 
 

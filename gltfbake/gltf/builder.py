@@ -110,12 +110,15 @@ class GltfBuilder:
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
 
-    def dense_block(self, data: np.ndarray, lo: list, hi: list, target: int | None = ARRAY_BUFFER) -> int:
+    def dense_block(self, data: np.ndarray, lo, hi, target: int | None = ARRAY_BUFFER, encode=None) -> int:
         """Append the rows of ``data`` [n, count, width] (float32, C-contiguous, little-endian)
         as n accessors, each with its own view, laid end to end in
         one part of the buffer: what n :meth:`accessor` calls with ``bounds=(lo[i], hi[i])``
-        (lists of finite floats) would make, kept as their JSON text.  Returns the first
-        accessor's index (the others follow it)."""
+        (finite float32 values, [n, width] arrays or lists) would make, kept as their JSON text.
+        ``encode``: a function that makes those texts at once, ``encode(lo, hi, first view, a, b,
+        c, d)`` = ``[a + str(first + i) + b + repr-list(hi[i]) + c + repr-list(lo[i]) + d]`` (the
+        C module's ``bounds_json``), else they are made here.  Returns the first accessor's
+        index (the others follow it)."""
         n, count, width = data.shape
         row = count * width * 4
         if data.dtype != np.dtype("<f4") or not data.flags.c_contiguous:
@@ -130,6 +133,12 @@ class GltfBuilder:
         tail = "" if target is None else f',"target":{int(target)}'
         view_text = '{"buffer":0,"byteLength":%d,"byteOffset":%%d%s}' % (row, tail)
         views.extend([view_text % o for o in range(offset, offset + n * row, row)])
+        if encode is not None:
+            accessors.extend(encode(np.asarray(lo, np.float32), np.asarray(hi, np.float32), v0, '{"bufferView":',
+                                    f',"componentType":{FLOAT},"count":{count},"max":', ',"min":',
+                                    f',"type":"{_TYPE_BY_WIDTH[width]}"}}'))
+            return a0
+        lo, hi = (x.tolist() if isinstance(x, np.ndarray) else x for x in (lo, hi))
         floats = ",".join(["%r"] * width)
         acc_text = ('{"bufferView":%%d,"componentType":%d,"count":%d,"max":[%s],"min":[%s],"type":"%s"}'
                     % (FLOAT, count, floats, floats, _TYPE_BY_WIDTH[width]))

@@ -15,6 +15,7 @@
 #ifdef __SSE2__
 #include <emmintrin.h>
 #endif
+#include "_ryu.h"
 
 static int is_float32(const Py_buffer *b) {
     return b->itemsize == 4 && b->format != NULL && (strcmp(b->format, "f") == 0 || strcmp(b->format, "<f") == 0
@@ -426,6 +427,293 @@ static PyObject *raster(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* A buffer of float32 rows [n, V, 3] whose rows may be any distance apart but each of whose
+ * rows is V packed (x, y, z): what a chunk of frames, or a slice [:, c] of [f, C, V, 3], is.
+ * On failure the buffer is released (b->obj NULL) and an exception set. */
+static int rows_of(PyObject *o, Py_buffer *b, int writable, Py_ssize_t n, Py_ssize_t v) {
+    if (PyObject_GetBuffer(o, b, PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0) {
+        b->obj = NULL;
+        return -1;
+    }
+    if (!is_float32(b) || b->ndim != 3 || b->shape[2] != 3 || (n >= 0 && b->shape[0] != n)
+        || (v >= 0 && b->shape[1] != v) || ((uintptr_t)b->buf & 3) || (b->strides[0] & 3)
+        || (b->shape[1] > 1 && b->strides[1] != 12) || b->strides[2] != 4) {
+        PyBuffer_Release(b);
+        PyErr_SetString(PyExc_ValueError, "expected float32 rows [n, V, 3], each row packed");
+        return -1;
+    }
+    return 0;
+}
+
+/* A C-contiguous buffer of ``size`` bytes (writable unless ``base``: a float32 [V, 3]). */
+static int bytes_of(PyObject *o, Py_buffer *b, Py_ssize_t size, int base) {
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (base ? 0 : PyBUF_WRITABLE)) < 0) {
+        b->obj = NULL;
+        return -1;
+    }
+    if (b->len != size || (base && !is_float32(b)) || ((uintptr_t)b->buf & (base ? 3 : 0))) {
+        PyBuffer_Release(b);
+        PyErr_SetString(PyExc_ValueError, "a buffer of delta_stats has the wrong size or type");
+        return -1;
+    }
+    return 0;
+}
+
+/* One row: its (x, y, z) minus base's if given, stored into out if given; the count of
+ * vertices with a component != 0, per-component min and max, and flags: 1 if a component is
+ * -0.0 (the sign bit alone), 2 if one is NaN.  (Where neither flag is set the bounds are exact
+ * whatever the order of the comparisons: no two distinct floats compare equal.) */
+static void row_stats(const float *s, const float *base, float *out, Py_ssize_t n, int64_t *count, float *lo,
+                      float *hi, uint8_t *flags) {
+    float l[3] = {INFINITY, INFINITY, INFINITY}, h[3] = {-INFINITY, -INFINITY, -INFINITY};
+    int64_t moving = 0;
+    uint32_t neg0 = 0, nan = 0;
+    Py_ssize_t v = 0;
+#ifdef __SSE2__
+    /* Four vertices (three vectors, x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3) at a time: each lane
+     * keeps the bounds of one component, folded by component after the loop. */
+    const __m128 inf = _mm_set1_ps(INFINITY), ninf = _mm_set1_ps(-INFINITY);
+    __m128 la = inf, lb = inf, lc = inf, ha = ninf, hb = ninf, hc = ninf;
+    const __m128i sign = _mm_set1_epi32((int)0x80000000u);
+    __m128i odd = _mm_setzero_si128(), bad = _mm_setzero_si128();
+    for (; v + 4 <= n; v += 4) {
+        __m128 a = _mm_loadu_ps(s + 3 * v), b = _mm_loadu_ps(s + 3 * v + 4), c = _mm_loadu_ps(s + 3 * v + 8);
+        if (base) {
+            a = _mm_sub_ps(a, _mm_loadu_ps(base + 3 * v));
+            b = _mm_sub_ps(b, _mm_loadu_ps(base + 3 * v + 4));
+            c = _mm_sub_ps(c, _mm_loadu_ps(base + 3 * v + 8));
+        }
+        if (out) {
+            _mm_storeu_ps(out + 3 * v, a);
+            _mm_storeu_ps(out + 3 * v + 4, b);
+            _mm_storeu_ps(out + 3 * v + 8, c);
+        }
+        la = _mm_min_ps(la, a), lb = _mm_min_ps(lb, b), lc = _mm_min_ps(lc, c);
+        ha = _mm_max_ps(ha, a), hb = _mm_max_ps(hb, b), hc = _mm_max_ps(hc, c);
+        const __m128i ia = _mm_castps_si128(a), ib = _mm_castps_si128(b), ic = _mm_castps_si128(c);
+        odd = _mm_or_si128(odd, _mm_or_si128(_mm_cmpeq_epi32(ia, sign),
+                                             _mm_or_si128(_mm_cmpeq_epi32(ib, sign), _mm_cmpeq_epi32(ic, sign))));
+        bad = _mm_or_si128(bad, _mm_castps_si128(_mm_or_ps(_mm_cmpunord_ps(a, a),
+                                                           _mm_or_ps(_mm_cmpunord_ps(b, b), _mm_cmpunord_ps(c, c)))));
+        /* a lane is zero where its float is +-0.0: bits 0..11 of the twelve lanes, three a vertex */
+        const __m128 zero = _mm_setzero_ps();
+        unsigned m = (unsigned)_mm_movemask_ps(_mm_cmpneq_ps(a, zero))
+                     | (unsigned)_mm_movemask_ps(_mm_cmpneq_ps(b, zero)) << 4
+                     | (unsigned)_mm_movemask_ps(_mm_cmpneq_ps(c, zero)) << 8;
+        m = (m | m >> 1 | m >> 2) & 0x249u; /* bit 3i: vertex i moves */
+        moving += (m & 1) + (m >> 3 & 1) + (m >> 6 & 1) + (m >> 9 & 1);
+    }
+    {
+        float A[4], B[4], C[4];
+        /* lane components: a = x y z x, b = y z x y, c = z x y z */
+        _mm_storeu_ps(A, la), _mm_storeu_ps(B, lb), _mm_storeu_ps(C, lc);
+        const float lx[4] = {A[0], A[3], B[2], C[1]}, ly[4] = {A[1], B[0], B[3], C[2]}, lz[4] = {A[2], B[1], C[0], C[3]};
+        _mm_storeu_ps(A, ha), _mm_storeu_ps(B, hb), _mm_storeu_ps(C, hc);
+        const float hx[4] = {A[0], A[3], B[2], C[1]}, hy[4] = {A[1], B[0], B[3], C[2]}, hz[4] = {A[2], B[1], C[0], C[3]};
+        for (int i = 0; i < 4; i++) {
+            l[0] = lx[i] < l[0] ? lx[i] : l[0], l[1] = ly[i] < l[1] ? ly[i] : l[1], l[2] = lz[i] < l[2] ? lz[i] : l[2];
+            h[0] = hx[i] > h[0] ? hx[i] : h[0], h[1] = hy[i] > h[1] ? hy[i] : h[1], h[2] = hz[i] > h[2] ? hz[i] : h[2];
+        }
+        neg0 = _mm_movemask_epi8(odd) != 0;
+        nan = _mm_movemask_epi8(bad) != 0;
+    }
+#endif
+    for (; v < n; v++) {
+        float x[3];
+        for (int r = 0; r < 3; r++) {
+            x[r] = base ? s[3 * v + r] - base[3 * v + r] : s[3 * v + r];
+            if (out) out[3 * v + r] = x[r];
+            uint32_t u;
+            memcpy(&u, &x[r], 4);
+            neg0 |= u == 0x80000000u;
+            nan |= x[r] != x[r];
+            l[r] = x[r] < l[r] ? x[r] : l[r];
+            h[r] = x[r] > h[r] ? x[r] : h[r];
+        }
+        moving += (x[0] != 0.0f) | (x[1] != 0.0f) | (x[2] != 0.0f);
+    }
+    *count = moving;
+    lo[0] = l[0], lo[1] = l[1], lo[2] = l[2];
+    hi[0] = h[0], hi[1] = h[1], hi[2] = h[2];
+    *flags = (uint8_t)(neg0 | (nan << 1));
+}
+
+/* delta_stats(src [n, V, 3], base [V, 3] or None, out [n, V, 3] or None, counts int64 [n],
+ * lo float32 [n, 3], hi float32 [n, 3], flags uint8 [n]): row_stats of every row, without the GIL. */
+static PyObject *delta_stats(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *so, *bo, *oo, *co, *lo_o, *hi_o, *fo, *result = NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOOO", &so, &bo, &oo, &co, &lo_o, &hi_o, &fo)) return NULL;
+    Py_buffer src = {0}, base = {0}, out = {0}, cnt = {0}, lo = {0}, hi = {0}, fl = {0};
+    if (rows_of(so, &src, 0, -1, -1) < 0) return NULL;
+    Py_ssize_t n = src.shape[0], v = src.shape[1];
+    if (bo != Py_None && bytes_of(bo, &base, v * 12, 1) < 0) goto done;
+    if (oo != Py_None) {
+        if (rows_of(oo, &out, 1, n, v) < 0) goto done;
+        uintptr_t slo, shi, olo, ohi;
+        extent(&src, &slo, &shi);
+        extent(&out, &olo, &ohi);
+        if (!(shi <= olo || ohi <= slo || slo == shi)) {
+            PyErr_SetString(PyExc_ValueError, "out must not overlap src");
+            goto done;
+        }
+    }
+    if (bytes_of(co, &cnt, n * 8, 0) < 0 || bytes_of(lo_o, &lo, n * 12, 0) < 0 || bytes_of(hi_o, &hi, n * 12, 0) < 0
+        || bytes_of(fo, &fl, n, 0) < 0)
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n; k++)
+        row_stats((const float *)((const char *)src.buf + k * src.strides[0]), base.obj ? (const float *)base.buf : NULL,
+                  out.obj ? (float *)((char *)out.buf + k * out.strides[0]) : NULL, v, (int64_t *)cnt.buf + k,
+                  (float *)lo.buf + 3 * k, (float *)hi.buf + 3 * k, (uint8_t *)fl.buf + k);
+    Py_END_ALLOW_THREADS
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&fl);
+    PyBuffer_Release(&hi);
+    PyBuffer_Release(&lo);
+    PyBuffer_Release(&cnt);
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&base);
+    PyBuffer_Release(&src);
+    return result;
+}
+
+/* Python's repr of a finite double (what json.dumps writes for it): the shortest digits that
+ * read back as it (Ryu's, the closest of them to it, as Python's dtoa mode 0 gives), in fixed
+ * notation unless the decimal point is 4 or more places left of them or more than 16 right of
+ * the first ("1e-05", "1.5e+16", "123.0").  Writes at most 25 bytes; returns how many. */
+static int py_repr(double f, char *out) {
+    uint64_t bits;
+    memcpy(&bits, &f, 8);
+    const uint64_t mant = bits & ((1ull << DOUBLE_MANTISSA_BITS) - 1);
+    const uint32_t ex = (uint32_t)(bits >> DOUBLE_MANTISSA_BITS) & 0x7ffu;
+    char *p = out;
+    if (bits >> 63) *p++ = '-';
+    if (ex == 0 && mant == 0) {
+        memcpy(p, "0.0", 3);
+        return (int)(p - out) + 3;
+    }
+    floating_decimal_64 v;
+    if (!d2d_small_int(mant, ex, &v)) v = d2d(mant, ex);
+    while (v.mantissa % 10 == 0) { /* (a small integer's trailing zeros) */
+        v.mantissa /= 10;
+        v.exponent++;
+    }
+    char digits[20];
+    int n = 0;
+    for (uint64_t m = v.mantissa; m; m /= 10) digits[19 - n++] = (char)('0' + m % 10);
+    const char *d = digits + 20 - n;
+    const int decpt = n + v.exponent;
+    if (decpt <= -4 || decpt > 16) {
+        *p++ = d[0];
+        if (n > 1) {
+            *p++ = '.';
+            memcpy(p, d + 1, (size_t)(n - 1));
+            p += n - 1;
+        }
+        int e = decpt - 1;
+        *p++ = 'e';
+        *p++ = e < 0 ? '-' : '+';
+        e = e < 0 ? -e : e;
+        if (e >= 100) *p++ = (char)('0' + e / 100);
+        *p++ = (char)('0' + e / 10 % 10);
+        *p++ = (char)('0' + e % 10);
+    } else if (decpt <= 0) {
+        *p++ = '0';
+        *p++ = '.';
+        memset(p, '0', (size_t)-decpt);
+        p += -decpt;
+        memcpy(p, d, (size_t)n);
+        p += n;
+    } else if (decpt >= n) {
+        memcpy(p, d, (size_t)n);
+        p += n;
+        memset(p, '0', (size_t)(decpt - n));
+        p += decpt - n;
+        memcpy(p, ".0", 2);
+        p += 2;
+    } else {
+        memcpy(p, d, (size_t)decpt);
+        p += decpt;
+        *p++ = '.';
+        memcpy(p, d + decpt, (size_t)(n - decpt));
+        p += n - decpt;
+    }
+    return (int)(p - out);
+}
+
+static char *put_floats(char *p, const float *x, Py_ssize_t w) {
+    *p++ = '[';
+    for (Py_ssize_t i = 0; i < w; i++) {
+        if (i) *p++ = ',';
+        p += py_repr((double)x[i], p);
+    }
+    *p++ = ']';
+    return p;
+}
+
+/* bounds_json(lo [n, w] float32, hi [n, w] float32, first, a, b, c, d): the n strings
+ * a + str(first + k) + b + repr-list(hi[k]) + c + repr-list(lo[k]) + d, as "%d" and "%r" would
+ * make them (lists of w floats, finite: a ValueError otherwise). */
+static PyObject *bounds_json(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *lo_o, *hi_o, *result = NULL;
+    Py_ssize_t first, na, nb, nc, nd;
+    const char *a, *b, *c, *d;
+    if (!PyArg_ParseTuple(args, "OOns#s#s#s#", &lo_o, &hi_o, &first, &a, &na, &b, &nb, &c, &nc, &d, &nd)) return NULL;
+    Py_buffer lo = {0}, hi = {0};
+    if (PyObject_GetBuffer(lo_o, &lo, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    if (PyObject_GetBuffer(hi_o, &hi, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&lo);
+        return NULL;
+    }
+    if (!is_float32(&lo) || !is_float32(&hi) || lo.ndim != 2 || hi.ndim != 2 || lo.shape[0] != hi.shape[0]
+        || lo.shape[1] != hi.shape[1] || ((uintptr_t)lo.buf & 3) || ((uintptr_t)hi.buf & 3)) {
+        PyErr_SetString(PyExc_ValueError, "expected float32 lo and hi [n, w], C order");
+        goto done;
+    }
+    const Py_ssize_t n = lo.shape[0], w = lo.shape[1];
+    if (!all_finite((const float *)lo.buf, n * w) || !all_finite((const float *)hi.buf, n * w)) {
+        PyErr_SetString(PyExc_ValueError, "bounds_json takes finite bounds");
+        goto done;
+    }
+    const Py_ssize_t cap = na + nb + nc + nd + 24 + 2 * (w * 26 + 2);
+    char *buf = PyMem_Malloc((size_t)cap);
+    if (!buf) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    PyObject *list = PyList_New(n);
+    if (list) {
+        for (Py_ssize_t k = 0; k < n; k++) {
+            char *p = buf;
+            memcpy(p, a, (size_t)na);
+            p += na;
+            p += sprintf(p, "%zd", first + k);
+            memcpy(p, b, (size_t)nb);
+            p = put_floats(p + nb, (const float *)hi.buf + k * w, w);
+            memcpy(p, c, (size_t)nc);
+            p = put_floats(p + nc, (const float *)lo.buf + k * w, w);
+            memcpy(p, d, (size_t)nd);
+            p += nd;
+            PyObject *str = PyUnicode_DecodeASCII(buf, p - buf, NULL);
+            if (!str) {
+                Py_CLEAR(list);
+                break;
+            }
+            PyList_SET_ITEM(list, k, str);
+        }
+    }
+    PyMem_Free(buf);
+    result = list;
+done:
+    PyBuffer_Release(&lo);
+    PyBuffer_Release(&hi);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"dqs_apply", dqs_apply, METH_VARARGS,
      "dqs_apply(blend [8, F, n], points [3, F|1, n], normals or None, idx [n] intp, out_pos [F, V, 3], "
@@ -438,6 +726,13 @@ static PyMethodDef methods[] = {
     {"put_unit", put_unit, METH_VARARGS,
      "put_unit(src, dst, tiny): the same with each (x, y, z) divided by sqrt(max(x*x + y*y + z*z, tiny))"
      "; True if src is all finite"},
+    {"bounds_json", bounds_json, METH_VARARGS,
+     "bounds_json(lo [n, w], hi [n, w] float32, first, a, b, c, d): [a + str(first + k) + b + repr-list(hi[k]) + c + "
+     "repr-list(lo[k]) + d for k < n] (Python's float repr, by Ryu's shortest digits)"},
+    {"delta_stats", delta_stats, METH_VARARGS,
+     "delta_stats(src [n, V, 3] float32, base [V, 3] or None, out [n, V, 3] or None, counts int64 [n], lo [n, 3], "
+     "hi [n, 3] float32, flags uint8 [n]): each row's (src - base, stored into out) moving vertices, bounds and "
+     "flags (1: a -0.0, 2: a NaN)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -46,6 +46,32 @@ def native_epilogue(dtype) -> bool:
             and os.environ.get("GLTFBAKE_KERNEL", "").lower() != "numpy")
 
 
+def native(name: str):
+    """Function ``name`` of the C module where it runs (built, with that function, and not turned
+    off by GLTFBAKE_KERNEL=numpy), else None."""
+    return getattr(NATIVE, name, None) if native_epilogue(np.float32) else None
+
+
+def delta_stats(src: np.ndarray, base: np.ndarray | None = None, out: np.ndarray | None = None) -> tuple | None:
+    """Per row of ``src`` [n, V, 3] float32 (``src - base`` [V, 3] if given, written into ``out``
+    [n, V, 3] if given), in one pass of the C module: (moving vertices int64 [n], lows and
+    highs float32 [n, 3], flags uint8 [n]: 1 where a component is -0.0, 2 where one is NaN), what
+    numpy's reductions over a row give (the bounds hold where the flags are 0).  None where the
+    C module does not run (not built, GLTFBAKE_KERNEL=numpy, other dtypes or layouts): the
+    caller does it with numpy."""
+    arrays = [a for a in (src, base, out) if a is not None]
+    fn = native("delta_stats")
+    if (fn is None or src.ndim != 3 or src.shape[1] == 0
+            or any(a.dtype != np.float32 or a.strides[-2:] != (12, 4) for a in arrays)
+            or (base is not None and not base.flags.c_contiguous)):
+        return None
+    n = len(src)
+    counts, lo, hi, flags = np.empty(n, np.int64), np.empty((n, 3), np.float32), np.empty((n, 3), np.float32), \
+        np.empty(n, np.uint8)
+    fn(src, base, out, counts, lo, hi, flags)
+    return counts, lo, hi, flags
+
+
 def default_threads() -> int:
     """GLTFBAKE_THREADS, else the CPUs this process may use (at most 8)."""
     env = os.environ.get("GLTFBAKE_THREADS")
