@@ -127,12 +127,14 @@ def _subtract(pos: np.ndarray, base: np.ndarray, out: np.ndarray) -> tuple | Non
     return None if stats is None or np.any(stats[3] & 2) else stats
 
 
-def _interleaved(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarray | None, n0) -> list:
+def _interleaved(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarray | None, n0, d=None) -> list:
     """[((position accessor, kind), normal accessor or None)] of a chunk's targets, the deltas of
     ``pos`` [f, V, 3] from ``p0`` (and of ``nrm`` from ``n0``, if given) side by side in one [f, 1
-    or 2, V, 3] array (positions, then normals, of each frame: the order of their accessors)."""
+    or 2, V, 3] array (positions, then normals, of each frame: the order of their accessors):
+    ``d`` if given (kept by the builder), else a new one."""
     f, c = len(pos), 1 if nrm is None else 2
-    d = np.empty((f, c, *pos.shape[1:]), np.float32)
+    if d is None or d.shape != (f, c, *pos.shape[1:]):
+        d = np.empty((f, c, *pos.shape[1:]), np.float32)
     parts = [_subtract(pos, p0, d[:, 0])] + ([] if nrm is None else [_subtract(nrm, n0, d[:, 1])])
     stats = None if any(p is None for p in parts) else tuple(np.stack(x, axis=1).reshape(f * c, *x[0].shape[1:])
                                                               for x in zip(*parts))
@@ -293,6 +295,49 @@ def check_times(bakes) -> None:
                              "sort --times")
 
 
+class _Pages:
+    """Each chunk's arrays of side-by-side deltas (:func:`_interleaved`), {key: [f, 1 or 2, V, 3]
+    float32}, made for the next chunk on a thread of their own, whose fresh pages are faulted
+    in there (the C module's ``touch``, without the GIL) while the writer fills this chunk's: the
+    replay keeps every chunk's deltas until it writes, so each chunk is fresh memory, and
+    faulting it in was a quarter of the writer's thread.  Without the C module the arrays are
+    made where they are taken (as before)."""
+
+    def __init__(self, shapes: dict, chunks: int):
+        self.shapes, self.left, self.touch = shapes, chunks, kernel.native("touch")
+        self.pool, self.next = None, None
+        if self.touch is not None and shapes and chunks > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.pool = ThreadPoolExecutor(1, thread_name_prefix="gltfbake-pages")
+            self.next = self.pool.submit(self._make)
+
+    def _make(self) -> dict:
+        out = {key: np.empty(shape, np.float32) for key, shape in self.shapes.items()}
+        for a in out.values():
+            self.touch(a)
+        return out
+
+    def take(self) -> dict:
+        """The arrays of the next chunk (one set a chunk: they become the buffer's)."""
+        self.left -= 1
+        if self.next is None:
+            return self._make() if self.touch is not None else {k: np.empty(s, np.float32) for k, s in self.shapes.items()}
+        out = self.next.result()
+        self.next = self.pool.submit(self._make) if self.left > 0 and self.pool is not None else None
+        return out
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+
+
+def _small_shapes(bake, normals: bool, frames: int) -> dict:
+    """{key: [frames, 1 or 2, V, 3]} of the primitives whose targets go side by side (small ones)."""
+    return {pr.key: (frames, 2 if normals and bake.normals and not pr.flat else 1, pr.geom.vertex_count, 3)
+            for pr in bake.prims if pr.geom.vertex_count * 12 < _BLOCK_TARGETS_BELOW}
+
+
 def _targets(b: GltfBuilder, bakes, normals: bool):
     """Every frame of every clip as a morph target per primitive: ({key: (base positions, base
     normals or None)}, {key: [target]}, {accessor kind: count} of the position targets).  Frames
@@ -301,25 +346,39 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     base: dict = {}
     targets: dict = {pr.key: [] for pr in bakes[0][1].prims}
     for _, bake in bakes:
-        for s, e, frames in bake.chunks(bake.chunk_frames(), ahead=True):
-            for pr in bake.prims:
-                pos, nrm = frames[pr.key]
-                write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
-                if pr.key not in base:
-                    base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
-                p0, n0 = base[pr.key]
-                args = pos[:e - s], p0, nrm[:e - s] if write_normals else None, n0
-                if pos.shape[1] * 12 >= _BLOCK_TARGETS_BELOW:  # large targets: an accessor each costs little
-                    made = _one_by_one(b, *args)
-                else:  # each frame's position and normal deltas side by side: their accessors' order
-                    made = _interleaved(b, *args)
-                for (acc, kind), normal in made:
-                    stats[kind] += 1
-                    target = {"POSITION": acc}
-                    if normal is not None:
-                        target["NORMAL"] = normal
-                    targets[pr.key].append(target)
+        n = bake.chunk_frames()
+        pages = _Pages(_small_shapes(bake, normals, min(n, len(bake.times))), -(-len(bake.times) // n))
+        try:
+            for s, e, frames in bake.chunks(n, ahead=True):
+                scratch = pages.take()
+                for pr in bake.prims:
+                    _primitive_chunk(b, pr, frames[pr.key], e - s, normals, base, scratch.get(pr.key), stats,
+                                     targets[pr.key])
+        finally:
+            pages.close()
     return base, targets, stats
+
+
+def _primitive_chunk(b: GltfBuilder, pr, frames, f: int, normals: bool, base: dict, d, stats: dict,
+                     targets: list) -> None:
+    """One primitive's targets of a chunk of ``f`` frames, appended to ``targets`` (``d``: the
+    chunk's array for its side-by-side deltas, from :class:`_Pages`, or None)."""
+    pos, nrm = frames
+    write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
+    if pr.key not in base:
+        base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
+    p0, n0 = base[pr.key]
+    args = pos[:f], p0, nrm[:f] if write_normals else None, n0
+    if pos.shape[1] * 12 >= _BLOCK_TARGETS_BELOW:  # large targets: an accessor each costs little
+        made = _one_by_one(b, *args)
+    else:  # each frame's position and normal deltas side by side: their accessors' order
+        made = _interleaved(b, *args, d=None if d is None else d[:f])
+    for (acc, kind), normal in made:
+        stats[kind] += 1
+        target = {"POSITION": acc}
+        if normal is not None:
+            target["NORMAL"] = normal
+        targets.append(target)
 
 
 def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph: bool | None = None,

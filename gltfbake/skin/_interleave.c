@@ -714,6 +714,24 @@ done:
     return result;
 }
 
+/* touch(buffer): a zero written into each 4 KB page of a writable buffer, without the GIL, so
+ * that its fresh pages are faulted in here (on the caller's thread) and not where it is filled. */
+static PyObject *touch(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *o;
+    if (!PyArg_ParseTuple(args, "O", &o)) return NULL;
+    Py_buffer b;
+    if (PyObject_GetBuffer(o, &b, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
+    Py_BEGIN_ALLOW_THREADS
+    volatile char *p = (volatile char *)b.buf;
+    const Py_ssize_t first = (Py_ssize_t)(-(uintptr_t)b.buf & 4095u);
+    if (b.len) p[0] = 0;
+    for (Py_ssize_t i = first; i < b.len; i += 4096) p[i] = 0;
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&b);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"dqs_apply", dqs_apply, METH_VARARGS,
      "dqs_apply(blend [8, F, n], points [3, F|1, n], normals or None, idx [n] intp, out_pos [F, V, 3], "
@@ -729,6 +747,7 @@ static PyMethodDef methods[] = {
     {"bounds_json", bounds_json, METH_VARARGS,
      "bounds_json(lo [n, w], hi [n, w] float32, first, a, b, c, d): [a + str(first + k) + b + repr-list(hi[k]) + c + "
      "repr-list(lo[k]) + d for k < n] (Python's float repr, by Ryu's shortest digits)"},
+    {"touch", touch, METH_VARARGS, "touch(buffer): fault in its pages (a zero byte in each), without the GIL"},
     {"delta_stats", delta_stats, METH_VARARGS,
      "delta_stats(src [n, V, 3] float32, base [V, 3] or None, out [n, V, 3] or None, counts int64 [n], lo [n, 3], "
      "hi [n, 3] float32, flags uint8 [n]): each row's (src - base, stored into out) moving vertices, bounds and "
