@@ -459,6 +459,23 @@ static int bytes_of(PyObject *o, Py_buffer *b, Py_ssize_t size, int base) {
     return 0;
 }
 
+/* Vertex v of a row (row_stats's loop, one vertex at a time). */
+static inline void vertex_stats(const float *s, const float *base, float *out, Py_ssize_t v, float *l, float *h,
+                                uint32_t *neg0, uint32_t *nan, int64_t *moving) {
+    float x[3];
+    for (int r = 0; r < 3; r++) {
+        x[r] = base ? s[3 * v + r] - base[3 * v + r] : s[3 * v + r];
+        if (out) out[3 * v + r] = x[r];
+        uint32_t u;
+        memcpy(&u, &x[r], 4);
+        *neg0 |= u == 0x80000000u;
+        *nan |= x[r] != x[r];
+        l[r] = x[r] < l[r] ? x[r] : l[r];
+        h[r] = x[r] > h[r] ? x[r] : h[r];
+    }
+    *moving += (x[0] != 0.0f) | (x[1] != 0.0f) | (x[2] != 0.0f);
+}
+
 /* One row: its (x, y, z) minus base's if given, stored into out if given; the count of
  * vertices with a component != 0, per-component min and max, and flags: 1 if a component is
  * -0.0 (the sign bit alone), 2 if one is NaN.  (Where neither flag is set the bounds are exact
@@ -471,8 +488,14 @@ static void row_stats(const float *s, const float *base, float *out, Py_ssize_t 
     Py_ssize_t v = 0;
 #ifdef __SSE2__
     /* Four vertices (three vectors, x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3) at a time: each lane
-     * keeps the bounds of one component, folded by component after the loop. */
-    const __m128 inf = _mm_set1_ps(INFINITY), ninf = _mm_set1_ps(-INFINITY);
+     * keeps the bounds of one component, folded by component after the loop.  out is written
+     * once and read back only when the file is written: streaming stores, from the first vertex
+     * at a 16-byte boundary of out (the ones before it one at a time). */
+    Py_ssize_t first = 0;
+    while (out && first < 3 && first < n && ((uintptr_t)(out + 3 * first) & 15)) first++;
+    if (out && ((uintptr_t)(out + 3 * first) & 15)) first = n; /* (out not 4-byte aligned: one at a time) */
+    for (; v < first; v++) vertex_stats(s, base, out, v, l, h, &neg0, &nan, &moving);
+    const __m128 inf = _mm_set1_ps(INFINITY), ninf = _mm_set1_ps(-INFINITY), zero = _mm_setzero_ps();
     __m128 la = inf, lb = inf, lc = inf, ha = ninf, hb = ninf, hc = ninf;
     const __m128i sign = _mm_set1_epi32((int)0x80000000u);
     __m128i odd = _mm_setzero_si128(), bad = _mm_setzero_si128();
@@ -484,9 +507,9 @@ static void row_stats(const float *s, const float *base, float *out, Py_ssize_t 
             c = _mm_sub_ps(c, _mm_loadu_ps(base + 3 * v + 8));
         }
         if (out) {
-            _mm_storeu_ps(out + 3 * v, a);
-            _mm_storeu_ps(out + 3 * v + 4, b);
-            _mm_storeu_ps(out + 3 * v + 8, c);
+            _mm_stream_ps(out + 3 * v, a);
+            _mm_stream_ps(out + 3 * v + 4, b);
+            _mm_stream_ps(out + 3 * v + 8, c);
         }
         la = _mm_min_ps(la, a), lb = _mm_min_ps(lb, b), lc = _mm_min_ps(lc, c);
         ha = _mm_max_ps(ha, a), hb = _mm_max_ps(hb, b), hc = _mm_max_ps(hc, c);
@@ -496,13 +519,13 @@ static void row_stats(const float *s, const float *base, float *out, Py_ssize_t 
         bad = _mm_or_si128(bad, _mm_castps_si128(_mm_or_ps(_mm_cmpunord_ps(a, a),
                                                            _mm_or_ps(_mm_cmpunord_ps(b, b), _mm_cmpunord_ps(c, c)))));
         /* a lane is zero where its float is +-0.0: bits 0..11 of the twelve lanes, three a vertex */
-        const __m128 zero = _mm_setzero_ps();
         unsigned m = (unsigned)_mm_movemask_ps(_mm_cmpneq_ps(a, zero))
                      | (unsigned)_mm_movemask_ps(_mm_cmpneq_ps(b, zero)) << 4
                      | (unsigned)_mm_movemask_ps(_mm_cmpneq_ps(c, zero)) << 8;
         m = (m | m >> 1 | m >> 2) & 0x249u; /* bit 3i: vertex i moves */
         moving += (m & 1) + (m >> 3 & 1) + (m >> 6 & 1) + (m >> 9 & 1);
     }
+    if (out) _mm_sfence();
     {
         float A[4], B[4], C[4];
         /* lane components: a = x y z x, b = y z x y, c = z x y z */
@@ -514,24 +537,11 @@ static void row_stats(const float *s, const float *base, float *out, Py_ssize_t 
             l[0] = lx[i] < l[0] ? lx[i] : l[0], l[1] = ly[i] < l[1] ? ly[i] : l[1], l[2] = lz[i] < l[2] ? lz[i] : l[2];
             h[0] = hx[i] > h[0] ? hx[i] : h[0], h[1] = hy[i] > h[1] ? hy[i] : h[1], h[2] = hz[i] > h[2] ? hz[i] : h[2];
         }
-        neg0 = _mm_movemask_epi8(odd) != 0;
-        nan = _mm_movemask_epi8(bad) != 0;
+        neg0 |= _mm_movemask_epi8(odd) != 0;
+        nan |= _mm_movemask_epi8(bad) != 0;
     }
 #endif
-    for (; v < n; v++) {
-        float x[3];
-        for (int r = 0; r < 3; r++) {
-            x[r] = base ? s[3 * v + r] - base[3 * v + r] : s[3 * v + r];
-            if (out) out[3 * v + r] = x[r];
-            uint32_t u;
-            memcpy(&u, &x[r], 4);
-            neg0 |= u == 0x80000000u;
-            nan |= x[r] != x[r];
-            l[r] = x[r] < l[r] ? x[r] : l[r];
-            h[r] = x[r] > h[r] ? x[r] : h[r];
-        }
-        moving += (x[0] != 0.0f) | (x[1] != 0.0f) | (x[2] != 0.0f);
-    }
+    for (; v < n; v++) vertex_stats(s, base, out, v, l, h, &neg0, &nan, &moving);
     *count = moving;
     lo[0] = l[0], lo[1] = l[1], lo[2] = l[2];
     hi[0] = h[0], hi[1] = h[1], hi[2] = h[2];
@@ -539,7 +549,7 @@ static void row_stats(const float *s, const float *base, float *out, Py_ssize_t 
 }
 
 /* delta_stats(src [n, V, 3], base [V, 3] or None, out [n, V, 3] or None, counts int64 [n],
- * lo float32 [n, 3], hi float32 [n, 3], flags uint8 [n]): row_stats of every row, without the GIL. */
+ * lo float32 [n, 3], hi float32 [n, 3], flags uint8 [n]): row_stats of every row. */
 static PyObject *delta_stats(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *so, *bo, *oo, *co, *lo_o, *hi_o, *fo, *result = NULL;
@@ -561,12 +571,15 @@ static PyObject *delta_stats(PyObject *self, PyObject *args) {
     if (bytes_of(co, &cnt, n * 8, 0) < 0 || bytes_of(lo_o, &lo, n * 12, 0) < 0 || bytes_of(hi_o, &hi, n * 12, 0) < 0
         || bytes_of(fo, &fl, n, 0) < 0)
         goto done;
-    Py_BEGIN_ALLOW_THREADS
+    /* Without the GIL only for large calls: a writer's thread that lets it go for a chunk of one
+     * small primitive (0.1 ms) waits for it again behind the bake's threads (up to the switch
+     * interval, 5 ms) */
+    PyThreadState *save = n * v >= (1 << 20) ? PyEval_SaveThread() : NULL;
     for (Py_ssize_t k = 0; k < n; k++)
         row_stats((const float *)((const char *)src.buf + k * src.strides[0]), base.obj ? (const float *)base.buf : NULL,
                   out.obj ? (float *)((char *)out.buf + k * out.strides[0]) : NULL, v, (int64_t *)cnt.buf + k,
                   (float *)lo.buf + 3 * k, (float *)hi.buf + 3 * k, (uint8_t *)fl.buf + k);
-    Py_END_ALLOW_THREADS
+    if (save) PyEval_RestoreThread(save);
     Py_INCREF(Py_None);
     result = Py_None;
 done:
