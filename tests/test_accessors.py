@@ -121,3 +121,19 @@ def test_a_dense_block_is_the_accessors_one_by_one():
     assert block.glb_bytes() == one.glb_bytes()
     assert block.document() == one.document()
     assert all(isinstance(a, dict) for a in block.document()["accessors"])
+
+
+def test_a_dense_block_encoded_by_the_c_module_is_the_same_document():
+    """dense_block with ``encode`` (the C module's bounds_json, as the glTF replay passes it):
+    the same GLB bytes as the block encoded here, from arrays as from lists."""
+    from gltfbake.skin import kernel
+
+    encode = getattr(kernel.NATIVE, "bounds_json", None)
+    if encode is None:
+        pytest.skip("the optional C module (gltfbake/skin/_interleave.c) is not built here")
+    rows = (np.random.default_rng(4).standard_normal((6, 5, 3)) * [1e-6, 1.0, 3e17]).astype(np.float32)
+    lo, hi = rows.min(axis=1), rows.max(axis=1)
+    here, there = GltfBuilder(), GltfBuilder()
+    here.dense_block(rows, lo.tolist(), hi.tolist())
+    there.dense_block(rows, lo, hi, encode=encode)
+    assert here.glb_bytes() == there.glb_bytes()

@@ -379,3 +379,129 @@ def test_calls_on_two_threads_with_different_thread_counts_both_finish():
     for w in workers:
         w.join(120)
     assert errors == [] and sorted(done) == [2, 3]
+
+
+def _native_or_skip(name):
+    from gltfbake.skin import kernel
+
+    fn = getattr(kernel.NATIVE, name, None)
+    if fn is None:
+        pytest.skip("the optional C module (gltfbake/skin/_interleave.c) is not built here")
+    return fn
+
+
+def _rows_with_edges(rng, f, v):
+    """[f, v, 3] float32 rows of every magnitude, with rows and vertices equal to row 0 (still),
+    and a -0.0, a NaN and an infinity in some rows."""
+    pos = (rng.standard_normal((f, v, 3)) * rng.choice([1e-30, 1.0, 1e30], (f, 1, 1))).astype(np.float32)
+    pos[1] = pos[0]
+    pos[2, : v // 2] = pos[0, : v // 2]
+    pos[3, 0, 1] = -0.0
+    pos[4, v - 1, 2] = np.nan
+    pos[5, v // 2, 0] = np.inf
+    return pos
+
+
+@pytest.mark.parametrize("v", [1, 3, 4, 5, 7, 650, 1031])
+def test_delta_stats_are_what_numpy_reduces(v):
+    """kernel.delta_stats (the C module's one pass of the glTF replay and the USD extents):
+    ``src - base`` written into a slice of a larger array (rows 2 * V * 12 bytes apart, every
+    alignment mod 16), the moving vertices (a component != 0, NaN moving, -0.0 not), the -0.0
+    and NaN flags, and where neither flag is set exactly numpy's min and max."""
+    delta_stats = _native_or_skip("delta_stats")
+    rng = np.random.default_rng(v)
+    f = 8
+    pos = _rows_with_edges(rng, f, v)
+    base = pos[0].copy()
+    for b in (base, None):
+        for start in (0, 1, 2, 3):
+            big = np.full((f, 2, v + 4, 3), 7.0, np.float32)
+            out = big[:, 0, start:start + v]
+            out = out if out.strides[-2:] == (12, 4) else None
+            counts, lo, hi = np.empty(f, np.int64), np.empty((f, 3), np.float32), np.empty((f, 3), np.float32)
+            flags = np.empty(f, np.uint8)
+            delta_stats(pos, b, out, counts, lo, hi, flags)
+            with np.errstate(invalid="ignore"):
+                want = pos - b if b is not None else pos
+            if out is not None:
+                assert out.tobytes() == np.ascontiguousarray(want).tobytes()
+                assert np.all(big[:, 1] == 7.0) and np.all(big[:, 0, :start] == 7.0)
+            assert counts.tolist() == (want != 0).any(axis=2).sum(axis=1).tolist()
+            bits = want.reshape(f, -1).view(np.int32)
+            assert ((flags & 1) != 0).tolist() == (bits == np.int32(-2**31)).any(axis=1).tolist()
+            assert ((flags & 2) != 0).tolist() == np.isnan(want).reshape(f, -1).any(axis=1).tolist()
+            ok = flags == 0
+            assert lo[ok].tobytes() == want.min(axis=1)[ok].tobytes()
+            assert hi[ok].tobytes() == want.max(axis=1)[ok].tobytes()
+
+
+def test_delta_stats_refuses_arrays_it_was_not_made_for():
+    delta_stats = _native_or_skip("delta_stats")
+    src = np.zeros((2, 4, 3), np.float32)
+    outs = np.empty(2, np.int64), np.empty((2, 3), np.float32), np.empty((2, 3), np.float32), np.empty(2, np.uint8)
+    with pytest.raises(ValueError):
+        delta_stats(src.astype(np.float64), None, None, *outs)
+    with pytest.raises(ValueError):  # rows not packed
+        delta_stats(np.zeros((2, 4, 6), np.float32)[:, :, ::2], None, None, *outs)
+    with pytest.raises(ValueError, match="overlap"):
+        delta_stats(src, None, src, *outs)
+    with pytest.raises(ValueError, match="wrong size"):
+        delta_stats(src, np.zeros((3, 3), np.float32), None, *outs)
+    with pytest.raises(ValueError, match="wrong size"):
+        delta_stats(src, None, None, np.empty(3, np.int64), *outs[1:])
+
+
+def test_bounds_json_is_pythons_float_repr():
+    """The C module's bounds_json (Ryu's shortest digits, written as Python writes a float)
+    against ``"%r"`` of the same float32 values as doubles: random bit patterns over every
+    exponent, subnormals, powers of two and their neighbours (where the shortest interval is
+    lopsided), integers, and the switches to exponent notation (1e-05, 1e+16)."""
+    bounds_json = _native_or_skip("bounds_json")
+    rng = np.random.default_rng(5)
+    v = rng.integers(0, 2**32, 200_000, dtype=np.uint64).astype(np.uint32).view(np.float32)
+    two = np.float32(2.0) ** np.arange(-149, 128).astype(np.float32)
+    edges = np.concatenate([two, np.nextafter(two, np.float32(np.inf)), np.nextafter(two, np.float32(0)),
+                            np.arange(-2000, 2000, dtype=np.float32), np.float32(0.001) * np.arange(1, 5000),
+                            np.array([0.0, -0.0, 1e16, 9.999e15, 1.2345678e16, 1e-5, 1e-4, 9.99e-5, 3.4028235e38,
+                                      1.4e-45, 0.1, 0.3, 1.0 / 3.0], np.float32)]).astype(np.float32)
+    v = np.concatenate([v[np.isfinite(v)], edges, -edges])
+    v = v[: len(v) // 6 * 6].reshape(-1, 2, 3)
+    lo, hi = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
+    got = bounds_json(lo, hi, 7, "{", ":", "/", "}")
+    want = ["{%d:[%r,%r,%r]/[%r,%r,%r]}" % (7 + k, *h, *l) for k, (l, h) in enumerate(zip(lo.tolist(), hi.tolist()))]
+    assert got == want
+    with pytest.raises(ValueError, match="finite"):
+        bounds_json(np.array([[np.inf]], np.float32), np.zeros((1, 1), np.float32), 0, "", "", "", "")
+
+
+def test_touch_faults_in_a_buffer_and_leaves_a_read_only_one_alone():
+    touch = _native_or_skip("touch")
+    a = np.empty(3 * 4096 + 5, np.uint8)
+    touch(a)
+    assert a[0] == 0
+    with pytest.raises((BufferError, TypeError, ValueError)):
+        touch(b"read only")
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".gltf", ".usda", ".usdc"])
+def test_the_c_passes_of_the_replay_and_usd_write_the_bytes_numpy_writes(tmp_path, monkeypatch, suffix):
+    """A many-primitive bake (several chunks, so the next chunk's arrays are made on their own
+    thread) written with the C module's delta_stats, bounds_json and touch, and with
+    GLTFBAKE_KERNEL=numpy (none of them): the same files."""
+    _native_or_skip("delta_stats")
+    if suffix.startswith(".usd"):
+        pytest.importorskip("pxr")
+    from gltfbake.engine import frames
+    from gltfbake.samples import many_primitives
+
+    src = tmp_path / "many.glb"
+    many_primitives(primitives=6, joints=8, vertices=(20, 300), duration=4.0).save(src)
+    monkeypatch.setattr(frames, "CHUNK_BYTES", 200_000)  # a few frames a chunk
+    out = []
+    for env in ("", "numpy"):
+        monkeypatch.setenv("GLTFBAKE_KERNEL", env)
+        (tmp_path / (env or "c")).mkdir()
+        path = tmp_path / (env or "c") / f"out{suffix}"  # (a .gltf names its .bin)
+        gltfbake.write(gltfbake.bake(gltfbake.load(src), fps=30), path)
+        out.append(path.read_bytes() + (path.with_suffix(".bin").read_bytes() if suffix == ".gltf" else b""))
+    assert out[0] == out[1]
