@@ -468,7 +468,8 @@ def test_bounds_json_is_pythons_float_repr():
     v = v[: len(v) // 6 * 6].reshape(-1, 2, 3)
     lo, hi = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
     got = bounds_json(lo, hi, 7, "{", ":", "/", "}")
-    want = ["{%d:[%r,%r,%r]/[%r,%r,%r]}" % (7 + k, *h, *l) for k, (l, h) in enumerate(zip(lo.tolist(), hi.tolist()))]
+    want = ["{%d:[%r,%r,%r]/[%r,%r,%r]}" % (7 + k, *top, *bottom)
+            for k, (bottom, top) in enumerate(zip(lo.tolist(), hi.tolist()))]
     assert got == want
     with pytest.raises(ValueError, match="finite"):
         bounds_json(np.array([[np.inf]], np.float32), np.zeros((1, 1), np.float32), 0, "", "", "", "")
