@@ -190,3 +190,29 @@ def test_chunks_ahead_are_the_chunks(monkeypatch):
             np.testing.assert_array_equal(a[key][0], b[key][0])
             np.testing.assert_array_equal(a[key][1], b[key][1])
     assert seen[False] == seen[True] and seen[True][-1] == (100, 100)
+
+
+@pytest.mark.parametrize("kernel_env", ["", "numpy"])
+def test_a_chunk_of_mixed_targets_is_the_targets_made_one_by_one(monkeypatch, kernel_env):
+    """A chunk whose first targets are not dense (frame 0, the base: empty; a sparse frame; a
+    -0.0) and whose others are: the leading ones are made one by one and the rest as one block
+    of accessors, and the GLB is byte for byte the one target at a time path's (each target the
+    smallest exact encoding of its deltas), with the C module and without."""
+    from gltfbake.formats.gltf import _delta_accessor, _interleaved
+    from gltfbake.gltf.builder import GltfBuilder
+
+    monkeypatch.setenv("GLTFBAKE_KERNEL", kernel_env)
+    rng = np.random.default_rng(8)
+    f, v = 7, 50
+    pos, nrm = rng.standard_normal((f, v, 3)).astype(np.float32), rng.standard_normal((f, v, 3)).astype(np.float32)
+    pos[1, 5:], nrm[1] = pos[0, 5:], nrm[0]  # sparse positions, empty normals
+    pos[2, 3, 1] = pos[0, 3, 1] = 0.0
+    pos[2, 3, 1] = -0.0  # a -0.0 delta (0.0 - 0.0 is +0.0: -0.0 - 0.0 is -0.0)
+    for tail in (slice(0, f), slice(3, f)):  # from frame 3 on every target is dense
+        p, n = pos[tail], nrm[tail]
+        one, block = GltfBuilder(), GltfBuilder()
+        for k in range(len(p)):
+            _delta_accessor(one, p[k] - pos[0])
+            _delta_accessor(one, n[k] - nrm[0])
+        _interleaved(block, p, pos[0], n, nrm[0])
+        assert block.glb_bytes() == one.glb_bytes()

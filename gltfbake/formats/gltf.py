@@ -71,9 +71,14 @@ class _Deltas:
             self.counts = [n for p in parts for n in p[0]]
             self.odd = [o for p in parts for o in p[1]]
             lo, hi = np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
+        # the targets from ``block_from`` on are dense, with no -0.0 and finite bounds: they are one
+        # block of accessors (GltfBuilder.dense_block)
+        clean = ((np.asarray(self.counts, np.int64) * 16 >= v * 12) & ~np.asarray(self.odd, bool)
+                 & np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1))
         self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
-        # every target dense, no -0.0, finite bounds: one block of accessors (GltfBuilder.dense_block)
-        self.block = self.all_dense and not any(self.odd) and bool(np.isfinite(lo).all() and np.isfinite(hi).all())
+        blockable = d.dtype == np.float32 and d.flags.c_contiguous
+        unclean = np.flatnonzero(~clean)
+        self.block_from = (int(unclean[-1]) + 1 if len(unclean) else 0) if blockable else f
         self.bounds = lo, hi  # [n, 3] arrays (as lists for the accessors made one by one)
         self._lists: tuple | None = None
 
@@ -139,11 +144,13 @@ def _interleaved(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarra
     stats = None if any(p is None for p in parts) else tuple(np.stack(x, axis=1).reshape(f * c, *x[0].shape[1:])
                                                               for x in zip(*parts))
     rows = _Deltas(d.reshape(f * c, *d.shape[2:]), stats)
-    if rows.block:
-        first = b.dense_block(rows.d, *rows.bounds, encode=kernel.native("bounds_json"))
-        made = [(first + i, "dense") for i in range(f * c)]
-    else:
-        made = [rows.accessor(b, i) for i in range(f * c)]
+    # the targets before the block one by one (the first chunk's frame 0, the base: an empty
+    # target), then the block: the accessors and bytes the one-by-one path makes for them too
+    r = rows.block_from
+    made = [rows.accessor(b, i) for i in range(r)]
+    if r < f * c:
+        first = b.dense_block(rows.d[r:], rows.bounds[0][r:], rows.bounds[1][r:], encode=kernel.native("bounds_json"))
+        made += [(first + i, "dense") for i in range(f * c - r)]
     return [(made[k * c], made[k * c + 1][0] if c == 2 else None) for k in range(f)]
 
 
