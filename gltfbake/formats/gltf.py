@@ -19,10 +19,11 @@ import numpy as np
 from .. import __version__
 from ..gltf.builder import GltfBuilder
 from ..gltf.spec import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT
-from . import CompactReport, TargetAccessors, WriteReport
+from . import CompactReport, TargetAccessors, WriteReport, collector_paused
 from ..io.atomic import atomic_file, pending_path
 from ..errors import GltfError, UsageError
 from ..gltf.source import MATERIAL_VALUES, Input
+from ..skin import kernel
 
 if TYPE_CHECKING:  # the compact planner is imported when a compact replay is asked for
     from ..compact.plan import CompactPlan, RegionTargets
@@ -54,19 +55,32 @@ class _Deltas:
     takes the one-target path (which of two equal zeros a reduction returns may depend on its
     order)."""
 
-    def __init__(self, d: np.ndarray):
+    def __init__(self, d: np.ndarray, stats: tuple | None = None):
+        """``stats``: :func:`gltfbake.skin.kernel.delta_stats` of ``d``'s rows, where the C module
+        made them (no NaN in them); else they are found here with numpy."""
         self.d = d
         f, v = d.shape[:2]
-        self.moving = np.empty((f, v), bool)
-        parts = [self._rows(d[i:i + _ROWS_AT_ONCE // max(1, v)], self.moving[i:i + _ROWS_AT_ONCE // max(1, v)])
-                 for i in range(0, f, max(1, _ROWS_AT_ONCE // max(1, v)))]
-        self.counts = [n for p in parts for n in p[0]]
-        self.odd = [o for p in parts for o in p[1]]
-        lo, hi = np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
+        self.moving: np.ndarray | None = None  # (from the stats: found for a sparse target when it is made)
+        if stats is not None:
+            counts, lo, hi, flags = stats
+            self.counts, self.odd = counts.tolist(), (flags != 0).tolist()
+        else:
+            self.moving = np.empty((f, v), bool)
+            step = max(1, _ROWS_AT_ONCE // max(1, v))
+            parts = [self._rows(d[i:i + step], self.moving[i:i + step]) for i in range(0, f, step)]
+            self.counts = [n for p in parts for n in p[0]]
+            self.odd = [o for p in parts for o in p[1]]
+            lo, hi = np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts])
+        # the targets from ``block_from`` on are dense, with no -0.0 and finite bounds: they are one
+        # block of accessors (GltfBuilder.dense_block)
+        clean = ((np.asarray(self.counts, np.int64) * 16 >= v * 12) & ~np.asarray(self.odd, bool)
+                 & np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1))
         self.all_dense = d.dtype == np.float32 and d.flags.c_contiguous and all(n * 16 >= v * 12 for n in self.counts)
-        # every target dense, no -0.0, finite bounds: one block of accessors (GltfBuilder.dense_block)
-        self.block = self.all_dense and not any(self.odd) and bool(np.isfinite(lo).all() and np.isfinite(hi).all())
-        self.lo, self.hi = lo.tolist(), hi.tolist()
+        blockable = d.dtype == np.float32 and d.flags.c_contiguous
+        unclean = np.flatnonzero(~clean)
+        self.block_from = (int(unclean[-1]) + 1 if len(unclean) else 0) if blockable else f
+        self.bounds = lo, hi  # [n, 3] arrays (as lists for the accessors made one by one)
+        self._lists: tuple | None = None
 
     @staticmethod
     def _rows(d: np.ndarray, moving: np.ndarray) -> tuple:
@@ -86,6 +100,9 @@ class _Deltas:
 
     def accessor(self, b: GltfBuilder, k: int) -> tuple[int, str]:
         d, v, n = self.d, self.d.shape[1], self.counts[k]
+        if self._lists is None:
+            self._lists = self.bounds[0].tolist(), self.bounds[1].tolist()
+        lo, hi = self._lists
         if self.odd[k]:
             return _delta_accessor(b, d[k])
         if n == 0:
@@ -93,34 +110,58 @@ class _Deltas:
             b.gltf["accessors"].append(acc)
             return len(b.gltf["accessors"]) - 1, "empty"
         if n * 16 < v * 12:
-            idx = np.flatnonzero(self.moving[k])
-            return b.sparse_accessor(v, idx, d[k, idx], bounds=(self.lo[k], self.hi[k])), "sparse"
+            moving = self.moving[k] if self.moving is not None else (d[k] != 0).any(axis=1)
+            idx = np.flatnonzero(moving)
+            return b.sparse_accessor(v, idx, d[k, idx], bounds=(lo[k], hi[k])), "sparse"
         # dense: the frame's rows as they are (the builder's own: no one writes into them after);
         # a chunk with sparse frames copies its dense ones, so that it is not kept whole for them
         data = d[k] if self.all_dense else d[k].copy()
         acc = {"bufferView": b.view(data, ARRAY_BUFFER), "componentType": FLOAT, "count": v, "type": "VEC3",
-               "min": self.lo[k], "max": self.hi[k]}
+               "min": lo[k], "max": hi[k]}
         b.gltf["accessors"].append(acc)
         return len(b.gltf["accessors"]) - 1, "dense"
 
 
-def _interleaved(b: GltfBuilder, d: np.ndarray) -> list:
-    """[((position accessor, kind), normal accessor or None)] of a chunk's targets ``d`` [f, 1 or
-    2, V, 3] (positions, then normals if any, of each frame: the order of their accessors)."""
-    f, c = d.shape[:2]
-    rows = _Deltas(d.reshape(f * c, *d.shape[2:]))
-    if rows.block:
-        first = b.dense_block(rows.d, rows.lo, rows.hi)
-        made = [(first + i, "dense") for i in range(f * c)]
-    else:
-        made = [rows.accessor(b, i) for i in range(f * c)]
+def _subtract(pos: np.ndarray, base: np.ndarray, out: np.ndarray) -> tuple | None:
+    """``out[:] = pos - base``, and :func:`gltfbake.skin.kernel.delta_stats` of ``out``'s rows in
+    the same pass where the C module runs (None: numpy did the subtraction; so does a row with a
+    NaN, whose stats :class:`_Deltas` finds with numpy)."""
+    stats = kernel.delta_stats(pos, base, out)
+    if stats is None:
+        np.subtract(pos, base, out=out)
+    return None if stats is None or np.any(stats[3] & 2) else stats
+
+
+def _interleaved(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarray | None, n0, d=None) -> list:
+    """[((position accessor, kind), normal accessor or None)] of a chunk's targets, the deltas of
+    ``pos`` [f, V, 3] from ``p0`` (and of ``nrm`` from ``n0``, if given) side by side in one [f, 1
+    or 2, V, 3] array (positions, then normals, of each frame: the order of their accessors):
+    ``d`` if given (kept by the builder), else a new one."""
+    f, c = len(pos), 1 if nrm is None else 2
+    if d is None or d.shape != (f, c, *pos.shape[1:]):
+        d = np.empty((f, c, *pos.shape[1:]), np.float32)
+    parts = [_subtract(pos, p0, d[:, 0])] + ([] if nrm is None else [_subtract(nrm, n0, d[:, 1])])
+    stats = None if any(p is None for p in parts) else tuple(np.stack(x, axis=1).reshape(f * c, *x[0].shape[1:])
+                                                              for x in zip(*parts))
+    rows = _Deltas(d.reshape(f * c, *d.shape[2:]), stats)
+    # the targets before the block one by one (the first chunk's frame 0, the base: an empty
+    # target), then the block: the accessors and bytes the one-by-one path makes for them too
+    r = rows.block_from
+    made = [rows.accessor(b, i) for i in range(r)]
+    if r < f * c:
+        first = b.dense_block(rows.d[r:], rows.bounds[0][r:], rows.bounds[1][r:], encode=kernel.native("bounds_json"))
+        made += [(first + i, "dense") for i in range(f * c - r)]
     return [(made[k * c], made[k * c + 1][0] if c == 2 else None) for k in range(f)]
 
 
-def _one_by_one(b: GltfBuilder, pos: np.ndarray, nrm: np.ndarray | None) -> list:
+def _one_by_one(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarray | None, n0) -> list:
     """:func:`_interleaved`'s accessors of a chunk's position and normal targets held apart, each
     target its own view (of the deltas, where all of them are dense)."""
-    p, n = _Deltas(pos), None if nrm is None else _Deltas(nrm)
+    def deltas(x, x0):
+        d = np.empty(x.shape, np.result_type(x, x0))
+        return _Deltas(d, _subtract(x, x0, d))
+
+    p, n = deltas(pos, p0), None if nrm is None else deltas(nrm, n0)
     return [(p.accessor(b, k), None if n is None else n.accessor(b, k)[0]) for k in range(len(pos))]
 
 
@@ -261,6 +302,49 @@ def check_times(bakes) -> None:
                              "sort --times")
 
 
+class _Pages:
+    """Each chunk's arrays of side-by-side deltas (:func:`_interleaved`), {key: [f, 1 or 2, V, 3]
+    float32}, made for the next chunk on a thread of their own, whose fresh pages are faulted
+    in there (the C module's ``touch``, without the GIL) while the writer fills this chunk's: the
+    replay keeps every chunk's deltas until it writes, so each chunk is fresh memory, and
+    faulting it in was a quarter of the writer's thread.  Without the C module the arrays are
+    made where they are taken (as before)."""
+
+    def __init__(self, shapes: dict, chunks: int):
+        self.shapes, self.left, self.touch = shapes, chunks, kernel.native("touch")
+        self.pool, self.next = None, None
+        if self.touch is not None and shapes and chunks > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.pool = ThreadPoolExecutor(1, thread_name_prefix="gltfbake-pages")
+            self.next = self.pool.submit(self._make)
+
+    def _make(self) -> dict:
+        out = {key: np.empty(shape, np.float32) for key, shape in self.shapes.items()}
+        for a in out.values():
+            self.touch(a)
+        return out
+
+    def take(self) -> dict:
+        """The arrays of the next chunk (one set a chunk: they become the buffer's)."""
+        self.left -= 1
+        if self.next is None:
+            return self._make() if self.touch is not None else {k: np.empty(s, np.float32) for k, s in self.shapes.items()}
+        out = self.next.result()
+        self.next = self.pool.submit(self._make) if self.left > 0 and self.pool is not None else None
+        return out
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+
+
+def _small_shapes(bake, normals: bool, frames: int) -> dict:
+    """{key: [frames, 1 or 2, V, 3]} of the primitives whose targets go side by side (small ones)."""
+    return {pr.key: (frames, 2 if normals and bake.normals and not pr.flat else 1, pr.geom.vertex_count, 3)
+            for pr in bake.prims if pr.geom.vertex_count * 12 < _BLOCK_TARGETS_BELOW}
+
+
 def _targets(b: GltfBuilder, bakes, normals: bool):
     """Every frame of every clip as a morph target per primitive: ({key: (base positions, base
     normals or None)}, {key: [target]}, {accessor kind: count} of the position targets).  Frames
@@ -269,28 +353,39 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
     base: dict = {}
     targets: dict = {pr.key: [] for pr in bakes[0][1].prims}
     for _, bake in bakes:
-        for s, e, frames in bake.chunks(bake.chunk_frames(), ahead=True):
-            for pr in bake.prims:
-                pos, nrm = frames[pr.key]
-                write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
-                if pr.key not in base:
-                    base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
-                p0, n0 = base[pr.key]
-                if pos.shape[1] * 12 >= _BLOCK_TARGETS_BELOW:  # large targets: an accessor each costs little
-                    made = _one_by_one(b, pos[:e - s] - p0, nrm[:e - s] - n0 if write_normals else None)
-                else:  # each frame's position and normal deltas side by side: their accessors' order
-                    d = np.empty((e - s, 2 if write_normals else 1, *pos.shape[1:]), np.float32)
-                    np.subtract(pos[:e - s], p0, out=d[:, 0])
-                    if write_normals:
-                        np.subtract(nrm[:e - s], n0, out=d[:, 1])
-                    made = _interleaved(b, d)
-                for (acc, kind), normal in made:
-                    stats[kind] += 1
-                    target = {"POSITION": acc}
-                    if normal is not None:
-                        target["NORMAL"] = normal
-                    targets[pr.key].append(target)
+        n = bake.chunk_frames()
+        pages = _Pages(_small_shapes(bake, normals, min(n, len(bake.times))), -(-len(bake.times) // n))
+        try:
+            for s, e, frames in bake.chunks(n, ahead=True):
+                scratch = pages.take()
+                for pr in bake.prims:
+                    _primitive_chunk(b, pr, frames[pr.key], e - s, normals, base, scratch.get(pr.key), stats,
+                                     targets[pr.key])
+        finally:
+            pages.close()
     return base, targets, stats
+
+
+def _primitive_chunk(b: GltfBuilder, pr, frames, f: int, normals: bool, base: dict, d, stats: dict,
+                     targets: list) -> None:
+    """One primitive's targets of a chunk of ``f`` frames, appended to ``targets`` (``d``: the
+    chunk's array for its side-by-side deltas, from :class:`_Pages`, or None)."""
+    pos, nrm = frames
+    write_normals = normals and nrm is not None and not pr.flat  # no NORMAL: viewers shade flat
+    if pr.key not in base:
+        base[pr.key] = (pos[0].copy(), nrm[0].copy() if write_normals else None)
+    p0, n0 = base[pr.key]
+    args = pos[:f], p0, nrm[:f] if write_normals else None, n0
+    if pos.shape[1] * 12 >= _BLOCK_TARGETS_BELOW:  # large targets: an accessor each costs little
+        made = _one_by_one(b, *args)
+    else:  # each frame's position and normal deltas side by side: their accessors' order
+        made = _interleaved(b, *args, d=None if d is None else d[:f])
+    for (acc, kind), normal in made:
+        stats[kind] += 1
+        target = {"POSITION": acc}
+        if normal is not None:
+            target["NORMAL"] = normal
+        targets.append(target)
 
 
 def replay_mesh(b: GltfBuilder, mats: Materials, pr, base, targets, names, morph: bool | None = None,
@@ -357,7 +452,8 @@ def build_document(bakes, interpolation: str = "linear", normals: bool = True) -
     mats = Materials(source, b)
     total = sum(len(bk.times) for _, bk in bakes)
     names = [(f"{label}/" if label else "") + f"frame{k:04d}" for label, bk in bakes for k in range(len(bk.times))]
-    base, targets, stats = _targets(b, bakes, normals)
+    with collector_paused():
+        base, targets, stats = _targets(b, bakes, normals)
     mesh_nodes = [replay_mesh(b, mats, pr, base[pr.key], targets[pr.key], names) for pr in first.prims]
     if total > 1:
         _animations(b, bakes, mesh_nodes, total, interpolation)
