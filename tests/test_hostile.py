@@ -609,6 +609,54 @@ def test_positions_that_overflow_float32_are_one_line_and_exit_1(tmp_path, extra
     assert not out.exists()
 
 
+def _stepping_node(path, x0: float, x1: float):
+    """A 3-vertex triangle on a node whose translation steps from (x0, 0, 0) to (x1, 0, 0)."""
+    import base64
+
+    verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    times = np.array([0, 1], np.float32)
+    moves = np.array([[x0, 0, 0], [x1, 0, 0]], np.float32)
+    data = verts.tobytes() + times.tobytes() + moves.tobytes()
+    views = [{"buffer": 0, "byteOffset": 0, "byteLength": 36}, {"buffer": 0, "byteOffset": 36, "byteLength": 8},
+             {"buffer": 0, "byteOffset": 44, "byteLength": 24}]
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "bufferViews": views,
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3", "min": [0, 0, 0],
+                          "max": [1, 1, 0]},
+                         {"bufferView": 1, "componentType": 5126, "count": 2, "type": "SCALAR", "min": [0], "max": [1]},
+                         {"bufferView": 2, "componentType": 5126, "count": 2, "type": "VEC3"}],
+           "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+                           "samplers": [{"input": 1, "output": 2, "interpolation": "STEP"}]}],
+           "buffers": [{"byteLength": len(data),
+                        "uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode()}]}
+    path.write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize("out, extra", [("r.glb", []), ("r.gltf", []), ("c.glb", ["--tolerance", "1e-3"])])
+def test_offsets_past_float32_from_finite_frames_are_one_line_exit_1(tmp_path, out, extra):
+    """A vertex at -3e38 then +3e38: both frames finite, their offset past float32. A morph
+    replay (exact or compact) cannot store it: one line naming the primitive, exit 1, nothing
+    written (the exact replay was exit 70 on JSON's infinite bound, the compact one on LAPACK)."""
+    _stepping_node(tmp_path / "far.gltf", -3e38, 3e38)
+    r = cli("bake", tmp_path / "far.gltf", "-o", tmp_path / out, "--fps", "1", *extra)
+    assert r.returncode == 1 and r.stdout == "", r.stderr
+    assert len(r.stderr.splitlines()) == 1 and "node0_mesh0_prim0" in r.stderr and "float32" in r.stderr, r.stderr
+    assert not (tmp_path / out).exists() and not list(tmp_path.glob("*.bin"))
+    # an offset of 2e38 fits: the exact replay stores it (pygltflib reads it back); the compact
+    # replay's float32 sums would not hold it (it was exit 70): refused in one line, exit 1
+    _stepping_node(tmp_path / "near.gltf", -1e38, 1e38)
+    r = cli("bake", tmp_path / "near.gltf", "-o", tmp_path / out, "--fps", "1", "-q", *extra)
+    if extra:
+        assert r.returncode == 1 and len(r.stderr.splitlines()) == 1 and "compact replay" in r.stderr, r.stderr
+        assert not (tmp_path / out).exists()
+    else:
+        from pygltflib import GLTF2
+
+        assert r.returncode == 0, r.stderr
+        doc = GLTF2.load(str(tmp_path / out))
+        assert max(doc.accessors[t["POSITION"]].max[0] for t in doc.meshes[0].primitives[0].targets) == float(np.float32(2e38))
+
+
 def _scaled_twice(used: bool):
     """The arm with scales of 1e200 on two nested nodes (their product overflows float64 to inf,
     then NaN): the skin's first two joints if ``used``, else an extra joint no vertex follows."""

@@ -262,13 +262,31 @@ def _gather(bakes, normals: bool, arrange=None):
     return out, spans, arranged
 
 
-def _diagonals(data) -> dict:
+COMPACT_REACH = float(np.finfo(np.float32).max) / 16  # coordinates and extents a compact replay's sums hold
+
+
+def _diagonals(data, source=None) -> dict:
+    """{key: the bounding-box diagonal of its every frame}; refused in one line (``source``'s
+    error) where the box is wider than float32 holds: the targets, offsets from a frame, would
+    not fit their accessors (a vertex at -3e38 then +3e38)."""
     out = {}
     for key, (pos, _) in data.items():
         flat = pos.reshape(len(pos), -1)  # frames first: numpy reduces a narrow last axis slowly
-        hi = flat.max(axis=0).reshape(-1, 3).max(axis=0).astype(np.float64)
-        lo = flat.min(axis=0).reshape(-1, 3).min(axis=0).astype(np.float64)
-        d = float(np.linalg.norm(hi - lo))
+        hi32 = flat.max(axis=0, initial=-np.inf).reshape(-1, 3).max(axis=0, initial=-np.inf)
+        lo32 = flat.min(axis=0, initial=np.inf).reshape(-1, 3).min(axis=0, initial=np.inf)
+        with np.errstate(over="ignore", invalid="ignore"):
+            extent = hi32 - lo32
+        if pos.size and not (np.isfinite(extent).all() and max(extent.max(), np.abs(lo32).max(), np.abs(hi32).max())
+                             <= COMPACT_REACH):
+            span = ", ".join(f"{a:.6g}..{b:.6g}" for a, b in zip(lo32.tolist(), hi32.tolist()))
+            why = ("is wider than float32 holds: no morph target can hold its offsets"
+                   if not np.isfinite(extent).all() else
+                   f"reaches past {COMPACT_REACH:.2g}, more than a compact replay's float32 arithmetic holds (the "
+                   "exact replay, without --tolerance, stores it)")
+            msg = f"{key}: its bounding box over the frames ({span}) {why}"
+            raise source.error(msg) if source is not None else ValueError(msg)
+        hi, lo = hi32.astype(np.float64), lo32.astype(np.float64)
+        d = float(np.linalg.norm(hi - lo)) if pos.size else 0.0
         out[key] = d if d > 0 else 1.0
     return out
 
@@ -348,7 +366,8 @@ def plan(bakes, tolerance: float, basis="auto", normals: bool = True, frame_shar
     with one_blas_thread():
         threads = bakes[0][1].threads
         best = _Search(data, spans, trees, times, tolerance, basis, k_fixed, runner(threads),
-                       default_threads() if threads is None else threads).best(frame_shares)
+                       default_threads() if threads is None else threads,
+                       _diagonals(data, bakes[0][1].input)).best(frame_shares)
     if k_fixed is not None and best.max_error > tolerance:  # a fixed K is the caller's choice: kept, and said
         warn(f"a basis of {k_fixed} target{'s' if k_fixed != 1 else ''} replays within {best.max_error:.3g} of "
              f"the diagonal at worst, more than the tolerance {tolerance:g}; more targets (or auto) would hold it")
@@ -362,10 +381,10 @@ class _Search:
     every pass shares."""
 
     def __init__(self, data, spans, trees, times, tolerance: float, basis, k_fixed: int | None, run,
-                 threads: int = 1):
+                 threads: int = 1, diag: dict | None = None):
         self.data, self.spans, self.trees, self.times = data, spans, trees, times
         self.tolerance, self.basis, self.k_fixed, self.run, self.threads = tolerance, basis, k_fixed, run, threads
-        self.diag = _diagonals(data)
+        self.diag = diag if diag is not None else _diagonals(data)
         self.scratch = Scratch()
         with_normals = any(nrm is not None for _, nrm in data.values()) and basis != "frames"
         self.modes = [m for m in QUANTISE_MODES if with_normals or not m[1]]  # shared scales are for normal targets

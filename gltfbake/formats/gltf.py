@@ -47,6 +47,14 @@ _ROWS_AT_ONCE = 1 << 20  # vertices of targets analysed at once: temporaries of 
 # 32 MB mmap threshold, so reused from the heap chunk after chunk rather than fresh pages each time
 
 
+class DeltaOverflow(ValueError):
+    """A target's offsets past float32's range; ``row`` the first such row of its chunk."""
+
+    def __init__(self, row: int):
+        super().__init__(row)
+        self.row = row
+
+
 class _Deltas:
     """A chunk's targets ``d`` [f, V, 3] float32 made into accessors one by one (:meth:`accessor`
     of frame k is :func:`_delta_accessor` of ``d[k]``), with the per-frame work done for the
@@ -81,6 +89,11 @@ class _Deltas:
         self.block_from = (int(unclean[-1]) + 1 if len(unclean) else 0) if blockable else f
         self.bounds = lo, hi  # [n, 3] arrays (as lists for the accessors made one by one)
         self._lists: tuple | None = None
+        # finite frames whose offsets from the base do not fit float32 (a vertex at -3e38 then
+        # +3e38): no accessor can hold them, and glTF's JSON no infinite bound
+        bad = np.flatnonzero(~(np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1)))
+        if len(bad):
+            raise DeltaOverflow(int(bad[0]))
 
     @staticmethod
     def _rows(d: np.ndarray, moving: np.ndarray) -> tuple:
@@ -143,7 +156,10 @@ def _interleaved(b: GltfBuilder, pos: np.ndarray, p0: np.ndarray, nrm: np.ndarra
     parts = [_subtract(pos, p0, d[:, 0])] + ([] if nrm is None else [_subtract(nrm, n0, d[:, 1])])
     stats = None if any(p is None for p in parts) else tuple(np.stack(x, axis=1).reshape(f * c, *x[0].shape[1:])
                                                               for x in zip(*parts))
-    rows = _Deltas(d.reshape(f * c, *d.shape[2:]), stats)
+    try:
+        rows = _Deltas(d.reshape(f * c, *d.shape[2:]), stats)
+    except DeltaOverflow as e:  # rows are (frame, kind) pairs: the frame's
+        raise DeltaOverflow(e.row // c) from None
     # the targets before the block one by one (the first chunk's frame 0, the base: an empty
     # target), then the block: the accessors and bytes the one-by-one path makes for them too
     r = rows.block_from
@@ -359,8 +375,13 @@ def _targets(b: GltfBuilder, bakes, normals: bool):
             for s, e, frames in bake.chunks(n, ahead=True):
                 scratch = pages.take()
                 for pr in bake.prims:
-                    _primitive_chunk(b, pr, frames[pr.key], e - s, normals, base, scratch.get(pr.key), stats,
-                                     targets[pr.key])
+                    try:
+                        _primitive_chunk(b, pr, frames[pr.key], e - s, normals, base, scratch.get(pr.key), stats,
+                                         targets[pr.key])
+                    except DeltaOverflow as err:
+                        raise bake.input.error(f"{pr.key}: its offsets from the first frame at t = "
+                                               f"{bake.times[s + err.row]:g} s are past float32's range: no morph "
+                                               "target can hold them") from None
         finally:
             pages.close()
     return base, targets, stats
