@@ -524,6 +524,18 @@ def test_delta_stats_refuses_arrays_it_was_not_made_for():
         delta_stats(src, np.zeros((3, 3), np.float32), None, *outs)
     with pytest.raises(ValueError, match="wrong size"):
         delta_stats(src, None, None, np.empty(3, np.int64), *outs[1:])
+    # an output over the base, or a result inside what is read: refused, not rows computed from
+    # cells already overwritten
+    shared = np.zeros((3, 4, 3), np.float32)
+    with pytest.raises(ValueError, match="overlap"):
+        delta_stats(src, shared[0], shared[0:2], *outs)
+    with pytest.raises(ValueError, match="overlap"):
+        delta_stats(shared[:2], None, None, outs[0], shared[1].reshape(-1)[:6].reshape(2, 3), *outs[2:])
+    raw = np.zeros(40, np.uint8)  # counts misaligned, or not 8-byte integers
+    with pytest.raises(ValueError, match="wrong size or type"):
+        delta_stats(src, None, None, raw[1:17], *outs[1:])
+    with pytest.raises(ValueError, match="wrong size or type"):
+        delta_stats(src, None, None, outs[0], np.zeros(24, np.uint8), *outs[2:])
 
 
 def test_bounds_json_is_pythons_float_repr():
@@ -548,6 +560,13 @@ def test_bounds_json_is_pythons_float_repr():
     assert got == want
     with pytest.raises(ValueError, match="finite"):
         bounds_json(np.array([[np.inf]], np.float32), np.zeros((1, 1), np.float32), 0, "", "", "", "")
+    import sys
+
+    z = np.zeros((2, 1), np.float32)
+    with pytest.raises(ValueError, match="out of range"):  # the second number would wrap to negative
+        bounds_json(z, z, sys.maxsize, "", "", "", "")
+    assert bounds_json(np.zeros((0, 1 << 60), np.float32)[:, :0].reshape(0, 0), np.zeros((0, 0), np.float32), 0,
+                       "", "", "", "") == []
 
 
 def test_touch_faults_in_a_buffer_and_leaves_a_read_only_one_alone():

@@ -353,3 +353,32 @@ def test_vat_exr_written_a_chunk_at_a_time_is_openexrs_whole_image(tmp_path, mon
             img = f.channels()["RGB"].pixels
         assert img.shape[0] > 32 and img.dtype == np.dtype(enc)
         assert exr.read_bytes() == _exr_whole(OpenEXR, img)
+
+
+def test_png_writer_honours_a_level_or_strategy_isal_does_not_have():
+    """ISA-L (the default deflate where installed) has levels 0 to 3 and no strategies: a
+    caller's level 6 or Z_HUFFMAN_ONLY goes to zlib (before: ValueError, and the strategy
+    ignored), the bytes zlib gives for them; and whatever the deflate, OpenCV reads the pixels."""
+    import io
+    import zlib
+
+    from gltfbake.io import png
+
+    img = (np.arange(64 * 8 * 3) % 251).astype(np.uint16).reshape(64, 8, 3)
+    for level, strategy in ((6, None), (9, None), (1, zlib.Z_HUFFMAN_ONLY)):
+        got, want = io.BytesIO(), io.BytesIO()
+        png.write_png(got, img, level=level, strategy=strategy)
+        png.write_png(want, img, level=level, strategy=strategy, deflate="zlib")
+        assert got.getvalue() == want.getvalue()
+        decoded = cv2.imdecode(np.frombuffer(got.getvalue(), np.uint8), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(decoded[..., ::-1], img)
+
+
+def test_exr_writer_refuses_an_empty_image():
+    """OpenEXR refuses an image of no rows; the piecewise writer wrote an empty file for it."""
+    import io
+
+    from gltfbake.io.exr import ExrWriter
+
+    with pytest.raises(ValueError, match="at least 1 x 1"):
+        ExrWriter(None, io.BytesIO(), 4, 0, np.float16)

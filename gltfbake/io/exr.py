@@ -38,6 +38,8 @@ class ExrWriter:
     compressed alone: the bytes do not depend on it).  OpenEXR's failures are its RuntimeErrors."""
 
     def __init__(self, openexr, fh, width: int, height: int, dtype, threads: int = 0):
+        if width < 1 or height < 1:  # OpenEXR refuses an empty data window too ("Invalid display window")
+            raise ValueError(f"an EXR image is at least 1 x 1 texels, not {width} x {height}")
         self.openexr, self.fh, self.width, self.height, self.threads = openexr, fh, width, height, threads
         self.dtype = np.dtype(dtype)
         self.rows = 0  # rows handed to OpenEXR so far

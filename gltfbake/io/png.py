@@ -46,7 +46,8 @@ class PngWriter:
     row above (filter type 2, Up), where rows above are alike (a vertex animation texture of
     one row per frame: the same vertices a frame earlier); otherwise filter type 0.
 
-    ``deflate``: ``"isal"`` (the default where ``isal`` is installed, see :func:`isal_zlib`):
+    ``deflate``: ``"isal"`` (the default where ``isal`` is installed, see :func:`isal_zlib`, for
+    a ``level`` of 0 to 3 and no ``strategy``: ISA-L has neither higher levels nor strategies):
     ISA-L at ``level`` 1, about 4x as fast as zlib's fastest strategy here for the same size
     within 2%.  Its output depends on how its input is split, so the filtered rows are handed to
     it in pieces of exactly :data:`PIECE` bytes whatever the blocks of rows written.  ``"zlib"``
@@ -64,7 +65,9 @@ class PngWriter:
         self.fh, self.width, self.height, self.depth, self.up, self.level = fh, width, height, depth, up, level
         self.rows = 0
         self.prev: np.ndarray | None = None  # the last row's bytes, for the Up filter
-        isal = isal_zlib() if deflate in (None, "isal") else None
+        # ISA-L by default only where it honours the call: its levels are 0 to 3 and it has no
+        # strategies (an explicit level past 3, or a strategy, is zlib's)
+        isal = isal_zlib() if deflate == "isal" or (deflate is None and strategy is None and 0 <= level <= 3) else None
         if deflate == "isal" and isal is None:
             raise ValueError("deflate='isal' needs the isal package")
         self.carry: bytearray | None = None  # ISA-L: filtered bytes short of a PIECE

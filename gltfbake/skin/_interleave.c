@@ -37,6 +37,14 @@ static void extent(const Py_buffer *b, uintptr_t *lo, uintptr_t *hi) {
     *hi = (uintptr_t)b->buf + last + b->itemsize;
 }
 
+/* Whether two buffers share no byte. */
+static int apart(const Py_buffer *a, const Py_buffer *b) {
+    uintptr_t alo, ahi, blo, bhi;
+    extent(a, &alo, &ahi);
+    extent(b, &blo, &bhi);
+    return ahi <= blo || bhi <= alo || alo == ahi || blo == bhi;
+}
+
 /* Every float is read and written as an aligned float (and streamed in 16-byte stores once
  * aligned), and the output must not overwrite input still to be read: both are checked, not
  * assumed, since a caller can hand any buffers over. */
@@ -535,13 +543,24 @@ static int rows_of(PyObject *o, Py_buffer *b, int writable, Py_ssize_t n, Py_ssi
     return 0;
 }
 
-/* A C-contiguous buffer of ``size`` bytes (writable unless ``base``: a float32 [V, 3]). */
-static int bytes_of(PyObject *o, Py_buffer *b, Py_ssize_t size, int base) {
-    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (base ? 0 : PyBUF_WRITABLE)) < 0) {
+/* A C-contiguous buffer of ``size`` bytes of ``kind``: BASE a float32 [V, 3] (read only), F32
+ * float32s, I64 8-byte integers, U8 bytes (writable); each aligned for its items. */
+enum { BASE, F32, I64, U8 };
+
+static int kind_ok(const Py_buffer *b, int kind) {
+    if (kind == BASE || kind == F32) return is_float32(b) && !((uintptr_t)b->buf & 3);
+    if (kind == I64)
+        return b->itemsize == 8 && b->format != NULL && strchr("qlQL", b->format[strlen(b->format) - 1]) != NULL
+               && !((uintptr_t)b->buf & 7);
+    return b->itemsize == 1;
+}
+
+static int bytes_of(PyObject *o, Py_buffer *b, Py_ssize_t size, int kind) {
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (kind == BASE ? 0 : PyBUF_WRITABLE)) < 0) {
         b->obj = NULL;
         return -1;
     }
-    if (b->len != size || (base && !is_float32(b)) || ((uintptr_t)b->buf & (base ? 3 : 0))) {
+    if (b->len != size || !kind_ok(b, kind)) {
         PyBuffer_Release(b);
         PyErr_SetString(PyExc_ValueError, "a buffer of delta_stats has the wrong size or type");
         return -1;
@@ -647,7 +666,7 @@ static PyObject *delta_stats(PyObject *self, PyObject *args) {
     Py_buffer src = {0}, base = {0}, out = {0}, cnt = {0}, lo = {0}, hi = {0}, fl = {0};
     if (rows_of(so, &src, 0, -1, -1) < 0) return NULL;
     Py_ssize_t n = src.shape[0], v = src.shape[1];
-    if (bo != Py_None && bytes_of(bo, &base, v * 12, 1) < 0) goto done;
+    if (bo != Py_None && bytes_of(bo, &base, v * 12, BASE) < 0) goto done;
     if (oo != Py_None) {
         if (rows_of(oo, &out, 1, n, v) < 0) goto done;
         uintptr_t slo, shi, olo, ohi;
@@ -658,9 +677,18 @@ static PyObject *delta_stats(PyObject *self, PyObject *args) {
             goto done;
         }
     }
-    if (bytes_of(co, &cnt, n * 8, 0) < 0 || bytes_of(lo_o, &lo, n * 12, 0) < 0 || bytes_of(hi_o, &hi, n * 12, 0) < 0
-        || bytes_of(fo, &fl, n, 0) < 0)
+    if (bytes_of(co, &cnt, n * 8, I64) < 0 || bytes_of(lo_o, &lo, n * 12, F32) < 0 || bytes_of(hi_o, &hi, n * 12, F32) < 0
+        || bytes_of(fo, &fl, n, U8) < 0)
         goto done;
+    {   /* every buffer written apart from every other one and from what is read */
+        const Py_buffer *all[7] = {&src, &base, &out, &cnt, &lo, &hi, &fl};
+        for (int i = 2; i < 7; i++)
+            for (int j = 0; j < i; j++)
+                if (all[i]->obj && all[j]->obj && !apart(all[j], all[i])) {
+                    PyErr_SetString(PyExc_ValueError, "delta_stats's buffers must not overlap");
+                    goto done;
+                }
+    }
     /* Without the GIL only for large calls: a writer's thread that lets it go for a chunk of one
      * small primitive (0.1 ms) waits for it again behind the bake's threads (up to the switch
      * interval, 5 ms) */
@@ -778,6 +806,15 @@ static PyObject *bounds_json(PyObject *self, PyObject *args) {
         goto done;
     }
     const Py_ssize_t n = lo.shape[0], w = lo.shape[1];
+    if (n == 0) {
+        result = PyList_New(0);
+        goto done;
+    }
+    /* (sizes that cannot overflow: the accessor numbers and one string's bytes) */
+    if (first < 0 || first > PY_SSIZE_T_MAX - n || w > (PY_SSIZE_T_MAX / 4 - na - nb - nc - nd - 32) / 60) {
+        PyErr_SetString(PyExc_ValueError, "bounds_json: accessor numbers or widths out of range");
+        goto done;
+    }
     if (!all_finite((const float *)lo.buf, n * w) || !all_finite((const float *)hi.buf, n * w)) {
         PyErr_SetString(PyExc_ValueError, "bounds_json takes finite bounds");
         goto done;

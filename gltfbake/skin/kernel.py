@@ -61,9 +61,11 @@ def delta_stats(src: np.ndarray, base: np.ndarray | None = None, out: np.ndarray
     caller does it with numpy."""
     arrays = [a for a in (src, base, out) if a is not None]
     fn = native("delta_stats")
-    if (fn is None or src.ndim != 3 or src.shape[1] == 0
+    if (fn is None or src.ndim != 3 or src.shape[1] == 0 or src.shape[2] != 3
             or any(a.dtype != np.float32 or a.strides[-2:] != (12, 4) for a in arrays)
-            or (base is not None and not base.flags.c_contiguous)):
+            or (base is not None and (not base.flags.c_contiguous or base.shape != src.shape[1:]))
+            or (out is not None and (out.shape != src.shape or np.may_share_memory(out, src)
+                                     or (base is not None and np.may_share_memory(out, base))))):
         return None
     n = len(src)
     counts, lo, hi, flags = np.empty(n, np.int64), np.empty((n, 3), np.float32), np.empty((n, 3), np.float32), \
