@@ -141,7 +141,8 @@ def _subtract(pos: np.ndarray, base: np.ndarray, out: np.ndarray) -> tuple | Non
     NaN, whose stats :class:`_Deltas` finds with numpy)."""
     stats = kernel.delta_stats(pos, base, out)
     if stats is None:
-        np.subtract(pos, base, out=out)
+        with np.errstate(over="ignore"):  # an offset past float32 is refused in one line (DeltaOverflow)
+            np.subtract(pos, base, out=out)
     return None if stats is None or np.any(stats[3] & 2) else stats
 
 
