@@ -265,23 +265,11 @@ class _Benchmark:
         one reused set of buffers."""
         from gltfbake import Bake
 
-        def streamed():
-            job = Bake(self.asset, times=self.t)
-            for _ in job.chunks(job.chunk_frames()):
-                pass
-            return job.chunk_frames()
-
-        chunk = self.repeated("skin streamed chunks", streamed)
-        self.res["stages"]["skin streamed chunks"]["frames_per_chunk"] = chunk
-
-        def positions_only():  # what normals add where no page is fresh (the fresh-page rows above double them)
-            job = Bake(self.asset, times=self.t, normals=False)
-            for _ in job.chunks(job.chunk_frames()):
-                pass
-            return job.chunk_frames()
-
-        chunk = self.repeated("streamed, positions only", positions_only)
-        self.res["stages"]["streamed, positions only"]["frames_per_chunk"] = chunk
+        # and without normals: what they add where no page is fresh (the rows above, into new
+        # arrays, pay twice the fresh pages with them)
+        for name, normals in (("skin streamed chunks", True), ("streamed, positions only", False)):
+            chunk = self.repeated(name, lambda normals=normals: walk(Bake(self.asset, times=self.t, normals=normals)))
+            self.res["stages"][name]["frames_per_chunk"] = chunk
 
     def write_npz(self, pos, nrm):
         from gltfbake import BakedPrimitive, BakeResult
@@ -633,6 +621,14 @@ def many_primitive_rows(tmp: str, fps: float, repeat: int = 1, size: Mapping[str
             "text": text_rows(tmp, path, fps, repeat, min(TEXT_FRAMES, len(times)))}
 
 
+def walk(job) -> int:
+    """The whole of ``job`` (a :class:`~gltfbake.Bake`) chunk by chunk into one reused set of
+    buffers, as the file writers walk it; returns its frames per chunk."""
+    for _ in job.chunks(job.chunk_frames()):
+        pass
+    return job.chunk_frames()
+
+
 def streamed_skinning(asset, times, repeat: int) -> dict:
     """The whole bake chunk by chunk into reused buffers, as the writers run it, with linear blend
     and with dual-quaternion skinning in turn ``repeat`` times, in this process (no start-up, no
@@ -644,8 +640,7 @@ def streamed_skinning(asset, times, repeat: int) -> dict:
         for method in runs:
             job = Bake(asset, times=tuple(times), skinning=method)
             t0 = time.perf_counter()
-            for _ in job.chunks(job.chunk_frames()):
-                pass
+            walk(job)
             runs[method].append(time.perf_counter() - t0)
     lbs, dqs = float(np.median(runs["lbs"])), float(np.median(runs["dqs"]))
     return {"lbs_seconds": runs["lbs"], "dqs_seconds": runs["dqs"], "dqs_speed_of_lbs": lbs / dqs}

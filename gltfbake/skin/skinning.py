@@ -17,10 +17,8 @@ WEIGHT_TOLERANCE = 2e-3  # |sum - 1| above this is reported; quantised weights s
 
 
 def joint_matrices(world: np.ndarray, joint_nodes: np.ndarray, inverse_bind: np.ndarray) -> np.ndarray:
-    """[F, J, 4, 4] joint matrices from world matrices [F, N, 4, 4] (non-finite where they
-    overflow, without numpy's warnings: see :meth:`~gltfbake.evaluate.scene.Hierarchy.world_matrices`)."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return world[:, joint_nodes] @ inverse_bind
+    """[F, J, 4, 4] joint matrices from world matrices [F, N, 4, 4]."""
+    return world[:, joint_nodes] @ inverse_bind
 
 
 def compact_influences(joints: np.ndarray, weights: np.ndarray):
