@@ -105,6 +105,7 @@ class Results(TypedDict, total=False):
     skin_against_exact: dict[str, Any]
     batch: dict[str, Any]
     three: dict[str, Any]
+    write_floor: dict[str, Any]
     many_primitives: dict[str, Any]
     brainstem: dict[str, Any]
 
@@ -460,6 +461,7 @@ def _run(tmp, vertices, joints, influences, duration, fps, three, naive_frames, 
                                   "rows": format_rows(tmp, brainstem_path() or "", fps, many_repeat)}
     if three:
         b.res["three"] = _three(three, b.rig, fps, tmp, b.res["end_to_end_positions_only"]["seconds"], b.vf)
+    b.res["write_floor"] = _floor_beside(b, repeat)
     return b.res
 
 
@@ -495,6 +497,38 @@ def _batch(tmp, fps) -> dict:
     out["copies"], out["rig"] = BATCH_COPIES, BATCH_RIG
     out["cost_per_job"] = (out["dask"] - out["dask_startup"] - out["jobs"]) / BATCH_COPIES
     return out
+
+
+FLOOR_BUFFER = 16 << 20  # bytes the floor's child writes at a time (a bake streams its chunks, as this does)
+
+
+def write_floor(tmp: str, nbytes: int) -> float:
+    """Wall seconds of a child process that does nothing but write ``nbytes`` (Python's
+    start-up, numpy's import, then one reused buffer of float32 ones written until ``nbytes``
+    are out): the least a Python baker that writes that much can take on this machine."""
+    path = os.path.join(tmp, "floor.bin")
+    code = ("import sys\nimport numpy as np\nn, step = int(sys.argv[2]), int(sys.argv[3])\n"
+            "buf = np.ones(step // 4, np.float32)\nwith open(sys.argv[1], 'wb') as fh:\n"
+            "    for s in range(0, n, step):\n        buf.view(np.uint8)[:min(step, n - s)].tofile(fh)\n")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, path, str(nbytes), str(FLOOR_BUFFER)], check=True)
+    seconds = time.perf_counter() - t0
+    if os.path.getsize(path) != nbytes:
+        raise RuntimeError(f"the write floor's child wrote {os.path.getsize(path)} bytes, not {nbytes}")
+    os.unlink(path)
+    return seconds
+
+
+def _floor_beside(b, repeat: int) -> dict:
+    """:func:`write_floor` of the positions-only bake's output size and that bake, in turn
+    ``repeat`` times (at least 3): what the bake costs beyond writing its bytes."""
+    size = int(b.res["end_to_end_positions_only"]["output_mb"] * 1e6)
+    floor, bake = [], []
+    for _ in range(max(3, repeat)):
+        floor.append(write_floor(b.tmp, size))
+        bake.append(b.end_to_end("--no-normals")["seconds"])
+    return {"output_mb": size / 1e6, "floor_seconds": floor, "bake_seconds": bake,
+            "bake_over_floor": min(bake) / min(floor)}
 
 
 def _three(folder, rig, fps, tmp, e2e, vf):
@@ -805,6 +839,14 @@ def _comparison_lines(r: Mapping[str, Any]) -> list:
                      f"gltfbake end to end (positions only, like three) is "
                      f"{t['gltfbake_end_to_end_speedup_vs_three_wall']:.1f}x faster than its wall "
                      f"time, {t['gltfbake_end_to_end_speedup_vs_three_eval'] or 0:.1f}x than its evaluation alone")
+    if "write_floor" in r:
+        w = r["write_floor"]
+        lines.append(f"a Python process that only writes the positions-only bake's {w['output_mb']:.0f} MB (start-up, "
+                     f"numpy's import, tofile of a reused 16 MB buffer), {len(w['floor_seconds'])} runs in turn with "
+                     f"that bake: best {min(w['floor_seconds']):.2f} s against the bake's {min(w['bake_seconds']):.2f} s "
+                     f"({w['bake_over_floor']:.2f}x)"
+                     + (f"; three.js's wall over it: {r['three']['wall_seconds'] / min(w['floor_seconds']):.0f}x, the "
+                        "most any Python baker can be faster than three.js here" if "three" in r else ""))
     return lines
 
 

@@ -28,8 +28,11 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
                    "compact replay / exact replay", "dual quaternions (NPZ, end to end) at",
                    "normals add", "to the streamed bake into reused buffers",
                    "text formats, the first 11 frames; numpy's fastest formatting", "x numpy's",
-                   "streamed bake in one process (no start-up, no writing), 3 runs of each"):
+                   "streamed bake in one process (no start-up, no writing), 3 runs of each",
+                   "a Python process that only writes the positions-only bake's"):
         assert figure in text, figure
+    floor = r["write_floor"]
+    assert len(floor["floor_seconds"]) == len(floor["bake_seconds"]) == 3 and floor["output_mb"] > 0
     rows = r["many_primitives"]["rows"]
     assert ("children's bytecode cached" in text) == bool(before.get("PYTHONDONTWRITEBYTECODE"))
     for key in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX"):  # the children's bytecode cache is theirs alone
@@ -40,3 +43,9 @@ def test_benchmark_reports_every_stage_on_a_tiny_rig(monkeypatch):
     assert list(text_rows["rows"]) == ["obj", "usda"] and text_rows["numpy"]["mb_per_s"] > 0
     assert all(e["output_mb"] > 0 and e["mb_per_s"] > 0 for e in text_rows["rows"].values())
     assert rows["npz"]["over_npz"] == 1.0 and all(e["output_mb"] > 0 and e["peak_rss_mb"] > 0 for e in rows.values())
+
+
+def test_the_write_floor_writes_exactly_the_bytes_asked_for(tmp_path):
+    for n in (0, 5, bench.FLOOR_BUFFER + 3):  # (less than a float, more than one buffer)
+        assert bench.write_floor(str(tmp_path), n) > 0  # (it checks the size before removing the file)
+    assert os.listdir(tmp_path) == []
