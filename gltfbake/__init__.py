@@ -15,11 +15,12 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 # tiny, no numpy: `gltfbake --help` starts fast
-from .errors import GltfbakeError, GltfError, GltfWarning, OutputError, UsageError  # noqa: E402
+from .errors import GltfbakeError, GltfError, GltfWarning, OutputError, ParameterError, UsageError  # noqa: E402
 from .engine.options import BakeOptions, WriteOptions  # noqa: E402
 
 __all__ = ["load", "bake", "write", "save", "Asset", "Bake", "BakeResult", "BakedPrimitive", "BakeOptions",
-           "WriteOptions", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "UsageError", "__version__"]
+           "WriteOptions", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "ParameterError", "UsageError",
+           "__version__"]
 
 _LAZY = {  # numpy loads on first use of these
     "load": ("gltfbake.api", "load"), "bake": ("gltfbake.api", "bake"), "write": ("gltfbake.api", "write"),

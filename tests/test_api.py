@@ -82,6 +82,23 @@ def test_options_name_what_is_wrong():
         gltfbake.write(gltfbake.bake(asset), "x.glb", tolerence=1e-3)
 
 
+def test_a_bad_value_is_the_exported_parameter_error_naming_its_parameter():
+    """What the README promises: every class the library raises is exported, and a bad value is
+    a ParameterError naming the parameter (a UsageError: exit 2 on the command line)."""
+    from gltfbake import errors
+
+    assert gltfbake.ParameterError is errors.ParameterError and "ParameterError" in gltfbake.__all__
+    asset = gltfbake.load(ARM)
+    for bad, name in ((dict(space="bogus"), "space"), (dict(skinning=3), "skinning"), (dict(threads=0), "threads"),
+                      (dict(threads=-5), "threads"), (dict(threads=1.5), "threads"), (dict(threads=True), "threads"),
+                      (dict(threads="2"), "threads"), (dict(fps=-1), "fps")):
+        with pytest.raises(gltfbake.ParameterError) as caught:
+            gltfbake.bake(asset, **bad).result()
+        assert caught.value.parameter == name and str(caught.value).startswith(name), (bad, str(caught.value))
+        assert isinstance(caught.value, gltfbake.UsageError)
+    assert len(gltfbake.bake(asset, threads=1, end=0.1).result().times) == 4
+
+
 def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
     """The tetrahedron is rigid under its spin: volume 1/6 and area (3 + sqrt 3) / 2 every frame."""
     import gltfbake

@@ -54,8 +54,8 @@ BAKE_OPTIONS = [
     click.option("-a", "--animation", default=None,
                  help="Clip name or index; 'none' for the rest pose.  [default: the first clip]"),
     click.option("--all-animations", is_flag=True,
-                 help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
-                      "subfolder per clip (also MDD)."),
+                 help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, a USD file "
+                      "per clip (<stem>_<clip>.usd*), an OBJ/PC2/MDD/VAT subfolder per clip."),
     click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps,
                  help="Sample at start + k/FPS up to the end, the last sample exactly at the end.  With --times, "
                       "--frames or --keys: the rate PC2, USD and VAT count frames at (refused for other formats)."),

@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from ..defaults import FIRST_CLIP, FPS, MAX_OUTPUT_GB, gib_bytes
-from ..errors import UsageError
+from ..errors import ParameterError, UsageError
 
 
 def _replace(options, overrides: dict):
@@ -27,8 +27,15 @@ def _replace(options, overrides: dict):
 
 
 def _choice(name: str, value, allowed: tuple) -> None:
-    if value not in allowed:
-        raise UsageError(f"{name} must be {' or '.join(repr(a) for a in allowed)}, not {value!r}")
+    if not isinstance(value, str) or value not in allowed:
+        raise ParameterError("{%s} must be {known}, not {value!r}" % name, name,
+                             known=" or ".join(repr(a) for a in allowed), value=value)
+
+
+def _threads(value) -> None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise ParameterError("{threads} must be a whole number from 1 up, or None (the CPUs available), not {value!r}",
+                             "threads", value=value)
 
 
 @dataclass(frozen=True)
@@ -69,6 +76,7 @@ class BakeOptions:
         _choice("space", self.space, ("world", "local"))
         _choice("skinning", self.skinning, ("lbs", "dqs"))
         _choice("precision", self.precision, ("single", "double"))
+        _threads(self.threads)
 
     def replace(self, **overrides) -> BakeOptions:
         """A copy with ``overrides`` (field names) changed."""
