@@ -503,10 +503,11 @@ def test_what_writers_copy_is_validated(tmp_path):
     os.unlink(tmp_path / "skin.png")
     for out, fmt in ((tmp_path / "m.glb", "glb"), (tmp_path / "mobj", "obj")):
         r = cli("bake", src, "-o", out, "--format", fmt)
-        assert r.returncode == 0 and "skin.png" in r.stderr and "written without this texture" in r.stderr
+        assert r.returncode == 0 and "skin.png" in r.stderr and "the output cannot carry this texture" in r.stderr
     assert "map_Kd" not in (tmp_path / "mobj" / "arm.mtl").read_text()
     r = cli("bake", src, "-o", tmp_path / "strict.glb", "--strict")
     one_error_line(r, 1, "skin.png")
+    assert "written" not in r.stderr and not (tmp_path / "strict.glb").exists()  # (it was "written without ...")
 
 
 # -- usage errors are exit 2, input errors never exit 70 -------------------------------------

@@ -190,7 +190,8 @@ class Input:
             data, mime = self.image_bytes(source)
             return data, mime, source
         except GltfError as exc:
-            doc.warn(f"{exc.message}; written without this texture", exc.pointer or pointer)
+            # (a warning, or under --strict the error: words that hold whether the output is written or not)
+            doc.warn(f"{exc.message}; the output cannot carry this texture", exc.pointer or pointer)
             return None
 
 
