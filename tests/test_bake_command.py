@@ -40,6 +40,17 @@ def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
     assert r.returncode == 2  # an option that does not fit the asset
     assert r.stderr.strip() == f"error: {ARM}: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
     assert not out.exists() and os.listdir(tmp_path) == []
+    # an index past the clips is named as an index (it read "no animation named '7'"), one scene as one
+    for args, line in ((("-a", "7"), f"error: {ARM}: animation 7 does not exist; available: 0 ('bend'), 1 ('wave')"),
+                       (("--scene", "4"), f"error: {ARM}: scene 4 does not exist (1 scene: 0)")):
+        r = cli("bake", ARM, "-o", out, *args)
+        assert (r.returncode, r.stderr.strip()) == (2, line)
+    r = cli("bake", ARM, "-o", out, "--max-output-gb", "0.00001")  # a bake smaller than 0.05 GiB: not "0.0 GiB"
+    assert r.returncode == 1 and "would hold 0.000" in r.stderr and " 0.0 GiB" not in r.stderr, r.stderr
+    (tmp_path / "empty.glb").write_bytes(b"")
+    r = cli("bake", tmp_path / "empty.glb", "-o", out)
+    assert r.returncode == 1 and r.stderr.strip().endswith("empty.glb: the file is empty"), r.stderr
+    assert not out.exists()
 
 
 def test_negative_time_zero_fps_and_unknown_format_exit_2(tmp_path):

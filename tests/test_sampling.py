@@ -83,7 +83,7 @@ def test_fps_grid_ends_exactly_at_the_duration():
 
 def test_parse_times_keeps_order_and_refuses_bad_values():
     assert list(parse_times("1, 0.5,0")) == [1.0, 0.5, 0.0]
-    for bad in ("-1", "x", "nan", ""):
+    for bad in ("-1", "x", "nan", "", "0,,1", "0,1,", ",0"):
         with pytest.raises(ValueError):
             parse_times(bad)
 

@@ -67,7 +67,7 @@ def detail_lines(info) -> list:
     for label, job in info.bakes:
         clip = job.clip
         head = f"{label}: " if label else ""
-        what = "rest pose" if clip is None else f"animation {clip.index} ({clip.name!r})"
+        what = "rest pose" if clip is None else f"animation {clip.index}" + (f" ({clip.name!r})" if clip.name else "")
         lines.append(f"{head}{what}, {len(job.times)} frames: {job.rule}")
         for pr in job.prims:
             i = pr.info

@@ -87,9 +87,10 @@ class Asset:
         names = [a.name for a in anims]
         if animation in names:
             return names.index(animation)
-        if (isinstance(animation, str) and animation.isascii() and animation.isdigit() and len(animation) < 10
-                and int(animation) < len(anims)):  # (isdigit alone takes "²", which int() refuses)
-            return int(animation)
+        if isinstance(animation, str) and animation.isascii() and animation.isdigit() and len(animation) < 10:
+            if int(animation) < len(anims):  # (isdigit alone takes "²", which int() refuses)
+                return int(animation)
+            raise self._misfit("animation", f"animation {animation} does not exist; {self._clip_list()}")
         raise self._misfit("animation", f"no animation named {animation!r}; {self._clip_list()}")
 
     def _misfit(self, parameter: str, text: str):
@@ -108,7 +109,7 @@ class Asset:
         g = self.gltf
         scenes = g.scenes or []
         if scene is not None and not (isinstance(scene, int) and 0 <= scene < len(scenes)):
-            raise self._misfit("scene", f"scene {scene!r} does not exist ({len(scenes)} scenes"
+            raise self._misfit("scene", f"scene {scene!r} does not exist ({len(scenes)} scene{'s' * (len(scenes) != 1)}"
                                         f"{': ' + self._scene_list() if scenes else ''})")
         if scenes:
             si = scene if scene is not None else g.scene if g.scene is not None else 0

@@ -46,8 +46,10 @@ def fps_times(duration: float, fps: float) -> np.ndarray:
 def parse_times(text: str) -> np.ndarray:
     """Comma-separated seconds, kept in the order given; each finite and non-negative."""
     out = []
-    for part in text.split(","):
-        part = part.strip()
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) > 1 and not all(parts):  # "0,,1" or "0,1,": a time left out by mistake is not guessed
+        raise ValueError(f"{text!r} has an empty item between commas")
+    for part in parts:
         if not part:
             continue
         try:

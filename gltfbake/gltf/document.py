@@ -250,6 +250,8 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
             text = data.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
             raise GltfError(f"not a GLB and not UTF-8 JSON ({exc.reason} at byte {exc.start})", None, label) from None
+    if not text.strip():
+        raise GltfError("the file is empty" if not data else "the file holds only white space", None, label)
     try:
         raw = json.loads(text)
     except (ValueError, RecursionError) as exc:
