@@ -66,9 +66,9 @@ def test_a_clip_or_scene_that_does_not_exist_is_a_usage_error(tmp_path):
     r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "-a", "jump")
     assert r.exit_code == 2 and one_line(r) == f"error: {ARM}: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
     r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "-a", "7")
-    assert r.exit_code == 2 and "no animation named '7'" in one_line(r)
+    assert r.exit_code == 2 and one_line(r) == f"error: {ARM}: animation 7 does not exist; available: 0 ('bend'), 1 ('wave')"
     r = invoke("bake", ARM, "-o", tmp_path / "x.npz", "--scene", "3")
-    assert r.exit_code == 2 and one_line(r) == f"error: {ARM}: scene 3 does not exist (1 scenes: 0)"
+    assert r.exit_code == 2 and one_line(r) == f"error: {ARM}: scene 3 does not exist (1 scene: 0)"
     assert os.listdir(tmp_path) == []
 
 
