@@ -76,6 +76,7 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     (compared by real path: links and ``./x`` versus ``x`` alike); ``depfiles``: each job's.
     Where a format writes a file per clip, each input's document is read (not its buffers) for
     its clips' names."""
+    from ..io.atomic import check_kind
     from ..io.files import inside
     from .pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
 
@@ -84,6 +85,7 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     for i, o, d in zip(inputs, outputs, depfiles or [None] * len(inputs)):
         clips = planned_clips(i) if all_animations and fmt in PER_CLIP_FILES else None
         for path, folder in planned_outputs(o, fmt, d, clips=clips):
+            check_kind(path, folder)
             real = os.path.realpath(path)
             hint = "'--depfile'" if d is not None and path == os.fspath(d) else "'-o'"
             if real in seen and seen[real] != i:

@@ -13,6 +13,8 @@ Make would take for up to date is left behind and an existing output stays untou
   (the asset, its buffers and images) and refuses an output that is one of them (compared with
   ``os.path.samefile``: symlinks, hard links and ``./x`` versus ``x`` alike), or a folder output
   that contains one.
+- Nothing is written over an existing path that is neither a regular file nor a folder (a
+  device such as ``/dev/null``, a FIFO): :func:`check_kind` refuses it, untouched.
 - Temporary names are short (``.gltfbake-<hash of the name>-<pid>-<random>.tmp``), so any legal
   output name works, and carry the writer's process id: a run killed outright (SIGKILL) leaves
   at most such a hidden file, which the next run to the same output removes.
@@ -28,11 +30,12 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 
 from ..errors import OutputError, UsageError
 from . import critical
-from .files import inside, same_file
+from .files import inside, kind, same_file
 
 MARKER = ".gltfbake"  # in every folder output: it may be replaced by the next bake
 _PREFIX = ".gltfbake-"
@@ -113,6 +116,19 @@ def shared_parents(paths):
                 os.rmdir(p)  # only if empty
 
 
+def check_kind(path, folder: bool = False) -> None:
+    """Refuse (:class:`UsageError`) an existing ``path`` that is neither a regular file nor a
+    folder (a device such as ``/dev/null``, a FIFO, a socket, or a link to one): renaming a new
+    file over it would replace the node itself.  Links are followed; a dangling one is replaced."""
+    try:
+        mode = os.stat(os.fspath(path)).st_mode
+    except (OSError, ValueError):
+        return
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise UsageError(f"refusing to write {os.fspath(path)}: it is {kind(mode)}, not a regular file"
+                         f"{' or a folder' if folder else ''} (an existing output is replaced, never written into)")
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -144,6 +160,7 @@ class Outputs:
                 what = "is" if same_file(path, p) else "contains"
                 raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads "
                                  "(gltfbake never overwrites its input)")
+        check_kind(path, folder)
         if os.path.isdir(path) and not os.path.islink(path):
             if not folder:
                 raise OutputError(f"cannot write {path}: it is a folder")
