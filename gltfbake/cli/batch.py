@@ -76,7 +76,7 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     (compared by real path: links and ``./x`` versus ``x`` alike); ``depfiles``: each job's.
     Where a format writes a file per clip, each input's document is read (not its buffers) for
     its clips' names."""
-    from ..io.atomic import check_kind
+    from ..io.atomic import check_distinct, check_kind
     from ..io.files import inside
     from .pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
 
@@ -84,7 +84,9 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     reads = [(os.path.realpath(i), i) for i in inputs]
     for i, o, d in zip(inputs, outputs, depfiles or [None] * len(inputs)):
         clips = planned_clips(i) if all_animations and fmt in PER_CLIP_FILES else None
-        for path, folder in planned_outputs(o, fmt, d, clips=clips):
+        planned = planned_outputs(o, fmt, d, clips=clips)
+        check_distinct(planned)  # a depfile pattern naming the output or its companion
+        for path, folder in planned:
             check_kind(path, folder)
             real = os.path.realpath(path)
             hint = "'--depfile'" if d is not None and path == os.fspath(d) else "'-o'"

@@ -76,13 +76,15 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
     Returns the writer's report with the bakes made (``bakes``)."""
     from ..api import load
     from ..formats import infer_format, write_source
-    from ..io.atomic import transaction
+    from ..io.atomic import check_distinct, transaction
 
     fmt = infer_format(output, write.format)  # a bad name fails before the bake, not after
     asset = load(input)
     labels = clip_labels(asset) if write.all_animations and asset.gltf.animations else None
+    planned = planned_outputs(output, fmt, depfile, labels)
+    check_distinct(planned)
     with transaction(protect=asset.doc.referenced_files()) as outputs:
-        for path, folder in planned_outputs(output, fmt, depfile, labels):
+        for path, folder in planned:
             outputs.claim(path, folder=folder)
         if make_parents:
             outputs.make_parents(output)

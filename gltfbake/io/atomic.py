@@ -13,6 +13,9 @@ Make would take for up to date is left behind and an existing output stays untou
   (the asset, its buffers and images) and refuses an output that is one of them (compared with
   ``os.path.samefile``: symlinks, hard links and ``./x`` versus ``x`` alike), or a folder output
   that contains one.
+- One bake writes each path once: a second output at a path (a depfile named like the output or
+  a companion) or inside a folder output is refused (:func:`check_distinct`, and again as the
+  temporaries are made).
 - Nothing is written over an existing path that is neither a regular file nor a folder (a
   device such as ``/dev/null``, a FIFO): :func:`check_kind` refuses it, untouched.
 - Temporary names are short (``.gltfbake-<hash of the name>-<pid>-<random>.tmp``), so any legal
@@ -129,6 +132,38 @@ def check_kind(path, folder: bool = False) -> None:
                          f"{' or a folder' if folder else ''} (an existing output is replaced, never written into)")
 
 
+def _overlap(path: str, folder: bool, other: str, other_folder: bool) -> str | None:
+    """How ``path`` meets ``other`` (two outputs, either a folder): "twice" (the same name), "is",
+    "is inside", "contains" or None, by real paths."""
+    real, them = os.path.realpath(path), os.path.realpath(other)
+    if real == them:
+        return "is" if path != other else "twice"
+    if other_folder and inside(real, them):
+        return "is inside"
+    if folder and inside(them, real):
+        return "contains"
+    return None
+
+
+def _twice(path: str, how: str, other: str) -> UsageError:
+    if how == "twice":
+        return UsageError(f"refusing to write {path} twice in one bake (an output, a companion or the depfile "
+                          "named alike)")
+    return UsageError(f"refusing to write {path}: it {how} {other}, which this bake also writes")
+
+
+def check_distinct(planned) -> None:
+    """Refuse (:class:`UsageError`) two of one bake's outputs ``planned`` ((path, is a folder),
+    in the order they are named: the output, its companions, the depfile) that are one file, or a
+    file inside a folder output: the later would silently replace the earlier."""
+    planned = [(os.fspath(p), f) for p, f in planned]
+    for n, (path, folder) in enumerate(planned):
+        for other, other_folder in planned[:n]:
+            how = _overlap(path, folder, other, other_folder)
+            if how:
+                raise _twice(path, how, other)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -180,9 +215,19 @@ class Outputs:
         """Create the missing folders above ``path``; a failed bake removes them again."""
         self.created.extend(make_parents(path))
 
+    def _distinct(self, path: str, folder: bool = False) -> None:
+        """Refuse a second output of this transaction at ``path`` (or inside, or around, a folder
+        output of it): committing both would keep only the later (a depfile named like a USD
+        output's copied texture)."""
+        for _, final, is_folder in self.pending:
+            how = _overlap(path, folder, final, is_folder)
+            if how:
+                raise _twice(path, how, final)
+
     def _pending_file(self, path: str, suffix: str) -> tuple[int, str]:
         """A new temporary file beside ``path`` (pid-stamped, so a later run can tell a killed
         run's leftovers), registered to be renamed over ``path`` at :meth:`commit`."""
+        self._distinct(path)
         with critical.section():  # created and recorded together: an interrupt finds it to remove
             try:
                 fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix,
@@ -228,6 +273,7 @@ class Outputs:
         """A temporary folder beside ``path`` (with the marker in it), renamed over ``path`` as a
         whole at :meth:`commit`; yields the temporary folder's path."""
         path = self.claim(path, folder=True)
+        self._distinct(path, folder=True)
         self.make_parents(path)
         with critical.section():
             try:
