@@ -44,9 +44,14 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     source = _where(asset) if not isinstance(asset, gltfbake.Asset) else asset.name
     if not isinstance(asset, gltfbake.Asset):
         asset = gltfbake.load(asset)
-    result = gltfbake.bake(asset, animation=animation, times=times, fps=fps, **bake_options).result()
     given = os.fspath(golden)
     golden = os.path.abspath(given)
+    from .io.atomic import refuse_protected
+
+    # the CLI's refusal: a golden file that is the input (or a buffer or image of it) is never
+    # compared, so no failure suggests rewriting it, and never written
+    refuse_protected(given, asset.input.referenced_files())
+    result = gltfbake.bake(asset, animation=animation, times=times, fps=fps, **bake_options).result()
     if update:
         os.makedirs(os.path.dirname(golden), exist_ok=True)
         from .formats.npz import save

@@ -75,7 +75,7 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
     the asset names (itself, its buffers and images): writing over any of them is refused.
     Returns the writer's report with the bakes made (``bakes``)."""
     from ..api import load
-    from ..formats import infer_format, write_source
+    from ..formats import guarded, infer_format, write_source
     from ..io.atomic import check_distinct, transaction
 
     fmt = infer_format(output, write.format)  # a bad name fails before the bake, not after
@@ -83,7 +83,7 @@ def bake_file(input, output, bake: BakeOptions = BakeOptions(), write: WriteOpti
     labels = clip_labels(asset) if write.all_animations and asset.gltf.animations else None
     planned = planned_outputs(output, fmt, depfile, labels)
     check_distinct(planned)
-    with transaction(protect=asset.doc.referenced_files()) as outputs:
+    with transaction() as outputs, guarded(asset):  # the library's check, before the bake
         for path, folder in planned:
             outputs.claim(path, folder=folder)
         if make_parents:

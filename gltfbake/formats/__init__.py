@@ -23,7 +23,7 @@ import os
 from dataclasses import dataclass, field
 
 from ..errors import ParameterError, UsageError
-from ..io.atomic import MARKER, atomic_folder
+from ..io.atomic import MARKER, atomic_folder, protecting
 
 
 @dataclass(frozen=True)
@@ -315,8 +315,26 @@ def _refuse_primitives_without_triangles(source, fmt: str) -> None:
                                      "(npz, obj, pc2, mdd and usd can)", f"/meshes/{pr.inst.mesh}/primitives/{pr.primitive}")
 
 
+def guarded(source):
+    """A block in which nothing is written over a file ``source`` (a frame source or an
+    :class:`~gltfbake.engine.asset.Asset`) reads: the input, its buffers and images
+    (:func:`~gltfbake.io.atomic.protecting`).  Every writer's call runs in one, so the library,
+    the commands and the pytest plugin refuse alike (a frame source without an input, a
+    hand-made :class:`~gltfbake.engine.result.BakeResult`, protects nothing)."""
+    given = getattr(source, "input", None)
+    return protecting(given.referenced_files() if given is not None else [])
+
+
 def _write(bakes, path, fmt: str, options: dict) -> WriteReport:
     """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
+    multi = isinstance(bakes, list)
+    with guarded(bakes[0][1] if multi else bakes) as outputs:
+        if not multi:  # refused before a frame is evaluated (USD's clips are files of their own)
+            outputs.claim(path, folder=WRITERS[fmt].folder)
+        return _write_guarded(bakes, path, fmt, options)
+
+
+def _write_guarded(bakes, path, fmt: str, options: dict) -> WriteReport:
     import importlib
 
     spec = WRITERS[fmt]

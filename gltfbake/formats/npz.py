@@ -156,4 +156,7 @@ def _stream(bake, members: dict) -> None:
 
 def save(result, path, compress: bool = False) -> WriteReport:
     """Write a :class:`~gltfbake.engine.result.BakeResult` (or a Bake, streamed) as NPZ: ``gltfbake.save``."""
-    return write_npz(result, path, compress=compress, normals=True)
+    from . import guarded
+
+    with guarded(result):
+        return write_npz(result, path, compress=compress, normals=True)

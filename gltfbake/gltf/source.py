@@ -38,6 +38,10 @@ class Input:
     def label(self):
         return self._doc.label
 
+    def referenced_files(self) -> list:
+        """Real paths of the file and every buffer and image it names: what no output may overwrite."""
+        return self._doc.referenced_files()
+
     def warn(self, message: str, pointer: str | None = None) -> None:
         self._doc.warn(message, pointer)
 

@@ -119,6 +119,19 @@ def shared_parents(paths):
                 os.rmdir(p)  # only if empty
 
 
+def refuse_protected(path, protect, folder: bool = False) -> None:
+    """Refuse (:class:`UsageError`) writing ``path`` when it is one of ``protect`` (the files a
+    bake reads: compared with ``os.path.samefile``, so links and ``./x`` versus ``x`` alike) or,
+    a folder output, contains one: the one check every writer, command and the pytest plugin
+    apply before anything is written."""
+    path = os.fspath(path)
+    for p in protect:
+        if same_file(path, p) or (folder and inside(p, path)):
+            what = "is" if same_file(path, p) else "contains"
+            raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads "
+                             "(gltfbake never overwrites its input)")
+
+
 def check_kind(path, folder: bool = False) -> None:
     """Refuse (:class:`UsageError`) an existing ``path`` that is neither a regular file nor a
     folder (a device such as ``/dev/null``, a FIFO, a socket, or a link to one): renaming a new
@@ -190,11 +203,7 @@ class Outputs:
         path = os.fspath(path)
         if path == "-":
             raise UsageError("-o -: gltfbake writes files, not standard output; name an output file")
-        for p in self.protect:
-            if same_file(path, p) or (folder and inside(p, path)):
-                what = "is" if same_file(path, p) else "contains"
-                raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads "
-                                 "(gltfbake never overwrites its input)")
+        refuse_protected(path, self.protect, folder)
         check_kind(path, folder)
         if os.path.isdir(path) and not os.path.islink(path):
             if not folder:
@@ -353,6 +362,16 @@ def transaction(protect=()):
         raise
     finally:
         _current.reset(token)
+
+
+@contextlib.contextmanager
+def protecting(paths):
+    """Inside this block, nothing is written over ``paths`` (the files a bake reads): they are
+    added to the enclosing :func:`transaction`'s protected files, or to one of this block's own
+    (committed at its end) outside one.  Yields the transaction's :class:`Outputs`."""
+    with _within() as outputs:
+        outputs.protect.extend(p for p in map(os.fspath, paths) if p not in outputs.protect)
+        yield outputs
 
 
 def pending_path(path) -> str:
