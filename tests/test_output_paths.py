@@ -128,9 +128,10 @@ def test_library_write_refuses_the_input_and_its_files(tmp_path):
 
     shutil.copy(ARM_GLB, tmp_path / "arm.glb")
     src = textured_arm(tmp_path, name="t.gltf")
+    os.symlink(tmp_path / "arm.glb", tmp_path / "link.npz")
     before = listing(tmp_path)
     job = gltfbake.bake(str(tmp_path / "arm.glb"), animation="bend", frames=3)
-    for target, fmt in [(tmp_path / "arm.glb", None), (tmp_path / "arm.glb", "npz"), (tmp_path, "obj")]:
+    for target, fmt in [(tmp_path / "arm.glb", None), (tmp_path / "link.npz", None), (tmp_path, "obj")]:
         with pytest.raises(gltfbake.UsageError, match="refusing to write"):
             gltfbake.write(job, target, format=fmt)
     with pytest.raises(gltfbake.UsageError, match="refusing to write"):

@@ -277,12 +277,16 @@ def infer_format(path, format: str | None = None) -> str:
     """The format of an output ``path``: ``format`` if given, else its extension's.  A
     single-file format is written to exactly the name given, so a name with another format's
     extension is refused (``-o mine.glb --format usd``), as is a USD name that is not
-    ``.usd``/``.usda``/``.usdc`` (USD readers tell a layer's format by its extension)."""
+    ``.usd``/``.usda``/``.usdc`` (USD readers tell a layer's format by its extension), and a
+    folder format's name carrying a file format's extension (``-o new.glb --format vat``)."""
     ext = os.path.splitext(os.fspath(path))[1].lower()
     named = next((f for f, exts in EXTENSIONS.items() if ext in exts), None)
     if format:
         if format not in FORMATS:
             raise UsageError(f"unknown output format {format!r} (known: {', '.join(FORMATS)})")
+        if WRITERS[format].folder and named is not None:
+            raise UsageError(f"output {os.fspath(path)!r} does not fit format {format}: it is named like a "
+                             f"{named} file, and {format} writes a folder (name it without {ext})")
         if (not WRITERS[format].folder and named not in (None, format)) or (format == "usd" and named != "usd"):
             raise UsageError(f"output {os.fspath(path)!r} does not fit format {format}: name it "
                              f"{', '.join(EXTENSIONS[format])}")
