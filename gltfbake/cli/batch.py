@@ -77,12 +77,12 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     Where a format writes a file per clip, each input's document is read (not its buffers) for
     its clips' names."""
     from ..io.atomic import check_distinct, check_kind
-    from ..io.files import inside
+    from ..io.files import inside, same_file
     from .pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
 
-    seen: dict = {}
+    seen: dict = {}  # real path -> (job, its input): one input given twice is two jobs too
     reads = [(os.path.realpath(i), i) for i in inputs]
-    for i, o, d in zip(inputs, outputs, depfiles or [None] * len(inputs)):
+    for job, (i, o, d) in enumerate(zip(inputs, outputs, depfiles or [None] * len(inputs))):
         clips = planned_clips(i) if all_animations and fmt in PER_CLIP_FILES else None
         planned = planned_outputs(o, fmt, d, clips=clips)
         check_distinct(planned)  # a depfile pattern naming the output or its companion
@@ -90,10 +90,14 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
             check_kind(path, folder)
             real = os.path.realpath(path)
             hint = "'--depfile'" if d is not None and path == os.fspath(d) else "'-o'"
-            if real in seen and seen[real] != i:
-                raise click.BadParameter(f"{seen[real]} and {i} would both write {path}; add {{dir}} or {{name}} "
+            if real in seen and seen[real][0] != job:
+                other = seen[real][1]
+                if same_file(other, i):
+                    twice = f"{i} is given twice" if other == i else f"{other} and {i} are one file given twice"
+                    raise click.BadParameter(f"{twice}: two jobs would both write {path}", param_hint=hint)
+                raise click.BadParameter(f"{other} and {i} would both write {path}; add {{dir}} or {{name}} "
                                          "to the pattern", param_hint=hint)
-            seen[real] = i
+            seen[real] = (job, i)
             for r, name in reads:
                 if r == real or (folder and inside(r, real)):
                     raise click.BadParameter(f"the output {path} of {i} would overwrite the input {name}",
