@@ -185,17 +185,22 @@ def test_batch_refuses_one_input_given_twice(tmp_path):
 
 # -- 6. companions named as the output was ------------------------------------------------------
 
-def test_companions_are_named_as_the_output_was_given(tmp_path):
+def test_companions_are_named_as_the_output_was_given(tmp_path, monkeypatch):
+    from test_hostile import textured_arm
+
     shutil.copy(ARM_GLB, tmp_path / "arm.glb")
-    cwd = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        report = gltfbake.write(gltfbake.bake("arm.glb", frames=2), "fox.gltf")
-        assert report.files == ["fox.gltf", "fox.bin"]
-        report = gltfbake.write(gltfbake.bake("arm.glb", frames=2), os.path.join("sub", "..", "fox2.gltf"))
-        assert report.files == [os.path.join("sub", "..", "fox2.gltf"), os.path.join("sub", "..", "fox2.bin")]
-    finally:
-        os.chdir(cwd)
     (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path)
+    report = gltfbake.write(gltfbake.bake("arm.glb", frames=2), "fox.gltf")
+    assert report.files == ["fox.gltf", "fox.bin"]
+    report = gltfbake.write(gltfbake.bake("arm.glb", frames=2), os.path.join("sub", "..", "fox2.gltf"))
+    assert report.files == [os.path.join("sub", "..", "fox2.gltf"), os.path.join("sub", "..", "fox2.bin")]
     (tmp_path / "sub" / "a.bin").mkdir()  # the companion cannot be written: its error names it as given
     one_error_line(cli("bake", "arm.glb", "-o", "sub/a.gltf", cwd=tmp_path), 3, "cannot write sub/a.bin:")
+    try:
+        import pxr  # noqa: F401
+    except ImportError:
+        return
+    textured_arm(tmp_path / "sub", name="t.gltf")
+    report = gltfbake.write(gltfbake.bake("sub/t.gltf", frames=2), "sub/c.usda")
+    assert report.files == ["sub/c.usda", "sub/c_texture0.png"]

@@ -671,7 +671,7 @@ def write_gltf(bakes, path, binary: bool = False, interpolation: str = "linear",
         files = [path]
     else:
         bin_name = os.path.splitext(os.path.basename(path))[0] + ".bin"
-        bin_path = os.path.join(os.path.dirname(os.path.abspath(path)), bin_name)
+        bin_path = os.path.join(os.path.dirname(path), bin_name)  # beside it, named as the output was
         with atomic_file(bin_path) as fh:
             b.write_binary(fh)
         with atomic_file(path, "w") as fh:

@@ -235,7 +235,7 @@ def _texture_file(bake, tex: object, m: int, output: str, textures: dict):
         if found is not None:
             data, mime, _ = found
             image = f"{os.path.splitext(os.path.basename(output))[0]}_texture{tex}{MIME_EXT.get(mime, '.bin')}"
-            full = os.path.join(os.path.dirname(os.path.abspath(output)), image)
+            full = os.path.join(os.path.dirname(output), image)  # beside it, named as the output was
             with atomic_file(full) as fh:
                 fh.write(data)
             textures[tex] = (image, full)
