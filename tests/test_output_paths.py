@@ -160,6 +160,25 @@ def test_golden_file_that_is_the_input_is_refused_and_never_rewritten(tmp_path):
     assert digest(tmp_path / "victim.glb") == before
 
 
+def test_plugin_fixture_with_the_update_option_leaves_the_input_alone(tmp_path):
+    """The fixture, end to end in a child pytest (the option is the plugin's process-wide state)."""
+    import subprocess
+    import sys
+
+    (tmp_path / "assets").mkdir()
+    shutil.copy(ARM_GLB, tmp_path / "assets" / "victim.glb")
+    before = digest(tmp_path / "assets" / "victim.glb")
+    (tmp_path / "test_v.py").write_text("def test_it(gltfbake_golden):\n"
+                                         "    gltfbake_golden('assets/victim.glb', 'assets/victim.glb', times=[0, 1])\n")
+    env = {k: v for k, v in os.environ.items() if k != "GLTFBAKE_UPDATE_GOLDEN"}
+    for extra in ([], ["--gltfbake-update-golden"]):
+        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+                            "test_v.py", *extra], cwd=tmp_path, capture_output=True, text=True, env=env)
+        assert r.returncode == 1 and "refusing to write assets/victim.glb" in r.stdout, r.stdout
+        assert "--gltfbake-update-golden to" not in r.stdout
+        assert digest(tmp_path / "assets" / "victim.glb") == before
+
+
 # -- 4. folder formats named like another format ------------------------------------------------
 
 @pytest.mark.parametrize("name,fmt", [("new.glb", "vat"), ("new.npz", "obj"), ("new2.usd", "pc2"),
