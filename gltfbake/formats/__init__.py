@@ -23,7 +23,7 @@ import os
 from dataclasses import dataclass, field
 
 from ..errors import ParameterError, UsageError
-from ..io.atomic import MARKER, atomic_folder
+from ..io.atomic import MARKER, atomic_folder, protecting
 
 
 @dataclass(frozen=True)
@@ -277,12 +277,16 @@ def infer_format(path, format: str | None = None) -> str:
     """The format of an output ``path``: ``format`` if given, else its extension's.  A
     single-file format is written to exactly the name given, so a name with another format's
     extension is refused (``-o mine.glb --format usd``), as is a USD name that is not
-    ``.usd``/``.usda``/``.usdc`` (USD readers tell a layer's format by its extension)."""
+    ``.usd``/``.usda``/``.usdc`` (USD readers tell a layer's format by its extension), and a
+    folder format's name carrying a file format's extension (``-o new.glb --format vat``)."""
     ext = os.path.splitext(os.fspath(path))[1].lower()
     named = next((f for f, exts in EXTENSIONS.items() if ext in exts), None)
     if format:
         if format not in FORMATS:
             raise UsageError(f"unknown output format {format!r} (known: {', '.join(FORMATS)})")
+        if WRITERS[format].folder and named is not None:
+            raise UsageError(f"output {os.fspath(path)!r} does not fit format {format}: it is named like a "
+                             f"{named} file, and {format} writes a folder (name it without {ext})")
         if (not WRITERS[format].folder and named not in (None, format)) or (format == "usd" and named != "usd"):
             raise UsageError(f"output {os.fspath(path)!r} does not fit format {format}: name it "
                              f"{', '.join(EXTENSIONS[format])}")
@@ -315,8 +319,26 @@ def _refuse_primitives_without_triangles(source, fmt: str) -> None:
                                      "(npz, obj, pc2, mdd and usd can)", f"/meshes/{pr.inst.mesh}/primitives/{pr.primitive}")
 
 
+def guarded(source):
+    """A block in which nothing is written over a file ``source`` (a frame source or an
+    :class:`~gltfbake.engine.asset.Asset`) reads: the input, its buffers and images
+    (:func:`~gltfbake.io.atomic.protecting`).  Every writer's call runs in one, so the library,
+    the commands and the pytest plugin refuse alike (a frame source without an input, a
+    hand-made :class:`~gltfbake.engine.result.BakeResult`, protects nothing)."""
+    given = getattr(source, "input", None)
+    return protecting(given.referenced_files() if given is not None else [])
+
+
 def _write(bakes, path, fmt: str, options: dict) -> WriteReport:
     """``bakes``: one Bake (or BakeResult for npz), or [(label, Bake)] for several clips."""
+    multi = isinstance(bakes, list)
+    with guarded(bakes[0][1] if multi else bakes) as outputs:
+        if not multi:  # refused before a frame is evaluated (USD's clips are files of their own)
+            outputs.claim(path, folder=WRITERS[fmt].folder)
+        return _write_guarded(bakes, path, fmt, options)
+
+
+def _write_guarded(bakes, path, fmt: str, options: dict) -> WriteReport:
     import importlib
 
     spec = WRITERS[fmt]

@@ -13,6 +13,11 @@ Make would take for up to date is left behind and an existing output stays untou
   (the asset, its buffers and images) and refuses an output that is one of them (compared with
   ``os.path.samefile``: symlinks, hard links and ``./x`` versus ``x`` alike), or a folder output
   that contains one.
+- One bake writes each path once: a second output at a path (a depfile named like the output or
+  a companion) or inside a folder output is refused (:func:`check_distinct`, and again as the
+  temporaries are made).
+- Nothing is written over an existing path that is neither a regular file nor a folder (a
+  device such as ``/dev/null``, a FIFO): :func:`check_kind` refuses it, untouched.
 - Temporary names are short (``.gltfbake-<hash of the name>-<pid>-<random>.tmp``), so any legal
   output name works, and carry the writer's process id: a run killed outright (SIGKILL) leaves
   at most such a hidden file, which the next run to the same output removes.
@@ -28,11 +33,12 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 
 from ..errors import OutputError, UsageError
 from . import critical
-from .files import inside, same_file
+from .files import inside, kind, same_file
 
 MARKER = ".gltfbake"  # in every folder output: it may be replaced by the next bake
 _PREFIX = ".gltfbake-"
@@ -113,6 +119,64 @@ def shared_parents(paths):
                 os.rmdir(p)  # only if empty
 
 
+def refuse_protected(path, protect, folder: bool = False) -> None:
+    """Refuse (:class:`UsageError`) writing ``path`` when it is one of ``protect`` (the files a
+    bake reads: compared with ``os.path.samefile``, so links and ``./x`` versus ``x`` alike) or,
+    a folder output, contains one: the one check every writer, command and the pytest plugin
+    apply before anything is written."""
+    path = os.fspath(path)
+    for p in protect:
+        if same_file(path, p) or (folder and inside(p, path)):
+            what = "is" if same_file(path, p) else "contains"
+            raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads "
+                             "(gltfbake never overwrites its input)")
+
+
+def check_kind(path, folder: bool = False) -> None:
+    """Refuse (:class:`UsageError`) an existing ``path`` that is neither a regular file nor a
+    folder (a device such as ``/dev/null``, a FIFO, a socket, or a link to one): renaming a new
+    file over it would replace the node itself.  Links are followed; a dangling one is replaced."""
+    try:
+        mode = os.stat(os.fspath(path)).st_mode
+    except (OSError, ValueError):
+        return
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise UsageError(f"refusing to write {os.fspath(path)}: it is {kind(mode)}, not a regular file"
+                         f"{' or a folder' if folder else ''} (an existing output is replaced, never written into)")
+
+
+def _overlap(path: str, folder: bool, other: str, other_folder: bool) -> str | None:
+    """How ``path`` meets ``other`` (two outputs, either a folder): "twice" (the same name), "is",
+    "is inside", "contains" or None, by real paths."""
+    real, them = os.path.realpath(path), os.path.realpath(other)
+    if real == them:
+        return "is" if path != other else "twice"
+    if other_folder and inside(real, them):
+        return "is inside"
+    if folder and inside(them, real):
+        return "contains"
+    return None
+
+
+def _twice(path: str, how: str, other: str) -> UsageError:
+    if how == "twice":
+        return UsageError(f"refusing to write {path} twice in one bake (an output, a companion or the depfile "
+                          "named alike)")
+    return UsageError(f"refusing to write {path}: it {how} {other}, which this bake also writes")
+
+
+def check_distinct(planned) -> None:
+    """Refuse (:class:`UsageError`) two of one bake's outputs ``planned`` ((path, is a folder),
+    in the order they are named: the output, its companions, the depfile) that are one file, or a
+    file inside a folder output: the later would silently replace the earlier."""
+    planned = [(os.fspath(p), f) for p, f in planned]
+    for n, (path, folder) in enumerate(planned):
+        for other, other_folder in planned[:n]:
+            how = _overlap(path, folder, other, other_folder)
+            if how:
+                raise _twice(path, how, other)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -139,11 +203,8 @@ class Outputs:
         path = os.fspath(path)
         if path == "-":
             raise UsageError("-o -: gltfbake writes files, not standard output; name an output file")
-        for p in self.protect:
-            if same_file(path, p) or (folder and inside(p, path)):
-                what = "is" if same_file(path, p) else "contains"
-                raise UsageError(f"refusing to write {path}: it {what} {p}, which this bake reads "
-                                 "(gltfbake never overwrites its input)")
+        refuse_protected(path, self.protect, folder)
+        check_kind(path, folder)
         if os.path.isdir(path) and not os.path.islink(path):
             if not folder:
                 raise OutputError(f"cannot write {path}: it is a folder")
@@ -163,9 +224,19 @@ class Outputs:
         """Create the missing folders above ``path``; a failed bake removes them again."""
         self.created.extend(make_parents(path))
 
+    def _distinct(self, path: str, folder: bool = False) -> None:
+        """Refuse a second output of this transaction at ``path`` (or inside, or around, a folder
+        output of it): committing both would keep only the later (a depfile named like a USD
+        output's copied texture)."""
+        for _, final, is_folder in self.pending:
+            how = _overlap(path, folder, final, is_folder)
+            if how:
+                raise _twice(path, how, final)
+
     def _pending_file(self, path: str, suffix: str) -> tuple[int, str]:
         """A new temporary file beside ``path`` (pid-stamped, so a later run can tell a killed
         run's leftovers), registered to be renamed over ``path`` at :meth:`commit`."""
+        self._distinct(path)
         with critical.section():  # created and recorded together: an interrupt finds it to remove
             try:
                 fd, tmp = tempfile.mkstemp(prefix=f"{_PREFIX}{_tag(path)}-{os.getpid()}-", suffix=suffix,
@@ -211,6 +282,7 @@ class Outputs:
         """A temporary folder beside ``path`` (with the marker in it), renamed over ``path`` as a
         whole at :meth:`commit`; yields the temporary folder's path."""
         path = self.claim(path, folder=True)
+        self._distinct(path, folder=True)
         self.make_parents(path)
         with critical.section():
             try:
@@ -290,6 +362,16 @@ def transaction(protect=()):
         raise
     finally:
         _current.reset(token)
+
+
+@contextlib.contextmanager
+def protecting(paths):
+    """Inside this block, nothing is written over ``paths`` (the files a bake reads): they are
+    added to the enclosing :func:`transaction`'s protected files, or to one of this block's own
+    (committed at its end) outside one.  Yields the transaction's :class:`Outputs`."""
+    with _within() as outputs:
+        outputs.protect.extend(p for p in map(os.fspath, paths) if p not in outputs.protect)
+        yield outputs
 
 
 def pending_path(path) -> str:
