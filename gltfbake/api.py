@@ -95,9 +95,16 @@ def write(source: FrameSource, path: str | os.PathLike, format: str | None = Non
         The output cannot be written; nothing is left behind."""
     from dataclasses import fields
 
+    from .errors import ParameterError
     from .formats import check_options, infer_format, write_source
 
+    if not isinstance(source, FrameSource):  # (a path, an Asset: what the writers would fail on far inside)
+        raise TypeError(f"gltfbake.write takes a bake (gltfbake.bake(...)) or its result, not {type(source).__name__}")
     o = (options or WriteOptions()).replace(**({"format": format} if format else {}), **overrides)
+    if o.all_animations:  # a bake is one clip: every clip is a file-to-file job's (it would write only this one)
+        raise ParameterError("{all_animations} does nothing here: a bake holds one clip; bake every clip of a file "
+                             "with gltfbake.cli.pipeline.bake_file(input, output, BakeOptions(...), "
+                             "WriteOptions(all_animations=True))", "all_animations")
     defaults = WriteOptions()
     set_here = {f.name for f in fields(o) if getattr(o, f.name) != getattr(defaults, f.name)} | set(overrides)
     check_options(infer_format(path, o.format), set_here, o.replay)  # (as the command line refuses them)

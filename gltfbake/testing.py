@@ -25,13 +25,16 @@ class GoldenMismatch(AssertionError):
 
 
 def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: float = _D.fps, rtol: float = GOLDEN_RTOL,
-                        update: bool | None = None, **bake_options) -> None:
+                        update: bool | None = None, label: str | None = None, **bake_options) -> None:
     """Bake ``asset`` (a path or a loaded :class:`gltfbake.Asset`) and compare its positions with
     the NPZ ``golden`` within ``rtol`` of each primitive's bounding-box diagonal (a position
     that is not finite on either side is a mismatch).
 
     With ``update`` (default: the ``--gltfbake-update-golden`` option, or GLTFBAKE_UPDATE_GOLDEN=1)
-    the golden file is written instead.
+    the golden file is written instead (once a session: a second bake with other settings
+    into the same golden file is a mismatch, not a silent rewrite of the first's).  ``label``
+    names the picture of a difference (default: the golden file's name; the fixture passes the
+    test's, so that tests sharing a golden file do not write over each other's picture).
     """
     import gltfbake
 
@@ -39,6 +42,11 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     from .inspect.compare import diff, format_report
     from .errors import GltfError
 
+    if not (isinstance(rtol, (int, float)) and not isinstance(rtol, bool) and 0 < rtol < float("inf")):
+        from .errors import ParameterError
+
+        raise ParameterError("{rtol} must be a positive, finite fraction of the diagonal, not {value!r}", "rtol",
+                             value=rtol)
     if update is None:
         update = _update_option or os.environ.get(UPDATE_ENV) == "1"
     source = _where(asset) if not isinstance(asset, gltfbake.Asset) else asset.name
@@ -53,6 +61,12 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     refuse_protected(given, asset.input.referenced_files())
     result = gltfbake.bake(asset, animation=animation, times=times, fps=fps, **bake_options).result()
     if update:
+        settings = (source, repr(animation), repr(times), fps, sorted((k, repr(v)) for k, v in bake_options.items()))
+        first = _written.setdefault(os.path.realpath(golden), settings)
+        if first != settings:
+            raise GoldenMismatch(f"golden file {_where(given)} was written in this session by a bake with other "
+                                 f"settings ({first[0]}, animation {first[1]}, times {first[2]}, fps {first[3]:g}, "
+                                 f"{dict(first[4]) or 'no other options'}); give each its own golden file")
         os.makedirs(os.path.dirname(golden), exist_ok=True)
         from .formats.npz import save
 
@@ -76,7 +90,7 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
                  f"{worst.max_rel:.3g} of the diagonal (rtol {rtol:g})"
                  if worst and worst.max_rel is not None and not rep.problems else ""))
         raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") +
-                             _picture(golden, rep, clips[0], ours) +
+                             _picture(golden, rep, clips[0], ours, label) +
                              "\n(run pytest --gltfbake-update-golden to accept the new bake)")
 
 
@@ -88,7 +102,10 @@ def _where(path) -> str:
     return path if full == path else f"{path} (resolved to {full} from the working folder {os.getcwd()})"
 
 
-def _picture(golden: str, rep, golden_clip, ours) -> str:
+_written: dict = {}  # golden file (real path) -> the settings that wrote it in this session
+
+
+def _picture(golden: str, rep, golden_clip, ours, label: str | None = None) -> str:
     """A line naming the error map of the bake against ``golden`` (``compare --plot``'s picture),
     written to GLTFBAKE_DIFF_DIR (made if missing) or the temporary folder, never over the golden
     file; or why there is none."""
@@ -105,7 +122,10 @@ def _picture(golden: str, rep, golden_clip, ours) -> str:
             return f"\n(no picture: {chosen})"
         folder = os.path.abspath(os.environ.get("GLTFBAKE_DIFF_DIR") or tempfile.gettempdir())
         os.makedirs(folder, exist_ok=True)
-        path = os.path.join(folder, f"gltfbake-diff-{os.path.splitext(os.path.basename(golden))[0]}.png")
+        import re
+
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", label or os.path.splitext(os.path.basename(golden))[0])[:120]
+        path = os.path.join(folder, f"gltfbake-diff-{name}.png")
         with transaction(protect=[os.path.realpath(golden)]):
             difference_picture(*chosen, path, title=os.path.basename(golden))
         return f"\npicture of the difference: {path}"
@@ -139,6 +159,7 @@ try:
 
         def check(asset, golden, **kwargs):
             kwargs.setdefault("update", update or None)
+            kwargs.setdefault("label", request.node.name)
             assert_bake_matches(asset, golden, **kwargs)
 
         return check

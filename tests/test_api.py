@@ -112,3 +112,14 @@ def test_a_baked_frame_as_trimesh_measures_what_the_hand_says(tmp_path):
         assert mesh.area == pytest.approx((3 + np.sqrt(3)) / 2, rel=1e-6)
     assert list(res.scene(2).geometry) == ["node0_mesh0_prim0"]
 
+
+
+def test_write_names_what_it_cannot_take(tmp_path):
+    """A path instead of a bake is a TypeError saying what write takes (it was an AttributeError
+    from a writer's insides); all_animations, which only a file-to-file job honours, is refused
+    (write wrote the one clip of the bake and said nothing)."""
+    with pytest.raises(TypeError, match="gltfbake.write takes a bake"):
+        gltfbake.write(ARM, tmp_path / "x.npz")
+    with pytest.raises(gltfbake.ParameterError, match="all_animations does nothing here: a bake holds one clip"):
+        gltfbake.write(gltfbake.bake(ARM), tmp_path / "x.npz", all_animations=True)
+    assert os.listdir(tmp_path) == []

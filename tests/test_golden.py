@@ -54,3 +54,40 @@ def test_update_option_rewrites_golden_files(tmp_path):
     assert golden.exists()
     r = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stdout
+
+
+def test_a_tolerance_that_is_not_a_positive_number_is_refused(tmp_path):
+    """Like compare's --tolerance: rtol -1 passed every bake ("NOT within -1 of the diagonal")."""
+    from gltfbake import ParameterError
+
+    for rtol in (-1, 0, float("nan"), float("inf"), "1e-6", True):
+        with pytest.raises(ParameterError, match="rtol must be a positive, finite fraction"):
+            assert_bake_matches(os.path.join(SAMPLES, "arm2d.glb"), tmp_path / "g.npz", rtol=rtol, update=True)
+    assert not (tmp_path / "g.npz").exists()
+
+
+def test_two_tests_sharing_a_golden_keep_their_own_pictures_and_cannot_rewrite_it_twice(tmp_path):
+    """In a child pytest: two tests that share one golden file and differ from it each name
+    their own picture (they overwrote one another's, named after the golden); and under
+    --gltfbake-update-golden a second bake with other settings into it fails instead of
+    silently replacing the first one's golden."""
+    test = tmp_path / "test_two.py"
+    src = os.path.join(SAMPLES, "arm2d.glb")
+    test.write_text(
+        "import pytest\n"
+        "@pytest.mark.parametrize('skinning', ['lbs', 'dqs'])\n"
+        "def test_it(gltfbake_golden, skinning):\n"
+        f"    gltfbake_golden({src!r}, 'shared.npz', times=[0, 1], skinning=skinning)\n")
+    env = {k: v for k, v in os.environ.items() if k != "GLTFBAKE_UPDATE_GOLDEN"}
+    env["GLTFBAKE_DIFF_DIR"] = str(tmp_path / "diffs")
+    run = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist", str(test)]
+    r = subprocess.run(run + ["--gltfbake-update-golden"], cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert r.returncode == 1 and "1 failed, 1 passed" in r.stdout, r.stdout
+    assert "was written in this session by a bake with other settings" in r.stdout
+    with np.load(tmp_path / "shared.npz") as d:  # the first test's bake, kept
+        first = d["node3_mesh0_prim0/positions"].copy()
+    np.savez(tmp_path / "shared.npz", **{"times": [0.0, 1.0], "node3_mesh0_prim0/positions": first + 0.5})
+    r = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, env=env)
+    assert r.returncode == 1, r.stdout
+    pictures = sorted(os.listdir(tmp_path / "diffs"))
+    assert pictures == ["gltfbake-diff-test_it_dqs_.png", "gltfbake-diff-test_it_lbs_.png"], (pictures, r.stdout)
