@@ -53,6 +53,24 @@ def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
     assert not out.exists()
 
 
+def test_empty_names_negative_obj_frames_and_backward_pc2_times_are_usage_errors(tmp_path):
+    """'--depfile ""' wrote no depfile and said nothing; OBJ frames from -2 were named
+    arm2d_-002.obj, arm2d_-001.obj (which sort backwards); PC2 times 2,1,0 were refused as a
+    float32 range problem (the sample rate -30), not as times that decrease."""
+    for args, words in ((("-o", tmp_path / "x.npz", "--depfile", ""), "--depfile"), (("-o", ""), "--output"),
+                        (("-o", tmp_path / "objs", "--format", "obj", "--frame-start", "-2"),
+                         "--frame-start must be 0 or more for obj output, not -2"),
+                        (("-o", tmp_path / "p", "--format", "pc2", "--times", "2,1,0"), "its times must increase"),
+                        (("-o", tmp_path / "p", "--format", "pc2", "--times", "1,1,1"), "these repeat")):
+        r = cli("bake", ARM, *args)
+        assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+    r = cli("batch", ARM, "-o", tmp_path / "{stem}.npz", "--depfile", " ")
+    assert r.returncode == 2 and "--depfile" in r.stderr
+    assert os.listdir(tmp_path) == []
+    r = cli("bake", ARM, "-o", tmp_path / "p", "--format", "pc2", "--frame-start", "-2")  # PC2 holds one, as a float
+    assert r.returncode == 0, r.stderr
+
+
 def test_negative_time_zero_fps_and_unknown_format_exit_2(tmp_path):
     assert cli("bake", ARM, "-o", tmp_path / "x.npz", "--times", "-1").returncode == 2
     assert cli("bake", ARM, "-o", tmp_path / "x.npz", "--fps", "0").returncode == 2

@@ -6,15 +6,15 @@ import os
 import click
 
 from . import main, show_warnings
-from .options import bake_kwargs, bake_options, refuse_idle, size_text
+from .options import bake_kwargs, bake_options, named, refuse_idle, size_text
 
 
 @main.command()
 @click.argument("input", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(),
+@click.option("-o", "--output", required=True, type=click.Path(), callback=named,
               help="Output: a .npz, .glb, .gltf or .usd/.usda/.usdc file, or a folder for --format obj/pc2/mdd/vat.")
 @bake_options
-@click.option("--depfile", type=click.Path(dir_okay=False), default=None,
+@click.option("--depfile", type=click.Path(dir_okay=False), default=None, callback=named,
               help="Also write a Make dependency file: OUTPUT depends on every file the bake read.")
 @click.option("--progress/--no-progress", default=None,
               help="Progress line on stderr.  [default: on a terminal, for bakes over a second]")

@@ -9,7 +9,7 @@ import click
 
 from ..errors import ParameterError
 from . import main, message, show_warnings
-from .options import bake_kwargs, bake_options, given, refuse_idle, size_text
+from .options import bake_kwargs, bake_options, given, named, refuse_idle, size_text
 
 
 def _job(args):
@@ -139,7 +139,7 @@ def output_for(pattern: str, input: str) -> str:
 
 @main.command()
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "pattern", required=True,
+@click.option("-o", "--output", "pattern", required=True, callback=named,
               help="Output pattern with {stem}, {name} or {dir} of each input, e.g. 'out/{stem}.npz'.")
 @click.option("-j", "--jobs", type=click.IntRange(1, 1024), default=1,
               help="Files baked at once (processes; never more than there are files).")
@@ -148,7 +148,7 @@ def output_for(pattern: str, input: str) -> str:
                    "local cluster of N worker processes.  Inputs and outputs must be on a filesystem every worker "
                    "sees.  Needs gltfbake[dask].  [default: --jobs, no Dask]")
 @bake_options
-@click.option("--depfile", "depfile_pattern", default=None, metavar="PATTERN",
+@click.option("--depfile", "depfile_pattern", default=None, metavar="PATTERN", callback=named,
               help="Also write a Make dependency file per job, named by a pattern like -o's (e.g. 'deps/{stem}.d'): "
                    "its output depends on every file its bake read.")
 @click.option("--progress/--no-progress", default=None,

@@ -13,6 +13,13 @@ from ..engine.options import BakeOptions, WriteOptions
 BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come from the library's own
 
 
+def named(ctx, param, value):
+    """A file name option's value, refused when empty ('--depfile ""' wrote no depfile and said nothing)."""
+    if value is not None and not str(value).strip():
+        raise click.BadParameter("needs a name, not an empty one")
+    return value
+
+
 def times_option(ctx, param, value):
     if value is None:
         return None

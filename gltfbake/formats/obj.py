@@ -64,6 +64,11 @@ def face_lines(tri: np.ndarray, v0: int, vt0: int | None, vn0: int | None, per_f
 
 def write_obj(bake, folder, normals: bool = True, frame_start: int = 0, stem: str | None = None) -> int:
     """Write every frame into ``folder``; returns the number of frames written."""
+    if frame_start < 0:  # ("Fox_-001.obj" sorts before "Fox_-002.obj": the sequence would play backwards)
+        from ..errors import ParameterError
+
+        raise ParameterError("{frame_start} must be 0 or more for obj output, not {value}: the file names carry "
+                             "the frame number", "frame_start", value=frame_start)
     source = bake.input
     stem = stem or os.path.splitext(source.name)[0]
     material = {pr.key: source.material_index(pr.geom.mesh, pr.geom.primitive) for pr in bake.prims}

@@ -51,6 +51,9 @@ def header_numbers(bake, n: int, frame_start: int) -> tuple[float, float]:
     start = float(t[0]) * bake.fps + frame_start
     f32 = np.float32
     with np.errstate(over="ignore"):
+        if n > 1 and not t[1] > t[0]:  # (evenly spaced, but not forward: a rate cannot be 0 or negative)
+            raise UsageError("PC2 plays frames forward at one rate: its times must increase (these "
+                             f"{'decrease' if t[1] < t[0] else 'repeat'}; give --times in increasing order)")
         if not (np.isfinite(f32(start)) and np.isfinite(f32(step)) and f32(step) > 0):
             raise UsageError(f"PC2 stores the start frame and the sample rate as float32; {start:.6g} and {step:.6g} "
                              "(from --fps, the times and --frame-start) do not fit")
