@@ -42,11 +42,7 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     from .inspect.compare import diff, format_report
     from .errors import GltfError
 
-    if not (isinstance(rtol, (int, float)) and not isinstance(rtol, bool) and 0 < rtol < float("inf")):
-        from .errors import ParameterError
-
-        raise ParameterError("{rtol} must be a positive, finite fraction of the diagonal, not {value!r}", "rtol",
-                             value=rtol)
+    _check_rtol(rtol)
     if update is None:
         update = _update_option or os.environ.get(UPDATE_ENV) == "1"
     source = _where(asset) if not isinstance(asset, gltfbake.Asset) else asset.name
@@ -61,12 +57,8 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     refuse_protected(given, asset.input.referenced_files())
     result = gltfbake.bake(asset, animation=animation, times=times, fps=fps, **bake_options).result()
     if update:
-        settings = (source, repr(animation), repr(times), fps, sorted((k, repr(v)) for k, v in bake_options.items()))
-        first = _written.setdefault(os.path.realpath(golden), settings)
-        if first != settings:
-            raise GoldenMismatch(f"golden file {_where(given)} was written in this session by a bake with other "
-                                 f"settings ({first[0]}, animation {first[1]}, times {first[2]}, fps {first[3]:g}, "
-                                 f"{dict(first[4]) or 'no other options'}); give each its own golden file")
+        _once(golden, given, (source, repr(animation), repr(times), fps,
+                              sorted((k, repr(v)) for k, v in bake_options.items())))
         os.makedirs(os.path.dirname(golden), exist_ok=True)
         from .formats.npz import save
 
@@ -92,6 +84,23 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
         raise GoldenMismatch(head + "\n" + format_report(rep, rtol, "golden", "bake") +
                              _picture(golden, rep, clips[0], ours, label) +
                              "\n(run pytest --gltfbake-update-golden to accept the new bake)")
+
+
+def _check_rtol(rtol) -> None:
+    if not (isinstance(rtol, (int, float)) and not isinstance(rtol, bool) and 0 < rtol < float("inf")):
+        from .errors import ParameterError
+
+        raise ParameterError("{rtol} must be a positive, finite fraction of the diagonal, not {value!r}", "rtol",
+                             value=rtol)
+
+
+def _once(golden: str, given, settings: tuple) -> None:
+    """Refuse a second golden write into ``golden`` this session from other ``settings``."""
+    first = _written.setdefault(os.path.realpath(golden), settings)
+    if first != settings:
+        raise GoldenMismatch(f"golden file {_where(given)} was written in this session by a bake with other "
+                             f"settings ({first[0]}, animation {first[1]}, times {first[2]}, fps {first[3]:g}, "
+                             f"{dict(first[4]) or 'no other options'}); give each its own golden file")
 
 
 def _where(path) -> str:
