@@ -528,3 +528,50 @@ def test_the_rasteriser_draws_what_testing_every_pixel_draws(monkeypatch, kernel
     tri = np.concatenate([tri, sliver])
     image, owner = rasterize(pts, tri, rng.uniform(0, 255, (len(tri), 3)), w, h)
     np.testing.assert_array_equal(owner, _brute_force(pts, tri, w, h))
+
+
+# -- a GIF's times: they must increase, and only a typical step under 2 cs warns ---------------------
+
+@pytest.mark.parametrize("times", ["0,0,0", "0,0", "0.5,0.5", "2,1,0", "0,0.5,0.5,1"])
+def test_a_gif_of_times_that_do_not_increase_is_refused_in_one_line(tmp_path, times):
+    """A GIF plays its frames in order, each for its step to the next: equal or decreasing times
+    have no step.  Exit 2 with one line before anything is drawn (a sheet of them is fine)."""
+    from shared import one_line
+
+    r = run("preview", ARM_GLB, "-o", tmp_path / "a.gif", "--times", times, "--size", "64x48")
+    assert r.returncode == 2, r.stderr
+    assert "increase" in one_line(r) and "(.png)" in one_line(r)
+    assert os.listdir(tmp_path) == []
+    r = cli("preview", ARM_GLB, "-o", tmp_path / "a.png", "--times", times, "--size", "128x96")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+
+
+def test_a_gif_of_an_npz_whose_times_decrease_is_refused(tmp_path):
+    from shared import one_line
+
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "back.npz", "--times", "1,0.5,0").returncode == 0
+    r = cli("preview", tmp_path / "back.npz", "-o", tmp_path / "a.gif", "--size", "64x48")
+    assert r.returncode == 2 and "increase" in one_line(r)
+    assert sorted(os.listdir(tmp_path)) == ["back.npz"]
+
+
+def test_one_short_last_step_does_not_warn(tmp_path):
+    """A 10 fps bake whose clip ends 5 ms past its last grid point (as a 30 fps bake of Fox's Walk
+    ends 1/120 s after its last): the typical step is 10 cs, so nothing warns; one frame per time."""
+    from PIL import Image
+
+    r = cli("preview", ARM_GLB, "-o", tmp_path / "a.gif", "-a", "wave", "--fps", 10, "--end", 0.905,
+            "--size", "64x48")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    with Image.open(tmp_path / "a.gif") as im:
+        assert im.n_frames == 11  # 0, 0.1, ..., 0.9 and 0.905
+
+
+def test_a_typical_step_under_2_cs_warns_once_with_its_rate(tmp_path):
+    """Steps of 1 cs but a last one of 10 cs (the median is what counts, not the shortest)."""
+    times = ",".join(f"{t:g}" for t in [*np.arange(0, 0.2, 0.01), 0.3])
+    r = cli("preview", ARM_GLB, "-o", tmp_path / "a.gif", "-a", "wave", "--times", times, "--size", "64x48")
+    assert r.returncode == 0
+    assert [x for x in r.stderr.splitlines() if x.startswith("warning")] == [
+        "warning: frames 100 per second apart play slower in a GIF, whose frames last at least 2 cs (50 per "
+        "second): bake fewer with --fps for true speed"], r.stderr

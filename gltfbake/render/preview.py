@@ -178,6 +178,8 @@ def frames_to_draw(job, kind: str, count: int, size, limit: int | None) -> Frame
     """The frames of ``job`` a picture of ``kind`` draws, checked against ``limit`` (the
     picture and the baked frames together) before any of them is baked."""
     chosen = drawn(kind, count, len(job.times))
+    if kind == "gif":
+        check_gif_times(job.times[chosen])
     check_picture(kind, size or DEFAULT_SIZES[kind], len(chosen), len(chosen) * job.frame_bytes, limit)
     return Frames.from_job(job, chosen)
 
@@ -367,18 +369,34 @@ def gif_delays(times) -> list:
     held as long as the interval before it: rounded where each frame ends, not one by one, so
     that a 30 fps bake alternates 3 and 4 cs and plays at its own speed (33 ms each would be
     stored as 3 cs, 10% fast).  At least 2 cs each (browsers play shorter delays as 10 cs), at
-    most the GIF's 655.35 s, with a warning where a frame had to be lengthened or shortened."""
+    most the GIF's 655.35 s.  A warning says where the typical step (the median) is under 2 cs,
+    so that the GIF plays slower than the bake (one short step, such as a clip's end just past
+    its last grid point, is lengthened without one), and where a frame had to be shortened.
+    ``times`` must increase (:func:`check_gif_times`)."""
     t = np.asarray(times, np.float64)
+    check_gif_times(t)
     last = t[-1] - t[-2] if len(t) > 1 else 0.1
     ends = np.round(100.0 * (np.append(t[1:], t[-1] + last) - t[0])).astype(np.int64)
     delays = np.diff(ends, prepend=0)
-    if np.any(delays < 2):
-        warn(f"frames {1 / float(np.min(np.diff(t))):.3g} per second apart play slower in a GIF, whose "
+    typical = float(np.median(np.diff(t))) if len(t) > 1 else last
+    if typical < 0.02 * (1 - 1e-9):  # (50 fps's steps, 1/50 s as floats, are not under it)
+        warn(f"frames {1 / typical:.3g} per second apart play slower in a GIF, whose "
              "frames last at least 2 cs (50 per second): bake fewer with --fps for true speed")
     if np.any(delays > MAX_DELAY_CS):
         warn(f"{int(np.count_nonzero(delays > MAX_DELAY_CS))} GIF frame(s) last longer than a GIF can hold "
              f"({MAX_DELAY_CS / 100:g} s): they are shown for {MAX_DELAY_CS / 100:g} s")
     return [10 * int(d) for d in np.clip(delays, 2, MAX_DELAY_CS)]
+
+
+def check_gif_times(times) -> None:
+    """Refuse a GIF of times that do not increase: it plays its frames in order, each for its step
+    to the next, and equal or decreasing times have none (a contact sheet draws any times)."""
+    t = np.asarray(times, np.float64)
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if len(back):
+        i = int(back[0])
+        raise UsageError(f"a GIF's frames last their time steps, so its times must increase; frame {i + 1} is at "
+                         f"{t[i]:g} s and frame {i + 2} at {t[i + 1]:g} s: draw these times as a contact sheet (.png)")
 
 
 def check_gif(frames: int) -> None:
