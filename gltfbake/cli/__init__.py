@@ -8,13 +8,80 @@ import warnings
 import click
 
 from .. import __version__
-from ..errors import EXIT_INVALID_INPUT, GltfbakeError, GltfWarning
+from ..errors import EXIT_INVALID_INPUT, GltfbakeError, GltfWarning, OutputError
 
 EXIT_INTERNAL = 70  # a bug in gltfbake, not in the input (EX_SOFTWARE)
+EXIT_PIPE = 141  # stdout's reader went away: 128 + SIGPIPE, as a shell reports a tool killed by it
+
+
+class StdoutError(OutputError):
+    """Standard output could not be written (a full disk: exit 3, as any output)."""
+
+
+class StdoutClosed(Exception):
+    """Standard output's reader went away (EPIPE, `| head`): a quiet exit, as other tools make."""
+
+
+class _Stdout:
+    """``sys.stdout`` while gltfbake runs: a write or flush that fails raises what it means for the
+    command line (above), not an OSError taken for a bug.  (No ``buffer``: click writes text here.)"""
+
+    buffer = None
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+    def write(self, text):
+        return self._checked(self._stream.write, text)
+
+    def flush(self):
+        return self._checked(self._stream.flush)
+
+    @staticmethod
+    def _checked(fn, *args):
+        import errno
+
+        try:
+            return fn(*args)
+        except OSError as exc:
+            if exc.errno == errno.EPIPE:
+                raise StdoutClosed() from None
+            raise StdoutError(f"cannot write to standard output: {exc.strerror or exc}") from None
+
+
+def _discard(stream) -> None:
+    """Point ``stream``'s file descriptor at /dev/null, so that what it still buffers goes nowhere
+    at exit (rather than fail again there, a second message); nothing where it has none."""
+    try:
+        fd = stream.fileno()
+        null = os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError, AttributeError):  # (io.UnsupportedOperation is both)
+        return
+    os.dup2(null, fd)
+    os.close(null)
 
 
 class Main(click.Group):
     """Turns gltfbake's errors into one line on stderr and an exit status, never a traceback."""
+
+    def main(self, *args, **kwargs):
+        """Every command, its --help and --version: stdout's errors said as errors (see _Stdout)."""
+        real = sys.stdout
+        sys.stdout = _Stdout(real) if real is not None else None  # type: ignore[assignment]
+        try:
+            return super().main(*args, **kwargs)
+        except StdoutClosed:
+            _discard(real)
+            sys.exit(EXIT_PIPE)
+        except StdoutError as exc:  # (click's own output, --help and --version; a command's: invoke)
+            _discard(real)
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        finally:
+            sys.stdout = real
 
     def invoke(self, ctx):
         from .signals import raised
@@ -22,6 +89,10 @@ class Main(click.Group):
         try:
             with raised(), warnings.catch_warnings():  # show_warnings' filters last for this command only
                 return super().invoke(ctx)
+        except StdoutError as exc:
+            _discard(sys.stdout)
+            click.echo(f"error: {exc}", err=True)
+            ctx.exit(exc.exit_code)
         except GltfbakeError as exc:
             click.echo(f"error: {message(exc)}", err=True)
             ctx.exit(exc.exit_code)
@@ -41,7 +112,7 @@ class Main(click.Group):
             hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
             click.echo(f"error: {exc.format_message()}{hint}", err=True)
             ctx.exit(exc.exit_code)
-        except (click.exceptions.Exit, click.ClickException, click.Abort):
+        except (click.exceptions.Exit, click.ClickException, click.Abort, StdoutClosed):
             raise
         except Exception as exc:  # a bug: say so plainly, keep the traceback for GLTFBAKE_DEBUG=1
             if os.environ.get("GLTFBAKE_DEBUG"):
@@ -99,7 +170,8 @@ def main():
       gltfbake bake Fox.glb -o walk.npz --animation Walk --times 0,0.5,1
 
     Exit status: 0 success, 1 invalid or unsupported input, 2 usage error,
-    3 output could not be written, 4 compare: not within tolerance, 70 internal error.
+    3 output (or stdout) could not be written, 4 compare: not within tolerance, 70 internal error,
+    141 stdout's reader went away (a broken pipe).
     """
 
 
