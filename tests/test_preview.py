@@ -431,7 +431,7 @@ def test_non_finite_vertices_are_left_out_of_the_framing_with_a_warning(tmp_path
         assert r.exit_code == 0, (r.stderr, r.exception)
     assert "warning: n.npz: 1 vertex-frame(s) have a NaN" in r.stderr
     # a real process: numpy's warnings reach its stderr as a user sees them
-    r = run("preview", tmp_path / "n.npz", "-o", tmp_path / "n.gif", "--size", "300x200", "--fps", 1)
+    r = run("preview", tmp_path / "n.npz", "-o", tmp_path / "n.gif", "--size", "300x200")  # (--fps, which did nothing, is refused)
     assert r.returncode == 0 and r.stderr.splitlines() == [
         "warning: n.npz: 1 vertex-frame(s) have a NaN or an infinite coordinate: they frame nothing, "
         "and the triangles that use them are not drawn", f"wrote {tmp_path / 'n.gif'}: GIF, 1 frame(s), 300x200"], r.stderr
@@ -575,3 +575,85 @@ def test_a_typical_step_under_2_cs_warns_once_with_its_rate(tmp_path):
     assert [x for x in r.stderr.splitlines() if x.startswith("warning")] == [
         "warning: frames 100 per second apart play slower in a GIF, whose frames last at least 2 cs (50 per "
         "second): bake fewer with --fps for true speed"], r.stderr
+
+
+# -- an NPZ INPUT: -a chooses its clip; what would bake it again is refused; --frames for a GIF too --------
+
+def pixels(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+@pytest.fixture(scope="module")
+def arm_npzs(tmp_path_factory):
+    """The arm's two clips (bend, wave) in one NPZ, and each in its own."""
+    folder = tmp_path_factory.mktemp("npzs")
+    for args in (["--all-animations", "-o", folder / "all.npz"], ["-a", "bend", "-o", folder / "bend.npz"],
+                 ["-a", "wave", "-o", folder / "wave.npz"]):
+        assert cli("bake", ARM_GLB, *args, "-q").returncode == 0
+    return folder
+
+
+def test_a_chooses_the_clip_of_an_npz_of_several(arm_npzs, tmp_path):
+    """-a wave of the NPZ of both clips draws what the NPZ of wave alone draws (by name or by index),
+    and the default, the first clip (bend), says which it drew."""
+    r = cli("preview", arm_npzs / "wave.npz", "-o", tmp_path / "wave.png", "--size", "256x192")
+    assert r.returncode == 0, r.stderr
+    for a in ("wave", "1"):
+        r = cli("preview", arm_npzs / "all.npz", "-o", tmp_path / f"all-{a}.png", "--size", "256x192", "-a", a)
+        assert r.returncode == 0 and "clip 'wave'" in r.stderr, r.stderr
+        np.testing.assert_array_equal(pixels(tmp_path / f"all-{a}.png"), pixels(tmp_path / "wave.png"))
+    cli("preview", arm_npzs / "bend.npz", "-o", tmp_path / "bend.png", "--size", "256x192")
+    r = cli("preview", arm_npzs / "all.npz", "-o", tmp_path / "all.png", "--size", "256x192")
+    assert r.returncode == 0 and "clip 'bend'" in r.stderr, r.stderr
+    np.testing.assert_array_equal(pixels(tmp_path / "all.png"), pixels(tmp_path / "bend.png"))
+    assert not np.array_equal(pixels(tmp_path / "bend.png"), pixels(tmp_path / "wave.png"))
+
+
+def test_a_clip_an_npz_does_not_hold_is_a_usage_error_listing_its_clips(arm_npzs, tmp_path):
+    from shared import one_line
+
+    for npz, a, clips in (("all.npz", "Bogus", "0 ('bend'), 1 ('wave')"), ("all.npz", "2", "0 ('bend'), 1 ('wave')"),
+                          ("wave.npz", "bend", "1 ('wave')")):
+        r = cli("preview", arm_npzs / npz, "-o", tmp_path / "a.png", "-a", a)
+        assert r.returncode == 2
+        assert one_line(r) == f"error: {arm_npzs / npz}: no animation named {a!r}; available: {clips}"
+    assert os.listdir(tmp_path) == []
+    assert cli("preview", arm_npzs / "wave.npz", "-o", tmp_path / "a.png", "-a", "wave").returncode == 0
+
+
+@pytest.mark.parametrize("option", [["--fps", "10"], ["--times", "0,0.1"], ["--start", "0.5"], ["--end", "1"],
+                                    ["--space", "local"], ["--skinning", "dqs"], ["--scene", "3"],
+                                    ["--space", "world"]])
+def test_an_option_that_would_bake_an_npz_again_is_refused(arm_npzs, tmp_path, option):
+    from shared import one_line
+
+    r = cli("preview", arm_npzs / "wave.npz", "-o", tmp_path / "a.png", *option)
+    assert r.returncode == 2
+    assert one_line(r) == f"error: {option[0]} does nothing for an NPZ input (it is for glTF/GLB inputs: an NPZ is baked already)"
+    assert os.listdir(tmp_path) == []
+
+
+def test_frames_chooses_the_frames_of_a_gif(arm_npzs, tmp_path):
+    """--frames 5 of wave's 61 frames: a GIF of 5 frames (Pillow's count), evenly spaced, each lasting
+    its step to the next (0, 0.5, 1, 1.5, 2 s: 50 cs each); without it, every frame; a glTF INPUT alike."""
+    from PIL import Image
+
+    def frames_of(path):
+        with Image.open(path) as im:
+            ms = []
+            for i in range(im.n_frames):
+                im.seek(i)
+                ms.append(im.info["duration"])
+        return ms
+
+    r = cli("preview", arm_npzs / "wave.npz", "-o", tmp_path / "five.gif", "--frames", 5, "--size", "64x48")
+    assert r.returncode == 0 and "5 frame(s)" in r.stderr, r.stderr
+    assert frames_of(tmp_path / "five.gif") == [500] * 5
+    assert cli("preview", arm_npzs / "wave.npz", "-o", tmp_path / "all.gif", "--size", "64x48").returncode == 0
+    assert len(frames_of(tmp_path / "all.gif")) == 61
+    r = cli("preview", ARM_GLB, "-a", "wave", "-o", tmp_path / "glb.gif", "--frames", 5, "--size", "64x48")
+    assert r.returncode == 0 and frames_of(tmp_path / "glb.gif") == [500] * 5
+    np.testing.assert_array_equal(pixels(tmp_path / "glb.gif"), pixels(tmp_path / "five.gif"))

@@ -7,17 +7,21 @@ import click
 
 from ..defaults import gib_bytes
 from . import main, show_warnings
-from .options import BAKE, Finite, refuse_with_quiet, times_option
+from .options import BAKE, Finite, given, refuse_with_quiet, times_option
+
+BAKING = ("fps", "times", "start", "end", "space", "skinning", "scene")  # what an NPZ INPUT, baked already, ignores
 
 
 @main.command()
 @click.argument("input", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="sheet.png: a contact sheet of --frames frames; anim.gif: every baked frame.")
+              help="sheet.png: a contact sheet of --frames frames; anim.gif: an animated GIF of them.")
 @click.option("-a", "--animation", default=None,
-              help="Clip name or index of a glTF/GLB INPUT; 'none' for the rest pose.  [default: the first clip]")
-@click.option("--frames", "count", type=click.IntRange(1, 400), default=12, show_default=True,
-              help="Frames on the contact sheet, evenly spaced over the bake.")
+              help="Clip name or index (of a glTF/GLB INPUT, or of an NPZ of several clips); 'none' for the "
+                   "rest pose.  [default: the first clip]")
+@click.option("--frames", "count", type=click.IntRange(1, 400), default=None,
+              help="Frames drawn, evenly spaced over the bake.  [default: 12 on a contact sheet, every baked "
+                   "frame in a GIF]")
 @click.option("--size", default=None, metavar="WxH",
               help="Picture size in pixels.  [default: 1024x768 for a sheet, 512x512 for a GIF]")
 @click.option("--view", type=click.Choice(["front", "side", "top"]), default="front", show_default=True,
@@ -50,20 +54,25 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
     """
     show_warnings(quiet)
     refuse_with_quiet(click.get_current_context())
+    npz = input.lower().endswith(".npz")
+    if npz:
+        _refuse_baking(click.get_current_context())
     from .progress import Progress
-    from ..render.preview import Frames, pillow, frames_to_draw, parse_size, picture_kind, save
+    from ..render.preview import Frames, pillow, frames_to_draw, npz_clip, parse_size, picture_kind, save
     from ..io.atomic import transaction
 
     pillow()  # before any baking: a missing extra costs nothing
     kind = picture_kind(output)
     picture_size = None if size is None else parse_size(size)
     limit = gib_bytes(max_output_gb)
+    clip = None  # the clip drawn, named where the NPZ holds several
     baking, drawing = (Progress(enabled=False if quiet else progress, label=label) for label in ("baking", "drawing"))
     try:
-        if input.lower().endswith(".npz"):
+        if npz:
             with transaction(protect=[os.path.realpath(input)]) as outputs:
                 outputs.claim(output)  # never over the input: refused before anything is read
-                frames = Frames.from_npz(input)
+                times, positions, clip = npz_clip(input, animation)
+                frames = Frames.from_npz(input, (times, positions))
                 info = save(frames, output, count=count, size=picture_size, view=view, limit=limit, progress=drawing)
         else:
             from ..api import bake, load
@@ -84,5 +93,15 @@ def preview(input, output, animation, count, size, view, fps, times, space, skin
         baking.close()
         drawing.close()
     if not quiet:
-        what = "GIF" if output.lower().endswith(".gif") else "contact sheet"
+        what = ("GIF" if output.lower().endswith(".gif") else "contact sheet") + (f" of clip {clip!r}" if clip else "")
         click.echo(f"wrote {output}: {what}, {info['frames']} frame(s), {info['size'][0]}x{info['size'][1]}", err=True)
+
+
+def _refuse_baking(ctx) -> None:
+    """An NPZ INPUT is baked already: an option that would choose how to bake it does nothing."""
+    from ..errors import ParameterError
+
+    idle = [name for name in BAKING if name in given(ctx)]
+    if idle:
+        raise ParameterError("{%s} does nothing for an NPZ input (it is for glTF/GLB inputs: an NPZ is baked "
+                             "already)" % idle[0], idle[0])

@@ -50,10 +50,12 @@ def picture_kind(path) -> str:
     raise UsageError(f"{path}: name the picture .png (a contact sheet) or .gif (every frame)")
 
 
-def drawn(kind: str, count: int, frames: int) -> np.ndarray:
-    """The indices of the frames a picture draws: every one for a GIF, ``count`` evenly spaced
-    ones for a contact sheet."""
-    return np.arange(frames) if kind == "gif" else pick(count, frames)
+def drawn(kind: str, count: int | None, frames: int) -> np.ndarray:
+    """The indices of the frames a picture draws: ``count`` evenly spaced ones (None: every one
+    for a GIF, :data:`SHEET_FRAMES` for a contact sheet)."""
+    if count is None:
+        return np.arange(frames) if kind == "gif" else pick(SHEET_FRAMES, frames)
+    return pick(count, frames)
 
 
 # What drawing and encoding one picture (a GIF frame, or a sheet) holds per pixel, measured:
@@ -123,15 +125,14 @@ class Frames:
         return np.array([lo, hi], np.float64)
 
     @classmethod
-    def from_npz(cls, path, loaded=None):
-        """The frames of an NPZ bake; ``loaded``: its (times, {key: positions}) when the caller
-        has read them already (only the triangles are read then)."""
+    def from_npz(cls, path, loaded=None, animation=None):
+        """The frames of an NPZ bake: of its clip ``animation`` names (:func:`npz_clip`; None: its
+        first); ``loaded``: its (times, {key: positions}) when the caller has read them already
+        (only the triangles are read then)."""
         import os
 
-        from ..formats.npz_reader import load_npz
-
         name = os.path.basename(os.fspath(path))
-        times, prims = load_npz(path) if loaded is None else loaded
+        times, prims = npz_clip(path, animation)[:2] if loaded is None else loaded
         tris = {}
         with np.load(path, allow_pickle=False) as d:
             for key in prims:
@@ -172,6 +173,43 @@ class Frames:
             if job.progress:
                 job.progress(int(at[-1]) + 1, len(chosen))
         return cls(job.times[chosen], positions, {pr.key: np.asarray(pr.geom.triangles, np.int64) for pr in job.prims})
+
+
+def npz_clip(path, animation=None) -> tuple:
+    """(times, {key: positions}, clip name or None) of the clip of the NPZ at ``path`` that
+    ``animation`` names, as ``bake -a`` names a clip (its name, then its index, ``none`` the rest
+    pose; None: the first), keyed as the NPZ names its members; the name where the NPZ holds
+    several.  A clip it does not hold is a usage error listing those it does."""
+    from ..formats.npz_reader import read_npz
+
+    clips = read_npz(path)
+    chosen = clips[0] if animation is None else _named_clip(clips, str(animation), str(path))
+    if chosen.label is None:
+        return chosen.times, chosen.positions, None
+    return chosen.times, {f"{chosen.label}/{k}": p for k, p in chosen.positions.items()}, chosen.label
+
+
+def _clip_index(clip, n: int) -> int:
+    """The source's index of ``clip`` (the ``n``-th of its NPZ) as its manifest records it."""
+    rec = clip.animation
+    index = rec.get("index") if isinstance(rec, dict) else None
+    return index if isinstance(index, int) and not isinstance(index, bool) else n
+
+
+def _named_clip(clips: list, wanted: str, file: str):
+    from ..errors import ParameterError
+
+    for c in clips:
+        if c.name == wanted or (wanted.lower() == "none" and c.label is None and c.animation is None):
+            return c
+    if wanted.isascii() and wanted.isdigit() and len(wanted) < 10:
+        for n, c in enumerate(clips):
+            if _clip_index(c, n) == int(wanted):
+                return c
+    available = ", ".join(f"{_clip_index(c, n)} ({c.name!r})" if c.name is not None else f"{n} (unnamed)"
+                          for n, c in enumerate(clips))
+    raise ParameterError("{file}: {text}", "animation", file=file,
+                         text=f"no animation named {wanted!r}; available: {available}")
 
 
 def frames_to_draw(job, kind: str, count: int, size, limit: int | None) -> Frames:
@@ -402,8 +440,8 @@ def check_gif_times(times) -> None:
 def check_gif(frames: int) -> None:
     """Refuse a GIF of more than MAX_GIF_FRAMES frames (before they are baked, where possible)."""
     if frames > MAX_GIF_FRAMES:
-        raise UsageError(f"a GIF of {frames} frames (at most {MAX_GIF_FRAMES}): bake fewer with --fps, "
-                         "--times or --start/--end")
+        raise UsageError(f"a GIF of {frames} frames (at most {MAX_GIF_FRAMES}): draw fewer with --frames, or bake "
+                         "fewer with --fps, --times or --start/--end")
 
 
 def write_gif(fh, images, delays: list) -> None:
@@ -452,9 +490,10 @@ def _write_gif_frame(fh, gif, im, bbox, info) -> None:
 DEFAULT_SIZES = {"gif": (512, 512), "png": SHEET_SIZE}
 
 
-def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: str = "front",
+def save(frames: Frames, path: str, count: int | None = None, size=None, view: str = "front",
          limit: int | None = None, progress=None) -> dict:
-    """Write a contact sheet (``.png``) or an animated GIF of every frame (``.gif``) to ``path``
+    """Write a contact sheet (``.png``) or an animated GIF (``.gif``) of ``count`` evenly spaced
+    frames (None: :data:`SHEET_FRAMES` on a sheet, every frame in a GIF) to ``path``
     atomically; returns what was drawn.  ``limit``: refuse a picture that with the frames it
     draws would exceed this many bytes (:func:`check_picture`), before drawing; ``progress``:
     called with (frames drawn, frames to draw).  The camera
@@ -478,7 +517,7 @@ def save(frames: Frames, path: str, count: int = SHEET_FRAMES, size=None, view: 
             else:
                 write_gif(fh, gif_frames(frames, size, view, progress), delays)
         return {"frames": len(frames.times), "size": size}
-    sheet, cells, _ = contact_sheet(frames, count, size, view, progress)
+    sheet, cells, _ = contact_sheet(frames, len(frames.times), size, view, progress)  # (the frames chosen)
     with atomic_file(path) as fh:
         sheet.save(fh, format="PNG")
     return {"frames": len(cells), "size": sheet.size}
