@@ -155,6 +155,28 @@ def test_the_clip_an_npz_records_is_the_one_compared(tmp_path):
     assert cli("compare", tmp_path / "one.npz", tmp_path / "one.glb").exit_code == 0
 
 
+def test_a_glb_without_the_clip_or_any_animation_is_a_usage_error(tmp_path):
+    """A VAT's mesh.glb has no animation and records no clip (its motion is in the texture); a
+    replay of one frame records the clip that frame is of: against another clip, or against
+    the mesh.glb, the clip is not there (exit 2, one line naming it), as against a glTF of other
+    clips."""
+    from shared import one_line
+
+    bend = tmp_path / "bend.npz"
+    assert cli("bake", ARM_GLB, "-o", bend, "-a", "bend", "-q").exit_code == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "vat", "-f", "vat", "-a", "bend", "-q").exit_code == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "one.glb", "-a", "wave", "--times", "0.5", "-q").exit_code == 0
+    for other, holds in ((tmp_path / "vat" / "mesh.glb", "its clips: none"),
+                         (tmp_path / "one.glb", "it holds one frame of clip 'wave'")):
+        for extra in ([], ["--json"]):
+            r = cli("compare", bend, other, *extra)
+            assert r.exit_code == 2 and r.stdout == "", (other, r.output)
+            assert one_line(r) == f"error: {other.name} has no clip named 'bend' (the clip bend.npz holds); {holds}"
+    one = tmp_path / "one.npz"  # the same clip's frame still compares with it
+    assert cli("bake", ARM_GLB, "-o", one, "-a", "wave", "--times", "0.5", "-q").exit_code == 0
+    assert cli("compare", one, tmp_path / "one.glb").exit_code == 0
+
+
 def test_the_walk_of_the_character_is_compared_with_its_walk(tmp_path):
     from shared import require_shared
 

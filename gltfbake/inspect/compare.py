@@ -120,8 +120,8 @@ def source_animation(asset, clip: Clip, override, first: str):
         if override is not None and clip.label is None:
             return asset.animation_index(override)
         if is_replay(asset):
-            if not anims:  # a replay of one frame: its meshes hold that frame, at every time
-                return None
+            if not anims:  # a replay of one frame: its meshes hold that frame (of the clip it records)
+                return _one_frame(asset, clip, first)
             if clip.name in names:
                 return names.index(clip.name)
             if clip.name is None and len(anims) == 1:
@@ -144,6 +144,19 @@ def source_animation(asset, clip: Clip, override, first: str):
     assert isinstance(rec, dict)  # every other way out of the try returned or raised
     raise UsageError(f"{first} holds clip {clip.name!r} (animation {rec.get('index')}); {asset.name} has no such "
                      f"clip; {_clip_list(asset)}")
+
+
+def _one_frame(asset, clip: Clip, first: str) -> None:
+    """None (the rest pose: the meshes, which hold the replay's one frame), where ``asset``, a
+    gltfbake glTF without animations, is a replay of one frame of ``clip``'s clip (it records
+    which); a VAT's mesh (it records no clip) or a frame of another clip is a usage error."""
+    record = asset.gltf.asset["extras"]["gltfbake"]  # (is_replay: a dict)
+    clips = record.get("clips") if record.get("frames") == 1 else None
+    recorded = [c.get("name") for c in clips if isinstance(c, dict)] if isinstance(clips, list) else []
+    if clip.name is None or clip.name in recorded:
+        return None
+    holds = f"it holds one frame of clip {recorded[0]!r}" if recorded else "its clips: none"
+    raise UsageError(f"{asset.name} has no clip named {clip.name!r} (the clip {first} holds); {holds}")
 
 
 def source_clip(asset, clip: Clip, override, first: str, max_output_gb: float) -> Clip:
