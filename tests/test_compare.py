@@ -177,6 +177,34 @@ def test_a_glb_without_the_clip_or_any_animation_is_a_usage_error(tmp_path):
     assert cli("compare", one, tmp_path / "one.glb").exit_code == 0
 
 
+@pytest.mark.parametrize("options, line", [
+    (["--plot", "d.jpg"], "error: d.jpg: name the picture .png (an error map)"),
+    (["--plot", "d.gif"], "error: d.gif: name the picture .png (an error map)"),
+    (["--view", "top"], "error: --view does nothing without --plot: it is the view of --plot's picture"),
+    (["-q", "--json"], "error: --json does nothing with --quiet: it prints nothing, the exit status says it all"),
+])
+def test_compare_options_that_would_do_nothing_or_the_wrong_thing_are_refused_first(arm, tmp_path, options, line):
+    """Refused before anything is read (a missing SECOND is not reached), nothing written."""
+    from shared import one_line
+
+    for second in (arm, tmp_path / "missing.npz"):
+        r = cli("compare", arm, second, *options, cwd=tmp_path)
+        assert r.exit_code == 2 and one_line(r) == line and r.stdout == ""
+    assert os.listdir(tmp_path) == ["a.npz"]
+
+
+def test_plot_named_png_in_any_case_is_a_png(arm, tmp_path):
+    from PIL import Image
+
+    moved = members(arm)
+    moved[f"{KEY}/positions"] = moved[f"{KEY}/positions"] + np.float32(0.01)
+    other = save(tmp_path / "b.npz", moved)
+    r = cli("compare", arm, other, "--plot", tmp_path / "D.PNG", "--view", "side", "-q")
+    assert r.exit_code == 4 and r.output == ""
+    with Image.open(tmp_path / "D.PNG") as im:
+        assert im.format == "PNG"
+
+
 def test_the_walk_of_the_character_is_compared_with_its_walk(tmp_path):
     from shared import require_shared
 

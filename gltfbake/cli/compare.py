@@ -25,10 +25,10 @@ VIEWS = ("auto", "front", "side", "top")
               help="Pair vertices by index; by where they are at the first frame and how they move (nearest: "
                    "files whose vertices a compressor welded and reordered); or by index where the vertex counts "
                    "agree, else by position (auto).")
-@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (refused with -q).")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None,
-              help="Also draw diff.png: the frame with the largest error, vertices coloured by their error, "
-                   "beside the largest error per frame (needs gltfbake[preview]).")
+              help="Also draw diff.png (a .png): the frame with the largest error, vertices coloured by their "
+                   "error, beside the largest error per frame (needs gltfbake[preview]).")
 @click.option("--view", type=click.Choice(VIEWS), default="auto",
               help="--plot's view: front, side, top, or the first of them that shows the largest error (auto).")
 @click.option("--max-output-gb", type=Finite(0, open_min=True), default=MAX_OUTPUT_GB,
@@ -52,6 +52,7 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
       gltfbake compare golden.npz new.npz --plot diff.png
     """
     show_warnings(quiet)
+    _refuse_idle(click.get_current_context(), plot)
     from ..inspect.compare import compare_files, format_report, to_json
     from ..io.atomic import transaction
 
@@ -74,6 +75,21 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
             _plot(first, second, rep, pairs, plot, view, quiet)
     if not rep.ok(tolerance):
         raise SystemExit(EXIT_COMPARE_MISMATCH)
+
+
+def _refuse_idle(ctx, plot) -> None:
+    """Refused before anything is read: a picture named other than .png (the error map is a PNG),
+    and an option that would do nothing (``--view`` without ``--plot``, ``--json`` with ``-q``)."""
+    from ..errors import ParameterError, UsageError
+    from .options import given
+
+    if plot is not None and not plot.lower().endswith(".png"):
+        raise UsageError(f"{plot}: name the picture .png (an error map)")
+    if "view" in given(ctx) and plot is None:
+        raise ParameterError("{view} does nothing without {plot}: it is the view of {plot}'s picture", "view")
+    if ctx.params["quiet"] and ctx.params["as_json"]:
+        raise ParameterError("{as_json} does nothing with {quiet}: it prints nothing, the exit status says it all",
+                             "as_json")
 
 
 def _protected(first: str, second: str, asset) -> list:
