@@ -91,6 +91,7 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
     os.symlink(glb, tmp_path / "soft.glb")
     os.symlink(glb, tmp_path / "soft.png")  # pictures' names (any other is refused before this check)
     os.symlink(tmp_path / "a.npz", tmp_path / "npz.gif")
+    os.symlink(tmp_path / "a.npz", tmp_path / "npz.png")  # (compare --plot's pictures are .png)
     before = snapshot(tmp_path)
     cases = [
         ("bake", glb, "-o", glb),                               # the input itself
@@ -105,7 +106,7 @@ def test_outputs_that_are_inputs_are_refused_before_anything_is_written(tmp_path
         ("preview", glb, "-o", tmp_path / "soft.png"),          # a picture over (a link to) the input
         ("preview", src, "-o", tmp_path / "skin.png"),          # a picture over the input's image
         ("preview", tmp_path / "a.npz", "-o", tmp_path / "npz.gif"),                    # over its NPZ
-        ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "a.npz"),             # a plot over A
+        ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "npz.png"),           # a plot over (a link to) A
         ("compare", tmp_path / "a.npz", src, "--plot", tmp_path / "skin.png"),          # over B's image
     ]
     (tmp_path / "other").mkdir()
