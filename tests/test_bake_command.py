@@ -40,6 +40,35 @@ def test_unknown_clip_lists_the_available_ones_and_writes_nothing(tmp_path):
     assert r.returncode == 2  # an option that does not fit the asset
     assert r.stderr.strip() == f"error: {ARM}: no animation named 'jump'; available: 0 ('bend'), 1 ('wave')"
     assert not out.exists() and os.listdir(tmp_path) == []
+    # an index past the clips is named as an index (it read "no animation named '7'"), one scene as one
+    for args, line in ((("-a", "7"), f"error: {ARM}: animation 7 does not exist; available: 0 ('bend'), 1 ('wave')"),
+                       (("--scene", "4"), f"error: {ARM}: scene 4 does not exist (1 scene: 0)")):
+        r = cli("bake", ARM, "-o", out, *args)
+        assert (r.returncode, r.stderr.strip()) == (2, line)
+    r = cli("bake", ARM, "-o", out, "--max-output-gb", "0.00001")  # a bake smaller than 0.05 GiB: not "0.0 GiB"
+    assert r.returncode == 1 and "would hold 0.000" in r.stderr and " 0.0 GiB" not in r.stderr, r.stderr
+    (tmp_path / "empty.glb").write_bytes(b"")
+    r = cli("bake", tmp_path / "empty.glb", "-o", out)
+    assert r.returncode == 1 and r.stderr.strip().endswith("empty.glb: the file is empty"), r.stderr
+    assert not out.exists()
+
+
+def test_empty_names_negative_obj_frames_and_backward_pc2_times_are_usage_errors(tmp_path):
+    """'--depfile ""' wrote no depfile and said nothing; OBJ frames from -2 were named
+    arm2d_-002.obj, arm2d_-001.obj (which sort backwards); PC2 times 2,1,0 were refused as a
+    float32 range problem (the sample rate -30), not as times that decrease."""
+    for args, words in ((("-o", tmp_path / "x.npz", "--depfile", ""), "--depfile"), (("-o", ""), "--output"),
+                        (("-o", tmp_path / "objs", "--format", "obj", "--frame-start", "-2"),
+                         "--frame-start must be 0 or more for obj output, not -2"),
+                        (("-o", tmp_path / "p", "--format", "pc2", "--times", "2,1,0"), "its times must increase"),
+                        (("-o", tmp_path / "p", "--format", "pc2", "--times", "1,1,1"), "these repeat")):
+        r = cli("bake", ARM, *args)
+        assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+    r = cli("batch", ARM, "-o", tmp_path / "{stem}.npz", "--depfile", " ")
+    assert r.returncode == 2 and "--depfile" in r.stderr
+    assert os.listdir(tmp_path) == []
+    r = cli("bake", ARM, "-o", tmp_path / "p", "--format", "pc2", "--frame-start", "-2")  # PC2 holds one, as a float
+    assert r.returncode == 0, r.stderr
 
 
 def test_negative_time_zero_fps_and_unknown_format_exit_2(tmp_path):

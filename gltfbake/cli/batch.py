@@ -9,7 +9,7 @@ import click
 
 from ..errors import ParameterError
 from . import main, message, show_warnings
-from .options import bake_kwargs, bake_options, given, refuse_idle, size_text
+from .options import bake_kwargs, bake_options, given, named, refuse_idle, size_text
 
 
 def _job(args):
@@ -76,20 +76,28 @@ def _check_paths(inputs, outputs, fmt, all_animations: bool = False, depfiles=No
     (compared by real path: links and ``./x`` versus ``x`` alike); ``depfiles``: each job's.
     Where a format writes a file per clip, each input's document is read (not its buffers) for
     its clips' names."""
-    from ..io.files import inside
+    from ..io.atomic import check_distinct, check_kind
+    from ..io.files import inside, same_file
     from .pipeline import PER_CLIP_FILES, planned_clips, planned_outputs
 
-    seen: dict = {}
+    seen: dict = {}  # real path -> (job, its input): one input given twice is two jobs too
     reads = [(os.path.realpath(i), i) for i in inputs]
-    for i, o, d in zip(inputs, outputs, depfiles or [None] * len(inputs)):
+    for job, (i, o, d) in enumerate(zip(inputs, outputs, depfiles or [None] * len(inputs))):
         clips = planned_clips(i) if all_animations and fmt in PER_CLIP_FILES else None
-        for path, folder in planned_outputs(o, fmt, d, clips=clips):
+        planned = planned_outputs(o, fmt, d, clips=clips)
+        check_distinct(planned)  # a depfile pattern naming the output or its companion
+        for path, folder in planned:
+            check_kind(path, folder)
             real = os.path.realpath(path)
             hint = "'--depfile'" if d is not None and path == os.fspath(d) else "'-o'"
-            if real in seen and seen[real] != i:
-                raise click.BadParameter(f"{seen[real]} and {i} would both write {path}; add {{dir}} or {{name}} "
+            if real in seen and seen[real][0] != job:
+                other = seen[real][1]
+                if same_file(other, i):
+                    twice = f"{i} is given twice" if other == i else f"{other} and {i} are one file given twice"
+                    raise click.BadParameter(f"{twice}: two jobs would both write {path}", param_hint=hint)
+                raise click.BadParameter(f"{other} and {i} would both write {path}; add {{dir}} or {{name}} "
                                          "to the pattern", param_hint=hint)
-            seen[real] = i
+            seen[real] = (job, i)
             for r, name in reads:
                 if r == real or (folder and inside(r, real)):
                     raise click.BadParameter(f"the output {path} of {i} would overwrite the input {name}",
@@ -131,7 +139,7 @@ def output_for(pattern: str, input: str) -> str:
 
 @main.command()
 @click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "pattern", required=True,
+@click.option("-o", "--output", "pattern", required=True, callback=named,
               help="Output pattern with {stem}, {name} or {dir} of each input, e.g. 'out/{stem}.npz'.")
 @click.option("-j", "--jobs", type=click.IntRange(1, 1024), default=1,
               help="Files baked at once (processes; never more than there are files).")
@@ -140,7 +148,7 @@ def output_for(pattern: str, input: str) -> str:
                    "local cluster of N worker processes.  Inputs and outputs must be on a filesystem every worker "
                    "sees.  Needs gltfbake[dask].  [default: --jobs, no Dask]")
 @bake_options
-@click.option("--depfile", "depfile_pattern", default=None, metavar="PATTERN",
+@click.option("--depfile", "depfile_pattern", default=None, metavar="PATTERN", callback=named,
               help="Also write a Make dependency file per job, named by a pattern like -o's (e.g. 'deps/{stem}.d'): "
                    "its output depends on every file its bake read.")
 @click.option("--progress/--no-progress", default=None,

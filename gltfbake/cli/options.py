@@ -13,6 +13,13 @@ from ..engine.options import BakeOptions, WriteOptions
 BAKE, WRITE = BakeOptions(), WriteOptions()  # the defaults shown in --help come from the library's own
 
 
+def named(ctx, param, value):
+    """A file name option's value, refused when empty ('--depfile ""' wrote no depfile and said nothing)."""
+    if value is not None and not str(value).strip():
+        raise click.BadParameter("needs a name, not an empty one")
+    return value
+
+
 def times_option(ctx, param, value):
     if value is None:
         return None
@@ -54,8 +61,8 @@ BAKE_OPTIONS = [
     click.option("-a", "--animation", default=None,
                  help="Clip name or index; 'none' for the rest pose.  [default: the first clip]"),
     click.option("--all-animations", is_flag=True,
-                 help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, an OBJ/PC2 "
-                      "subfolder per clip (also MDD)."),
+                 help="Bake every clip: NPZ members under {clip}/, one glTF animation per clip, a USD file "
+                      "per clip (<stem>_<clip>.usd*), an OBJ/PC2/MDD/VAT subfolder per clip."),
     click.option("--fps", type=Finite(0, open_min=True), default=BAKE.fps,
                  help="Sample at start + k/FPS up to the end, the last sample exactly at the end.  With --times, "
                       "--frames or --keys: the rate PC2, USD and VAT count frames at (refused for other formats)."),

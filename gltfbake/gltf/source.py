@@ -38,6 +38,10 @@ class Input:
     def label(self):
         return self._doc.label
 
+    def referenced_files(self) -> list:
+        """Real paths of the file and every buffer and image it names: what no output may overwrite."""
+        return self._doc.referenced_files()
+
     def warn(self, message: str, pointer: str | None = None) -> None:
         self._doc.warn(message, pointer)
 
@@ -190,7 +194,8 @@ class Input:
             data, mime = self.image_bytes(source)
             return data, mime, source
         except GltfError as exc:
-            doc.warn(f"{exc.message}; written without this texture", exc.pointer or pointer)
+            # (a warning, or under --strict the error: words that hold whether the output is written or not)
+            doc.warn(f"{exc.message}; the output cannot carry this texture", exc.pointer or pointer)
             return None
 
 
