@@ -155,6 +155,56 @@ def test_the_clip_an_npz_records_is_the_one_compared(tmp_path):
     assert cli("compare", tmp_path / "one.npz", tmp_path / "one.glb").exit_code == 0
 
 
+def test_a_glb_without_the_clip_or_any_animation_is_a_usage_error(tmp_path):
+    """A VAT's mesh.glb has no animation and records no clip (its motion is in the texture); a
+    replay of one frame records the clip that frame is of: against another clip, or against
+    the mesh.glb, the clip is not there (exit 2, one line naming it), as against a glTF of other
+    clips."""
+    from shared import one_line
+
+    bend = tmp_path / "bend.npz"
+    assert cli("bake", ARM_GLB, "-o", bend, "-a", "bend", "-q").exit_code == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "vat", "-f", "vat", "-a", "bend", "-q").exit_code == 0
+    assert cli("bake", ARM_GLB, "-o", tmp_path / "one.glb", "-a", "wave", "--times", "0.5", "-q").exit_code == 0
+    for other, holds in ((tmp_path / "vat" / "mesh.glb", "its clips: none"),
+                         (tmp_path / "one.glb", "it holds one frame of clip 'wave'")):
+        for extra in ([], ["--json"]):
+            r = cli("compare", bend, other, *extra)
+            assert r.exit_code == 2 and r.stdout == "", (other, r.output)
+            assert one_line(r) == f"error: {other.name} has no clip named 'bend' (the clip bend.npz holds); {holds}"
+    one = tmp_path / "one.npz"  # the same clip's frame still compares with it
+    assert cli("bake", ARM_GLB, "-o", one, "-a", "wave", "--times", "0.5", "-q").exit_code == 0
+    assert cli("compare", one, tmp_path / "one.glb").exit_code == 0
+
+
+@pytest.mark.parametrize("options, line", [
+    (["--plot", "d.jpg"], "error: d.jpg: name the picture .png (an error map)"),
+    (["--plot", "d.gif"], "error: d.gif: name the picture .png (an error map)"),
+    (["--view", "top"], "error: --view does nothing without --plot: it is the view of --plot's picture"),
+    (["-q", "--json"], "error: --json does nothing with --quiet: it prints nothing, the exit status says it all"),
+])
+def test_compare_options_that_would_do_nothing_or_the_wrong_thing_are_refused_first(arm, tmp_path, options, line):
+    """Refused before anything is read (a missing SECOND is not reached), nothing written."""
+    from shared import one_line
+
+    for second in (arm, tmp_path / "missing.npz"):
+        r = cli("compare", arm, second, *options, cwd=tmp_path)
+        assert r.exit_code == 2 and one_line(r) == line and r.stdout == ""
+    assert os.listdir(tmp_path) == ["a.npz"]
+
+
+def test_plot_named_png_in_any_case_is_a_png(arm, tmp_path):
+    from PIL import Image
+
+    moved = members(arm)
+    moved[f"{KEY}/positions"] = moved[f"{KEY}/positions"] + np.float32(0.01)
+    other = save(tmp_path / "b.npz", moved)
+    r = cli("compare", arm, other, "--plot", tmp_path / "D.PNG", "--view", "side", "-q")
+    assert r.exit_code == 4 and r.output == ""
+    with Image.open(tmp_path / "D.PNG") as im:
+        assert im.format == "PNG"
+
+
 def test_the_walk_of_the_character_is_compared_with_its_walk(tmp_path):
     from shared import require_shared
 
