@@ -41,8 +41,14 @@ EXTENSIONS = (".usd", ".usda", ".usdc")
 
 
 def _pxr():
+    """usd-core's modules, imported within a critical section: its module loader catches
+    whatever an import raises and prints it as a warning, so a Ctrl-C or SIGTERM raised during
+    the import would be lost (the bake would go on and write); held, it lands as the import ends."""
+    from ..io import critical
+
     try:
-        from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
+        with critical.section():
+            from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
     except ImportError:
         raise UsageError('USD output needs usd-core: pip install "gltfbake[usd]"') from None
     return Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
