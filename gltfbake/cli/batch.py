@@ -67,7 +67,9 @@ def _worker_start():
 
     from .signals import die_with_parent
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (a Ctrl-C that came as it started is dropped with it)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked as it started (see _pool)
     die_with_parent()
 
 
@@ -200,22 +202,71 @@ def _run(tasks, jobs, scheduler, quiet) -> None:
         return
     pool = None
     results: Iterator[tuple]
-    if jobs == 1:
-        results = map(_job, tasks)
-    else:
-        tasks = [t + (True,) for t in tasks]
-        import multiprocessing
-
-        # "spawn": workers start clean (no inherited BLAS thread pools); results come back in order.
-        # multiprocessing.Pool, for its terminate(): an interrupted batch stops its workers at once.
-        pool = multiprocessing.get_context("spawn").Pool(min(jobs, len(tasks)), initializer=_worker_start)
-        results = pool.imap(_job, tasks)
     try:
+        if jobs == 1:
+            results = map(_job, tasks)
+        else:
+            from ..io import critical
+
+            tasks = [t + (True,) for t in tasks]
+            with critical.section():  # a signal as the workers start lands once the pool is here to stop
+                pool = _pool(min(jobs, len(tasks)))
+            results = pool.imap(_job, tasks)
         _report(((r, None) for r in results), quiet, len(tasks))
     finally:
         if pool is not None:
-            pool.terminate()  # SIGTERM: a worker still baking removes its temporaries and stops
-            pool.join()
+            _stop(pool)
+
+
+STOP_GRACE = 5.0  # seconds a stopped worker has to clean up before it is killed
+
+
+def _pool(workers: int):
+    """The worker processes, started with SIGINT blocked (a signal mask outlives exec, where a
+    handler does not): a Ctrl-C to the terminal's process group never reaches a worker, not even
+    while its interpreter starts (where it would print a fatal error); the parent stops them.
+    "spawn": workers start clean (no inherited BLAS thread pools); results come back in order.
+    multiprocessing.Pool, for its terminate(): an interrupted batch stops its workers at once."""
+    import multiprocessing
+    import signal
+
+    mask = getattr(signal, "pthread_sigmask", None)  # (not on Windows)
+    if mask:  # started first: starting it unblocks SIGINT (multiprocessing.resource_tracker masks it its own way)
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+    before = mask(signal.SIG_BLOCK, {signal.SIGINT}) if mask else None
+    try:
+        return multiprocessing.get_context("spawn").Pool(workers, initializer=_worker_start)
+    finally:
+        if mask:
+            mask(signal.SIG_SETMASK, before)
+
+
+def _stop(pool) -> None:
+    """The pool's terminate(): SIGTERM to each worker (one still baking removes its temporaries
+    and ends; an idle one just ends), then a wait for them all.  A worker still there STOP_GRACE
+    seconds later is killed, so that the command always ends: one that missed its signal would
+    otherwise wait for its next job forever, and the parent for it."""
+    import multiprocessing
+    import threading
+
+    workers = multiprocessing.active_children()  # (the pool's: the only processes a batch starts)
+    stopped = threading.Event()
+
+    def kill_stragglers():
+        if not stopped.wait(STOP_GRACE):
+            for p in workers:
+                p.kill()
+
+    watchdog = threading.Thread(target=kill_stragglers, daemon=True)
+    watchdog.start()
+    try:
+        pool.terminate()
+        pool.join()
+    finally:
+        stopped.set()
+        watchdog.join()
 
 
 def _lost(task, reason):
