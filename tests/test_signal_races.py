@@ -31,22 +31,32 @@ MODE = os.environ.get("HOOK_MODE", "")
 WORKER = any("spawn_main" in a for a in sys.orig_argv)  # a batch worker (multiprocessing's spawn)
 
 
-def wait_for(sig, limit=30.0):
-    """Wait here (at most ``limit`` s) for ``sig``: the handler in place runs, and raises here if it
-    raises; returns once it has run."""
+def send_then_wait(pid, sent, awaited, limit=30.0):
+    """Send ``sent`` to ``pid``, then wait here (at most ``limit`` s) for ``awaited``: the handler
+    in place runs, and raises here if it raises; returns once it has run."""
     got = []
-    handler = signal.getsignal(sig)
+    handler = signal.getsignal(awaited)
 
     def mark(signum, frame):
         got.append(signum)
-        signal.signal(sig, handler)
+        signal.signal(awaited, handler)
         if callable(handler):
             handler(signum, frame)
 
-    signal.signal(sig, mark)
+    signal.signal(awaited, mark)  # (before the signal is sent: the answer can come at once)
+    os.kill(pid, sent)
     end = time.monotonic() + limit
     while not got and time.monotonic() < end:
         time.sleep(0.005)
+
+
+def first():
+    """Whether this is the first worker here (the other may have had its SIGTERM already)."""
+    try:
+        os.close(os.open("first-worker", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        return True
+    except FileExistsError:
+        return False
 
 
 class Hook:
@@ -58,10 +68,9 @@ class Hook:
         if name == "pxr.Ar" and MODE.startswith("usd-import:"):  # usd-core's loader is importing this
             self.fired = True
             os.kill(os.getpid(), getattr(signal, MODE.split(":")[1]))
-        elif name == "pxr.Ar" and MODE == "usd-import-parent" and WORKER:
+        elif name == "pxr.Ar" and MODE == "usd-import-parent" and WORKER and first():
             self.fired = True  # Ctrl-C to the parent, which stops this worker (SIGTERM) as it imports
-            os.kill(os.getppid(), signal.SIGINT)
-            wait_for(signal.SIGTERM)
+            send_then_wait(os.getppid(), signal.SIGINT, signal.SIGTERM)
         elif name == "gltfbake.cli.pipeline" and MODE == "deaf-worker" and WORKER:
             self.fired = True  # a worker baking that misses its SIGTERM and goes on
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -146,6 +155,7 @@ def test_ctrl_c_while_a_usd_batch_worker_imports_usd_core_ends_the_batch(tmp_pat
     inputs = _inputs(tmp_path)
     status, err = _hooked(tmp_path, "usd-import-parent", ["batch", *inputs, "-o", "out/{stem}.usdc", "-j", "2"])
     assert (status, err.splitlines()) == (130, [INTERRUPTED.format("SIGINT")])
+    assert (tmp_path / "first-worker").exists()  # (the hook did fire)
     assert not (tmp_path / "out").exists() or _left(tmp_path / "out") == []
 
 
