@@ -20,8 +20,6 @@ import pytest
 
 from shared import ARM_GLB, TWIST
 
-pytest.importorskip("pxr")
-
 INTERRUPTED = "error: interrupted ({}); unfinished outputs were removed"
 
 HOOK = '''
@@ -141,6 +139,7 @@ def _left(folder) -> list:
 def test_a_signal_while_usd_core_is_imported_ends_the_bake(tmp_path, sig, code):
     """usd-core's loader would print the interrupt as a warning and go on: the output was written
     and the exit status 0."""
+    pytest.importorskip("pxr")
     old = tmp_path / "out.usdc"
     old.write_bytes(b"keep me")
     status, err = _hooked(tmp_path, f"usd-import:{sig}", ["bake", ARM_GLB, "-o", old])
@@ -152,6 +151,7 @@ def test_ctrl_c_while_a_usd_batch_worker_imports_usd_core_ends_the_batch(tmp_pat
     """The parent stops its workers (SIGTERM) as one imports usd-core: that SIGTERM was lost, the
     worker wrote its output after the batch said it had removed them, then waited for another
     job, and the parent waited for it forever."""
+    pytest.importorskip("pxr")
     inputs = _inputs(tmp_path)
     status, err = _hooked(tmp_path, "usd-import-parent", ["batch", *inputs, "-o", "out/{stem}.usdc", "-j", "2"])
     assert (status, err.splitlines()) == (130, [INTERRUPTED.format("SIGINT")])
