@@ -63,7 +63,10 @@ class Hook:
     def find_spec(self, name, path=None, target=None):
         if self.fired:
             return None
-        if name == "pxr.Ar" and MODE.startswith("usd-import:"):  # usd-core's loader is importing this
+        if name == "click" and MODE.startswith("cli-import:"):  # the command line is being imported
+            self.fired = True
+            os.kill(os.getpid(), getattr(signal, MODE.split(":")[1]))
+        elif name == "pxr.Ar" and MODE.startswith("usd-import:"):  # usd-core's loader is importing this
             self.fired = True
             os.kill(os.getpid(), getattr(signal, MODE.split(":")[1]))
         elif name == "pxr.Ar" and MODE == "usd-import-parent" and WORKER and first():
@@ -179,3 +182,23 @@ def test_ctrl_c_as_the_workers_start_prints_one_line(tmp_path, mode):
         status, err = _hooked(tmp_path, mode, ["batch", *inputs, "-o", "out/{stem}.npz", "-j", "2"])
         assert (status, err.splitlines()) == (130, [INTERRUPTED.format("SIGINT")])
         assert not (tmp_path / "out").exists() or _left(tmp_path / "out") == []
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_while_the_command_line_is_imported_is_one_line(tmp_path, sig, code):
+    """Before the command line's handlers are there (importing click and the package takes a
+    tenth of a second): Python's KeyboardInterrupt traceback, or for SIGTERM a silent -15; now
+    the entry point's first handler gives one line and the command's exit status."""
+    out = tmp_path / "out.npz"
+    status, err = _hooked(tmp_path, f"cli-import:{sig}", ["bake", ARM_GLB, "-o", out])
+    assert (status, err.strip()) == (code, f"error: interrupted ({sig})"), err
+    assert not out.exists()
+
+
+def test_the_console_script_starts_at_the_entry_point_that_handles_signals_first():
+    """The installed `gltfbake` command is gltfbake.__main__:run (the early handlers), as
+    `python -m gltfbake` is: the test above covers both."""
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "gltfbake"]
+    assert script.value == "gltfbake.__main__:run"
