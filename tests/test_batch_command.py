@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 
 import gltfbake
-from shared import ARM, ARM_GLB, REPO, TWIST, invoke, one_line, read_gltf
+from shared import ARM, ARM_GLB, REPO, TWIST, invoke, one_line, read_gltf, run
 from shared import invoke as cli
 
 
@@ -127,3 +127,20 @@ def test_batch_refuses_what_bake_refuses(tmp_path):
     r = invoke("batch", ARM, TWIST, "-o", str(tmp_path / "{stem}.npz"), "--tolerance", "1e-3")
     assert r.exit_code == 2 and one_line(r) == "error: --tolerance does nothing for npz output (it is for glb, gltf)"
     assert os.listdir(tmp_path) == []
+
+
+def test_a_job_that_cannot_write_names_its_input_and_a_folder_that_cannot_be_made_is_named_as_given(tmp_path):
+    """A job's write failure said "error: cannot write out/arm2d.npz: ..." without the input,
+    where every other job error is "error: FILE: ..."; a folder the outputs need that cannot be
+    made (a file in its way) stops the batch before any bake, exit 3, named as the pattern gave
+    it (it was made absolute)."""
+    import shutil
+
+    shutil.copy(ARM_GLB, tmp_path / "arm2d.glb")
+    (tmp_path / "out" / "arm2d.npz").mkdir(parents=True)  # a folder where the job's file goes
+    r = run("batch", "arm2d.glb", "-o", "out/{stem}.npz", cwd=tmp_path)
+    assert r.returncode == 1 and "error: arm2d.glb: cannot write out/arm2d.npz: it is a folder" in r.stderr, r.stderr
+    (tmp_path / "block").write_text("a file where a folder must go")
+    r = run("batch", "arm2d.glb", "-o", "block/sub/{stem}.npz", cwd=tmp_path)
+    assert r.returncode == 3 and r.stderr.strip().splitlines() == ["error: cannot write block/sub: Not a directory"], \
+        r.stderr

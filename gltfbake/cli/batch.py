@@ -37,7 +37,9 @@ def _job(args):
             size, lines = _bake(input, output, kwargs, job)
             return input, output, None, size, [str(w.message) for w in caught], lines
         except (GltfbakeError, GltfWarning) as exc:
-            return input, output, message(exc), 0, [str(w.message) for w in caught], []
+            text = message(exc)  # (every line names its job's input: "error: FILE: ...")
+            text = text if text.startswith(f"{input}: ") else f"{input}: {text}"
+            return input, output, text, 0, [str(w.message) for w in caught], []
         except MemoryError:
             return input, output, f"{input}: out of memory", 0, [], []
         except Exception as exc:  # noqa: BLE001 - one broken file must not stop the others

@@ -84,8 +84,9 @@ def remove_stale(path: str) -> None:
 
 
 def make_parents(path) -> list:
-    """Create the missing folders above ``path``; returns those this call made, outermost first."""
-    parent = os.path.dirname(os.path.abspath(os.fspath(path)))
+    """Create the missing folders above ``path``; returns those this call made, outermost first
+    (named as ``path`` names them: relative stays relative, so an error names what was given)."""
+    parent = os.path.dirname(os.path.normpath(os.fspath(path)))
     missing = []
     while parent and not os.path.exists(parent):
         missing.append(parent)
