@@ -7,6 +7,7 @@ import os
 import shutil
 
 import numpy as np
+import pytest
 
 import gltfbake
 from shared import ARM, ARM_GLB, REPO, TWIST, invoke, one_line, read_gltf, run
@@ -141,6 +142,29 @@ def test_a_job_that_cannot_write_names_its_input_and_a_folder_that_cannot_be_mad
     r = run("batch", "arm2d.glb", "-o", "out/{stem}.npz", cwd=tmp_path)
     assert r.returncode == 1 and "error: arm2d.glb: cannot write out/arm2d.npz: it is a folder" in r.stderr, r.stderr
     (tmp_path / "block").write_text("a file where a folder must go")
-    r = run("batch", "arm2d.glb", "-o", "block/sub/{stem}.npz", cwd=tmp_path)
-    assert r.returncode == 3 and r.stderr.strip().splitlines() == ["error: cannot write block/sub: Not a directory"], \
-        r.stderr
+    for pattern in ("block/sub/{stem}.npz", "block/{stem}.npz"):  # (the second was a job's failure, exit 1)
+        r = run("batch", "arm2d.glb", "-o", pattern, cwd=tmp_path)
+        assert r.returncode == 3 and r.stderr.strip().splitlines() == ["error: cannot write block: Not a directory"], \
+            (pattern, r.stderr)
+
+
+def test_a_pattern_takes_the_three_fields_and_format_specs_only(tmp_path):
+    """{stem.upper} named a method's address (another name every run: Make never up to date),
+    {stem!r} quoted it, {stem[0]} indexed it: all refused now, exit 2, nothing written."""
+    for pattern in ("{stem.upper}.npz", "{stem!r}.npz", "{stem[0]}.npz", "{0}.npz", "{}.npz", "{stem.__class__}.npz"):
+        r = cli("batch", ARM, "-o", str(tmp_path / pattern))
+        assert r.returncode == 2 and "is not a field: use {stem}, {name} or {dir}" in r.stderr, (pattern, r.stderr)
+    assert os.listdir(tmp_path) == []
+    r = cli("batch", ARM, "-o", str(tmp_path / "{stem:_>8}.npz"))
+    assert r.returncode == 0 and os.listdir(tmp_path) == ["___arm2d.npz"], os.listdir(tmp_path)
+
+
+def test_a_batch_line_names_the_files_a_job_wrote(tmp_path):
+    """--all-animations to USD writes a file per clip: the job's line said 'wrote bb/arm2d.usda',
+    a file that does not exist; it now names them as bake's line does."""
+    pytest.importorskip("pxr")
+    r = cli("batch", ARM, "-o", str(tmp_path / "{stem}.usda"), "--all-animations", "--end", "0.2")
+    assert r.returncode == 0, r.stderr
+    line = r.stderr.splitlines()[0]
+    assert line.startswith(f"[1/1] wrote 2 files (arm2d_bend.usda, arm2d_wave.usda in {tmp_path}): "), line
+    assert sorted(os.listdir(tmp_path)) == ["arm2d_bend.usda", "arm2d_wave.usda"]

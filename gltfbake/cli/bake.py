@@ -50,9 +50,7 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         for line in detail_lines(info):
             click.echo(line, err=True)
     if not quiet:
-        files = info.files
-        where = (files[0] if len(files) == 1 else f"{len(files)} files in {output}" if os.path.isdir(output)
-                 else f"{len(files)} files ({', '.join(os.path.basename(f) for f in files)})")
+        where = written(info.files, output)
         frames = info.frames  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info.bakes[0][1].prims)
         click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frames, {prims} primitive(s)", err=True)
@@ -118,3 +116,14 @@ def compact_line(info) -> str | None:
             f"{', 16-bit' if compact.quantised else ''}; largest error "
             f"{compact.max_position_error:.3g} of the diagonal (tolerance {compact.tolerance:g}), "
             f"{normals}{size_text(info.bytes)}{versus}")
+
+
+def written(files: list, output: str) -> str:
+    """What a bake wrote, as its report line names it: the file, the folder's count, or the
+    files of one output that became several (a .gltf and its .bin, USD's file per clip)."""
+    if len(files) == 1:
+        return files[0]
+    if os.path.isdir(output):
+        return f"{len(files)} files in {output}"
+    folder = os.path.dirname(output)
+    return f"{len(files)} files ({', '.join(os.path.basename(f) for f in files)}{f' in {folder}' if folder else ''})"

@@ -34,8 +34,8 @@ def _job(args):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("error" if job["strict"] else "always", GltfWarning)
         try:
-            size, lines = _bake(input, output, kwargs, job)
-            return input, output, None, size, [str(w.message) for w in caught], lines
+            size, lines, where = _bake(input, output, kwargs, job)
+            return input, where, None, size, [str(w.message) for w in caught], lines
         except (GltfbakeError, GltfWarning) as exc:
             text = message(exc)  # (every line names its job's input: "error: FILE: ...")
             text = text if text.startswith(f"{input}: ") else f"{input}: {text}"
@@ -47,9 +47,10 @@ def _job(args):
 
 
 def _bake(input, output, kwargs, job) -> tuple:
-    """(bytes written, the lines bake would report: -v's and the compact or skinned replay's)."""
+    """(bytes written, the lines bake would report: -v's and the compact or skinned replay's,
+    what was written as bake's line names it: a USD output of every clip is a file per clip)."""
     from .pipeline import bake_file
-    from .bake import detail_lines, replay_line
+    from .bake import detail_lines, replay_line, written
     from .progress import Progress
 
     bar = Progress(enabled=False if job["quiet"] else job["progress"], label=f"baking {input}")
@@ -59,7 +60,7 @@ def _bake(input, output, kwargs, job) -> tuple:
         bar.close()
     lines = [] if job["quiet"] else detail_lines(info) if job["verbose"] else []
     compact = None if job["quiet"] else replay_line(info)
-    return info.bytes, lines + ([compact] if compact else [])
+    return info.bytes, lines + ([compact] if compact else []), written(info.files, output)
 
 
 def _worker_start():
@@ -126,7 +127,11 @@ def output_for(pattern: str, input: str) -> str:
         fields = list(string.Formatter().parse(pattern))
     except ValueError as exc:
         raise bad(f"use {{stem}}, {{name}} or {{dir}} ({exc})") from None
-    for _, field, spec, _ in fields:
+    for _, field, spec, conversion in fields:
+        if field is not None and (field not in ("stem", "name", "dir") or conversion):
+            # ({stem.upper} names a method's address, {stem!r} quotes: no name a Makefile can expect)
+            raise bad(f"{{{field}{'!' + conversion if conversion else ''}}} is not a field: use {{stem}}, {{name}} "
+                      "or {dir}, with a format spec if you like ({stem:>8})")
         if field is not None and ("{" in (spec or "") or any(int(n) > WIDTH_MAX for n in re.findall("[0-9]+", spec or ""))):
             raise bad(f"the format spec {spec!r} of {{{field}}} is not a width of at most {WIDTH_MAX}")
     stem = os.path.splitext(os.path.basename(input))[0]

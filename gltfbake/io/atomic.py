@@ -91,6 +91,8 @@ def make_parents(path) -> list:
     while parent and not os.path.exists(parent):
         missing.append(parent)
         parent = os.path.dirname(parent)
+    if parent and not os.path.isdir(parent):  # a file where a folder must be: no output fits under it
+        raise OutputError(f"cannot write {parent}: Not a directory")
     made = []
     for p in reversed(missing):
         try:
