@@ -123,3 +123,16 @@ def test_write_names_what_it_cannot_take(tmp_path):
     with pytest.raises(gltfbake.ParameterError, match="all_animations does nothing here: a bake holds one clip"):
         gltfbake.write(gltfbake.bake(ARM), tmp_path / "x.npz", all_animations=True)
     assert os.listdir(tmp_path) == []
+
+
+def test_a_result_reads_as_a_mapping_of_its_primitives_and_save_writes_npz_only(tmp_path):
+    """result[key] works, so list(result), `key in result` and len(result) must too (they raised
+    KeyError: 0 and TypeError); gltfbake.save(result, "s.glb") wrote an NPZ named .glb."""
+    res = gltfbake.bake(ARM, end=0.1).result()
+    assert list(res) == list(res.primitives) == ["node3_mesh0_prim0"] and len(res) == 1
+    assert "node3_mesh0_prim0" in res and "nope" not in res
+    assert dict(res.items()) == res.primitives and list(res.keys()) == list(res.primitives)
+    with pytest.raises(gltfbake.UsageError, match="gltfbake.save writes NPZ: name the output .npz"):
+        gltfbake.save(res, tmp_path / "s.glb")
+    assert os.listdir(tmp_path) == []
+    assert gltfbake.save(res, tmp_path / "s.NPZ").files and np.load(tmp_path / "s.NPZ")["times"].shape == (4,)

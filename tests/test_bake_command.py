@@ -209,3 +209,14 @@ def test_a_gltf_depfile_names_the_bin_it_wrote_too(tmp_path):
     earlier = os.path.getmtime(tmp_path / "arm.bin") - 10
     os.utime(tmp_path / "out.bin", (earlier, earlier))  # only the depfile says out.bin depends on arm.bin
     assert subprocess.run(["make", "-q", "out.bin"], cwd=tmp_path).returncode == 1
+
+
+def test_an_npz_or_usd_given_as_input_is_named_for_what_it_is(tmp_path):
+    """info/bake of gltfbake's own NPZ said 'not a GLB and not UTF-8 JSON (invalid continuation
+    byte at byte 14)'; now what the file is, and what reads it."""
+    assert cli("bake", ARM, "-o", tmp_path / "a.npz").returncode == 0
+    for cmd in (("info", tmp_path / "a.npz"), ("bake", tmp_path / "a.npz", "-o", tmp_path / "b.npz")):
+        r = cli(*cmd)
+        assert r.returncode == 1 and r.stderr.strip().endswith(
+            "a.npz: not glTF: a zip archive (an NPZ, such as gltfbake bake writes); this reads .gltf and .glb files "
+            "(compare and preview also read NPZs)"), r.stderr

@@ -63,6 +63,23 @@ class BakeResult(FrameSource):
     def __getitem__(self, key) -> BakedPrimitive:
         return self.primitives[key]
 
+    # the rest of a mapping's reading side over the keys, as result[key] suggests (without them
+    # list(result) and `key in result` fell back to __getitem__(0) and raised KeyError: 0)
+    def __iter__(self):
+        return iter(self.primitives)
+
+    def __contains__(self, key) -> bool:
+        return key in self.primitives
+
+    def __len__(self) -> int:
+        return len(self.primitives)
+
+    def keys(self):
+        return self.primitives.keys()
+
+    def items(self):
+        return self.primitives.items()
+
     def scene(self, frame: int = 0):
         """Frame ``frame`` as a ``trimesh.Scene``, one geometry per primitive, named by its key."""
         import trimesh

@@ -155,8 +155,27 @@ def _stream(bake, members: dict) -> None:
 
 
 def save(result, path, compress: bool = False) -> WriteReport:
-    """Write a :class:`~gltfbake.engine.result.BakeResult` (or a Bake, streamed) as NPZ: ``gltfbake.save``."""
+    """Write a bake as NPZ: ``gltfbake.save``.
+
+    Parameters
+    ----------
+    result : BakeResult or Bake
+        What to write (a Bake is streamed, a chunk of frames at a time).
+    path : str or os.PathLike
+        The ``.npz`` file (another name is refused, as ``gltfbake.write`` and the command line
+        refuse a name that does not fit its format; ``gltfbake.write`` writes every format).
+    compress : bool
+        Deflate the members (smaller, slower).
+
+    Returns
+    -------
+    gltfbake.formats.WriteReport
+        The file written, its bytes and frames."""
+    from ..errors import UsageError
     from . import guarded
 
+    if not os.fspath(path).lower().endswith(".npz"):  # (s.glb held an NPZ that no glTF reader opens)
+        raise UsageError(f"gltfbake.save writes NPZ: name the output .npz, not {os.fspath(path)!r} "
+                         "(gltfbake.write writes the other formats)")
     with guarded(result):
         return write_npz(result, path, compress=compress, normals=True)

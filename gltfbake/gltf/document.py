@@ -242,6 +242,10 @@ def load_document(path: str | os.PathLike, name: str | None = None) -> Document:
     bin_chunk = None
     if data[:4] == GLB_MAGIC:
         text, bin_chunk = _parse_glb(data, label)
+    elif data[:4] == b"PK\x03\x04" or data[:8] == b"PXR-USDC":  # another of gltfbake's outputs, given back
+        what = "a zip archive (an NPZ, such as gltfbake bake writes)" if data[:2] == b"PK" else "a USD crate file"
+        raise GltfError(f"not glTF: {what}; this reads .gltf and .glb files (compare and preview also read NPZs)",
+                        None, label)
     else:
         if len(data) > MAX_JSON_BYTES:
             raise GltfError(f"the JSON is {len(data)} bytes, more than the {MAX_JSON_BYTES >> 20} MiB gltfbake reads "
