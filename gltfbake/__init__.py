@@ -14,15 +14,16 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-# tiny, no numpy: `gltfbake --help` starts fast
+# tiny, no numpy: `gltfbake --help` starts fast, and the command's entry point (__main__.run)
+# installs its signal handlers after this much alone (the options' dataclasses load on first use)
 from .errors import GltfbakeError, GltfError, GltfWarning, OutputError, ParameterError, UsageError  # noqa: E402
-from .engine.options import BakeOptions, WriteOptions  # noqa: E402
 
 __all__ = ["load", "bake", "write", "save", "Asset", "Bake", "BakeResult", "BakedPrimitive", "BakeOptions",
            "WriteOptions", "GltfError", "GltfWarning", "GltfbakeError", "OutputError", "ParameterError", "UsageError",
            "__version__"]
 
-_LAZY = {  # numpy loads on first use of these
+_LAZY = {  # numpy loads on first use of these (the options: dataclasses, no numpy)
+    "BakeOptions": ("gltfbake.engine.options", "BakeOptions"), "WriteOptions": ("gltfbake.engine.options", "WriteOptions"),
     "load": ("gltfbake.api", "load"), "bake": ("gltfbake.api", "bake"), "write": ("gltfbake.api", "write"),
     "Asset": ("gltfbake.engine.asset", "Asset"), "Bake": ("gltfbake.engine.bake", "Bake"),
     "BakeResult": ("gltfbake.engine.result", "BakeResult"), "BakedPrimitive": ("gltfbake.engine.result", "BakedPrimitive"),

@@ -85,6 +85,23 @@ class GltfWarning(UserWarning):
 
 
 def warn(message: str, pointer: str | None = None, file: str | None = None) -> None:
-    """Issue a :class:`GltfWarning` with the same ``file: pointer: message`` shape as errors."""
+    """Issue a :class:`GltfWarning` with the same ``file: pointer: message`` shape as errors,
+    located at the caller's line outside gltfbake (the library user's ``gltfbake.write(...)``,
+    not the writer's own line, which Python would print with it)."""
     parts = [p for p in (file, pointer) if p]
-    warnings.warn(": ".join(parts + [message]), GltfWarning, stacklevel=2)
+    warnings.warn(": ".join(parts + [message]), GltfWarning, stacklevel=_outside())
+
+
+def _outside() -> int:
+    """The ``stacklevel`` of the nearest frame outside this package (past the top: Python then
+    names no line, as for the command line, which prints its own ``warning:`` lines)."""
+    import os
+    import sys
+    import types
+
+    root = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    frame: types.FrameType | None = sys._getframe(2)  # (warn's caller: level 2)
+    level = 2
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(root):
+        frame, level = frame.f_back, level + 1
+    return level

@@ -31,8 +31,9 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     that is not finite on either side is a mismatch).
 
     With ``update`` (default: the ``--gltfbake-update-golden`` option, or GLTFBAKE_UPDATE_GOLDEN=1)
-    the golden file is written instead (once a session: a second bake with other settings
-    into the same golden file is a mismatch, not a silent rewrite of the first's).  ``label``
+    the golden file is written instead, once a session: a later test with the same golden file
+    is compared with what the first wrote (a bake that differs fails, rather than silently
+    replacing the first's golden; options that cannot change the result pass).  ``label``
     names the picture of a difference (default: the golden file's name; the fixture passes the
     test's, so that tests sharing a golden file do not write over each other's picture).
     """
@@ -56,9 +57,8 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
     # compared, so no failure suggests rewriting it, and never written
     refuse_protected(given, asset.input.referenced_files())
     result = gltfbake.bake(asset, animation=animation, times=times, fps=fps, **bake_options).result()
-    if update:
-        _once(golden, given, (source, repr(animation), repr(times), fps,
-                              sorted((k, repr(v)) for k, v in bake_options.items())))
+    if update and os.path.realpath(golden) not in _written:  # (once a session: later tests compare with it)
+        _written.add(os.path.realpath(golden))
         os.makedirs(os.path.dirname(golden), exist_ok=True)
         from .formats.npz import save
 
@@ -87,20 +87,13 @@ def assert_bake_matches(asset, golden, animation=_D.animation, times=None, fps: 
 
 
 def _check_rtol(rtol) -> None:
-    if not (isinstance(rtol, (int, float)) and not isinstance(rtol, bool) and 0 < rtol < float("inf")):
+    import numbers
+
+    if not (isinstance(rtol, numbers.Real) and not isinstance(rtol, bool) and 0 < float(rtol) < float("inf")):
         from .errors import ParameterError
 
         raise ParameterError("{rtol} must be a positive, finite fraction of the diagonal, not {value!r}", "rtol",
                              value=rtol)
-
-
-def _once(golden: str, given, settings: tuple) -> None:
-    """Refuse a second golden write into ``golden`` this session from other ``settings``."""
-    first = _written.setdefault(os.path.realpath(golden), settings)
-    if first != settings:
-        raise GoldenMismatch(f"golden file {_where(given)} was written in this session by a bake with other "
-                             f"settings ({first[0]}, animation {first[1]}, times {first[2]}, fps {first[3]:g}, "
-                             f"{dict(first[4]) or 'no other options'}); give each its own golden file")
 
 
 def _where(path) -> str:
@@ -111,7 +104,7 @@ def _where(path) -> str:
     return path if full == path else f"{path} (resolved to {full} from the working folder {os.getcwd()})"
 
 
-_written: dict = {}  # golden file (real path) -> the settings that wrote it in this session
+_written: set = set()  # golden files (real paths) written in this session (this process: not across xdist workers)
 
 
 def _picture(golden: str, rep, golden_clip, ours, label: str | None = None) -> str:
@@ -168,7 +161,7 @@ try:
 
         def check(asset, golden, **kwargs):
             kwargs.setdefault("update", update or None)
-            kwargs.setdefault("label", request.node.name)
+            kwargs.setdefault("label", request.node.nodeid)  # (test_walk of two modules: two pictures)
             assert_bake_matches(asset, golden, **kwargs)
 
         return check

@@ -136,3 +136,25 @@ def test_a_result_reads_as_a_mapping_of_its_primitives_and_save_writes_npz_only(
         gltfbake.save(res, tmp_path / "s.glb")
     assert os.listdir(tmp_path) == []
     assert gltfbake.save(res, tmp_path / "s.NPZ").files and np.load(tmp_path / "s.NPZ")["times"].shape == (4,)
+
+
+def test_a_library_warning_points_at_the_callers_line(tmp_path):
+    """It pointed at gltfbake's own writer (pc2.py:40, the warn(...) source line printed with it)."""
+    import warnings
+
+    job = gltfbake.bake(ARM, animation="bend", start=0.05)  # 0.05 + k/30 up to 1 s: the end is off the grid
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gltfbake.write(job, tmp_path / "p", format="pc2")  # (PC2 drops that end sample, and says so)
+    assert caught, "no warning was raised"
+    assert {w.filename for w in caught if issubclass(w.category, gltfbake.GltfWarning)} == {__file__}, \
+        [(w.filename, str(w.message)) for w in caught]
+
+
+def test_numpy_numbers_are_numbers_to_the_options():
+    """threads=np.int64(2) was refused once threads were checked (a whole number is a whole number)."""
+    res = gltfbake.bake(ARM, threads=np.int64(2), end=0.1).result()
+    assert len(res.times) == 4
+    for bad in (np.float64(2.0), np.int64(0)):
+        with pytest.raises(gltfbake.ParameterError, match="threads must be"):
+            gltfbake.bake(ARM, threads=bad)

@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+import gltfbake
+
 from gltfbake.testing import GoldenMismatch, assert_bake_matches
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -66,28 +68,31 @@ def test_a_tolerance_that_is_not_a_positive_number_is_refused(tmp_path):
     assert not (tmp_path / "g.npz").exists()
 
 
-def test_two_tests_sharing_a_golden_keep_their_own_pictures_and_cannot_rewrite_it_twice(tmp_path):
-    """In a child pytest: two tests that share one golden file and differ from it each name
-    their own picture (they overwrote one another's, named after the golden); and under
-    --gltfbake-update-golden a second bake with other settings into it fails instead of
-    silently replacing the first one's golden."""
+def test_tests_sharing_a_golden_keep_their_own_pictures_and_the_first_write_holds(tmp_path):
+    """In a child pytest: tests that share one golden file and differ from it each name their own
+    picture (they overwrote one another's, named after the golden); under
+    --gltfbake-update-golden the first writes it and the later ones are compared with it: an
+    option that cannot change the bake (threads) passes, a bake that differs (DQS) fails instead
+    of silently replacing the first one's golden."""
     test = tmp_path / "test_two.py"
     src = os.path.join(SAMPLES, "arm2d.glb")
     test.write_text(
         "import pytest\n"
-        "@pytest.mark.parametrize('skinning', ['lbs', 'dqs'])\n"
-        "def test_it(gltfbake_golden, skinning):\n"
-        f"    gltfbake_golden({src!r}, 'shared.npz', times=[0, 1], skinning=skinning)\n")
+        "@pytest.mark.parametrize('extra', [{}, {'threads': 1}, {'skinning': 'dqs'}], ids=['lbs', 'one', 'dqs'])\n"
+        "def test_it(gltfbake_golden, extra):\n"
+        f"    gltfbake_golden({src!r}, 'shared.npz', animation='bend', times=[0, 1], **extra)\n")
     env = {k: v for k, v in os.environ.items() if k != "GLTFBAKE_UPDATE_GOLDEN"}
     env["GLTFBAKE_DIFF_DIR"] = str(tmp_path / "diffs")
     run = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist", str(test)]
     r = subprocess.run(run + ["--gltfbake-update-golden"], cwd=tmp_path, capture_output=True, text=True, env=env)
-    assert r.returncode == 1 and "1 failed, 1 passed" in r.stdout, r.stdout
-    assert "was written in this session by a bake with other settings" in r.stdout
+    assert r.returncode == 1 and "1 failed, 2 passed" in r.stdout and "test_it[dqs]" in r.stdout, r.stdout
+    assert "differs from golden file shared.npz" in r.stdout, r.stdout
+    lbs = gltfbake.bake(src, animation="bend", times=[0, 1]).result()
     with np.load(tmp_path / "shared.npz") as d:  # the first test's bake, kept
         first = d["node3_mesh0_prim0/positions"].copy()
+    np.testing.assert_array_equal(first, lbs["node3_mesh0_prim0"].positions)
     np.savez(tmp_path / "shared.npz", **{"times": [0.0, 1.0], "node3_mesh0_prim0/positions": first + 0.5})
     r = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, env=env)
-    assert r.returncode == 1, r.stdout
+    assert r.returncode == 1 and "3 failed" in r.stdout, r.stdout
     pictures = sorted(os.listdir(tmp_path / "diffs"))
-    assert pictures == ["gltfbake-diff-test_it_dqs_.png", "gltfbake-diff-test_it_lbs_.png"], (pictures, r.stdout)
+    assert pictures == [f"gltfbake-diff-test_two.py_test_it_{k}_.png" for k in ("dqs", "lbs", "one")], pictures

@@ -619,7 +619,8 @@ def test_a_clip_an_npz_does_not_hold_is_a_usage_error_listing_its_clips(arm_npzs
                           ("wave.npz", "bend", "1 ('wave')")):
         r = cli("preview", arm_npzs / npz, "-o", tmp_path / "a.png", "-a", a)
         assert r.returncode == 2
-        assert one_line(r) == f"error: {arm_npzs / npz}: no animation named {a!r}; available: {clips}"
+        what = f"animation {a} does not exist" if a.isdigit() else f"no animation named {a!r}"  # (bake's words)
+        assert one_line(r) == f"error: {arm_npzs / npz}: {what}; available: {clips}"
     assert os.listdir(tmp_path) == []
     assert cli("preview", arm_npzs / "wave.npz", "-o", tmp_path / "a.png", "-a", "wave").returncode == 0
 

@@ -63,7 +63,7 @@ class Hook:
     def find_spec(self, name, path=None, target=None):
         if self.fired:
             return None
-        if name == "click" and MODE.startswith("cli-import:"):  # the command line is being imported
+        if name == MODE.split(":")[-1] and MODE.startswith("cli-import:"):  # the command line is being imported
             self.fired = True
             os.kill(os.getpid(), getattr(signal, MODE.split(":")[1]))
         elif name == "pxr.Ar" and MODE.startswith("usd-import:"):  # usd-core's loader is importing this
@@ -184,13 +184,14 @@ def test_ctrl_c_as_the_workers_start_prints_one_line(tmp_path, mode):
         assert not (tmp_path / "out").exists() or _left(tmp_path / "out") == []
 
 
+@pytest.mark.parametrize("module", ["click", "gltfbake.engine.options"])
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
-def test_a_signal_while_the_command_line_is_imported_is_one_line(tmp_path, sig, code):
+def test_a_signal_while_the_command_line_is_imported_is_one_line(tmp_path, sig, code, module):
     """Before the command line's handlers are there (importing click and the package takes a
     tenth of a second): Python's KeyboardInterrupt traceback, or for SIGTERM a silent -15; now
     the entry point's first handler gives one line and the command's exit status."""
     out = tmp_path / "out.npz"
-    status, err = _hooked(tmp_path, f"cli-import:{sig}", ["bake", ARM_GLB, "-o", out])
+    status, err = _hooked(tmp_path, f"cli-import:{sig}:{module}", ["bake", ARM_GLB, "-o", out])
     assert (status, err.strip()) == (code, f"error: interrupted ({sig})"), err
     assert not out.exists()
 

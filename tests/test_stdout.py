@@ -70,3 +70,16 @@ def test_a_report_that_cannot_be_printed_leaves_no_plot(npz, tmp_path):
     with open(FULL, "w") as full:
         r = gltfbake(["compare", npz, ARM_GLB, "--plot", tmp_path / "d.png"], full)
     assert r.returncode == 3 and os.listdir(tmp_path) == [], r.stderr
+
+
+def test_a_unicode_name_on_an_ascii_stdout_is_written_as_utf8(tmp_path):
+    """An ASCII locale's stdout: click writes the text as UTF-8 to the stream's buffer, which the
+    stdout check first hid (exit 70, UnicodeEncodeError) for a clip named 'bend_é走'."""
+    import json
+
+    doc = json.loads(open(ARM, encoding="utf-8").read())
+    doc["animations"][0]["name"] = "bend_é走"
+    (tmp_path / "uni.gltf").write_text(json.dumps(doc), encoding="utf-8")
+    r = subprocess.run([sys.executable, "-m", "gltfbake", "info", tmp_path / "uni.gltf"], capture_output=True,
+                       timeout=300, env={**os.environ, "PYTHONIOENCODING": "ascii", "PYTHONWARNINGS": ""})
+    assert r.returncode == 0 and "animation 0 'bend_é走'".encode() in r.stdout, (r.returncode, r.stderr)

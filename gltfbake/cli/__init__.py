@@ -24,12 +24,14 @@ class StdoutClosed(Exception):
 
 class _Stdout:
     """``sys.stdout`` while gltfbake runs: a write or flush that fails raises what it means for the
-    command line (above), not an OSError taken for a bug.  (No ``buffer``: click writes text here.)"""
-
-    buffer = None
+    command line (above), not an OSError taken for a bug.  Its ``buffer`` is the stream's, checked
+    alike: click writes UTF-8 there when the text stream's encoding cannot hold the text (an
+    ASCII locale; without it a clip named in Unicode was exit 70)."""
 
     def __init__(self, stream):
         self._stream = stream
+        raw = getattr(stream, "buffer", None)
+        self.buffer = _Stdout(raw) if raw is not None else None
 
     def __getattr__(self, name):
         return getattr(self._stream, name)

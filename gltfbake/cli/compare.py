@@ -8,7 +8,7 @@ import click
 from ..errors import EXIT_COMPARE_MISMATCH
 from . import main, show_warnings
 from ..defaults import COMPARE_TOLERANCE, MAX_OUTPUT_GB
-from .options import Finite
+from .options import Finite, named
 
 VIEWS = ("auto", "front", "side", "top")
 
@@ -26,7 +26,7 @@ VIEWS = ("auto", "front", "side", "top")
                    "files whose vertices a compressor welded and reordered); or by index where the vertex counts "
                    "agree, else by position (auto).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON (refused with -q).")
-@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+@click.option("--plot", type=click.Path(dir_okay=False), default=None, callback=named,
               help="Also draw diff.png (a .png): the frame with the largest error, vertices coloured by their "
                    "error, beside the largest error per frame (needs gltfbake[preview]).")
 @click.option("--view", type=click.Choice(VIEWS), default="auto",

@@ -7,14 +7,14 @@ import click
 
 from ..defaults import gib_bytes
 from . import main, show_warnings
-from .options import BAKE, Finite, given, refuse_with_quiet, times_option
+from .options import BAKE, Finite, given, named, refuse_with_quiet, times_option
 
 BAKING = ("fps", "times", "start", "end", "space", "skinning", "scene")  # what an NPZ INPUT, baked already, ignores
 
 
 @main.command()
 @click.argument("input", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), callback=named,
               help="sheet.png: a contact sheet of --frames frames; anim.gif: an animated GIF of them.")
 @click.option("-a", "--animation", default=None,
               help="Clip name or index (of a glTF/GLB INPUT, or of an NPZ of several clips); 'none' for the "

@@ -40,7 +40,10 @@ def check_size(asset, scene, gpu_instances: bool, frames: int, normals: bool, li
     total += sum(d.static_bytes() for d in decoded.values() if d is not None)
     total += meshopt.decoded_bytes(asset.gltf, [k for k, d in decoded.items() if d is not None])
     if total > limit:
-        gib = f"{total / 2**30:.3g}" if total < 1 << 100 else f"about 10^{len(str(total >> 30)) - 1}"
+        if total >= 1 << 100:
+            gib = f"about 10^{len(str(total >> 30)) - 1}"
+        else:  # (0.1 GiB and up in tenths; below, three figures: 0.0 GiB said nothing)
+            gib = f"{total / 2**30:.1f}" if total >= 2**30 // 10 else f"{total / 2**30:.3g}"
         raise asset.doc.error(f"the bake would hold {gib} GiB ({frames} frames, with the decoded "
                               f"geometry); the limit is {limit / 2**30:.3g} GiB (--max-output-gb)")
 

@@ -33,7 +33,13 @@ def _choice(name: str, value, allowed: tuple) -> None:
 
 
 def _threads(value) -> None:
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+    import operator
+
+    try:  # (any whole number: numpy's too)
+        whole = None if value is None or isinstance(value, bool) else operator.index(value)
+    except TypeError:
+        whole = None
+    if value is not None and (whole is None or whole < 1):
         raise ParameterError("{threads} must be a whole number from 1 up, or None (the CPUs available), not {value!r}",
                              "threads", value=value)
 

@@ -174,8 +174,9 @@ def save(result, path, compress: bool = False) -> WriteReport:
     from ..errors import UsageError
     from . import guarded
 
-    if not os.fspath(path).lower().endswith(".npz"):  # (s.glb held an NPZ that no glTF reader opens)
-        raise UsageError(f"gltfbake.save writes NPZ: name the output .npz, not {os.fspath(path)!r} "
-                         "(gltfbake.write writes the other formats)")
-    with guarded(result):
+    with guarded(result) as outputs:
+        outputs.claim(path)  # (the input refused first: "refusing to write" says more than the name)
+        if not os.fspath(path).lower().endswith(".npz"):  # (s.glb held an NPZ that no glTF reader opens)
+            raise UsageError(f"gltfbake.save writes NPZ: name the output .npz, not {os.fspath(path)!r} "
+                             "(gltfbake.write writes the other formats)")
         return write_npz(result, path, compress=compress, normals=True)

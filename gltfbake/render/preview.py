@@ -208,8 +208,9 @@ def _named_clip(clips: list, wanted: str, file: str):
                 return c
     available = ", ".join(f"{_clip_index(c, n)} ({c.name!r})" if c.name is not None else f"{n} (unnamed)"
                           for n, c in enumerate(clips))
-    raise ParameterError("{file}: {text}", "animation", file=file,
-                         text=f"no animation named {wanted!r}; available: {available}")
+    what = (f"animation {wanted} does not exist" if wanted.isascii() and wanted.isdigit() and len(wanted) < 10
+            else f"no animation named {wanted!r}")  # (as bake says it)
+    raise ParameterError("{file}: {text}", "animation", file=file, text=f"{what}; available: {available}")
 
 
 def frames_to_draw(job, kind: str, count: int, size, limit: int | None) -> Frames:
