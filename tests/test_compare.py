@@ -476,3 +476,11 @@ def test_compare_exit_codes_and_json(tmp_path):
     assert r.exit_code == 4
     assert "FAIL node3_mesh0_prim0: max 0.01" in r.stdout and "worst at frame 4 (t = 0.4 s), vertex 7" in r.stdout
     assert cli("compare", a, b, "--tolerance", "0.02").exit_code == 0
+
+
+def test_as_many_samples_at_other_times_say_where_they_part(tmp_path):
+    """Two 5-frame bakes of different clips said 'times differ: 5 vs 5 samples'."""
+    for clip in ("bend", "wave"):
+        assert cli("bake", ARM, "-o", tmp_path / f"{clip}.npz", "-a", clip, "--frames", "5").returncode == 0
+    r = cli("compare", tmp_path / "bend.npz", tmp_path / "wave.npz")
+    assert r.returncode == 4 and "times differ from sample 1 on (4 of 5): 0.25 s vs 0.5 s" in r.stdout, r.stdout

@@ -307,6 +307,7 @@ def test_a_bound_the_refit_cannot_meet_is_refused_and_without_one_the_error_is_r
     r = cli("bake", cube, "-o", out, "--replay", "skin", "--tolerance", "1e-3")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "--tolerance" in r.stderr and "reaches" in r.stderr and not out.exists()
+    assert "or give --bones N (new bones for what the joints cannot carry, such as morph targets)" in r.stderr
     r = cli("bake", cube, "-o", out, "--replay", "skin")
     assert r.returncode == 0, r.stderr
     reported = replay_extras(out)["skin"]["max_position_error"]

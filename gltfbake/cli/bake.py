@@ -53,7 +53,8 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         where = written(info.files, output)
         frames = info.frames  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info.bakes[0][1].prims)
-        click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frames, {prims} primitive(s)", err=True)
+        click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frame{'s' * (frames != 1)}, {prims} primitive(s)",
+                   err=True)
         replay = replay_line(info)
         if replay:
             click.echo(replay, err=True)
@@ -121,9 +122,9 @@ def compact_line(info) -> str | None:
 def written(files: list, output: str) -> str:
     """What a bake wrote, as its report line names it: the file, the folder's count, or the
     files of one output that became several (a .gltf and its .bin, USD's file per clip)."""
+    if os.path.isdir(output):  # (a folder of one frame too: not the one file inside it)
+        return f"{len(files)} file{'s' * (len(files) != 1)} in {output}"
     if len(files) == 1:
         return files[0]
-    if os.path.isdir(output):
-        return f"{len(files)} files in {output}"
     folder = os.path.dirname(output)
     return f"{len(files)} files ({', '.join(os.path.basename(f) for f in files)}{f' in {folder}' if folder else ''})"

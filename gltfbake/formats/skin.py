@@ -245,7 +245,9 @@ def build_skin_document(bakes, tolerance: float | None = None, interpolation: st
         on = "the source's joints" if bones is None else f"{bones} bone{'s' if bones != 1 else ''}"
         raise ParameterError("the skinned replay on {on} reaches {reached:.3g} of the diagonal at worst, more than "
                              "{tolerance} {value:g}: raise it%s, or drop it to write the best fit with its error "
-                             "reported" % (", or more {bones}" if bones is not None else ""), "tolerance",
+                             "reported" % (", or more {bones}" if bones is not None else
+                                           ", or give {bones} N (new bones for what the joints cannot carry, such as "
+                                           "morph targets)"), "tolerance",
                              on=on, reached=worst, value=tolerance)
     report = _report(skeletons, groups, measures, tolerance, exact_size(bakes, interpolation, normals), seconds, bones)
     return _document(bakes, skeletons, groups, tracks, fits, interpolation, report), report

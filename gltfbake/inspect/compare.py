@@ -287,8 +287,14 @@ def diff(times_a, a: dict, times_b, b: dict, match: str = "index", tolerance: fl
     if match not in MATCHES:
         raise ValueError(f"match must be one of {', '.join(MATCHES)}, not {match!r}")
     rep = Report()
-    if len(times_a) != len(times_b) or not np.allclose(times_a, times_b, rtol=0, atol=1e-6):
+    if len(times_a) != len(times_b):
         rep.problems.append(f"{prefix}times differ: {len(times_a)} vs {len(times_b)} samples")
+        return rep
+    off = np.flatnonzero(~np.isclose(times_a, times_b, rtol=0, atol=1e-6))
+    if off.size:  # (as many samples, at other times: "5 vs 5 samples" said nothing)
+        k = int(off[0])
+        rep.problems.append(f"{prefix}times differ from sample {k} on ({off.size} of {len(times_a)}): "
+                            f"{float(times_a[k]):.9g} s vs {float(times_b[k]):.9g} s")
         return rep
     rep.problems += [f"{prefix}{key}: only in the first" for key in sorted(set(a) - set(b))]
     rep.problems += [f"{prefix}{key}: only in the second" for key in sorted(set(b) - set(a))]
