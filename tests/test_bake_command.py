@@ -220,3 +220,18 @@ def test_an_npz_or_usd_given_as_input_is_named_for_what_it_is(tmp_path):
         assert r.returncode == 1 and r.stderr.strip().endswith(
             "a.npz: not glTF: a zip archive (an NPZ, such as gltfbake bake writes); this reads .gltf and .glb files "
             "(compare and preview also read NPZs)"), r.stderr
+
+
+def test_span_and_key_options_for_the_rest_pose_are_refused(tmp_path):
+    """The rest pose is one frame at 0 s: --end 1, --start, --keys and --cycle gave it and said
+    nothing (an asset without clips, or -a none); --frames N still gives N of it."""
+    for args in (("-a", "none", "--end", "1"), ("-a", "none", "--start", "0.5"), ("-a", "none", "--keys"),
+                 ("-a", "none", "--cycle")):
+        r = cli("bake", ARM, "-o", tmp_path / "r.npz", *args)
+        flag = args[2]
+        assert r.returncode == 2 and f"{flag} does nothing for the rest pose: it is one frame at 0 s" in r.stderr, \
+            (args, r.stderr)
+    assert os.listdir(tmp_path) == []
+    assert cli("bake", ARM, "-o", tmp_path / "r.npz", "-a", "none", "--frames", "3").returncode == 0
+    with np.load(tmp_path / "r.npz") as d:
+        assert d["times"].tolist() == [0.0, 0.0, 0.0]

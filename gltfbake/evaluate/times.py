@@ -103,6 +103,12 @@ class TimeSpec:
                 raise ParameterError("{times}: {size} times; at most {most} are baked at once", "times", size=t.size,
                                      most=MAX_FRAMES)
             return t, "explicit", False
+        if clip is None:  # the rest pose: one frame at 0 s, whatever span or key rule is asked for
+            idle = [n for n, v in (("start", self.start), ("end", self.end)) if v is not None]
+            idle += [n for n, v in (("keys", self.keys), ("cycle", self.cycle)) if v]
+            if idle:
+                raise ParameterError("{%s} does nothing for the rest pose: it is one frame at 0 s ({frames} N gives N "
+                                     "of it)" % idle[0], idle[0])
         duration = clip.end if clip is not None else 0.0
         for name, value in (("start", self.start), ("end", self.end)):
             if value is not None and not math.isfinite(value):
