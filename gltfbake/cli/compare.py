@@ -41,7 +41,8 @@ def compare(first, second, tolerance, animation, match, as_json, plot, view, max
     diagonal, and where the worst one is.  A position that is not finite is a mismatch.
 
     Exit status: 0 within the tolerance, 4 not within it (or not comparable), 1 unreadable input,
-    2 a clip that is not there.
+    2 a clip that is not there (or a usage error), 3 the --plot picture or the report could not
+    be written.
 
     \b
     Examples:
