@@ -72,7 +72,7 @@ def detail_lines(info) -> list:
             i = pr.info
             kind = f"skinned, {i.influences} influences" if i.skinned else "rigid"
             morph = f", {i.morph_targets} morph targets" if i.morph_targets else ""
-            lines.append(f"  {pr.key}: {i.vertex_count} vertices, {i.triangle_count} triangles, {kind}{morph}, "
+            lines.append(f"  {pr.key}: {i.vertex_count:,} vertices, {i.triangle_count:,} triangles, {kind}{morph}, "
                          f"normals {i.normals}")
     return lines
 
@@ -112,11 +112,15 @@ def compact_line(info) -> str | None:
         return None
     versus, normals = _against_exact(info.bytes, compact.exact_bytes, "exact replay"), _normals(compact)
     return (f"compact replay: kept {compact.frames_kept} of {compact.frames_baked} frames, "
-            f"{max(compact.targets.values(), default=0)} targets"
+            f"{_count(max(compact.targets.values(), default=0), 'target')}"
             f" in {max(compact.regions.values(), default=1)} region(s) per primitive at most"
             f"{', 16-bit' if compact.quantised else ''}; largest error "
             f"{compact.max_position_error:.3g} of the diagonal (tolerance {compact.tolerance:g}), "
             f"{normals}{size_text(info.bytes)}{versus}")
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' * (n != 1)}"
 
 
 def written(files: list, output: str) -> str:

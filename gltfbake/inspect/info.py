@@ -236,7 +236,8 @@ def format_text(s: dict) -> str:
                        f"attributes {', '.join(p['attributes'])}{extra}")
     for sk in s["skins"]:
         ibm = "inverse bind matrices" if sk["inverse_bind_matrices"] else "no inverse bind matrices (identity)"
-        out.append(f"skin {sk['index']}{_nm(sk['name'])}: {len(sk['joints'])} joints, {ibm}, used by node(s) {sk['used_by']}")
+        n = len(sk["joints"])
+        out.append(f"skin {sk['index']}{_nm(sk['name'])}: {n} joint{'s' * (n != 1)}, {ibm}, used by node(s) {sk['used_by']}")
         for j, jt in enumerate(sk["joints"]):
             out.append(f"  joint {j}: node {jt['node']}{_nm(jt['name'])}")
     if not s["animations"]:
