@@ -302,3 +302,14 @@ def test_a_peer_that_does_not_speak_dask_is_refused_in_time_and_memory(tmp_path,
     assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
     assert all(w in lines[0] for w in words), lines[0]
     assert took < 60 and os.listdir(tmp_path) == []
+
+
+def test_a_cluster_batch_names_paths_as_given(tmp_path):
+    """The jobs get absolute paths (a worker runs elsewhere); the lines named them so
+    ('error: /abs/in/broken.glb: ...', 'wrote /abs/out/asset0.npz'), where --jobs names them as given."""
+    inputs(tmp_path / "in", bad=True)
+    names = ["in/asset0.glb", "in/broken.glb"]
+    r = run("batch", *names, "-o", "out/{stem}.npz", "--fps", 6, "--scheduler", "local:1", cwd=tmp_path)
+    assert r.returncode == 1, r.stderr
+    assert "error: in/broken.glb: " in r.stderr and "] wrote out/asset0.npz: " in r.stderr, r.stderr
+    assert str(tmp_path) not in r.stderr.replace("ran on:", ""), r.stderr

@@ -213,7 +213,7 @@ def _run(tasks, jobs, scheduler, quiet) -> None:
         from .cluster import Cluster
 
         with Cluster(scheduler, len(tasks)) as cluster:
-            _report(cluster.run(_job, tasks, _lost), quiet, len(tasks), where=True)
+            _report(map(_as_given, cluster.run(_job, tasks, _lost)), quiet, len(tasks), where=True)
         return
     pool = None
     results: Iterator[tuple]
@@ -288,6 +288,19 @@ def _lost(task, reason):
     """The result of a job the cluster could not finish."""
     input, output = task[0], task[1]
     return input, output, f"{input}: {reason}", 0, [], []
+
+
+def _as_given(result):
+    """A cluster job's result with this folder's absolute prefix taken off again: the jobs get
+    absolute paths (a worker runs elsewhere), the lines name them as given, as --jobs's do."""
+    (input, output, error, size, warned, lines), worker = result
+    here = os.path.join(os.getcwd(), "")
+
+    def given(text):
+        return text.replace(here, "") if isinstance(text, str) else text
+
+    return (given(input), given(output), given(error), size, [given(w) for w in warned],
+            [given(line) for line in lines]), worker
 
 
 def _report(results, quiet, count: int, where: bool = False):
