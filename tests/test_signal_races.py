@@ -76,7 +76,8 @@ class Hook:
             self.fired = True  # a worker baking that misses its SIGTERM and goes on
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             os.kill(os.getppid(), signal.SIGINT)
-            time.sleep(60)
+            while True:  # deaf until killed: the batch's watchdog, or the test's timeout killing the group
+                signal.pause()
         return None
 
 
