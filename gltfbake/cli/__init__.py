@@ -78,7 +78,7 @@ class Main(click.Group):
         except StdoutClosed:
             _discard(real)
             sys.exit(EXIT_PIPE)
-        except StdoutError as exc:  # (click's own output, --help and --version; a command's: invoke)
+        except StdoutError as exc:  # (a command's, and click's own: --help and --version)
             _discard(real)
             click.echo(f"error: {exc}", err=True)
             sys.exit(exc.exit_code)
@@ -91,10 +91,8 @@ class Main(click.Group):
         try:
             with raised(), warnings.catch_warnings():  # show_warnings' filters last for this command only
                 return super().invoke(ctx)
-        except StdoutError as exc:
-            _discard(sys.stdout)
-            click.echo(f"error: {exc}", err=True)
-            ctx.exit(exc.exit_code)
+        except (StdoutError, StdoutClosed):  # said once, for every command and click's own output: main
+            raise
         except GltfbakeError as exc:
             click.echo(f"error: {message(exc)}", err=True)
             ctx.exit(exc.exit_code)
@@ -114,7 +112,7 @@ class Main(click.Group):
             hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
             click.echo(f"error: {exc.format_message()}{hint}", err=True)
             ctx.exit(exc.exit_code)
-        except (click.exceptions.Exit, click.ClickException, click.Abort, StdoutClosed):
+        except (click.exceptions.Exit, click.ClickException, click.Abort):
             raise
         except Exception as exc:  # a bug: say so plainly, keep the traceback for GLTFBAKE_DEBUG=1
             if os.environ.get("GLTFBAKE_DEBUG"):
