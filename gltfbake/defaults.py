@@ -37,3 +37,10 @@ def gib_bytes(gib: float) -> int:
 MAX_OUTPUT_BYTES = gib_bytes(MAX_OUTPUT_GB)  # refused unless raised: a corrupt input, not real work
 COMPARE_TOLERANCE = 1e-4  # gltfbake compare: largest error allowed, relative to the diagonal
 GOLDEN_RTOL = 1e-5  # the pytest plugin's default
+
+
+def clip_index(text: str) -> int | None:
+    """A clip given as text (``-a 2``), as an index where it reads as one, else None (a name):
+    ASCII digits, fewer than ten of them (``str.isdigit`` alone takes "²", which int() refuses).
+    Names are tried first; this is the one rule for what else the text can mean."""
+    return int(text) if text.isascii() and text.isdigit() and len(text) < 10 else None

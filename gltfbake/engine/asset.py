@@ -12,7 +12,7 @@ import numpy as np
 
 from ..gltf.accessors import Accessors
 from ..gltf.source import Input
-from ..defaults import FIRST_CLIP
+from ..defaults import FIRST_CLIP, clip_index
 from ..errors import ParameterError
 
 
@@ -87,9 +87,10 @@ class Asset:
         names = [a.name for a in anims]
         if animation in names:
             return names.index(animation)
-        if isinstance(animation, str) and animation.isascii() and animation.isdigit() and len(animation) < 10:
-            if int(animation) < len(anims):  # (isdigit alone takes "²", which int() refuses)
-                return int(animation)
+        index = clip_index(animation) if isinstance(animation, str) else None
+        if index is not None:
+            if index < len(anims):
+                return index
             raise self._misfit("animation", f"animation {animation} does not exist; {self._clip_list()}")
         raise self._misfit("animation", f"no animation named {animation!r}; {self._clip_list()}")
 

@@ -197,19 +197,20 @@ def _clip_index(clip, n: int) -> int:
 
 
 def _named_clip(clips: list, wanted: str, file: str):
+    from ..defaults import clip_index
     from ..errors import ParameterError
 
     for c in clips:
         if c.name == wanted or (wanted.lower() == "none" and c.label is None and c.animation is None):
             return c
-    if wanted.isascii() and wanted.isdigit() and len(wanted) < 10:
+    index = clip_index(wanted)
+    if index is not None:
         for n, c in enumerate(clips):
-            if _clip_index(c, n) == int(wanted):
+            if _clip_index(c, n) == index:
                 return c
     available = ", ".join(f"{_clip_index(c, n)} ({c.name!r})" if c.name is not None else f"{n} (unnamed)"
                           for n, c in enumerate(clips))
-    what = (f"animation {wanted} does not exist" if wanted.isascii() and wanted.isdigit() and len(wanted) < 10
-            else f"no animation named {wanted!r}")  # (as bake says it)
+    what = f"animation {wanted} does not exist" if index is not None else f"no animation named {wanted!r}"  # (bake's)
     raise ParameterError("{file}: {text}", "animation", file=file, text=f"{what}; available: {available}")
 
 
