@@ -53,8 +53,7 @@ def bake(input, output, depfile, progress, verbose, quiet, **options):
         where = written(info.files, output)
         frames = info.frames  # written, which a PC2 without an off-grid end sample can make fewer
         prims = len(info.bakes[0][1].prims)
-        click.echo(f"wrote {where}: {size_text(info.bytes)}, {frames} frame{'s' * (frames != 1)}, {prims} primitive(s)",
-                   err=True)
+        click.echo(f"wrote {where}: {size_text(info.bytes)}, {_count(frames, 'frame')}, {prims} primitive(s)", err=True)
         replay = replay_line(info)
         if replay:
             click.echo(replay, err=True)
@@ -127,7 +126,7 @@ def written(files: list, output: str) -> str:
     """What a bake wrote, as its report line names it: the file, the folder's count, or the
     files of one output that became several (a .gltf and its .bin, USD's file per clip)."""
     if os.path.isdir(output):  # (a folder of one frame too: not the one file inside it)
-        return f"{len(files)} file{'s' * (len(files) != 1)} in {output}"
+        return f"{_count(len(files), 'file')} in {output}"
     if len(files) == 1:
         return files[0]
     folder = os.path.dirname(output)
