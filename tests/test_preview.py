@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from shared import ARM_GLB, SAMPLES, full_disk, run
+from shared import ARM, ARM_GLB, SAMPLES, full_disk, run
 from shared import run_capped as limited
 from shared import invoke as cli
 
@@ -658,3 +658,20 @@ def test_frames_chooses_the_frames_of_a_gif(arm_npzs, tmp_path):
     r = cli("preview", ARM_GLB, "-a", "wave", "-o", tmp_path / "glb.gif", "--frames", 5, "--size", "64x48")
     assert r.returncode == 0 and frames_of(tmp_path / "glb.gif") == [500] * 5
     np.testing.assert_array_equal(pixels(tmp_path / "glb.gif"), pixels(tmp_path / "five.gif"))
+
+
+def test_an_npz_clip_is_chosen_by_its_source_name_too(tmp_path):
+    """A clip named 'a/b' in the glTF is labelled a_b in the NPZ: -a takes either (it took only
+    the label, though bake -a takes the source's name); a name like '..' is only a name."""
+    import json
+
+    doc = json.loads(open(ARM, encoding="utf-8").read())
+    doc["animations"][0]["name"], doc["animations"][1]["name"] = "..", "a/b"
+    (tmp_path / "evil.gltf").write_text(json.dumps(doc))
+    assert cli("bake", tmp_path / "evil.gltf", "-o", tmp_path / "e.npz", "--all-animations", "--end", "0.2").returncode == 0
+    for a, other in (("a/b", "a_b"), ("..", "0")):
+        for name in (a, other):
+            assert cli("preview", tmp_path / "e.npz", "-o", tmp_path / f"p{name.replace('/', '')}.png", "-a", name,
+                       "--frames", 2).returncode == 0
+        assert pixels(tmp_path / f"p{a.replace('/', '')}.png").tolist() == pixels(tmp_path / f"p{other}.png").tolist()
+    assert sorted(os.listdir(tmp_path)) == ["e.npz", "evil.gltf", "p...png", "p0.png", "pa_b.png", "pab.png"]

@@ -200,8 +200,9 @@ def _named_clip(clips: list, wanted: str, file: str):
     from ..defaults import clip_index
     from ..errors import ParameterError
 
-    for c in clips:
-        if c.name == wanted or (wanted.lower() == "none" and c.label is None and c.animation is None):
+    for c in clips:  # (by its label in the NPZ, or by the name its source gave it: 'a/b' is labelled a_b)
+        source_name = c.animation.get("name") if isinstance(c.animation, dict) else None
+        if wanted in (c.name, source_name) or (wanted.lower() == "none" and c.label is None and c.animation is None):
             return c
     index = clip_index(wanted)
     if index is not None:
